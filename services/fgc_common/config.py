@@ -1,0 +1,120 @@
+"""Typed settings from one rig TOML file, one table a service, with FGC_<TABLE>__<KEY> env overrides.
+
+Every service validates [rig], [broker], [logging] and its own table; extra keys in those tables are
+an error naming the key, so a typo fails at start rather than being silently ignored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
+
+DEFAULT_CONFIG = Path("config/sim.toml")
+
+
+class Section(BaseModel):
+    """Base for every config table: unknown keys are rejected."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RigSettings(Section):
+    name: str = Field("rig1", pattern=r"^[A-Za-z0-9_-]{1,32}$", description="rig id, the second topic segment")
+
+
+class BrokerSettings(Section):
+    host: str = Field("127.0.0.1", description="MQTT broker host")
+    port: int = Field(1883, ge=1, le=65535, description="MQTT broker port")
+    keepalive_s: int = Field(30, ge=5, le=3600, description="MQTT keepalive")
+    username: str | None = Field(None, description="optional broker user")
+    password: str | None = Field(None, description="optional broker password")
+
+
+class LoggingSettings(Section):
+    level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    format: Literal["text", "json"] = "text"
+
+
+class ConfigError(Exception):
+    """A bad config file or value; the message names the file, table and key."""
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+@dataclass(frozen=True)
+class ServiceConfig(Generic[M]):
+    path: Path
+    rig: RigSettings
+    broker: BrokerSettings
+    logging: LoggingSettings
+    service: M
+    table: str
+
+    @property
+    def digest(self) -> str:
+        """sha256 of the validated settings, reported in the service status."""
+        blob = "|".join(m.model_dump_json() for m in (self.rig, self.broker, self.service))
+        return "sha256:" + hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def config_path(explicit: str | os.PathLike | None = None) -> Path:
+    if explicit:
+        return Path(explicit)
+    return Path(os.environ.get("FGC_CONFIG", DEFAULT_CONFIG))
+
+
+def load_config(table: str, model: type[M], path: str | os.PathLike | None = None) -> ServiceConfig[M]:
+    """Load and validate [rig], [broker], [logging] and [<table>] from the rig TOML file."""
+    path = config_path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file not found (set --config or FGC_CONFIG)")
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    if table not in raw:
+        raise ConfigError(f"{path}: missing table [{table}]")
+
+    class _Root(BaseSettings):
+        model_config = SettingsConfigDict(env_prefix="FGC_", env_nested_delimiter="__", extra="ignore",
+                                          case_sensitive=False)
+
+        @classmethod
+        def settings_customise_sources(cls, settings_cls, init_settings, env_settings, dotenv_settings,
+                                       file_secret_settings) -> tuple[PydanticBaseSettingsSource, ...]:
+            return (env_settings, TomlConfigSettingsSource(settings_cls, toml_file=path))
+
+    root = create_model(
+        f"Root_{table}",
+        __base__=_Root,
+        rig=(RigSettings, RigSettings()),
+        broker=(BrokerSettings, BrokerSettings()),
+        logging=(LoggingSettings, LoggingSettings()),
+        **{table: (model, ...)},
+    )
+    try:
+        loaded: Any = root()
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(path, exc)) from None
+    return ServiceConfig(path=path, rig=loaded.rig, broker=loaded.broker, logging=loaded.logging,
+                         service=getattr(loaded, table), table=table)
+
+
+def format_validation_error(path: Path, exc: ValidationError) -> str:
+    lines = [f"{path}: invalid configuration"]
+    for err in exc.errors():
+        loc = [str(p) for p in err["loc"]]
+        table, key = (loc[0], ".".join(loc[1:])) if loc else ("?", "?")
+        got = err.get("input")
+        shown = "" if err["type"] in ("missing",) or isinstance(got, dict) else f" (got {got!r})"
+        lines.append(f"  [{table}] {key or '(table)'}: {err['msg']}{shown}")
+    return "\n".join(lines)

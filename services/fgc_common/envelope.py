@@ -1,0 +1,46 @@
+"""CloudEvents 1.0 envelopes: unique id (UUIDv7), per-source sequence, UTC time, source."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from typing import Any
+
+import uuid6
+
+from .clock import rfc3339_ms
+
+
+def source_for(rig: str, service: str) -> str:
+    return f"fgc/{rig}/{service}"
+
+
+def new_id() -> str:
+    return str(uuid6.uuid7())
+
+
+def make_envelope(source: str, event_type: str, data: dict[str, Any], sequence: int,
+                  time_ms: int | None = None, event_id: str | None = None) -> dict[str, Any]:
+    return {
+        "specversion": "1.0",
+        "id": event_id or new_id(),
+        "source": source,
+        "type": event_type,
+        "time": rfc3339_ms(time_ms),
+        "datacontenttype": "application/json",
+        "dataschema": f"urn:fgc:schema:{event_type}",
+        "sequence": sequence,
+        "data": data,
+    }
+
+
+class Sequencer:
+    """Per-source counter: 1, 2, 3 ... for one process life (0 is reserved for the last will)."""
+
+    def __init__(self) -> None:
+        self._counter = itertools.count(1)
+        self._lock = threading.Lock()
+
+    def next(self) -> int:
+        with self._lock:
+            return next(self._counter)

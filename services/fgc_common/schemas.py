@@ -1,0 +1,120 @@
+"""Validation of envelopes and event data against the JSON Schemas in schemas/ (the single source)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from jsonschema import Draft202012Validator
+
+from . import registry
+
+MAX_PAYLOAD_BYTES = 64 * 1024
+
+
+def default_schema_dir() -> Path:
+    env = os.environ.get("FGC_SCHEMA_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "schemas"
+
+
+class InvalidMessage(ValueError):
+    """A message that must be rejected; `code` is the fgc.error code to report."""
+
+    def __init__(self, code: str, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def _reject_non_finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"number {text} is out of range")
+    return value
+
+
+def loads_strict(payload: bytes | str) -> Any:
+    """json.loads that refuses NaN, Infinity and overflowing numbers (Python accepts them by default)."""
+    return json.loads(payload, parse_constant=_reject_constant, parse_float=_reject_non_finite)
+
+
+@dataclass
+class SchemaStore:
+    """Loads every schema once and validates envelopes and data by event type."""
+
+    schema_dir: Path
+
+    def __post_init__(self) -> None:
+        self.schema_dir = Path(self.schema_dir)
+        self.envelope_schema = self._load(self.schema_dir / "envelope.json")
+        self._envelope = Draft202012Validator(self.envelope_schema)
+        self._data: dict[str, Draft202012Validator] = {}
+        for kind in registry.EVENTS:
+            schema = self._load(self.schema_dir / kind.schema_file)
+            self._data[kind.type] = Draft202012Validator(schema)
+
+    @staticmethod
+    def _load(path: Path) -> dict:
+        with open(path, encoding="utf-8") as f:
+            schema = json.load(f)
+        Draft202012Validator.check_schema(schema)
+        return schema
+
+    def data_schema(self, event_type: str) -> dict:
+        return self._data[event_type].schema
+
+    def validate_envelope(self, envelope: Any) -> None:
+        errors = sorted(self._envelope.iter_errors(envelope), key=lambda e: list(e.path))
+        if errors:
+            raise InvalidMessage("input.invalid_envelope", "envelope: " + _describe(errors[0]))
+        event_type = envelope["type"]
+        if event_type not in self._data:
+            raise InvalidMessage("input.unknown_type", f"unknown event type {event_type!r}")
+        if envelope["dataschema"] != f"urn:fgc:schema:{event_type}":
+            raise InvalidMessage("input.invalid_envelope",
+                                 f"envelope: dataschema {envelope['dataschema']!r} does not match type {event_type!r}")
+
+    def validate_data(self, event_type: str, data: Any) -> None:
+        validator = self._data.get(event_type)
+        if validator is None:
+            raise InvalidMessage("input.unknown_type", f"unknown event type {event_type!r}")
+        errors = sorted(validator.iter_errors(data), key=lambda e: list(e.path))
+        if errors:
+            raise InvalidMessage("input.invalid_data", f"{event_type} data: " + _describe(errors[0]))
+
+    def validate_event(self, envelope: Any) -> None:
+        self.validate_envelope(envelope)
+        self.validate_data(envelope["type"], envelope["data"])
+
+    def parse(self, payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict:
+        """Bytes off the wire -> a validated envelope, or InvalidMessage naming the problem."""
+        if len(payload) > max_bytes:
+            raise InvalidMessage("input.too_large", f"payload of {len(payload)} bytes exceeds {max_bytes}")
+        try:
+            envelope = loads_strict(payload)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise InvalidMessage("input.malformed_json", f"malformed JSON: {exc}") from None
+        if not isinstance(envelope, dict):
+            raise InvalidMessage("input.invalid_envelope", "envelope: not a JSON object")
+        self.validate_event(envelope)
+        return envelope
+
+
+def _describe(error) -> str:
+    where = "/".join(str(p) for p in error.absolute_path) or "(root)"
+    return f"{where}: {error.message}"[:1000]
+
+
+@lru_cache(maxsize=4)
+def store(schema_dir: str | None = None) -> SchemaStore:
+    return SchemaStore(Path(schema_dir) if schema_dir else default_schema_dir())

@@ -1,0 +1,115 @@
+"""Shared fixtures: a real Mosquitto per test, an independent bus probe, rig config files."""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.fixtures.broker import REPO, Broker
+from tests.fixtures.bus_probe import Probe
+
+SIM_CONFIG = REPO / "config" / "sim.toml"
+
+
+@pytest.fixture
+def broker(tmp_path: Path):
+    """A real Mosquitto on a free loopback port, with persistence in tmp_path."""
+    b = Broker(tmp_path / "mosquitto").start()
+    yield b
+    b.stop()
+
+
+@pytest.fixture
+def probe(broker: Broker):
+    """Records every message under fgc/#; see tests/fixtures/bus_probe.py."""
+    p = Probe(broker.host, broker.port)
+    yield p
+    p.close()
+
+
+def _deep_merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def dump_toml(data: dict[str, Any]) -> str:
+    """A small TOML writer for test configs (tables, arrays of tables, scalars, lists of scalars)."""
+    import json
+
+    def scalar(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        raise TypeError(f"cannot write {v!r} to TOML")
+
+    lines: list[str] = []
+
+    def table(prefix: str, d: dict) -> None:
+        plain = {k: v for k, v in d.items()
+                 if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        if prefix:
+            lines.append(f"[{prefix}]")
+        lines.extend(f"{k} = {scalar(v)}" for k, v in plain.items())
+        lines.append("")
+        for k, v in d.items():
+            name = f"{prefix}.{k}" if prefix else k
+            if isinstance(v, dict):
+                table(name, v)
+            elif isinstance(v, list) and v and isinstance(v[0], dict):
+                for item in v:
+                    lines.append(f"[[{name}]]")
+                    lines.extend(f"{ik} = {scalar(iv)}" for ik, iv in item.items())
+                    lines.append("")
+
+    table("", data)
+    return "\n".join(lines)
+
+
+@pytest.fixture
+def rig_config(tmp_path: Path, broker: Broker):
+    """make_config(**tables) -> Path of a TOML copy of config/sim.toml pointed at the test broker,
+    with run paths under tmp_path and the given tables deep-merged over it."""
+
+    def make(name: str = "rig.toml", **overrides: Any) -> Path:
+        with open(SIM_CONFIG, "rb") as f:
+            cfg = tomllib.load(f)
+        run = tmp_path / "run"
+        run.mkdir(exist_ok=True)
+        base = {
+            "broker": {"host": broker.host, "port": broker.port},
+            "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
+            "motor_gateway": {"port": str(run / "motor-sim.pty")},
+            "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas")},
+            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(tmp_path / "data")},
+            "recorder": {"db_path": str(run / "events.sqlite")},
+        }
+        cfg = _deep_merge(cfg, base)
+        cfg = _deep_merge(cfg, overrides)
+        path = tmp_path / name
+        path.write_text(dump_toml(cfg))
+        return path
+
+    return make
+
+
+@pytest.fixture
+def service_env():
+    """Environment for service subprocesses: the venv's python, unbuffered output."""
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.pop("FGC_CONFIG", None)
+    return env
