@@ -113,3 +113,21 @@ def service_env():
     env["PYTHONUNBUFFERED"] = "1"
     env.pop("FGC_CONFIG", None)
     return env
+
+
+@pytest.fixture
+def stack(tmp_path: Path, service_env):
+    """stack_for(config_path) -> Stack; every process it started is stopped at teardown.
+    Logs are in <tmp_path>/logs/<service>.log."""
+    from tests.fixtures.stack import Stack
+
+    stacks: list[Stack] = []
+
+    def make(config: Path) -> Stack:
+        s = Stack(config, tmp_path / "logs", service_env)
+        stacks.append(s)
+        return s
+
+    yield make
+    for s in stacks:
+        s.stop_all()
