@@ -74,6 +74,7 @@ class BusOptions:
     session_expiry_s: int = 7 * 24 * 3600
     client_id: str | None = None      # default fgc-<rig>-<service>
     max_inflight: int = 100
+    announce: bool = True             # retained online status + offline will; off for short-lived tools (the CLI)
     status_extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -119,8 +120,9 @@ class Bus:
         client.max_inflight_messages_set(self.options.max_inflight)
         if self.broker.username:
             client.username_pw_set(self.broker.username, self.broker.password)
-        client.will_set(self.topic("fgc.service.status.v1"), self._status_payload("offline", "connection lost", 0),
-                        qos=1, retain=True)
+        if self.options.announce:
+            client.will_set(self.topic("fgc.service.status.v1"),
+                            self._status_payload("offline", "connection lost", 0), qos=1, retain=True)
         client.on_connect = self._on_connect
         client.on_disconnect = self._on_disconnect
         client.on_message = self._on_message
@@ -142,7 +144,7 @@ class Bus:
         client = self._client
         if client is None:
             return
-        if self.connected.is_set():
+        if self.connected.is_set() and self.options.announce:
             info = client.publish(self.topic("fgc.service.status.v1"),
                                   self._status_payload("offline", reason, self._sequence.next()), qos=1, retain=True)
             try:
@@ -175,8 +177,9 @@ class Bus:
             subs = list(self._subs)
         for sub in subs:
             client.subscribe(sub.filter, qos=sub.qos)
-        client.publish(self.topic("fgc.service.status.v1"),
-                       self._status_payload("online", None, self._sequence.next()), qos=1, retain=True)
+        if self.options.announce:
+            client.publish(self.topic("fgc.service.status.v1"),
+                           self._status_payload("online", None, self._sequence.next()), qos=1, retain=True)
         self.connected.set()
         for hook in self.on_connect_hooks:
             try:

@@ -71,7 +71,7 @@ def config_path(explicit: str | os.PathLike | None = None) -> Path:
     return Path(os.environ.get("FGC_CONFIG", DEFAULT_CONFIG))
 
 
-def load_config(table: str, model: type[M], path: str | os.PathLike | None = None) -> ServiceConfig[M]:
+def load_config(table: str | None, model: type[M] | None, path: str | os.PathLike | None = None) -> ServiceConfig[M]:
     """Load and validate [rig], [broker], [logging] and [<table>] from the rig TOML file."""
     path = config_path(path)
     if not path.is_file():
@@ -81,7 +81,7 @@ def load_config(table: str, model: type[M], path: str | os.PathLike | None = Non
             raw = tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    if table not in raw:
+    if table is not None and table not in raw:
         raise ConfigError(f"{path}: missing table [{table}]")
 
     class _Root(BaseSettings):
@@ -99,14 +99,19 @@ def load_config(table: str, model: type[M], path: str | os.PathLike | None = Non
         rig=(RigSettings, RigSettings()),
         broker=(BrokerSettings, BrokerSettings()),
         logging=(LoggingSettings, LoggingSettings()),
-        **{table: (model, ...)},
+        **({table: (model, ...)} if table is not None and model is not None else {}),
     )
     try:
         loaded: Any = root()
     except ValidationError as exc:
         raise ConfigError(format_validation_error(path, exc)) from None
     return ServiceConfig(path=path, rig=loaded.rig, broker=loaded.broker, logging=loaded.logging,
-                         service=getattr(loaded, table), table=table)
+                         service=getattr(loaded, table) if table else None, table=table or "")
+
+
+def load_common(path: str | os.PathLike | None = None) -> ServiceConfig[Any]:
+    """Only [rig], [broker], [logging]: for tools (the CLI) that belong to no service table."""
+    return load_config(None, None, path)
 
 
 def format_validation_error(path: Path, exc: ValidationError) -> str:

@@ -1,0 +1,54 @@
+# fgc — the two commands a newcomer needs: `make run` (the rig in simulation) and `make test`.
+SHELL := /bin/bash
+CONFIG ?= config/sim.toml
+export FGC_CONFIG := $(CONFIG)
+PY := .venv/bin/python
+CAMERA_BUILD := build/camera_service
+BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
+BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
+
+.PHONY: help setup build run trace control captures test test-unit test-cpp bench asyncapi clean
+
+help:
+	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
+	@echo "make trace     every event live (mosquitto_sub -v -t 'fgc/#')"
+	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
+	@echo "make captures  list the captures the recorder holds"
+	@echo "make test      every test, with the real broker, simulators and fake cameras"
+	@echo "make bench     benchmarks (figures, not pass/fail)"
+
+setup:
+	@bash deploy/scripts/setup.sh
+
+build: setup
+	@if [ -f services/camera_service/CMakeLists.txt ]; then \
+	  cmake -S services/camera_service -B $(CAMERA_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null && \
+	  cmake --build $(CAMERA_BUILD); fi
+
+run: build
+	@mkdir -p run data
+	.venv/bin/honcho -d . -f deploy/Procfile start
+
+trace: setup
+	mosquitto_sub -h $(BROKER_HOST) -p $(BROKER_PORT) -v -t 'fgc/#'
+
+control: setup
+	.venv/bin/fgc control $(ARGS)
+
+captures: setup
+	.venv/bin/fgc recorder captures
+
+asyncapi: setup
+	$(PY) -m fgc_common.asyncapi > schemas/asyncapi.yaml
+
+test-cpp: build
+	@if [ -d $(CAMERA_BUILD) ]; then ctest --test-dir $(CAMERA_BUILD) --output-on-failure; fi
+
+test: build test-cpp
+	.venv/bin/pytest -q tests
+
+bench: build
+	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf build run .pytest_cache

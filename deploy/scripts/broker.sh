@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Runs Mosquitto for `make run` on the host/port of the rig config's [broker] table,
+# with persistence under run/ so sessions survive a broker restart.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+port=$(.venv/bin/python -c "from fgc_common.config import load_common; print(load_common().broker.port)")
+mkdir -p run/mosquitto
+{ cat deploy/mosquitto/test.conf; echo "listener $port 127.0.0.1"; echo "persistence_location $PWD/run/mosquitto/"; } > run/mosquitto/mosquitto.conf
+exec mosquitto -c run/mosquitto/mosquitto.conf

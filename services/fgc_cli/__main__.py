@@ -1,0 +1,4 @@
+"""python -m fgc_cli == fgc."""
+from .main import app
+
+app()

@@ -1,0 +1,155 @@
+"""`fgc`: the operator's command line — send control requests and wait for their result, watch events.
+
+    fgc control point 135        # control code 1: yaw to heading 135, pitch held
+    fgc control scan             # control code 0: scan grid
+    fgc control pause | resume
+    fgc control interval 5
+    fgc watch                    # every event, one line each
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import sys
+import uuid
+from typing import Any, Optional
+
+import typer
+
+from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.config import ConfigError, load_common
+
+app = typer.Typer(help="fgc operator tools", no_args_is_help=True, add_completion=False)
+control = typer.Typer(help="send fgc.control.set.v1 and wait for the scheduler's answer", no_args_is_help=True)
+app.add_typer(control, name="control")
+
+ConfigOpt = typer.Option(None, "--config", "-c", help="rig TOML (default $FGC_CONFIG or config/sim.toml)")
+TimeoutOpt = typer.Option(5.0, "--timeout", help="seconds to wait for control/result")
+
+
+def _bus(config: Optional[str], name: str = "operator") -> Bus:
+    logging.getLogger("paho").setLevel(logging.ERROR)
+    logging.getLogger("fgc.bus").setLevel(logging.ERROR)
+    try:
+        cfg = load_common(config)
+    except ConfigError as exc:
+        typer.echo(str(exc), err=True)
+        raise typer.Exit(2)
+    client_id = f"fgc-{cfg.rig.name}-{name}-{uuid.uuid4().hex[:8]}"
+    return Bus(cfg.broker, cfg.rig.name, name, options=BusOptions(announce=False, client_id=client_id))
+
+
+def send_control(config: Optional[str], request: dict[str, Any], timeout: float) -> None:
+    bus = _bus(config)
+    correlation_id = f"cli-{uuid.uuid4().hex[:12]}"
+    request = {"correlation_id": correlation_id, **request}
+    answers: "queue.Queue[Event]" = queue.Queue()
+    bus.subscribe_event("fgc.control.result.v1",
+                        lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None)
+    bus.start(wait_s=timeout)
+    if not bus.connected.is_set():
+        typer.echo(f"cannot reach the broker at {bus.broker.host}:{bus.broker.port}", err=True)
+        bus.stop()
+        raise typer.Exit(2)
+    try:
+        bus.publish("fgc.control.set.v1", request, wait_s=timeout)
+        try:
+            answer = answers.get(timeout=timeout)
+        except queue.Empty:
+            typer.echo(f"no control/result within {timeout}s — is the scheduler running?", err=True)
+            raise typer.Exit(2)
+    finally:
+        bus.stop()
+    typer.echo(json.dumps(answer.data, indent=2))
+    if not answer.data["accepted"]:
+        raise typer.Exit(1)
+
+
+@control.command("scan")
+def control_scan(config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+    """Control code 0: ping-pong through the scan grid."""
+    send_control(config, {"control_code": 0}, timeout)
+
+
+@control.command("point")
+def control_point(heading: float = typer.Argument(..., help="target heading in degrees, [0, 360)"),
+                  config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+    """Control code 1: turn yaw to HEADING, pitch held."""
+    send_control(config, {"control_code": 1, "target_hdg": heading}, timeout)
+
+
+@control.command("pause")
+def control_pause(config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+    """Stop capturing (the gimbal finishes its current move)."""
+    send_control(config, {"active": False}, timeout)
+
+
+@control.command("resume")
+def control_resume(config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+    """Resume capturing."""
+    send_control(config, {"active": True}, timeout)
+
+
+@control.command("interval")
+def control_interval(seconds: float = typer.Argument(..., help="seconds between captures"),
+                     config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+    """Set the capture interval."""
+    send_control(config, {"interval_s": seconds}, timeout)
+
+
+@control.command("raw")
+def control_raw(request: str = typer.Argument(..., help='JSON data, e.g. \'{"control_code": 1, "target_hdg": 90}\''),
+                config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+    """Send any control/set data (schema-checked before sending)."""
+    try:
+        data = json.loads(request)
+    except ValueError as exc:
+        typer.echo(f"not JSON: {exc}", err=True)
+        raise typer.Exit(2)
+    try:
+        send_control(config, data, timeout)
+    except ValueError as exc:
+        typer.echo(f"rejected before sending: {exc}", err=True)
+        raise typer.Exit(2)
+
+
+@app.command("watch")
+def watch(config: Optional[str] = ConfigOpt, topic: str = typer.Option("#", help="filter below fgc/<rig>/")):
+    """Print every event as one line: time, type, source, data."""
+    bus = _bus(config, "watch")
+
+    def show(msg) -> None:
+        try:
+            env = json.loads(msg.payload)
+            line = f"{env.get('time')} {env.get('type')} {msg.topic} {json.dumps(env.get('data'))}"
+        except ValueError:
+            line = f"(not JSON) {msg.topic} {msg.payload[:200]!r}"
+        typer.echo(line)
+
+    bus.subscribe_raw(f"fgc/{bus.rig}/{topic}", show)
+    bus.start(wait_s=5)
+    try:
+        import time
+        while True:
+            time.sleep(1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.stop()
+
+
+def _mount_optional() -> None:
+    """Mount service CLIs that exist (the recorder's catalog and replay tools)."""
+    try:
+        from recorder.cli import app as recorder_app
+    except ImportError:
+        return
+    app.add_typer(recorder_app, name="recorder", help="the event store: captures, events, gaps, replay, export")
+
+
+_mount_optional()
+
+if __name__ == "__main__":
+    sys.exit(app())
