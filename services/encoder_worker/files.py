@@ -1,0 +1,148 @@
+"""Disk side of the worker: durable atomic writes, output naming, and the spool directory (list, claim, reject)."""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from .spool import REJECTED_DIR, parse_name
+
+log = logging.getLogger("fgc.encoder_worker.files")
+
+
+def fsync_dir(path: str | os.PathLike) -> None:
+    """Make a rename durable; some filesystems (tmpfs) refuse fsync on a directory, which is harmless."""
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.ENOTSUP):
+            raise
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: str | os.PathLike, data: bytes) -> None:
+    """Write data to path so a reader sees the old file or the whole new one, never a part.
+
+    A temporary name in the same directory, fsync, rename over the target, fsync the directory: after
+    return the bytes survive a power cut. Raises OSError (the temp file is removed) on any failure.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    fsync_dir(path.parent)
+
+
+def output_paths(output_dir: str | os.PathLike, label: str, unix_ms: int) -> tuple[Path, Path]:
+    """(<output_dir>/<label>/<unix_ms>.jxl, ...thumb.jpg): a capture encoded twice gets the same names."""
+    base = Path(output_dir).absolute() / label
+    return base / f"{unix_ms}.jxl", base / f"{unix_ms}.thumb.jpg"
+
+
+@dataclass(frozen=True)
+class SpoolEntry:
+    path: Path
+    capture_id: str
+    label: str
+    mtime: float
+
+
+def list_spool(spool_dir: str | os.PathLike) -> list[SpoolEntry]:
+    """Final spool files, oldest first (temp files, the rejected/ folder and strangers are skipped)."""
+    out: list[SpoolEntry] = []
+    try:
+        it = os.scandir(spool_dir)
+    except FileNotFoundError:
+        return out
+    with it:
+        for e in it:
+            ids = parse_name(e.name)
+            if ids is None or not e.is_file(follow_symlinks=False):
+                continue
+            try:
+                mtime = e.stat(follow_symlinks=False).st_mtime
+            except FileNotFoundError:  # a sibling just finished it
+                continue
+            out.append(SpoolEntry(Path(e.path), ids[0], ids[1], mtime))
+    out.sort(key=lambda s: (s.mtime, s.path.name))
+    return out
+
+
+class Claim:
+    """An exclusive advisory lock on one spool file, so sibling workers never encode it at the same time.
+
+    flock is released by the kernel when the process dies, so a SIGKILLed worker's frame is free again.
+    """
+
+    def __init__(self, path: Path, fd: int):
+        self.path = path
+        self.fd = fd
+
+    @classmethod
+    def take(cls, path: Path) -> "Claim | None":
+        """The claim, or None when the file is gone or a sibling holds it."""
+        try:
+            fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        # a sibling may have deleted the file between our open and our lock: then it is done
+        if os.fstat(fd).st_nlink == 0:
+            os.close(fd)
+            return None
+        return cls(path, fd)
+
+    def read(self) -> bytes:
+        chunks = []
+        os.lseek(self.fd, 0, os.SEEK_SET)
+        while chunk := os.read(self.fd, 1 << 20):
+            chunks.append(chunk)
+        return b"".join(chunks)
+
+    def delete(self) -> None:
+        """Remove the spool file (only after its .jxl is durable and the stored event acknowledged)."""
+        os.unlink(self.path)
+        fsync_dir(self.path.parent)
+
+    def reject(self) -> Path:
+        """Move a corrupt file aside to <spool_dir>/rejected/ (never deleted) and return its new path."""
+        target_dir = self.path.parent / REJECTED_DIR
+        target_dir.mkdir(exist_ok=True)
+        target = target_dir / self.path.name
+        n = 1
+        while target.exists():
+            target = target_dir / f"{self.path.name}.{n}"
+            n += 1
+        os.rename(self.path, target)
+        fsync_dir(self.path.parent)
+        return target
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)  # closing drops the flock
+            self.fd = -1

@@ -1,0 +1,214 @@
+"""The spool file format (docs/spool-format.md): a pure reader/validator, naming rules, and a writer for tests.
+
+Layout: b"FGCSPL01", uint32 LE header length N, N bytes of UTF-8 JSON header, then exactly
+header.payload_bytes of pixels (rows top to bottom, no padding, Mono16 little-endian, RGB8 interleaved).
+Final name <capture_id>.<label>.frame; writers use the hidden temporary .<capture_id>.<label>.frame.tmp.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fgc_common.schemas import loads_strict
+
+log = logging.getLogger("fgc.encoder_worker.spool")
+
+MAGIC = b"FGCSPL01"
+PREFIX_BYTES = 12
+MAX_HEADER_BYTES = 64 * 1024
+SUFFIX = ".frame"
+REJECTED_DIR = "rejected"
+
+ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+LABEL_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
+NAME_RE = re.compile(r"^([A-Za-z0-9_-]{1,64})\.([A-Za-z0-9_-]{1,32})\.frame$")
+
+# pixel format -> (numpy dtype, samples per pixel)
+FORMATS: dict[str, tuple[str, int]] = {
+    "Mono8": ("u1", 1), "Mono16": ("<u2", 1), "RGB8": ("u1", 3),
+    "BayerGR8": ("u1", 1), "BayerRG8": ("u1", 1), "BayerGB8": ("u1", 1), "BayerBG8": ("u1", 1),
+}
+
+_INT_FIELDS = ("width", "height", "unix_ms", "frame_id", "payload_bytes")
+_OPT_INT_FIELDS = ("device_timestamp_ns", "system_timestamp_ns")
+_NUM_FIELDS = ("yaw_deg", "pitch_deg")
+_OPT_NUM_FIELDS = ("exposure_us", "gain_db")
+
+
+class SpoolError(ValueError):
+    """A spool file that cannot be used; `code` is the fgc.error code."""
+
+    def __init__(self, code: str, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class SpoolFrame:
+    header: dict[str, Any]
+    pixels: bytes
+
+    @property
+    def capture_id(self) -> str:
+        return self.header["capture_id"]
+
+    @property
+    def label(self) -> str:
+        return self.header["label"]
+
+    @property
+    def pixel_format(self) -> str:
+        return self.header["pixel_format"]
+
+    def array(self) -> np.ndarray:
+        """The pixels as (height, width) or (height, width, 3), native byte order."""
+        dtype, spp = FORMATS[self.pixel_format]
+        h, w = self.header["height"], self.header["width"]
+        arr = np.frombuffer(self.pixels, dtype=np.dtype(dtype))
+        arr = arr.reshape((h, w, spp) if spp > 1 else (h, w))
+        return arr.astype(arr.dtype.newbyteorder("="), copy=False)
+
+
+def file_name(capture_id: str, label: str) -> str:
+    return f"{capture_id}.{label}{SUFFIX}"
+
+
+def temp_name(capture_id: str, label: str) -> str:
+    return f".{capture_id}.{label}{SUFFIX}.tmp"
+
+
+def parse_name(name: str) -> tuple[str, str] | None:
+    """(capture_id, label) of a final spool file name, None for temp files and anything else."""
+    m = NAME_RE.match(name)
+    return (m.group(1), m.group(2)) if m else None
+
+
+def frame_bytes(width: int, height: int, pixel_format: str) -> int:
+    dtype, spp = FORMATS[pixel_format]
+    return width * height * spp * np.dtype(dtype).itemsize
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return (isinstance(v, (int, float))) and not isinstance(v, bool)
+
+
+def validate_header(h: Any) -> dict[str, Any]:
+    """Check every field the encoder relies on; raises SpoolError('spool.bad_header', ...)."""
+    def bad(msg: str) -> SpoolError:
+        return SpoolError("spool.bad_header", msg)
+
+    if not isinstance(h, dict):
+        raise bad("header is not a JSON object")
+    for key in ("capture_id", "label", "pixel_format", *_INT_FIELDS, *_NUM_FIELDS):
+        if key not in h:
+            raise bad(f"header lacks {key!r}")
+    if not isinstance(h["capture_id"], str) or not ID_RE.match(h["capture_id"]):
+        raise bad(f"capture_id {h['capture_id']!r} does not match {ID_RE.pattern}")
+    if not isinstance(h["label"], str) or not LABEL_RE.match(h["label"]):
+        raise bad(f"label {h['label']!r} does not match {LABEL_RE.pattern}")
+    if h["pixel_format"] not in FORMATS:
+        raise bad(f"unsupported pixel_format {h['pixel_format']!r}")
+    for key in _INT_FIELDS:
+        if not _is_int(h[key]) or h[key] < 0:
+            raise bad(f"{key} must be a non-negative integer, got {h[key]!r}")
+    for key in _OPT_INT_FIELDS:
+        if key in h and h[key] is not None and (not _is_int(h[key]) or h[key] < 0):
+            raise bad(f"{key} must be a non-negative integer, got {h[key]!r}")
+    for key in _NUM_FIELDS:
+        if not _is_num(h[key]):
+            raise bad(f"{key} must be a number, got {h[key]!r}")
+    for key in _OPT_NUM_FIELDS:
+        if key in h and h[key] is not None and not _is_num(h[key]):
+            raise bad(f"{key} must be a number, got {h[key]!r}")
+    if not (1 <= h["width"] <= 65535 and 1 <= h["height"] <= 65535):
+        raise bad(f"width x height {h['width']}x{h['height']} out of range 1..65535")
+    expected = frame_bytes(h["width"], h["height"], h["pixel_format"])
+    if h["payload_bytes"] != expected:
+        raise bad(f"payload_bytes {h['payload_bytes']} != {expected} for {h['width']}x{h['height']} "
+                  f"{h['pixel_format']}")
+    return h
+
+
+def parse(data: bytes, name: str | None = None) -> SpoolFrame:
+    """Bytes of a spool file -> SpoolFrame, or SpoolError naming what is wrong. Pure.
+
+    With `name` (the file's base name), the header's capture_id/label must match it.
+    """
+    if len(data) < PREFIX_BYTES:
+        raise SpoolError("spool.truncated", f"{len(data)} bytes is shorter than the {PREFIX_BYTES}-byte prefix")
+    if data[:8] != MAGIC:
+        raise SpoolError("spool.bad_magic", f"magic {data[:8]!r} is not {MAGIC!r}")
+    n = int.from_bytes(data[8:12], "little")
+    if n > MAX_HEADER_BYTES:
+        raise SpoolError("spool.bad_header", f"header length {n} exceeds {MAX_HEADER_BYTES}")
+    if len(data) < PREFIX_BYTES + n:
+        raise SpoolError("spool.truncated", f"header of {n} bytes cut off at {len(data) - PREFIX_BYTES}")
+    try:
+        header = loads_strict(data[PREFIX_BYTES:PREFIX_BYTES + n].decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise SpoolError("spool.bad_header", f"header is not valid UTF-8 JSON: {exc}") from None
+    validate_header(header)
+    pixels = data[PREFIX_BYTES + n:]
+    if len(pixels) != header["payload_bytes"]:
+        code = "spool.truncated" if len(pixels) < header["payload_bytes"] else "spool.bad_payload"
+        raise SpoolError(code, f"{len(pixels)} pixel bytes, header says {header['payload_bytes']}")
+    if name is not None and name != file_name(header["capture_id"], header["label"]):
+        raise SpoolError("spool.bad_header", f"file {name!r} holds capture {header['capture_id']!r} "
+                                             f"of {header['label']!r}")
+    return SpoolFrame(header, pixels)
+
+
+def serialize(header: dict[str, Any], pixels: bytes) -> bytes:
+    """Header + pixels -> the spool bytes (no validation: tests use it to build broken files too)."""
+    text = json_bytes(header)
+    return MAGIC + len(text).to_bytes(4, "little") + text + bytes(pixels)
+
+
+def json_bytes(obj: Any) -> bytes:
+    import json
+
+    return json.dumps(obj, separators=(",", ":")).encode("utf-8")
+
+
+def write(spool_dir: str | os.PathLike, header: dict[str, Any], pixels: bytes) -> Path:
+    """Write a spool file the way the camera-service does: hidden temp, fsync, rename. For tests and tools."""
+    d = Path(spool_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    final = d / file_name(header["capture_id"], header["label"])
+    tmp = d / temp_name(header["capture_id"], header["label"])
+    with open(tmp, "wb") as f:
+        f.write(serialize(header, pixels))
+        f.flush()
+        os.fsync(f.fileno())
+    os.rename(tmp, final)
+    return final
+
+
+def make_header(capture_id: str, label: str, pixels: np.ndarray, pixel_format: str, **fields: Any) -> dict[str, Any]:
+    """A complete header for an array (tests, benchmarks); extra fields override the defaults."""
+    h, w = pixels.shape[:2]
+    header: dict[str, Any] = {
+        "capture_id": capture_id, "label": label, "width": int(w), "height": int(h),
+        "pixel_format": pixel_format, "unix_ms": 1_700_000_000_000, "yaw_deg": 0.0, "pitch_deg": 0.0,
+        "frame_id": 0, "device_timestamp_ns": 0, "system_timestamp_ns": 0, "exposure_us": 2000.0,
+        "gain_db": 0.0, "payload_bytes": frame_bytes(int(w), int(h), pixel_format), "serial": "TEST",
+    }
+    header.update(fields)
+    return header
+
+
+def pixel_bytes(pixels: np.ndarray, pixel_format: str) -> bytes:
+    """An array as spool payload bytes (Mono16 little-endian)."""
+    dtype, _ = FORMATS[pixel_format]
+    return np.ascontiguousarray(pixels, dtype=np.dtype(dtype)).tobytes()

@@ -1,0 +1,235 @@
+"""The encoder-worker shell: frame events and the spool in, durable .jxl files and stored events out.
+
+Handlers run on paho's network thread, so they only check the event and queue the spool path; one
+worker thread claims, encodes, writes and announces. The spool file is the durable copy of a frame: it
+is deleted only after the .jxl is durable and the stored event's PUBACK came back, so a crash anywhere
+means the frame is encoded again (to the same file name), never lost.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.config import ServiceConfig
+
+from . import spool
+from .backlog import Backlog
+from .config import EncoderWorkerSettings
+from .encode import EncodeError, EncoderSettings, encode_frame, stored_event
+from .files import Claim, atomic_write, list_spool, output_paths
+
+log = logging.getLogger("fgc.encoder_worker.worker")
+
+SERVICE = "encoder_worker"
+SHARE_GROUP = "encoders"
+
+
+class BadFrameEvent(ValueError):
+    def __init__(self, code: str, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+def spool_file_for(data: dict, spool_dir: Path) -> Path:
+    """The spool file a (schema-valid) frame event names, or BadFrameEvent when it points elsewhere."""
+    expected = spool.file_name(data["capture_id"], data["label"])
+    given = Path(os.path.realpath(data["spool_path"]))
+    if given.parent != Path(os.path.realpath(spool_dir)):
+        raise BadFrameEvent("encoder.bad_spool_path", f"spool_path {data['spool_path']!r} is outside the spool "
+                                                      f"directory {str(spool_dir)!r}")
+    if given.name != expected:
+        raise BadFrameEvent("encoder.bad_spool_path", f"spool_path {data['spool_path']!r} is not {expected!r} "
+                                                      f"for capture {data['capture_id']!r} of {data['label']!r}")
+    return given
+
+
+class EncoderWorker:
+    def __init__(self, cfg: ServiceConfig[EncoderWorkerSettings], *, clock: Callable[[], float] = time.monotonic):
+        self.cfg = cfg
+        s = cfg.service
+        self.settings = s
+        self.spool_dir = Path(s.spool_dir).absolute()
+        self.output_dir = Path(s.output_dir).absolute()
+        self.encoder = EncoderSettings.from_config(s)
+        self.clock = clock
+        self.instance = s.instance_id
+        # one client id per instance: the same instance resumes its persistent session after a restart
+        self.bus = Bus(cfg.broker, cfg.rig.name, SERVICE, config_digest=cfg.digest,
+                       options=BusOptions(persistent=True, session_expiry_s=s.session_expiry_s,
+                                          client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{self.instance}",
+                                          status_extra={"instance": self.instance}))
+        self.backlog = Backlog(s.retry_initial_s, s.retry_max_s)
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.stats = {"stored": 0, "rejected": 0, "gone": 0, "failed": 0}
+
+    # ---- life ------------------------------------------------------------------------------
+    def start(self) -> None:
+        self.spool_dir.mkdir(parents=True, exist_ok=True)
+        self.rescan(min_age_s=0.0)  # whatever a crash or a stopped rig left behind, oldest first
+        self.bus.subscribe_event("fgc.camera.frame.v1", self._on_frame, share_group=SHARE_GROUP)
+        self.bus.start(wait_s=5.0)
+        self._thread = threading.Thread(target=self._run, name="encoder", daemon=True)
+        self._thread.start()
+        log.info("encoder worker %s: spool %s -> %s (%d waiting)", self.instance, self.spool_dir,
+                 self.output_dir, len(self.backlog))
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=30)
+        self.bus.stop()
+
+    # ---- input -----------------------------------------------------------------------------
+    def _on_frame(self, ev: Event) -> None:
+        try:
+            path = spool_file_for(ev.data, self.spool_dir)
+        except BadFrameEvent as exc:
+            log.warning("rejected frame event on %s: %s", ev.topic, exc)
+            self.bus.error(exc.code, str(exc), topic=ev.topic, input=ev.payload, capture_id=ev.data["capture_id"])
+            return
+        self._enqueue(path)
+
+    def _enqueue(self, path: Path) -> None:
+        with self._cond:
+            if self.backlog.add(str(path), self.clock()):
+                self._cond.notify_all()
+
+    def rescan(self, min_age_s: float | None = None) -> int:
+        """Queue spool files nobody announced to us (a lost event, a dead sibling's share). Returns how many."""
+        age = self.settings.orphan_age_s if min_age_s is None else min_age_s
+        now_wall = time.time()
+        added = 0
+        for entry in list_spool(self.spool_dir):
+            if now_wall - entry.mtime >= age:
+                with self._cond:
+                    added += self.backlog.add(str(entry.path), self.clock())
+        if added:
+            log.info("spool scan queued %d frame(s)", added)
+        return added
+
+    # ---- the worker thread -----------------------------------------------------------------
+    def _run(self) -> None:
+        next_scan = self.clock() + self.settings.rescan_s
+        while not self._stop.is_set():
+            with self._cond:
+                now = self.clock()
+                key = self.backlog.pop(now)
+                if key is None:
+                    due = self.backlog.next_due()
+                    wake = min(next_scan, due) if due is not None else next_scan
+                    self._cond.wait(max(0.0, min(wake - now, 1.0)))
+            if key is not None:
+                try:
+                    self._process(Path(key))
+                except Exception:  # a bug must not stop the worker: keep the file, try again later
+                    log.exception("unexpected failure on %s", key)
+                    with self._cond:
+                        self.backlog.failed(key, self.clock())
+            if self.clock() >= next_scan:
+                try:
+                    self.rescan()
+                except OSError as exc:
+                    log.warning("spool scan failed: %s", exc)
+                next_scan = self.clock() + self.settings.rescan_s
+
+    def _retry(self, key: str) -> float:
+        self.stats["failed"] += 1
+        with self._cond:
+            return self.backlog.failed(key, self.clock())
+
+    def _finish(self, key: str, outcome: str) -> None:
+        self.stats[outcome] += 1
+        with self._cond:
+            self.backlog.done(key)
+
+    def _process(self, path: Path) -> None:
+        key = str(path)
+        claim = Claim.take(path)
+        if claim is None:  # encoded already (by us or a sibling), or a sibling is on it right now
+            log.debug("%s gone or claimed by a sibling: nothing to do", path.name)
+            self._finish(key, "gone")
+            return
+        try:
+            self._encode_claimed(claim, key)
+        finally:
+            claim.release()
+
+    def _encode_claimed(self, claim: Claim, key: str) -> None:
+        name = claim.path.name
+        try:
+            frame = spool.parse(claim.read(), name)
+        except spool.SpoolError as exc:
+            self._reject(claim, key, exc.code, f"{name}: {exc}")
+            return
+        except OSError as exc:
+            delay = self._retry(key)
+            self.bus.error("encoder.read_failed", f"{name}: {exc}; retry in {delay:.0f}s")
+            return
+        cid = frame.capture_id
+        try:
+            enc = encode_frame(frame, self.encoder)
+        except EncodeError as exc:
+            self._reject(claim, key, "encoder.encode_failed", f"{name}: {exc}", capture_id=cid)
+            return
+        except MemoryError as exc:
+            delay = self._retry(key)
+            self.bus.error("encoder.encode_failed", f"{name}: out of memory ({exc}); retry in {delay:.0f}s",
+                           capture_id=cid)
+            return
+        jxl_path, thumb_path = output_paths(self.output_dir, frame.label, frame.header["unix_ms"])
+        try:
+            atomic_write(jxl_path, enc.jxl)
+            if enc.thumbnail is not None:
+                atomic_write(thumb_path, enc.thumbnail)
+        except OSError as exc:
+            delay = self._retry(key)
+            log.error("cannot write %s: %s (frame kept, retry in %.1fs)", jxl_path, exc, delay)
+            self.bus.error("encoder.write_failed", f"cannot write {jxl_path}: {exc}; frame kept in the spool, "
+                                                   f"retry in {delay:.1f}s", capture_id=cid)
+            return
+        data = stored_event(frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None)
+        if not self._announce(data, frame.label):
+            delay = self._retry(key)
+            log.warning("no PUBACK for %s within %.1fs: frame kept, retry in %.1fs", cid,
+                        self.settings.publish_timeout_s, delay)
+            return
+        try:
+            claim.delete()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:  # it will be encoded again to the same name: harmless
+            log.warning("could not delete %s after storing it: %s", name, exc)
+        log.info("stored %s %s -> %s (%d bytes, %.1f ms)", frame.label, cid, jxl_path, len(enc.jxl), enc.encode_ms)
+        self._finish(key, "stored")
+
+    def _announce(self, data: dict, label: str) -> bool:
+        """Publish the stored event and wait for its PUBACK; False when it did not come in time."""
+        timeout = self.settings.publish_timeout_s
+        if not self.bus.connected.wait(timeout):
+            return False
+        info = self.bus.publish("fgc.image.stored.v1", data, wait_s=timeout, label=label)
+        return info.is_published()
+
+    def _reject(self, claim: Claim, key: str, code: str, message: str, **extra) -> None:
+        try:
+            target = claim.reject()
+            message += f"; moved to {target}"
+        except OSError as exc:  # keep it where it is; the next scan reports it again
+            message += f"; could not move it aside ({exc})"
+            log.error("%s", message)
+            self.bus.error(code, message, **extra)
+            self._retry(key)
+            return
+        log.error("%s", message)
+        self.bus.error(code, message, **extra)
+        self._finish(key, "rejected")

@@ -1,0 +1,101 @@
+"""The pure encode path: settings -> libjxl parameters, and what encode_frame returns, decoded by djxl."""
+
+from __future__ import annotations
+
+import itertools
+
+import imagecodecs
+import numpy as np
+import pytest
+
+from encoder_worker import spool
+from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
+from fgc_common.schemas import store
+
+from .helpers import asymmetric, djxl_decode, needs_djxl
+
+
+def test_settings_mapping():
+    s = EncoderSettings(lossless=True, effort=7, distance=2.0, threads=4)
+    assert s.jxl_params("Mono8") == {"effort": 7, "bitspersample": 8, "numthreads": 4, "lossless": True}
+    assert s.jxl_params("Mono16")["bitspersample"] == 16
+    lossy = EncoderSettings(lossless=False, effort=1, distance=2.5, threads=0)
+    assert lossy.jxl_params("RGB8") == {"effort": 1, "bitspersample": 8, "numthreads": None,
+                                        "lossless": False, "distance": 2.5}
+    # a Bayer mosaic is never encoded lossy, whatever the config says
+    assert lossy.jxl_params("BayerRG8")["lossless"] is True and "distance" not in lossy.jxl_params("BayerRG8")
+
+
+def test_settings_from_config_table():
+    from encoder_worker.config import EncoderWorkerSettings
+
+    cfg = EncoderWorkerSettings(lossless=False, effort=9, distance=0.5, threads=1, thumbnail_px=0)
+    s = EncoderSettings.from_config(cfg)
+    assert (s.lossless, s.effort, s.distance, s.threads, s.thumbnail_px) == (False, 9, 0.5, 1, 0)
+    with pytest.raises(ValueError):
+        EncoderWorkerSettings(effort=11)
+    with pytest.raises(ValueError):
+        EncoderWorkerSettings(instance="a/b")
+    with pytest.raises(ValueError):
+        EncoderWorkerSettings(lossles=True)  # a typo is an error, not ignored
+
+
+def _frame(img, fmt, **fields) -> spool.SpoolFrame:
+    header = spool.make_header("cap-7", "cam1", img, fmt, yaw_deg=33.25, pitch_deg=-4.5, frame_id=17,
+                               unix_ms=1_797_130_000_123, **fields)
+    return spool.parse(spool.serialize(header, spool.pixel_bytes(img, fmt)))
+
+
+@needs_djxl
+@pytest.mark.parametrize("fmt,dtype,channels,effort", [
+    ("Mono8", np.uint8, 0, 1), ("Mono8", np.uint8, 0, 3), ("Mono16", np.uint16, 0, 1),
+    ("Mono16", np.uint16, 0, 7), ("RGB8", np.uint8, 3, 3), ("BayerBG8", np.uint8, 0, 1)])
+def test_lossless_decodes_with_djxl_to_the_rotated_frame(tmp_path, fmt, dtype, channels, effort):
+    img = asymmetric(37, 50, dtype, channels)
+    enc = encode_frame(_frame(img, fmt), EncoderSettings(lossless=True, effort=effort, thumbnail_px=16))
+    (tmp_path / "x.jxl").write_bytes(enc.jxl)
+    out = djxl_decode(tmp_path / "x.jxl", tmp_path)
+    assert out.dtype == dtype
+    assert np.array_equal(out, np.rot90(img, 1))
+    assert (enc.width, enc.height) == (37, 50)
+    assert enc.lossless and enc.distance is None and enc.effort == effort
+    thumb = imagecodecs.jpeg8_decode(enc.thumbnail)
+    assert max(thumb.shape[:2]) == 16 and thumb.dtype == np.uint8
+
+
+@needs_djxl
+@pytest.mark.parametrize("fmt,channels", [("Mono8", 0), ("RGB8", 3)])
+def test_lossy_is_close_and_smaller(tmp_path, fmt, channels):
+    # a smooth image: lossy coding of noise would say nothing about the tolerance
+    y, x = np.mgrid[0:96, 0:128]
+    img = ((np.sin(x / 9.0) + np.cos(y / 7.0)) * 60 + 128).astype(np.uint8)
+    if channels:
+        img = np.stack([img, img[::-1], 255 - img], axis=-1)
+    lossless = encode_frame(_frame(img, fmt), EncoderSettings(lossless=True, effort=3))
+    enc = encode_frame(_frame(img, fmt), EncoderSettings(lossless=False, effort=3, distance=1.0))
+    assert not enc.lossless and enc.distance == 1.0
+    assert len(enc.jxl) < len(lossless.jxl)
+    (tmp_path / "x.jxl").write_bytes(enc.jxl)
+    out = djxl_decode(tmp_path / "x.jxl", tmp_path).astype(int)
+    err = out - np.rot90(img, 1).astype(int)
+    psnr = 10 * np.log10(255.0 ** 2 / np.mean(err.astype(float) ** 2))
+    assert psnr > 35.0, f"PSNR {psnr:.1f} dB at distance 1"
+
+
+def test_bayer_is_stored_lossless_with_the_rotated_pattern():
+    img = asymmetric(8, 10)
+    enc = encode_frame(_frame(img, "BayerRG8"), EncoderSettings(lossless=False, distance=3.0))
+    assert enc.lossless and enc.pixel_format == "BayerGB8" and enc.source_pixel_format == "BayerRG8"
+    assert np.array_equal(imagecodecs.jpegxl_decode(enc.jxl), np.rot90(img, 1))
+
+
+def test_encode_ms_comes_from_the_injected_clock_and_the_event_validates():
+    ticks = itertools.count(start=10.0, step=0.25)
+    frame = _frame(asymmetric(6, 4), "Mono8", serial="S1")
+    enc = encode_frame(frame, EncoderSettings(thumbnail_px=0), clock=lambda: next(ticks))
+    assert enc.encode_ms == 250.0 and enc.thumbnail is None
+    data = stored_event(frame, enc, "/data/cam1/1797130000123.jxl", None)
+    store().validate_data("fgc.image.stored.v1", data)
+    assert data["yaw_deg"] == 33.25 and data["pitch_deg"] == -4.5 and data["frame_id"] == 17
+    assert (data["width"], data["height"], data["bytes"]) == (6, 4, len(enc.jxl))
+    assert data["thumbnail_path"] is None and "distance" not in data

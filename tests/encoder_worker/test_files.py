@@ -1,0 +1,99 @@
+"""Disk side: atomic durable writes, output names, spool listing, claims and the rejected/ folder."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from encoder_worker.files import Claim, atomic_write, list_spool, output_paths
+
+
+def test_atomic_write_replaces_whole_and_leaves_no_temp(tmp_path):
+    target = tmp_path / "cam0" / "1.jxl"
+    atomic_write(target, b"first")
+    atomic_write(target, b"second version")
+    assert target.read_bytes() == b"second version"
+    assert [p.name for p in target.parent.iterdir()] == ["1.jxl"]
+
+
+def test_atomic_write_failure_keeps_the_old_file_and_cleans_up(tmp_path):
+    target = tmp_path / "1.jxl"
+    atomic_write(target, b"old")
+
+    with pytest.raises((OSError, TypeError)):
+        atomic_write(target, object())  # not bytes: the write raises mid-way
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["1.jxl"]
+
+
+def test_atomic_write_under_a_regular_file_raises(tmp_path):
+    (tmp_path / "blocker").write_text("a file, not a directory")
+    with pytest.raises(OSError):
+        atomic_write(tmp_path / "blocker" / "cam0" / "1.jxl", b"x")
+
+
+def test_output_paths_are_deterministic(tmp_path):
+    a = output_paths(tmp_path, "cam0", 1797130000123)
+    assert a == output_paths(tmp_path, "cam0", 1797130000123)
+    assert a[0] == tmp_path / "cam0" / "1797130000123.jxl"
+    assert a[1] == tmp_path / "cam0" / "1797130000123.thumb.jpg"
+
+
+def test_list_spool_oldest_first_and_skips_others(tmp_path):
+    for i, name in enumerate(["b.cam0.frame", "a.cam1.frame", ".c.cam0.frame.tmp", "notes.txt"]):
+        (tmp_path / name).write_bytes(b"x")
+        os.utime(tmp_path / name, (1000 + (10 - i), 1000 + (10 - i)))
+    (tmp_path / "rejected").mkdir()
+    (tmp_path / "rejected" / "z.cam0.frame").write_bytes(b"x")
+    assert [e.path.name for e in list_spool(tmp_path)] == ["a.cam1.frame", "b.cam0.frame"]
+    assert list_spool(tmp_path / "missing") == []
+
+
+def test_claim_is_exclusive_across_processes_and_freed_by_death(tmp_path):
+    f = tmp_path / "a.cam0.frame"
+    f.write_bytes(b"data")
+    holder = subprocess.Popen([sys.executable, "-c",
+                               "import fcntl,os,sys,time; fd=os.open(sys.argv[1],os.O_RDONLY); "
+                               "fcntl.flock(fd,fcntl.LOCK_EX); print('locked',flush=True); time.sleep(60)", str(f)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert Claim.take(f) is None
+    finally:
+        holder.kill()
+        holder.wait()
+    claim = Claim.take(f)
+    assert claim is not None and claim.read() == b"data"
+    assert Claim.take(f) is None  # a second claim in this process too (flock is per open file)
+    claim.delete()
+    claim.release()
+    assert not f.exists() and Claim.take(f) is None
+
+
+def test_claim_after_delete_by_a_sibling_is_refused(tmp_path):
+    f = tmp_path / "a.cam0.frame"
+    f.write_bytes(b"data")
+    first = Claim.take(f)
+    fd = os.open(f, os.O_RDONLY)  # a sibling opened it before the delete
+    first.delete()
+    first.release()
+    assert os.fstat(fd).st_nlink == 0
+    os.close(fd)
+    assert Claim.take(f) is None
+
+
+def test_reject_moves_aside_without_overwriting(tmp_path):
+    for n in range(2):
+        f = tmp_path / "a.cam0.frame"
+        f.write_bytes(b"bad %d" % n)
+        c = Claim.take(f)
+        target = c.reject()
+        c.release()
+        assert not f.exists()
+    names = sorted(p.name for p in (tmp_path / "rejected").iterdir())
+    assert names == ["a.cam0.frame", "a.cam0.frame.1"]
+    assert (tmp_path / "rejected" / "a.cam0.frame").read_bytes() == b"bad 0"
