@@ -1,0 +1,1 @@
+"""scheduler: the capture state machine (move -> settle -> trigger), scan grid and operator overrides."""

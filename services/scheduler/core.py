@@ -1,0 +1,432 @@
+"""The capture state machine (move -> settle -> trigger), pure: messages in, publishes out, no I/O.
+
+Time is injected with every input (`now`: monotonic seconds for deadlines, `unix_ms`: wall clock for
+the trigger). The shell waits until `next_deadline()` and then feeds TimerFired, so nothing polls.
+Every phase change goes through transitions.TRANSITIONS. docs/scheduler.md describes the behaviour.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from fgc_common.envelope import new_id
+
+from . import control
+from .grid import Grid
+from .messages import (CameraStatus, Connected, ControlRequest, ErrorOut, FrameArrived, Input, MotorEvent,
+                       Output, Publish, RestoreState, Telemetry, TimerFired)
+from .transitions import Phase, Trigger, next_phase
+
+log = logging.getLogger("fgc.scheduler.core")
+
+MOTOR_CMD = "fgc.motor.cmd.v1"
+TRIGGER = "fgc.camera.trigger.v1"
+STATE = "fgc.scheduler.state.v1"
+RESULT = "fgc.control.result.v1"
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    grid: Grid
+    control_code: int = 0
+    target_hdg: float | None = 0.0
+    active: bool = True
+    interval_s: float = 2.0
+    settle_tolerance_deg: float = 0.05
+    settle_ms: int = 150
+    move_timeout_s: float = 15.0
+    trigger_timeout_s: float = 5.0
+    restore_state: bool = True
+    restore_wait_s: float = 2.0
+    telemetry_gap_s: float = 1.0
+    yaw_limits_deg: tuple[float, float] = (-180.0, 180.0)
+
+
+@dataclass
+class Target:
+    yaw_deg: float
+    pitch_deg: float
+    command_id: str
+    started_at: float
+    grid_index: int | None  # None for a control-code-1 move
+
+
+@dataclass
+class Capture:
+    capture_id: str
+    pending: set[str]
+    triggered_at: float
+    unix_ms: int
+    yaw_deg: float
+    pitch_deg: float
+    grid_index: int | None
+    lost: set[str] = field(default_factory=set)
+
+
+class SchedulerCore:
+    def __init__(self, cfg: CoreConfig, new_id: Callable[[], str] = new_id):
+        self.cfg = cfg
+        self.grid = cfg.grid
+        self._new_id = new_id
+        self.phase = Phase.BOOT
+        self.control_code = cfg.control_code
+        self.target_hdg = cfg.target_hdg
+        self.active = cfg.active
+        self.interval_s = cfg.interval_s
+        self.grid_index = 0
+        self.grid_direction = 1
+        self.target: Target | None = None
+        self.capture: Capture | None = None
+        self.cameras_online: set[str] = set()
+        self.sample: Telemetry | None = None
+        self.captures_total = 0
+        self.last_capture: dict[str, Any] | None = None
+        self.last_error: str | None = None
+        self._sample_at: float | None = None
+        self._settle_since: float | None = None
+        self._cycle_end: float | None = None   # end of the last cycle; None = the next move is due at once
+        self._retarget_pending = False         # a mode/heading change came in while triggering
+        self._connected_at: float | None = None
+        self._deferred: list[ControlRequest] = []
+        self._published_state: dict[str, Any] | None = None
+        self._now = 0.0
+        self._unix_ms = 0
+        self._out: list[Output] = []
+
+    # ---- the one entry point --------------------------------------------------------------------
+    def handle(self, msg: Input, now: float, unix_ms: int) -> list[Output]:
+        self._now, self._unix_ms, self._out = now, unix_ms, []
+        handler = self._HANDLERS.get(type(msg))
+        if handler is None:
+            raise TypeError(f"not a scheduler input: {msg!r}")
+        handler(self, msg)
+        self._maybe_move()
+        self._emit_state()
+        return self._out
+
+    def next_deadline(self) -> float | None:
+        """Monotonic time at which the shell must feed TimerFired, or None to wait for input only."""
+        if self.phase is Phase.BOOT:
+            return None if self._connected_at is None else self._connected_at + self.cfg.restore_wait_s
+        if self.phase is Phase.IDLE:
+            if not self.active or self.sample is None:
+                return None
+            return self._now if self._cycle_end is None else self._cycle_end + self.interval_s
+        if self.phase in (Phase.MOVING, Phase.SETTLING):
+            assert self.target is not None
+            return self.target.started_at + self.cfg.move_timeout_s
+        if self.phase is Phase.TRIGGERING:
+            assert self.capture is not None
+            return self.capture.triggered_at + self.cfg.trigger_timeout_s
+        return None
+
+    def state(self) -> dict[str, Any]:
+        t = self.target
+        return {
+            "control_code": self.control_code, "active": self.active, "phase": self.phase.value,
+            "grid_index": self.grid_index, "grid_direction": self.grid_direction, "grid_size": len(self.grid),
+            "target_hdg": self.target_hdg, "interval_s": self.interval_s,
+            "target": None if t is None else {"yaw_deg": t.yaw_deg, "pitch_deg": t.pitch_deg,
+                                              "command_id": t.command_id},
+            "last_capture": self.last_capture, "captures_total": self.captures_total,
+            "last_error": self.last_error,
+        }
+
+    # ---- helpers ----------------------------------------------------------------------------------
+    def _go(self, trigger: Trigger) -> None:
+        new = next_phase(self.phase, trigger)
+        log.debug("%s --%s--> %s", self.phase.value, trigger.value, new.value)
+        self.phase = new
+
+    def _publish(self, event_type: str, data: dict[str, Any]) -> None:
+        self._out.append(Publish(event_type, data))
+
+    def _error(self, code: str, message: str, **fields: Any) -> None:
+        self.last_error = f"{code}: {message}"[:512]
+        log.warning("%s: %s", code, message)
+        self._out.append(ErrorOut(code, message, {k: v for k, v in fields.items() if v is not None}))
+
+    def _emit_state(self) -> None:
+        if self.phase is Phase.BOOT:
+            return  # publishing now would overwrite the retained state we are waiting for
+        state = self.state()
+        if state != self._published_state:
+            self._published_state = state
+            self._publish(STATE, state)
+
+    def _end_cycle(self) -> None:
+        self.target = None
+        self._settle_since = None
+        self._cycle_end = None if self._retarget_pending else self._now
+        self._retarget_pending = False
+
+    def _skip_waypoint(self, target: Target) -> None:
+        if target.grid_index is not None and target.grid_index == self.grid_index:
+            self.grid_index, self.grid_direction = self.grid.advance(self.grid_index, self.grid_direction)
+
+    def _stop_motor(self) -> None:
+        self._publish(MOTOR_CMD, {"command_id": self._new_id(), "action": "stop"})
+
+    # ---- moves ------------------------------------------------------------------------------------
+    def _goal(self) -> tuple[float, float, int | None]:
+        """(yaw, pitch, grid index or None) of the move the current mode asks for."""
+        if self.control_code == 0:
+            wp = self.grid[self.grid_index]
+            return wp.yaw_deg, wp.pitch_deg, self.grid_index
+        assert self.target_hdg is not None  # check_request guarantees it for code 1
+        current_yaw = self.sample.yaw.degrees if self.sample is not None else None
+        yaw = control.heading_to_yaw(self.target_hdg, self.cfg.yaw_limits_deg, current_yaw)
+        assert yaw is not None
+        # pitch held: where a running move sends it, else where the encoder is
+        if self.target is not None:
+            pitch = self.target.pitch_deg
+        elif self.sample is not None and self.sample.pitch is not None:
+            pitch = self.sample.pitch.degrees
+        else:
+            pitch = 0.0
+        return yaw, pitch, None
+
+    def _command_move(self, trigger: Trigger) -> None:
+        yaw, pitch, index = self._goal()
+        cmd_id = self._new_id()
+        self._publish(MOTOR_CMD, {"command_id": cmd_id, "action": "move", "yaw_deg": yaw, "pitch_deg": pitch})
+        self.target = Target(yaw, pitch, cmd_id, self._now, index)
+        self._settle_since = None
+        self._go(trigger)
+
+    def _maybe_move(self) -> None:
+        if self.phase is not Phase.IDLE or not self.active or self.sample is None:
+            return
+        if self.sample.faulted:
+            self._enter_fault()
+            return
+        if self._cycle_end is not None and self._now < self._cycle_end + self.interval_s:
+            return
+        self._command_move(Trigger.MOVE)
+
+    def _enter_fault(self) -> None:
+        self._error("scheduler.motor_fault", f"motor reports a fault in phase {self.phase.value}; "
+                    "no moves until telemetry shows it cleared")
+        self.target = None
+        self._settle_since = None
+        self._go(Trigger.FAULT)
+
+    # ---- input handlers ---------------------------------------------------------------------------
+    def _on_connected(self, msg: Connected) -> None:
+        if self.phase is Phase.BOOT and self._connected_at is None:
+            self._connected_at = self._now
+            if self.cfg.restore_wait_s <= 0:
+                self._finish_boot()
+
+    def _on_restore(self, msg: RestoreState) -> None:
+        if self.phase is not Phase.BOOT:
+            return  # only the state found at start counts; later copies are our own echo
+        if not self.cfg.restore_state:
+            log.info("retained state ignored (restore_state = false)")
+            return
+        d = msg.data
+        try:
+            code, index, direction = d["control_code"], d["grid_index"], d["grid_direction"]
+            active, interval, hdg = d["active"], d["interval_s"], d.get("target_hdg")
+            ok = (code in (0, 1) and not isinstance(code, bool) and isinstance(index, int) and direction in (1, -1)
+                  and isinstance(active, bool) and isinstance(interval, (int, float)) and interval > 0
+                  and (hdg is None or (isinstance(hdg, (int, float)) and 0 <= hdg < 360)))
+        except (KeyError, TypeError):
+            ok = False
+        if not ok or (code == 1 and hdg is None):
+            self._error("scheduler.bad_retained_state", "retained scheduler state unusable; starting from config")
+            self._finish_boot()
+            return
+        if not 0 <= index < len(self.grid):
+            log.warning("retained grid index %s outside a grid of %d points; starting at 0", index, len(self.grid))
+            index, direction = 0, 1
+        self.control_code, self.grid_index, self.grid_direction = code, index, direction
+        self.active, self.interval_s, self.target_hdg = active, float(interval), hdg
+        self.captures_total = int(d.get("captures_total") or 0)
+        self.last_capture = d.get("last_capture")
+        log.info("resumed from retained state: code %s, grid index %s/%s dir %+d, active %s",
+                 code, index, len(self.grid), direction, active)
+        self._finish_boot()
+
+    def _finish_boot(self) -> None:
+        self._go(Trigger.BOOT_DONE)
+        deferred, self._deferred = self._deferred, []
+        for req in deferred:
+            self._on_control(req)
+
+    def _on_timer(self, msg: TimerFired) -> None:
+        deadline = self.next_deadline()
+        if deadline is None or self._now < deadline:
+            return
+        if self.phase is Phase.BOOT:
+            log.info("no retained state within %.1fs; starting from config", self.cfg.restore_wait_s)
+            self._finish_boot()
+        elif self.phase in (Phase.MOVING, Phase.SETTLING):
+            self._move_timed_out()
+        elif self.phase is Phase.TRIGGERING:
+            self._trigger_timed_out()
+        # IDLE: _maybe_move() after every input does the due move
+
+    def _on_telemetry(self, t: Telemetry) -> None:
+        prev_at, self._sample_at, self.sample = self._sample_at, self._now, t
+        if t.faulted:
+            if self.phase in (Phase.MOVING, Phase.SETTLING):
+                self._enter_fault()
+            return  # IDLE: _maybe_move enters FAULT; TRIGGERING: the capture finishes first
+        if self.phase is Phase.FAULT:
+            self._go(Trigger.FAULT_CLEARED)
+            self._cycle_end = self._now  # retry the same waypoint after an interval
+            return
+        if self.phase not in (Phase.MOVING, Phase.SETTLING):
+            return
+        within = self._within(t)
+        if self.phase is Phase.MOVING:
+            if not within:
+                return
+            self._settle_since = self._now
+            self._go(Trigger.IN_TOLERANCE)
+        elif not within:
+            self._settle_since = None
+            self._go(Trigger.LEFT_TOLERANCE)
+            return
+        elif prev_at is not None and self._now - prev_at > self.cfg.telemetry_gap_s:
+            self._settle_since = self._now  # a gap in telemetry: still-ness is unproven, start again
+        assert self._settle_since is not None
+        if (self._now - self._settle_since) * 1000.0 >= self.cfg.settle_ms:
+            self._trigger(t)
+
+    def _within(self, t: Telemetry) -> bool:
+        assert self.target is not None
+        tol = self.cfg.settle_tolerance_deg
+        if not t.yaw.still or abs(control.wrap180(t.yaw.degrees - self.target.yaw_deg)) > tol:
+            return False
+        if t.pitch is None:
+            return True  # yaw-only firmware: nothing to check on pitch
+        return t.pitch.still and abs(t.pitch.degrees - self.target.pitch_deg) <= tol
+
+    def _trigger(self, t: Telemetry) -> None:
+        assert self.target is not None
+        cid = self._new_id()
+        pitch = t.pitch.degrees if t.pitch is not None else self.target.pitch_deg
+        data: dict[str, Any] = {"capture_id": cid, "unix_ms": self._unix_ms, "yaw_deg": t.yaw.degrees,
+                                "pitch_deg": pitch, "yaw_counts": t.yaw.counts}
+        if t.pitch is not None:
+            data["pitch_counts"] = t.pitch.counts
+        if self.target.grid_index is not None:
+            data["grid_index"] = self.target.grid_index
+        self._publish(TRIGGER, data)
+        self.capture = Capture(cid, set(self.cameras_online), self._now, self._unix_ms, t.yaw.degrees, pitch,
+                               self.target.grid_index)
+        self._go(Trigger.SETTLED)
+        if not self.capture.pending:
+            log.info("capture %s: no camera known online; counted as taken", cid)
+            self._finish_capture(Trigger.CAPTURED)
+
+    def _finish_capture(self, trigger: Trigger) -> None:
+        c = self.capture
+        assert c is not None and self.target is not None
+        self.last_capture = {"capture_id": c.capture_id, "unix_ms": c.unix_ms, "yaw_deg": c.yaw_deg,
+                             "pitch_deg": c.pitch_deg}
+        self.captures_total += 1
+        self._skip_waypoint(self.target)  # the waypoint is taken: advance
+        self.capture = None
+        self._go(trigger)
+        self._end_cycle()
+
+    def _move_timed_out(self) -> None:
+        t = self.target
+        assert t is not None
+        self._error("scheduler.move_timeout",
+                    f"move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg} did not settle within "
+                    f"{self.cfg.move_timeout_s}s; sent STOP, skipping the waypoint")
+        self._stop_motor()
+        self._skip_waypoint(t)
+        self._go(Trigger.MOVE_TIMEOUT)
+        self._end_cycle()
+
+    def _trigger_timed_out(self) -> None:
+        c = self.capture
+        assert c is not None
+        missing = ", ".join(sorted(c.pending))
+        self._error("scheduler.trigger_timeout",
+                    f"capture {c.capture_id}: no frame from {missing} within {self.cfg.trigger_timeout_s}s; "
+                    "advancing", capture_id=c.capture_id)
+        self._finish_capture(Trigger.TRIGGER_TIMEOUT)
+
+    def _on_motor_event(self, ev: MotorEvent) -> None:
+        t = self.target
+        if t is None or ev.command_id != t.command_id or self.phase not in (Phase.MOVING, Phase.SETTLING):
+            return  # not about the running move (a STOP's answer, a stale command, a link event)
+        if ev.kind == "rejected":
+            self._error("scheduler.move_rejected",
+                        f"gateway rejected move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg}: "
+                        f"{ev.reason or 'no reason given'}; skipping the waypoint")
+            self._skip_waypoint(t)
+            self._go(Trigger.MOVE_REJECTED)
+            self._end_cycle()
+
+    def _on_camera_status(self, st: CameraStatus) -> None:
+        if st.online:
+            self.cameras_online.add(st.label)
+            return
+        self.cameras_online.discard(st.label)
+        c = self.capture
+        if self.phase is Phase.TRIGGERING and c is not None and st.label in c.pending:
+            c.pending.discard(st.label)
+            self._error("scheduler.camera_lost", f"camera {st.label} went offline during capture {c.capture_id}",
+                        capture_id=c.capture_id)
+            if not c.pending:
+                self._finish_capture(Trigger.CAPTURED)
+
+    def _on_frame(self, fr: FrameArrived) -> None:
+        c = self.capture
+        if self.phase is not Phase.TRIGGERING or c is None or fr.capture_id != c.capture_id:
+            return  # a late frame of an earlier capture (already timed out) or not ours
+        c.pending.discard(fr.label)
+        if not c.pending:
+            self._finish_capture(Trigger.CAPTURED)
+
+    def _on_control(self, req: ControlRequest) -> None:
+        if self.phase is Phase.BOOT:
+            self._deferred.append(req)  # answered once the retained state is known
+            return
+        corr = control.correlation_of(req.request_id, req.data)
+        result: dict[str, Any] = {"correlation_id": corr, "request_id": req.request_id}
+        try:
+            changes = control.check_request(req.data, known_target_hdg=self.target_hdg,
+                                            yaw_limits=self.cfg.yaw_limits_deg)
+        except control.Rejected as exc:
+            self._publish(RESULT, {**result, "accepted": False, "reason": str(exc)[:512]})
+            log.info("control request %s rejected: %s", corr, exc)
+            return
+        self._apply(changes)
+        self._publish(RESULT, {**result, "accepted": True, "applied": changes})
+
+    def _apply(self, changes: dict[str, Any]) -> None:
+        old_code, old_hdg = self.control_code, self.target_hdg
+        self.interval_s = changes.get("interval_s", self.interval_s)
+        self.target_hdg = changes.get("target_hdg", self.target_hdg)
+        self.control_code = changes.get("control_code", self.control_code)
+        self.active = changes.get("active", self.active)
+        retarget = self.control_code != old_code or (self.control_code == 1 and self.target_hdg != old_hdg)
+        moving = self.phase in (Phase.MOVING, Phase.SETTLING)
+        if moving and not self.active:
+            self._stop_motor()  # pause: stop where we are; resume moves to the same waypoint at once
+            self._go(Trigger.PAUSE)
+            self.target = None
+            self._settle_since = None
+            self._cycle_end = None
+        elif moving and retarget:
+            self._command_move(Trigger.RETARGET)
+        elif retarget and self.phase is Phase.TRIGGERING:
+            self._retarget_pending = True
+        elif retarget and self.phase in (Phase.IDLE, Phase.FAULT):
+            self._cycle_end = None
+
+    _HANDLERS: dict[type, Callable[["SchedulerCore", Any], None]] = {
+        Connected: _on_connected, RestoreState: _on_restore, Telemetry: _on_telemetry,
+        MotorEvent: _on_motor_event, CameraStatus: _on_camera_status, FrameArrived: _on_frame,
+        ControlRequest: _on_control, TimerFired: _on_timer,
+    }

@@ -1,0 +1,72 @@
+"""The [scheduler] config table as a typed model (unknown keys are an error), and its core config."""
+
+from __future__ import annotations
+
+from pydantic import Field, model_validator
+
+from fgc_common.config import Section
+
+from .control import heading_to_yaw
+from .core import CoreConfig
+from .grid import Grid, axis_values
+
+
+class AxisRange(Section):
+    start: float = Field(description="first value, degrees")
+    stop: float = Field(description="last value (included when a whole number of steps away), degrees")
+    step: float = Field(description="spacing, degrees; its sign must lead from start to stop")
+
+
+AxisSpec = list[float] | AxisRange
+
+
+class GridSettings(Section):
+    yaw_deg: AxisSpec = Field([0.0], description="yaw waypoints: a list, or {start, stop, step}")
+    pitch_deg: AxisSpec = Field([0.0], description="pitch rows: a list, or {start, stop, step}")
+
+
+class SchedulerSettings(Section):
+    control_code: int = Field(0, ge=0, le=1, description="0 = scan grid, 1 = point yaw at target_hdg, pitch held")
+    target_hdg: float | None = Field(0.0, ge=0.0, lt=360.0, description="heading for control code 1, degrees")
+    active: bool = Field(True, description="capture running at start (false = paused)")
+    interval_s: float = Field(2.0, gt=0.0, le=86400.0, description="from the end of one capture to the next move")
+    settle_tolerance_deg: float = Field(0.05, gt=0.0, le=10.0, description="max |encoder - target| per axis")
+    settle_ms: int = Field(150, ge=0, le=60000, description="both axes still and in tolerance this long")
+    move_timeout_s: float = Field(15.0, gt=0.0, description="a move not settled by then: STOP, skip the waypoint")
+    trigger_timeout_s: float = Field(5.0, gt=0.0, description="cameras not all answered by then: error, advance")
+    restore_state: bool = Field(True, description="resume from our retained state at start")
+    restore_wait_s: float = Field(2.0, ge=0.0, le=30.0, description="how long to wait for the retained state")
+    telemetry_gap_s: float = Field(1.0, gt=0.0, description="a longer telemetry gap restarts the settle time")
+    yaw_limits_deg: tuple[float, float] = Field((-180.0, 180.0), description="reachable yaw [min, max], degrees")
+    pitch_limits_deg: tuple[float, float] = Field((-45.0, 90.0), description="reachable pitch [min, max], degrees")
+    grid: GridSettings = Field(default_factory=GridSettings, description="the scan grid")
+
+    @model_validator(mode="after")
+    def _check(self) -> "SchedulerSettings":
+        for name, (lo, hi) in (("yaw_limits_deg", self.yaw_limits_deg), ("pitch_limits_deg", self.pitch_limits_deg)):
+            if not lo < hi:
+                raise ValueError(f"{name}: min {lo} must be below max {hi}")
+        grid = self.build_grid()  # raises ValueError with the reason, reported with the key by load_config
+        for wp in grid.points:
+            if not self.yaw_limits_deg[0] <= wp.yaw_deg <= self.yaw_limits_deg[1]:
+                raise ValueError(f"grid yaw {wp.yaw_deg} outside yaw_limits_deg {list(self.yaw_limits_deg)}")
+            if not self.pitch_limits_deg[0] <= wp.pitch_deg <= self.pitch_limits_deg[1]:
+                raise ValueError(f"grid pitch {wp.pitch_deg} outside pitch_limits_deg {list(self.pitch_limits_deg)}")
+        if self.control_code == 1 and self.target_hdg is None:
+            raise ValueError("control_code 1 needs target_hdg")
+        if self.target_hdg is not None and heading_to_yaw(self.target_hdg, self.yaw_limits_deg) is None:
+            raise ValueError(f"target_hdg {self.target_hdg} outside yaw_limits_deg {list(self.yaw_limits_deg)}")
+        return self
+
+    def build_grid(self) -> Grid:
+        def spec(v: AxisSpec):
+            return v.model_dump() if isinstance(v, AxisRange) else v
+        return Grid(axis_values(spec(self.grid.yaw_deg)), axis_values(spec(self.grid.pitch_deg)))
+
+    def core_config(self) -> CoreConfig:
+        return CoreConfig(
+            grid=self.build_grid(), control_code=self.control_code, target_hdg=self.target_hdg,
+            active=self.active, interval_s=self.interval_s, settle_tolerance_deg=self.settle_tolerance_deg,
+            settle_ms=self.settle_ms, move_timeout_s=self.move_timeout_s, trigger_timeout_s=self.trigger_timeout_s,
+            restore_state=self.restore_state, restore_wait_s=self.restore_wait_s,
+            telemetry_gap_s=self.telemetry_gap_s, yaw_limits_deg=self.yaw_limits_deg)
