@@ -74,6 +74,7 @@ class BusOptions:
     session_expiry_s: int = 7 * 24 * 3600
     client_id: str | None = None      # default fgc-<rig>-<service>
     max_inflight: int = 100
+    manual_ack: bool = False          # raw handlers ack QoS 1 messages themselves (Bus.ack) once durable (recorder)
     announce: bool = True             # retained online status + offline will; off for short-lived tools (the CLI)
     status_extra: dict[str, Any] = field(default_factory=dict)
 
@@ -114,7 +115,7 @@ class Bus:
     def start(self, wait_s: float | None = None) -> None:
         """Connect in the background; reconnects forever. Optionally wait for the first connection."""
         client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=self.client_id,
-                             protocol=mqtt.MQTTv5, reconnect_on_failure=True)
+                             protocol=mqtt.MQTTv5, reconnect_on_failure=True, manual_ack=self.options.manual_ack)
         client.enable_logger(logging.getLogger("paho"))
         client.reconnect_delay_set(min_delay=1, max_delay=15)
         client.max_inflight_messages_set(self.options.max_inflight)
@@ -232,6 +233,17 @@ class Bus:
                 log.exception("handler for %s failed", msg.topic)
                 self.error("handler.exception", f"{type(exc).__name__}: {exc}", topic=msg.topic,
                            input=msg.payload)
+        if self.options.manual_ack and not any(s.raw_handler is not None for s in subs):
+            self.ack(msg)  # validated handlers keep the automatic ack-after-return semantics
+
+    def ack(self, msg: mqtt.MQTTMessage) -> None:
+        """With BusOptions(manual_ack=True): acknowledge a message a raw handler took, once it is durable.
+
+        Acks must be sent in the order the messages arrived (MQTT requires it for QoS 1).
+        """
+        client = self._client
+        if client is not None and msg.qos > 0:
+            client.ack(msg.mid, msg.qos)
 
     def _deliver(self, sub: _Subscription, msg: mqtt.MQTTMessage) -> None:
         try:

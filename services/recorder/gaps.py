@@ -1,0 +1,127 @@
+"""Pure: per-source sequence tracking -> gaps, tolerant of late, duplicate and reordered arrivals.
+
+A source counts 1, 2, 3 ... for one process life; a 1 after higher numbers is a restart, 0 is the
+last will the broker publishes on the source's behalf and is outside the count. MQTT orders messages
+per topic only and paho may send a QoS 0 message ahead of queued QoS 1 ones, so a missing number is
+held as a *hole* for `grace_ms` and reported only if it has not arrived by then.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from dataclasses import dataclass, field
+
+log = logging.getLogger("fgc.recorder.gaps")
+
+
+@dataclass(frozen=True)
+class Gap:
+    source: str
+    expected: int   # first missing sequence number
+    received: int   # the number that arrived instead (revealed the gap)
+    missing: int    # how many numbers from `expected` on never arrived
+    detected_ms: int
+
+
+@dataclass
+class _Hole:
+    start: int        # first missing
+    end: int          # last missing (inclusive)
+    received: int
+    deadline_ms: int
+
+
+@dataclass
+class _Source:
+    last: int                       # highest sequence seen in this life
+    holes: list[_Hole] = field(default_factory=list)
+
+
+@dataclass
+class Stats:
+    restarts: int = 0
+    late: int = 0         # filled a hole
+    stale: int = 0        # at or below `last` and not in a hole (replayed or reordered beyond the grace)
+    wills: int = 0
+
+
+class GapTracker:
+    def __init__(self, grace_ms: int = 0, initial: dict[str, int] | None = None):
+        self.grace_ms = grace_ms
+        self._sources: dict[str, _Source] = {s: _Source(last) for s, last in (initial or {}).items()}
+        self.stats = Stats()
+
+    def clone(self) -> "GapTracker":
+        """A copy to observe a batch on before its transaction commits."""
+        return copy.deepcopy(self)
+
+    def last(self, source: str) -> int | None:
+        s = self._sources.get(source)
+        return s.last if s else None
+
+    def pending(self) -> int:
+        return sum(len(s.holes) for s in self._sources.values())
+
+    def next_deadline(self) -> int | None:
+        """When the earliest hole must be reported (None: no holes)."""
+        return min((h.deadline_ms for s in self._sources.values() for h in s.holes), default=None)
+
+    def observe(self, source: str, sequence: int, now_ms: int) -> list[Gap]:
+        """Feed one newly stored event; returns gaps that are certain now (holes closed by a restart)."""
+        if sequence == 0:
+            self.stats.wills += 1
+            return []
+        s = self._sources.get(source)
+        if s is None:
+            # first sight of a source: no history to compare with (numbers before it predate the store)
+            self._sources[source] = _Source(sequence)
+            return []
+        if sequence == s.last + 1:
+            s.last = sequence
+            return []
+        if sequence > s.last + 1:
+            s.holes.append(_Hole(s.last + 1, sequence - 1, sequence, now_ms + self.grace_ms))
+            s.last = sequence
+            return []
+        if sequence == 1:
+            # a new process life: what the old life still owes can no longer arrive in order
+            self.stats.restarts += 1
+            out = [self._gap(source, h, now_ms) for h in s.holes]
+            self._sources[source] = _Source(1)
+            return out
+        if self._fill(s, sequence):
+            self.stats.late += 1
+        else:
+            self.stats.stale += 1
+        return []
+
+    def expire(self, now_ms: int) -> list[Gap]:
+        """Holes whose grace ran out become gaps."""
+        out: list[Gap] = []
+        for name, s in self._sources.items():
+            keep = []
+            for h in s.holes:
+                if h.deadline_ms <= now_ms:
+                    out.append(self._gap(name, h, now_ms))
+                else:
+                    keep.append(h)
+            s.holes = keep
+        return out
+
+    @staticmethod
+    def _gap(source: str, h: _Hole, now_ms: int) -> Gap:
+        return Gap(source, h.start, h.received, h.end - h.start + 1, now_ms)
+
+    @staticmethod
+    def _fill(s: _Source, sequence: int) -> bool:
+        for i, h in enumerate(s.holes):
+            if h.start <= sequence <= h.end:
+                parts = []
+                if h.start < sequence:
+                    parts.append(_Hole(h.start, sequence - 1, h.received, h.deadline_ms))
+                if sequence < h.end:
+                    parts.append(_Hole(sequence + 1, h.end, h.received, h.deadline_ms))
+                s.holes[i:i + 1] = parts
+                return True
+        return False

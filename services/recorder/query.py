@@ -1,0 +1,188 @@
+"""Read-only queries of the event database: events, gaps, rejected messages, the capture catalog.
+
+Every connection is opened read-only (the recorder is the only writer); in WAL mode a reader sees the
+last committed batch and never blocks the writer. Used by the CLI, replay, MCAP export and the dashboard.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import sqlite3
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+from urllib.parse import quote
+
+from fgc_common.clock import unix_ms
+
+from .catalog import CAPTURE_TYPES, Capture, project
+
+log = logging.getLogger("fgc.recorder.query")
+
+
+class QueryError(Exception):
+    """A bad filter value or a database that cannot be opened; the message says which."""
+
+
+@dataclass(frozen=True)
+class StoredEvent:
+    pos: int
+    id: str
+    type: str
+    source: str
+    sequence: int
+    time: str
+    time_ms: int
+    received_ms: int
+    topic: str
+    retained: bool
+    capture_id: str | None
+    payload: bytes
+
+    @property
+    def envelope(self) -> dict[str, Any]:
+        return json.loads(self.payload)
+
+    @property
+    def data(self) -> dict[str, Any]:
+        return self.envelope["data"]
+
+
+_EVENT_COLS = "pos, id, type, source, sequence, time, time_ms, received_ms, topic, retained, capture_id, payload"
+
+
+def connect(db_path: str | Path) -> sqlite3.Connection:
+    path = Path(db_path)
+    if not path.is_file():
+        raise QueryError(f"{path}: no event database (has the recorder run?)")
+    try:
+        conn = sqlite3.connect(f"file:{quote(str(path.resolve()))}?mode=ro", uri=True, check_same_thread=False)
+        conn.execute("SELECT 1 FROM events LIMIT 1")
+    except sqlite3.Error as exc:
+        raise QueryError(f"{path}: cannot read the event database: {exc}") from None
+    return conn
+
+
+_RELATIVE = re.compile(r"^-(\d+(?:\.\d+)?)(ms|s|m|h|d)$")
+_UNIT_MS = {"ms": 1, "s": 1000, "m": 60_000, "h": 3_600_000, "d": 86_400_000}
+
+
+def parse_time(text: str | int | None, now_ms: int | None = None) -> int | None:
+    """unix ms, RFC 3339 / ISO 8601 (naive means UTC), or relative to now: '-90s', '-10m', '-2h', '-1d'."""
+    if text is None or text == "":
+        return None
+    if isinstance(text, int):
+        return text
+    text = text.strip()
+    if text.isdigit():
+        return int(text)
+    m = _RELATIVE.match(text)
+    if m:
+        return (unix_ms() if now_ms is None else now_ms) - int(float(m.group(1)) * _UNIT_MS[m.group(2)])
+    try:
+        dt = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise QueryError(f"not a time: {text!r} (use unix ms, ISO 8601 or -10m/-2h/-1d)") from None
+    if dt.tzinfo is None:
+        dt = dt.replace(tzinfo=timezone.utc)
+    return int(dt.timestamp() * 1000)
+
+
+def _where(types: Sequence[str] | None, source: str | None, since_ms: int | None, until_ms: int | None,
+           capture_id: str | None, after_pos: int | None) -> tuple[str, list[Any]]:
+    clauses, args = [], []
+    if types:
+        clauses.append(f"type IN ({','.join('?' * len(types))})")
+        args += list(types)
+    if source:
+        clauses.append("source = ?")
+        args.append(source)
+    if since_ms is not None:
+        clauses.append("time_ms >= ?")
+        args.append(since_ms)
+    if until_ms is not None:
+        clauses.append("time_ms < ?")
+        args.append(until_ms)
+    if capture_id:
+        clauses.append("capture_id = ?")
+        args.append(capture_id)
+    if after_pos is not None:
+        clauses.append("pos > ?")
+        args.append(after_pos)
+    return (" WHERE " + " AND ".join(clauses)) if clauses else "", args
+
+
+def iter_events(conn: sqlite3.Connection, *, types: Sequence[str] | None = None, source: str | None = None,
+                since_ms: int | None = None, until_ms: int | None = None, capture_id: str | None = None,
+                after_pos: int | None = None, limit: int | None = None, newest_first: bool = False,
+                ) -> Iterator[StoredEvent]:
+    """Events matching every given filter, in arrival order (time range on the envelope time, [since, until))."""
+    where, args = _where(types, source, since_ms, until_ms, capture_id, after_pos)
+    sql = f"SELECT {_EVENT_COLS} FROM events{where} ORDER BY pos {'DESC' if newest_first else 'ASC'}"
+    if limit is not None:
+        sql += " LIMIT ?"
+        args.append(int(limit))
+    for row in conn.execute(sql, args):
+        yield StoredEvent(*row[:9], bool(row[9]), row[10], bytes(row[11]))
+
+
+def events(conn: sqlite3.Connection, **filters: Any) -> list[StoredEvent]:
+    return list(iter_events(conn, **filters))
+
+
+def count_events(conn: sqlite3.Connection, *, types: Sequence[str] | None = None, source: str | None = None,
+                 since_ms: int | None = None, until_ms: int | None = None, capture_id: str | None = None) -> int:
+    where, args = _where(types, source, since_ms, until_ms, capture_id, None)
+    return conn.execute(f"SELECT count(*) FROM events{where}", args).fetchone()[0]
+
+
+def counts_by_type(conn: sqlite3.Connection) -> dict[str, int]:
+    return dict(conn.execute("SELECT type, count(*) FROM events GROUP BY type ORDER BY type").fetchall())
+
+
+def gaps(conn: sqlite3.Connection, source: str | None = None, limit: int | None = None) -> list[dict[str, Any]]:
+    sql = "SELECT source, expected, received, missing, detected_ms FROM gaps"
+    args: list[Any] = []
+    if source:
+        sql += " WHERE source = ?"
+        args.append(source)
+    sql += " ORDER BY pos DESC"
+    if limit is not None:
+        sql += " LIMIT ?"
+        args.append(int(limit))
+    keys = ("source", "expected", "received", "missing", "detected_ms")
+    return [dict(zip(keys, r)) for r in conn.execute(sql, args)]
+
+
+def rejected(conn: sqlite3.Connection, limit: int | None = None) -> list[dict[str, Any]]:
+    sql = "SELECT first_ms, last_ms, count, topic, retained, code, reason, payload FROM rejected ORDER BY pos DESC"
+    args: list[Any] = []
+    if limit is not None:
+        sql += " LIMIT ?"
+        args.append(int(limit))
+    keys = ("first_ms", "last_ms", "count", "topic", "retained", "code", "reason", "payload")
+    return [dict(zip(keys, r)) for r in conn.execute(sql, args)]
+
+
+def captures(conn: sqlite3.Connection, *, since_ms: int | None = None, until_ms: int | None = None,
+             capture_id: str | None = None, limit: int | None = None) -> list[Capture]:
+    """The capture catalog, newest first: captures with any trigger/frame/stored event in the range."""
+    where, args = _where(CAPTURE_TYPES, None, since_ms, until_ms, capture_id, None)
+    where += " AND capture_id IS NOT NULL"
+    sql = f"SELECT capture_id, min(pos) AS first FROM events{where} GROUP BY capture_id ORDER BY first DESC"
+    if limit is not None:
+        sql += " LIMIT ?"
+        args.append(int(limit))
+    ids = [r[0] for r in conn.execute(sql, args)]
+    if not ids:
+        return []
+    rows: list[tuple[str, str, dict[str, Any]]] = []
+    for chunk in (ids[i:i + 500] for i in range(0, len(ids), 500)):  # stay under SQLite's variable limit
+        sql = (f"SELECT type, id, payload FROM events WHERE capture_id IN ({','.join('?' * len(chunk))}) "
+               f"AND type IN ({','.join('?' * len(CAPTURE_TYPES))}) ORDER BY pos")
+        rows += [(t, i, json.loads(p)["data"]) for t, i, p in conn.execute(sql, [*chunk, *CAPTURE_TYPES])]
+    catalog = project(rows)  # each capture lies in one chunk, so its own events stay in arrival order
+    return [catalog[i] for i in ids if i in catalog]
