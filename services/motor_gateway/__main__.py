@@ -1,0 +1,11 @@
+"""Entry point: python -m motor_gateway --config config/sim.toml"""
+
+import sys
+
+from fgc_common.service import run_service
+
+from .config import MotorGatewaySettings
+from .service import build
+
+if __name__ == "__main__":
+    sys.exit(run_service("motor_gateway", MotorGatewaySettings, build))
