@@ -294,7 +294,7 @@ class SchedulerCore:
         elif prev_at is not None and self._now - prev_at > self.cfg.telemetry_gap_s:
             self._settle_since = self._now  # a gap in telemetry: still-ness is unproven, start again
         assert self._settle_since is not None
-        if (self._now - self._settle_since) * 1000.0 >= self.cfg.settle_ms:
+        if (self._now - self._settle_since) * 1000.0 + 1e-6 >= self.cfg.settle_ms:  # float slack
             self._trigger(t)
 
     def _within(self, t: Telemetry) -> bool:
@@ -401,8 +401,8 @@ class SchedulerCore:
             self._publish(RESULT, {**result, "accepted": False, "reason": str(exc)[:512]})
             log.info("control request %s rejected: %s", corr, exc)
             return
+        self._publish(RESULT, {**result, "accepted": True, "applied": dict(changes)})  # the answer first
         self._apply(changes)
-        self._publish(RESULT, {**result, "accepted": True, "applied": changes})
 
     def _apply(self, changes: dict[str, Any]) -> None:
         old_code, old_hdg = self.control_code, self.target_hdg
