@@ -101,7 +101,8 @@ def fmt_after(fmt: str, frame: SpoolFrame) -> str:
     return bayer_after_rot90_ccw(fmt, frame.header["width"]) if fmt in BAYER else fmt
 
 
-def stored_event(frame: SpoolFrame, enc: Encoded, path: str, thumb_path: str | None) -> dict[str, Any]:
+def stored_event(frame: SpoolFrame, enc: Encoded, path: str, thumb_path: str | None,
+                 worker: str | None = None) -> dict[str, Any]:
     """The fgc.image.stored.v1 data (the CamEvent) for one encoded frame."""
     h = frame.header
     data: dict[str, Any] = {
@@ -113,4 +114,6 @@ def stored_event(frame: SpoolFrame, enc: Encoded, path: str, thumb_path: str | N
     }
     if enc.distance is not None:
         data["distance"] = enc.distance
+    if worker:
+        data["worker"] = worker
     return data

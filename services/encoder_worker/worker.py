@@ -197,7 +197,8 @@ class EncoderWorker:
             self.bus.error("encoder.write_failed", f"cannot write {jxl_path}: {exc}; frame kept in the spool, "
                                                    f"retry in {delay:.1f}s", capture_id=cid)
             return
-        data = stored_event(frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None)
+        data = stored_event(frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None,
+                            worker=self.instance)
         if not self._announce(data, frame.label):
             delay = self._retry(key)
             log.warning("no PUBACK for %s within %.1fs: frame kept, retry in %.1fs", cid,
