@@ -1,0 +1,73 @@
+# Purpose: build of the fgc camera-service (C++17, Aravis 0.8, libmosquitto, toml11, nlohmann-json, valijson)
+# and its GoogleTest unit tests (run by ctest).
+cmake_minimum_required(VERSION 3.16)
+project(fgc_camera_service LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+find_package(PkgConfig REQUIRED)
+# aravis-0.8.pc lists libusb-1.0 as a private requirement that Debian's libaravis-dev does not pull in;
+# so take glib from pkg-config and Aravis' header and library directly (no extra -dev package needed).
+pkg_check_modules(GLIB REQUIRED IMPORTED_TARGET glib-2.0 gobject-2.0 gio-2.0)
+find_path(ARAVIS_INCLUDE_DIR arv.h PATH_SUFFIXES aravis-0.8 REQUIRED)
+find_library(ARAVIS_LIBRARY NAMES aravis-0.8 REQUIRED)
+add_library(fgc_aravis INTERFACE)
+target_include_directories(fgc_aravis INTERFACE ${ARAVIS_INCLUDE_DIR})
+target_link_libraries(fgc_aravis INTERFACE ${ARAVIS_LIBRARY} PkgConfig::GLIB)
+pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(toml11 REQUIRED)
+find_package(Threads REQUIRED)
+find_path(VALIJSON_INCLUDE_DIR valijson/validator.hpp REQUIRED)
+find_package(GTest REQUIRED)
+
+add_library(fgc_camera_core STATIC
+  src/log.cpp
+  src/labels.cpp
+  src/config.cpp
+  src/spool.cpp
+  src/events.cpp
+  src/schema_registry.cpp
+  src/inbound.cpp
+  src/settings.cpp
+  src/trigger.cpp
+  src/camera_worker.cpp
+  src/aravis_device.cpp
+  src/bus.cpp
+  src/service.cpp
+)
+target_include_directories(fgc_camera_core PUBLIC src ${VALIJSON_INCLUDE_DIR})
+target_compile_definitions(fgc_camera_core PUBLIC _GNU_SOURCE)
+target_compile_options(fgc_camera_core PRIVATE -Wall -Wextra)
+target_link_libraries(fgc_camera_core PUBLIC fgc_aravis PkgConfig::MOSQUITTO nlohmann_json::nlohmann_json
+                      toml11::toml11 Threads::Threads)
+
+add_executable(fgc-camera-service src/main.cpp)
+target_link_libraries(fgc-camera-service PRIVATE fgc_camera_core)
+target_compile_options(fgc-camera-service PRIVATE -Wall -Wextra)
+
+enable_testing()
+add_executable(fgc-camera-service-tests
+  tests/test_config.cpp
+  tests/test_labels.cpp
+  tests/test_spool.cpp
+  tests/test_events.cpp
+  tests/test_inbound.cpp
+  tests/test_settings.cpp
+  tests/test_trigger.cpp
+  tests/test_worker.cpp
+)
+target_link_libraries(fgc-camera-service-tests PRIVATE fgc_camera_core GTest::gtest GTest::gtest_main)
+# Assets and the repository's real schema files, found from the source tree (works from a clean clone).
+get_filename_component(FGC_REPO_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/../.." ABSOLUTE)
+target_compile_definitions(fgc-camera-service-tests PRIVATE
+  FGC_TEST_ASSETS="${CMAKE_CURRENT_SOURCE_DIR}/tests/assets"
+  FGC_SCHEMA_DIR="${FGC_REPO_ROOT}/schemas")
+include(GoogleTest)
+gtest_discover_tests(fgc-camera-service-tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 60)

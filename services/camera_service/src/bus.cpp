@@ -1,0 +1,134 @@
+// Purpose: implementation of the libmosquitto MQTT v5 bus.
+#include "bus.hpp"
+
+#include <mosquitto.h>
+#include <mqtt_protocol.h>
+
+#include <chrono>
+#include <stdexcept>
+
+#include "log.hpp"
+
+namespace fgc {
+namespace {
+constexpr const char* kLog = "bus";
+
+struct LibInit {
+  LibInit() { mosquitto_lib_init(); }
+  ~LibInit() { mosquitto_lib_cleanup(); }
+};
+void ensure_lib() { static LibInit init; }
+}  // namespace
+
+MqttBus::MqttBus(BusOptions options) : options_(std::move(options)) {
+  ensure_lib();
+  // clean start: the camera-service keeps no state a missed trigger could recover (the scheduler times out).
+  mosq_ = mosquitto_new(options_.client_id.c_str(), true, this);
+  if (mosq_ == nullptr) throw std::runtime_error("mosquitto_new failed");
+  mosquitto_int_option(mosq_, MOSQ_OPT_PROTOCOL_VERSION, MQTT_PROTOCOL_V5);
+  mosquitto_connect_v5_callback_set(mosq_, &MqttBus::handle_connect);
+  mosquitto_disconnect_v5_callback_set(mosq_, &MqttBus::handle_disconnect);
+  mosquitto_message_v5_callback_set(mosq_, &MqttBus::handle_message);
+  mosquitto_publish_v5_callback_set(mosq_, &MqttBus::handle_publish);
+  mosquitto_reconnect_delay_set(mosq_, 1, 10, true);
+  if (!options_.will_topic.empty()) {
+    const int rc = mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(), static_cast<int>(options_.will_payload.size()),
+                                         options_.will_payload.data(), 1, true, nullptr);
+    if (rc != MOSQ_ERR_SUCCESS) throw std::runtime_error(std::string("mosquitto_will_set: ") + mosquitto_strerror(rc));
+  }
+}
+
+MqttBus::~MqttBus() {
+  stop();
+  if (mosq_ != nullptr) mosquitto_destroy(mosq_);
+}
+
+void MqttBus::subscribe(const std::string& topic) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  subscriptions_.push_back(topic);
+}
+
+void MqttBus::start() {
+  if (started_) return;
+  started_ = true;
+  const int rc = mosquitto_connect_async(mosq_, options_.host.c_str(), options_.port, options_.keepalive_s);
+  if (rc != MOSQ_ERR_SUCCESS)
+    log::warning(kLog, "first connect to " + options_.host + ":" + std::to_string(options_.port) +
+                           " failed (" + mosquitto_strerror(rc) + "), retrying in the background");
+  const int lrc = mosquitto_loop_start(mosq_);
+  if (lrc != MOSQ_ERR_SUCCESS) throw std::runtime_error(std::string("mosquitto_loop_start: ") + mosquitto_strerror(lrc));
+}
+
+bool MqttBus::publish(const std::string& topic, const std::string& payload, int qos, bool retain, int wait_ms) {
+  int mid = 0;
+  const int rc = mosquitto_publish_v5(mosq_, &mid, topic.c_str(), static_cast<int>(payload.size()), payload.data(), qos,
+                                      retain, nullptr);
+  if (rc != MOSQ_ERR_SUCCESS) {
+    log::warning(kLog, "publish to " + topic + " failed: " + mosquitto_strerror(rc));
+    return false;
+  }
+  if (wait_ms > 0 && qos > 0) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    const bool ok = acked_cv_.wait_for(lock, std::chrono::milliseconds(wait_ms), [&] { return acked_.count(mid) != 0; });
+    acked_.erase(mid);
+    return ok;
+  }
+  return true;
+}
+
+void MqttBus::stop() {
+  if (!started_) return;
+  started_ = false;
+  mosquitto_disconnect_v5(mosq_, MQTT_RC_NORMAL_DISCONNECTION, nullptr);
+  mosquitto_loop_stop(mosq_, false);
+  connected_ = false;
+}
+
+void MqttBus::handle_connect(mosquitto* m, void* self_ptr, int rc, int, const mosquitto_property*) {
+  auto* self = static_cast<MqttBus*>(self_ptr);
+  if (rc != 0) {  // refused: not connected; libmosquitto retries
+    log::warning(kLog, std::string("broker refused the connection: ") + mosquitto_reason_string(rc));
+    return;
+  }
+  self->connected_ = true;
+  log::info(kLog, "connected to " + self->options_.host + ":" + std::to_string(self->options_.port) + " as " +
+                      self->options_.client_id);
+  std::vector<std::string> subs;
+  {
+    std::lock_guard<std::mutex> lock(self->mutex_);
+    subs = self->subscriptions_;
+  }
+  for (const auto& t : subs) {
+    const int src = mosquitto_subscribe_v5(m, nullptr, t.c_str(), 1, 0, nullptr);
+    if (src != MOSQ_ERR_SUCCESS) log::error(kLog, "subscribe " + t + " failed: " + mosquitto_strerror(src));
+  }
+  if (self->connect_handler_) self->connect_handler_();
+}
+
+void MqttBus::handle_disconnect(mosquitto*, void* self_ptr, int rc, const mosquitto_property*) {
+  auto* self = static_cast<MqttBus*>(self_ptr);
+  self->connected_ = false;
+  if (rc != 0) log::warning(kLog, "connection lost (" + std::to_string(rc) + "), reconnecting");
+}
+
+void MqttBus::handle_message(mosquitto*, void* self_ptr, const mosquitto_message* msg, const mosquitto_property*) {
+  auto* self = static_cast<MqttBus*>(self_ptr);
+  if (!self->message_handler_ || msg == nullptr || msg->topic == nullptr) return;
+  try {
+    self->message_handler_(msg->topic, msg->payload, static_cast<std::size_t>(msg->payloadlen));
+  } catch (const std::exception& e) {  // a handler bug must not take the network thread down
+    log::error(kLog, std::string("message handler failed: ") + e.what());
+  }
+}
+
+void MqttBus::handle_publish(mosquitto*, void* self_ptr, int mid, int, const mosquitto_property*) {
+  auto* self = static_cast<MqttBus*>(self_ptr);
+  {
+    std::lock_guard<std::mutex> lock(self->mutex_);
+    self->acked_.insert(mid);
+    if (self->acked_.size() > 4096) self->acked_.erase(self->acked_.begin());  // only waited-for mids matter
+  }
+  self->acked_cv_.notify_all();
+}
+
+}  // namespace fgc

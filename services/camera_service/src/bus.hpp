@@ -1,0 +1,67 @@
+// Purpose: the only module that talks to the broker (libmosquitto, MQTT v5): connect with a retained
+// last will, reconnect by itself, renew subscriptions on every connect, publish at QoS 1.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <functional>
+#include <mutex>
+#include <set>
+#include <string>
+#include <vector>
+
+struct mosquitto;
+struct mosquitto_message;
+typedef struct mqtt5__property mosquitto_property;
+
+namespace fgc {
+
+struct BusOptions {
+  std::string host = "127.0.0.1";
+  int port = 1883;
+  int keepalive_s = 30;
+  std::string client_id;
+  std::string will_topic;
+  std::string will_payload;  // retained, QoS 1
+};
+
+class MqttBus {
+ public:
+  using MessageHandler = std::function<void(const std::string& topic, const void* payload, std::size_t size)>;
+  using ConnectHandler = std::function<void()>;
+
+  explicit MqttBus(BusOptions options);
+  ~MqttBus();
+  MqttBus(const MqttBus&) = delete;
+  MqttBus& operator=(const MqttBus&) = delete;
+
+  // Handlers run on the network thread; set them before start().
+  void on_message(MessageHandler h) { message_handler_ = std::move(h); }
+  void on_connect(ConnectHandler h) { connect_handler_ = std::move(h); }
+  void subscribe(const std::string& topic);  // remembered; (re)subscribed on every connect, QoS 1
+
+  void start();  // non-blocking: connects in the background and keeps reconnecting
+  // Publishes and waits up to wait_ms for the broker's PUBACK (0 = don't wait). Returns false if not sent.
+  bool publish(const std::string& topic, const std::string& payload, int qos, bool retain, int wait_ms = 0);
+  void stop();  // clean DISCONNECT (the broker then does not publish the will)
+  bool connected() const { return connected_.load(); }
+
+ private:
+  static void handle_connect(mosquitto*, void* self, int rc, int flags, const mosquitto_property*);
+  static void handle_disconnect(mosquitto*, void* self, int rc, const mosquitto_property*);
+  static void handle_message(mosquitto*, void* self, const mosquitto_message* msg, const mosquitto_property*);
+  static void handle_publish(mosquitto*, void* self, int mid, int reason, const mosquitto_property*);
+
+  BusOptions options_;
+  mosquitto* mosq_ = nullptr;
+  MessageHandler message_handler_;
+  ConnectHandler connect_handler_;
+  std::mutex mutex_;
+  std::condition_variable acked_cv_;
+  std::set<int> acked_;
+  std::vector<std::string> subscriptions_;
+  std::atomic<bool> connected_{false};
+  bool started_ = false;
+};
+
+}  // namespace fgc

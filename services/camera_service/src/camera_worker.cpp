@@ -1,0 +1,321 @@
+// Purpose: implementation of the per-camera worker (connect/apply/capture/reconnect).
+#include "camera_worker.hpp"
+
+#include <chrono>
+#include <cstring>
+#include <vector>
+
+#include "events.hpp"
+#include "log.hpp"
+#include "spool.hpp"
+
+namespace fgc {
+namespace {
+constexpr const char* kLog = "camera";
+constexpr int kStreamBuffers = 4;
+constexpr std::size_t kMaxQueuedJobs = 16;
+}  // namespace
+
+CameraWorker::CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink,
+                           Backoff backoff)
+    : cfg_(std::move(cfg)), factory_(factory), spool_dir_(std::move(spool_dir)), sink_(sink), backoff_(backoff) {
+  pixel_format_bytes(cfg_.pixel_format, bytes_per_pixel_);
+  reason_ = "not connected yet";
+}
+
+CameraWorker::~CameraWorker() { stop(); }
+
+void CameraWorker::start() {
+  stopping_ = false;
+  thread_ = std::thread([this] { run(); });
+}
+
+void CameraWorker::stop() {
+  stopping_ = true;
+  cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+bool CameraWorker::submit(const Trigger& t, std::string* why) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!online_) {
+    if (why != nullptr) *why = "camera " + cfg_.label + " is offline: " + reason_;
+    return false;
+  }
+  if (jobs_.size() >= kMaxQueuedJobs) {
+    if (why != nullptr) *why = "camera " + cfg_.label + " has " + std::to_string(jobs_.size()) + " captures queued";
+    return false;
+  }
+  jobs_.push_back(t);
+  cv_.notify_all();
+  return true;
+}
+
+nlohmann::ordered_json CameraWorker::status_data() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  nlohmann::ordered_json d;
+  d["label"] = cfg_.label;
+  d["online"] = online_.load();
+  d["device_id"] = cfg_.device_id;
+  if (!info_.model.empty()) d["model"] = info_.model;
+  if (!info_.vendor.empty()) d["vendor"] = info_.vendor;
+  if (!info_.serial.empty()) d["serial"] = info_.serial;
+  if (!info_.address.empty()) d["address"] = info_.address;
+  if (!online_) d["reason"] = truncate_utf8(reason_, 512);
+  if (ever_online_) d["settings"] = applied_.to_json();
+  d["stats"] = {{"frames", stats_.frames},
+                {"incomplete", stats_.incomplete},
+                {"timeouts", stats_.timeouts},
+                {"resent_packets", stats_.resent_packets},
+                {"missing_packets", stats_.missing_packets},
+                {"reconnects", stats_.reconnects}};
+  return d;
+}
+
+void CameraWorker::publish_status() {
+  dirty_ = false;
+  sink_.camera_status(cfg_.label, status_data());
+}
+
+void CameraWorker::report(const std::string& code, const std::string& message, const std::string& capture_id) {
+  log::warning(kLog, cfg_.label + ": " + code + ": " + message);
+  sink_.error(error_data(code, cfg_.label + ": " + message, "", "", -1, capture_id));
+}
+
+void CameraWorker::sleep_interruptible(std::int64_t ms) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  cv_.wait_for(lock, std::chrono::milliseconds(ms), [&] { return stopping_.load(); });
+}
+
+bool CameraWorker::connect() {
+  try {
+    auto dev = factory_.open(cfg_.device_id);
+    const DeviceInfo info = dev->info();
+    log::info(kLog, cfg_.label + ": opened " + info.vendor + " " + info.model + " serial " + info.serial + " at " +
+                        info.address + "; applying settings");
+    AppliedSettings applied = apply_settings(*dev, cfg_, cfg_.label);
+    dev->start_streaming(kStreamBuffers);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      info_ = info;
+      applied_ = std::move(applied);
+      if (ever_online_) ++stats_.reconnects;
+      ever_online_ = true;
+      reason_.clear();
+      jobs_.clear();  // captures requested while offline were already refused
+      online_ = true;
+    }
+    dev_ = std::move(dev);
+    log::info(kLog, cfg_.label + ": online");
+    publish_status();
+    return true;
+  } catch (const std::exception& e) {
+    bool changed = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      changed = reason_ != e.what();
+      reason_ = e.what();
+    }
+    if (changed) {
+      log::warning(kLog, cfg_.label + ": cannot bring the camera online: " + e.what());
+      publish_status();
+    }
+    return false;
+  }
+}
+
+void CameraWorker::go_offline(const std::string& reason, bool abandon) {
+  if (dev_) {
+    update_stream_stats();
+    if (abandon) dev_->abandon();
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stream_base_.resent_packets = stats_.resent_packets;
+      stream_base_.missing_packets = stats_.missing_packets;
+    }
+    dev_.reset();
+  }
+  std::deque<Trigger> dropped;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    online_ = false;
+    reason_ = reason;
+    dropped.swap(jobs_);
+  }
+  log::warning(kLog, cfg_.label + ": offline: " + reason);
+  for (const auto& t : dropped) report("camera.offline", "camera went offline before this capture: " + reason, t.capture_id);
+  publish_status();
+}
+
+void CameraWorker::run() {
+  std::int64_t delay = backoff_.initial_ms;
+  while (!stopping_) {
+    if (!dev_) {
+      if (connect()) {
+        delay = backoff_.initial_ms;
+        continue;
+      }
+      sleep_interruptible(delay);
+      delay = std::min(delay * 2, backoff_.max_ms);
+      continue;
+    }
+    std::optional<Trigger> job;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      cv_.wait_for(lock, std::chrono::milliseconds(250), [&] { return stopping_.load() || !jobs_.empty(); });
+      if (!jobs_.empty()) {
+        job = std::move(jobs_.front());
+        jobs_.pop_front();
+      }
+    }
+    if (stopping_) break;
+    if (dev_->control_lost()) {
+      go_offline("control channel lost (heartbeat failed)", true);
+      continue;
+    }
+    if (job) capture(*job);
+  }
+  if (dev_) {
+    update_stream_stats();
+    dev_.reset();
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  online_ = false;
+  reason_ = "service stopped";
+}
+
+void CameraWorker::update_stream_stats() {
+  if (!dev_) return;
+  const StreamStats s = dev_->stream_stats();
+  std::lock_guard<std::mutex> lock(mutex_);
+  const auto resent = stream_base_.resent_packets + s.resent_packets;
+  const auto missing = stream_base_.missing_packets + s.missing_packets;
+  if (resent != stats_.resent_packets || missing != stats_.missing_packets) dirty_ = true;
+  stats_.resent_packets = resent;
+  stats_.missing_packets = missing;
+}
+
+void CameraWorker::capture(const Trigger& t) {
+  using clock = std::chrono::steady_clock;
+  const auto t0 = clock::now();
+  try {
+    const int stale = dev_->flush_stale_buffers();
+    if (stale > 0) log::debug(kLog, cfg_.label + ": dropped " + std::to_string(stale) + " stale buffer(s)");
+    dev_->software_trigger();
+  } catch (const DeviceError& e) {
+    report("camera.trigger_failed", e.what(), t.capture_id);
+    go_offline(std::string("trigger failed: ") + e.what(), true);
+    return;
+  }
+  FrameStatus st = FrameStatus::timeout;
+  try {
+    st = dev_->wait_frame(cfg_.frame_timeout_ms, [&](const FrameView& v) {
+      if (v.status == FrameStatus::success) handle_frame(t, v);
+      else {
+        {
+          std::lock_guard<std::mutex> lock(mutex_);
+          ++stats_.incomplete;
+        }
+        report("camera.frame_incomplete", "frame " + std::to_string(v.frame_id) + " not whole (buffer status " +
+                                              v.status_name + "); not spooled", t.capture_id);
+      }
+    });
+  } catch (const DeviceError& e) {
+    report("camera.stream_failed", e.what(), t.capture_id);
+    go_offline(std::string("stream failed: ") + e.what(), true);
+    return;
+  }
+  update_stream_stats();
+  dirty_ = true;
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(clock::now() - t0).count();
+  if (st == FrameStatus::timeout) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++stats_.timeouts;
+    }
+    report("camera.timeout", "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms", t.capture_id);
+    // A timeout may mean the camera is gone: probe the control channel before the next capture.
+    try {
+      (void)dev_->get_integer("Width");
+    } catch (const DeviceError& e) {
+      go_offline(std::string("no answer after a frame timeout: ") + e.what(), true);
+    }
+    return;
+  }
+  log::debug(kLog, cfg_.label + ": capture " + t.capture_id + " took " + std::to_string(ms) + " ms");
+}
+
+void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
+  const std::size_t row = static_cast<std::size_t>(cfg_.width) * bytes_per_pixel_;
+  const std::size_t expected = row * static_cast<std::size_t>(cfg_.height);
+  auto reject = [&](const std::string& code, const std::string& why) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++stats_.incomplete;
+    }
+    report(code, "frame " + std::to_string(v.frame_id) + ": " + why + "; not spooled", t.capture_id);
+  };
+  if (v.width != cfg_.width || v.height != cfg_.height || v.pixel_format != cfg_.pixel_format) {
+    reject("camera.frame_mismatch", "got " + std::to_string(v.width) + "x" + std::to_string(v.height) + " " +
+                                        (v.pixel_format.empty() ? "unknown format" : v.pixel_format) + ", configured " +
+                                        std::to_string(cfg_.width) + "x" + std::to_string(cfg_.height) + " " +
+                                        cfg_.pixel_format);
+    return;
+  }
+  const std::size_t stride = row + static_cast<std::size_t>(v.x_padding);
+  const std::size_t needed = stride * (static_cast<std::size_t>(cfg_.height) - 1) + row;
+  if (v.data == nullptr || v.size < needed) {
+    reject("camera.frame_incomplete", "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) +
+                                          " expected");
+    return;
+  }
+  const void* pixels = v.data;
+  std::vector<unsigned char> packed;
+  if (v.x_padding != 0) {  // the spool holds rows without padding
+    packed.resize(expected);
+    const auto* src = static_cast<const unsigned char*>(v.data);
+    for (std::int64_t y = 0; y < cfg_.height; ++y) std::memcpy(&packed[y * row], src + y * stride, row);
+    pixels = packed.data();
+  }
+
+  nlohmann::ordered_json h;
+  std::string serial;
+  std::optional<double> exposure, gain;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    serial = info_.serial;
+    exposure = applied_.exposure_us;
+    gain = applied_.gain_db;
+  }
+  h["capture_id"] = t.capture_id;
+  h["label"] = cfg_.label;
+  h["width"] = v.width;
+  h["height"] = v.height;
+  h["pixel_format"] = v.pixel_format;
+  h["unix_ms"] = t.unix_ms;
+  h["yaw_deg"] = t.yaw_deg;
+  h["pitch_deg"] = t.pitch_deg;
+  h["frame_id"] = v.frame_id;
+  h["device_timestamp_ns"] = v.device_timestamp_ns;
+  h["system_timestamp_ns"] = v.system_timestamp_ns;
+  if (exposure) h["exposure_us"] = *exposure;
+  if (gain) h["gain_db"] = *gain;
+  h["payload_bytes"] = expected;
+  h["serial"] = truncate_utf8(serial, 64);
+
+  std::string path;
+  try {
+    path = write_spool_file(spool_dir_, t.capture_id, cfg_.label, h, pixels, expected);
+  } catch (const SpoolError& e) {
+    report(e.code(), e.what(), t.capture_id);
+    return;
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++stats_.frames;
+  }
+  h["spool_path"] = path;
+  sink_.frame(cfg_.label, h);  // only after the rename: the file is whole when the event arrives
+}
+
+}  // namespace fgc

@@ -1,0 +1,279 @@
+// Purpose: TOML parsing (toml11) and validation of the camera-service settings, plus env overrides.
+#include "config.hpp"
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <set>
+#include <sstream>
+
+#include <toml.hpp>
+
+#include "labels.hpp"
+
+extern char** environ;
+
+namespace fgc {
+namespace {
+
+const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "cameras"};
+const std::set<std::string> kCameraKeys = {"label",       "device_id",   "pixel_format", "width",
+                                           "height",      "offset_x",    "offset_y",     "exposure_us",
+                                           "gain_db",     "packet_size", "inter_packet_delay",
+                                           "frame_timeout_ms"};
+const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME", "FGC_BROKER__HOST", "FGC_BROKER__PORT",
+                                        "FGC_BROKER__KEEPALIVE_S", "FGC_LOGGING__LEVEL", "FGC_LOGGING__FORMAT",
+                                        "FGC_CAMERA_SERVICE__SPOOL_DIR", "FGC_CAMERA_SERVICE__SCHEMA_DIR"};
+
+std::string show(const toml::value& v) {
+  std::ostringstream os;
+  if (v.is_string()) os << '"' << v.as_string().str << '"';
+  else if (v.is_integer()) os << v.as_integer();
+  else if (v.is_floating()) os << v.as_floating();
+  else if (v.is_boolean()) os << (v.as_boolean() ? "true" : "false");
+  else if (v.is_array()) os << "<array>";
+  else if (v.is_table()) os << "<table>";
+  else os << "<value>";
+  return os.str();
+}
+
+[[noreturn]] void bad(const std::string& key, const std::string& value, const std::string& why) {
+  throw ConfigError("config: " + key + " = " + value + ": " + why);
+}
+
+const toml::table* table_or_null(const toml::value& root, const std::string& name) {
+  const auto& t = root.as_table();
+  const auto it = t.find(name);
+  if (it == t.end()) return nullptr;
+  if (!it->second.is_table()) bad("[" + name + "]", show(it->second), "must be a table");
+  return &it->second.as_table();
+}
+
+const toml::value* get(const toml::table* t, const std::string& key) {
+  if (t == nullptr) return nullptr;
+  const auto it = t->find(key);
+  return it == t->end() ? nullptr : &it->second;
+}
+
+std::string as_string(const toml::value& v, const std::string& key, std::size_t max_len = 4096) {
+  if (!v.is_string()) bad(key, show(v), "must be a string");
+  std::string s = v.as_string().str;
+  if (s.empty()) bad(key, show(v), "must not be empty");
+  if (s.size() > max_len) bad(key, show(v), "longer than " + std::to_string(max_len) + " characters");
+  return s;
+}
+
+std::int64_t as_int(const toml::value& v, const std::string& key, std::int64_t lo, std::int64_t hi) {
+  if (!v.is_integer()) bad(key, show(v), "must be an integer");
+  const std::int64_t x = v.as_integer();
+  if (x < lo || x > hi) bad(key, show(v), "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return x;
+}
+
+double as_number(const toml::value& v, const std::string& key, double lo, double hi) {
+  double x = 0;
+  if (v.is_floating()) x = v.as_floating();
+  else if (v.is_integer()) x = static_cast<double>(v.as_integer());
+  else bad(key, show(v), "must be a number");
+  if (!std::isfinite(x) || x < lo || x > hi) {
+    std::ostringstream os;
+    os << "must be a finite number in [" << lo << ", " << hi << "]";
+    bad(key, show(v), os.str());
+  }
+  return x;
+}
+
+std::int64_t env_int(const Env& env, const std::string& name, std::int64_t lo, std::int64_t hi) {
+  const std::string& text = env.at(name);
+  char* end = nullptr;
+  errno = 0;
+  const long long x = std::strtoll(text.c_str(), &end, 10);
+  if (text.empty() || *end != '\0' || errno != 0 || x < lo || x > hi)
+    bad(name, '"' + text + '"', "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return x;
+}
+
+std::string absolute_path(const std::string& p) {
+  return std::filesystem::absolute(std::filesystem::path(p)).lexically_normal().string();
+}
+
+CameraConfig parse_camera(const toml::value& v, std::size_t index) {
+  const std::string prefix = "camera_service.cameras[" + std::to_string(index) + "]";
+  if (!v.is_table()) bad(prefix, show(v), "must be a table ([[camera_service.cameras]])");
+  const auto& t = v.as_table();
+  for (const auto& kv : t)
+    if (kCameraKeys.count(kv.first) == 0) bad(prefix + "." + kv.first, show(kv.second), "unknown key");
+
+  auto need = [&](const char* key) -> const toml::value& {
+    const toml::value* x = get(&t, key);
+    if (x == nullptr) throw ConfigError("config: " + prefix + "." + key + " is required");
+    return *x;
+  };
+  auto key = [&](const char* k) { return prefix + "." + k; };
+
+  CameraConfig c;
+  c.label = as_string(need("label"), key("label"), 64);
+  std::string why;
+  if (!is_valid_label(c.label, &why)) bad(key("label"), '"' + c.label + '"', why);
+  c.device_id = as_string(need("device_id"), key("device_id"), 128);
+  c.pixel_format = as_string(need("pixel_format"), key("pixel_format"), 32);
+  int bpp = 0;
+  if (!pixel_format_bytes(c.pixel_format, bpp))
+    bad(key("pixel_format"), '"' + c.pixel_format + '"',
+        "must be one of Mono8, Mono16, BayerGR8, BayerRG8, BayerGB8, BayerBG8, RGB8");
+  c.width = as_int(need("width"), key("width"), 1, 65535);
+  c.height = as_int(need("height"), key("height"), 1, 65535);
+  if (const auto* x = get(&t, "offset_x")) c.offset_x = as_int(*x, key("offset_x"), 0, 65535);
+  if (const auto* x = get(&t, "offset_y")) c.offset_y = as_int(*x, key("offset_y"), 0, 65535);
+  if (const auto* x = get(&t, "exposure_us")) c.exposure_us = as_number(*x, key("exposure_us"), 1.0, 1.0e8);
+  if (const auto* x = get(&t, "gain_db")) c.gain_db = as_number(*x, key("gain_db"), -100.0, 100.0);
+  // 576 is the IPv4 minimum datagram every host accepts; 9000 the usual jumbo-frame MTU.
+  if (const auto* x = get(&t, "packet_size")) c.packet_size = as_int(*x, key("packet_size"), 576, 9000);
+  if (const auto* x = get(&t, "inter_packet_delay"))
+    c.inter_packet_delay = as_int(*x, key("inter_packet_delay"), 0, 1000000000);
+  if (const auto* x = get(&t, "frame_timeout_ms"))
+    c.frame_timeout_ms = as_int(*x, key("frame_timeout_ms"), 10, 600000);
+  return c;
+}
+
+Config build(const toml::value& root, const Env& env) {
+  if (!root.is_table()) throw ConfigError("config: the document is not a table");
+  for (const auto& kv : env)
+    if (kEnvKeys.count(kv.first) == 0) throw ConfigError("config: unknown environment override " + kv.first);
+  Config cfg;
+
+  const toml::table* rig = table_or_null(root, "rig");
+  if (const auto* x = get(rig, "name")) cfg.rig_name = as_string(*x, "rig.name", 64);
+  if (env.count("FGC_RIG__NAME")) cfg.rig_name = env.at("FGC_RIG__NAME");
+  // The rig name is a topic segment: same character rules as a label ("cmd" is fine here).
+  if (!is_valid_label(cfg.rig_name) && cfg.rig_name != "cmd")
+    bad("rig.name", '"' + cfg.rig_name + '"', "must match [A-Za-z0-9_-]{1,32}");
+
+  const toml::table* broker = table_or_null(root, "broker");
+  if (const auto* x = get(broker, "host")) cfg.broker_host = as_string(*x, "broker.host", 255);
+  if (const auto* x = get(broker, "port")) cfg.broker_port = static_cast<int>(as_int(*x, "broker.port", 1, 65535));
+  if (const auto* x = get(broker, "keepalive_s"))
+    cfg.keepalive_s = static_cast<int>(as_int(*x, "broker.keepalive_s", 5, 3600));
+  if (env.count("FGC_BROKER__HOST")) {
+    cfg.broker_host = env.at("FGC_BROKER__HOST");
+    if (cfg.broker_host.empty()) bad("FGC_BROKER__HOST", "\"\"", "must not be empty");
+  }
+  if (env.count("FGC_BROKER__PORT")) cfg.broker_port = static_cast<int>(env_int(env, "FGC_BROKER__PORT", 1, 65535));
+  if (env.count("FGC_BROKER__KEEPALIVE_S"))
+    cfg.keepalive_s = static_cast<int>(env_int(env, "FGC_BROKER__KEEPALIVE_S", 5, 3600));
+
+  const toml::table* logging = table_or_null(root, "logging");
+  if (const auto* x = get(logging, "level")) cfg.log_level = as_string(*x, "logging.level", 16);
+  if (const auto* x = get(logging, "format")) cfg.log_format = as_string(*x, "logging.format", 16);
+  if (env.count("FGC_LOGGING__LEVEL")) cfg.log_level = env.at("FGC_LOGGING__LEVEL");
+  if (env.count("FGC_LOGGING__FORMAT")) cfg.log_format = env.at("FGC_LOGGING__FORMAT");
+  for (auto& ch : cfg.log_level) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  if (cfg.log_level != "DEBUG" && cfg.log_level != "INFO" && cfg.log_level != "WARNING" && cfg.log_level != "ERROR")
+    bad("logging.level", '"' + cfg.log_level + '"', "must be DEBUG, INFO, WARNING or ERROR");
+  if (cfg.log_format != "text" && cfg.log_format != "json")
+    bad("logging.format", '"' + cfg.log_format + '"', "must be \"text\" or \"json\"");
+
+  const toml::table* svc = table_or_null(root, "camera_service");
+  if (svc == nullptr) throw ConfigError("config: [camera_service] table is required");
+  for (const auto& kv : *svc)
+    if (kServiceKeys.count(kv.first) == 0) bad("camera_service." + kv.first, show(kv.second), "unknown key");
+  std::string spool = "run/spool";
+  std::string schemas = "schemas";
+  if (const auto* x = get(svc, "spool_dir")) spool = as_string(*x, "camera_service.spool_dir");
+  if (const auto* x = get(svc, "schema_dir")) schemas = as_string(*x, "camera_service.schema_dir");
+  if (env.count("FGC_CAMERA_SERVICE__SPOOL_DIR")) spool = env.at("FGC_CAMERA_SERVICE__SPOOL_DIR");
+  if (env.count("FGC_CAMERA_SERVICE__SCHEMA_DIR")) schemas = env.at("FGC_CAMERA_SERVICE__SCHEMA_DIR");
+  if (spool.empty()) bad("camera_service.spool_dir", "\"\"", "must not be empty");
+  if (schemas.empty()) bad("camera_service.schema_dir", "\"\"", "must not be empty");
+  cfg.spool_dir = absolute_path(spool);
+  cfg.schema_dir = absolute_path(schemas);
+
+  const toml::value* cams = get(svc, "cameras");
+  if (cams == nullptr) throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
+  if (!cams->is_array()) bad("camera_service.cameras", show(*cams), "must be an array of tables");
+  const auto& arr = cams->as_array();
+  if (arr.empty() || arr.size() > 4)
+    bad("camera_service.cameras", std::to_string(arr.size()) + " entries", "must hold 1 to 4 cameras");
+  std::set<std::string> labels, devices;
+  for (std::size_t i = 0; i < arr.size(); ++i) {
+    CameraConfig c = parse_camera(arr[i], i);
+    if (!labels.insert(c.label).second)
+      bad("camera_service.cameras[" + std::to_string(i) + "].label", '"' + c.label + '"', "duplicate label");
+    if (!devices.insert(c.device_id).second)
+      bad("camera_service.cameras[" + std::to_string(i) + "].device_id", '"' + c.device_id + '"',
+          "duplicate device_id (one camera cannot be opened twice)");
+    cfg.cameras.push_back(std::move(c));
+  }
+  return cfg;
+}
+
+}  // namespace
+
+bool pixel_format_bytes(const std::string& name, int& bytes_per_pixel) {
+  static const std::map<std::string, int> kFormats = {{"Mono8", 1},    {"Mono16", 2},   {"BayerGR8", 1}, {"BayerRG8", 1},
+                                                      {"BayerGB8", 1}, {"BayerBG8", 1}, {"RGB8", 3}};
+  const auto it = kFormats.find(name);
+  if (it == kFormats.end()) return false;
+  bytes_per_pixel = it->second;
+  return true;
+}
+
+Env environment_overrides() {
+  Env env;
+  for (const std::string& key : kEnvKeys) {
+    const char* v = std::getenv(key.c_str());
+    if (v != nullptr) env[key] = v;
+  }
+  return env;
+}
+
+Config load_config(const std::string& path, const Env& env) {
+  toml::value root;
+  try {
+    root = toml::parse(path);
+  } catch (const toml::syntax_error& e) {
+    throw ConfigError(std::string("config: TOML syntax error: ") + e.what());
+  } catch (const std::exception& e) {
+    throw ConfigError("config: cannot read " + path + ": " + e.what());
+  }
+  try {
+    return build(root, env);
+  } catch (const toml::exception& e) {
+    throw ConfigError(std::string("config: ") + e.what());
+  }
+}
+
+Config load_config_text(const std::string& toml_text, const Env& env, const std::string& origin) {
+  std::istringstream in(toml_text);
+  toml::value root;
+  try {
+    root = toml::parse(in, origin);
+  } catch (const toml::syntax_error& e) {
+    throw ConfigError(std::string("config: TOML syntax error: ") + e.what());
+  }
+  return build(root, env);
+}
+
+nlohmann::json config_to_json(const Config& cfg) {
+  nlohmann::json cams = nlohmann::json::array();
+  for (const auto& c : cfg.cameras) {
+    cams.push_back({{"label", c.label},
+                    {"device_id", c.device_id},
+                    {"pixel_format", c.pixel_format},
+                    {"width", c.width},
+                    {"height", c.height},
+                    {"offset_x", c.offset_x},
+                    {"offset_y", c.offset_y},
+                    {"exposure_us", c.exposure_us},
+                    {"gain_db", c.gain_db},
+                    {"packet_size", c.packet_size},
+                    {"inter_packet_delay", c.inter_packet_delay},
+                    {"frame_timeout_ms", c.frame_timeout_ms}});
+  }
+  return {{"rig", {{"name", cfg.rig_name}}},
+          {"broker", {{"host", cfg.broker_host}, {"port", cfg.broker_port}, {"keepalive_s", cfg.keepalive_s}}},
+          {"logging", {{"level", cfg.log_level}, {"format", cfg.log_format}}},
+          {"camera_service", {{"spool_dir", cfg.spool_dir}, {"schema_dir", cfg.schema_dir}, {"cameras", cams}}}};
+}
+
+}  // namespace fgc

@@ -1,0 +1,121 @@
+// Purpose: implementation of envelope building, UUIDv7, time formatting and error payloads.
+#include "events.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <ctime>
+#include <mutex>
+#include <random>
+
+namespace fgc {
+
+std::int64_t now_unix_ms() {
+  using namespace std::chrono;
+  return duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
+}
+
+std::string format_time_ms(std::int64_t unix_ms) {
+  const std::time_t secs = static_cast<std::time_t>(unix_ms / 1000);
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(unix_ms % 1000));
+  return buf;
+}
+
+std::string uuid_v7(std::int64_t unix_ms) {
+  // RFC 9562: 48-bit ms timestamp, version 7, 12 random bits, variant 10, 62 random bits.
+  static std::mutex mutex;
+  static std::mt19937_64 rng{std::random_device{}()};
+  std::uint64_t r1, r2;
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    r1 = rng();
+    r2 = rng();
+  }
+  unsigned char b[16];
+  const auto ts = static_cast<std::uint64_t>(unix_ms);
+  for (int i = 0; i < 6; ++i) b[i] = static_cast<unsigned char>((ts >> (40 - 8 * i)) & 0xff);
+  b[6] = static_cast<unsigned char>(0x70 | (r1 & 0x0f));
+  b[7] = static_cast<unsigned char>((r1 >> 8) & 0xff);
+  b[8] = static_cast<unsigned char>(0x80 | ((r2 >> 56) & 0x3f));
+  for (int i = 9; i < 16; ++i) b[i] = static_cast<unsigned char>((r2 >> (8 * (15 - i))) & 0xff);
+  char out[37];
+  std::snprintf(out, sizeof out, "%02x%02x%02x%02x-%02x%02x-%02x%02x-%02x%02x-%02x%02x%02x%02x%02x%02x", b[0], b[1],
+                b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10], b[11], b[12], b[13], b[14], b[15]);
+  return out;
+}
+
+ojson EnvelopeFactory::make(const std::string& type, ojson data) { return build(type, std::move(data), ++sequence_); }
+
+ojson EnvelopeFactory::make_last_will(const std::string& type, ojson data) { return build(type, std::move(data), 0); }
+
+ojson EnvelopeFactory::build(const std::string& type, ojson data, std::uint64_t sequence) {
+  const std::int64_t ms = clock_();
+  ojson e;
+  e["specversion"] = "1.0";
+  e["id"] = uuid_v7(ms);
+  e["source"] = source_;
+  e["type"] = type;
+  e["time"] = format_time_ms(ms);
+  e["datacontenttype"] = "application/json";
+  e["dataschema"] = "urn:fgc:schema:" + type;
+  e["sequence"] = sequence;
+  e["data"] = std::move(data);
+  return e;
+}
+
+std::string truncate_utf8(const std::string& bytes, std::size_t max_chars) {
+  std::string out;
+  std::size_t chars = 0;
+  std::size_t i = 0;
+  const std::size_t n = bytes.size();
+  while (i < n && chars < max_chars) {
+    const auto c = static_cast<unsigned char>(bytes[i]);
+    std::size_t len = 0;
+    if (c < 0x80) len = 1;
+    else if ((c & 0xe0) == 0xc0 && c >= 0xc2) len = 2;
+    else if ((c & 0xf0) == 0xe0) len = 3;
+    else if ((c & 0xf8) == 0xf0 && c <= 0xf4) len = 4;
+    bool ok = len > 0 && i + len <= n;
+    for (std::size_t k = 1; ok && k < len; ++k) ok = (static_cast<unsigned char>(bytes[i + k]) & 0xc0) == 0x80;
+    if (ok && len == 3) {  // reject overlongs and surrogates
+      const auto c1 = static_cast<unsigned char>(bytes[i + 1]);
+      ok = !(c == 0xe0 && c1 < 0xa0) && !(c == 0xed && c1 >= 0xa0);
+    }
+    if (ok && len == 4) {
+      const auto c1 = static_cast<unsigned char>(bytes[i + 1]);
+      ok = !(c == 0xf0 && c1 < 0x90) && !(c == 0xf4 && c1 >= 0x90);
+    }
+    if (ok && c >= 0x20) {
+      out.append(bytes, i, len);
+      i += len;
+    } else if (ok) {  // control character: keep as is, JSON escapes it
+      out.push_back(static_cast<char>(c));
+      i += 1;
+    } else {
+      out += "\xef\xbf\xbd";  // U+FFFD for each invalid byte
+      i += 1;
+    }
+    ++chars;
+  }
+  return out;
+}
+
+ojson error_data(const std::string& code, const std::string& message, const std::string& topic,
+                 const std::string& input, std::int64_t input_bytes, const std::string& capture_id) {
+  ojson d;
+  d["service"] = kServiceName;
+  d["code"] = code;
+  d["message"] = truncate_utf8(message, 2048);
+  if (!topic.empty()) d["topic"] = truncate_utf8(topic, 1024);
+  if (input_bytes >= 0) {
+    d["input"] = truncate_utf8(input, 1024);
+    d["input_bytes"] = input_bytes;
+  }
+  if (!capture_id.empty()) d["capture_id"] = truncate_utf8(capture_id, 64);
+  return d;
+}
+
+}  // namespace fgc

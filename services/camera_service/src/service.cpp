@@ -1,0 +1,148 @@
+// Purpose: implementation of the service shell around workers, orchestrator, schemas and bus.
+#include "service.hpp"
+
+#include <glib.h>
+#include <unistd.h>
+
+#include <chrono>
+
+#include "log.hpp"
+#include "spool.hpp"
+
+namespace fgc {
+namespace {
+constexpr const char* kLog = "service";
+constexpr std::size_t kMaxLoggedInput = 1024;
+
+std::string hostname() {
+  char buf[256] = {0};
+  if (::gethostname(buf, sizeof buf - 1) != 0) return "";
+  return buf;
+}
+}  // namespace
+
+Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
+    : cfg_(std::move(cfg)),
+      topics_(cfg_.rig_name),
+      schemas_(cfg_.schema_dir),
+      envelopes_(topics_.source()),
+      factory_(std::move(factory)) {
+  for (const char* t : {event_type::kServiceStatus, event_type::kCameraStatus, event_type::kCameraFrame,
+                        event_type::kError, event_type::kCameraTrigger})
+    if (!schemas_.has_type(t)) throw SchemaError(std::string("no schema for ") + t + " in " + cfg_.schema_dir + "/events");
+  ensure_spool_dir(cfg_.spool_dir);
+  const std::string canonical = config_to_json(cfg_).dump();
+  gchar* sum = g_compute_checksum_for_string(G_CHECKSUM_SHA256, canonical.c_str(), -1);
+  config_digest_ = std::string("sha256:") + sum;
+  g_free(sum);
+  started_at_ = format_time_ms(now_unix_ms());
+
+  std::vector<CaptureTarget*> targets;
+  for (const auto& c : cfg_.cameras) {
+    workers_.push_back(std::make_unique<CameraWorker>(c, *factory_, cfg_.spool_dir, *this));
+    targets.push_back(workers_.back().get());
+  }
+  orchestrator_ = std::make_unique<TriggerOrchestrator>(targets, *this);
+
+  BusOptions bo;
+  bo.host = cfg_.broker_host;
+  bo.port = cfg_.broker_port;
+  bo.keepalive_s = cfg_.keepalive_s;
+  bo.client_id = "fgc-" + cfg_.rig_name + "-" + kServiceName;
+  bo.will_topic = topics_.service_status();
+  bo.will_payload = envelopes_.make_last_will(event_type::kServiceStatus, service_status("offline", "last will")).dump();
+  bus_ = std::make_unique<MqttBus>(bo);
+  bus_->subscribe(topics_.trigger());
+  bus_->on_connect([this] { on_connect(); });
+  bus_->on_message([this](const std::string& t, const void* p, std::size_t n) { on_message(t, p, n); });
+}
+
+Service::~Service() { stop(); }
+
+nlohmann::ordered_json Service::service_status(const std::string& state, const std::string& reason) const {
+  nlohmann::ordered_json d;
+  d["service"] = kServiceName;
+  d["state"] = state;
+  d["version"] = kServiceVersion;
+  d["config_digest"] = config_digest_;
+  d["pid"] = static_cast<std::int64_t>(::getpid());
+  d["host"] = truncate_utf8(hostname(), 255);
+  d["started_at"] = started_at_;
+  if (!reason.empty()) d["reason"] = reason;
+  return d;
+}
+
+void Service::start() {
+  if (started_) return;
+  started_ = true;
+  log::info(kLog, "starting: rig " + cfg_.rig_name + ", " + std::to_string(workers_.size()) + " camera(s), spool " +
+                      cfg_.spool_dir + ", broker " + cfg_.broker_host + ":" + std::to_string(cfg_.broker_port));
+  bus_->start();
+  for (auto& w : workers_) w->start();
+  housekeeping_ = std::thread([this] { housekeeping(); });
+}
+
+void Service::stop() {
+  if (!started_) return;
+  started_ = false;
+  stopping_ = true;
+  hk_cv_.notify_all();
+  if (housekeeping_.joinable()) housekeeping_.join();
+  for (auto& w : workers_) w->stop();
+  if (bus_->connected()) {
+    for (auto& w : workers_) publish(topics_.camera_status(w->label()), event_type::kCameraStatus, w->status_data(), true, 1000);
+    publish(topics_.service_status(), event_type::kServiceStatus, service_status("offline", "clean shutdown"), true, 2000);
+  }
+  bus_->stop();
+  log::info(kLog, "stopped");
+}
+
+void Service::housekeeping() {
+  // Stats change with every frame; the retained status is refreshed at most every 2 s.
+  std::unique_lock<std::mutex> lock(hk_mutex_);
+  while (!stopping_) {
+    hk_cv_.wait_for(lock, std::chrono::seconds(2), [&] { return stopping_.load(); });
+    if (stopping_) break;
+    for (auto& w : workers_)
+      if (w->take_dirty()) camera_status(w->label(), w->status_data());
+  }
+}
+
+void Service::on_connect() {
+  publish(topics_.service_status(), event_type::kServiceStatus, service_status("online", ""), true);
+  for (auto& w : workers_) camera_status(w->label(), w->status_data());
+}
+
+void Service::on_message(const std::string& topic, const void* payload, std::size_t size) {
+  if (topic != topics_.trigger()) return;
+  const InboundResult r = parse_trigger_message(payload, size, schemas_);
+  if (r.rejection) {
+    const std::size_t shown = std::min(size, kMaxLoggedInput * 4);
+    const std::string input(static_cast<const char*>(payload), payload != nullptr ? shown : 0);
+    log::warning(kLog, "rejected message on " + topic + ": " + r.rejection->code + ": " + r.rejection->message);
+    error(error_data(r.rejection->code, r.rejection->message, topic, input, static_cast<std::int64_t>(size)));
+    return;
+  }
+  orchestrator_->handle(*r.trigger);
+}
+
+void Service::publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain, int wait_ms) {
+  const std::string text = envelopes_.make(type, std::move(data)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+  // A message that fails its own schema is a bug here: say so loudly, still publish (dropping a frame
+  // event would lose a capture).
+  const std::string err = schemas_.validate_message(text);
+  if (!err.empty()) log::error(kLog, std::string("outgoing ") + type + " does not validate: " + err);
+  bus_->publish(topic, text, 1, retain, wait_ms);
+}
+
+void Service::frame(const std::string& label, const nlohmann::ordered_json& data) {
+  publish(topics_.camera_frame(label), event_type::kCameraFrame, data, false);
+}
+
+void Service::error(const nlohmann::ordered_json& data) { publish(topics_.error(), event_type::kError, data, false); }
+
+void Service::camera_status(const std::string& label, const nlohmann::ordered_json& data) {
+  publish(topics_.camera_status(label), event_type::kCameraStatus, data, true);
+}
+
+}  // namespace fgc

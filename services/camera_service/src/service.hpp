@@ -1,0 +1,59 @@
+// Purpose: wires the camera-service together: config -> schemas -> workers -> orchestrator -> bus;
+// publishes (and validates) every outgoing event and validates every incoming one.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "bus.hpp"
+#include "camera_worker.hpp"
+#include "config.hpp"
+#include "events.hpp"
+#include "schema_registry.hpp"
+#include "trigger.hpp"
+
+namespace fgc {
+
+class Service final : public EventSink {
+ public:
+  Service(Config cfg, std::unique_ptr<DeviceFactory> factory);
+  ~Service() override;
+
+  void start();
+  void stop();  // publishes offline statuses, then disconnects cleanly
+
+  // EventSink
+  void frame(const std::string& label, const nlohmann::ordered_json& data) override;
+  void error(const nlohmann::ordered_json& data) override;
+  void camera_status(const std::string& label, const nlohmann::ordered_json& data) override;
+
+ private:
+  void on_connect();
+  void on_message(const std::string& topic, const void* payload, std::size_t size);
+  void publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain, int wait_ms = 0);
+  nlohmann::ordered_json service_status(const std::string& state, const std::string& reason) const;
+  void housekeeping();
+
+  Config cfg_;
+  Topics topics_;
+  SchemaRegistry schemas_;
+  EnvelopeFactory envelopes_;
+  std::unique_ptr<DeviceFactory> factory_;
+  std::vector<std::unique_ptr<CameraWorker>> workers_;
+  std::unique_ptr<TriggerOrchestrator> orchestrator_;
+  std::unique_ptr<MqttBus> bus_;
+  std::string config_digest_;
+  std::string started_at_;
+  std::thread housekeeping_;
+  std::mutex hk_mutex_;
+  std::condition_variable hk_cv_;
+  std::atomic<bool> stopping_{false};
+  bool started_ = false;
+};
+
+}  // namespace fgc

@@ -1,0 +1,146 @@
+// Purpose: implementation of the spool writer (temp + fsync + no-replace rename) and a checking reader.
+#include "spool.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <vector>
+
+namespace fgc {
+namespace {
+
+std::string errno_text() { return std::strerror(errno); }
+
+// RAII file descriptor.
+class Fd {
+ public:
+  explicit Fd(int fd) : fd_(fd) {}
+  Fd(const Fd&) = delete;
+  Fd& operator=(const Fd&) = delete;
+  ~Fd() { close(); }
+  int get() const { return fd_; }
+  int close() {
+    int rc = 0;
+    if (fd_ >= 0) rc = ::close(fd_);
+    fd_ = -1;
+    return rc;
+  }
+
+ private:
+  int fd_;
+};
+
+void write_all(int fd, const void* data, std::size_t size, const std::string& path) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  while (size > 0) {
+    const ssize_t n = ::write(fd, p, size);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      throw SpoolError("spool.write_failed", "write " + path + ": " + errno_text());
+    }
+    p += n;
+    size -= static_cast<std::size_t>(n);
+  }
+}
+
+void fsync_dir(const std::string& dir) {
+  Fd fd(::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC));
+  if (fd.get() >= 0) ::fsync(fd.get());  // best effort: tmpfs and some filesystems refuse directory fsync
+}
+
+// rename without replacing an existing target; falls back to link+unlink where renameat2 is refused.
+void rename_noreplace(const std::string& from, const std::string& to) {
+#ifdef RENAME_NOREPLACE
+  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return;
+  if (errno == EEXIST) throw SpoolError("spool.exists", "spool file already exists: " + to);
+  if (errno != EINVAL && errno != ENOSYS)
+    throw SpoolError("spool.write_failed", "rename " + from + " -> " + to + ": " + errno_text());
+#endif
+  if (::link(from.c_str(), to.c_str()) != 0) {
+    if (errno == EEXIST) throw SpoolError("spool.exists", "spool file already exists: " + to);
+    throw SpoolError("spool.write_failed", "link " + from + " -> " + to + ": " + errno_text());
+  }
+  ::unlink(from.c_str());
+}
+
+}  // namespace
+
+std::string spool_final_path(const std::string& dir, const std::string& capture_id, const std::string& label) {
+  return (std::filesystem::path(dir) / (capture_id + "." + label + ".frame")).string();
+}
+
+std::string spool_temp_path(const std::string& dir, const std::string& capture_id, const std::string& label) {
+  return (std::filesystem::path(dir) / ("." + capture_id + "." + label + ".frame.tmp")).string();
+}
+
+void ensure_spool_dir(const std::string& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw SpoolError("spool.dir_failed", "cannot create spool dir " + dir + ": " + ec.message());
+  if (!std::filesystem::is_directory(dir, ec))
+    throw SpoolError("spool.dir_failed", "spool dir is not a directory: " + dir);
+}
+
+std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
+                             const nlohmann::ordered_json& header, const void* pixels, std::size_t size) {
+  if (!header.contains("payload_bytes") || header["payload_bytes"].get<std::uint64_t>() != size)
+    throw SpoolError("spool.bad_header", "header payload_bytes does not match the pixel data size");
+  const std::string final_path = spool_final_path(dir, capture_id, label);
+  const std::string temp_path = spool_temp_path(dir, capture_id, label);
+  std::error_code ec;
+  if (std::filesystem::exists(final_path, ec)) throw SpoolError("spool.exists", "spool file already exists: " + final_path);
+
+  const std::string text = header.dump();
+  const std::uint32_t n = static_cast<std::uint32_t>(text.size());
+  const unsigned char len_le[4] = {static_cast<unsigned char>(n & 0xff), static_cast<unsigned char>((n >> 8) & 0xff),
+                                   static_cast<unsigned char>((n >> 16) & 0xff),
+                                   static_cast<unsigned char>((n >> 24) & 0xff)};
+  {
+    Fd fd(::open(temp_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
+    if (fd.get() < 0) throw SpoolError("spool.write_failed", "open " + temp_path + ": " + errno_text());
+    try {
+      write_all(fd.get(), kSpoolMagic, sizeof kSpoolMagic, temp_path);
+      write_all(fd.get(), len_le, sizeof len_le, temp_path);
+      write_all(fd.get(), text.data(), text.size(), temp_path);
+      write_all(fd.get(), pixels, size, temp_path);
+      if (::fsync(fd.get()) != 0) throw SpoolError("spool.write_failed", "fsync " + temp_path + ": " + errno_text());
+      if (fd.close() != 0) throw SpoolError("spool.write_failed", "close " + temp_path + ": " + errno_text());
+    } catch (...) {
+      ::unlink(temp_path.c_str());
+      throw;
+    }
+  }
+  try {
+    rename_noreplace(temp_path, final_path);
+  } catch (...) {
+    ::unlink(temp_path.c_str());
+    throw;
+  }
+  fsync_dir(dir);
+  return final_path;
+}
+
+SpoolFile read_spool_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw SpoolError("spool.read_failed", "cannot open " + path);
+  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (all.size() < 12 || std::memcmp(all.data(), kSpoolMagic, 8) != 0)
+    throw SpoolError("spool.bad_magic", path + ": not a FGCSPL01 file");
+  const auto* b = reinterpret_cast<const unsigned char*>(all.data());
+  const std::uint32_t n = b[8] | (b[9] << 8) | (b[10] << 16) | (static_cast<std::uint32_t>(b[11]) << 24);
+  if (all.size() < 12ull + n) throw SpoolError("spool.truncated", path + ": header truncated");
+  SpoolFile f;
+  f.header = nlohmann::json::parse(all.substr(12, n));
+  f.pixels = all.substr(12 + n);
+  if (f.pixels.size() != f.header.at("payload_bytes").get<std::uint64_t>())
+    throw SpoolError("spool.truncated", path + ": pixel data size differs from payload_bytes");
+  return f;
+}
+
+}  // namespace fgc

@@ -1,0 +1,46 @@
+// Purpose: the spool file format (docs/spool-format.md): magic, header length, JSON header, raw pixels;
+// written to a hidden temporary name, fsync'd, then renamed into place.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+namespace fgc {
+
+inline constexpr char kSpoolMagic[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '1'};
+
+class SpoolError : public std::runtime_error {
+ public:
+  SpoolError(std::string code, const std::string& what) : std::runtime_error(what), code_(std::move(code)) {}
+  const std::string& code() const { return code_; }  // fgc.error code, e.g. "spool.exists"
+
+ private:
+  std::string code_;
+};
+
+// <dir>/<capture_id>.<label>.frame and its temporary sibling <dir>/.<capture_id>.<label>.frame.tmp
+std::string spool_final_path(const std::string& dir, const std::string& capture_id, const std::string& label);
+std::string spool_temp_path(const std::string& dir, const std::string& capture_id, const std::string& label);
+
+// Creates dir (and parents) when missing. Throws SpoolError.
+void ensure_spool_dir(const std::string& dir);
+
+// Writes header + pixels (exactly header["payload_bytes"] == size) and renames into place without
+// replacing an existing file (a capture id taken before a restart must not overwrite an unencoded
+// frame). Returns the final path. Throws SpoolError; never leaves a final file that is not whole.
+std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
+                             const nlohmann::ordered_json& header, const void* pixels, std::size_t size);
+
+struct SpoolFile {
+  nlohmann::json header;
+  std::string pixels;
+};
+
+// Reads and checks a spool file (magic, header length, payload size). Throws SpoolError.
+SpoolFile read_spool_file(const std::string& path);
+
+}  // namespace fgc

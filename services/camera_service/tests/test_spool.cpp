@@ -1,0 +1,85 @@
+// Purpose: unit tests of the spool writer: byte layout, round trip, no temp left, no overwrite.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "spool.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+class SpoolTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fgc-spool-test-" + std::to_string(::getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  nlohmann::ordered_json header(std::size_t bytes) {
+    return {{"capture_id", "c1"}, {"label", "cam0"}, {"width", 4}, {"height", 2}, {"pixel_format", "Mono16"},
+            {"unix_ms", 1700000000000}, {"yaw_deg", 1.5}, {"pitch_deg", -2.0}, {"frame_id", 7},
+            {"device_timestamp_ns", 1}, {"system_timestamp_ns", 2}, {"exposure_us", 2000.0},
+            {"payload_bytes", bytes}, {"serial", "S1"}};
+  }
+  fs::path dir_;
+};
+}  // namespace
+
+TEST_F(SpoolTest, RoundTripAndLayout) {
+  fgc::ensure_spool_dir(dir_.string());  // creates the missing directory
+  std::string px;
+  for (int i = 0; i < 16; ++i) px.push_back(static_cast<char>(i * 7));
+  const auto path = fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), px.data(), px.size());
+  EXPECT_EQ(path, (dir_ / "c1.cam0.frame").string());
+  EXPECT_FALSE(fs::exists(dir_ / ".c1.cam0.frame.tmp"));
+
+  std::ifstream in(path, std::ios::binary);
+  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_GE(all.size(), 12u);
+  EXPECT_EQ(all.substr(0, 8), "FGCSPL01");
+  const auto* b = reinterpret_cast<const unsigned char*>(all.data());
+  const std::uint32_t n = b[8] | (b[9] << 8) | (b[10] << 16) | (b[11] << 24);
+  EXPECT_EQ(all.size(), 12 + n + 16);
+  const auto h = nlohmann::json::parse(all.substr(12, n));
+  EXPECT_EQ(h["pixel_format"], "Mono16");
+  EXPECT_FALSE(h.contains("spool_path"));
+  EXPECT_EQ(all.substr(12 + n), px);
+
+  const auto f = fgc::read_spool_file(path);
+  EXPECT_EQ(f.header["capture_id"], "c1");
+  EXPECT_EQ(f.header["payload_bytes"], 16);
+  EXPECT_EQ(f.pixels, px);
+}
+
+TEST_F(SpoolTest, NeverReplacesAnExistingFrame) {
+  fgc::ensure_spool_dir(dir_.string());
+  const std::string a(16, 'a'), b(16, 'b');
+  fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), a.data(), a.size());
+  try {
+    fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), b.data(), b.size());
+    FAIL() << "second write accepted";
+  } catch (const fgc::SpoolError& e) {
+    EXPECT_EQ(e.code(), "spool.exists");
+  }
+  EXPECT_EQ(fgc::read_spool_file((dir_ / "c1.cam0.frame").string()).pixels, a);
+  EXPECT_FALSE(fs::exists(dir_ / ".c1.cam0.frame.tmp"));
+}
+
+TEST_F(SpoolTest, RejectsHeaderSizeMismatch) {
+  fgc::ensure_spool_dir(dir_.string());
+  const std::string a(10, 'a');
+  EXPECT_THROW(fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), a.data(), a.size()), fgc::SpoolError);
+  EXPECT_FALSE(fs::exists(dir_ / "c1.cam0.frame"));
+}
+
+TEST_F(SpoolTest, ReaderRejectsTruncatedFile) {
+  fgc::ensure_spool_dir(dir_.string());
+  const std::string a(16, 'a');
+  const auto path = fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), a.data(), a.size());
+  fs::resize_file(path, fs::file_size(path) - 1);
+  EXPECT_THROW(fgc::read_spool_file(path), fgc::SpoolError);
+}

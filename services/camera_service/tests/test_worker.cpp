@@ -1,0 +1,164 @@
+// Purpose: unit tests of the camera worker against the fake device: spool before event, failed frames
+// never spooled, loss -> offline -> reconnect with settings re-applied.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <thread>
+
+#include "camera_worker.hpp"
+#include "fake_device.hpp"
+#include "spool.hpp"
+
+namespace fs = std::filesystem;
+using fgc::test::FakeDevice;
+using fgc::test::ScriptedFrame;
+
+namespace {
+// Hands out fake devices; the test keeps a pointer to script them.
+class FakeFactory : public fgc::DeviceFactory {
+ public:
+  std::unique_ptr<fgc::CameraDevice> open(const std::string&) override {
+    std::lock_guard<std::mutex> l(m);
+    ++opens;
+    if (fail_opens > 0) {
+      --fail_opens;
+      throw fgc::DeviceError("no such camera (fake)");
+    }
+    auto d = std::make_unique<FakeDevice>();
+    d->strings["PixelFormat"] = "Mono8";
+    d->frames = next_frames;
+    last = d.get();
+    return d;
+  }
+  std::mutex m;
+  int opens = 0;
+  int fail_opens = 0;
+  std::deque<ScriptedFrame> next_frames;
+  FakeDevice* last = nullptr;
+};
+
+template <typename F>
+bool eventually(F f, int ms = 3000) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
+  while (std::chrono::steady_clock::now() < end) {
+    if (f()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return f();
+}
+
+class WorkerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fgc-worker-test-" + std::to_string(::getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fgc::ensure_spool_dir(dir_.string());
+    cfg_.label = "cam0";
+    cfg_.device_id = "fake";
+    cfg_.pixel_format = "Mono8";
+    cfg_.width = 4;
+    cfg_.height = 2;
+    cfg_.frame_timeout_ms = 50;
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fgc::Trigger trig(const std::string& id) {
+    fgc::Trigger t;
+    t.capture_id = id;
+    t.unix_ms = 1234;
+    t.yaw_deg = 10;
+    t.pitch_deg = 5;
+    return t;
+  }
+  fs::path dir_;
+  fgc::CameraConfig cfg_;
+  FakeFactory factory_;
+  fgc::test::RecordingSink sink_;
+};
+}  // namespace
+
+TEST_F(WorkerTest, WholeFrameIsSpooledThenAnnounced) {
+  ScriptedFrame f;
+  f.data = "ABCDEFGH";
+  f.frame_id = 77;
+  factory_.next_frames = {f};
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("c1"), &why)) << why;
+  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return !sink_.frames.empty(); }));
+  w.stop();
+  const auto& ev = sink_.frames[0].second;
+  EXPECT_EQ(ev["spool_path"], (dir_ / "c1.cam0.frame").string());
+  EXPECT_EQ(ev["frame_id"], 77);
+  EXPECT_EQ(ev["yaw_deg"], 10.0);
+  EXPECT_EQ(ev["serial"], "SER1");
+  EXPECT_FALSE(ev.contains("gain_db"));  // unsupported on this device: left out, not invented
+  const auto file = fgc::read_spool_file(ev["spool_path"].get<std::string>());
+  EXPECT_EQ(file.pixels, "ABCDEFGH");
+  EXPECT_EQ(file.header["capture_id"], "c1");
+  EXPECT_EQ(w.status_data()["stats"]["frames"], 1);
+}
+
+TEST_F(WorkerTest, IncompleteTimeoutAndMismatchAreErrorsWithoutSpool) {
+  ScriptedFrame bad;
+  bad.status = fgc::FrameStatus::incomplete;
+  bad.status_name = "missing_packets";
+  ScriptedFrame wrong;
+  wrong.width = 2;
+  ScriptedFrame shortf;
+  shortf.data = "ABC";
+  factory_.next_frames = {bad, wrong, shortf};  // then: timeout
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  std::string why;
+  for (const char* id : {"a", "b", "c", "d"}) ASSERT_TRUE(w.submit(trig(id), &why));
+  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return sink_.errors.size() >= 4; }));
+  w.stop();
+  EXPECT_EQ(sink_.errors[0]["code"], "camera.frame_incomplete");
+  EXPECT_EQ(sink_.errors[0]["capture_id"], "a");
+  EXPECT_EQ(sink_.errors[1]["code"], "camera.frame_mismatch");
+  EXPECT_EQ(sink_.errors[2]["code"], "camera.frame_incomplete");
+  EXPECT_EQ(sink_.errors[3]["code"], "camera.timeout");
+  EXPECT_TRUE(sink_.frames.empty());
+  EXPECT_TRUE(fs::is_empty(dir_));
+  const auto st = w.status_data()["stats"];
+  EXPECT_EQ(st["incomplete"], 3);
+  EXPECT_EQ(st["timeouts"], 1);
+}
+
+TEST_F(WorkerTest, LostCameraGoesOfflineAndComesBackWithSettings) {
+  factory_.fail_opens = 2;  // first attempts fail: backoff, then online
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  EXPECT_EQ(factory_.opens, 3);
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    factory_.last->dead = true;
+    factory_.fail_opens = 1;
+  }
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("t1"), &why));
+  ASSERT_TRUE(eventually([&] { return !w.online(); }));
+  EXPECT_FALSE(w.submit(trig("t2"), &why));
+  EXPECT_NE(why.find("offline"), std::string::npos);
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    const auto& log = factory_.last->log;
+    EXPECT_NE(std::find(log.begin(), log.end(), "TriggerMode=On"), log.end());  // re-applied on the new device
+  }
+  w.stop();
+  const auto st = w.status_data();
+  EXPECT_EQ(st["stats"]["reconnects"], 1);
+  bool saw_offline = false;
+  for (const auto& s : sink_.statuses) saw_offline |= !s.second["online"].get<bool>();
+  EXPECT_TRUE(saw_offline);
+  ASSERT_FALSE(sink_.errors.empty());
+  EXPECT_EQ(sink_.errors[0]["code"], "camera.trigger_failed");
+}
