@@ -6,6 +6,8 @@ import errno
 import fcntl
 import logging
 import os
+import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +54,36 @@ def atomic_write(path: str | os.PathLike, data: bytes) -> None:
             pass
         raise
     fsync_dir(path.parent)
+
+
+_TEMP_RE = re.compile(r"^\..+\.\d+\.tmp$")
+
+
+def remove_stale_temps(output_dir: str | os.PathLike, older_than_s: float, now: float | None = None) -> int:
+    """Delete temp files a killed worker left in <output_dir>/<label>/ (only old ones: a sibling may be
+    writing a fresh one right now). Returns how many were removed; errors are logged, never raised."""
+    now = time.time() if now is None else now
+    removed = 0
+    try:
+        labels = [e for e in os.scandir(output_dir) if e.is_dir(follow_symlinks=False)]
+    except OSError:
+        return 0
+    for label in labels:
+        try:
+            entries = list(os.scandir(label.path))
+        except OSError:
+            continue
+        for e in entries:
+            try:
+                if _TEMP_RE.match(e.name) and e.is_file(follow_symlinks=False) \
+                        and now - e.stat(follow_symlinks=False).st_mtime > older_than_s:
+                    os.unlink(e.path)
+                    removed += 1
+            except OSError as exc:
+                log.warning("could not remove stale temp file %s: %s", e.path, exc)
+    if removed:
+        log.info("removed %d stale temp file(s) under %s", removed, output_dir)
+    return removed
 
 
 def output_paths(output_dir: str | os.PathLike, label: str, unix_ms: int) -> tuple[Path, Path]:

@@ -22,12 +22,13 @@ from . import spool
 from .backlog import Backlog
 from .config import EncoderWorkerSettings
 from .encode import EncodeError, EncoderSettings, encode_frame, stored_event
-from .files import Claim, atomic_write, list_spool, output_paths
+from .files import Claim, atomic_write, list_spool, output_paths, remove_stale_temps
 
 log = logging.getLogger("fgc.encoder_worker.worker")
 
 SERVICE = "encoder_worker"
 SHARE_GROUP = "encoders"
+STALE_TEMP_S = 300.0  # a temp .jxl this old belongs to a dead worker, not a sibling mid-write
 
 
 class BadFrameEvent(ValueError):
@@ -73,6 +74,7 @@ class EncoderWorker:
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
         self.spool_dir.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(self.output_dir, STALE_TEMP_S)
         self.rescan(min_age_s=0.0)  # whatever a crash or a stopped rig left behind, oldest first
         self.bus.subscribe_event("fgc.camera.frame.v1", self._on_frame, share_group=SHARE_GROUP)
         self.bus.start(wait_s=5.0)

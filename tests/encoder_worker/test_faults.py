@@ -87,3 +87,18 @@ def test_sigkill_mid_run_then_restart_loses_no_capture(broker, probe, rig_config
     assert not list(spool_dir.glob("*.frame"))
     log = s.log("encoder_worker")
     assert log.count("==== start #") == 2
+
+
+@pytest.mark.timeout(120)
+def test_a_dead_siblings_frames_are_taken_over(broker, probe, rig_config, stack, tmp_path):
+    """w1 dies for good; frames the broker keeps routing to its session are found by w2's spool scan."""
+    spool_dir = tmp_path / "run" / "spool"
+    workers = {}
+    for inst in ("w1", "w2"):
+        cfg = rig_config(f"{inst}.toml", encoder_worker={**FAST, "instance": inst})
+        workers[inst] = start_worker(stack, cfg, probe, name=f"encoder_{inst}", instance=inst)
+    workers["w1"].kill("encoder_w1")
+    frames = produce(probe, spool_dir, 16)
+    probe.wait_for(lambda _: unique_stored(probe) >= 16, timeout=60, what="16 captures stored by w2")
+    check_all_stored(probe, frames, tmp_path)
+    assert {m.data["worker"] for m in probe.of_type("fgc.image.stored.v1")} == {"w2"}

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from encoder_worker.files import Claim, atomic_write, list_spool, output_paths
+from encoder_worker.files import Claim, atomic_write, list_spool, output_paths, remove_stale_temps
 
 
 def test_atomic_write_replaces_whole_and_leaves_no_temp(tmp_path):
@@ -97,3 +97,17 @@ def test_reject_moves_aside_without_overwriting(tmp_path):
     names = sorted(p.name for p in (tmp_path / "rejected").iterdir())
     assert names == ["a.cam0.frame", "a.cam0.frame.1"]
     assert (tmp_path / "rejected" / "a.cam0.frame").read_bytes() == b"bad 0"
+
+
+def test_stale_temp_files_are_removed_fresh_ones_and_others_kept(tmp_path):
+    cam = tmp_path / "cam0"
+    cam.mkdir()
+    names = {".1797.jxl.4242.tmp": 1000.0, ".1797.thumb.jpg.4242.tmp": 1000.0,   # a dead worker's
+             ".1798.jxl.77.tmp": 1990.0,                                          # a sibling mid-write
+             "1797.jxl": 1000.0, ".hidden": 1000.0}
+    for name, mtime in names.items():
+        (cam / name).write_bytes(b"x")
+        os.utime(cam / name, (mtime, mtime))
+    assert remove_stale_temps(tmp_path, 300.0, now=2000.0) == 2
+    assert sorted(p.name for p in cam.iterdir()) == [".1798.jxl.77.tmp", ".hidden", "1797.jxl"]
+    assert remove_stale_temps(tmp_path / "missing", 300.0) == 0

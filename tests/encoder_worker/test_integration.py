@@ -213,3 +213,39 @@ def test_bad_frame_events_and_corrupt_files_are_errors_and_the_worker_carries_on
     assert len(probe.of_type("fgc.image.stored.v1")) == 1
     for e in probe.of_type("fgc.error.v1"):
         store().validate_event(e.json)
+
+
+def _mount_tmpfs(where: Path, size: str) -> bool:
+    import subprocess
+
+    where.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() != 0:
+        return False
+    return subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                          capture_output=True).returncode == 0
+
+
+@pytest.mark.timeout(60)
+def test_full_disk_is_an_error_leaves_no_partial_file_and_recovers(broker, probe, rig_config, stack, tmp_path):
+    import subprocess
+
+    disk = tmp_path / "disk"
+    if not _mount_tmpfs(disk, "64k"):
+        pytest.skip("needs root and tmpfs mounts to make a full disk")
+    try:
+        cfg, spool_dir, _ = worker_config(rig_config, tmp_path, output_dir=str(disk))
+        start_worker(stack, cfg, probe)
+        img = asymmetric(300, 400, seed=3)  # noise: ~120 kB even lossless, more than the disk holds
+        path, header = write_frame(spool_dir, "cap-full", "cam0", img, "Mono8")
+        probe.send(FRAME_TOPIC.format(label="cam0"), "fgc.camera.frame.v1", frame_event(path, header))
+        err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "encoder.write_failed")[0]
+        assert "No space left" in err.data["message"]
+        assert path.exists()
+        assert [p.name for p in (disk / "cam0").iterdir()] == [], "a partial file was left on the full disk"
+        subprocess.run(["mount", "-o", "remount,size=8m", str(disk)], check=True)
+        msg = stored(probe, 1, timeout=20)[0]
+        assert np.array_equal(djxl_decode(Path(msg.data["path"]), tmp_path), np.rot90(img, 1))
+        probe.wait_for(lambda _: not path.exists(), timeout=10, what="the spool file deleted")
+    finally:
+        # lazy: the worker (stopped by the stack fixture after this) may still hold the directory
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)
