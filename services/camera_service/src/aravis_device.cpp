@@ -64,9 +64,10 @@ class AravisDevice final : public CameraDevice {
     info_.serial = str_or_empty(arv_camera_get_device_serial_number(camera_.get(), e.out()));
     info_.device_id = str_or_empty(arv_camera_get_device_id(camera_.get(), e.out()));
     if (ARV_IS_GV_DEVICE(device_)) {
-      GObjectPtr<GSocketAddress> addr(arv_gv_device_get_device_address(ARV_GV_DEVICE(device_)));
-      if (addr && G_IS_INET_SOCKET_ADDRESS(addr.get())) {
-        GInetAddress* inet = g_inet_socket_address_get_address(G_INET_SOCKET_ADDRESS(addr.get()));
+      // transfer none: the address belongs to the device
+      GSocketAddress* addr = arv_gv_device_get_device_address(ARV_GV_DEVICE(device_));
+      if (addr != nullptr && G_IS_INET_SOCKET_ADDRESS(addr)) {
+        GInetAddress* inet = g_inet_socket_address_get_address(G_INET_SOCKET_ADDRESS(addr));
         gchar* text = g_inet_address_to_string(inet);
         info_.address = str_or_empty(text);
         g_free(text);
