@@ -165,7 +165,7 @@ def printable(line: bytes | str, limit: int = MAX_LINE_BYTES) -> str:
 _INT = r"[+-]?\d{1,10}"
 _AXIS = rf"(\d)\s*,\s*({_INT})\s*,\s*(\d{{1,5}})"
 _ST = re.compile(rf"ST[ \t]+Y:\s*{_AXIS}(?:[ \t]+P:\s*{_AXIS})?")
-_REPLY = re.compile(r"(OK|ERR)[ \t]+([A-Z]+)(?:[ \t]+(.*))?")
+_REPLY = re.compile(r"(OK|ERR)[ \t]+([A-Z]{1,16}|\?)(?:[ \t]+(.*))?")
 
 
 def _axis(state: str, counts: str, flags: str) -> AxisStatus:

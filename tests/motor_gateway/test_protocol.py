@@ -49,6 +49,7 @@ def test_blank_lines_are_not_errors():
 def test_replies():
     assert p.parse_line(b"OK MOVE\r\n") == Reply("MOVE", True)
     assert p.parse_line(b"ERR MOVE yaw target 1 outside limits") == Reply("MOVE", False, "yaw target 1 outside limits")
+    assert p.parse_line(b"ERR ? line too long") == Reply("?", False, "line too long")   # verb unknown
 
 
 def test_status_round_trips_through_format():
