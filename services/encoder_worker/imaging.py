@@ -30,7 +30,7 @@ def bayer_after_rot90_ccw(pattern: str, width: int) -> str:
     """The CFA name of a mosaic `width` pixels wide after rotate_ccw (its height does not matter).
 
     Rotated pixel (i, j) is source pixel (j, width-1-i), so the new phase depends on the parity of the
-    source width: an even width turns RG into GB (a CCW quarter turn), an odd width keeps the phase.
+    source width: even turns RG->GB, GR->RG, GB->BG, BG->GR; odd keeps RG and BG and swaps GR<->GB.
     """
     if pattern not in BAYER:
         raise ValueError(f"not a Bayer pattern: {pattern!r}")

@@ -47,9 +47,10 @@ def test_bayer_name_after_rotation_matches_the_rotated_colour_map(pattern, w):
     assert (_colour_map(got, *rotated.shape) == rotated).all()
 
 
-def test_even_width_rg_becomes_gb_and_odd_width_keeps_it():
+def test_known_phases_for_even_and_odd_widths():
     assert bayer_after_rot90_ccw("BayerRG8", 640) == "BayerGB8"
     assert bayer_after_rot90_ccw("BayerRG8", 641) == "BayerRG8"
+    assert bayer_after_rot90_ccw("BayerGR8", 641) == "BayerGB8"
     with pytest.raises(ValueError):
         bayer_after_rot90_ccw("Mono8", 640)
 
