@@ -133,6 +133,7 @@ def test_twenty_waypoints_trigger_only_when_truly_settled_and_a_restart_resumes(
     codes = [m.data["code"] for m in probe.of_type("fgc.error.v1")]
     assert codes == [], f"unexpected errors: {codes}"
     assert "resumed from retained state" in s.log("scheduler")
+    assert "Traceback" not in s.log("scheduler") + s.log("motor_gateway")
     assert_scheduler_messages_valid(probe)
 
 

@@ -50,9 +50,17 @@ def move_and_settle(probe, yaw: float, n: int = 1) -> None:
     telemetry(probe, yaw)
 
 
+_stacks: list = []
+
+
+def stack_log(_stack_fixture) -> str:
+    return "".join(s.log("scheduler") for s in _stacks)
+
+
 def start(stack, rig_config, probe, **overrides):
     cfg = rig_config(scheduler={**FAST, **overrides})
     s = stack(cfg)
+    _stacks[:] = [s]
     s.start("scheduler")
     probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.json["source"] == SRC, timeout=15)
     return s
@@ -134,6 +142,7 @@ def test_control_requests_are_answered_and_bad_input_is_rejected_without_a_state
     states = ours(probe, "fgc.scheduler.state.v1")[n_states:]
     assert [s.data["active"] for s in states] == [True]       # only the good request changed the state
     assert states[0].data["interval_s"] == 5.0 and states[0].data["control_code"] == 0
+    assert "Traceback" not in stack_log(stack)
 
 
 def test_restart_resumes_from_the_retained_state(broker, probe, stack, rig_config):
