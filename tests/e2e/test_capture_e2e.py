@@ -1,0 +1,126 @@
+"""The whole rig in simulation: trigger to .jxl decoded back and compared, with the encoder-worker killed.
+
+broker, motor_sim (pty), motor_gateway, scheduler, 4 Aravis fake GigE Vision cameras, camera_service (C++),
+encoder_worker and recorder all run as real processes. K >= 10 captures must give 4K .jxl files. Each
+one is decoded with djxl and compared pixel-exact (lossless) with what the fake camera sent for that
+frame id. For Mono8/Mono16 that is the fake camera's formula. For RGB8 it is its colour table, learnt
+from a capture by an independent gi/Aravis client (tests/camera_service/pattern.py, checked there
+against that client). Each CamEvent's yaw/pitch must equal the trigger's encoder position. The
+encoder-worker is SIGKILLed mid-run and restarted, and no capture may go missing.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fgc_common.schemas import store
+from tests.camera_service import pattern
+from tests.camera_service.conftest import BINARY, camera_entry, reference_tables, schemas  # noqa: F401
+from tests.encoder_worker.helpers import DJXL, djxl_decode
+from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers the fixture)
+
+pytestmark = [pytest.mark.integration]
+
+K = 12
+FORMATS = ("Mono8", "Mono8", "Mono16", "RGB8")
+W, H = 320, 240
+FIRST_ADDR = 51  # 127.0.0.51..54: apart from the camera-service tests' addresses
+
+
+def expected_frame(fmt: str, frame_id: int, tables) -> np.ndarray:
+    raw = pattern.expected(fmt, frame_id, W, H, tables.get(fmt))
+    if fmt == "Mono8":
+        return raw.reshape(H, W)
+    if fmt == "Mono16":
+        return np.ascontiguousarray(raw).view("<u2").reshape(H, W).astype(np.uint16)
+    return raw.reshape(H, W, 3)
+
+
+def triggers(probe) -> dict[str, dict]:
+    return {m.data["capture_id"]: m.data for m in probe.of_type("fgc.camera.trigger.v1")}
+
+
+def stored_by_capture(probe) -> dict[str, dict[str, dict]]:
+    out: dict[str, dict[str, dict]] = collections.defaultdict(dict)
+    for m in probe.of_type("fgc.image.stored.v1"):
+        out[m.data["capture_id"]][m.data["label"]] = m.data
+    return out
+
+
+@pytest.mark.timeout(240)
+def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
+        fake_cameras, reference_tables, rig_config, stack, probe, tmp_path):  # noqa: F811
+    if not BINARY.exists():
+        pytest.skip(f"{BINARY} not built (cmake --build build/camera_service)")
+    if not Path(DJXL).exists():
+        pytest.skip("djxl (libjxl-tools) not installed")
+    cams = fake_cameras(4, first=FIRST_ADDR)
+    entries = [camera_entry(f"cam{i}", c.host, fmt, W, H) for i, (c, fmt) in enumerate(zip(cams, FORMATS))]
+    cfg = rig_config(
+        camera_service={"cameras": entries},
+        scheduler={"interval_s": 0.2, "settle_ms": 100, "restore_wait_s": 0.5, "trigger_timeout_s": 10.0,
+                   "grid": {"yaw_deg": [-20.0, 0.0, 20.0], "pitch_deg": [0.0, 10.0]}},
+        encoder_worker={"instance": "e2e", "effort": 1, "publish_timeout_s": 5.0, "rescan_s": 1.0,
+                        "orphan_age_s": 1.0, "retry_initial_s": 0.5, "retry_max_s": 2.0},
+    )
+    s = stack(cfg)
+    for name in ("recorder", "encoder_worker", "camera_service", "motor_sim", "motor_gateway"):
+        s.start(name)
+    for e in entries:
+        probe.wait_for(lambda _: any(m.data.get("online") for m in probe.on_topic(f"fgc/rig1/camera/{e['label']}/status")),
+                       timeout=30, what=f"{e['label']} online")
+    s.start("scheduler")
+
+    # let a few captures through, then kill the encoder-worker with frames arriving
+    probe.wait_for(lambda _: sum(len(v) for v in stored_by_capture(probe).values()) >= 8, timeout=60,
+                   what="the first stored images")
+    s.kill("encoder_worker")
+    killed_at = len(triggers(probe))
+    probe.wait_for(lambda _: len(triggers(probe)) >= killed_at + 2, timeout=60,
+                   what="captures while the encoder-worker is dead")
+    s.start("encoder_worker")
+    probe.wait_for(lambda _: len(triggers(probe)) >= K, timeout=120, what=f"{K} triggers")
+    s.stop("scheduler")  # no new captures; everything triggered so far must arrive
+    trig = triggers(probe)
+    assert len(trig) >= K
+
+    def complete(_msgs):
+        st = stored_by_capture(probe)
+        return all(len(st.get(cid, {})) == 4 for cid in trig)
+    try:
+        probe.wait_for(complete, timeout=60, what=f"4 stored images for each of {len(trig)} captures")
+    except AssertionError:
+        st = stored_by_capture(probe)
+        missing = {cid: sorted(set(e["label"] for e in entries) - set(st.get(cid, {}))) for cid in trig
+                   if len(st.get(cid, {})) != 4}
+        frames = collections.Counter(m.data["capture_id"] for m in probe.of_type("fgc.camera.frame.v1"))
+        raise AssertionError(f"missing stored images {missing}; frame events per capture {dict(frames)}; "
+                             f"errors {[m.data for m in probe.of_type('fgc.error.v1')][:5]}")
+
+    st = stored_by_capture(probe)
+    paths = collections.defaultdict(set)
+    for m in probe.of_type("fgc.image.stored.v1"):
+        store().validate_event(m.json)
+        paths[(m.data["capture_id"], m.data["label"])].add(m.data["path"])
+    assert all(len(p) == 1 for p in paths.values()), "a capture was stored into two files"
+    files = sorted((tmp_path / "data").glob("*/*.jxl"))
+    assert len(files) == 4 * len(trig) and len(files) >= 4 * K
+
+    fmt_of = {e["label"]: e["pixel_format"] for e in entries}
+    for cid, t in trig.items():
+        for label, ev in st[cid].items():
+            # the CamEvent carries the encoder position the scheduler triggered at
+            assert (ev["yaw_deg"], ev["pitch_deg"], ev["unix_ms"]) == (t["yaw_deg"], t["pitch_deg"], t["unix_ms"])
+            assert (ev["width"], ev["height"]) == (H, W) and ev["lossless"] is True
+            got = djxl_decode(Path(ev["path"]), tmp_path)
+            want = np.rot90(expected_frame(fmt_of[label], ev["frame_id"], reference_tables), 1)
+            assert got.dtype == want.dtype and np.array_equal(got, want), \
+                f"{cid}/{label} ({fmt_of[label]}, frame {ev['frame_id']}) differs from the fake camera's frame"
+    assert not list((tmp_path / "run" / "spool").glob("*.frame")), "frames left in the spool"
+    assert s.log("encoder_worker").count("==== start #") == 2
+    assert s.alive("recorder") and s.alive("camera_service")
