@@ -27,15 +27,17 @@ def telemetry(probe, yaw: float, pitch: float = 0.0, still: bool = True) -> None
                {"yaw": axis(yaw, still), "pitch": axis(pitch, still), "received_unix_ms": 1}, qos=0)
 
 
-def ours(probe, event_type: str | None = None) -> list:
-    """Everything the scheduler published (except its service status), validated against the schemas."""
+def ours(probe, event_type: str | None = None, exclude: frozenset[str] = frozenset()) -> list:
+    """Everything the scheduler published (except its service status), validated against the schemas;
+    `exclude`: envelope ids the test forged in the scheduler's name."""
     out = []
     for m in list(probe.messages):
         try:
             env = m.json
         except ValueError:
             continue  # the malformed input a test sent
-        if not isinstance(env, dict) or env.get("source") != SRC or env["type"] == "fgc.service.status.v1":
+        if (not isinstance(env, dict) or env.get("source") != SRC or env["type"] == "fgc.service.status.v1"
+                or env.get("id") in exclude):
             continue
         store().validate_event(env)  # contract: every scheduler publish is schema-valid
         if event_type is None or env["type"] == event_type:
@@ -50,17 +52,9 @@ def move_and_settle(probe, yaw: float, n: int = 1) -> None:
     telemetry(probe, yaw)
 
 
-_stacks: list = []
-
-
-def stack_log(_stack_fixture) -> str:
-    return "".join(s.log("scheduler") for s in _stacks)
-
-
 def start(stack, rig_config, probe, **overrides):
     cfg = rig_config(scheduler={**FAST, **overrides})
     s = stack(cfg)
-    _stacks[:] = [s]
     s.start("scheduler")
     probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.json["source"] == SRC, timeout=15)
     return s
@@ -109,7 +103,7 @@ def test_capture_waits_for_frames_from_online_cameras_and_times_out_naming_the_m
 
 def test_control_requests_are_answered_and_bad_input_is_rejected_without_a_state_change(
         broker, probe, stack, rig_config):
-    start(stack, rig_config, probe, active=False)
+    s = start(stack, rig_config, probe, active=False)
     topic = f"{RIG}/control/set"
     n_states = len(ours(probe, "fgc.scheduler.state.v1"))
     ok = probe.send(topic, "fgc.control.set.v1", {"interval_s": 5.0, "correlation_id": "op-1"})
@@ -142,7 +136,7 @@ def test_control_requests_are_answered_and_bad_input_is_rejected_without_a_state
     states = ours(probe, "fgc.scheduler.state.v1")[n_states:]
     assert [s.data["active"] for s in states] == [True]       # only the good request changed the state
     assert states[0].data["interval_s"] == 5.0 and states[0].data["control_code"] == 0
-    assert "Traceback" not in stack_log(stack)
+    assert "Traceback" not in s.log("scheduler")
 
 
 def test_restart_resumes_from_the_retained_state(broker, probe, stack, rig_config):
@@ -163,3 +157,47 @@ def test_restart_resumes_from_the_retained_state(broker, probe, stack, rig_confi
     telemetry(probe, 3.0)
     cmd = probe.wait_type("fgc.motor.cmd.v1")[0]
     assert cmd.data["yaw_deg"] == 10.0                # waypoint 1: the retained index
+
+
+def test_move_timeout_and_rejection_over_the_bus(broker, probe, stack, rig_config):
+    start(stack, rig_config, probe, move_timeout_s=1.0)
+    telemetry(probe, 5.0, still=False)
+    first = probe.wait_type("fgc.motor.cmd.v1")[0].data
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.move_timeout")[0]
+    assert first["command_id"] in err.data["message"]
+    cmds = probe.wait_type("fgc.motor.cmd.v1", count=3)
+    assert cmds[1].data["action"] == "stop"
+    second = cmds[2].data
+    assert (second["action"], second["yaw_deg"]) == ("move", 10.0)     # waypoint 0 skipped
+    probe.send(f"{RIG}/motor/event", "fgc.motor.event.v1",
+               {"kind": "rejected", "command_id": second["command_id"], "reason": "pitch outside limits"})
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.move_rejected")[0]
+    assert "pitch outside limits" in err.data["message"]
+    third = probe.wait_type("fgc.motor.cmd.v1", count=4)[3].data
+    assert (third["action"], third["yaw_deg"]) == ("move", 20.0)
+
+
+def test_bad_input_on_the_other_topics_is_an_error_and_changes_nothing(broker, probe, stack, rig_config):
+    env = make_envelope("fgc/rig1/scheduler", "fgc.scheduler.state.v1", {"phase": "nonsense"}, 1)
+    probe.send_raw(f"{RIG}/scheduler/state", json.dumps(env), retain=True)    # a corrupt retained state
+    s = start(stack, rig_config, probe)
+    err = probe.wait_type("fgc.error.v1")[0].data
+    assert (err["code"], err["topic"]) == ("input.invalid_data", f"{RIG}/scheduler/state")
+    st = probe.wait_for(lambda _: ours(probe, "fgc.scheduler.state.v1", exclude=frozenset({env["id"]})),
+                        what="the scheduler's own state")[-1].data
+    assert (st["phase"], st["grid_index"], st["interval_s"]) == ("idle", 0, FAST["interval_s"])  # from config
+    probe.messages.clear()
+    n_states = len(ours(probe, "fgc.scheduler.state.v1"))
+    probe.send(f"{RIG}/motor/telemetry", "fgc.motor.telemetry.v1", {"received_unix_ms": 1})   # no yaw
+    probe.send_raw(f"{RIG}/motor/event", b'{"kind": "accepted"')
+    probe.send(f"{RIG}/camera/cam0/frame", "fgc.camera.frame.v1", {"capture_id": "bad id!", "label": "cam0"})
+    probe.send(f"{RIG}/camera/cam0/status", "fgc.camera.status.v1", {"label": "cam0", "online": "yes"})
+    errors = probe.wait_type("fgc.error.v1", count=4)
+    assert sorted(e.data["code"] for e in errors) == ["input.invalid_data"] * 3 + ["input.malformed_json"]
+    assert {e.data["topic"] for e in errors} == {f"{RIG}/motor/telemetry", f"{RIG}/motor/event",
+                                                 f"{RIG}/camera/cam0/frame", f"{RIG}/camera/cam0/status"}
+    # still alive and unchanged: a valid request is answered, no state was published for the bad input
+    probe.send(f"{RIG}/control/set", "fgc.control.set.v1", {"active": True})
+    probe.wait_type("fgc.control.result.v1")
+    assert len(ours(probe, "fgc.scheduler.state.v1")) == n_states
+    assert s.alive("scheduler") and "Traceback" not in s.log("scheduler")
