@@ -22,7 +22,9 @@ def make_port(url: str, baudrate: int) -> serial.SerialBase:
     pyserial raises DTR when it opens a port by default, and on many boards DTR is wired to reset
     (grbl-Mega-5X #279): create the port unopened, set both lines false, then open.
     """
-    port = serial.serial_for_url(url, baudrate, do_not_open=True)
+    # exclusive (flock) on a device: a second gateway on the same port would interleave commands
+    extra = {} if "://" in url else {"exclusive": True}
+    port = serial.serial_for_url(url, baudrate, do_not_open=True, **extra)
     port.dtr = False
     port.rts = False
     port.timeout = 0          # reads return what is there; we wait with select on fileno()

@@ -9,6 +9,7 @@ import time
 import tty
 
 import pytest
+import serial
 
 from motor_gateway import link
 from tests.motor_gateway.helpers import assert_gateway_messages_valid, link_events, outcome, send_cmd
@@ -45,6 +46,8 @@ def test_port_is_created_with_dtr_and_rts_low_before_open(fake_pty):
     port = link.open_port(path, 115200)
     try:
         assert port.is_open and port.dtr is False and port.rts is False
+        with pytest.raises(serial.SerialException, match="exclusively lock"):
+            link.open_port(path, 115200)       # a second gateway on the same device is refused
     finally:
         port.close()
 

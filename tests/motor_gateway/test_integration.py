@@ -123,3 +123,16 @@ def test_fault_switch_reports_fault_and_refuses_moves(rig_config, stack, probe):
     cid = send_cmd(probe, "move", yaw_deg=5.0, pitch_deg=5.0)
     assert outcome(probe, cid)["kind"] == "accepted"
     assert_gateway_messages_valid(probe)
+
+
+def test_broker_restart_the_gateway_resumes_by_itself(rig_config, stack, probe, broker):
+    s = start(stack, transport_config(rig_config, "pty"))
+    probe.wait_type("fgc.motor.telemetry.v1", timeout=15)
+    broker.restart()
+    restarted = time.monotonic()
+    probe.wait_type("fgc.motor.telemetry.v1", where=lambda m: m.at > restarted, timeout=30)
+    cid = send_cmd(probe, "move", yaw_deg=-20.0, pitch_deg=10.0)
+    assert outcome(probe, cid)["kind"] == "accepted"
+    telemetry_at(probe, -20.0, 10.0, after=restarted)
+    assert s.alive("motor_gateway") and s.alive("motor_sim")
+    assert not link_events(probe, "link_down")      # the serial link never noticed
