@@ -70,6 +70,9 @@ class EncoderWorker:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.stats = {"stored": 0, "rejected": 0, "gone": 0, "failed": 0}
+        # spool key -> stored-event data of a frame whose files are durable but whose announcement failed:
+        # a retry only announces again (spool files are never rewritten under the same name)
+        self._written: dict[str, dict] = {}
 
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -151,6 +154,7 @@ class EncoderWorker:
 
     def _finish(self, key: str, outcome: str) -> None:
         self.stats[outcome] += 1
+        self._written.pop(key, None)
         with self._cond:
             self.backlog.done(key)
 
@@ -167,6 +171,10 @@ class EncoderWorker:
             claim.release()
 
     def _encode_claimed(self, claim: Claim, key: str) -> None:
+        written = self._written.get(key)
+        if written is not None and Path(written["path"]).exists():
+            self._announce_and_delete(claim, key, written)
+            return
         name = claim.path.name
         try:
             frame = spool.parse(claim.read(), name)
@@ -201,9 +209,13 @@ class EncoderWorker:
             return
         data = stored_event(frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None,
                             worker=self.instance)
-        if not self._announce(data, frame.label):
+        self._written[key] = data
+        self._announce_and_delete(claim, key, data)
+
+    def _announce_and_delete(self, claim: Claim, key: str, data: dict) -> None:
+        if not self._announce(data):
             delay = self._retry(key)
-            log.warning("no PUBACK for %s within %.1fs: frame kept, retry in %.1fs", cid,
+            log.warning("no PUBACK for %s within %.1fs: frame kept, retry in %.1fs", data["capture_id"],
                         self.settings.publish_timeout_s, delay)
             return
         try:
@@ -211,16 +223,18 @@ class EncoderWorker:
         except FileNotFoundError:
             pass
         except OSError as exc:  # it will be encoded again to the same name: harmless
-            log.warning("could not delete %s after storing it: %s", name, exc)
-        log.info("stored %s %s -> %s (%d bytes, %.1f ms)", frame.label, cid, jxl_path, len(enc.jxl), enc.encode_ms)
+            log.warning("could not delete %s after storing it: %s", claim.path.name, exc)
+        log.info("stored %s %s -> %s (%d bytes, %.1f ms)", data["label"], data["capture_id"], data["path"],
+                 data["bytes"], data["encode_ms"])
         self._finish(key, "stored")
 
-    def _announce(self, data: dict, label: str) -> bool:
+    def _announce(self, data: dict) -> bool:
         """Publish the stored event and wait for its PUBACK; False when it did not come in time."""
         timeout = self.settings.publish_timeout_s
-        if not self.bus.connected.wait(timeout):
+        # no broker: give up quickly and let the backoff retry, so other frames still get encoded
+        if not self.bus.connected.wait(min(timeout, 1.0)):
             return False
-        info = self.bus.publish("fgc.image.stored.v1", data, wait_s=timeout, label=label)
+        info = self.bus.publish("fgc.image.stored.v1", data, wait_s=timeout, label=data["label"])
         return info.is_published()
 
     def _reject(self, claim: Claim, key: str, code: str, message: str, **extra) -> None:

@@ -135,9 +135,11 @@ def test_spool_file_is_kept_until_the_stored_event_is_acknowledged(broker, probe
     assert jxl.exists(), "frame never encoded while the broker was down"
     time.sleep(3.0)  # longer than publish_timeout_s: at least one announce attempt failed
     assert path.exists(), "spool file deleted without a PUBACK"
+    inode = jxl.stat().st_ino
     broker.start()
     msg = stored(probe, 1, timeout=40)[0]
     check_stored(msg, header, img, tmp_path)
+    assert jxl.stat().st_ino == inode, "the retry encoded and wrote the file again instead of only announcing"
     for _ in range(50):
         if not path.exists():
             break
