@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Purpose: start N Aravis fake GigE Vision cameras in the foreground (for `make run`'s process manager):
 # camera i listens on 127.0.0.(i+1) with serial FGC-SIM-i; SIGTERM/SIGINT are forwarded to every camera,
-# and the script exits as soon as any camera exits (so the process manager sees the failure).
+# and the script exits when its cameras have exited (status of the last one). A camera that dies alone
+# is reported here and shows as offline in fgc/<rig>/camera/<label>/status; the others keep running.
+# Without root, addresses missing on lo cannot be added: those cameras are skipped with a warning.
 #
 # usage: fake-cameras.sh [N=4] [extra arv-fake-gv-camera options, e.g. -r 20]
 set -u
@@ -18,16 +20,7 @@ if [[ -z "$bin" ]]; then
 fi
 
 # The fake camera binds only to an address that exists on an interface (AravisProject/aravis #465).
-for ((i = 1; i < n; i++)); do
-  addr="127.0.0.$((i + 1))"
-  if ! ip -4 addr show dev lo | grep -q "inet $addr/"; then
-    if [[ "$(id -u)" == 0 ]]; then
-      ip addr add "$addr/8" dev lo 2>/dev/null || true
-    else
-      echo "fake-cameras.sh: $addr is not on lo and we are not root: camera $i will fail" >&2
-    fi
-  fi
-done
+have_addr() { ip -4 addr show dev lo | grep -q "inet $1/"; }
 
 pids=()
 stop() {
@@ -40,15 +33,31 @@ trap stop TERM INT
 
 for ((i = 0; i < n; i++)); do
   addr="127.0.0.$((i + 1))"
+  if ! have_addr "$addr"; then
+    if [[ "$(id -u)" == 0 ]]; then
+      ip addr add "$addr/8" dev lo 2>/dev/null || true  # "exists" races are fine
+    fi
+    if ! have_addr "$addr"; then
+      echo "fake-cameras.sh: $addr is not on lo (needs root: ip addr add $addr/8 dev lo); camera $i skipped" >&2
+      continue
+    fi
+  fi
   echo "fake-cameras.sh: camera $i serial FGC-SIM-$i on $addr" >&2
   "$bin" -i "$addr" -s "FGC-SIM-$i" "$@" &
   pids+=("$!")
 done
+if (( ${#pids[@]} == 0 )); then
+  echo "fake-cameras.sh: no camera could start" >&2
+  exit 1
+fi
 
-# Exit when any camera exits, taking the others down with it.
-wait -n
-rc=$?
-echo "fake-cameras.sh: a camera exited (status $rc); stopping the others" >&2
-for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-wait 2>/dev/null
+rc=0
+left=${#pids[@]}
+while (( left > 0 )); do
+  wait -n
+  rc=$?
+  left=0
+  for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && left=$((left + 1)); done
+  echo "fake-cameras.sh: a camera exited (status $rc); $left still running" >&2
+done
 exit "$rc"

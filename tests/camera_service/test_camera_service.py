@@ -222,3 +222,25 @@ def test_status_retained_and_last_will(camera_rig, probe):
     assert off.data["reason"] == "clean shutdown" and off.json["sequence"] > 0
     assert rig.wait_status("cam0", False, after=stopped, timeout=5)["reason"] == "service stopped"
     rig.assert_all_valid()
+
+
+@pytest.mark.timeout(60)
+def test_broker_restart_reconnects_resubscribes_and_republishes(camera_rig, broker):
+    rig = camera_rig(["Mono8"], width=64, height=48)
+    rig.trigger("before-restart")
+    rig.wait_frames("before-restart", 1)
+    broker.restart()  # same port; the probe reconnects by itself too
+    restarted = time.monotonic()
+    svc = rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
+                                        if m.at >= restarted and m.data["state"] == "online"], 30,
+                             "service online again after the broker restart")
+    assert svc
+    rig.wait_status("cam0", True, after=restarted, timeout=10)
+    deadline = time.monotonic() + 10
+    while not rig.frames("after-restart") and time.monotonic() < deadline:
+        # the trigger subscription must have been renewed on reconnect; a trigger sent before that is
+        # simply lost, so repeat it (the service drops repeats of a capture id it already took)
+        rig.trigger("after-restart")
+        time.sleep(1.0)
+    assert rig.frames("after-restart"), "no frame after the broker restart"
+    rig.assert_all_valid()

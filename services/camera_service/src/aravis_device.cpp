@@ -236,6 +236,15 @@ class AravisDevice final : public CameraDevice {
     return s;
   }
 
+  void probe() override {
+    // A raw bootstrap register read (GigE Vision "Version", address 0): GenICam features may be served
+    // from Aravis' cache, a register read always goes to the device.
+    GErrorHolder e;
+    guint32 value = 0;
+    arv_device_read_register(device_, 0x0000, &value, e.out());
+    if (!e.ok()) throw DeviceError("control channel: " + e.message());
+  }
+
   bool control_lost() const override { return lost_.load(); }
   void abandon() override { acquiring_ = false; }
 

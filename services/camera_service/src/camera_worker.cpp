@@ -149,10 +149,12 @@ void CameraWorker::go_offline(const std::string& reason, bool abandon) {
 
 void CameraWorker::run() {
   std::int64_t delay = backoff_.initial_ms;
+  auto last_contact = std::chrono::steady_clock::now();
   while (!stopping_) {
     if (!dev_) {
       if (connect()) {
         delay = backoff_.initial_ms;
+        last_contact = std::chrono::steady_clock::now();
         continue;
       }
       sleep_interruptible(delay);
@@ -173,7 +175,17 @@ void CameraWorker::run() {
       go_offline("control channel lost (heartbeat failed)", true);
       continue;
     }
-    if (job) capture(*job);
+    if (job) {
+      capture(*job);
+      last_contact = std::chrono::steady_clock::now();
+    } else if (std::chrono::steady_clock::now() - last_contact >= std::chrono::milliseconds(backoff_.idle_probe_ms)) {
+      try {
+        dev_->probe();
+        last_contact = std::chrono::steady_clock::now();
+      } catch (const DeviceError& e) {
+        go_offline(std::string("no answer while idle: ") + e.what(), true);
+      }
+    }
   }
   if (dev_) {
     update_stream_stats();
@@ -236,7 +248,7 @@ void CameraWorker::capture(const Trigger& t) {
     report("camera.timeout", "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms", t.capture_id);
     // A timeout may mean the camera is gone: probe the control channel before the next capture.
     try {
-      (void)dev_->get_integer("Width");
+      dev_->probe();
     } catch (const DeviceError& e) {
       go_offline(std::string("no answer after a frame timeout: ") + e.what(), true);
     }

@@ -23,9 +23,11 @@
 
 namespace fgc {
 
+// Reconnect backoff (doubling from initial to max) and the idle liveness probe interval.
 struct Backoff {
   std::int64_t initial_ms = 500;
   std::int64_t max_ms = 10000;
+  std::int64_t idle_probe_ms = 2000;  // an idle camera that vanished is noticed before the next trigger
 };
 
 struct CameraStats {

@@ -63,6 +63,8 @@ class CameraDevice {
   // Waits up to timeout_ms for one buffer; the view is valid only inside `use`. Returns its status.
   virtual FrameStatus wait_frame(std::int64_t timeout_ms, const std::function<void(const FrameView&)>& use) = 0;
   virtual StreamStats stream_stats() = 0;
+  // One uncached round trip on the control channel; throws DeviceError when the device does not answer.
+  virtual void probe() = 0;
   // True once the transport reported the control channel lost (heartbeat failed).
   virtual bool control_lost() const = 0;
   // The device is gone: release it later without talking to it (no AcquisitionStop over a dead link).

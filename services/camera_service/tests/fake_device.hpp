@@ -85,6 +85,10 @@ class FakeDevice : public CameraDevice {
     return f.status;
   }
   StreamStats stream_stats() override { return {3, 1, 0, 0, 0}; }
+  void probe() override {
+    ++probes;
+    check_alive();
+  }
   bool control_lost() const override { return false; }
   void abandon() override {}
 
@@ -101,6 +105,7 @@ class FakeDevice : public CameraDevice {
   std::vector<std::string> log;
   std::deque<ScriptedFrame> frames;
   int triggers = 0;
+  int probes = 0;
   bool dead = false;
 };
 

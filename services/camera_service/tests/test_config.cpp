@@ -84,6 +84,8 @@ struct BadCase {
   const char* must_contain_2;
 };
 
+void PrintTo(const BadCase& c, std::ostream* os) { *os << c.file; }
+
 class BadConfig : public ::testing::TestWithParam<BadCase> {};
 
 TEST_P(BadConfig, IsRejectedWithKeyAndValue) {

@@ -162,3 +162,20 @@ TEST_F(WorkerTest, LostCameraGoesOfflineAndComesBackWithSettings) {
   ASSERT_FALSE(sink_.errors.empty());
   EXPECT_EQ(sink_.errors[0]["code"], "camera.trigger_failed");
 }
+
+TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    factory_.last->dead = true;
+    factory_.fail_opens = 1000;
+  }
+  ASSERT_TRUE(eventually([&] { return !w.online(); }, 2000));  // no trigger needed
+  w.stop();
+  bool idle_reason = false;
+  for (const auto& st : sink_.statuses)
+    if (st.second.contains("reason")) idle_reason |= st.second["reason"].get<std::string>().find("idle") != std::string::npos;
+  EXPECT_TRUE(idle_reason);
+}
