@@ -41,6 +41,7 @@ class CoreConfig:
     restore_state: bool = True
     restore_wait_s: float = 2.0
     telemetry_gap_s: float = 1.0
+    telemetry_stale_s: float = 3.0
     yaw_limits_deg: tuple[float, float] = (-180.0, 180.0)
 
 
@@ -85,6 +86,7 @@ class SchedulerCore:
         self.last_capture: dict[str, Any] | None = None
         self.last_error: str | None = None
         self._sample_at: float | None = None
+        self._stale_logged = False
         self._settle_since: float | None = None
         self._cycle_end: float | None = None   # end of the last cycle; None = the next move is due at once
         self._retarget_pending = False         # a mode/heading change came in while triggering
@@ -113,7 +115,10 @@ class SchedulerCore:
         if self.phase is Phase.IDLE:
             if not self.active or self.sample is None:
                 return None
-            return self._now if self._cycle_end is None else self._cycle_end + self.interval_s
+            due = self._now if self._cycle_end is None else self._cycle_end + self.interval_s
+            if due <= self._now and not self._telemetry_fresh():
+                return None  # due, but waiting for telemetry (the gateway reports link down itself)
+            return due
         if self.phase in (Phase.MOVING, Phase.SETTLING):
             assert self.target is not None
             return self.target.started_at + self.cfg.move_timeout_s
@@ -196,6 +201,9 @@ class SchedulerCore:
         self._settle_since = None
         self._go(trigger)
 
+    def _telemetry_fresh(self) -> bool:
+        return self._sample_at is not None and self._now - self._sample_at <= self.cfg.telemetry_stale_s
+
     def _maybe_move(self) -> None:
         if self.phase is not Phase.IDLE or not self.active or self.sample is None:
             return
@@ -204,6 +212,13 @@ class SchedulerCore:
             return
         if self._cycle_end is not None and self._now < self._cycle_end + self.interval_s:
             return
+        if not self._telemetry_fresh():
+            # a move now would be rejected (link down) and skip waypoints one by one: wait instead
+            if not self._stale_logged:
+                log.warning("move due but no telemetry for %.1fs; waiting for it", self._now - self._sample_at)
+                self._stale_logged = True
+            return
+        self._stale_logged = False
         self._command_move(Trigger.MOVE)
 
     def _enter_fault(self) -> None:
@@ -330,6 +345,8 @@ class SchedulerCore:
         self.last_capture = {"capture_id": c.capture_id, "unix_ms": c.unix_ms, "yaw_deg": c.yaw_deg,
                              "pitch_deg": c.pitch_deg}
         self.captures_total += 1
+        log.info("capture %s taken%s (%d in total)", c.capture_id,
+                 "" if c.grid_index is None else f" at grid index {c.grid_index}", self.captures_total)
         self._skip_waypoint(self.target)  # the waypoint is taken: advance
         self.capture = None
         self._go(trigger)

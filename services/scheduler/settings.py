@@ -37,6 +37,7 @@ class SchedulerSettings(Section):
     restore_state: bool = Field(True, description="resume from our retained state at start")
     restore_wait_s: float = Field(2.0, ge=0.0, le=30.0, description="how long to wait for the retained state")
     telemetry_gap_s: float = Field(1.0, gt=0.0, description="a longer telemetry gap restarts the settle time")
+    telemetry_stale_s: float = Field(3.0, gt=0.0, description="no move is commanded on older telemetry")
     yaw_limits_deg: tuple[float, float] = Field((-180.0, 180.0), description="reachable yaw [min, max], degrees")
     pitch_limits_deg: tuple[float, float] = Field((-45.0, 90.0), description="reachable pitch [min, max], degrees")
     grid: GridSettings = Field(default_factory=GridSettings, description="the scan grid")
@@ -69,4 +70,5 @@ class SchedulerSettings(Section):
             active=self.active, interval_s=self.interval_s, settle_tolerance_deg=self.settle_tolerance_deg,
             settle_ms=self.settle_ms, move_timeout_s=self.move_timeout_s, trigger_timeout_s=self.trigger_timeout_s,
             restore_state=self.restore_state, restore_wait_s=self.restore_wait_s,
-            telemetry_gap_s=self.telemetry_gap_s, yaw_limits_deg=self.yaw_limits_deg)
+            telemetry_gap_s=self.telemetry_gap_s,
+            telemetry_stale_s=self.telemetry_stale_s, yaw_limits_deg=self.yaw_limits_deg)

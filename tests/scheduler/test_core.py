@@ -206,6 +206,16 @@ def test_yaw_only_telemetry_triggers_with_the_commanded_pitch():
     assert trig["pitch_deg"] == 0.0 and "pitch_counts" not in trig
 
 
+def test_no_move_on_stale_telemetry_and_no_busy_timer_while_waiting():
+    h = started(settle_ms=0, interval_s=2.0, telemetry_stale_s=3.0)
+    h.feed(tel(0.0), dt=0.1)                      # captured; next move due in 2 s
+    h.t += 5.0                                    # telemetry stopped (link down)
+    assert kinds(h.feed(TimerFired())) == []      # due, but no move that would be rejected and skip
+    assert h.core.next_deadline() is None         # nothing to wake for until telemetry returns
+    out = h.feed(tel(0.0), dt=1.0)
+    assert moves(out)[0]["yaw_deg"] == 10.0
+
+
 # ---- cameras ----------------------------------------------------------------------------------------
 def test_capture_waits_for_a_frame_from_every_online_camera():
     h = started(settle_ms=0)
