@@ -17,6 +17,7 @@ from . import control
 from .grid import Grid
 from .messages import (CameraStatus, Connected, ControlRequest, ErrorOut, FrameArrived, Input, MotorEvent,
                        Output, Publish, RestoreState, Telemetry, TimerFired)
+from .restore import parse_retained
 from .transitions import Phase, Trigger, next_phase
 
 log = logging.getLogger("fgc.scheduler.core")
@@ -241,28 +242,15 @@ class SchedulerCore:
         if not self.cfg.restore_state:
             log.info("retained state ignored (restore_state = false)")
             return
-        d = msg.data
-        try:
-            code, index, direction = d["control_code"], d["grid_index"], d["grid_direction"]
-            active, interval, hdg = d["active"], d["interval_s"], d.get("target_hdg")
-            ok = (code in (0, 1) and not isinstance(code, bool) and isinstance(index, int) and direction in (1, -1)
-                  and isinstance(active, bool) and isinstance(interval, (int, float)) and interval > 0
-                  and (hdg is None or (isinstance(hdg, (int, float)) and 0 <= hdg < 360)))
-        except (KeyError, TypeError):
-            ok = False
-        if not ok or (code == 1 and hdg is None):
+        r = parse_retained(msg.data, len(self.grid), self.cfg.yaw_limits_deg)
+        if r is None:
             self._error("scheduler.bad_retained_state", "retained scheduler state unusable; starting from config")
-            self._finish_boot()
-            return
-        if not 0 <= index < len(self.grid):
-            log.warning("retained grid index %s outside a grid of %d points; starting at 0", index, len(self.grid))
-            index, direction = 0, 1
-        self.control_code, self.grid_index, self.grid_direction = code, index, direction
-        self.active, self.interval_s, self.target_hdg = active, float(interval), hdg
-        self.captures_total = int(d.get("captures_total") or 0)
-        self.last_capture = d.get("last_capture")
-        log.info("resumed from retained state: code %s, grid index %s/%s dir %+d, active %s",
-                 code, index, len(self.grid), direction, active)
+        else:
+            self.control_code, self.grid_index, self.grid_direction = r.control_code, r.grid_index, r.grid_direction
+            self.active, self.interval_s, self.target_hdg = r.active, r.interval_s, r.target_hdg
+            self.captures_total, self.last_capture = r.captures_total, r.last_capture
+            log.info("resumed from retained state: code %s, grid index %s/%s dir %+d, active %s",
+                     r.control_code, r.grid_index, len(self.grid), r.grid_direction, r.active)
         self._finish_boot()
 
     def _finish_boot(self) -> None:

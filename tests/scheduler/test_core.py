@@ -102,6 +102,26 @@ def test_unusable_retained_state_is_an_error_and_config_is_used():
     assert h.core.control_code == 0 and h.phase == "idle"
 
 
+def test_retained_heading_the_limits_no_longer_reach_is_unusable_for_code_1():
+    h = Harness(yaw_limits_deg=(-90.0, 90.0))
+    h.feed(Connected())
+    out = h.feed(RestoreState({"control_code": 1, "active": True, "phase": "idle", "grid_index": 0,
+                               "grid_direction": 1, "grid_size": 3, "target_hdg": 180.0, "interval_s": 1.0}))
+    assert [e.code for e in errors(out)] == ["scheduler.bad_retained_state"]
+    assert moves(h.feed(tel(0.0)))[0]["yaw_deg"] == 0.0     # the grid from config, no crash
+
+
+@pytest.mark.parametrize("bad", [{"grid_index": True}, {"grid_direction": 0}, {"interval_s": float("nan")},
+                                 {"control_code": 2}, {"active": 1}, {"grid_index": None}])
+def test_retained_state_with_bad_values_is_unusable(bad):
+    h = Harness()
+    h.feed(Connected())
+    good = {"control_code": 0, "active": True, "phase": "idle", "grid_index": 1, "grid_direction": 1,
+            "grid_size": 3, "target_hdg": 0.0, "interval_s": 1.0}
+    out = h.feed(RestoreState({**good, **bad}))
+    assert [e.code for e in errors(out)] == ["scheduler.bad_retained_state"] and h.core.grid_index == 0
+
+
 def test_restore_disabled_ignores_the_retained_state():
     h = Harness(restore_state=False)
     h.feed(Connected())
