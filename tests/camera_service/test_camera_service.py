@@ -13,6 +13,11 @@ import numpy as np
 import pytest
 
 from . import pattern
+
+try:  # the encoder-worker's spool reader, when that service is present in this checkout
+    from encoder_worker import spool as encoder_spool
+except ImportError:  # pragma: no cover
+    encoder_spool = None
 from .conftest import RIG, read_spool
 
 pytestmark = pytest.mark.integration
@@ -34,6 +39,9 @@ def check_spool_frame(event_data: dict, entry: dict, tables: dict) -> None:
     want = pattern.expected(fmt, header["frame_id"], header["width"], header["height"], tables[fmt])
     bad = np.argwhere((got != want).any(axis=2))
     assert bad.size == 0, f"{path}: {len(bad)} pixels differ from the fake camera's pattern, first at (y, x) {bad[0]}"
+    if encoder_spool is not None:  # the consumer's own reader accepts the file (cross-service contract)
+        frame = encoder_spool.parse(path.read_bytes(), path.name)
+        assert frame.capture_id == event_data["capture_id"] and frame.pixels == pixels
 
 
 @pytest.mark.timeout(120)
