@@ -174,6 +174,7 @@ class Bus:
             return
         log.info("connected to %s:%s as %s (session present: %s)", self.broker.host, self.broker.port,
                  self.client_id, flags.session_present)
+        _no_delay(client)
         with self._lock:
             subs = list(self._subs)
         for sub in subs:
@@ -307,3 +308,15 @@ class Bus:
             self.publish("fgc.error.v1", data)
         except Exception:
             log.exception("could not publish error event %s", code)
+
+
+def _no_delay(client: mqtt.Client) -> None:
+    """TCP_NODELAY: with Nagle on, a small event sent while earlier telemetry is still unacknowledged
+    waits for the peer's delayed ACK, ~40 ms on Linux (measured: motor cmd -> accepted 43 ms -> 4 ms,
+    with the broker's set_tcp_nodelay too)."""
+    sock = client.socket()
+    try:
+        if sock is not None and sock.family in (socket.AF_INET, socket.AF_INET6):
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except (OSError, AttributeError):
+        pass
