@@ -53,6 +53,8 @@ class MotorGateway:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(5)
+        # say so while the bus is still up: commands awaiting a reply are rejected, the link is down
+        self._publish(self._call(self.core.on_link_down, "gateway stopping", self.clock()))
         self.bus.stop()
 
     # ---- publishing -------------------------------------------------------------------------

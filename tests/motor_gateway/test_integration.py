@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
+
+from fgc_common.envelope import make_envelope
 
 from tests.motor_gateway.helpers import (assert_gateway_messages_valid, link_events, outcome, send_cmd,
                                          telemetry_at, transport_config)
@@ -136,3 +139,21 @@ def test_broker_restart_the_gateway_resumes_by_itself(rig_config, stack, probe, 
     telemetry_at(probe, -20.0, 10.0, after=restarted)
     assert s.alive("motor_gateway") and s.alive("motor_sim")
     assert not link_events(probe, "link_down")      # the serial link never noticed
+
+
+def test_a_retained_command_is_never_executed_and_stop_reports_link_down(rig_config, stack, probe):
+    # a stale command left retained on the broker must not move the rig when the gateway starts
+    env = make_envelope("fgc/rig1/test_probe", "fgc.motor.cmd.v1",
+                        {"command_id": "stale", "action": "move", "yaw_deg": 45.0, "pitch_deg": 10.0}, 1)
+    probe.send_raw("fgc/rig1/motor/cmd", json.dumps(env), retain=True)
+    s = start(stack, transport_config(rig_config, "pty"))
+    ev = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data.get("command_id") == "stale"
+                         and m.data["kind"] == "rejected", timeout=15)[0].data
+    assert "retained" in ev["reason"]
+    probe.wait_type("fgc.motor.telemetry.v1", count=10)
+    assert all(m.data["yaw"]["counts"] == 0 for m in probe.of_type("fgc.motor.telemetry.v1"))
+    probe.send_raw("fgc/rig1/motor/cmd", b"", retain=True)     # clear the retained message
+    s.stop("motor_gateway")
+    down = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data["kind"] == "link_down")[0].data
+    assert down["reason"] == "gateway stopping"
+    assert_gateway_messages_valid(probe)
