@@ -1,7 +1,8 @@
 """The simulator's two serial-like ports: a pty (with a stable symlink) and a one-client TCP listener.
 
-Both are non-blocking: the simulator loop polls them with a selector, and a write that would block
-(nobody reading the pty) drops the line rather than stalling the physics — a real UART does the same.
+The simulator loop polls both with a selector. The pty master is non-blocking: a write that would
+block (nobody reading the pty) drops the line rather than stalling the physics, as a real UART
+would. The TCP client gets a short send timeout instead (see TcpPort.accept).
 """
 
 from __future__ import annotations
@@ -110,7 +111,9 @@ class TcpPort:
         if self.client is not None:
             log.warning("new TCP client %s replaces %s", addr, self.peer)
             self.drop_client()
-        conn.setblocking(False)
+        # blocking with a short timeout: sendall never leaves half a line behind, and a client that
+        # stops reading until even loopback buffers are full is dropped rather than stalling physics
+        conn.settimeout(0.2)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.client, self.peer = conn, f"{addr[0]}:{addr[1]}"
         self.lines.reset()
@@ -136,9 +139,7 @@ class TcpPort:
         if self.client is None:
             return
         try:
-            self.client.send(data)
-        except BlockingIOError:
-            self.dropped += 1
+            self.client.sendall(data)
         except OSError as exc:
             log.info("TCP client %s lost: %s", self.peer, exc)
             self.drop_client()
