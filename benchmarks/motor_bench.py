@@ -1,9 +1,9 @@
 """Benchmark (figures, not pass/fail): motor cmd -> accepted latency over the bus, telemetry rate,
 gateway CPU, and a 30/20 deg move from accepted to settled, over pty and TCP.
 
-    .venv/bin/python tests/motor_gateway/bench_motor.py [--broker-nodelay]
+    .venv/bin/python benchmarks/motor_bench.py
 
---broker-nodelay appends `set_tcp_nodelay true` to the test broker's config (see docs/motor.md).
+The broker config (deploy/mosquitto/test.conf) sets `set_tcp_nodelay true`; see docs/motor.md.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 import tomllib
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import tests.fixtures.broker as fb  # noqa: E402
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml  # noqa: E402
@@ -80,10 +80,6 @@ def run(transport: str, tmp: Path) -> str:
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as d:
-        if "--broker-nodelay" in sys.argv:
-            conf = Path(d) / "nodelay.conf"
-            conf.write_text(fb.BASE_CONF.read_text() + "\nset_tcp_nodelay true\n")
-            fb.BASE_CONF = conf
         for transport in ("pty", "tcp"):
             sub = Path(d) / transport
             sub.mkdir()
