@@ -38,6 +38,7 @@ class SchedulerService:
         self.bus = Bus(cfg.broker, cfg.rig.name, "scheduler", config_digest=cfg.digest)
         self._queue: queue.Queue[Any] = queue.Queue()
         self._thread: threading.Thread | None = None
+        self._camera_labels: set[str] = set()
 
     # ---- life ----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -46,8 +47,10 @@ class SchedulerService:
         b.subscribe_event("fgc.motor.event.v1", self._on_motor_event)
         b.subscribe_event("fgc.camera.frame.v1", lambda ev: self._put(
             FrameArrived(ev.data["capture_id"], ev.data["label"])))
-        b.subscribe_event("fgc.camera.status.v1", lambda ev: self._put(
-            CameraStatus(ev.data["label"], ev.data["online"])))
+        b.subscribe_event("fgc.camera.status.v1", self._on_camera_status)
+        # the camera-service's last will says nothing about each camera's retained status: when the
+        # service itself goes offline, every camera it announced is gone too
+        b.subscribe_event("fgc.service.status.v1", self._on_camera_service_status, service="camera_service")
         # raw, so that an invalid request is answered on control/result too, not only with fgc.error
         b.subscribe_raw(b.topic(CONTROL), self._on_control_raw, qos=1)
         b.subscribe_raw(b.topic(STATE), self._on_state_raw, qos=1)
@@ -66,6 +69,15 @@ class SchedulerService:
         self._queue.put(item)
 
     # ---- bus handlers (network thread) ------------------------------------------------------------
+    def _on_camera_status(self, ev: Event) -> None:
+        self._camera_labels.add(ev.data["label"])
+        self._put(CameraStatus(ev.data["label"], ev.data["online"]))
+
+    def _on_camera_service_status(self, ev: Event) -> None:
+        if ev.data["state"] == "offline":
+            for label in sorted(self._camera_labels):
+                self._put(CameraStatus(label, False))
+
     def _on_motor_event(self, ev: Event) -> None:
         d = ev.data
         self._put(MotorEvent(d["kind"], d.get("command_id"), d.get("reason")))

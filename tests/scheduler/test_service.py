@@ -101,6 +101,22 @@ def test_capture_waits_for_frames_from_online_cameras_and_times_out_naming_the_m
     assert st.data["phase"] == "idle" and st.data["last_error"].startswith("scheduler.trigger_timeout")
 
 
+def test_camera_service_going_offline_releases_a_waiting_capture(broker, probe, stack, rig_config):
+    env = make_envelope(f"{RIG}/camera_service", "fgc.camera.status.v1", {"label": "cam0", "online": True}, 1)
+    probe.send_raw(f"{RIG}/camera/cam0/status", json.dumps(env), retain=True)
+    start(stack, rig_config, probe, trigger_timeout_s=60.0)
+    move_and_settle(probe, 0.0)
+    trig = probe.wait_type("fgc.camera.trigger.v1")[0].data
+    # the camera-service dies: its last will is the only thing the broker publishes for it
+    will = make_envelope(f"{RIG}/camera_service", "fgc.service.status.v1",
+                         {"service": "camera_service", "state": "offline", "version": "0"}, 0)
+    probe.send_raw(f"{RIG}/camera_service/status", json.dumps(will), retain=True)
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.camera_lost")[0]
+    assert err.data["capture_id"] == trig["capture_id"]
+    st = probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["grid_index"] == 1)[0]
+    assert st.data["last_capture"]["capture_id"] == trig["capture_id"]
+
+
 def test_control_requests_are_answered_and_bad_input_is_rejected_without_a_state_change(
         broker, probe, stack, rig_config):
     s = start(stack, rig_config, probe, active=False)
