@@ -12,7 +12,7 @@ import pytest
 from encoder_worker import spool
 from fgc_common.schemas import store
 
-from .helpers import asymmetric, djxl_decode, frame_event, needs_djxl, write_frame
+from .helpers import SessionObserver, asymmetric, djxl_decode, frame_event, needs_djxl, write_frame
 
 pytestmark = [pytest.mark.integration, needs_djxl]
 
@@ -125,6 +125,9 @@ def test_leftover_spool_files_are_encoded_at_start_oldest_first(broker, probe, r
 def test_spool_file_is_kept_until_the_stored_event_is_acknowledged(broker, probe, rig_config, stack, tmp_path):
     cfg, spool_dir, _ = worker_config(rig_config, tmp_path)
     start_worker(stack, cfg, probe)
+    # the worker may announce before the probe has reconnected: a persistent session does not miss it
+    observer = SessionObserver(broker.host, broker.port, "fgc/rig1/image/+/stored")
+    time.sleep(1.5)  # let the broker save the observer's session (autosave) before it is killed
     broker.kill()
     img = asymmetric(16, 24)
     path, header = write_frame(spool_dir, "cap-nb", "cam0", img, "Mono8")
@@ -137,7 +140,10 @@ def test_spool_file_is_kept_until_the_stored_event_is_acknowledged(broker, probe
     assert path.exists(), "spool file deleted without a PUBACK"
     inode = jxl.stat().st_ino
     broker.start()
-    msg = stored(probe, 1, timeout=40)[0]
+    try:
+        msg = observer.wait(1, timeout=40)[0]
+    finally:
+        observer.close()
     check_stored(msg, header, img, tmp_path)
     assert jxl.stat().st_ino == inode, "the retry encoded and wrote the file again instead of only announcing"
     for _ in range(50):
