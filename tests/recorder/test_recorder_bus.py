@@ -85,7 +85,8 @@ def test_invalid_messages_land_in_rejected_and_nothing_else_changes(recorder, pr
     err = probe.wait_type("fgc.error.v1", where=lambda m: m.json["source"] == "fgc/rig1/recorder")
     assert err[0].data["topic"] == "fgc/rig1/nobody/reads/this" and err[0].data["input"] == "garbage"
     store().validate_event(err[0].json)
-    probe.wait_for(lambda _: r.counters.stored >= 2, what="the error event to be recorded")
+    wait_until(lambda: db_count(db, "SELECT count(*) FROM events WHERE type = 'fgc.error.v1'") == 1,
+               what="the recorder's own error event to be recorded too")
     assert len(probe.of_type("fgc.error.v1")) == 1
     assert r.counters.rejected == 8
 
@@ -118,7 +119,8 @@ def test_restart_resumes_the_gap_state_and_keeps_the_store(rig_config, probe):
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
     for seq in (1, 2, 3):
         probe.send_raw(CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(seq), seq, source=src)))
-    wait_until(lambda: r.counters.stored >= 3, what="3 stored")
+    wait_until(lambda: db_count(r.store.path, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 3,
+               what="3 stored")
     r.stop()
     r2 = Recorder(cfg)
     r2.start()
@@ -139,8 +141,9 @@ def test_capture_catalog_from_live_events(recorder, probe):
     for label in ("cam0", "cam1"):
         probe.send(f"fgc/rig1/camera/{label}/frame", "fgc.camera.frame.v1", frame("cap42", label))
         probe.send(f"fgc/rig1/image/{label}/stored", "fgc.image.stored.v1", stored("cap42", label, size=100))
-    wait_until(lambda: r.counters.stored >= 5, what="5 capture events")
-    caps = query.captures(query.connect(r.store.path))
+    conn = query.connect(r.store.path)
+    wait_until(lambda: query.count_events(conn, capture_id="cap42") == 5, what="5 capture events")
+    caps = query.captures(conn)
     assert [c.capture_id for c in caps] == ["cap42"]
     d = caps[0].to_dict()
     assert d["cameras"] == ["cam0", "cam1"] and d["complete"] and d["total_bytes"] == 200

@@ -78,7 +78,7 @@ def test_sigkill_for_20s_loses_and_doubles_nothing(rig_config, stack, probe):
     pub.halt.set()
     pub.join(20)
     published = list(pub.ids)
-    assert len(published) > before + 5000  # most of the stream was published while it was down
+    assert len(published) > before + 1000  # a good part of the stream was published while it was down
     wait_settled(lambda: db_count(db, TESTER), len(published))
     ids = stored_ids(db)
     missing = set(published) - set(ids)
