@@ -4,6 +4,7 @@ real Mosquitto, a trigger helper, spool-file reading, schema validation of every
 from __future__ import annotations
 
 import json
+import os
 import struct
 import subprocess
 import time
@@ -20,7 +21,8 @@ from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers t
 
 from . import pattern
 
-BINARY = REPO / "build" / "camera_service" / "fgc-camera-service"
+# FGC_CAMERA_SERVICE_BIN runs the tests against another build (e.g. a sanitizer build).
+BINARY = Path(os.environ.get("FGC_CAMERA_SERVICE_BIN") or REPO / "build" / "camera_service" / "fgc-camera-service")
 SCHEMAS = REPO / "schemas"
 GI_PYTHON = "/usr/bin/python3"
 TRIGGER = "fgc.camera.trigger.v1"
@@ -109,6 +111,9 @@ class CameraRig:
     entries: list[dict]
     schemas: Schemas
 
+    def start_service(self):
+        return self.stack.start("camera_service", command=[str(BINARY), "--config", str(self.config)])
+
     @property
     def labels(self) -> list[str]:
         return [e["label"] for e in self.entries]
@@ -170,9 +175,8 @@ def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):  # no
                    for i, (c, fmt) in enumerate(zip(cams, formats))]
         config = rig_config(camera_service={"cameras": entries}, logging={"level": "INFO", "format": "text"})
         spool = tmp_path / "run" / "spool"
-        s = stack(config)
-        s.start("camera_service")
-        rig = CameraRig(cams, config, spool, probe, s, entries, schemas)
+        rig = CameraRig(cams, config, spool, probe, stack(config), entries, schemas)
+        rig.start_service()
         for e in entries:
             rig.wait_status(e["label"], True, timeout=20)
         return rig

@@ -221,7 +221,7 @@ def test_status_retained_and_last_will(camera_rig, probe):
     rig.schemas.validate(will.json)
     # restart, then a clean stop: offline with reason, and every camera offline
     restarted = time.monotonic()
-    rig.stack.start("camera_service")
+    rig.start_service()
     rig.wait_status("cam0", True, after=restarted, timeout=30)
     stopped = time.monotonic()
     assert rig.stack.stop("camera_service") == 0

@@ -1,6 +1,7 @@
 // Purpose: an in-memory CameraDevice for unit tests: a feature table, a call log, scripted frames.
 #pragma once
 
+#include <atomic>
 #include <deque>
 #include <map>
 #include <mutex>
@@ -106,7 +107,7 @@ class FakeDevice : public CameraDevice {
   std::deque<ScriptedFrame> frames;
   int triggers = 0;
   int probes = 0;
-  bool dead = false;
+  std::atomic<bool> dead{false};  // flipped by the test thread while the worker uses the device
 };
 
 // Records everything a worker would publish.
