@@ -76,7 +76,14 @@ class EventStore:
         self.conn: sqlite3.Connection | None = None
 
     def open(self) -> None:
+        try:
+            self._open()
+        except sqlite3.Error as exc:
+            raise StoreError(f"{self.path}: cannot open the event database: {exc}") from None
+
+    def _open(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        # check_same_thread off: opened in start(), used by the writer thread only from then on
         conn = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=30)
         # WAL: readers (dashboard, CLI) never block the writer and see only committed batches.
         if conn.execute("PRAGMA journal_mode=WAL").fetchone()[0].lower() != "wal":
@@ -112,7 +119,8 @@ class EventStore:
         try:
             yield conn
         except BaseException:
-            conn.execute("ROLLBACK")
+            if conn.in_transaction:  # SQLite already rolled back on some errors (SQLITE_FULL, I/O)
+                conn.execute("ROLLBACK")
             raise
         conn.execute("COMMIT")
 

@@ -149,3 +149,39 @@ def test_capture_catalog_from_live_events(recorder, probe):
     assert d["cameras"] == ["cam0", "cam1"] and d["complete"] and d["total_bytes"] == 200
     assert d["trigger_ms"] == 1_700_000_000_500
     json.dumps(d)  # the dashboard and --json need it serialisable
+
+
+def test_disk_full_is_reported_once_and_nothing_is_lost_or_acked_early(recorder, probe):
+    r = recorder()
+    probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
+    conn = r.store.conn
+    pages = conn.execute("PRAGMA page_count").fetchone()[0]
+    conn.execute(f"PRAGMA max_page_count={pages}")  # a real SQLITE_FULL from here on
+    envs = [envelope("fgc.motor.cmd.v1", dict(cmd(i), command_id="x" * 64), i + 1) for i in range(150)]
+    for env in envs:
+        probe.send_raw(CMD_TOPIC, raw(env))
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "storage.write_failed")
+    assert "full" in err[0].data["message"]
+    held = len(stored_ids(r.store.path))  # what fitted in the last free pages
+    wait_until(lambda: r.counters.failures >= 3, what="retries")
+    assert len(stored_ids(r.store.path)) == held < 150
+    conn.execute("PRAGMA max_page_count=1073741823")  # space again: the held batch and the rest go in
+    wait_until(lambda: len(stored_ids(r.store.path)) == 150, what="all 150 after the disk has room")
+    assert stored_ids(r.store.path) == [e["id"] for e in envs]
+    assert len(probe.of_type("fgc.error.v1")) == 1  # one report for the whole outage
+
+
+def test_bad_config_and_a_file_that_is_not_a_database_fail_at_start_with_a_clear_message(rig_config, tmp_path):
+    import subprocess
+    import sys
+
+    from tests.fixtures.broker import REPO
+    cfg = rig_config(recorder={"batch_max": 0})
+    out = subprocess.run([sys.executable, "-m", "recorder", "--config", str(cfg)], cwd=REPO, capture_output=True,
+                         text=True, timeout=30)
+    assert out.returncode == 2 and "[recorder] batch_max" in out.stderr
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"this is not a database" * 100)
+    from recorder.store import EventStore, StoreError
+    with pytest.raises(StoreError, match="junk.sqlite: cannot open the event database"):
+        EventStore(junk).open()
