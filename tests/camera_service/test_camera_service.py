@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import os
-import signal
+import subprocess
 import time
 from pathlib import Path
 
@@ -252,3 +252,23 @@ def test_broker_restart_reconnects_resubscribes_and_republishes(camera_rig, brok
         time.sleep(1.0)
     assert rig.frames("after-restart"), "no frame after the broker restart"
     rig.assert_all_valid()
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("camera_extra, env, needle", [
+    ({"exposure": 2000.0}, {}, b"camera_service.cameras[0].exposure = 2000"),
+    ({"label": "cmd"}, {}, b"reserved"),
+    ({"pixel_format": "Mono12"}, {}, b"Mono12"),
+    ({}, {"FGC_BROKER__PORT": "70000"}, b"FGC_BROKER__PORT = \"70000\""),
+])
+def test_bad_config_exits_2_naming_key_and_value(rig_config, tmp_path, camera_extra, env, needle):
+    from .conftest import BINARY, camera_entry
+
+    if not BINARY.exists():
+        pytest.skip(f"{BINARY} not built")
+    entry = {**camera_entry("cam0", "127.0.0.1", "Mono8", 64, 48), **camera_extra}
+    config = rig_config(camera_service={"cameras": [entry]})
+    r = subprocess.run([str(BINARY), "--config", str(config)], capture_output=True, timeout=20,
+                       env={**os.environ, **env})
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr, r.stderr
