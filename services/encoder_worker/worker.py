@@ -77,6 +77,8 @@ class EncoderWorker:
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
         self.spool_dir.mkdir(parents=True, exist_ok=True)
+        # resolved, so paths from events (resolved too) and from scans name a file the same way
+        self.spool_dir = Path(os.path.realpath(self.spool_dir))
         remove_stale_temps(self.output_dir, STALE_TEMP_S)
         self.rescan(min_age_s=0.0)  # whatever a crash or a stopped rig left behind, oldest first
         self.bus.subscribe_event("fgc.camera.frame.v1", self._on_frame, share_group=SHARE_GROUP)

@@ -49,3 +49,12 @@ def test_a_bad_config_value_stops_the_process_naming_the_key(env, needle):
                        capture_output=True, text=True, env={**os.environ, **env}, timeout=30, cwd=REPO)
     assert r.returncode == 2
     assert needle in r.stderr, r.stderr
+
+
+def test_a_symlinked_spool_dir_names_each_file_one_way(tmp_path):
+    real = tmp_path / "tmpfs-spool"
+    real.mkdir()
+    os.symlink(real, tmp_path / "spool")
+    via_link = spool_file_for(_event(tmp_path / "spool" / "c1.cam0.frame"), tmp_path / "spool")
+    via_real = spool_file_for(_event(real / "c1.cam0.frame"), tmp_path / "spool")
+    assert via_link == via_real == real.resolve() / "c1.cam0.frame"
