@@ -174,6 +174,10 @@ class Recorder:
             new = self.store.insert_events(events)
             new_bad = self.store.insert_rejected(bad)
             for row in new:
+                if row.retained:
+                    # from the broker's retained store: its place in the source's stream is unknown
+                    # (a retained state may be far older or newer than the live events around it)
+                    continue
                 gaps += tentative.observe(row.source, row.sequence, now)
                 last = tentative.last(row.source)
                 if last is not None:

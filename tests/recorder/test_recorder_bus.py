@@ -185,3 +185,20 @@ def test_bad_config_and_a_file_that_is_not_a_database_fail_at_start_with_a_clear
     from recorder.store import EventStore, StoreError
     with pytest.raises(StoreError, match="junk.sqlite: cannot open the event database"):
         EventStore(junk).open()
+
+
+def test_retained_messages_from_before_the_recorder_are_not_gaps(broker, probe, recorder):
+    src = "fgc/rig1/scheduler"
+    # the scheduler has been running a while: its retained state carries a high sequence number
+    probe.send_raw("fgc/rig1/scheduler/status", raw(envelope("fgc.service.status.v1", {
+        "service": "scheduler", "state": "online", "version": "0.1.0"}, 1, source=src)), retain=True)
+    probe.send_raw("fgc/rig1/motor/cmd", raw(envelope("fgc.motor.cmd.v1", cmd(1), 57, source=src)), retain=True)
+    r = recorder()
+    probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
+    for seq in (58, 59):
+        probe.send_raw(CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(seq), seq, source=src)))
+    wait_until(lambda: db_count(r.store.path, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 4,
+               what="2 retained + 2 live")
+    assert db_count(r.store.path, "SELECT count(*) FROM events WHERE retained = 1 AND source = ?", (src,)) == 2
+    assert db_count(r.store.path, "SELECT count(*) FROM gaps") == 0
+    assert probe.of_type("fgc.recorder.gap.v1") == []
