@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import threading
 import time
 from pathlib import Path
@@ -60,8 +61,11 @@ class EncoderWorker:
         self.encoder = EncoderSettings.from_config(s)
         self.clock = clock
         self.instance = s.instance_id
-        # one client id per instance: the same instance resumes its persistent session after a restart
-        self.bus = Bus(cfg.broker, cfg.rig.name, SERVICE, config_digest=cfg.digest,
+        # one client id per instance: the same instance resumes its persistent session after a restart.
+        # One source and status topic per instance too: scaled workers must not share a sequence counter
+        # (the recorder would see false gaps) nor overwrite each other's retained status / last will.
+        self.service_name = f"{SERVICE}_{re.sub(r'[^a-z0-9_]', '_', self.instance.lower())}"
+        self.bus = Bus(cfg.broker, cfg.rig.name, self.service_name, config_digest=cfg.digest,
                        options=BusOptions(persistent=True, session_expiry_s=s.session_expiry_s,
                                           client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{self.instance}",
                                           status_extra={"instance": self.instance}))

@@ -34,7 +34,7 @@ def start_worker(stack, cfg, probe, name="encoder_worker", instance="t1"):
         import sys
         s.start(name, command=[sys.executable, "-m", "encoder_worker", "--config", str(cfg)])
     probe.wait_type("fgc.service.status.v1", timeout=15,
-                    where=lambda m: m.topic == "fgc/rig1/encoder_worker/status" and m.data["state"] == "online"
+                    where=lambda m: m.topic == f"fgc/rig1/encoder_worker_{instance}/status" and m.data["state"] == "online"
                     and m.data.get("instance") == instance and m.data.get("pid") == s.procs[name].pid)
     return s
 
