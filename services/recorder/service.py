@@ -63,7 +63,6 @@ class Recorder:
         self.tracker = GapTracker(self.settings.gap_grace_ms)
         self._accepting = threading.Event()
         self._writer: threading.Thread | None = None
-        self.committed = threading.Condition()  # notified after every commit (tests, benchmark)
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -194,8 +193,6 @@ class Recorder:
         c.rejected += len(bad)
         c.gaps += len(gaps)
         c.batches += 1
-        with self.committed:
-            self.committed.notify_all()
         if batch:
             log.debug("committed %d (%d new, %d rejected, %d gaps)", len(batch), len(new), len(bad), len(gaps))
         for g in gaps:

@@ -1,0 +1,1 @@
+"""Tests of the recorder: pure cores, the service against a real broker, replay, export, CLI."""
