@@ -243,7 +243,9 @@ class Bus:
         Acks must be sent in the order the messages arrived (MQTT requires it for QoS 1).
         """
         client = self._client
-        if client is not None and msg.qos > 0:
+        # not connected: the ack could not be sent anyway; the broker redelivers the message to the
+        # persistent session on reconnect and the caller drops the duplicate
+        if client is not None and msg.qos > 0 and self.connected.is_set():
             client.ack(msg.mid, msg.qos)
 
     def _deliver(self, sub: _Subscription, msg: mqtt.MQTTMessage) -> None:

@@ -124,3 +124,21 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
     assert not list((tmp_path / "run" / "spool").glob("*.frame")), "frames left in the spool"
     assert s.log("encoder_worker").count("==== start #") == 2
     assert s.alive("recorder") and s.alive("camera_service")
+
+    # the recorder holds every event that was published, exactly once, and its catalog (a projection
+    # of those events) lists every capture with its four files
+    for name in ("camera_service", "encoder_worker", "motor_gateway", "motor_sim"):
+        s.stop(name)
+    time.sleep(1.5)  # the recorder commits within batch_ms; let the last offline statuses land
+    published = {m.json["id"] for m in list(probe.messages)}
+    s.stop("recorder")
+    from recorder import query
+    conn = query.connect(tmp_path / "run" / "events.sqlite")
+    recorded = [e.id for e in query.iter_events(conn)]
+    assert len(recorded) == len(set(recorded)), "an event was stored twice"
+    missing = published - set(recorded)
+    assert not missing, f"{len(missing)} of {len(published)} published events are not in the recorder"
+    catalog = {c.capture_id: c for c in query.captures(conn)}
+    for cid in trig:
+        assert catalog[cid].complete and sorted(catalog[cid].files) == ["cam0", "cam1", "cam2", "cam3"], cid
+        assert {f.path for f in catalog[cid].files.values()} == {st[cid][lb]["path"] for lb in st[cid]}
