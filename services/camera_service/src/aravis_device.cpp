@@ -286,6 +286,19 @@ class AravisFactory final : public DeviceFactory {
       if (cam != nullptr) g_object_unref(cam);
       throw DeviceError("cannot open camera " + device_id + ": " + (e.ok() ? std::string("not found") : e.message()));
     }
+    // A controller that died keeps the camera's control privilege until its heartbeat times out
+    // (seconds). Aravis then opens the camera in monitor mode, where settings may seem to apply but the
+    // stream is refused: say so plainly and let the worker retry with backoff.
+    ArvDevice* device = arv_camera_get_device(cam);
+    if (ARV_IS_GV_DEVICE(device) && !arv_gv_device_is_controller(ARV_GV_DEVICE(device))) {
+      GErrorHolder ce;
+      const gboolean took = arv_gv_device_take_control(ARV_GV_DEVICE(device), ce.out());
+      if (!took || !ce.ok()) {
+        g_object_unref(cam);
+        throw DeviceError("camera " + device_id + " is controlled by another application (GVCP control privilege)" +
+                          (ce.ok() ? std::string() : ": " + ce.message()));
+      }
+    }
     return std::make_unique<AravisDevice>(cam);
   }
 };

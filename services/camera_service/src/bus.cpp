@@ -60,20 +60,24 @@ void MqttBus::start() {
 }
 
 bool MqttBus::publish(const std::string& topic, const std::string& payload, int qos, bool retain, int wait_ms) {
+  const bool wait = wait_ms > 0 && qos > 0;
   int mid = 0;
+  std::unique_lock<std::mutex> lock(mutex_, std::defer_lock);
+  // Register the mid before the PUBACK can be handled (handle_publish takes the same lock).
+  if (wait) lock.lock();
   const int rc = mosquitto_publish_v5(mosq_, &mid, topic.c_str(), static_cast<int>(payload.size()), payload.data(), qos,
                                       retain, nullptr);
   if (rc != MOSQ_ERR_SUCCESS) {
+    if (wait) lock.unlock();
     log::warning(kLog, "publish to " + topic + " failed: " + mosquitto_strerror(rc));
     return false;
   }
-  if (wait_ms > 0 && qos > 0) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    const bool ok = acked_cv_.wait_for(lock, std::chrono::milliseconds(wait_ms), [&] { return acked_.count(mid) != 0; });
-    acked_.erase(mid);
-    return ok;
-  }
-  return true;
+  if (!wait) return true;
+  waiting_.insert(mid);
+  const bool ok = acked_cv_.wait_for(lock, std::chrono::milliseconds(wait_ms), [&] { return acked_.count(mid) != 0; });
+  waiting_.erase(mid);
+  acked_.erase(mid);
+  return ok;
 }
 
 void MqttBus::stop() {
@@ -125,8 +129,8 @@ void MqttBus::handle_publish(mosquitto*, void* self_ptr, int mid, int, const mos
   auto* self = static_cast<MqttBus*>(self_ptr);
   {
     std::lock_guard<std::mutex> lock(self->mutex_);
+    if (self->waiting_.count(mid) == 0) return;  // nobody waits for this one
     self->acked_.insert(mid);
-    if (self->acked_.size() > 4096) self->acked_.erase(self->acked_.begin());  // only waited-for mids matter
   }
   self->acked_cv_.notify_all();
 }

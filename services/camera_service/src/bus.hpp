@@ -58,6 +58,7 @@ class MqttBus {
   ConnectHandler connect_handler_;
   std::mutex mutex_;
   std::condition_variable acked_cv_;
+  std::set<int> waiting_;  // mids a publish() call waits for
   std::set<int> acked_;
   std::vector<std::string> subscriptions_;
   std::atomic<bool> connected_{false};
