@@ -272,3 +272,23 @@ def test_bad_config_exits_2_naming_key_and_value(rig_config, tmp_path, camera_ex
                        env={**os.environ, **env})
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr, r.stderr
+
+
+@pytest.mark.timeout(60)
+def test_service_started_before_the_broker_connects_when_it_comes(camera_rig, broker):
+    rig = camera_rig(["Mono8"], width=64, height=48)
+    assert rig.stack.stop("camera_service") == 0
+    broker.stop()
+    rig.start_service()  # no broker: it must keep trying
+    time.sleep(2.5)
+    assert rig.stack.alive("camera_service")
+    broker.start()
+    back = time.monotonic()
+    rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
+                                  if m.at >= back and m.data["state"] == "online"], 30, "service online")
+    deadline = time.monotonic() + 15
+    while not rig.frames("late-broker") and time.monotonic() < deadline:
+        rig.trigger("late-broker")
+        time.sleep(1.0)
+    assert rig.frames("late-broker")
+    rig.assert_all_valid()

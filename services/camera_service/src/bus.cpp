@@ -26,11 +26,11 @@ MqttBus::MqttBus(BusOptions options) : options_(std::move(options)) {
   mosq_ = mosquitto_new(options_.client_id.c_str(), true, this);
   if (mosq_ == nullptr) throw std::runtime_error("mosquitto_new failed");
   mosquitto_int_option(mosq_, MOSQ_OPT_PROTOCOL_VERSION, MQTT_PROTOCOL_V5);
+  mosquitto_threaded_set(mosq_, true);  // publish() is called from worker threads
   mosquitto_connect_v5_callback_set(mosq_, &MqttBus::handle_connect);
   mosquitto_disconnect_v5_callback_set(mosq_, &MqttBus::handle_disconnect);
   mosquitto_message_v5_callback_set(mosq_, &MqttBus::handle_message);
   mosquitto_publish_v5_callback_set(mosq_, &MqttBus::handle_publish);
-  mosquitto_reconnect_delay_set(mosq_, 1, 10, true);
   if (!options_.will_topic.empty()) {
     const int rc = mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(), static_cast<int>(options_.will_payload.size()),
                                          options_.will_payload.data(), 1, true, nullptr);
@@ -51,12 +51,50 @@ void MqttBus::subscribe(const std::string& topic) {
 void MqttBus::start() {
   if (started_) return;
   started_ = true;
-  const int rc = mosquitto_connect_async(mosq_, options_.host.c_str(), options_.port, options_.keepalive_s);
-  if (rc != MOSQ_ERR_SUCCESS)
-    log::warning(kLog, "first connect to " + options_.host + ":" + std::to_string(options_.port) +
-                           " failed (" + mosquitto_strerror(rc) + "), retrying in the background");
-  const int lrc = mosquitto_loop_start(mosq_);
-  if (lrc != MOSQ_ERR_SUCCESS) throw std::runtime_error(std::string("mosquitto_loop_start: ") + mosquitto_strerror(lrc));
+  stopping_ = false;
+  // Our own network thread rather than mosquitto_loop_start(): libmosquitto's loop gives up when the
+  // very first connect fails (broker not up yet), and on some errors; this one never does.
+  thread_ = std::thread([this] { run(); });
+}
+
+void MqttBus::sleep_unless_stopped(int ms) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  acked_cv_.wait_for(lock, std::chrono::milliseconds(ms), [&] { return stopping_.load(); });
+}
+
+void MqttBus::run() {
+  int delay_ms = 1000;
+  std::string last_error;
+  while (!stopping_) {
+    int rc = mosquitto_connect(mosq_, options_.host.c_str(), options_.port, options_.keepalive_s);
+    if (rc == MOSQ_ERR_SUCCESS) {
+      last_error.clear();
+      // The socket is open; handle_connect() runs when the CONNACK arrives.
+      const auto stop_deadline_unset = std::chrono::steady_clock::time_point::max();
+      auto stop_deadline = stop_deadline_unset;
+      while (true) {
+        rc = mosquitto_loop(mosq_, 200, 1);
+        if (rc != MOSQ_ERR_SUCCESS) break;
+        if (stopping_) {  // give the DISCONNECT a moment to leave, then go
+          if (stop_deadline == stop_deadline_unset) stop_deadline = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+          else if (std::chrono::steady_clock::now() > stop_deadline) break;
+        }
+      }
+      const bool was_connected = connected_.exchange(false);
+      if (stopping_) break;
+      if (was_connected) delay_ms = 1000;
+      log::warning(kLog, std::string("connection to the broker lost (") + mosquitto_strerror(rc) + "), reconnecting");
+    } else {
+      const std::string err = mosquitto_strerror(rc);
+      if (err != last_error)
+        log::warning(kLog, "cannot connect to " + options_.host + ":" + std::to_string(options_.port) + " (" + err +
+                               "), retrying every " + std::to_string(delay_ms / 1000) + "-10 s");
+      last_error = err;
+    }
+    sleep_unless_stopped(delay_ms);
+    delay_ms = std::min(delay_ms * 2, 10000);
+  }
+  mosquitto_disconnect(mosq_);  // closes the socket if still open (no-op otherwise)
 }
 
 bool MqttBus::publish(const std::string& topic, const std::string& payload, int qos, bool retain, int wait_ms) {
@@ -83,8 +121,11 @@ bool MqttBus::publish(const std::string& topic, const std::string& payload, int 
 void MqttBus::stop() {
   if (!started_) return;
   started_ = false;
+  // A normal DISCONNECT: the broker then does not publish the will.
   mosquitto_disconnect_v5(mosq_, MQTT_RC_NORMAL_DISCONNECTION, nullptr);
-  mosquitto_loop_stop(mosq_, false);
+  stopping_ = true;
+  acked_cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
   connected_ = false;
 }
 
@@ -112,7 +153,7 @@ void MqttBus::handle_connect(mosquitto* m, void* self_ptr, int rc, int, const mo
 void MqttBus::handle_disconnect(mosquitto*, void* self_ptr, int rc, const mosquitto_property*) {
   auto* self = static_cast<MqttBus*>(self_ptr);
   self->connected_ = false;
-  if (rc != 0) log::warning(kLog, "connection lost (" + std::to_string(rc) + "), reconnecting");
+  if (rc != 0) log::debug(kLog, "disconnected, reason " + std::to_string(rc));
 }
 
 void MqttBus::handle_message(mosquitto*, void* self_ptr, const mosquitto_message* msg, const mosquitto_property*) {

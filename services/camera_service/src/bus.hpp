@@ -1,5 +1,6 @@
 // Purpose: the only module that talks to the broker (libmosquitto, MQTT v5): connect with a retained
-// last will, reconnect by itself, renew subscriptions on every connect, publish at QoS 1.
+// last will, reconnect by itself (also when the very first connect fails), renew subscriptions on
+// every connect, publish at QoS 1.
 #pragma once
 
 #include <atomic>
@@ -8,6 +9,7 @@
 #include <mutex>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 struct mosquitto;
@@ -47,6 +49,9 @@ class MqttBus {
   bool connected() const { return connected_.load(); }
 
  private:
+  void run();  // the network thread: connect, loop, reconnect with backoff (1 s doubling to 10 s)
+  void sleep_unless_stopped(int ms);
+
   static void handle_connect(mosquitto*, void* self, int rc, int flags, const mosquitto_property*);
   static void handle_disconnect(mosquitto*, void* self, int rc, const mosquitto_property*);
   static void handle_message(mosquitto*, void* self, const mosquitto_message* msg, const mosquitto_property*);
@@ -62,6 +67,8 @@ class MqttBus {
   std::set<int> acked_;
   std::vector<std::string> subscriptions_;
   std::atomic<bool> connected_{false};
+  std::atomic<bool> stopping_{false};
+  std::thread thread_;
   bool started_ = false;
 };
 
