@@ -58,6 +58,14 @@ TEST(Config, RepositorySimConfigLoads) {
   EXPECT_EQ(cfg.cameras.size(), 4u);
 }
 
+TEST(Config, RepositoryRealRigExampleLoads) {
+  const std::string path = std::string(FGC_SCHEMA_DIR) + "/../config/rig.example.toml";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not in this checkout";
+  const auto cfg = load_config(path, {});
+  ASSERT_FALSE(cfg.cameras.empty());
+  EXPECT_EQ(cfg.cameras[0].width, 2448);
+}
+
 TEST(Config, EnvironmentOverrides) {
   const fgc::Env env = {{"FGC_RIG__NAME", "rigX"},
                         {"FGC_BROKER__HOST", "broker"},
