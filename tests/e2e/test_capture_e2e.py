@@ -69,7 +69,11 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
                         "orphan_age_s": 1.0, "retry_initial_s": 0.5, "retry_max_s": 2.0},
     )
     s = stack(cfg)
-    for name in ("recorder", "encoder_worker", "camera_service", "motor_sim", "motor_gateway"):
+    s.start("recorder")
+    # its status follows its subscription on the same connection: from here on it misses nothing
+    probe.wait_type("fgc.service.status.v1", timeout=20,
+                    where=lambda m: m.topic == "fgc/rig1/recorder/status" and m.data["state"] == "online")
+    for name in ("encoder_worker", "camera_service", "motor_sim", "motor_gateway"):
         s.start(name)
     for e in entries:
         probe.wait_for(lambda _: any(m.data.get("online") for m in probe.on_topic(f"fgc/rig1/camera/{e['label']}/status")),
@@ -137,7 +141,8 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
     recorded = [e.id for e in query.iter_events(conn)]
     assert len(recorded) == len(set(recorded)), "an event was stored twice"
     missing = published - set(recorded)
-    assert not missing, f"{len(missing)} of {len(published)} published events are not in the recorder"
+    assert not missing, (f"{len(missing)} of {len(published)} published events are not in the recorder: "
+                         f"{[(m.topic, m.json['type'], m.json['sequence']) for m in probe.messages if m.json['id'] in missing]}")
     catalog = {c.capture_id: c for c in query.captures(conn)}
     for cid in trig:
         assert catalog[cid].complete and sorted(catalog[cid].files) == ["cam0", "cam1", "cam2", "cam3"], cid
