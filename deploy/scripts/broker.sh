@@ -3,8 +3,14 @@
 # with persistence under run/ so sessions survive a broker restart.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-port=$(.venv/bin/python -c "from fgc_common.config import load_common; print(load_common().broker.port)")
+read -r host port < <(.venv/bin/python -c \
+  "from fgc_common.config import load_common; b = load_common().broker; print(b.host, b.port)")
 mkdir -p run/mosquitto
-{ cat deploy/mosquitto/test.conf; echo "listener $port 127.0.0.1"; echo "persistence_location $PWD/run/mosquitto/"
-  echo "user $(id -un)"; }  # as root, mosquitto would otherwise drop to a user that cannot write run/ > run/mosquitto/mosquitto.conf
+# `user`: as root, mosquitto would otherwise drop to a user that cannot write run/mosquitto
+{
+  cat deploy/mosquitto/test.conf
+  echo "listener $port $host"
+  echo "persistence_location $PWD/run/mosquitto/"
+  echo "user $(id -un)"
+} > run/mosquitto/mosquitto.conf
 exec mosquitto -c run/mosquitto/mosquitto.conf

@@ -127,6 +127,13 @@ void Service::on_message(const std::string& topic, const void* payload, std::siz
 }
 
 void Service::publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain, int wait_ms) {
+  // Offline, the message could not leave: do not spend a sequence number on it (the recorder would
+  // report a gap). Statuses are re-sent on connect; a frame stays in the spool, where the
+  // encoder-worker's rescan finds it.
+  if (!bus_->connected()) {
+    log::warning(kLog, std::string("broker offline: not publishing ") + type + " on " + topic);
+    return;
+  }
   const std::string text = envelopes_.make(type, std::move(data)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   // A message that fails its own schema is a bug here: say so loudly, still publish (dropping a frame
   // event would lose a capture).
