@@ -7,7 +7,7 @@ CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
 
-.PHONY: help setup build run trace control captures test test-unit test-cpp bench asyncapi clean
+.PHONY: help setup build run trace control captures test test-cpp bench asyncapi clean
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
