@@ -1,6 +1,6 @@
 """Benchmark: the encoder-worker's encode path vs a bare imagecodecs.jpegxl_encode call (prints, asserts nothing).
 
-Same 2448x2048 Mono8 frame and settings on both sides, lossless, effort 1/3/7:
+Same 2448x2048 Mono8 frame and settings on both sides, effort 1/3/7, lossless and lossy (distance 1):
   direct  = imagecodecs.jpegxl_encode(frame)                                (no rotation, no thumbnail)
   encode  = encoder_worker.encode.encode_frame (rotate 90° CCW + JPEG XL + JPEG thumbnail)
   worker  = spool.parse + encode_frame + two durable atomic writes (what one frame costs the worker,
@@ -59,11 +59,12 @@ def main() -> None:
     mp = W * H / 1e6
     print(f"{imagecodecs.jpegxl_version()}, imagecodecs {imagecodecs.__version__}, numpy {np.__version__}, "
           f"{platform.processor() or platform.machine()}, threads={args.threads}, frame {W}x{H} Mono8 ({mp:.1f} MP)")
-    print(f"{'effort':>6} {'bytes':>9} {'direct fps':>10} {'encode fps':>10} {'ratio':>6} {'worker fps':>10} "
+    print(f"{'mode':>8} {'effort':>6} {'bytes':>9} {'direct fps':>10} {'encode fps':>10} {'ratio':>6} {'worker fps':>10} "
           f"{'ratio':>6} {'MP/s':>6}")
     with tempfile.TemporaryDirectory() as out:
-        for effort in (1, 3, 7):
-            settings = EncoderSettings(lossless=True, effort=effort, threads=args.threads, thumbnail_px=256)
+        for lossless, effort in [(True, 1), (True, 3), (True, 7), (False, 1), (False, 3), (False, 7)]:
+            settings = EncoderSettings(lossless=lossless, effort=effort, distance=1.0, threads=args.threads,
+                                       thumbnail_px=256)
             params = settings.jxl_params("Mono8")
             size = len(imagecodecs.jpegxl_encode(img, **params))
 
@@ -78,7 +79,7 @@ def main() -> None:
             encode = timed(lambda: encode_frame(spool.SpoolFrame(header, blob[-img.size:]), settings),
                            args.min_seconds)
             worker = timed(worker_path, args.min_seconds)
-            print(f"{effort:>6} {size:>9} {1 / direct:>10.2f} {1 / encode:>10.2f} {direct / encode:>6.2f} "
+            print(f"{'lossless' if lossless else 'd=1.0':>8} {effort:>6} {size:>9} {1 / direct:>10.2f} {1 / encode:>10.2f} {direct / encode:>6.2f} "
                   f"{1 / worker:>10.2f} {direct / worker:>6.2f} {mp / worker:>6.1f}")
 
 

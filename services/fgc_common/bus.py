@@ -54,8 +54,14 @@ class Event:
         return self.envelope["id"]
 
 
+RawMessage = mqtt.MQTTMessage  # what a raw handler receives: .topic, .payload, .retain, .qos, .mid
 Handler = Callable[[Event], None]
-RawHandler = Callable[[mqtt.MQTTMessage], None]
+RawHandler = Callable[[RawMessage], None]
+
+
+def topic_matches(topic_filter: str, topic: str) -> bool:
+    """MQTT wildcard matching, so that no service needs paho for it."""
+    return mqtt.topic_matches_sub(topic_filter, topic)
 
 
 @dataclass

@@ -8,9 +8,8 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-import paho.mqtt.client as mqtt  # only for topic_matches_sub, a pure function
-
 from fgc_common import registry
+from fgc_common.bus import topic_matches
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore
 
 log = logging.getLogger("fgc.recorder.classify")
@@ -65,7 +64,7 @@ def capture_id_of(data: Any) -> str | None:
 
 def owned(topic: str, rig: str) -> bool:
     """True if the topic is one of the registry's channels (someone consumes and validates it)."""
-    return any(mqtt.topic_matches_sub(k.filter_for(rig), topic) for k in registry.EVENTS)
+    return any(topic_matches(k.filter_for(rig), topic) for k in registry.EVENTS)
 
 
 def classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow | RejectedRow:
@@ -73,7 +72,7 @@ def classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow | Reject
     try:
         env = schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
         kind = registry.kind(env["type"])
-        if not mqtt.topic_matches_sub(kind.filter_for(rig), msg.topic):
+        if not topic_matches(kind.filter_for(rig), msg.topic):
             raise InvalidMessage("input.topic_mismatch",
                                  f"type {env['type']!r} does not belong on {msg.topic!r} (expected {kind.topic})")
     except InvalidMessage as exc:

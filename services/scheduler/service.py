@@ -12,9 +12,8 @@ import threading
 import time
 from typing import Any
 
-import paho.mqtt.client as mqtt
 
-from fgc_common.bus import Bus, Event
+from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, loads_strict
@@ -82,7 +81,7 @@ class SchedulerService:
         d = ev.data
         self._put(MotorEvent(d["kind"], d.get("command_id"), d.get("reason")))
 
-    def _parse(self, msg: mqtt.MQTTMessage, event_type: str) -> dict | None:
+    def _parse(self, msg: RawMessage, event_type: str) -> dict | None:
         """The validated envelope, or None after an fgc.error (the bus's checks, for a raw subscription)."""
         try:
             env = self.bus.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
@@ -95,7 +94,7 @@ class SchedulerService:
             return None
         return env
 
-    def _on_control_raw(self, msg: mqtt.MQTTMessage) -> None:
+    def _on_control_raw(self, msg: RawMessage) -> None:
         env = self._parse(msg, CONTROL)
         if env is None:
             self._answer_invalid(msg.payload)
@@ -124,7 +123,7 @@ class SchedulerService:
             result["request_id"] = rid
         self.bus.publish("fgc.control.result.v1", result)
 
-    def _on_state_raw(self, msg: mqtt.MQTTMessage) -> None:
+    def _on_state_raw(self, msg: RawMessage) -> None:
         # only the retained copy found at (re)connect matters; live copies are the echo of our own publishes
         if not msg.retain or not msg.payload:
             return
