@@ -251,9 +251,19 @@ void CameraWorker::capture(const Trigger& t) {
       dev_->probe();
     } catch (const DeviceError& e) {
       go_offline(std::string("no answer after a frame timeout: ") + e.what(), true);
+      return;
+    }
+    // It answers but its stream stays silent (seen with a fake camera whose GVSP never arrived):
+    // a fresh connection with a new stream is the only cure, so treat it as lost and reopen.
+    if (++consecutive_timeouts_ >= kTimeoutsBeforeReopen) {
+      consecutive_timeouts_ = 0;
+      go_offline("no frame for " + std::to_string(kTimeoutsBeforeReopen) +
+                     " triggers in a row while the control channel answers; reopening the stream",
+                 true);
     }
     return;
   }
+  consecutive_timeouts_ = 0;
   log::debug(kLog, cfg_.label + ": capture " + t.capture_id + " took " + std::to_string(ms) + " ms");
 }
 

@@ -75,6 +75,8 @@ class CameraWorker final : public CaptureTarget {
   int bytes_per_pixel_ = 1;
 
   std::unique_ptr<CameraDevice> dev_;  // used by the worker thread only
+  static constexpr int kTimeoutsBeforeReopen = 3;
+  int consecutive_timeouts_ = 0;       // worker thread only
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   std::atomic<bool> online_{false};

@@ -163,6 +163,27 @@ TEST_F(WorkerTest, LostCameraGoesOfflineAndComesBackWithSettings) {
   EXPECT_EQ(sink_.errors[0]["code"], "camera.trigger_failed");
 }
 
+TEST_F(WorkerTest, SilentStreamIsReopenedAfterThreeTimeouts) {
+  // the control channel answers, the stream never delivers: after 3 timeouts a fresh connection
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  std::string why;
+  for (const char* id : {"s1", "s2"}) ASSERT_TRUE(w.submit(trig(id), &why)) << why;
+  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return sink_.errors.size() >= 2; }));
+  EXPECT_EQ(factory_.opens, 1);  // two timeouts: still the first connection
+  ASSERT_TRUE(w.submit(trig("s3"), &why)) << why;
+  ASSERT_TRUE(eventually([&] { return factory_.opens >= 2 && w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    const auto& log = factory_.last->log;
+    EXPECT_NE(std::find(log.begin(), log.end(), "TriggerMode=On"), log.end());  // settings re-applied
+  }
+  w.stop();
+  EXPECT_EQ(w.status_data()["stats"]["reconnects"], 1);
+  EXPECT_EQ(w.status_data()["stats"]["timeouts"], 3);
+}
+
 TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
   fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100});
   w.start();
