@@ -95,6 +95,12 @@ bool CameraWorker::connect() {
                         info.address + "; applying settings");
     AppliedSettings applied = apply_settings(*dev, cfg_, cfg_.label);
     dev->start_streaming(kStreamBuffers);
+    // Online means frames arrive, not only that the control channel answers: one test frame proves the
+    // stream (a camera whose GVSP never reaches us would otherwise time out every capture).
+    dev->software_trigger();
+    if (dev->wait_frame(cfg_.frame_timeout_ms, [](const FrameView&) {}) == FrameStatus::timeout)
+      throw DeviceError("settings applied, but no test frame arrived within " +
+                        std::to_string(cfg_.frame_timeout_ms) + " ms (stream silent)");
     {
       std::lock_guard<std::mutex> lock(mutex_);
       info_ = info;

@@ -59,7 +59,11 @@ class FakeDevice : public CameraDevice {
   double get_float(const std::string& n) override { check_alive(); return floats.at(n); }
   void execute(const std::string& n) override { check_alive(); log.push_back(n + "()"); }
   void disable_packet_size_negotiation() override { log.push_back("no-packet-size-negotiation"); }
-  void start_streaming(int) override { check_alive(); log.push_back("start"); }
+  void start_streaming(int) override {
+    check_alive();
+    log.push_back("start");
+    test_frame_pending = true;
+  }
   void stop_streaming() override {}
   int flush_stale_buffers() override { return 0; }
   void software_trigger() override {
@@ -68,6 +72,10 @@ class FakeDevice : public CameraDevice {
   }
   FrameStatus wait_frame(std::int64_t, const std::function<void(const FrameView&)>& use) override {
     check_alive();
+    if (test_frame_pending) {  // the worker's test frame after start_streaming, not one of the scripted ones
+      test_frame_pending = false;
+      return silent_stream ? FrameStatus::timeout : FrameStatus::success;
+    }
     if (frames.empty()) return FrameStatus::timeout;
     ScriptedFrame f = frames.front();
     frames.pop_front();
@@ -107,6 +115,8 @@ class FakeDevice : public CameraDevice {
   std::deque<ScriptedFrame> frames;
   int triggers = 0;
   int probes = 0;
+  bool silent_stream = false;  // the test frame after start_streaming never arrives
+  bool test_frame_pending = false;
   std::atomic<bool> dead{false};  // flipped by the test thread while the worker uses the device
 };
 

@@ -28,6 +28,10 @@ class FakeFactory : public fgc::DeviceFactory {
     }
     auto d = std::make_unique<FakeDevice>();
     d->strings["PixelFormat"] = "Mono8";
+    if (silent_opens > 0) {
+      --silent_opens;
+      d->silent_stream = true;
+    }
     d->frames = next_frames;
     last = d.get();
     return d;
@@ -35,6 +39,7 @@ class FakeFactory : public fgc::DeviceFactory {
   std::mutex m;
   int opens = 0;
   int fail_opens = 0;
+  int silent_opens = 0;  // devices whose stream never delivers the test frame
   std::deque<ScriptedFrame> next_frames;
   FakeDevice* last = nullptr;
 };
@@ -182,6 +187,20 @@ TEST_F(WorkerTest, SilentStreamIsReopenedAfterThreeTimeouts) {
   w.stop();
   EXPECT_EQ(w.status_data()["stats"]["reconnects"], 1);
   EXPECT_EQ(w.status_data()["stats"]["timeouts"], 3);
+}
+
+TEST_F(WorkerTest, CameraWithSilentStreamIsNotOnlineUntilAFrameArrives) {
+  factory_.silent_opens = 2;  // answers on the control channel, but the test frame never comes
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  EXPECT_EQ(factory_.opens, 3);
+  bool reported = false;
+  for (const auto& s : sink_.statuses)
+    reported |= !s.second["online"].get<bool>() &&
+                s.second.value("reason", std::string()).find("no test frame") != std::string::npos;
+  EXPECT_TRUE(reported);
+  w.stop();
 }
 
 TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
