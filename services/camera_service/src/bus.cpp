@@ -123,7 +123,10 @@ void MqttBus::stop() {
   started_ = false;
   // A normal DISCONNECT: the broker then does not publish the will.
   mosquitto_disconnect_v5(mosq_, MQTT_RC_NORMAL_DISCONNECTION, nullptr);
-  stopping_ = true;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);  // the run loop's backoff sleep waits on this lock/cv
+    stopping_ = true;
+  }
   acked_cv_.notify_all();
   if (thread_.joinable()) thread_.join();
   connected_ = false;

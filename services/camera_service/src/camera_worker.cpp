@@ -30,9 +30,16 @@ void CameraWorker::start() {
   thread_ = std::thread([this] { run(); });
 }
 
-void CameraWorker::stop() {
-  stopping_ = true;
+void CameraWorker::request_stop() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);  // no lost wake-up between the predicate and the wait
+    stopping_ = true;
+  }
   cv_.notify_all();
+}
+
+void CameraWorker::stop() {
+  request_stop();
   if (thread_.joinable()) thread_.join();
 }
 

@@ -42,6 +42,9 @@ class CameraWorker final : public CaptureTarget {
   CameraWorker& operator=(const CameraWorker&) = delete;
 
   void start();
+  // Ask the worker thread to finish; stop() also waits for it. The service asks every worker first, so
+  // cameras that are already gone time out in parallel rather than one after another.
+  void request_stop();
   void stop();  // joins the thread; the camera is released
 
   const std::string& label() const { return cfg_.label; }

@@ -88,6 +88,7 @@ void Service::stop() {
   stopping_ = true;
   hk_cv_.notify_all();
   if (housekeeping_.joinable()) housekeeping_.join();
+  for (auto& w : workers_) w->request_stop();
   for (auto& w : workers_) w->stop();
   if (bus_->connected()) {
     for (auto& w : workers_) publish(topics_.camera_status(w->label()), event_type::kCameraStatus, w->status_data(), true, 1000);
