@@ -48,7 +48,7 @@ test: build test-cpp
 	.venv/bin/pytest -q tests
 
 bench: build
-	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf build run .pytest_cache

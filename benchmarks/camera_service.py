@@ -29,19 +29,12 @@ sys.path.insert(0, str(REPO / "services"))
 import paho.mqtt.client as mqtt  # noqa: E402
 
 from tests.fixtures.broker import Broker  # noqa: E402
+from _stats import percentile  # noqa: E402
 from tests.fixtures.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402
 
 BINARY = REPO / "build" / "camera_service" / "fgc-camera-service"
 RIG = "rig1"
 
-
-def percentile(values: list[float], p: float) -> float:
-    s = sorted(values)
-    if not s:
-        return float("nan")
-    k = (len(s) - 1) * p / 100.0
-    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
-    return s[lo] + (s[hi] - s[lo]) * (k - lo)
 
 
 def rss_kib(pid: int) -> tuple[int, int]:

@@ -23,19 +23,12 @@ sys.path.insert(0, str(REPO))
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml  # noqa: E402
 from tests.fixtures.broker import Broker  # noqa: E402
 from tests.fixtures.bus_probe import Probe  # noqa: E402
+from _stats import percentile  # noqa: E402
 from tests.fixtures.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402
 from tests.fixtures.stack import COMMANDS, Stack  # noqa: E402
 
 FORMATS = ("Mono8", "Mono8", "Mono16", "RGB8")  # as config/sim.toml
 
-
-def percentile(values: list[float], p: float) -> float:
-    s = sorted(values)
-    if not s:
-        return float("nan")
-    k = (len(s) - 1) * p / 100.0
-    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
-    return s[lo] + (s[hi] - s[lo]) * (k - lo)
 
 
 def main() -> int:

@@ -19,6 +19,7 @@ from urllib.parse import quote
 from fgc_common.clock import unix_ms
 
 from .catalog import CAPTURE_TYPES, Capture, project
+from .classify import EventRow
 
 log = logging.getLogger("fgc.recorder.query")
 
@@ -28,19 +29,10 @@ class QueryError(Exception):
 
 
 @dataclass(frozen=True)
-class StoredEvent:
-    pos: int
-    id: str
-    type: str
-    source: str
-    sequence: int
-    time: str
-    time_ms: int
-    received_ms: int
-    topic: str
-    retained: bool
-    capture_id: str | None
-    payload: bytes
+class StoredEvent(EventRow):
+    """An event as the store holds it: the row the recorder wrote, plus its arrival position."""
+
+    pos: int = 0
 
     @property
     def envelope(self) -> dict[str, Any]:
@@ -126,7 +118,7 @@ def iter_events(conn: sqlite3.Connection, *, types: Sequence[str] | None = None,
         sql += " LIMIT ?"
         args.append(int(limit))
     for row in conn.execute(sql, args):
-        yield StoredEvent(*row[:9], bool(row[9]), row[10], bytes(row[11]))
+        yield StoredEvent(*row[1:9], bool(row[9]), row[10], bytes(row[11]), pos=row[0])
 
 
 def events(conn: sqlite3.Connection, **filters: Any) -> list[StoredEvent]:
