@@ -7,13 +7,14 @@ CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
 
-.PHONY: help setup build run trace control captures test test-cpp bench asyncapi clean
+.PHONY: help setup build run trace control captures lint test test-cpp bench generate asyncapi clean
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
 	@echo "make trace     every event live (mosquitto_sub -v -t 'fgc/#')"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
+	@echo "make lint      ruff (lint + format check); part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 
@@ -38,13 +39,20 @@ control: setup
 captures: setup
 	.venv/bin/fgc recorder captures
 
-asyncapi: setup
-	$(PY) -m fgc_common.asyncapi > schemas/asyncapi.yaml
+# every file derived from the registry: asyncapi.yaml, the camera-service's C++ header, the error schema's codes
+generate: setup
+	$(PY) -m fgc_common.codegen
+
+asyncapi: generate
 
 test-cpp: build
 	@if [ -d $(CAMERA_BUILD) ]; then ctest --test-dir $(CAMERA_BUILD) --output-on-failure; fi
 
-test: build test-cpp
+lint: setup
+	.venv/bin/ruff check services tests benchmarks
+	.venv/bin/ruff format --check services tests benchmarks
+
+test: lint build test-cpp
 	.venv/bin/pytest -q tests
 
 bench: build

@@ -27,14 +27,13 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "services"))
 
 import paho.mqtt.client as mqtt  # noqa: E402
+from _stats import percentile  # noqa: E402
 
 from tests.fixtures.broker import Broker  # noqa: E402
-from _stats import percentile  # noqa: E402
 from tests.fixtures.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402
 
 BINARY = REPO / "build" / "camera_service" / "fgc-camera-service"
 RIG = "rig1"
-
 
 
 def rss_kib(pid: int) -> tuple[int, int]:
@@ -85,11 +84,17 @@ class Bus:
 
     def trigger(self, capture_id: str) -> float:
         self.seq += 1
-        env = {"specversion": "1.0", "id": f"bench-{self.seq}", "source": f"fgc/{RIG}/bench",
-               "type": "fgc.camera.trigger.v1", "time": time.strftime("%Y-%m-%dT%H:%M:%S.000Z", time.gmtime()),
-               "datacontenttype": "application/json", "dataschema": "urn:fgc:schema:fgc.camera.trigger.v1",
-               "sequence": self.seq,
-               "data": {"capture_id": capture_id, "unix_ms": int(time.time() * 1000), "yaw_deg": 0.0, "pitch_deg": 0.0}}
+        env = {
+            "specversion": "1.0",
+            "id": f"bench-{self.seq}",
+            "source": f"fgc/{RIG}/bench",
+            "type": "fgc.camera.trigger.v1",
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S.000Z", time.gmtime()),
+            "datacontenttype": "application/json",
+            "dataschema": "urn:fgc:schema:fgc.camera.trigger.v1",
+            "sequence": self.seq,
+            "data": {"capture_id": capture_id, "unix_ms": int(time.time() * 1000), "yaw_deg": 0.0, "pitch_deg": 0.0},
+        }
         t = time.monotonic()
         self.c.publish(f"fgc/{RIG}/camera/cmd/trigger", json.dumps(env), qos=1)
         return t
@@ -129,7 +134,8 @@ def main() -> int:
     broker.conf.parent.mkdir(parents=True, exist_ok=True)
     broker.start()
     cams = start_fake_cameras(4, first=21, serial_prefix="FGC-BENCH-")
-    cameras = "".join(f"""
+    cameras = "".join(
+        f"""
 [[camera_service.cameras]]
 label = "cam{i}"
 device_id = "{c.host}"
@@ -140,7 +146,9 @@ exposure_us = 10000.0
 packet_size = {args.packet_size}
 inter_packet_delay = 0
 frame_timeout_ms = 3000
-""" for i, c in enumerate(cams))
+"""
+        for i, c in enumerate(cams)
+    )
     config = work / "bench.toml"
     config.write_text(f"""[rig]
 name = "{RIG}"
@@ -152,8 +160,8 @@ keepalive_s = 30
 level = "WARNING"
 format = "text"
 [camera_service]
-spool_dir = "{work / 'spool'}"
-schema_dir = "{REPO / 'schemas'}"
+spool_dir = "{work / "spool"}"
+schema_dir = "{REPO / "schemas"}"
 {cameras}""")
     log = open(work / "camera_service.log", "wb")
     proc = subprocess.Popen([str(BINARY), "--config", str(config)], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
@@ -194,18 +202,28 @@ schema_dir = "{REPO / 'schemas'}"
         rss, hwm = rss_kib(proc.pid)
 
         mb = args.width * args.height * {"Mono8": 1, "Mono16": 2, "RGB8": 3}.get(args.format, 1) / 1e6
-        print(f"camera-service benchmark: 4 fake cameras, {args.width}x{args.height} {args.format} "
-              f"({mb:.1f} MB a frame), GevSCPSPacketSize {args.packet_size}, spool on {work}")
-        print(f"  latency, trigger publish -> frame event received ({args.triggers} sequential triggers, "
-              f"{lat_errors} failed frames):")
+        print(
+            f"camera-service benchmark: 4 fake cameras, {args.width}x{args.height} {args.format} "
+            f"({mb:.1f} MB a frame), GevSCPSPacketSize {args.packet_size}, spool on {work}"
+        )
+        print(
+            f"  latency, trigger publish -> frame event received ({args.triggers} sequential triggers, "
+            f"{lat_errors} failed frames):"
+        )
         for lb in labels:
             v = per_cam[lb]
-            print(f"    {lb}: n={len(v)} p50 {percentile(v, 50) * 1000:.1f} ms  p99 {percentile(v, 99) * 1000:.1f} ms"
-                  f"  max {max(v) * 1000 if v else float('nan'):.1f} ms")
-        print(f"  throughput, 2 captures in flight for {elapsed:.1f} s: {tp_frames} frames = "
-              f"{tp_frames / elapsed:.1f} frames/s ({tp_frames / elapsed * mb:.0f} MB/s), {tp_errors} failed frames")
-        print(f"  service memory: RSS {rss_idle / 1024:.1f} MiB idle, {rss / 1024:.1f} MiB after, "
-              f"peak {hwm / 1024:.1f} MiB")
+            print(
+                f"    {lb}: n={len(v)} p50 {percentile(v, 50) * 1000:.1f} ms  p99 {percentile(v, 99) * 1000:.1f} ms"
+                f"  max {max(v) * 1000 if v else float('nan'):.1f} ms"
+            )
+        print(
+            f"  throughput, 2 captures in flight for {elapsed:.1f} s: {tp_frames} frames = "
+            f"{tp_frames / elapsed:.1f} frames/s ({tp_frames / elapsed * mb:.0f} MB/s), {tp_errors} failed frames"
+        )
+        print(
+            f"  service memory: RSS {rss_idle / 1024:.1f} MiB idle, {rss / 1024:.1f} MiB after, "
+            f"peak {hwm / 1024:.1f} MiB"
+        )
         codes: dict[str, int] = {}
         for e in bus.errors:
             codes[e["code"]] = codes.get(e["code"], 0) + 1

@@ -15,7 +15,6 @@ import argparse
 import platform
 import tempfile
 import time
-from pathlib import Path
 
 import imagecodecs
 import numpy as np
@@ -57,14 +56,19 @@ def main() -> None:
     header = spool.make_header("bench", "cam0", img, "Mono8")
     blob = spool.serialize(header, spool.pixel_bytes(img, "Mono8"))
     mp = W * H / 1e6
-    print(f"{imagecodecs.jpegxl_version()}, imagecodecs {imagecodecs.__version__}, numpy {np.__version__}, "
-          f"{platform.processor() or platform.machine()}, threads={args.threads}, frame {W}x{H} Mono8 ({mp:.1f} MP)")
-    print(f"{'mode':>8} {'effort':>6} {'bytes':>9} {'direct fps':>10} {'encode fps':>10} {'ratio':>6} {'worker fps':>10} "
-          f"{'ratio':>6} {'MP/s':>6}")
+    print(
+        f"{imagecodecs.jpegxl_version()}, imagecodecs {imagecodecs.__version__}, numpy {np.__version__}, "
+        f"{platform.processor() or platform.machine()}, threads={args.threads}, frame {W}x{H} Mono8 ({mp:.1f} MP)"
+    )
+    print(
+        f"{'mode':>8} {'effort':>6} {'bytes':>9} {'direct fps':>10} {'encode fps':>10} {'ratio':>6} {'worker fps':>10} "
+        f"{'ratio':>6} {'MP/s':>6}"
+    )
     with tempfile.TemporaryDirectory() as out:
         for lossless, effort in [(True, 1), (True, 3), (True, 7), (False, 1), (False, 3), (False, 7)]:
-            settings = EncoderSettings(lossless=lossless, effort=effort, distance=1.0, threads=args.threads,
-                                       thumbnail_px=256)
+            settings = EncoderSettings(
+                lossless=lossless, effort=effort, distance=1.0, threads=args.threads, thumbnail_px=256
+            )
             params = settings.jxl_params("Mono8")
             size = len(imagecodecs.jpegxl_encode(img, **params))
 
@@ -76,11 +80,14 @@ def main() -> None:
                 atomic_write(thumb, enc.thumbnail)
 
             direct = timed(lambda: imagecodecs.jpegxl_encode(img, **params), args.min_seconds)
-            encode = timed(lambda: encode_frame(spool.SpoolFrame(header, blob[-img.size:]), settings),
-                           args.min_seconds)
+            encode = timed(
+                lambda: encode_frame(spool.SpoolFrame(header, blob[-img.size :]), settings), args.min_seconds
+            )
             worker = timed(worker_path, args.min_seconds)
-            print(f"{'lossless' if lossless else 'd=1.0':>8} {effort:>6} {size:>9} {1 / direct:>10.2f} {1 / encode:>10.2f} {direct / encode:>6.2f} "
-                  f"{1 / worker:>10.2f} {direct / worker:>6.2f} {mp / worker:>6.1f}")
+            print(
+                f"{'lossless' if lossless else 'd=1.0':>8} {effort:>6} {size:>9} {1 / direct:>10.2f} {1 / encode:>10.2f} {direct / encode:>6.2f} "
+                f"{1 / worker:>10.2f} {direct / worker:>6.2f} {mp / worker:>6.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -18,10 +18,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import tests.fixtures.broker as fb  # noqa: E402
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml  # noqa: E402
-from tests.fixtures.bus_probe import Probe  # noqa: E402
-from tests.fixtures.stack import Stack  # noqa: E402
+import tests.fixtures.broker as fb
+from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
+from tests.fixtures.bus_probe import Probe
+from tests.fixtures.stack import Stack
 
 CMD = "fgc/rig1/motor/cmd"
 
@@ -34,8 +34,11 @@ def cpu_s(pid: int) -> float:
 def run(transport: str, tmp: Path) -> str:
     b = fb.Broker(tmp / "mq").start()
     probe = Probe(b.host, b.port, client_id="bench-probe")
-    over: dict = {"broker": {"host": b.host, "port": b.port}, "motor_sim": {"pty_link": str(tmp / "sim.pty")},
-                  "motor_gateway": {"port": str(tmp / "sim.pty")}}
+    over: dict = {
+        "broker": {"host": b.host, "port": b.port},
+        "motor_sim": {"pty_link": str(tmp / "sim.pty")},
+        "motor_gateway": {"port": str(tmp / "sim.pty")},
+    }
     if transport == "tcp":
         port = fb.free_port()
         over["motor_sim"]["tcp_port"] = port
@@ -64,14 +67,21 @@ def run(transport: str, tmp: Path) -> str:
 
         def settled(m):
             d = m.data
-            return (m.at > acc.at and d["yaw"]["standstill"] and d["pitch"]["standstill"]
-                    and abs(d["yaw"]["degrees"] - 30) < 0.05 and abs(d["pitch"]["degrees"] - 20) < 0.05)
+            return (
+                m.at > acc.at
+                and d["yaw"]["standstill"]
+                and d["pitch"]["standstill"]
+                and abs(d["yaw"]["degrees"] - 30) < 0.05
+                and abs(d["pitch"]["degrees"] - 20) < 0.05
+            )
 
         done = probe.wait_type("fgc.motor.telemetry.v1", timeout=20, where=settled)[0]
         lat.sort()
-        return (f"{transport}: cmd->accepted ms median {statistics.median(lat):.1f} p95 {lat[int(0.95 * len(lat)) - 1]:.1f} "
-                f"max {lat[-1]:.1f}; telemetry {(n1 - n0) / (w1 - w0):.1f}/s; gateway cpu {100 * (c1 - c0) / (w1 - w0):.1f}%; "
-                f"30/20 deg move accepted->settled {done.at - acc.at:.2f} s")
+        return (
+            f"{transport}: cmd->accepted ms median {statistics.median(lat):.1f} p95 {lat[int(0.95 * len(lat)) - 1]:.1f} "
+            f"max {lat[-1]:.1f}; telemetry {(n1 - n0) / (w1 - w0):.1f}/s; gateway cpu {100 * (c1 - c0) / (w1 - w0):.1f}%; "
+            f"30/20 deg move accepted->settled {done.at - acc.at:.2f} s"
+        )
     finally:
         st.stop_all()
         probe.close()

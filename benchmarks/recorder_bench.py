@@ -44,7 +44,7 @@ class BenchBroker(Broker):
 
     base_conf: str = TIMED_SAVE
 
-    def start(self) -> "BenchBroker":
+    def start(self) -> BenchBroker:
         import tests.fixtures.broker as fx
 
         saved = fx.BASE_CONF
@@ -57,6 +57,7 @@ class BenchBroker(Broker):
         finally:
             fx.BASE_CONF = saved
         return self
+
 
 TOPIC = "fgc/rig1/motor/cmd"
 
@@ -86,9 +87,12 @@ def publish(client: mqtt.Client, n: int, start_seq: int) -> float:
     t0 = time.monotonic()
     infos = []
     for i in range(n):
-        env = make_envelope("fgc/rig1/bench", "fgc.motor.cmd.v1",
-                            {"command_id": f"b{i}", "action": "move", "yaw_deg": 1.0, "pitch_deg": 2.0},
-                            start_seq + i)
+        env = make_envelope(
+            "fgc/rig1/bench",
+            "fgc.motor.cmd.v1",
+            {"command_id": f"b{i}", "action": "move", "yaw_deg": 1.0, "pitch_deg": 2.0},
+            start_seq + i,
+        )
         infos.append(client.publish(TOPIC, json.dumps(env), qos=1))
     for info in infos:
         info.wait_for_publish(120)
@@ -96,8 +100,12 @@ def publish(client: mqtt.Client, n: int, start_seq: int) -> float:
 
 
 def start_recorder(cfg: Path, log: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "recorder", "--config", str(cfg)], cwd=REPO,
-                            stdout=open(log, "ab"), stderr=subprocess.STDOUT)
+    return subprocess.Popen(
+        [sys.executable, "-m", "recorder", "--config", str(cfg)],
+        cwd=REPO,
+        stdout=open(log, "ab"),
+        stderr=subprocess.STDOUT,
+    )
 
 
 def wait_online(client_msgs: list, timeout: float = 20) -> None:
@@ -123,9 +131,11 @@ def main() -> None:
         broker.start()
         db = tmp / "events.sqlite"
         cfg = tmp / "rig.toml"
-        cfg.write_text(f'[rig]\nname = "rig1"\n[broker]\nhost = "{broker.host}"\nport = {broker.port}\n'
-                       f'[logging]\nlevel = "WARNING"\n'
-                       f'[recorder]\ndb_path = "{db}"\nsynchronous = "{args.synchronous}"\n')
+        cfg.write_text(
+            f'[rig]\nname = "rig1"\n[broker]\nhost = "{broker.host}"\nport = {broker.port}\n'
+            f'[logging]\nlevel = "WARNING"\n'
+            f'[recorder]\ndb_path = "{db}"\nsynchronous = "{args.synchronous}"\n'
+        )
         status: list[bytes] = []
         client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-pub", protocol=mqtt.MQTTv5)
         client.max_inflight_messages_set(1000)
@@ -152,12 +162,16 @@ def main() -> None:
             client.loop_stop()
             client.disconnect()
             broker.stop()
-        print(f"recorder benchmark ({platform.machine()}, {platform.python_version()}, "
-              f"SQLite {sqlite3.sqlite_version}, synchronous={args.synchronous}, broker conf {args.broker_conf}, "
-              f"{n} events each)")
+        print(
+            f"recorder benchmark ({platform.machine()}, {platform.python_version()}, "
+            f"SQLite {sqlite3.sqlite_version}, synchronous={args.synchronous}, broker conf {args.broker_conf}, "
+            f"{n} events each)"
+        )
         print(f"  live:    {n / live_s:8.0f} events/s stored  (publisher got all PUBACKs in {pub_s:.2f} s)")
-        print(f"  backlog: {n / backlog_s:8.0f} events/s stored  (incl. process start; queued by the broker "
-              f"in {backlog_pub_s:.2f} s)")
+        print(
+            f"  backlog: {n / backlog_s:8.0f} events/s stored  (incl. process start; queued by the broker "
+            f"in {backlog_pub_s:.2f} s)"
+        )
 
 
 if __name__ == "__main__":

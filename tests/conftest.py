@@ -15,6 +15,22 @@ from tests.fixtures.bus_probe import Probe
 SIM_CONFIG = REPO / "config" / "sim.toml"
 
 
+def _in_ci() -> bool:
+    return os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under CI=true a skip is a failure: CI runs as root with everything installed, so a test that
+    would skip there (missing binary, package or privilege) points at a broken CI set-up."""
+    outcome = yield
+    report = outcome.get_result()
+    if _in_ci() and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped under CI=true (CI must have everything this test needs): {reason}"
+
+
 @pytest.fixture
 def broker(tmp_path: Path):
     """A real Mosquitto on a free loopback port, with persistence in tmp_path."""
@@ -59,8 +75,11 @@ def dump_toml(data: dict[str, Any]) -> str:
     lines: list[str] = []
 
     def table(prefix: str, d: dict) -> None:
-        plain = {k: v for k, v in d.items()
-                 if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        plain = {
+            k: v
+            for k, v in d.items()
+            if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))
+        }
         if prefix:
             lines.append(f"[{prefix}]")
         lines.extend(f"{k} = {scalar(v)}" for k, v in plain.items())

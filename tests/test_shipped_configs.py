@@ -15,8 +15,13 @@ from recorder.settings import RecorderSettings
 from scheduler.settings import SchedulerSettings
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
-MODELS = {"motor_gateway": MotorGatewaySettings, "motor_sim": MotorSimSettings, "scheduler": SchedulerSettings,
-          "encoder_worker": EncoderWorkerSettings, "recorder": RecorderSettings}
+MODELS = {
+    "motor_gateway": MotorGatewaySettings,
+    "motor_sim": MotorSimSettings,
+    "scheduler": SchedulerSettings,
+    "encoder_worker": EncoderWorkerSettings,
+    "recorder": RecorderSettings,
+}
 
 
 @pytest.mark.parametrize("name", ["sim.toml", "rig.example.toml"])

@@ -17,7 +17,7 @@ class Backlog:
     retry_initial_s: float = 1.0
     retry_max_s: float = 60.0
     _heap: list[tuple[float, int, str]] = field(default_factory=list)
-    _due: dict[str, float] = field(default_factory=dict)        # waiting key -> its due time
+    _due: dict[str, float] = field(default_factory=dict)  # waiting key -> its due time
     _failures: dict[str, int] = field(default_factory=dict)
     _busy: set[str] = field(default_factory=set)
     _order: itertools.count = field(default_factory=itertools.count)
@@ -62,7 +62,7 @@ class Backlog:
         self._busy.discard(key)
         n = self._failures.get(key, 0)
         self._failures[key] = n + 1
-        delay = min(self.retry_max_s, self.retry_initial_s * (2 ** n))
+        delay = min(self.retry_max_s, self.retry_initial_s * (2**n))
         self._push(key, now + delay)
         return delay
 

@@ -20,8 +20,11 @@ def default_instance() -> str:
 class EncoderWorkerSettings(Section):
     spool_dir: str = Field("run/spool", description="directory the camera-service writes frames to")
     output_dir: str = Field("data", description="JPEG XL files go to <output_dir>/<label>/<unix_ms>.jxl")
-    instance: str = Field("", description="worker instance id in the MQTT client id; empty = the hostname. "
-                                          "Keep it stable across restarts so the persistent session resumes")
+    instance: str = Field(
+        "",
+        description="worker instance id in the MQTT client id; empty = the hostname. "
+        "Keep it stable across restarts so the persistent session resumes",
+    )
     lossless: bool = Field(True, description="lossless JPEG XL (Bayer frames are always stored lossless)")
     effort: int = Field(3, ge=1, le=10, description="libjxl effort 1 (fast) .. 10 (slow, small)")
     distance: float = Field(1.0, gt=0.0, le=25.0, description="butteraugli distance when lossless = false")
@@ -32,12 +35,15 @@ class EncoderWorkerSettings(Section):
     retry_initial_s: float = Field(1.0, gt=0, le=600, description="first retry delay after a failed write/publish")
     retry_max_s: float = Field(60.0, gt=0, le=3600, description="retry delay cap (doubles per failure)")
     rescan_s: float = Field(5.0, gt=0, le=3600, description="how often the spool is scanned for orphaned frames")
-    orphan_age_s: float = Field(3.0, ge=0, le=3600, description="a spool file this old with no event is taken by the rescan")
-    session_expiry_s: int = Field(86400, ge=60, le=30 * 86400,
-                                  description="broker keeps a stopped worker's queued frame events this long")
+    orphan_age_s: float = Field(
+        3.0, ge=0, le=3600, description="a spool file this old with no event is taken by the rescan"
+    )
+    session_expiry_s: int = Field(
+        86400, ge=60, le=30 * 86400, description="broker keeps a stopped worker's queued frame events this long"
+    )
 
     @model_validator(mode="after")
-    def _check(self) -> "EncoderWorkerSettings":
+    def _check(self) -> EncoderWorkerSettings:
         import re
 
         if self.instance and not re.match(INSTANCE_PATTERN, self.instance):

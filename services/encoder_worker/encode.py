@@ -9,18 +9,18 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import imagecodecs
-import numpy as np
 
 from .imaging import BAYER, bayer_after_rot90_ccw, rotate_ccw, thumbnail
 from .spool import SpoolFrame
 
 log = logging.getLogger("fgc.encoder_worker.encode")
 
-BITS = {"Mono8": 8, "Mono16": 16, "RGB8": 8, **{b: 8 for b in BAYER}}
+BITS = {"Mono8": 8, "Mono16": 16, "RGB8": 8, **dict.fromkeys(BAYER, 8)}
 
 
 @dataclass(frozen=True)
@@ -33,17 +33,26 @@ class EncoderSettings:
     thumbnail_quality: int = 80
 
     @classmethod
-    def from_config(cls, cfg: Any) -> "EncoderSettings":
-        return cls(lossless=cfg.lossless, effort=cfg.effort, distance=cfg.distance, threads=cfg.threads,
-                   thumbnail_px=cfg.thumbnail_px, thumbnail_quality=cfg.thumbnail_quality)
+    def from_config(cls, cfg: Any) -> EncoderSettings:
+        return cls(
+            lossless=cfg.lossless,
+            effort=cfg.effort,
+            distance=cfg.distance,
+            threads=cfg.threads,
+            thumbnail_px=cfg.thumbnail_px,
+            thumbnail_quality=cfg.thumbnail_quality,
+        )
 
     def lossless_for(self, pixel_format: str) -> bool:
         return self.lossless or pixel_format in BAYER
 
     def jxl_params(self, pixel_format: str) -> dict[str, Any]:
         """imagecodecs.jpegxl_encode keyword arguments for one pixel format."""
-        params: dict[str, Any] = {"effort": self.effort, "bitspersample": BITS[pixel_format],
-                                  "numthreads": self.threads or None}
+        params: dict[str, Any] = {
+            "effort": self.effort,
+            "bitspersample": BITS[pixel_format],
+            "numthreads": self.threads or None,
+        }
         if self.lossless_for(pixel_format):
             params["lossless"] = True
         else:
@@ -57,9 +66,9 @@ class EncoderSettings:
 class Encoded:
     jxl: bytes
     thumbnail: bytes | None
-    width: int               # of the stored, rotated image
+    width: int  # of the stored, rotated image
     height: int
-    pixel_format: str        # of the stored image (a Bayer pattern after rotation)
+    pixel_format: str  # of the stored image (a Bayer pattern after rotation)
     source_pixel_format: str
     lossless: bool
     effort: int
@@ -71,8 +80,9 @@ class EncodeError(Exception):
     """libjxl or the JPEG encoder refused a frame that passed the spool checks."""
 
 
-def encode_frame(frame: SpoolFrame, settings: EncoderSettings,
-                 clock: Callable[[], float] = time.perf_counter) -> Encoded:
+def encode_frame(
+    frame: SpoolFrame, settings: EncoderSettings, clock: Callable[[], float] = time.perf_counter
+) -> Encoded:
     fmt = frame.pixel_format
     t0 = clock()
     rotated = rotate_ccw(frame.array())
@@ -85,15 +95,27 @@ def encode_frame(frame: SpoolFrame, settings: EncoderSettings,
     thumb = None
     if settings.thumbnail_px > 0:
         try:
-            thumb = bytes(imagecodecs.jpeg8_encode(thumbnail(rotated, fmt_after(fmt, frame), settings.thumbnail_px),
-                                                   level=settings.thumbnail_quality))
+            thumb = bytes(
+                imagecodecs.jpeg8_encode(
+                    thumbnail(rotated, fmt_after(fmt, frame), settings.thumbnail_px), level=settings.thumbnail_quality
+                )
+            )
         except Exception as exc:
             raise EncodeError(f"thumbnail jpeg8_encode: {exc}") from exc
     h, w = rotated.shape[:2]
     lossless = params["lossless"]
-    return Encoded(jxl=jxl, thumbnail=thumb, width=int(w), height=int(h), pixel_format=fmt_after(fmt, frame),
-                   source_pixel_format=fmt, lossless=lossless, effort=settings.effort,
-                   distance=None if lossless else settings.distance, encode_ms=max(0.0, encode_ms))
+    return Encoded(
+        jxl=jxl,
+        thumbnail=thumb,
+        width=int(w),
+        height=int(h),
+        pixel_format=fmt_after(fmt, frame),
+        source_pixel_format=fmt,
+        lossless=lossless,
+        effort=settings.effort,
+        distance=None if lossless else settings.distance,
+        encode_ms=max(0.0, encode_ms),
+    )
 
 
 def fmt_after(fmt: str, frame: SpoolFrame) -> str:
@@ -101,16 +123,28 @@ def fmt_after(fmt: str, frame: SpoolFrame) -> str:
     return bayer_after_rot90_ccw(fmt, frame.header["width"]) if fmt in BAYER else fmt
 
 
-def stored_event(frame: SpoolFrame, enc: Encoded, path: str, thumb_path: str | None,
-                 worker: str | None = None) -> dict[str, Any]:
+def stored_event(
+    frame: SpoolFrame, enc: Encoded, path: str, thumb_path: str | None, worker: str | None = None
+) -> dict[str, Any]:
     """The fgc.image.stored.v1 data (the CamEvent) for one encoded frame."""
     h = frame.header
     data: dict[str, Any] = {
-        "capture_id": h["capture_id"], "label": h["label"], "path": path, "unix_ms": h["unix_ms"],
-        "yaw_deg": h["yaw_deg"], "pitch_deg": h["pitch_deg"], "width": enc.width, "height": enc.height,
-        "bytes": len(enc.jxl), "encode_ms": round(enc.encode_ms, 3), "pixel_format": enc.pixel_format,
-        "source_pixel_format": enc.source_pixel_format, "lossless": enc.lossless, "effort": enc.effort,
-        "thumbnail_path": thumb_path, "frame_id": h["frame_id"],
+        "capture_id": h["capture_id"],
+        "label": h["label"],
+        "path": path,
+        "unix_ms": h["unix_ms"],
+        "yaw_deg": h["yaw_deg"],
+        "pitch_deg": h["pitch_deg"],
+        "width": enc.width,
+        "height": enc.height,
+        "bytes": len(enc.jxl),
+        "encode_ms": round(enc.encode_ms, 3),
+        "pixel_format": enc.pixel_format,
+        "source_pixel_format": enc.source_pixel_format,
+        "lossless": enc.lossless,
+        "effort": enc.effort,
+        "thumbnail_path": thumb_path,
+        "frame_id": h["frame_id"],
     }
     if enc.distance is not None:
         data["distance"] = enc.distance

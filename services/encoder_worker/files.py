@@ -42,7 +42,7 @@ def atomic_write(path: str | os.PathLike, data: bytes) -> None:
         try:
             view = memoryview(data)
             while view:
-                view = view[os.write(fd, view):]
+                view = view[os.write(fd, view) :]
             os.fsync(fd)
         finally:
             os.close(fd)
@@ -75,8 +75,11 @@ def remove_stale_temps(output_dir: str | os.PathLike, older_than_s: float, now: 
             continue
         for e in entries:
             try:
-                if _TEMP_RE.match(e.name) and e.is_file(follow_symlinks=False) \
-                        and now - e.stat(follow_symlinks=False).st_mtime > older_than_s:
+                if (
+                    _TEMP_RE.match(e.name)
+                    and e.is_file(follow_symlinks=False)
+                    and now - e.stat(follow_symlinks=False).st_mtime > older_than_s
+                ):
                     os.unlink(e.path)
                     removed += 1
             except OSError as exc:
@@ -132,7 +135,7 @@ class Claim:
         self.fd = fd
 
     @classmethod
-    def take(cls, path: Path) -> "Claim | None":
+    def take(cls, path: Path) -> Claim | None:
         """The claim, or None when the file is gone or a sibling holds it."""
         try:
             fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)

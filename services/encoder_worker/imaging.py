@@ -18,7 +18,10 @@ def rotate_ccw(img: np.ndarray) -> np.ndarray:
 
 # the colours of the top-left 2x2 block of each mosaic, row by row
 _TILES: dict[str, tuple[str, str]] = {
-    "BayerRG8": ("RG", "GB"), "BayerGR8": ("GR", "BG"), "BayerGB8": ("GB", "RG"), "BayerBG8": ("BG", "GR"),
+    "BayerRG8": ("RG", "GB"),
+    "BayerGR8": ("GR", "BG"),
+    "BayerGB8": ("GB", "RG"),
+    "BayerBG8": ("BG", "GR"),
 }
 
 

@@ -32,8 +32,13 @@ NAME_RE = re.compile(r"^([A-Za-z0-9_-]{1,64})\.([A-Za-z0-9_-]{1,32})\.frame$")
 
 # pixel format -> (numpy dtype, samples per pixel)
 FORMATS: dict[str, tuple[str, int]] = {
-    "Mono8": ("u1", 1), "Mono16": ("<u2", 1), "RGB8": ("u1", 3),
-    "BayerGR8": ("u1", 1), "BayerRG8": ("u1", 1), "BayerGB8": ("u1", 1), "BayerBG8": ("u1", 1),
+    "Mono8": ("u1", 1),
+    "Mono16": ("<u2", 1),
+    "RGB8": ("u1", 3),
+    "BayerGR8": ("u1", 1),
+    "BayerRG8": ("u1", 1),
+    "BayerGB8": ("u1", 1),
+    "BayerBG8": ("u1", 1),
 }
 
 _INT_FIELDS = ("width", "height", "unix_ms", "frame_id", "payload_bytes")
@@ -105,6 +110,7 @@ def _is_num(v: Any) -> bool:
 
 def validate_header(h: Any) -> dict[str, Any]:
     """Check every field the encoder relies on; raises SpoolError('spool.bad_header', ...)."""
+
     def bad(msg: str) -> SpoolError:
         return SpoolError("spool.bad_header", msg)
 
@@ -135,8 +141,9 @@ def validate_header(h: Any) -> dict[str, Any]:
         raise bad(f"width x height {h['width']}x{h['height']} out of range 1..65535")
     expected = frame_bytes(h["width"], h["height"], h["pixel_format"])
     if h["payload_bytes"] != expected:
-        raise bad(f"payload_bytes {h['payload_bytes']} != {expected} for {h['width']}x{h['height']} "
-                  f"{h['pixel_format']}")
+        raise bad(
+            f"payload_bytes {h['payload_bytes']} != {expected} for {h['width']}x{h['height']} {h['pixel_format']}"
+        )
     return h
 
 
@@ -155,17 +162,18 @@ def parse(data: bytes, name: str | None = None) -> SpoolFrame:
     if len(data) < PREFIX_BYTES + n:
         raise SpoolError("spool.truncated", f"header of {n} bytes cut off at {len(data) - PREFIX_BYTES}")
     try:
-        header = loads_strict(data[PREFIX_BYTES:PREFIX_BYTES + n].decode("utf-8"))
+        header = loads_strict(data[PREFIX_BYTES : PREFIX_BYTES + n].decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise SpoolError("spool.bad_header", f"header is not valid UTF-8 JSON: {exc}") from None
     validate_header(header)
-    pixels = data[PREFIX_BYTES + n:]
+    pixels = data[PREFIX_BYTES + n :]
     if len(pixels) != header["payload_bytes"]:
         code = "spool.truncated" if len(pixels) < header["payload_bytes"] else "spool.bad_payload"
         raise SpoolError(code, f"{len(pixels)} pixel bytes, header says {header['payload_bytes']}")
     if name is not None and name != file_name(header["capture_id"], header["label"]):
-        raise SpoolError("spool.bad_header", f"file {name!r} holds capture {header['capture_id']!r} "
-                                             f"of {header['label']!r}")
+        raise SpoolError(
+            "spool.bad_header", f"file {name!r} holds capture {header['capture_id']!r} of {header['label']!r}"
+        )
     return SpoolFrame(header, pixels)
 
 
@@ -199,10 +207,21 @@ def make_header(capture_id: str, label: str, pixels: np.ndarray, pixel_format: s
     """A complete header for an array (tests, benchmarks); extra fields override the defaults."""
     h, w = pixels.shape[:2]
     header: dict[str, Any] = {
-        "capture_id": capture_id, "label": label, "width": int(w), "height": int(h),
-        "pixel_format": pixel_format, "unix_ms": 1_700_000_000_000, "yaw_deg": 0.0, "pitch_deg": 0.0,
-        "frame_id": 0, "device_timestamp_ns": 0, "system_timestamp_ns": 0, "exposure_us": 2000.0,
-        "gain_db": 0.0, "payload_bytes": frame_bytes(int(w), int(h), pixel_format), "serial": "TEST",
+        "capture_id": capture_id,
+        "label": label,
+        "width": int(w),
+        "height": int(h),
+        "pixel_format": pixel_format,
+        "unix_ms": 1_700_000_000_000,
+        "yaw_deg": 0.0,
+        "pitch_deg": 0.0,
+        "frame_id": 0,
+        "device_timestamp_ns": 0,
+        "system_timestamp_ns": 0,
+        "exposure_us": 2000.0,
+        "gain_db": 0.0,
+        "payload_bytes": frame_bytes(int(w), int(h), pixel_format),
+        "serial": "TEST",
     }
     header.update(fields)
     return header

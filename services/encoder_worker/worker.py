@@ -13,8 +13,8 @@ import os
 import re
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ServiceConfig
@@ -43,11 +43,16 @@ def spool_file_for(data: dict, spool_dir: Path) -> Path:
     expected = spool.file_name(data["capture_id"], data["label"])
     given = Path(os.path.realpath(data["spool_path"]))
     if given.parent != Path(os.path.realpath(spool_dir)):
-        raise BadFrameEvent("encoder.bad_spool_path", f"spool_path {data['spool_path']!r} is outside the spool "
-                                                      f"directory {str(spool_dir)!r}")
+        raise BadFrameEvent(
+            "encoder.bad_spool_path",
+            f"spool_path {data['spool_path']!r} is outside the spool directory {str(spool_dir)!r}",
+        )
     if given.name != expected:
-        raise BadFrameEvent("encoder.bad_spool_path", f"spool_path {data['spool_path']!r} is not {expected!r} "
-                                                      f"for capture {data['capture_id']!r} of {data['label']!r}")
+        raise BadFrameEvent(
+            "encoder.bad_spool_path",
+            f"spool_path {data['spool_path']!r} is not {expected!r} "
+            f"for capture {data['capture_id']!r} of {data['label']!r}",
+        )
     return given
 
 
@@ -65,10 +70,18 @@ class EncoderWorker:
         # One source and status topic per instance too: scaled workers must not share a sequence counter
         # (the recorder would see false gaps) nor overwrite each other's retained status / last will.
         self.service_name = f"{SERVICE}_{re.sub(r'[^a-z0-9_]', '_', self.instance.lower())}"
-        self.bus = Bus(cfg.broker, cfg.rig.name, self.service_name, config_digest=cfg.digest,
-                       options=BusOptions(persistent=True, session_expiry_s=s.session_expiry_s,
-                                          client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{self.instance}",
-                                          status_extra={"instance": self.instance}))
+        self.bus = Bus(
+            cfg.broker,
+            cfg.rig.name,
+            self.service_name,
+            config_digest=cfg.digest,
+            options=BusOptions(
+                persistent=True,
+                session_expiry_s=s.session_expiry_s,
+                client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{self.instance}",
+                status_extra={"instance": self.instance},
+            ),
+        )
         self.backlog = Backlog(s.retry_initial_s, s.retry_max_s)
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -89,8 +102,13 @@ class EncoderWorker:
         self.bus.start(wait_s=5.0)
         self._thread = threading.Thread(target=self._run, name="encoder", daemon=True)
         self._thread.start()
-        log.info("encoder worker %s: spool %s -> %s (%d waiting)", self.instance, self.spool_dir,
-                 self.output_dir, len(self.backlog))
+        log.info(
+            "encoder worker %s: spool %s -> %s (%d waiting)",
+            self.instance,
+            self.spool_dir,
+            self.output_dir,
+            len(self.backlog),
+        )
 
     def stop(self) -> None:
         self._stop.set()
@@ -199,8 +217,9 @@ class EncoderWorker:
             return
         except MemoryError as exc:
             delay = self._retry(key)
-            self.bus.error("encoder.encode_failed", f"{name}: out of memory ({exc}); retry in {delay:.0f}s",
-                           capture_id=cid)
+            self.bus.error(
+                "encoder.encode_failed", f"{name}: out of memory ({exc}); retry in {delay:.0f}s", capture_id=cid
+            )
             return
         jxl_path, thumb_path = output_paths(self.output_dir, frame.label, frame.header["unix_ms"])
         try:
@@ -210,19 +229,27 @@ class EncoderWorker:
         except OSError as exc:
             delay = self._retry(key)
             log.error("cannot write %s: %s (frame kept, retry in %.1fs)", jxl_path, exc, delay)
-            self.bus.error("encoder.write_failed", f"cannot write {jxl_path}: {exc}; frame kept in the spool, "
-                                                   f"retry in {delay:.1f}s", capture_id=cid)
+            self.bus.error(
+                "encoder.write_failed",
+                f"cannot write {jxl_path}: {exc}; frame kept in the spool, retry in {delay:.1f}s",
+                capture_id=cid,
+            )
             return
-        data = stored_event(frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None,
-                            worker=self.instance)
+        data = stored_event(
+            frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None, worker=self.instance
+        )
         self._written[key] = data
         self._announce_and_delete(claim, key, data)
 
     def _announce_and_delete(self, claim: Claim, key: str, data: dict) -> None:
         if not self._announce(data):
             delay = self._retry(key)
-            log.warning("no PUBACK for %s within %.1fs: frame kept, retry in %.1fs", data["capture_id"],
-                        self.settings.publish_timeout_s, delay)
+            log.warning(
+                "no PUBACK for %s within %.1fs: frame kept, retry in %.1fs",
+                data["capture_id"],
+                self.settings.publish_timeout_s,
+                delay,
+            )
             return
         try:
             claim.delete()
@@ -230,8 +257,14 @@ class EncoderWorker:
             pass
         except OSError as exc:  # it will be encoded again to the same name: harmless
             log.warning("could not delete %s after storing it: %s", claim.path.name, exc)
-        log.info("stored %s %s -> %s (%d bytes, %.1f ms)", data["label"], data["capture_id"], data["path"],
-                 data["bytes"], data["encode_ms"])
+        log.info(
+            "stored %s %s -> %s (%d bytes, %.1f ms)",
+            data["label"],
+            data["capture_id"],
+            data["path"],
+            data["bytes"],
+            data["encode_ms"],
+        )
         self._finish(key, "stored")
 
     def _announce(self, data: dict) -> bool:

@@ -1,4 +1,5 @@
 """python -m fgc_cli == fgc."""
+
 from .main import app
 
 app()

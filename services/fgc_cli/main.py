@@ -1,10 +1,10 @@
 """`fgc`: the operator's command line — send control requests and wait for their result, watch events.
 
-    fgc control point 135        # control code 1: yaw to heading 135, pitch held
-    fgc control scan             # control code 0: scan grid
-    fgc control pause | resume
-    fgc control interval 5
-    fgc watch                    # every event, one line each
+fgc control point 135        # control code 1: yaw to heading 135, pitch held
+fgc control scan             # control code 0: scan grid
+fgc control pause | resume
+fgc control interval 5
+fgc watch                    # every event, one line each
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import logging
 import queue
 import sys
 import uuid
-from typing import Any, Optional
+from typing import Any
 
 import typer
 
@@ -29,25 +29,26 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="rig TOML (default $FGC_CO
 TimeoutOpt = typer.Option(5.0, "--timeout", help="seconds to wait for control/result")
 
 
-def _bus(config: Optional[str], name: str = "operator") -> Bus:
+def _bus(config: str | None, name: str = "operator") -> Bus:
     logging.getLogger("paho").setLevel(logging.ERROR)
     logging.getLogger("fgc.bus").setLevel(logging.ERROR)
     try:
         cfg = load_common(config)
     except ConfigError as exc:
         typer.echo(str(exc), err=True)
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
     client_id = f"fgc-{cfg.rig.name}-{name}-{uuid.uuid4().hex[:8]}"
     return Bus(cfg.broker, cfg.rig.name, name, options=BusOptions(announce=False, client_id=client_id))
 
 
-def send_control(config: Optional[str], request: dict[str, Any], timeout: float) -> None:
+def send_control(config: str | None, request: dict[str, Any], timeout: float) -> None:
     bus = _bus(config)
     correlation_id = f"cli-{uuid.uuid4().hex[:12]}"
     request = {"correlation_id": correlation_id, **request}
-    answers: "queue.Queue[Event]" = queue.Queue()
-    bus.subscribe_event("fgc.control.result.v1",
-                        lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None)
+    answers: queue.Queue[Event] = queue.Queue()
+    bus.subscribe_event(
+        "fgc.control.result.v1", lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None
+    )
     bus.start(wait_s=timeout)
     if not bus.connected.is_set():
         typer.echo(f"cannot reach the broker at {bus.broker.host}:{bus.broker.port}", err=True)
@@ -59,7 +60,7 @@ def send_control(config: Optional[str], request: dict[str, Any], timeout: float)
             answer = answers.get(timeout=timeout)
         except queue.Empty:
             typer.echo(f"no control/result within {timeout}s — is the scheduler running?", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
     finally:
         bus.stop()
     typer.echo(json.dumps(answer.data, indent=2))
@@ -68,55 +69,64 @@ def send_control(config: Optional[str], request: dict[str, Any], timeout: float)
 
 
 @control.command("scan")
-def control_scan(config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+def control_scan(config: str | None = ConfigOpt, timeout: float = TimeoutOpt):
     """Control code 0: ping-pong through the scan grid."""
     send_control(config, {"control_code": 0}, timeout)
 
 
 @control.command("point")
-def control_point(heading: float = typer.Argument(..., help="target heading in degrees, [0, 360)"),
-                  config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+def control_point(
+    heading: float = typer.Argument(..., help="target heading in degrees, [0, 360)"),
+    config: str | None = ConfigOpt,
+    timeout: float = TimeoutOpt,
+):
     """Control code 1: turn yaw to HEADING, pitch held."""
     send_control(config, {"control_code": 1, "target_hdg": heading}, timeout)
 
 
 @control.command("pause")
-def control_pause(config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+def control_pause(config: str | None = ConfigOpt, timeout: float = TimeoutOpt):
     """Stop capturing (the gimbal finishes its current move)."""
     send_control(config, {"active": False}, timeout)
 
 
 @control.command("resume")
-def control_resume(config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+def control_resume(config: str | None = ConfigOpt, timeout: float = TimeoutOpt):
     """Resume capturing."""
     send_control(config, {"active": True}, timeout)
 
 
 @control.command("interval")
-def control_interval(seconds: float = typer.Argument(..., help="seconds between captures"),
-                     config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+def control_interval(
+    seconds: float = typer.Argument(..., help="seconds between captures"),
+    config: str | None = ConfigOpt,
+    timeout: float = TimeoutOpt,
+):
     """Set the capture interval."""
     send_control(config, {"interval_s": seconds}, timeout)
 
 
 @control.command("raw")
-def control_raw(request: str = typer.Argument(..., help='JSON data, e.g. \'{"control_code": 1, "target_hdg": 90}\''),
-                config: Optional[str] = ConfigOpt, timeout: float = TimeoutOpt):
+def control_raw(
+    request: str = typer.Argument(..., help='JSON data, e.g. \'{"control_code": 1, "target_hdg": 90}\''),
+    config: str | None = ConfigOpt,
+    timeout: float = TimeoutOpt,
+):
     """Send any control/set data (schema-checked before sending)."""
     try:
         data = json.loads(request)
     except ValueError as exc:
         typer.echo(f"not JSON: {exc}", err=True)
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
     try:
         send_control(config, data, timeout)
     except ValueError as exc:
         typer.echo(f"rejected before sending: {exc}", err=True)
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
 
 
 @app.command("watch")
-def watch(config: Optional[str] = ConfigOpt, topic: str = typer.Option("#", help="filter below fgc/<rig>/")):
+def watch(config: str | None = ConfigOpt, topic: str = typer.Option("#", help="filter below fgc/<rig>/")):
     """Print every event as one line: time, type, source, data."""
     bus = _bus(config, "watch")
 
@@ -132,6 +142,7 @@ def watch(config: Optional[str] = ConfigOpt, topic: str = typer.Option("#", help
     bus.start(wait_s=5)
     try:
         import time
+
         while True:
             time.sleep(1)
     except KeyboardInterrupt:

@@ -14,8 +14,9 @@ import logging
 import os
 import socket
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
@@ -66,8 +67,8 @@ def topic_matches(topic_filter: str, topic: str) -> bool:
 
 @dataclass
 class _Subscription:
-    filter: str          # what is sent to the broker (may be $share/<group>/...)
-    match: str           # what a received topic is matched against
+    filter: str  # what is sent to the broker (may be $share/<group>/...)
+    match: str  # what a received topic is matched against
     qos: int
     handler: Handler | None = None
     raw_handler: RawHandler | None = None
@@ -76,19 +77,27 @@ class _Subscription:
 
 @dataclass
 class BusOptions:
-    persistent: bool = False          # clean start off + session expiry: the broker queues while we are down
+    persistent: bool = False  # clean start off + session expiry: the broker queues while we are down
     session_expiry_s: int = 7 * 24 * 3600
-    client_id: str | None = None      # default fgc-<rig>-<service>
+    client_id: str | None = None  # default fgc-<rig>-<service>
     max_inflight: int = 100
-    manual_ack: bool = False          # raw handlers ack QoS 1 messages themselves (Bus.ack) once durable (recorder)
-    announce: bool = True             # retained online status + offline will; off for short-lived tools (the CLI)
+    manual_ack: bool = False  # raw handlers ack QoS 1 messages themselves (Bus.ack) once durable (recorder)
+    announce: bool = True  # retained online status + offline will; off for short-lived tools (the CLI)
     status_extra: dict[str, Any] = field(default_factory=dict)
 
 
 class Bus:
-    def __init__(self, broker: BrokerSettings, rig: str, service: str, *, config_digest: str = "",
-                 options: BusOptions | None = None, schemas: SchemaStore | None = None,
-                 version: str = __version__):
+    def __init__(
+        self,
+        broker: BrokerSettings,
+        rig: str,
+        service: str,
+        *,
+        config_digest: str = "",
+        options: BusOptions | None = None,
+        schemas: SchemaStore | None = None,
+        version: str = __version__,
+    ):
         self.broker = broker
         self.rig = rig
         self.service = service
@@ -120,16 +129,25 @@ class Bus:
     # ---- life -------------------------------------------------------------------------------
     def start(self, wait_s: float | None = None) -> None:
         """Connect in the background; reconnects forever. Optionally wait for the first connection."""
-        client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=self.client_id,
-                             protocol=mqtt.MQTTv5, reconnect_on_failure=True, manual_ack=self.options.manual_ack)
+        client = mqtt.Client(
+            mqtt.CallbackAPIVersion.VERSION2,
+            client_id=self.client_id,
+            protocol=mqtt.MQTTv5,
+            reconnect_on_failure=True,
+            manual_ack=self.options.manual_ack,
+        )
         client.enable_logger(logging.getLogger("paho"))
         client.reconnect_delay_set(min_delay=1, max_delay=15)
         client.max_inflight_messages_set(self.options.max_inflight)
         if self.broker.username:
             client.username_pw_set(self.broker.username, self.broker.password)
         if self.options.announce:
-            client.will_set(self.topic("fgc.service.status.v1"),
-                            self._status_payload("offline", "connection lost", 0), qos=1, retain=True)
+            client.will_set(
+                self.topic("fgc.service.status.v1"),
+                self._status_payload("offline", "connection lost", 0),
+                qos=1,
+                retain=True,
+            )
         client.on_connect = self._on_connect
         client.on_disconnect = self._on_disconnect
         client.on_message = self._on_message
@@ -138,12 +156,18 @@ class Bus:
         if self.options.persistent:
             props.SessionExpiryInterval = self.options.session_expiry_s
         clean_start = not self.options.persistent
-        client.connect_async(self.broker.host, self.broker.port, keepalive=self.broker.keepalive_s,
-                             clean_start=clean_start, properties=props)
+        client.connect_async(
+            self.broker.host,
+            self.broker.port,
+            keepalive=self.broker.keepalive_s,
+            clean_start=clean_start,
+            properties=props,
+        )
         client.loop_start()
         if wait_s is not None and not self.connected.wait(wait_s):
-            log.warning("broker %s:%s not reachable yet; retrying in the background",
-                        self.broker.host, self.broker.port)
+            log.warning(
+                "broker %s:%s not reachable yet; retrying in the background", self.broker.host, self.broker.port
+            )
 
     def stop(self, reason: str = "shutdown") -> None:
         """Publish offline (retained), disconnect, stop the network loop."""
@@ -152,8 +176,12 @@ class Bus:
         if client is None:
             return
         if self.connected.is_set() and self.options.announce:
-            info = client.publish(self.topic("fgc.service.status.v1"),
-                                  self._status_payload("offline", reason, self._sequence.next()), qos=1, retain=True)
+            info = client.publish(
+                self.topic("fgc.service.status.v1"),
+                self._status_payload("offline", reason, self._sequence.next()),
+                qos=1,
+                retain=True,
+            )
             try:
                 info.wait_for_publish(2.0)
             except (RuntimeError, ValueError):
@@ -164,9 +192,15 @@ class Bus:
         self.connected.clear()
 
     def _status_payload(self, state: str, reason: str | None, sequence: int) -> bytes:
-        data: dict[str, Any] = {"service": self.service, "state": state, "version": self.version,
-                                "config_digest": self.config_digest, "pid": os.getpid(),
-                                "host": socket.gethostname(), "started_at": self._started_at}
+        data: dict[str, Any] = {
+            "service": self.service,
+            "state": state,
+            "version": self.version,
+            "config_digest": self.config_digest,
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started_at": self._started_at,
+        }
         if reason:
             data["reason"] = reason
         data.update(self.options.status_extra)
@@ -178,16 +212,25 @@ class Bus:
         if reason_code.is_failure:
             log.error("broker refused the connection: %s", reason_code)
             return
-        log.info("connected to %s:%s as %s (session present: %s)", self.broker.host, self.broker.port,
-                 self.client_id, flags.session_present)
+        log.info(
+            "connected to %s:%s as %s (session present: %s)",
+            self.broker.host,
+            self.broker.port,
+            self.client_id,
+            flags.session_present,
+        )
         _no_delay(client)
         with self._lock:
             subs = list(self._subs)
         for sub in subs:
             client.subscribe(sub.filter, qos=sub.qos)
         if self.options.announce:
-            client.publish(self.topic("fgc.service.status.v1"),
-                           self._status_payload("online", None, self._sequence.next()), qos=1, retain=True)
+            client.publish(
+                self.topic("fgc.service.status.v1"),
+                self._status_payload("online", None, self._sequence.next()),
+                qos=1,
+                retain=True,
+            )
         self.connected.set()
         for hook in self.on_connect_hooks:
             try:
@@ -201,21 +244,37 @@ class Bus:
             log.warning("disconnected from broker (%s); reconnecting", reason_code)
 
     # ---- subscribe ----------------------------------------------------------------------------
-    def subscribe(self, topic_filter: str, handler: Handler, *, accept: set[str] | frozenset[str] | None = None,
-                  qos: int = 1, share_group: str | None = None) -> None:
+    def subscribe(
+        self,
+        topic_filter: str,
+        handler: Handler,
+        *,
+        accept: set[str] | frozenset[str] | None = None,
+        qos: int = 1,
+        share_group: str | None = None,
+    ) -> None:
         """Deliver validated events on topic_filter to handler; everything invalid becomes fgc.error."""
-        self._add(_Subscription(self._shared(topic_filter, share_group), topic_filter, qos, handler=handler,
-                                accept=frozenset(accept) if accept is not None else None))
+        self._add(
+            _Subscription(
+                self._shared(topic_filter, share_group),
+                topic_filter,
+                qos,
+                handler=handler,
+                accept=frozenset(accept) if accept is not None else None,
+            )
+        )
 
     def subscribe_raw(self, topic_filter: str, handler: RawHandler, *, qos: int = 1) -> None:
         """Deliver every message unvalidated (the recorder stores what it was given)."""
         self._add(_Subscription(topic_filter, topic_filter, qos, raw_handler=handler))
 
-    def subscribe_event(self, event_type: str, handler: Handler, *, share_group: str | None = None,
-                        **params: str) -> None:
+    def subscribe_event(
+        self, event_type: str, handler: Handler, *, share_group: str | None = None, **params: str
+    ) -> None:
         k = registry.kind(event_type)
-        self.subscribe(k.filter_for(self.rig, **params), handler, accept={event_type}, qos=k.qos,
-                       share_group=share_group)
+        self.subscribe(
+            k.filter_for(self.rig, **params), handler, accept={event_type}, qos=k.qos, share_group=share_group
+        )
 
     @staticmethod
     def _shared(topic_filter: str, group: str | None) -> str:
@@ -238,8 +297,7 @@ class Bus:
                     self._deliver(sub, msg)
             except Exception as exc:  # never let a handler kill the network thread
                 log.exception("handler for %s failed", msg.topic)
-                self.error("handler.exception", f"{type(exc).__name__}: {exc}", topic=msg.topic,
-                           input=msg.payload)
+                self.error("handler.exception", f"{type(exc).__name__}: {exc}", topic=msg.topic, input=msg.payload)
         if self.options.manual_ack and not any(s.raw_handler is not None for s in subs):
             self.ack(msg)  # validated handlers keep the automatic ack-after-return semantics
 
@@ -258,8 +316,10 @@ class Bus:
         try:
             env = self.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
             if sub.accept is not None and env["type"] not in sub.accept:
-                raise InvalidMessage("input.unexpected_type",
-                                     f"type {env['type']!r} not accepted on {sub.match} (expected {sorted(sub.accept)})")
+                raise InvalidMessage(
+                    "input.unexpected_type",
+                    f"type {env['type']!r} not accepted on {sub.match} (expected {sorted(sub.accept)})",
+                )
         except InvalidMessage as exc:
             if msg.topic == self.topic("fgc.error.v1"):
                 log.warning("ignoring invalid message on the error topic: %s", exc)
@@ -271,8 +331,15 @@ class Bus:
         sub.handler(Event(msg.topic, env, bool(msg.retain), msg.payload))
 
     # ---- publish ------------------------------------------------------------------------------
-    def publish(self, event_type: str, data: dict[str, Any], *, wait_s: float | None = None,
-                retain: bool | None = None, **params: str) -> mqtt.MQTTMessageInfo:
+    def publish(
+        self,
+        event_type: str,
+        data: dict[str, Any],
+        *,
+        wait_s: float | None = None,
+        retain: bool | None = None,
+        **params: str,
+    ) -> mqtt.MQTTMessageInfo:
         """Wrap data in an envelope, validate it, publish with the registry's QoS and retain flag.
 
         With wait_s, block until the broker acknowledged (QoS 1) or the time ran out; check
@@ -281,16 +348,24 @@ class Bus:
         k = registry.kind(event_type)
         env = make_envelope(self.source, event_type, data, self._sequence.next())
         self.schemas.validate_event(env)  # an invalid outgoing event is a bug: fail loudly
-        return self.publish_envelope(self.topic(event_type, **params), env, qos=k.qos,
-                                     retain=k.retain if retain is None else retain, wait_s=wait_s)
+        return self.publish_envelope(
+            self.topic(event_type, **params),
+            env,
+            qos=k.qos,
+            retain=k.retain if retain is None else retain,
+            wait_s=wait_s,
+        )
 
-    def publish_envelope(self, topic: str, env: dict[str, Any], *, qos: int = 1, retain: bool = False,
-                         wait_s: float | None = None) -> mqtt.MQTTMessageInfo:
-        return self.publish_raw(topic, json.dumps(env, separators=(",", ":")).encode(), qos=qos, retain=retain,
-                                wait_s=wait_s)
+    def publish_envelope(
+        self, topic: str, env: dict[str, Any], *, qos: int = 1, retain: bool = False, wait_s: float | None = None
+    ) -> mqtt.MQTTMessageInfo:
+        return self.publish_raw(
+            topic, json.dumps(env, separators=(",", ":")).encode(), qos=qos, retain=retain, wait_s=wait_s
+        )
 
-    def publish_raw(self, topic: str, payload: bytes, *, qos: int = 1, retain: bool = False,
-                    wait_s: float | None = None) -> mqtt.MQTTMessageInfo:
+    def publish_raw(
+        self, topic: str, payload: bytes, *, qos: int = 1, retain: bool = False, wait_s: float | None = None
+    ) -> mqtt.MQTTMessageInfo:
         if self._client is None:
             raise RuntimeError("bus not started")
         info = self._client.publish(topic, payload, qos=qos, retain=retain)
@@ -301,8 +376,9 @@ class Bus:
                 log.warning("publish to %s not queued: %s", topic, exc)
         return info
 
-    def error(self, code: str, message: str, *, topic: str | None = None, input: bytes | str | None = None,
-              **extra: Any) -> None:
+    def error(
+        self, code: str, message: str, *, topic: str | None = None, input: bytes | str | None = None, **extra: Any
+    ) -> None:
         """Publish an fgc.error event; the offending input is truncated."""
         data: dict[str, Any] = {"service": self.service, "code": code, "message": message[:2000]}
         if topic is not None:

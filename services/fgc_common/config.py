@@ -85,12 +85,14 @@ def load_config(table: str | None, model: type[M] | None, path: str | os.PathLik
         raise ConfigError(f"{path}: missing table [{table}]")
 
     class _Root(BaseSettings):
-        model_config = SettingsConfigDict(env_prefix="FGC_", env_nested_delimiter="__", extra="ignore",
-                                          case_sensitive=False)
+        model_config = SettingsConfigDict(
+            env_prefix="FGC_", env_nested_delimiter="__", extra="ignore", case_sensitive=False
+        )
 
         @classmethod
-        def settings_customise_sources(cls, settings_cls, init_settings, env_settings, dotenv_settings,
-                                       file_secret_settings) -> tuple[PydanticBaseSettingsSource, ...]:
+        def settings_customise_sources(
+            cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
+        ) -> tuple[PydanticBaseSettingsSource, ...]:
             return (env_settings, TomlConfigSettingsSource(settings_cls, toml_file=path))
 
     root = create_model(
@@ -105,8 +107,14 @@ def load_config(table: str | None, model: type[M] | None, path: str | os.PathLik
         loaded: Any = root()
     except ValidationError as exc:
         raise ConfigError(format_validation_error(path, exc)) from None
-    return ServiceConfig(path=path, rig=loaded.rig, broker=loaded.broker, logging=loaded.logging,
-                         service=getattr(loaded, table) if table else None, table=table or "")
+    return ServiceConfig(
+        path=path,
+        rig=loaded.rig,
+        broker=loaded.broker,
+        logging=loaded.logging,
+        service=getattr(loaded, table) if table else None,
+        table=table or "",
+    )
 
 
 def load_common(path: str | os.PathLike | None = None) -> ServiceConfig[Any]:

@@ -19,8 +19,14 @@ def new_id() -> str:
     return str(uuid6.uuid7())
 
 
-def make_envelope(source: str, event_type: str, data: dict[str, Any], sequence: int,
-                  time_ms: int | None = None, event_id: str | None = None) -> dict[str, Any]:
+def make_envelope(
+    source: str,
+    event_type: str,
+    data: dict[str, Any],
+    sequence: int,
+    time_ms: int | None = None,
+    event_id: str | None = None,
+) -> dict[str, Any]:
     return {
         "specversion": "1.0",
         "id": event_id or new_id(),

@@ -13,8 +13,12 @@ _STD_ATTRS = set(vars(logging.LogRecord("", 0, "", 0, "", (), None))) | {"messag
 
 class JsonFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
-        out = {"time": rfc3339_ms(int(record.created * 1000)), "level": record.levelname,
-               "logger": record.name, "msg": record.getMessage()}
+        out = {
+            "time": rfc3339_ms(int(record.created * 1000)),
+            "level": record.levelname,
+            "logger": record.name,
+            "msg": record.getMessage(),
+        }
         out.update({k: v for k, v in vars(record).items() if k not in _STD_ATTRS})
         if record.exc_info:
             out["exc"] = self.formatException(record.exc_info)

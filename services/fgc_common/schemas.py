@@ -81,8 +81,10 @@ class SchemaStore:
         if event_type not in self._data:
             raise InvalidMessage("input.unknown_type", f"unknown event type {event_type!r}")
         if envelope["dataschema"] != f"urn:fgc:schema:{event_type}":
-            raise InvalidMessage("input.invalid_envelope",
-                                 f"envelope: dataschema {envelope['dataschema']!r} does not match type {event_type!r}")
+            raise InvalidMessage(
+                "input.invalid_envelope",
+                f"envelope: dataschema {envelope['dataschema']!r} does not match type {event_type!r}",
+            )
 
     def validate_data(self, event_type: str, data: Any) -> None:
         validator = self._data.get(event_type)

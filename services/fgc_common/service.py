@@ -7,7 +7,8 @@ import logging
 import signal
 import sys
 import threading
-from typing import Callable, Protocol, TypeVar
+from collections.abc import Callable
+from typing import Protocol, TypeVar
 
 from pydantic import BaseModel
 
@@ -22,8 +23,9 @@ class Startable(Protocol):
     def stop(self) -> None: ...
 
 
-def run_service(table: str, model: type[M], build: Callable[[ServiceConfig[M]], Startable],
-                argv: list[str] | None = None) -> int:
+def run_service(
+    table: str, model: type[M], build: Callable[[ServiceConfig[M]], Startable], argv: list[str] | None = None
+) -> int:
     parser = argparse.ArgumentParser(prog=f"fgc-{table}")
     parser.add_argument("--config", help="rig TOML file (default $FGC_CONFIG or config/sim.toml)")
     args = parser.parse_args(argv)

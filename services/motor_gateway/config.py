@@ -19,7 +19,7 @@ class AxisCalibration(Section):
     wrap: bool = Field(False, description="continuous axis: targets are headings taken modulo 360")
 
     @model_validator(mode="after")
-    def _check(self) -> "AxisCalibration":
+    def _check(self) -> AxisCalibration:
         if not math.isfinite(self.counts_per_degree) or self.counts_per_degree == 0:
             raise ValueError("counts_per_degree must be finite and non-zero")
         if self.min_deg >= self.max_deg:
@@ -31,14 +31,19 @@ class AxisCalibration(Section):
 
 
 class MotorGatewaySettings(Section):
-    port: str = Field("run/motor-sim.pty", min_length=1,
-                      description="serial device path, or any pyserial URL such as socket://host:port")
+    port: str = Field(
+        "run/motor-sim.pty",
+        min_length=1,
+        description="serial device path, or any pyserial URL such as socket://host:port",
+    )
     baudrate: int = Field(115200, gt=0, le=10_000_000, description="serial speed (ignored by socket://)")
     reconnect_s: float = Field(1.0, gt=0, le=300, description="retry period while the port is gone")
     reply_timeout_s: float = Field(1.0, gt=0, le=60, description="OK/ERR must arrive within this")
-    silence_timeout_s: float = Field(3.0, ge=0, le=3600,
-                                     description="no line for this long: link down and reopen; 0 = off")
-    malformed_report_s: float = Field(1.0, gt=0, le=3600,
-                                      description="at most one malformed_lines event per this period")
+    silence_timeout_s: float = Field(
+        3.0, ge=0, le=3600, description="no line for this long: link down and reopen; 0 = off"
+    )
+    malformed_report_s: float = Field(
+        1.0, gt=0, le=3600, description="at most one malformed_lines event per this period"
+    )
     yaw: AxisCalibration
     pitch: AxisCalibration

@@ -25,7 +25,7 @@ log = logging.getLogger("fgc.motor_gateway.core")
 
 TELEMETRY = "fgc.motor.telemetry.v1"
 EVENT = "fgc.motor.event.v1"
-MAX_PENDING = 32          # commands awaiting OK/ERR; beyond that the firmware is not keeping up
+MAX_PENDING = 32  # commands awaiting OK/ERR; beyond that the firmware is not keeping up
 VERB = {"move": "MOVE", "stop": "STOP", "home": "HOME"}
 
 
@@ -99,8 +99,11 @@ class GatewayCore:
 
     def _on_status(self, st: Status, unix_ms: int) -> list[Out]:
         self.last_status = st
-        data: dict[str, Any] = {"yaw": self._axis(self.yaw, st.yaw), "received_unix_ms": max(0, unix_ms),
-                                "malformed_lines": self.malformed}
+        data: dict[str, Any] = {
+            "yaw": self._axis(self.yaw, st.yaw),
+            "received_unix_ms": max(0, unix_ms),
+            "malformed_lines": self.malformed,
+        }
         if st.pitch is not None:
             data["pitch"] = self._axis(self.pitch, st.pitch)
         out = [Out(TELEMETRY, data)]
@@ -110,18 +113,33 @@ class GatewayCore:
             before = self._faults.get(name)
             self._faults[name] = ax.fault
             if ax.fault and not before:
-                out.append(Out(EVENT, {"kind": "fault", "axis": name,
-                                       "reason": f"{name} fault (state {ax.state.label}, flags {ax.flags})"}))
+                out.append(
+                    Out(
+                        EVENT,
+                        {
+                            "kind": "fault",
+                            "axis": name,
+                            "reason": f"{name} fault (state {ax.state.label}, flags {ax.flags})",
+                        },
+                    )
+                )
             elif before and not ax.fault:
                 out.append(Out(EVENT, {"kind": "fault_cleared", "axis": name, "reason": f"{name} fault cleared"}))
         return out
 
     @staticmethod
     def _axis(cal: Axis, a: AxisStatus) -> dict[str, Any]:
-        return {"state": a.state.label, "counts": a.counts, "degrees": round(cal.degrees(a.counts), 6),
-                "flags": a.flags, "standstill": a.standstill, "fault": a.fault,
-                "limit_low": a.has(protocol.Flags.LIMIT_LOW), "limit_high": a.has(protocol.Flags.LIMIT_HIGH),
-                "homed": a.has(protocol.Flags.HOMED)}
+        return {
+            "state": a.state.label,
+            "counts": a.counts,
+            "degrees": round(cal.degrees(a.counts), 6),
+            "flags": a.flags,
+            "standstill": a.standstill,
+            "fault": a.fault,
+            "limit_low": a.has(protocol.Flags.LIMIT_LOW),
+            "limit_high": a.has(protocol.Flags.LIMIT_HIGH),
+            "homed": a.has(protocol.Flags.HOMED),
+        }
 
     def _on_reply(self, reply: Reply, now: float) -> list[Out]:
         match = next((i for i, p in enumerate(self.pending) if p.verb == reply.verb), None)
@@ -153,9 +171,18 @@ class GatewayCore:
         if self._last_report_at is not None and now - self._last_report_at < self.malformed_report_s:
             return []  # rate limit; tick() reports the rest when the period is over
         self._last_report_at, self._reported_malformed = now, self.malformed
-        return [Out(EVENT, {"kind": "malformed_lines", "malformed_lines": self.malformed,
-                            "last_malformed": self._last_bad[:256], "reason": self._last_bad_reason[:512],
-                            "port": self.port[:512]})]
+        return [
+            Out(
+                EVENT,
+                {
+                    "kind": "malformed_lines",
+                    "malformed_lines": self.malformed,
+                    "last_malformed": self._last_bad[:256],
+                    "reason": self._last_bad_reason[:512],
+                    "port": self.port[:512],
+                },
+            )
+        ]
 
     # ---- bus -> firmware ---------------------------------------------------------------------
     def on_command(self, data: dict[str, Any], now: float, retained: bool = False) -> tuple[list[Out], bytes | None]:
@@ -194,7 +221,9 @@ class GatewayCore:
     def tick(self, now: float) -> list[Out]:
         out: list[Out] = []
         while self.pending and self.pending[0].deadline <= now:
-            out.append(self._reject(self.pending.popleft(), f"no reply from firmware within {self.reply_timeout_s:g} s"))
+            out.append(
+                self._reject(self.pending.popleft(), f"no reply from firmware within {self.reply_timeout_s:g} s")
+            )
         out.extend(self._report_malformed(now))
         return out
 

@@ -64,8 +64,10 @@ class Axis:
         k_hi = math.floor((self.max_deg - heading + _EPS) / 360.0)
         candidates = [min(max(heading + 360.0 * k, self.min_deg), self.max_deg) for k in range(k_lo, k_hi + 1)]
         if not candidates:
-            raise LimitError(f"{self.name}: heading {heading:g} deg has no equivalent inside limits "
-                             f"[{self.min_deg:g}, {self.max_deg:g}]")
+            raise LimitError(
+                f"{self.name}: heading {heading:g} deg has no equivalent inside limits "
+                f"[{self.min_deg:g}, {self.max_deg:g}]"
+            )
         ref = self.raw_degrees(current_counts) if current_counts is not None else 0.0
         return min(candidates, key=lambda c: (abs(c - ref), c))
 

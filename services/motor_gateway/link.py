@@ -27,7 +27,7 @@ def make_port(url: str, baudrate: int) -> serial.SerialBase:
     port = serial.serial_for_url(url, baudrate, do_not_open=True, **extra)
     port.dtr = False
     port.rts = False
-    port.timeout = 0          # reads return what is there; we wait with select on fileno()
+    port.timeout = 0  # reads return what is there; we wait with select on fileno()
     port.write_timeout = 1.0  # a peer that stops reading must not block a command forever
     return port
 

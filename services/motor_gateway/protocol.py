@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
-MAX_LINE_BYTES = 256          # a longer line is malformed; the reader never buffers more than this
+MAX_LINE_BYTES = 256  # a longer line is malformed; the reader never buffers more than this
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 FLAGS_MAX = 0xFFFF
 
@@ -48,6 +48,7 @@ class ProtocolError(ValueError):
 
 # ---- values ------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class AxisStatus:
     state: AxisState
@@ -82,12 +83,13 @@ class Reply:
 
 @dataclass(frozen=True)
 class Command:
-    verb: str                      # MOVE, STOP or HOME
-    yaw: int | None = None         # MOVE targets in counts
+    verb: str  # MOVE, STOP or HOME
+    yaw: int | None = None  # MOVE targets in counts
     pitch: int | None = None
 
 
 # ---- framing -----------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Overlong:
@@ -148,7 +150,7 @@ def decode(line: bytes) -> str:
     except UnicodeDecodeError:
         raise ProtocolError("non-ASCII bytes") from None
     text = text.strip(" \t\r\n")
-    if any(ord(c) < 0x20 and c != "\t" or ord(c) == 0x7F for c in text):
+    if any((ord(c) < 0x20 and c != "\t") or ord(c) == 0x7F for c in text):
         raise ProtocolError("control characters")
     return text
 

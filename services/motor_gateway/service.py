@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import serial
 
@@ -27,14 +27,23 @@ SERVICE = "motor_gateway"
 
 
 class MotorGateway:
-    def __init__(self, cfg: ServiceConfig[MotorGatewaySettings], *, bus: Bus | None = None,
-                 clock: Callable[[], float] = time.monotonic,
-                 wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000):
+    def __init__(
+        self,
+        cfg: ServiceConfig[MotorGatewaySettings],
+        *,
+        bus: Bus | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000,
+    ):
         s = cfg.service
         self.settings = s
         self.bus = bus or Bus(cfg.broker, cfg.rig.name, SERVICE, config_digest=cfg.digest)
-        self.core = GatewayCore(s.yaw.axis("yaw"), s.pitch.axis("pitch"), reply_timeout_s=s.reply_timeout_s,
-                                malformed_report_s=s.malformed_report_s)
+        self.core = GatewayCore(
+            s.yaw.axis("yaw"),
+            s.pitch.axis("pitch"),
+            reply_timeout_s=s.reply_timeout_s,
+            malformed_report_s=s.malformed_report_s,
+        )
         self.clock, self.wall_ms = clock, wall_ms
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()

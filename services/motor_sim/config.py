@@ -20,7 +20,7 @@ class SimAxisSettings(Section):
     start_counts: int = Field(0, description="position at power-up")
 
     @model_validator(mode="after")
-    def _limits(self) -> "SimAxisSettings":
+    def _limits(self) -> SimAxisSettings:
         if self.min_counts >= self.max_counts:
             raise ValueError("min_counts must be below max_counts")
         if not self.min_counts <= self.start_counts <= self.max_counts:
@@ -44,7 +44,7 @@ class MotorSimSettings(Section):
     pitch: SimAxisSettings
 
     @model_validator(mode="after")
-    def _some_transport(self) -> "MotorSimSettings":
+    def _some_transport(self) -> MotorSimSettings:
         if not self.pty_link and not self.tcp_port:
             raise ValueError("set pty_link or tcp_port: the simulator needs at least one port")
         return self

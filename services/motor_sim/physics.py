@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from motor_gateway.protocol import AxisState, AxisStatus, Command, Flags, Reply, Status
 
-MAX_STEP_S = 0.005     # a long gap between steps is integrated in slices this short
+MAX_STEP_S = 0.005  # a long gap between steps is integrated in slices this short
 
 
 @dataclass(frozen=True)
@@ -34,10 +34,10 @@ class AxisParams:
 class AxisSim:
     name: str
     p: AxisParams
-    pos: float = 0.0                 # true position, counts
-    vel: float = 0.0                 # counts/s
-    target: float = 0.0              # the final target of the current motion
-    goals: list[float] = field(default_factory=list)   # waypoints still to reach (overshoot, target)
+    pos: float = 0.0  # true position, counts
+    vel: float = 0.0  # counts/s
+    target: float = 0.0  # the final target of the current motion
+    goals: list[float] = field(default_factory=list)  # waypoints still to reach (overshoot, target)
     homing: bool = False
     homed: bool = False
     fault: bool = False
@@ -68,7 +68,7 @@ class AxisSim:
         self.goals = [stop_at] if self.vel else []
         self.homing = False
         if not self.goals and self.still_since is None:
-            self.still_since = now   # stopped between two waypoints: at rest from now on
+            self.still_since = now  # stopped between two waypoints: at rest from now on
 
     # ---- time -------------------------------------------------------------------------------
     def step(self, dt: float, now: float) -> None:
@@ -78,7 +78,9 @@ class AxisSim:
         goal = self.goals[0]
         a, vmax = self.p.accel_counts_s2, self.p.max_speed_counts_s
         d = goal - self.pos
-        v_des = math.copysign(min(vmax, _stoppable_speed(abs(d), self.vel * math.copysign(1.0, d), a, dt)), d) if d else 0.0
+        v_des = (
+            math.copysign(min(vmax, _stoppable_speed(abs(d), self.vel * math.copysign(1.0, d), a, dt)), d) if d else 0.0
+        )
         dv = max(-a * dt, min(a * dt, v_des - self.vel))
         v_new = self.vel + dv
         step = (self.vel + v_new) / 2 * dt
@@ -144,8 +146,9 @@ def _stoppable_speed(dist: float, v_toward: float, a: float, dt: float) -> float
 class Firmware:
     """The emulated board: command -> reply, clock -> motion, status on request."""
 
-    def __init__(self, yaw: AxisParams, pitch: AxisParams, *, seed: int = 1, report_pitch: bool = True,
-                 now: float = 0.0):
+    def __init__(
+        self, yaw: AxisParams, pitch: AxisParams, *, seed: int = 1, report_pitch: bool = True, now: float = 0.0
+    ):
         self.yaw = AxisSim("yaw", yaw)
         self.pitch = AxisSim("pitch", pitch)
         self.yaw.still_since = self.pitch.still_since = now - 3600.0  # powered up long ago: at rest
@@ -182,7 +185,9 @@ class Firmware:
             assert cmd.yaw is not None and cmd.pitch is not None
             for ax, t in ((self.yaw, cmd.yaw), (self.pitch, cmd.pitch)):
                 if not ax.p.min_counts <= t <= ax.p.max_counts:
-                    return Reply("MOVE", False, f"{ax.name} target {t} outside limits [{ax.p.min_counts},{ax.p.max_counts}]")
+                    return Reply(
+                        "MOVE", False, f"{ax.name} target {t} outside limits [{ax.p.min_counts},{ax.p.max_counts}]"
+                    )
             self.yaw.move(cmd.yaw, now)
             self.pitch.move(cmd.pitch, now)
             return Reply("MOVE", True)

@@ -11,8 +11,8 @@ import selectors
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from fgc_common.config import ServiceConfig
 from motor_gateway import protocol
@@ -25,20 +25,27 @@ log = logging.getLogger("fgc.motor_sim.service")
 
 
 class MotorSim:
-    def __init__(self, cfg: MotorSimSettings, *, clock: Callable[[], float] = time.monotonic,
-                 wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000, install_signals: bool = True):
+    def __init__(
+        self,
+        cfg: MotorSimSettings,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000,
+        install_signals: bool = True,
+    ):
         self.cfg = cfg
         self.clock = clock
         self.wall_ms = wall_ms
         self.install_signals = install_signals
-        self.firmware = Firmware(cfg.yaw.params(), cfg.pitch.params(), seed=cfg.seed,
-                                 report_pitch=cfg.report_pitch, now=clock())
+        self.firmware = Firmware(
+            cfg.yaw.params(), cfg.pitch.params(), seed=cfg.seed, report_pitch=cfg.report_pitch, now=clock()
+        )
         self.pty = PtyPort(cfg.pty_link) if cfg.pty_link else None
         self.tcp = TcpPort(cfg.tcp_host, cfg.tcp_port) if cfg.tcp_port else None
         self.tcp_address: tuple[str, int] | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._fault_toggles: list[str] = []       # filled by the signal handler, applied by the loop
+        self._fault_toggles: list[str] = []  # filled by the signal handler, applied by the loop
         self._trace = None
 
     # ---- life -------------------------------------------------------------------------------
@@ -143,10 +150,15 @@ class MotorSim:
         if self._trace is None:
             return
         fw = self.firmware
-        rec = {"unix_ms": self.wall_ms(),
-               "yaw_counts": round(fw.yaw.pos, 3), "pitch_counts": round(fw.pitch.pos, 3),
-               "yaw_velocity": round(fw.yaw.vel, 3), "pitch_velocity": round(fw.pitch.vel, 3),
-               "yaw_target": round(fw.yaw.target, 3), "pitch_target": round(fw.pitch.target, 3)}
+        rec = {
+            "unix_ms": self.wall_ms(),
+            "yaw_counts": round(fw.yaw.pos, 3),
+            "pitch_counts": round(fw.pitch.pos, 3),
+            "yaw_velocity": round(fw.yaw.vel, 3),
+            "pitch_velocity": round(fw.pitch.vel, 3),
+            "yaw_target": round(fw.yaw.target, 3),
+            "pitch_target": round(fw.pitch.target, 3),
+        }
         self._trace.write(json.dumps(rec, separators=(",", ":")) + "\n")
 
 

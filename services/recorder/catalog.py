@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 log = logging.getLogger("fgc.recorder.catalog")
 
@@ -42,13 +43,13 @@ class StoredFile:
 @dataclass
 class Capture:
     capture_id: str
-    trigger_ms: int | None = None      # unix_ms of the trigger (None: the trigger was not recorded)
+    trigger_ms: int | None = None  # unix_ms of the trigger (None: the trigger was not recorded)
     yaw_deg: float | None = None
     pitch_deg: float | None = None
     grid_index: int | None = None
     labels_requested: list[str] | None = None
     trigger_event_id: str | None = None
-    frames: dict[str, Frame] = field(default_factory=dict)    # by camera label
+    frames: dict[str, Frame] = field(default_factory=dict)  # by camera label
     files: dict[str, StoredFile] = field(default_factory=dict)
 
     @property
@@ -94,12 +95,28 @@ def project(events: Iterable[tuple[str, str, dict[str, Any]]]) -> dict[str, Capt
                 cap.labels_requested = data.get("labels")
                 cap.trigger_event_id = event_id
         elif event_type == FRAME:
-            cap.frames[data["label"]] = Frame(data["label"], data["frame_id"], data["spool_path"], data["width"],
-                                              data["height"], data["pixel_format"], data["unix_ms"], event_id)
+            cap.frames[data["label"]] = Frame(
+                data["label"],
+                data["frame_id"],
+                data["spool_path"],
+                data["width"],
+                data["height"],
+                data["pixel_format"],
+                data["unix_ms"],
+                event_id,
+            )
         else:
-            cap.files[data["label"]] = StoredFile(data["label"], data["path"], data["bytes"], data["width"],
-                                                  data["height"], data["unix_ms"], data["encode_ms"],
-                                                  data.get("thumbnail_path"), event_id)
+            cap.files[data["label"]] = StoredFile(
+                data["label"],
+                data["path"],
+                data["bytes"],
+                data["width"],
+                data["height"],
+                data["unix_ms"],
+                data["encode_ms"],
+                data.get("thumbnail_path"),
+                event_id,
+            )
             if cap.yaw_deg is None:  # no trigger recorded: the stored event carries the position too
                 cap.yaw_deg, cap.pitch_deg = data["yaw_deg"], data["pitch_deg"]
     return out

@@ -73,13 +73,30 @@ def classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow | Reject
         env = schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
         kind = registry.kind(env["type"])
         if not topic_matches(kind.filter_for(rig), msg.topic):
-            raise InvalidMessage("input.topic_mismatch",
-                                 f"type {env['type']!r} does not belong on {msg.topic!r} (expected {kind.topic})")
+            raise InvalidMessage(
+                "input.topic_mismatch", f"type {env['type']!r} does not belong on {msg.topic!r} (expected {kind.topic})"
+            )
     except InvalidMessage as exc:
-        return RejectedRow(digest=hashlib.sha256(msg.topic.encode() + b"\0" + msg.payload).hexdigest(),
-                           received_ms=msg.received_ms, topic=msg.topic, retained=msg.retained, code=exc.code,
-                           reason=str(exc), payload=msg.payload, owned_topic=owned(msg.topic, rig))
-    return EventRow(id=env["id"], type=env["type"], source=env["source"], sequence=env["sequence"],
-                    time=env["time"], time_ms=time_ms_of(env["time"]), received_ms=msg.received_ms,
-                    topic=msg.topic, retained=msg.retained, capture_id=capture_id_of(env["data"]),
-                    payload=msg.payload)
+        return RejectedRow(
+            digest=hashlib.sha256(msg.topic.encode() + b"\0" + msg.payload).hexdigest(),
+            received_ms=msg.received_ms,
+            topic=msg.topic,
+            retained=msg.retained,
+            code=exc.code,
+            reason=str(exc),
+            payload=msg.payload,
+            owned_topic=owned(msg.topic, rig),
+        )
+    return EventRow(
+        id=env["id"],
+        type=env["type"],
+        source=env["source"],
+        sequence=env["sequence"],
+        time=env["time"],
+        time_ms=time_ms_of(env["time"]),
+        received_ms=msg.received_ms,
+        topic=msg.topic,
+        retained=msg.retained,
+        capture_id=capture_id_of(env["data"]),
+        payload=msg.payload,
+    )

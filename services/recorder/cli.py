@@ -1,10 +1,10 @@
 """`python -m recorder.cli`: read the event store — captures, events, gaps, rejected — replay and export it.
 
-    python -m recorder.cli --config config/sim.toml captures [--since -1h] [--json]
-    python -m recorder.cli events --type fgc.camera.trigger.v1 --since -10m --limit 20
-    python -m recorder.cli gaps
-    python -m recorder.cli replay --since -5m --speed 10 --to-rig replay1
-    python -m recorder.cli export-mcap run/last-hour.mcap --since -1h
+python -m recorder.cli --config config/sim.toml captures [--since -1h] [--json]
+python -m recorder.cli events --type fgc.camera.trigger.v1 --since -10m --limit 20
+python -m recorder.cli gaps
+python -m recorder.cli replay --since -5m --speed 10 --to-rig replay1
+python -m recorder.cli export-mcap run/last-hour.mcap --since -1h
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import json
 import logging
 import sqlite3
 import sys
-from datetime import datetime, timezone
-from typing import Any, List, Optional
+from datetime import UTC, datetime
+from typing import Any
 
 import typer
 
@@ -24,8 +24,9 @@ from fgc_common.schemas import store as schema_store
 from . import query
 from .settings import RecorderSettings
 
-app = typer.Typer(help="fgc event store: captures, events, gaps, replay, MCAP export", no_args_is_help=True,
-                  add_completion=False)
+app = typer.Typer(
+    help="fgc event store: captures, events, gaps, replay, MCAP export", no_args_is_help=True, add_completion=False
+)
 
 _state: dict[str, Any] = {}
 
@@ -37,9 +38,10 @@ JsonOpt = typer.Option(False, "--json", help="JSON instead of a table")
 
 
 @app.callback()
-def main(config: Optional[str] = typer.Option(None, "--config", "-c",
-                                              help="rig TOML (default $FGC_CONFIG or config/sim.toml)"),
-         db: Optional[str] = typer.Option(None, "--db", help="event database (default: db_path of the recorder table)")) -> None:
+def main(
+    config: str | None = typer.Option(None, "--config", "-c", help="rig TOML (default $FGC_CONFIG or config/sim.toml)"),
+    db: str | None = typer.Option(None, "--db", help="event database (default: db_path of the recorder table)"),
+) -> None:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("paho").setLevel(logging.ERROR)
     _state.clear()  # one invocation's options; never carried into the next (tests call app() repeatedly)
@@ -68,17 +70,17 @@ def _fail(message: str, code: int = 2):
     raise typer.Exit(code)
 
 
-def _time(text: Optional[str]) -> Optional[int]:
+def _time(text: str | None) -> int | None:
     try:
         return query.parse_time(text)
     except query.QueryError as exc:
         _fail(str(exc))
 
 
-def _iso(ms: Optional[int]) -> str:
+def _iso(ms: int | None) -> str:
     if ms is None:
         return "-"
-    return datetime.fromtimestamp(ms / 1000, tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S.") + f"{ms % 1000:03d}"
+    return datetime.fromtimestamp(ms / 1000, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.") + f"{ms % 1000:03d}"
 
 
 def _table(headers: list[str], rows: list[list[Any]]) -> None:
@@ -89,61 +91,97 @@ def _table(headers: list[str], rows: list[list[Any]]) -> None:
         typer.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
 
 
-def _f(x: Optional[float]) -> str:
+def _f(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
 
 
 @app.command()
-def captures(since: Optional[str] = SinceOpt, until: Optional[str] = UntilOpt,
-             capture_id: Optional[str] = typer.Option(None, "--id", help="one capture"),
-             limit: int = typer.Option(50, "--limit", "-n", min=1, help="newest N captures"),
-             as_json: bool = JsonOpt) -> None:
+def captures(
+    since: str | None = SinceOpt,
+    until: str | None = UntilOpt,
+    capture_id: str | None = typer.Option(None, "--id", help="one capture"),
+    limit: int = typer.Option(50, "--limit", "-n", min=1, help="newest N captures"),
+    as_json: bool = JsonOpt,
+) -> None:
     """The capture catalog: trigger time, yaw/pitch, cameras, frames and stored files."""
     caps = query.captures(_conn(), since_ms=_time(since), until_ms=_time(until), capture_id=capture_id, limit=limit)
     if as_json:
         typer.echo(json.dumps([c.to_dict() for c in caps], indent=2))
         return
-    _table(["capture_id", "trigger (UTC)", "yaw", "pitch", "cameras", "frames", "files", "bytes", "complete"],
-           [[c.capture_id, _iso(c.trigger_ms), _f(c.yaw_deg), _f(c.pitch_deg), ",".join(c.cameras) or "-",
-             len(c.frames), len(c.files), c.total_bytes, "yes" if c.complete else "no"] for c in caps])
+    _table(
+        ["capture_id", "trigger (UTC)", "yaw", "pitch", "cameras", "frames", "files", "bytes", "complete"],
+        [
+            [
+                c.capture_id,
+                _iso(c.trigger_ms),
+                _f(c.yaw_deg),
+                _f(c.pitch_deg),
+                ",".join(c.cameras) or "-",
+                len(c.frames),
+                len(c.files),
+                c.total_bytes,
+                "yes" if c.complete else "no",
+            ]
+            for c in caps
+        ],
+    )
     for c in caps if capture_id else []:
         for f in sorted(c.files.values(), key=lambda f: f.label):
             typer.echo(f"  {f.label}: {f.path} ({f.bytes} bytes, {f.width}x{f.height})")
 
 
 @app.command()
-def events(event_type: Optional[List[str]] = TypeOpt, source: Optional[str] = SourceOpt,
-           since: Optional[str] = SinceOpt, until: Optional[str] = UntilOpt,
-           capture_id: Optional[str] = typer.Option(None, "--capture", help="events of one capture"),
-           limit: int = typer.Option(100, "--limit", "-n", min=1, help="at most N (the newest with --newest)"),
-           newest: bool = typer.Option(False, "--newest", help="newest first"),
-           as_json: bool = JsonOpt) -> None:
+def events(
+    event_type: list[str] | None = TypeOpt,
+    source: str | None = SourceOpt,
+    since: str | None = SinceOpt,
+    until: str | None = UntilOpt,
+    capture_id: str | None = typer.Option(None, "--capture", help="events of one capture"),
+    limit: int = typer.Option(100, "--limit", "-n", min=1, help="at most N (the newest with --newest)"),
+    newest: bool = typer.Option(False, "--newest", help="newest first"),
+    as_json: bool = JsonOpt,
+) -> None:
     """Stored events matching every filter, in arrival order."""
-    found = query.events(_conn(), types=event_type or None, source=source, since_ms=_time(since),
-                         until_ms=_time(until), capture_id=capture_id, limit=limit, newest_first=newest)
+    found = query.events(
+        _conn(),
+        types=event_type or None,
+        source=source,
+        since_ms=_time(since),
+        until_ms=_time(until),
+        capture_id=capture_id,
+        limit=limit,
+        newest_first=newest,
+    )
     if as_json:
         for ev in found:  # one envelope a line, like mosquitto_sub
             typer.echo(ev.payload.decode("utf-8", "replace"))
         return
-    _table(["time (UTC)", "type", "source", "seq", "topic", "data"],
-           [[_iso(e.time_ms), e.type, e.source, e.sequence, e.topic,
-             _short(json.dumps(e.data, separators=(",", ":")))] for e in found])
+    _table(
+        ["time (UTC)", "type", "source", "seq", "topic", "data"],
+        [
+            [_iso(e.time_ms), e.type, e.source, e.sequence, e.topic, _short(json.dumps(e.data, separators=(",", ":")))]
+            for e in found
+        ],
+    )
 
 
 def _short(text: str, n: int = 80) -> str:
-    return text if len(text) <= n else text[:n - 3] + "..."
+    return text if len(text) <= n else text[: n - 3] + "..."
 
 
 @app.command()
-def gaps(source: Optional[str] = SourceOpt, limit: int = typer.Option(100, "--limit", "-n", min=1),
-         as_json: bool = JsonOpt) -> None:
+def gaps(
+    source: str | None = SourceOpt, limit: int = typer.Option(100, "--limit", "-n", min=1), as_json: bool = JsonOpt
+) -> None:
     """Sequence gaps the recorder detected (events a source published that never arrived)."""
     found = query.gaps(_conn(), source=source, limit=limit)
     if as_json:
         typer.echo(json.dumps(found, indent=2))
         return
-    _table(["detected (UTC)", "source", "expected", "received", "missing"],
-           [[_iso(g["detected_ms"]), g["source"], g["expected"], g["received"], g["missing"]] for g in found])
+    _table(
+        ["detected (UTC)", "source", "expected", "received", "missing"],
+        [[_iso(g["detected_ms"]), g["source"], g["expected"], g["received"], g["missing"]] for g in found],
+    )
 
 
 @app.command()
@@ -155,53 +193,85 @@ def rejected(limit: int = typer.Option(50, "--limit", "-n", min=1), as_json: boo
     if as_json:
         typer.echo(json.dumps(found, indent=2))
         return
-    _table(["last (UTC)", "count", "topic", "code", "reason"],
-           [[_iso(r["last_ms"]), r["count"], r["topic"], r["code"], _short(r["reason"])] for r in found])
+    _table(
+        ["last (UTC)", "count", "topic", "code", "reason"],
+        [[_iso(r["last_ms"]), r["count"], r["topic"], r["code"], _short(r["reason"])] for r in found],
+    )
 
 
 @app.command()
-def replay(since: Optional[str] = SinceOpt, until: Optional[str] = UntilOpt,
-           event_type: Optional[List[str]] = TypeOpt, source: Optional[str] = SourceOpt,
-           speed: float = typer.Option(1.0, "--speed", min=0.0, help="1 = original pace, 10 = ten times, 0 = flat out"),
-           to_rig: Optional[str] = typer.Option(None, "--to-rig", help="publish under fgc/<to-rig>/..."),
-           prefix: str = typer.Option("", "--prefix", help="prepend to every topic, e.g. replay/"),
-           host: Optional[str] = typer.Option(None, "--host", help="target broker (default [broker] host)"),
-           port: Optional[int] = typer.Option(None, "--port", help="target broker port (default [broker] port)"),
-           into_live: bool = typer.Option(False, "--into-live",
-                                          help="allow replaying onto the live rig's own topics")) -> None:
+def replay(
+    since: str | None = SinceOpt,
+    until: str | None = UntilOpt,
+    event_type: list[str] | None = TypeOpt,
+    source: str | None = SourceOpt,
+    speed: float = typer.Option(1.0, "--speed", min=0.0, help="1 = original pace, 10 = ten times, 0 = flat out"),
+    to_rig: str | None = typer.Option(None, "--to-rig", help="publish under fgc/<to-rig>/..."),
+    prefix: str = typer.Option("", "--prefix", help="prepend to every topic, e.g. replay/"),
+    host: str | None = typer.Option(None, "--host", help="target broker (default [broker] host)"),
+    port: int | None = typer.Option(None, "--port", help="target broker port (default [broker] port)"),
+    into_live: bool = typer.Option(False, "--into-live", help="allow replaying onto the live rig's own topics"),
+) -> None:
     """Re-publish a recorded range (original ids, so recorders see duplicates)."""
-    from .replay import ReplayError, replay as run_replay
+    from .replay import ReplayError
+    from .replay import replay as run_replay
 
     cfg = _cfg()
-    target = BrokerSettings(**{**cfg.broker.model_dump(), **({"host": host} if host else {}),
-                               **({"port": port} if port else {})})
+    target = BrokerSettings(
+        **{**cfg.broker.model_dump(), **({"host": host} if host else {}), **({"port": port} if port else {})}
+    )
     same_broker = (target.host, target.port) == (cfg.broker.host, cfg.broker.port)
     if same_broker and (to_rig in (None, cfg.rig.name)) and not prefix and not into_live:
-        _fail("this would replay onto the live rig's topics (services would act on old commands); "
-              "give --to-rig, --prefix, another --host/--port, or --into-live")
+        _fail(
+            "this would replay onto the live rig's topics (services would act on old commands); "
+            "give --to-rig, --prefix, another --host/--port, or --into-live"
+        )
     try:
-        result = run_replay(_conn(), target, from_rig=cfg.rig.name, to_rig=to_rig, prefix=prefix, speed=speed,
-                            types=event_type or None, source=source, since_ms=_time(since), until_ms=_time(until))
+        result = run_replay(
+            _conn(),
+            target,
+            from_rig=cfg.rig.name,
+            to_rig=to_rig,
+            prefix=prefix,
+            speed=speed,
+            types=event_type or None,
+            source=source,
+            since_ms=_time(since),
+            until_ms=_time(until),
+        )
     except ReplayError as exc:
         _fail(str(exc))
-    typer.echo(f"replayed {result.published} events ({result.acknowledged} acknowledged) "
-               f"to {target.host}:{target.port}")
+    typer.echo(
+        f"replayed {result.published} events ({result.acknowledged} acknowledged) to {target.host}:{target.port}"
+    )
     if result.acknowledged < result.published:
         raise typer.Exit(1)
 
 
 @app.command("export-mcap")
-def export_mcap(out: str = typer.Argument(..., help="the .mcap file to write"),
-                since: Optional[str] = SinceOpt, until: Optional[str] = UntilOpt,
-                event_type: Optional[List[str]] = TypeOpt, source: Optional[str] = SourceOpt,
-                compression: str = typer.Option("zstd", "--compression", help="zstd, lz4 or none")) -> None:
+def export_mcap(
+    out: str = typer.Argument(..., help="the .mcap file to write"),
+    since: str | None = SinceOpt,
+    until: str | None = UntilOpt,
+    event_type: list[str] | None = TypeOpt,
+    source: str | None = SourceOpt,
+    compression: str = typer.Option("zstd", "--compression", help="zstd, lz4 or none"),
+) -> None:
     """Write a range to MCAP, one JSON-schema channel per event type (opens in Foxglove)."""
     from .mcap_export import export
 
     if compression not in ("zstd", "lz4", "none"):
         _fail(f"unknown compression {compression!r} (zstd, lz4, none)")
-    result = export(_conn(), out, schema_store(), types=event_type or None, source=source,
-                    since_ms=_time(since), until_ms=_time(until), compression=compression)
+    result = export(
+        _conn(),
+        out,
+        schema_store(),
+        types=event_type or None,
+        source=source,
+        since_ms=_time(since),
+        until_ms=_time(until),
+        compression=compression,
+    )
     typer.echo(f"wrote {result.messages} events on {len(result.channels)} channels to {out}")
 
 

@@ -18,31 +18,31 @@ log = logging.getLogger("fgc.recorder.gaps")
 @dataclass(frozen=True)
 class Gap:
     source: str
-    expected: int   # first missing sequence number
-    received: int   # the number that arrived instead (revealed the gap)
-    missing: int    # how many numbers from `expected` on never arrived
+    expected: int  # first missing sequence number
+    received: int  # the number that arrived instead (revealed the gap)
+    missing: int  # how many numbers from `expected` on never arrived
     detected_ms: int
 
 
 @dataclass
 class _Hole:
-    start: int        # first missing
-    end: int          # last missing (inclusive)
+    start: int  # first missing
+    end: int  # last missing (inclusive)
     received: int
     deadline_ms: int
 
 
 @dataclass
 class _Source:
-    last: int                       # highest sequence seen in this life
+    last: int  # highest sequence seen in this life
     holes: list[_Hole] = field(default_factory=list)
 
 
 @dataclass
 class Stats:
     restarts: int = 0
-    late: int = 0         # filled a hole
-    stale: int = 0        # at or below `last` and not in a hole (replayed or reordered beyond the grace)
+    late: int = 0  # filled a hole
+    stale: int = 0  # at or below `last` and not in a hole (replayed or reordered beyond the grace)
     wills: int = 0
 
 
@@ -52,7 +52,7 @@ class GapTracker:
         self._sources: dict[str, _Source] = {s: _Source(last) for s, last in (initial or {}).items()}
         self.stats = Stats()
 
-    def clone(self) -> "GapTracker":
+    def clone(self) -> GapTracker:
         """A copy to observe a batch on before its transaction commits."""
         return copy.deepcopy(self)
 
@@ -122,6 +122,6 @@ class GapTracker:
                     parts.append(_Hole(h.start, sequence - 1, h.received, h.deadline_ms))
                 if sequence < h.end:
                     parts.append(_Hole(sequence + 1, h.end, h.received, h.deadline_ms))
-                s.holes[i:i + 1] = parts
+                s.holes[i : i + 1] = parts
                 return True
         return False

@@ -11,9 +11,10 @@ import copy
 import json
 import logging
 import sqlite3
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
@@ -47,9 +48,17 @@ class ExportResult:
     channels: dict[str, int] = field(default_factory=dict)  # event type -> messages
 
 
-def export(conn: sqlite3.Connection, out: str | Path, store: SchemaStore, *, types: Sequence[str] | None = None,
-           source: str | None = None, since_ms: int | None = None, until_ms: int | None = None,
-           compression: str = "zstd") -> ExportResult:
+def export(
+    conn: sqlite3.Connection,
+    out: str | Path,
+    store: SchemaStore,
+    *,
+    types: Sequence[str] | None = None,
+    source: str | None = None,
+    since_ms: int | None = None,
+    until_ms: int | None = None,
+    compression: str = "zstd",
+) -> ExportResult:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
@@ -63,13 +72,21 @@ def export(conn: sqlite3.Connection, out: str | Path, store: SchemaStore, *, typ
             cid = channel_ids.get(ev.type)
             if cid is None:
                 schema = channel_schema(store, ev.type)
-                sid = writer.register_schema(name=ev.type, encoding="jsonschema",
-                                             data=json.dumps(schema).encode())
-                cid = writer.register_channel(topic=ev.type, message_encoding="json", schema_id=sid,
-                                              metadata={"dataschema": f"urn:fgc:schema:{ev.type}"})
+                sid = writer.register_schema(name=ev.type, encoding="jsonschema", data=json.dumps(schema).encode())
+                cid = writer.register_channel(
+                    topic=ev.type,
+                    message_encoding="json",
+                    schema_id=sid,
+                    metadata={"dataschema": f"urn:fgc:schema:{ev.type}"},
+                )
                 channel_ids[ev.type] = cid
-            writer.add_message(channel_id=cid, log_time=ev.received_ms * 1_000_000, data=ev.payload,
-                               publish_time=ev.time_ms * 1_000_000, sequence=ev.sequence % 2**32)
+            writer.add_message(
+                channel_id=cid,
+                log_time=ev.received_ms * 1_000_000,
+                data=ev.payload,
+                publish_time=ev.time_ms * 1_000_000,
+                sequence=ev.sequence % 2**32,
+            )
             result.messages += 1
             result.channels[ev.type] = result.channels.get(ev.type, 0) + 1
         writer.finish()

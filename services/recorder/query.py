@@ -10,10 +10,11 @@ import json
 import logging
 import re
 import sqlite3
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 from urllib.parse import quote
 
 from fgc_common.clock import unix_ms
@@ -79,12 +80,18 @@ def parse_time(text: str | int | None, now_ms: int | None = None) -> int | None:
     except ValueError:
         raise QueryError(f"not a time: {text!r} (use unix ms, ISO 8601 or -10m/-2h/-1d)") from None
     if dt.tzinfo is None:
-        dt = dt.replace(tzinfo=timezone.utc)
+        dt = dt.replace(tzinfo=UTC)
     return int(dt.timestamp() * 1000)
 
 
-def _where(types: Sequence[str] | None, source: str | None, since_ms: int | None, until_ms: int | None,
-           capture_id: str | None, after_pos: int | None) -> tuple[str, list[Any]]:
+def _where(
+    types: Sequence[str] | None,
+    source: str | None,
+    since_ms: int | None,
+    until_ms: int | None,
+    capture_id: str | None,
+    after_pos: int | None,
+) -> tuple[str, list[Any]]:
     clauses, args = [], []
     if types:
         clauses.append(f"type IN ({','.join('?' * len(types))})")
@@ -107,10 +114,18 @@ def _where(types: Sequence[str] | None, source: str | None, since_ms: int | None
     return (" WHERE " + " AND ".join(clauses)) if clauses else "", args
 
 
-def iter_events(conn: sqlite3.Connection, *, types: Sequence[str] | None = None, source: str | None = None,
-                since_ms: int | None = None, until_ms: int | None = None, capture_id: str | None = None,
-                after_pos: int | None = None, limit: int | None = None, newest_first: bool = False,
-                ) -> Iterator[StoredEvent]:
+def iter_events(
+    conn: sqlite3.Connection,
+    *,
+    types: Sequence[str] | None = None,
+    source: str | None = None,
+    since_ms: int | None = None,
+    until_ms: int | None = None,
+    capture_id: str | None = None,
+    after_pos: int | None = None,
+    limit: int | None = None,
+    newest_first: bool = False,
+) -> Iterator[StoredEvent]:
     """Events matching every given filter, in arrival order (time range on the envelope time, [since, until))."""
     where, args = _where(types, source, since_ms, until_ms, capture_id, after_pos)
     sql = f"SELECT {_EVENT_COLS} FROM events{where} ORDER BY pos {'DESC' if newest_first else 'ASC'}"
@@ -125,8 +140,15 @@ def events(conn: sqlite3.Connection, **filters: Any) -> list[StoredEvent]:
     return list(iter_events(conn, **filters))
 
 
-def count_events(conn: sqlite3.Connection, *, types: Sequence[str] | None = None, source: str | None = None,
-                 since_ms: int | None = None, until_ms: int | None = None, capture_id: str | None = None) -> int:
+def count_events(
+    conn: sqlite3.Connection,
+    *,
+    types: Sequence[str] | None = None,
+    source: str | None = None,
+    since_ms: int | None = None,
+    until_ms: int | None = None,
+    capture_id: str | None = None,
+) -> int:
     where, args = _where(types, source, since_ms, until_ms, capture_id, None)
     return conn.execute(f"SELECT count(*) FROM events{where}", args).fetchone()[0]
 
@@ -159,8 +181,14 @@ def rejected(conn: sqlite3.Connection, limit: int | None = None) -> list[dict[st
     return [dict(zip(keys, r)) for r in conn.execute(sql, args)]
 
 
-def captures(conn: sqlite3.Connection, *, since_ms: int | None = None, until_ms: int | None = None,
-             capture_id: str | None = None, limit: int | None = None) -> list[Capture]:
+def captures(
+    conn: sqlite3.Connection,
+    *,
+    since_ms: int | None = None,
+    until_ms: int | None = None,
+    capture_id: str | None = None,
+    limit: int | None = None,
+) -> list[Capture]:
     """The capture catalog, newest first: captures with any trigger/frame/stored event in the range."""
     where, args = _where(CAPTURE_TYPES, None, since_ms, until_ms, capture_id, None)
     where += " AND capture_id IS NOT NULL"
@@ -172,9 +200,11 @@ def captures(conn: sqlite3.Connection, *, since_ms: int | None = None, until_ms:
     if not ids:
         return []
     rows: list[tuple[str, str, dict[str, Any]]] = []
-    for chunk in (ids[i:i + 500] for i in range(0, len(ids), 500)):  # stay under SQLite's variable limit
-        sql = (f"SELECT type, id, payload FROM events WHERE capture_id IN ({','.join('?' * len(chunk))}) "
-               f"AND type IN ({','.join('?' * len(CAPTURE_TYPES))}) ORDER BY pos")
+    for chunk in (ids[i : i + 500] for i in range(0, len(ids), 500)):  # stay under SQLite's variable limit
+        sql = (
+            f"SELECT type, id, payload FROM events WHERE capture_id IN ({','.join('?' * len(chunk))}) "
+            f"AND type IN ({','.join('?' * len(CAPTURE_TYPES))}) ORDER BY pos"
+        )
         rows += [(t, i, json.loads(p)["data"]) for t, i, p in conn.execute(sql, [*chunk, *CAPTURE_TYPES])]
     catalog = project(rows)  # each capture lies in one chunk, so its own events stay in arrival order
     return [catalog[i] for i in ids if i in catalog]

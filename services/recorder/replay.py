@@ -13,8 +13,9 @@ import sqlite3
 import time
 import uuid
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from fgc_common import registry
 from fgc_common.bus import Bus, BusOptions
@@ -35,7 +36,7 @@ def rewrite_topic(topic: str, from_rig: str, to_rig: str | None, prefix: str = "
     """fgc/<from_rig>/x -> <prefix>fgc/<to_rig>/x (pure)."""
     head = f"fgc/{from_rig}/"
     if to_rig and topic.startswith(head):
-        topic = f"fgc/{to_rig}/" + topic[len(head):]
+        topic = f"fgc/{to_rig}/" + topic[len(head) :]
     return prefix + topic
 
 
@@ -54,16 +55,31 @@ class ReplayResult:
     last_ms: int | None
 
 
-def replay(conn: sqlite3.Connection, broker: BrokerSettings, *, from_rig: str, to_rig: str | None = None,
-           prefix: str = "", speed: float = 1.0, types: Sequence[str] | None = None, source: str | None = None,
-           since_ms: int | None = None, until_ms: int | None = None, connect_timeout_s: float = 10.0,
-           sleep: Callable[[float], None] = time.sleep, monotonic: Callable[[], float] = time.monotonic,
-           ) -> ReplayResult:
+def replay(
+    conn: sqlite3.Connection,
+    broker: BrokerSettings,
+    *,
+    from_rig: str,
+    to_rig: str | None = None,
+    prefix: str = "",
+    speed: float = 1.0,
+    types: Sequence[str] | None = None,
+    source: str | None = None,
+    since_ms: int | None = None,
+    until_ms: int | None = None,
+    connect_timeout_s: float = 10.0,
+    sleep: Callable[[float], None] = time.sleep,
+    monotonic: Callable[[], float] = time.monotonic,
+) -> ReplayResult:
     if prefix and (prefix.startswith("/") or "#" in prefix or "+" in prefix):
         raise ReplayError(f"bad topic prefix {prefix!r}: no leading '/', no wildcards")
     rig = to_rig or from_rig
-    bus = Bus(broker, rig, "recorder_replay",
-              options=BusOptions(announce=False, client_id=f"fgc-{rig}-replay-{uuid.uuid4().hex[:8]}"))
+    bus = Bus(
+        broker,
+        rig,
+        "recorder_replay",
+        options=BusOptions(announce=False, client_id=f"fgc-{rig}-replay-{uuid.uuid4().hex[:8]}"),
+    )
     bus.start(wait_s=connect_timeout_s)
     if not bus.connected.is_set():
         bus.stop()

@@ -16,8 +16,9 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.clock import unix_ms
@@ -53,12 +54,16 @@ class Recorder:
         self.settings = cfg.service
         self.rig = cfg.rig.name
         self.clock = clock
-        self.bus = Bus(cfg.broker, self.rig, "recorder", config_digest=cfg.digest,
-                       options=BusOptions(persistent=True, manual_ack=True,
-                                          session_expiry_s=self.settings.session_expiry_s))
+        self.bus = Bus(
+            cfg.broker,
+            self.rig,
+            "recorder",
+            config_digest=cfg.digest,
+            options=BusOptions(persistent=True, manual_ack=True, session_expiry_s=self.settings.session_expiry_s),
+        )
         self.store = EventStore(self.settings.db_path, self.settings.synchronous)
         self.schemas = schema_store()
-        self.queue: "queue.Queue[Any]" = queue.Queue(maxsize=self.settings.queue_max)
+        self.queue: queue.Queue[Any] = queue.Queue(maxsize=self.settings.queue_max)
         self.counters = Counters()
         self.tracker = GapTracker(self.settings.gap_grace_ms)
         self._accepting = threading.Event()
@@ -73,8 +78,7 @@ class Recorder:
         self._writer.start()
         self.bus.subscribe_raw(f"fgc/{self.rig}/#", self._on_message, qos=1)
         self.bus.start(wait_s=5)
-        log.info("recording fgc/%s/# into %s (%d events so far)", self.rig, self.store.path,
-                 self.store.count())
+        log.info("recording fgc/%s/# into %s (%d events so far)", self.rig, self.store.path, self.store.count())
 
     def stop(self) -> None:
         # drain and commit what arrived, ack it, then leave; anything later is redelivered next start
@@ -197,12 +201,15 @@ class Recorder:
             log.debug("committed %d (%d new, %d rejected, %d gaps)", len(batch), len(new), len(bad), len(gaps))
         for g in gaps:
             log.warning("gap: %s skipped %d from %d (got %d)", g.source, g.missing, g.expected, g.received)
-            self.bus.publish("fgc.recorder.gap.v1", {"source": g.source, "expected": g.expected,
-                                                     "received": g.received, "missing": g.missing})
+            self.bus.publish(
+                "fgc.recorder.gap.v1",
+                {"source": g.source, "expected": g.expected, "received": g.received, "missing": g.missing},
+            )
         self._report_unowned(new_bad)
 
     def _report_unowned(self, new_bad: list[RejectedRow]) -> None:
         for r in new_bad:
             if not r.owned_topic:
-                self.bus.error(r.code, f"{r.reason} (on a topic no fgc service consumes)", topic=r.topic,
-                               input=r.payload)
+                self.bus.error(
+                    r.code, f"{r.reason} (on a topic no fgc service consumes)", topic=r.topic, input=r.payload
+                )

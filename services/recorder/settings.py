@@ -12,14 +12,24 @@ from fgc_common.config import Section
 class RecorderSettings(Section):
     db_path: str = Field("run/events.sqlite", description="the SQLite event database (the recorder is its only writer)")
     batch_max: int = Field(500, ge=1, le=100_000, description="most messages committed in one transaction")
-    batch_ms: int = Field(200, ge=0, le=60_000,
-                          description="longest a message waits for its commit while more keep arriving; "
-                                      "a batch is committed at once when no more messages are waiting")
+    batch_ms: int = Field(
+        200,
+        ge=0,
+        le=60_000,
+        description="longest a message waits for its commit while more keep arriving; "
+        "a batch is committed at once when no more messages are waiting",
+    )
     synchronous: Literal["NORMAL", "FULL"] = Field(
-        "FULL", description="SQLite synchronous pragma: FULL survives power loss, NORMAL only a process crash")
-    gap_grace_ms: int = Field(2000, ge=0, le=600_000,
-                              description="how long a missing sequence number may still arrive late "
-                                          "(MQTT orders per topic only) before it is reported as a gap")
-    session_expiry_s: int = Field(7 * 24 * 3600, ge=60,
-                                  description="how long the broker keeps queueing for the recorder while it is down")
+        "FULL", description="SQLite synchronous pragma: FULL survives power loss, NORMAL only a process crash"
+    )
+    gap_grace_ms: int = Field(
+        2000,
+        ge=0,
+        le=600_000,
+        description="how long a missing sequence number may still arrive late "
+        "(MQTT orders per topic only) before it is reported as a gap",
+    )
+    session_expiry_s: int = Field(
+        7 * 24 * 3600, ge=60, description="how long the broker keeps queueing for the recorder while it is down"
+    )
     queue_max: int = Field(100_000, ge=100, description="received but not yet committed messages held in memory")

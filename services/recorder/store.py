@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import logging
 import sqlite3
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from .classify import EventRow, RejectedRow
 from .gaps import Gap
@@ -133,8 +133,20 @@ class EventStore:
             cur = conn.execute(
                 "INSERT OR IGNORE INTO events (id, type, source, sequence, time, time_ms, received_ms, topic, "
                 "retained, capture_id, payload) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                (r.id, r.type, r.source, r.sequence, r.time, r.time_ms, r.received_ms, r.topic, int(r.retained),
-                 r.capture_id, r.payload))
+                (
+                    r.id,
+                    r.type,
+                    r.source,
+                    r.sequence,
+                    r.time,
+                    r.time_ms,
+                    r.received_ms,
+                    r.topic,
+                    int(r.retained),
+                    r.capture_id,
+                    r.payload,
+                ),
+            )
             if cur.rowcount == 1:
                 new.append(r)
         return new
@@ -147,18 +159,21 @@ class EventStore:
             cur = conn.execute(
                 "INSERT OR IGNORE INTO rejected (digest, first_ms, last_ms, count, topic, retained, code, reason, "
                 "payload) VALUES (?,?,?,1,?,?,?,?,?)",
-                (r.digest, r.received_ms, r.received_ms, r.topic, int(r.retained), r.code, r.reason, r.payload))
+                (r.digest, r.received_ms, r.received_ms, r.topic, int(r.retained), r.code, r.reason, r.payload),
+            )
             if cur.rowcount == 1:
                 new.append(r)
             else:
-                conn.execute("UPDATE rejected SET count = count + 1, last_ms = ? WHERE digest = ?",
-                             (r.received_ms, r.digest))
+                conn.execute(
+                    "UPDATE rejected SET count = count + 1, last_ms = ? WHERE digest = ?", (r.received_ms, r.digest)
+                )
         return new
 
     def insert_gaps(self, gaps: Iterable[Gap]) -> None:
         self._c().executemany(
             "INSERT INTO gaps (source, expected, received, missing, detected_ms) VALUES (?,?,?,?,?)",
-            [(g.source, g.expected, g.received, g.missing, g.detected_ms) for g in gaps])
+            [(g.source, g.expected, g.received, g.missing, g.detected_ms) for g in gaps],
+        )
 
     def save_sources(self, last: dict[str, int]) -> None:
         self._c().executemany("INSERT OR REPLACE INTO sources (source, last) VALUES (?, ?)", list(last.items()))

@@ -9,7 +9,8 @@ validated as a whole before any of it is applied, so a rejected request changes 
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 FIELDS = ("control_code", "target_hdg", "active", "interval_s")
 MAX_INTERVAL_S = 86400.0
@@ -46,8 +47,7 @@ def correlation_of(request_id: str, data: Mapping[str, Any]) -> str:
     return request_id
 
 
-def check_request(data: Any, *, known_target_hdg: float | None,
-                  yaw_limits: tuple[float, float]) -> dict[str, Any]:
+def check_request(data: Any, *, known_target_hdg: float | None, yaw_limits: tuple[float, float]) -> dict[str, Any]:
     """The changes a request asks for (only the known fields it carries), or Rejected with the reason."""
     if not isinstance(data, Mapping):
         raise Rejected("request data is not an object")

@@ -8,15 +8,28 @@ Every phase change goes through transitions.TRANSITIONS. docs/scheduler.md descr
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, ClassVar
 
 from fgc_common.envelope import new_id
 
 from . import control
 from .grid import Grid
-from .messages import (CameraStatus, Connected, ControlRequest, ErrorOut, FrameArrived, Input, MotorEvent,
-                       Output, Publish, RestoreState, Telemetry, TimerFired)
+from .messages import (
+    CameraStatus,
+    Connected,
+    ControlRequest,
+    ErrorOut,
+    FrameArrived,
+    Input,
+    MotorEvent,
+    Output,
+    Publish,
+    RestoreState,
+    Telemetry,
+    TimerFired,
+)
 from .restore import parse_retained
 from .transitions import Phase, Trigger, next_phase
 
@@ -89,8 +102,8 @@ class SchedulerCore:
         self._sample_at: float | None = None
         self._stale_logged = False
         self._settle_since: float | None = None
-        self._cycle_end: float | None = None   # end of the last cycle; None = the next move is due at once
-        self._retarget_pending = False         # a mode/heading change came in while triggering
+        self._cycle_end: float | None = None  # end of the last cycle; None = the next move is due at once
+        self._retarget_pending = False  # a mode/heading change came in while triggering
         self._connected_at: float | None = None
         self._deferred: list[ControlRequest] = []
         self._published_state: dict[str, Any] | None = None
@@ -131,12 +144,19 @@ class SchedulerCore:
     def state(self) -> dict[str, Any]:
         t = self.target
         return {
-            "control_code": self.control_code, "active": self.active, "phase": self.phase.value,
-            "grid_index": self.grid_index, "grid_direction": self.grid_direction, "grid_size": len(self.grid),
-            "target_hdg": self.target_hdg, "interval_s": self.interval_s,
-            "target": None if t is None else {"yaw_deg": t.yaw_deg, "pitch_deg": t.pitch_deg,
-                                              "command_id": t.command_id},
-            "last_capture": self.last_capture, "captures_total": self.captures_total,
+            "control_code": self.control_code,
+            "active": self.active,
+            "phase": self.phase.value,
+            "grid_index": self.grid_index,
+            "grid_direction": self.grid_direction,
+            "grid_size": len(self.grid),
+            "target_hdg": self.target_hdg,
+            "interval_s": self.interval_s,
+            "target": None
+            if t is None
+            else {"yaw_deg": t.yaw_deg, "pitch_deg": t.pitch_deg, "command_id": t.command_id},
+            "last_capture": self.last_capture,
+            "captures_total": self.captures_total,
             "last_error": self.last_error,
         }
 
@@ -223,8 +243,10 @@ class SchedulerCore:
         self._command_move(Trigger.MOVE)
 
     def _enter_fault(self) -> None:
-        self._error("scheduler.motor_fault", f"motor reports a fault in phase {self.phase.value}; "
-                    "no moves until telemetry shows it cleared")
+        self._error(
+            "scheduler.motor_fault",
+            f"motor reports a fault in phase {self.phase.value}; no moves until telemetry shows it cleared",
+        )
         self.target = None
         self._settle_since = None
         self._go(Trigger.FAULT)
@@ -249,8 +271,14 @@ class SchedulerCore:
             self.control_code, self.grid_index, self.grid_direction = r.control_code, r.grid_index, r.grid_direction
             self.active, self.interval_s, self.target_hdg = r.active, r.interval_s, r.target_hdg
             self.captures_total, self.last_capture = r.captures_total, r.last_capture
-            log.info("resumed from retained state: code %s, grid index %s/%s dir %+d, active %s",
-                     r.control_code, r.grid_index, len(self.grid), r.grid_direction, r.active)
+            log.info(
+                "resumed from retained state: code %s, grid index %s/%s dir %+d, active %s",
+                r.control_code,
+                r.grid_index,
+                len(self.grid),
+                r.grid_direction,
+                r.active,
+            )
         self._finish_boot()
 
     def _finish_boot(self) -> None:
@@ -313,15 +341,21 @@ class SchedulerCore:
         assert self.target is not None
         cid = self._new_id()
         pitch = t.pitch.degrees if t.pitch is not None else self.target.pitch_deg
-        data: dict[str, Any] = {"capture_id": cid, "unix_ms": self._unix_ms, "yaw_deg": t.yaw.degrees,
-                                "pitch_deg": pitch, "yaw_counts": t.yaw.counts}
+        data: dict[str, Any] = {
+            "capture_id": cid,
+            "unix_ms": self._unix_ms,
+            "yaw_deg": t.yaw.degrees,
+            "pitch_deg": pitch,
+            "yaw_counts": t.yaw.counts,
+        }
         if t.pitch is not None:
             data["pitch_counts"] = t.pitch.counts
         if self.target.grid_index is not None:
             data["grid_index"] = self.target.grid_index
         self._publish(TRIGGER, data)
-        self.capture = Capture(cid, set(self.cameras_online), self._now, self._unix_ms, t.yaw.degrees, pitch,
-                               self.target.grid_index)
+        self.capture = Capture(
+            cid, set(self.cameras_online), self._now, self._unix_ms, t.yaw.degrees, pitch, self.target.grid_index
+        )
         self._go(Trigger.SETTLED)
         if not self.capture.pending:
             log.info("capture %s: no camera known online; counted as taken", cid)
@@ -330,11 +364,19 @@ class SchedulerCore:
     def _finish_capture(self, trigger: Trigger) -> None:
         c = self.capture
         assert c is not None and self.target is not None
-        self.last_capture = {"capture_id": c.capture_id, "unix_ms": c.unix_ms, "yaw_deg": c.yaw_deg,
-                             "pitch_deg": c.pitch_deg}
+        self.last_capture = {
+            "capture_id": c.capture_id,
+            "unix_ms": c.unix_ms,
+            "yaw_deg": c.yaw_deg,
+            "pitch_deg": c.pitch_deg,
+        }
         self.captures_total += 1
-        log.info("capture %s taken%s (%d in total)", c.capture_id,
-                 "" if c.grid_index is None else f" at grid index {c.grid_index}", self.captures_total)
+        log.info(
+            "capture %s taken%s (%d in total)",
+            c.capture_id,
+            "" if c.grid_index is None else f" at grid index {c.grid_index}",
+            self.captures_total,
+        )
         self._skip_waypoint(self.target)  # the waypoint is taken: advance
         self.capture = None
         self._go(trigger)
@@ -343,9 +385,11 @@ class SchedulerCore:
     def _move_timed_out(self) -> None:
         t = self.target
         assert t is not None
-        self._error("scheduler.move_timeout",
-                    f"move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg} did not settle within "
-                    f"{self.cfg.move_timeout_s}s; sent STOP, skipping the waypoint")
+        self._error(
+            "scheduler.move_timeout",
+            f"move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg} did not settle within "
+            f"{self.cfg.move_timeout_s}s; sent STOP, skipping the waypoint",
+        )
         self._stop_motor()
         self._skip_waypoint(t)
         self._go(Trigger.MOVE_TIMEOUT)
@@ -355,9 +399,11 @@ class SchedulerCore:
         c = self.capture
         assert c is not None
         missing = ", ".join(sorted(c.pending))
-        self._error("scheduler.trigger_timeout",
-                    f"capture {c.capture_id}: no frame from {missing} within {self.cfg.trigger_timeout_s}s; "
-                    "advancing", capture_id=c.capture_id)
+        self._error(
+            "scheduler.trigger_timeout",
+            f"capture {c.capture_id}: no frame from {missing} within {self.cfg.trigger_timeout_s}s; advancing",
+            capture_id=c.capture_id,
+        )
         self._finish_capture(Trigger.TRIGGER_TIMEOUT)
 
     def _on_motor_event(self, ev: MotorEvent) -> None:
@@ -365,9 +411,11 @@ class SchedulerCore:
         if t is None or ev.command_id != t.command_id or self.phase not in (Phase.MOVING, Phase.SETTLING):
             return  # not about the running move (a STOP's answer, a stale command, a link event)
         if ev.kind == "rejected":
-            self._error("scheduler.move_rejected",
-                        f"gateway rejected move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg}: "
-                        f"{ev.reason or 'no reason given'}; skipping the waypoint")
+            self._error(
+                "scheduler.move_rejected",
+                f"gateway rejected move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg}: "
+                f"{ev.reason or 'no reason given'}; skipping the waypoint",
+            )
             self._skip_waypoint(t)
             self._go(Trigger.MOVE_REJECTED)
             self._end_cycle()
@@ -380,8 +428,11 @@ class SchedulerCore:
         c = self.capture
         if self.phase is Phase.TRIGGERING and c is not None and st.label in c.pending:
             c.pending.discard(st.label)
-            self._error("scheduler.camera_lost", f"camera {st.label} went offline during capture {c.capture_id}",
-                        capture_id=c.capture_id)
+            self._error(
+                "scheduler.camera_lost",
+                f"camera {st.label} went offline during capture {c.capture_id}",
+                capture_id=c.capture_id,
+            )
             if not c.pending:
                 self._finish_capture(Trigger.CAPTURED)
 
@@ -400,8 +451,9 @@ class SchedulerCore:
         corr = control.correlation_of(req.request_id, req.data)
         result: dict[str, Any] = {"correlation_id": corr, "request_id": req.request_id}
         try:
-            changes = control.check_request(req.data, known_target_hdg=self.target_hdg,
-                                            yaw_limits=self.cfg.yaw_limits_deg)
+            changes = control.check_request(
+                req.data, known_target_hdg=self.target_hdg, yaw_limits=self.cfg.yaw_limits_deg
+            )
         except control.Rejected as exc:
             self._publish(RESULT, {**result, "accepted": False, "reason": str(exc)[:512]})
             log.info("control request %s rejected: %s", corr, exc)
@@ -430,8 +482,13 @@ class SchedulerCore:
         elif retarget and self.phase in (Phase.IDLE, Phase.FAULT):
             self._cycle_end = None
 
-    _HANDLERS: dict[type, Callable[["SchedulerCore", Any], None]] = {
-        Connected: _on_connected, RestoreState: _on_restore, Telemetry: _on_telemetry,
-        MotorEvent: _on_motor_event, CameraStatus: _on_camera_status, FrameArrived: _on_frame,
-        ControlRequest: _on_control, TimerFired: _on_timer,
+    _HANDLERS: ClassVar[dict[type, Callable[[SchedulerCore, Any], None]]] = {
+        Connected: _on_connected,
+        RestoreState: _on_restore,
+        Telemetry: _on_telemetry,
+        MotorEvent: _on_motor_event,
+        CameraStatus: _on_camera_status,
+        FrameArrived: _on_frame,
+        ControlRequest: _on_control,
+        TimerFired: _on_timer,
     }

@@ -10,8 +10,8 @@ Pure code: no I/O.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 MAX_AXIS_POINTS = 3600  # per axis; a typo in a step (0.0001) must fail at start, not eat memory
 
@@ -69,7 +69,7 @@ class Grid:
         self.points: tuple[Waypoint, ...] = tuple(points)
 
     @classmethod
-    def from_spec(cls, yaw: Sequence[float] | dict, pitch: Sequence[float] | dict) -> "Grid":
+    def from_spec(cls, yaw: Sequence[float] | dict, pitch: Sequence[float] | dict) -> Grid:
         return cls(axis_values(yaw), axis_values(pitch))
 
     def __len__(self) -> int:

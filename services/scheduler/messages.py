@@ -6,8 +6,9 @@ never sees MQTT. Time is not part of an input: it is passed alongside (see Sched
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 
 # ---- inputs ------------------------------------------------------------------------------------
@@ -44,8 +45,11 @@ class Telemetry:
 
     @property
     def faulted(self) -> bool:
-        return self.yaw.fault or self.yaw.state == "fault" or (
-            self.pitch is not None and (self.pitch.fault or self.pitch.state == "fault"))
+        return (
+            self.yaw.fault
+            or self.yaw.state == "fault"
+            or (self.pitch is not None and (self.pitch.fault or self.pitch.state == "fault"))
+        )
 
 
 @dataclass(frozen=True)
@@ -69,8 +73,8 @@ class FrameArrived:
 
 @dataclass(frozen=True)
 class ControlRequest:
-    request_id: str           # the request's envelope id
-    data: Mapping[str, Any]   # fgc.control.set.v1 data
+    request_id: str  # the request's envelope id
+    data: Mapping[str, Any]  # fgc.control.set.v1 data
 
 
 @dataclass(frozen=True)
@@ -100,8 +104,13 @@ Output = Publish | ErrorOut
 
 # ---- decoding of event data (already schema-valid) ------------------------------------------------
 def _axis(d: Mapping[str, Any]) -> Axis:
-    return Axis(degrees=float(d["degrees"]), counts=int(d["counts"]), standstill=bool(d["standstill"]),
-                state=str(d["state"]), fault=bool(d["fault"]))
+    return Axis(
+        degrees=float(d["degrees"]),
+        counts=int(d["counts"]),
+        standstill=bool(d["standstill"]),
+        state=str(d["state"]),
+        fault=bool(d["fault"]),
+    )
 
 
 def telemetry_from_data(data: Mapping[str, Any]) -> Telemetry:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 from .control import heading_to_yaw
 
@@ -50,6 +51,13 @@ def parse_retained(d: Mapping[str, Any], grid_size: int, yaw_limits: tuple[float
         index, direction = 0, 1
     total = d.get("captures_total")
     last = d.get("last_capture")
-    return Restored(code, index, direction, active, float(interval), None if hdg is None else float(hdg),
-                    total if isinstance(total, int) and not isinstance(total, bool) and total >= 0 else 0,
-                    dict(last) if isinstance(last, Mapping) else None)
+    return Restored(
+        code,
+        index,
+        direction,
+        active,
+        float(interval),
+        None if hdg is None else float(hdg),
+        total if isinstance(total, int) and not isinstance(total, bool) and total >= 0 else 0,
+        dict(last) if isinstance(last, Mapping) else None,
+    )

@@ -12,15 +12,25 @@ import threading
 import time
 from typing import Any
 
-
 from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, loads_strict
 
 from .core import SchedulerCore
-from .messages import (CameraStatus, Connected, ControlRequest, ErrorOut, FrameArrived, Input, MotorEvent,
-                       Publish, RestoreState, TimerFired, telemetry_from_data)
+from .messages import (
+    CameraStatus,
+    Connected,
+    ControlRequest,
+    ErrorOut,
+    FrameArrived,
+    Input,
+    MotorEvent,
+    Publish,
+    RestoreState,
+    TimerFired,
+    telemetry_from_data,
+)
 from .settings import SchedulerSettings
 
 log = logging.getLogger("fgc.scheduler.service")
@@ -44,8 +54,9 @@ class SchedulerService:
         b = self.bus
         b.subscribe_event("fgc.motor.telemetry.v1", lambda ev: self._put(telemetry_from_data(ev.data)))
         b.subscribe_event("fgc.motor.event.v1", self._on_motor_event)
-        b.subscribe_event("fgc.camera.frame.v1", lambda ev: self._put(
-            FrameArrived(ev.data["capture_id"], ev.data["label"])))
+        b.subscribe_event(
+            "fgc.camera.frame.v1", lambda ev: self._put(FrameArrived(ev.data["capture_id"], ev.data["label"]))
+        )
         b.subscribe_event("fgc.camera.status.v1", self._on_camera_status)
         # the camera-service's last will says nothing about each camera's retained status: when the
         # service itself goes offline, every camera it announced is gone too
@@ -86,8 +97,10 @@ class SchedulerService:
         try:
             env = self.bus.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
             if env["type"] != event_type:
-                raise InvalidMessage("input.unexpected_type",
-                                     f"type {env['type']!r} not accepted on {msg.topic} (expected {event_type!r})")
+                raise InvalidMessage(
+                    "input.unexpected_type",
+                    f"type {env['type']!r} not accepted on {msg.topic} (expected {event_type!r})",
+                )
         except InvalidMessage as exc:
             log.warning("rejected message on %s: %s", msg.topic, exc)
             self.bus.error(exc.code, str(exc), topic=msg.topic, input=msg.payload)
@@ -117,8 +130,11 @@ class SchedulerService:
         corr = corr if isinstance(corr, str) and 0 < len(corr) <= 64 else rid
         if not isinstance(corr, str) or not 0 < len(corr) <= 64:
             return
-        result: dict[str, Any] = {"correlation_id": corr, "accepted": False,
-                                  "reason": "request does not match fgc.control.set.v1 (see the fgc.error event)"}
+        result: dict[str, Any] = {
+            "correlation_id": corr,
+            "accepted": False,
+            "reason": "request does not match fgc.control.set.v1 (see the fgc.error event)",
+        }
         if isinstance(rid, str) and 0 < len(rid) <= 64:
             result["request_id"] = rid
         self.bus.publish("fgc.control.result.v1", result)
@@ -166,5 +182,3 @@ class SchedulerService:
                 self.bus.publish(out.event_type, out.data)
         except Exception:
             log.exception("could not publish %r", out)
-
-

@@ -43,7 +43,7 @@ class SchedulerSettings(Section):
     grid: GridSettings = Field(default_factory=GridSettings, description="the scan grid")
 
     @model_validator(mode="after")
-    def _check(self) -> "SchedulerSettings":
+    def _check(self) -> SchedulerSettings:
         for name, (lo, hi) in (("yaw_limits_deg", self.yaw_limits_deg), ("pitch_limits_deg", self.pitch_limits_deg)):
             if not lo < hi:
                 raise ValueError(f"{name}: min {lo} must be below max {hi}")
@@ -62,13 +62,23 @@ class SchedulerSettings(Section):
     def build_grid(self) -> Grid:
         def spec(v: AxisSpec):
             return v.model_dump() if isinstance(v, AxisRange) else v
+
         return Grid(axis_values(spec(self.grid.yaw_deg)), axis_values(spec(self.grid.pitch_deg)))
 
     def core_config(self) -> CoreConfig:
         return CoreConfig(
-            grid=self.build_grid(), control_code=self.control_code, target_hdg=self.target_hdg,
-            active=self.active, interval_s=self.interval_s, settle_tolerance_deg=self.settle_tolerance_deg,
-            settle_ms=self.settle_ms, move_timeout_s=self.move_timeout_s, trigger_timeout_s=self.trigger_timeout_s,
-            restore_state=self.restore_state, restore_wait_s=self.restore_wait_s,
+            grid=self.build_grid(),
+            control_code=self.control_code,
+            target_hdg=self.target_hdg,
+            active=self.active,
+            interval_s=self.interval_s,
+            settle_tolerance_deg=self.settle_tolerance_deg,
+            settle_ms=self.settle_ms,
+            move_timeout_s=self.move_timeout_s,
+            trigger_timeout_s=self.trigger_timeout_s,
+            restore_state=self.restore_state,
+            restore_wait_s=self.restore_wait_s,
             telemetry_gap_s=self.telemetry_gap_s,
-            telemetry_stale_s=self.telemetry_stale_s, yaw_limits_deg=self.yaw_limits_deg)
+            telemetry_stale_s=self.telemetry_stale_s,
+            yaw_limits_deg=self.yaw_limits_deg,
+        )

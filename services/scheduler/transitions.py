@@ -10,28 +10,28 @@ from enum import Enum
 
 
 class Phase(str, Enum):
-    BOOT = "boot"              # waiting (<= restore_wait_s) for our own retained state; never published
-    IDLE = "idle"              # not moving: waiting for the interval, for telemetry, or paused
-    MOVING = "moving"          # a move is commanded; the axes are not (yet) still within tolerance
-    SETTLING = "settling"      # both axes still within tolerance; waiting for settle_ms to pass
+    BOOT = "boot"  # waiting (<= restore_wait_s) for our own retained state; never published
+    IDLE = "idle"  # not moving: waiting for the interval, for telemetry, or paused
+    MOVING = "moving"  # a move is commanded; the axes are not (yet) still within tolerance
+    SETTLING = "settling"  # both axes still within tolerance; waiting for settle_ms to pass
     TRIGGERING = "triggering"  # cameras triggered; waiting for a frame from every online camera
-    FAULT = "fault"            # telemetry reports a motor fault; no moves until it clears
+    FAULT = "fault"  # telemetry reports a motor fault; no moves until it clears
 
 
 class Trigger(str, Enum):
-    BOOT_DONE = "boot_done"              # retained state applied, or none came in time
-    MOVE = "move"                        # a move command is published
-    RETARGET = "retarget"                # a new move replaces the running one (mode/heading change)
-    IN_TOLERANCE = "in_tolerance"        # both axes standstill and within settle_tolerance_deg
-    LEFT_TOLERANCE = "left_tolerance"    # moved or drifted out again before settle_ms passed
-    SETTLED = "settled"                  # within tolerance continuously for settle_ms: trigger
-    CAPTURED = "captured"                # a frame came from every camera expected (or none expected)
+    BOOT_DONE = "boot_done"  # retained state applied, or none came in time
+    MOVE = "move"  # a move command is published
+    RETARGET = "retarget"  # a new move replaces the running one (mode/heading change)
+    IN_TOLERANCE = "in_tolerance"  # both axes standstill and within settle_tolerance_deg
+    LEFT_TOLERANCE = "left_tolerance"  # moved or drifted out again before settle_ms passed
+    SETTLED = "settled"  # within tolerance continuously for settle_ms: trigger
+    CAPTURED = "captured"  # a frame came from every camera expected (or none expected)
     TRIGGER_TIMEOUT = "trigger_timeout"  # some camera never answered within trigger_timeout_s
-    MOVE_TIMEOUT = "move_timeout"        # no settle within move_timeout_s: STOP, skip the waypoint
-    MOVE_REJECTED = "move_rejected"      # the gateway rejected our move: skip the waypoint
-    PAUSE = "pause"                      # active=false during a move: STOP, stay on the waypoint
-    FAULT = "fault"                      # an axis reports a fault
-    FAULT_CLEARED = "fault_cleared"      # telemetry without a fault again
+    MOVE_TIMEOUT = "move_timeout"  # no settle within move_timeout_s: STOP, skip the waypoint
+    MOVE_REJECTED = "move_rejected"  # the gateway rejected our move: skip the waypoint
+    PAUSE = "pause"  # active=false during a move: STOP, stay on the waypoint
+    FAULT = "fault"  # an axis reports a fault
+    FAULT_CLEARED = "fault_cleared"  # telemetry without a fault again
 
 
 P, T = Phase, Trigger

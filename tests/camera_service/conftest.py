@@ -34,9 +34,11 @@ def read_spool(path: str | Path) -> tuple[dict, bytes]:
     raw = Path(path).read_bytes()
     assert raw[:8] == b"FGCSPL01", f"{path}: bad magic"
     (n,) = struct.unpack("<I", raw[8:12])
-    header = json.loads(raw[12:12 + n].decode("utf-8"))
-    pixels = raw[12 + n:]
-    assert len(pixels) == header["payload_bytes"], f"{path}: {len(pixels)} bytes of pixels, header says {header['payload_bytes']}"
+    header = json.loads(raw[12 : 12 + n].decode("utf-8"))
+    pixels = raw[12 + n :]
+    assert len(pixels) == header["payload_bytes"], (
+        f"{path}: {len(pixels)} bytes of pixels, header says {header['payload_bytes']}"
+    )
     return header, pixels
 
 
@@ -75,9 +77,21 @@ def reference_tables(tmp_path_factory) -> dict[str, Any]:
         for fmt in ("Mono8", "Mono16", "BayerGR8", "BayerRG8", "BayerGB8", "BayerBG8", "RGB8"):
             w, h = 512, 2
             raw_path = out / f"{fmt}.raw"
-            r = subprocess.run([GI_PYTHON, str(Path(__file__).with_name("gi_reference.py")), cams[0].host, fmt,
-                                str(w), str(h), str(pattern.REFERENCE_EXPOSURE_US), str(raw_path)],
-                               capture_output=True, text=True, timeout=30)
+            r = subprocess.run(
+                [
+                    GI_PYTHON,
+                    str(Path(__file__).with_name("gi_reference.py")),
+                    cams[0].host,
+                    fmt,
+                    str(w),
+                    str(h),
+                    str(pattern.REFERENCE_EXPOSURE_US),
+                    str(raw_path),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=30,
+            )
             assert r.returncode == 0, r.stderr
             info = json.loads(r.stdout)
             raw = raw_path.read_bytes()
@@ -94,9 +108,20 @@ def reference_tables(tmp_path_factory) -> dict[str, Any]:
 
 
 def camera_entry(label: str, host: str, fmt: str, width: int, height: int, **extra: Any) -> dict[str, Any]:
-    entry = {"label": label, "device_id": host, "pixel_format": fmt, "width": width, "height": height,
-             "offset_x": 0, "offset_y": 0, "exposure_us": pattern.REFERENCE_EXPOSURE_US, "gain_db": 0.0,
-             "packet_size": 1400, "inter_packet_delay": 0, "frame_timeout_ms": 2000}
+    entry = {
+        "label": label,
+        "device_id": host,
+        "pixel_format": fmt,
+        "width": width,
+        "height": height,
+        "offset_x": 0,
+        "offset_y": 0,
+        "exposure_us": pattern.REFERENCE_EXPOSURE_US,
+        "gain_db": 0.0,
+        "packet_size": 1400,
+        "inter_packet_delay": 0,
+        "frame_timeout_ms": 2000,
+    }
     entry.update(extra)
     return entry
 
@@ -118,27 +143,42 @@ class CameraRig:
     def labels(self) -> list[str]:
         return [e["label"] for e in self.entries]
 
-    def trigger(self, capture_id: str, labels: list[str] | None = None, yaw: float = 12.5, pitch: float = -4.25) -> dict:
-        data: dict[str, Any] = {"capture_id": capture_id, "unix_ms": int(time.time() * 1000), "yaw_deg": yaw,
-                                "pitch_deg": pitch}
+    def trigger(
+        self, capture_id: str, labels: list[str] | None = None, yaw: float = 12.5, pitch: float = -4.25
+    ) -> dict:
+        data: dict[str, Any] = {
+            "capture_id": capture_id,
+            "unix_ms": int(time.time() * 1000),
+            "yaw_deg": yaw,
+            "pitch_deg": pitch,
+        }
         if labels is not None:
             data["labels"] = labels
         env = self.probe.send(f"fgc/{RIG}/camera/cmd/trigger", TRIGGER, data)
         return env
 
     def frames(self, capture_id: str | None = None, label: str | None = None) -> list:
-        return [m for m in self.probe.of_type("fgc.camera.frame.v1")
-                if (capture_id is None or m.data["capture_id"] == capture_id)
-                and (label is None or m.data["label"] == label)]
+        return [
+            m
+            for m in self.probe.of_type("fgc.camera.frame.v1")
+            if (capture_id is None or m.data["capture_id"] == capture_id)
+            and (label is None or m.data["label"] == label)
+        ]
 
     def errors(self, capture_id: str | None = None, code: str | None = None) -> list:
-        return [m for m in self.probe.of_type("fgc.error.v1")
-                if (capture_id is None or m.data.get("capture_id") == capture_id)
-                and (code is None or m.data["code"] == code)]
+        return [
+            m
+            for m in self.probe.of_type("fgc.error.v1")
+            if (capture_id is None or m.data.get("capture_id") == capture_id)
+            and (code is None or m.data["code"] == code)
+        ]
 
     def wait_frames(self, capture_id: str, count: int, timeout: float = 10.0) -> list:
-        return self.probe.wait_for(lambda _: (lambda f: f if len(f) >= count else None)(self.frames(capture_id)),
-                                   timeout, f"{count} frame events for {capture_id}")
+        return self.probe.wait_for(
+            lambda _: (lambda f: f if len(f) >= count else None)(self.frames(capture_id)),
+            timeout,
+            f"{count} frame events for {capture_id}",
+        )
 
     def status(self, label: str) -> dict | None:
         msgs = self.probe.on_topic(f"fgc/{RIG}/camera/{label}/status")
@@ -155,24 +195,35 @@ class CameraRig:
 
     def assert_all_valid(self) -> int:
         """Every message the service published validates against its schema. Returns how many."""
-        mine = [m for m in self.probe.messages
-                if not m.topic.endswith("/cmd/trigger") and m.json.get("source") == f"fgc/{RIG}/camera_service"]
+        mine = [
+            m
+            for m in self.probe.messages
+            if not m.topic.endswith("/cmd/trigger") and m.json.get("source") == f"fgc/{RIG}/camera_service"
+        ]
         for m in mine:
             self.schemas.validate(m.json)
         return len(mine)
 
 
 @pytest.fixture
-def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):  # noqa: F811
+def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):
     """camera_rig(formats, width=..., height=..., loss_per_thousand=0, first=11) -> CameraRig, all online."""
     if not BINARY.exists():
         pytest.skip(f"{BINARY} not built (cmake --build build/camera_service)")
 
-    def make(formats: list[str], width: int = 640, height: int = 480, loss_per_thousand: int = 0, first: int = 11,
-             **camera_extra: Any) -> CameraRig:
+    def make(
+        formats: list[str],
+        width: int = 640,
+        height: int = 480,
+        loss_per_thousand: int = 0,
+        first: int = 11,
+        **camera_extra: Any,
+    ) -> CameraRig:
         cams = fake_cameras(len(formats), first=first, loss_per_thousand=loss_per_thousand)
-        entries = [camera_entry(f"cam{i}", c.host, fmt, width, height, **camera_extra)
-                   for i, (c, fmt) in enumerate(zip(cams, formats))]
+        entries = [
+            camera_entry(f"cam{i}", c.host, fmt, width, height, **camera_extra)
+            for i, (c, fmt) in enumerate(zip(cams, formats))
+        ]
         config = rig_config(camera_service={"cameras": entries}, logging={"level": "INFO", "format": "text"})
         spool = tmp_path / "run" / "spool"
         rig = CameraRig(cams, config, spool, probe, stack(config), entries, schemas)

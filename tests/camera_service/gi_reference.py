@@ -42,8 +42,17 @@ def main() -> int:
                 data = bytes(buf.get_data())
                 with open(out, "wb") as f:
                     f.write(data)
-                print(json.dumps({"frame_id": buf.get_frame_id(), "width": buf.get_image_width(),
-                                  "height": buf.get_image_height(), "pixel_format": fmt, "bytes": len(data)}))
+                print(
+                    json.dumps(
+                        {
+                            "frame_id": buf.get_frame_id(),
+                            "width": buf.get_image_width(),
+                            "height": buf.get_image_height(),
+                            "pixel_format": fmt,
+                            "bytes": len(data),
+                        }
+                    )
+                )
                 return 0
             if buf is not None:
                 stream.push_buffer(buf)

@@ -31,8 +31,11 @@ def check_spool_frame(event_data: dict, entry: dict, tables: dict) -> None:
     assert path.is_absolute() and path.name == f"{event_data['capture_id']}.{entry['label']}.frame"
     header, pixels = read_spool(path)
     assert {k: v for k, v in event_data.items() if k != "spool_path"} == header
-    assert (header["width"], header["height"], header["pixel_format"]) == (entry["width"], entry["height"],
-                                                                           entry["pixel_format"])
+    assert (header["width"], header["height"], header["pixel_format"]) == (
+        entry["width"],
+        entry["height"],
+        entry["pixel_format"],
+    )
     fmt = header["pixel_format"]
     assert header["payload_bytes"] == entry["width"] * entry["height"] * pattern.BPP[fmt]
     got = pattern.as_array(pixels, fmt, header["width"], header["height"])
@@ -70,8 +73,10 @@ def test_50_triggers_give_200_whole_frames(camera_rig, reference_tables):
     assert len(seen) == 200
     assert not list(rig.spool.glob(".*.tmp")), "temporary spool files left behind"
     assert rig.assert_all_valid() >= 200 + 5
-    print(f"\ntrigger -> 4th frame event: p50 {np.percentile(latencies, 50) * 1000:.0f} ms, "
-          f"max {max(latencies) * 1000:.0f} ms")
+    print(
+        f"\ntrigger -> 4th frame event: p50 {np.percentile(latencies, 50) * 1000:.0f} ms, "
+        f"max {max(latencies) * 1000:.0f} ms"
+    )
 
 
 @pytest.mark.timeout(120)
@@ -154,9 +159,16 @@ def test_invalid_input_is_an_error_event_and_the_service_keeps_serving(camera_ri
     p = rig.probe
     good = {"capture_id": "x", "unix_ms": 1, "yaw_deg": 0.0, "pitch_deg": 0.0}
     env = lambda data, type_="fgc.camera.trigger.v1": {  # noqa: E731
-        "specversion": "1.0", "id": "0190a000-0000-7000-8000-000000000001", "source": "fgc/rig1/test_probe",
-        "type": type_, "time": "2026-12-13T02:45:40.123Z", "datacontenttype": "application/json",
-        "dataschema": f"urn:fgc:schema:{type_}", "sequence": 1, "data": data}
+        "specversion": "1.0",
+        "id": "0190a000-0000-7000-8000-000000000001",
+        "source": "fgc/rig1/test_probe",
+        "type": type_,
+        "time": "2026-12-13T02:45:40.123Z",
+        "datacontenttype": "application/json",
+        "dataschema": f"urn:fgc:schema:{type_}",
+        "sequence": 1,
+        "data": data,
+    }
     cases = [
         (b"{not json", "input.malformed_json"),
         (json.dumps(env(good)).replace('"yaw_deg": 0.0', '"yaw_deg": NaN').encode(), "input.malformed_json"),
@@ -205,8 +217,11 @@ def test_duplicate_capture_id_is_ignored(camera_rig):
 @pytest.mark.timeout(60)
 def test_status_retained_and_last_will(camera_rig, probe):
     rig = camera_rig(["Mono8"], width=64, height=48)
-    svc = rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
-                                        if m.data["state"] == "online"], 5, "service online")[-1]
+    svc = rig.probe.wait_for(
+        lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status") if m.data["state"] == "online"],
+        5,
+        "service online",
+    )[-1]
     assert svc.json["sequence"] >= 1 and svc.data["version"]
     st = rig.status("cam0")
     assert st["model"] == "Fake" and st["vendor"] == "Aravis" and st["serial"] == "FGC-SIM-0"
@@ -214,9 +229,15 @@ def test_status_retained_and_last_will(camera_rig, probe):
     assert "gain_db (no Gain feature in dB" in " ".join(st["settings"]["unsupported"])
     killed = time.monotonic()
     rig.stack.kill("camera_service")  # SIGKILL: the broker publishes the will
-    will = rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
-                                         if m.at >= killed and m.data["state"] == "offline"],
-                              rig.entries and 60, "last will")[-1]
+    will = rig.probe.wait_for(
+        lambda _: [
+            m
+            for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
+            if m.at >= killed and m.data["state"] == "offline"
+        ],
+        rig.entries and 60,
+        "last will",
+    )[-1]
     assert will.json["sequence"] == 0 and will.data["reason"] == "last will"
     rig.schemas.validate(will.json)
     # restart, then a clean stop: offline with reason, and every camera offline
@@ -225,8 +246,15 @@ def test_status_retained_and_last_will(camera_rig, probe):
     rig.wait_status("cam0", True, after=restarted, timeout=30)
     stopped = time.monotonic()
     assert rig.stack.stop("camera_service") == 0
-    off = rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
-                                        if m.at >= stopped and m.data["state"] == "offline"], 10, "clean offline")[-1]
+    off = rig.probe.wait_for(
+        lambda _: [
+            m
+            for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
+            if m.at >= stopped and m.data["state"] == "offline"
+        ],
+        10,
+        "clean offline",
+    )[-1]
     assert off.data["reason"] == "clean shutdown" and off.json["sequence"] > 0
     assert rig.wait_status("cam0", False, after=stopped, timeout=5)["reason"] == "service stopped"
     rig.assert_all_valid()
@@ -239,9 +267,15 @@ def test_broker_restart_reconnects_resubscribes_and_republishes(camera_rig, brok
     rig.wait_frames("before-restart", 1)
     broker.restart()  # same port; the probe reconnects by itself too
     restarted = time.monotonic()
-    svc = rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
-                                        if m.at >= restarted and m.data["state"] == "online"], 30,
-                             "service online again after the broker restart")
+    svc = rig.probe.wait_for(
+        lambda _: [
+            m
+            for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
+            if m.at >= restarted and m.data["state"] == "online"
+        ],
+        30,
+        "service online again after the broker restart",
+    )
     assert svc
     rig.wait_status("cam0", True, after=restarted, timeout=10)
     deadline = time.monotonic() + 10
@@ -255,12 +289,15 @@ def test_broker_restart_reconnects_resubscribes_and_republishes(camera_rig, brok
 
 
 @pytest.mark.timeout(30)
-@pytest.mark.parametrize("camera_extra, env, needle", [
-    ({"exposure": 2000.0}, {}, b"camera_service.cameras[0].exposure = 2000"),
-    ({"label": "cmd"}, {}, b"reserved"),
-    ({"pixel_format": "Mono12"}, {}, b"Mono12"),
-    ({}, {"FGC_BROKER__PORT": "70000"}, b"FGC_BROKER__PORT = \"70000\""),
-])
+@pytest.mark.parametrize(
+    "camera_extra, env, needle",
+    [
+        ({"exposure": 2000.0}, {}, b"camera_service.cameras[0].exposure = 2000"),
+        ({"label": "cmd"}, {}, b"reserved"),
+        ({"pixel_format": "Mono12"}, {}, b"Mono12"),
+        ({}, {"FGC_BROKER__PORT": "70000"}, b'FGC_BROKER__PORT = "70000"'),
+    ],
+)
 def test_bad_config_exits_2_naming_key_and_value(rig_config, tmp_path, camera_extra, env, needle):
     from .conftest import BINARY, camera_entry
 
@@ -268,8 +305,9 @@ def test_bad_config_exits_2_naming_key_and_value(rig_config, tmp_path, camera_ex
         pytest.skip(f"{BINARY} not built")
     entry = {**camera_entry("cam0", "127.0.0.1", "Mono8", 64, 48), **camera_extra}
     config = rig_config(camera_service={"cameras": [entry]})
-    r = subprocess.run([str(BINARY), "--config", str(config)], capture_output=True, timeout=20,
-                       env={**os.environ, **env})
+    r = subprocess.run(
+        [str(BINARY), "--config", str(config)], capture_output=True, timeout=20, env={**os.environ, **env}
+    )
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr, r.stderr
 
@@ -284,8 +322,15 @@ def test_service_started_before_the_broker_connects_when_it_comes(camera_rig, br
     assert rig.stack.alive("camera_service")
     broker.start()
     back = time.monotonic()
-    rig.probe.wait_for(lambda _: [m for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
-                                  if m.at >= back and m.data["state"] == "online"], 30, "service online")
+    rig.probe.wait_for(
+        lambda _: [
+            m
+            for m in rig.probe.on_topic(f"fgc/{RIG}/camera_service/status")
+            if m.at >= back and m.data["state"] == "online"
+        ],
+        30,
+        "service online",
+    )
     deadline = time.monotonic() + 15
     while not rig.frames("late-broker") and time.monotonic() < deadline:
         rig.trigger("late-broker")

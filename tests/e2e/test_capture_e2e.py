@@ -23,7 +23,7 @@ import pytest
 
 from fgc_common.schemas import store
 from tests.camera_service import pattern
-from tests.camera_service.conftest import BINARY, camera_entry, reference_tables, schemas  # noqa: F401
+from tests.camera_service.conftest import BINARY, camera_entry, reference_tables, schemas  # noqa: F401 (fixtures)
 from tests.encoder_worker.helpers import DJXL, djxl_decode
 from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers the fixture)
 
@@ -71,7 +71,8 @@ def camera_failures(probe) -> set[tuple[str, str]]:
 
 @pytest.mark.timeout(300)
 def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
-        fake_cameras, reference_tables, rig_config, stack, probe, tmp_path):  # noqa: F811
+    fake_cameras, reference_tables, rig_config, stack, probe, tmp_path
+):
     if not BINARY.exists():
         pytest.skip(f"{BINARY} not built (cmake --build build/camera_service)")
     if not Path(DJXL).exists():
@@ -80,49 +81,74 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
     entries = [camera_entry(f"cam{i}", c.host, fmt, W, H) for i, (c, fmt) in enumerate(zip(cams, FORMATS))]
     cfg = rig_config(
         camera_service={"cameras": entries},
-        scheduler={"interval_s": 0.2, "settle_ms": 100, "restore_wait_s": 0.5, "trigger_timeout_s": 10.0,
-                   "grid": {"yaw_deg": [-20.0, 0.0, 20.0], "pitch_deg": [0.0, 10.0]}},
-        encoder_worker={"instance": "e2e", "effort": 1, "publish_timeout_s": 5.0, "rescan_s": 1.0,
-                        "orphan_age_s": 1.0, "retry_initial_s": 0.5, "retry_max_s": 2.0},
+        scheduler={
+            "interval_s": 0.2,
+            "settle_ms": 100,
+            "restore_wait_s": 0.5,
+            "trigger_timeout_s": 10.0,
+            "grid": {"yaw_deg": [-20.0, 0.0, 20.0], "pitch_deg": [0.0, 10.0]},
+        },
+        encoder_worker={
+            "instance": "e2e",
+            "effort": 1,
+            "publish_timeout_s": 5.0,
+            "rescan_s": 1.0,
+            "orphan_age_s": 1.0,
+            "retry_initial_s": 0.5,
+            "retry_max_s": 2.0,
+        },
     )
     s = stack(cfg)
     s.start("recorder")
     # its status follows its subscription on the same connection: from here on it misses nothing
-    probe.wait_type("fgc.service.status.v1", timeout=20,
-                    where=lambda m: m.topic == "fgc/rig1/recorder/status" and m.data["state"] == "online")
+    probe.wait_type(
+        "fgc.service.status.v1",
+        timeout=20,
+        where=lambda m: m.topic == "fgc/rig1/recorder/status" and m.data["state"] == "online",
+    )
     for name in ("encoder_worker", "camera_service", "motor_sim", "motor_gateway"):
         s.start(name)
     for e in entries:
-        probe.wait_for(lambda _: any(m.data.get("online") for m in probe.on_topic(f"fgc/rig1/camera/{e['label']}/status")),
-                       timeout=30, what=f"{e['label']} online")
+        probe.wait_for(
+            lambda _: any(m.data.get("online") for m in probe.on_topic(f"fgc/rig1/camera/{e['label']}/status")),
+            timeout=30,
+            what=f"{e['label']} online",
+        )
     s.start("scheduler")
 
     # let a few captures through, then kill the encoder-worker with frames arriving
-    probe.wait_for(lambda _: sum(len(v) for v in stored_by_capture(probe).values()) >= 8, timeout=60,
-                   what="the first stored images")
+    probe.wait_for(
+        lambda _: sum(len(v) for v in stored_by_capture(probe).values()) >= 8,
+        timeout=60,
+        what="the first stored images",
+    )
     s.kill("encoder_worker")
     killed_at = len(triggers(probe))
-    probe.wait_for(lambda _: len(triggers(probe)) >= killed_at + 2, timeout=60,
-                   what="captures while the encoder-worker is dead")
+    probe.wait_for(
+        lambda _: len(triggers(probe)) >= killed_at + 2, timeout=60, what="captures while the encoder-worker is dead"
+    )
     s.start("encoder_worker")
     labels = [e["label"] for e in entries]
-    probe.wait_for(lambda _: len(complete_captures(probe, labels)) >= K, timeout=150,
-                   what=f"{K} captures with four stored images")
+    probe.wait_for(
+        lambda _: len(complete_captures(probe, labels)) >= K, timeout=150, what=f"{K} captures with four stored images"
+    )
     s.stop("scheduler")  # no new captures; everything triggered so far must be accounted for
     trig = triggers(probe)
 
     def accounted(_msgs):
         st, failed = stored_by_capture(probe), camera_failures(probe)
         return all(lb in st.get(cid, {}) or (cid, lb) in failed for cid in trig for lb in labels)
+
     try:
         probe.wait_for(accounted, timeout=60, what=f"every camera of {len(trig)} captures stored or reported")
-    except AssertionError:
+    except AssertionError as exc:
         st, failed = stored_by_capture(probe), camera_failures(probe)
-        missing = {cid: [lb for lb in labels if lb not in st.get(cid, {}) and (cid, lb) not in failed]
-                   for cid in trig}
+        missing = {cid: [lb for lb in labels if lb not in st.get(cid, {}) and (cid, lb) not in failed] for cid in trig}
         frames = collections.Counter(m.data["capture_id"] for m in probe.of_type("fgc.camera.frame.v1"))
-        raise AssertionError(f"silently missing images {missing}; frame events per capture {dict(frames)}; "
-                             f"errors {[m.data for m in probe.of_type('fgc.error.v1')][:5]}")
+        raise AssertionError(
+            f"silently missing images {missing}; frame events per capture {dict(frames)}; "
+            f"errors {[m.data for m in probe.of_type('fgc.error.v1')][:5]}"
+        ) from exc
     # a frame the camera-service reported as failed (a fake camera's stream can go silent; the service
     # then reopens it) is an announced loss, never a silent one; at least K captures are whole
     failures = camera_failures(probe)
@@ -146,8 +172,9 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
             assert (ev["width"], ev["height"]) == (H, W) and ev["lossless"] is True
             got = djxl_decode(Path(ev["path"]), tmp_path)
             want = np.rot90(expected_frame(fmt_of[label], ev["frame_id"], reference_tables), 1)
-            assert got.dtype == want.dtype and np.array_equal(got, want), \
+            assert got.dtype == want.dtype and np.array_equal(got, want), (
                 f"{cid}/{label} ({fmt_of[label]}, frame {ev['frame_id']}) differs from the fake camera's frame"
+            )
     assert not list((tmp_path / "run" / "spool").glob("*.frame")), "frames left in the spool"
     assert s.log("encoder_worker").count("==== start #") == 2
     assert s.alive("recorder") and s.alive("camera_service")
@@ -160,12 +187,15 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
     published = {m.json["id"] for m in list(probe.messages)}
     s.stop("recorder")
     from recorder import query
+
     conn = query.connect(tmp_path / "run" / "events.sqlite")
     recorded = [e.id for e in query.iter_events(conn)]
     assert len(recorded) == len(set(recorded)), "an event was stored twice"
     missing = published - set(recorded)
-    assert not missing, (f"{len(missing)} of {len(published)} published events are not in the recorder: "
-                         f"{[(m.topic, m.json['type'], m.json['sequence']) for m in probe.messages if m.json['id'] in missing]}")
+    assert not missing, (
+        f"{len(missing)} of {len(published)} published events are not in the recorder: "
+        f"{[(m.topic, m.json['type'], m.json['sequence']) for m in probe.messages if m.json['id'] in missing]}"
+    )
     catalog = {c.capture_id: c for c in query.captures(conn)}
     for cid in trig:
         assert sorted(catalog[cid].files) == sorted(st.get(cid, {})), cid

@@ -25,13 +25,13 @@ def read_pnm(path: Path) -> np.ndarray:
     fields: list[bytes] = []
     pos = 0
     while len(fields) < 4:
-        while data[pos:pos + 1].isspace():
+        while data[pos : pos + 1].isspace():
             pos += 1
-        if data[pos:pos + 1] == b"#":
+        if data[pos : pos + 1] == b"#":
             pos = data.index(b"\n", pos) + 1
             continue
         end = pos
-        while not data[end:end + 1].isspace():
+        while not data[end : end + 1].isspace():
             end += 1
         fields.append(data[pos:end])
         pos = end
@@ -67,8 +67,9 @@ def asymmetric(h: int, w: int, dtype=np.uint8, channels: int = 0, seed: int = 0)
     return img
 
 
-def write_frame(spool_dir: Path, capture_id: str, label: str, img: np.ndarray, pixel_format: str,
-                **fields) -> tuple[Path, dict]:
+def write_frame(
+    spool_dir: Path, capture_id: str, label: str, img: np.ndarray, pixel_format: str, **fields
+) -> tuple[Path, dict]:
     header = spool.make_header(capture_id, label, img, pixel_format, **fields)
     path = spool.write(spool_dir, header, spool.pixel_bytes(img, pixel_format))
     return path, header
@@ -76,9 +77,23 @@ def write_frame(spool_dir: Path, capture_id: str, label: str, img: np.ndarray, p
 
 def frame_event(path: Path, header: dict) -> dict:
     """fgc.camera.frame.v1 data for a spool file, as the camera-service publishes it."""
-    keys = ("capture_id", "label", "width", "height", "pixel_format", "unix_ms", "yaw_deg", "pitch_deg",
-            "frame_id", "device_timestamp_ns", "system_timestamp_ns", "exposure_us", "gain_db",
-            "payload_bytes", "serial")
+    keys = (
+        "capture_id",
+        "label",
+        "width",
+        "height",
+        "pixel_format",
+        "unix_ms",
+        "yaw_deg",
+        "pitch_deg",
+        "frame_id",
+        "device_timestamp_ns",
+        "system_timestamp_ns",
+        "exposure_us",
+        "gain_db",
+        "payload_bytes",
+        "serial",
+    )
     return {"spool_path": str(path), **{k: header[k] for k in keys if k in header}}
 
 

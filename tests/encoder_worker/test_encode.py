@@ -20,8 +20,13 @@ def test_settings_mapping():
     assert s.jxl_params("Mono8") == {"effort": 7, "bitspersample": 8, "numthreads": 4, "lossless": True}
     assert s.jxl_params("Mono16")["bitspersample"] == 16
     lossy = EncoderSettings(lossless=False, effort=1, distance=2.5, threads=0)
-    assert lossy.jxl_params("RGB8") == {"effort": 1, "bitspersample": 8, "numthreads": None,
-                                        "lossless": False, "distance": 2.5}
+    assert lossy.jxl_params("RGB8") == {
+        "effort": 1,
+        "bitspersample": 8,
+        "numthreads": None,
+        "lossless": False,
+        "distance": 2.5,
+    }
     # a Bayer mosaic is never encoded lossy, whatever the config says
     assert lossy.jxl_params("BayerRG8")["lossless"] is True and "distance" not in lossy.jxl_params("BayerRG8")
 
@@ -41,15 +46,24 @@ def test_settings_from_config_table():
 
 
 def _frame(img, fmt, **fields) -> spool.SpoolFrame:
-    header = spool.make_header("cap-7", "cam1", img, fmt, yaw_deg=33.25, pitch_deg=-4.5, frame_id=17,
-                               unix_ms=1_797_130_000_123, **fields)
+    header = spool.make_header(
+        "cap-7", "cam1", img, fmt, yaw_deg=33.25, pitch_deg=-4.5, frame_id=17, unix_ms=1_797_130_000_123, **fields
+    )
     return spool.parse(spool.serialize(header, spool.pixel_bytes(img, fmt)))
 
 
 @needs_djxl
-@pytest.mark.parametrize("fmt,dtype,channels,effort", [
-    ("Mono8", np.uint8, 0, 1), ("Mono8", np.uint8, 0, 3), ("Mono16", np.uint16, 0, 1),
-    ("Mono16", np.uint16, 0, 7), ("RGB8", np.uint8, 3, 3), ("BayerBG8", np.uint8, 0, 1)])
+@pytest.mark.parametrize(
+    "fmt,dtype,channels,effort",
+    [
+        ("Mono8", np.uint8, 0, 1),
+        ("Mono8", np.uint8, 0, 3),
+        ("Mono16", np.uint16, 0, 1),
+        ("Mono16", np.uint16, 0, 7),
+        ("RGB8", np.uint8, 3, 3),
+        ("BayerBG8", np.uint8, 0, 1),
+    ],
+)
 def test_lossless_decodes_with_djxl_to_the_rotated_frame(tmp_path, fmt, dtype, channels, effort):
     img = asymmetric(37, 50, dtype, channels)
     enc = encode_frame(_frame(img, fmt), EncoderSettings(lossless=True, effort=effort, thumbnail_px=16))
@@ -78,7 +92,7 @@ def test_lossy_is_close_and_smaller(tmp_path, fmt, channels):
     (tmp_path / "x.jxl").write_bytes(enc.jxl)
     out = djxl_decode(tmp_path / "x.jxl", tmp_path).astype(int)
     err = out - np.rot90(img, 1).astype(int)
-    psnr = 10 * np.log10(255.0 ** 2 / np.mean(err.astype(float) ** 2))
+    psnr = 10 * np.log10(255.0**2 / np.mean(err.astype(float) ** 2))
     assert psnr > 35.0, f"PSNR {psnr:.1f} dB at distance 1"
 
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import collections
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +22,16 @@ def produce(probe, spool_dir: Path, n: int, start: int = 0, shape=(60, 80)) -> d
     for i in range(start, start + n):
         label = LABELS[i % 4]
         img = asymmetric(*shape, seed=i)
-        path, header = write_frame(spool_dir, f"cap-{i:04d}", label, img, "Mono8",
-                                   unix_ms=1_797_130_000_000 + i * 10, yaw_deg=float(i), pitch_deg=-float(i) / 4)
+        path, header = write_frame(
+            spool_dir,
+            f"cap-{i:04d}",
+            label,
+            img,
+            "Mono8",
+            unix_ms=1_797_130_000_000 + i * 10,
+            yaw_deg=float(i),
+            pitch_deg=-float(i) / 4,
+        )
         frames[header["capture_id"]] = (header, img)
         probe.send(FRAME_TOPIC.format(label=label), "fgc.camera.frame.v1", frame_event(path, header))
     return frames

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -56,10 +55,17 @@ def test_list_spool_oldest_first_and_skips_others(tmp_path):
 def test_claim_is_exclusive_across_processes_and_freed_by_death(tmp_path):
     f = tmp_path / "a.cam0.frame"
     f.write_bytes(b"data")
-    holder = subprocess.Popen([sys.executable, "-c",
-                               "import fcntl,os,sys,time; fd=os.open(sys.argv[1],os.O_RDONLY); "
-                               "fcntl.flock(fd,fcntl.LOCK_EX); print('locked',flush=True); time.sleep(60)", str(f)],
-                              stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import fcntl,os,sys,time; fd=os.open(sys.argv[1],os.O_RDONLY); "
+            "fcntl.flock(fd,fcntl.LOCK_EX); print('locked',flush=True); time.sleep(60)",
+            str(f),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         assert Claim.take(f) is None
@@ -94,6 +100,7 @@ def test_reject_moves_aside_without_overwriting(tmp_path):
         target = c.reject()
         c.release()
         assert not f.exists()
+        assert target.exists()
     names = sorted(p.name for p in (tmp_path / "rejected").iterdir())
     assert names == ["a.cam0.frame", "a.cam0.frame.1"]
     assert (tmp_path / "rejected" / "a.cam0.frame").read_bytes() == b"bad 0"
@@ -102,9 +109,13 @@ def test_reject_moves_aside_without_overwriting(tmp_path):
 def test_stale_temp_files_are_removed_fresh_ones_and_others_kept(tmp_path):
     cam = tmp_path / "cam0"
     cam.mkdir()
-    names = {".1797.jxl.4242.tmp": 1000.0, ".1797.thumb.jpg.4242.tmp": 1000.0,   # a dead worker's
-             ".1798.jxl.77.tmp": 1990.0,                                          # a sibling mid-write
-             "1797.jxl": 1000.0, ".hidden": 1000.0}
+    names = {
+        ".1797.jxl.4242.tmp": 1000.0,
+        ".1797.thumb.jpg.4242.tmp": 1000.0,  # a dead worker's
+        ".1798.jxl.77.tmp": 1990.0,  # a sibling mid-write
+        "1797.jxl": 1000.0,
+        ".hidden": 1000.0,
+    }
     for name, mtime in names.items():
         (cam / name).write_bytes(b"x")
         os.utime(cam / name, (mtime, mtime))

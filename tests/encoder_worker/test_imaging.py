@@ -5,18 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from encoder_worker.imaging import (BAYER, bayer_after_rot90_ccw, debayer_superpixel, rotate_ccw, thumbnail)
+from encoder_worker.imaging import BAYER, bayer_after_rot90_ccw, debayer_superpixel, rotate_ccw, thumbnail
 
 
 def test_rotation_is_counter_clockwise():
     # 2 rows x 3 columns, every value distinct
-    img = np.array([[1, 2, 3],
-                    [4, 5, 6]], dtype=np.uint8)
+    img = np.array([[1, 2, 3], [4, 5, 6]], dtype=np.uint8)
     rot = rotate_ccw(img)
     # CCW: the right column becomes the top row, read top to bottom -> left to right
-    assert rot.tolist() == [[3, 6],
-                            [2, 5],
-                            [1, 4]]
+    assert rot.tolist() == [[3, 6], [2, 5], [1, 4]]
     assert rot.flags.c_contiguous
 
 
@@ -24,8 +21,8 @@ def test_rotation_keeps_rgb_channels_together():
     img = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
     rot = rotate_ccw(img)
     assert rot.shape == (3, 2, 3)
-    assert rot[0, 0].tolist() == img[0, 2].tolist()   # top-right pixel -> top-left
-    assert rot[2, 1].tolist() == img[1, 0].tolist()   # bottom-left pixel -> bottom-right
+    assert rot[0, 0].tolist() == img[0, 2].tolist()  # top-right pixel -> top-left
+    assert rot[2, 1].tolist() == img[1, 0].tolist()  # bottom-left pixel -> bottom-right
 
 
 def _colour_map(pattern: str, h: int, w: int) -> np.ndarray:
@@ -67,7 +64,7 @@ def test_superpixel_debayer_picks_the_right_colours():
 
 
 def test_thumbnail_longest_side_and_8_bit():
-    img = (np.arange(300 * 120, dtype=np.uint16).reshape(300, 120) * 7)
+    img = np.arange(300 * 120, dtype=np.uint16).reshape(300, 120) * 7
     t = thumbnail(img, "Mono16", 100)
     assert t.dtype == np.uint8 and t.shape == (100, 40)
     assert t[0, 0] == img[1, 1] >> 8  # nearest sample from the first 3x3 box

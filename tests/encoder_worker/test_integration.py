@@ -17,8 +17,14 @@ from .helpers import SessionObserver, asymmetric, djxl_decode, frame_event, need
 pytestmark = [pytest.mark.integration, needs_djxl]
 
 FRAME_TOPIC = "fgc/rig1/camera/{label}/frame"
-FAST = {"publish_timeout_s": 2.0, "retry_initial_s": 0.3, "retry_max_s": 1.0, "rescan_s": 0.5,
-        "orphan_age_s": 1.0, "thumbnail_px": 64}
+FAST = {
+    "publish_timeout_s": 2.0,
+    "retry_initial_s": 0.3,
+    "retry_max_s": 1.0,
+    "rescan_s": 0.5,
+    "orphan_age_s": 1.0,
+    "thumbnail_px": 64,
+}
 
 
 def worker_config(rig_config, tmp_path, name="rig.toml", **extra):
@@ -32,10 +38,18 @@ def start_worker(stack, cfg, probe, name="encoder_worker", instance="t1"):
         s.start(name)
     else:
         import sys
+
         s.start(name, command=[sys.executable, "-m", "encoder_worker", "--config", str(cfg)])
-    probe.wait_type("fgc.service.status.v1", timeout=15,
-                    where=lambda m: m.topic == f"fgc/rig1/encoder_worker_{instance}/status" and m.data["state"] == "online"
-                    and m.data.get("instance") == instance and m.data.get("pid") == s.procs[name].pid)
+    probe.wait_type(
+        "fgc.service.status.v1",
+        timeout=15,
+        where=lambda m: (
+            m.topic == f"fgc/rig1/encoder_worker_{instance}/status"
+            and m.data["state"] == "online"
+            and m.data.get("instance") == instance
+            and m.data.get("pid") == s.procs[name].pid
+        ),
+    )
     return s
 
 
@@ -70,11 +84,21 @@ def test_every_pixel_format_round_trips_pixel_exact(broker, probe, rig_config, s
     cfg, spool_dir, _ = worker_config(rig_config, tmp_path)
     start_worker(stack, cfg, probe)
     frames = {}
-    for i, (fmt, dtype, ch) in enumerate([("Mono8", np.uint8, 0), ("Mono16", np.uint16, 0),
-                                           ("RGB8", np.uint8, 3), ("BayerRG8", np.uint8, 0)]):
+    for i, (fmt, dtype, ch) in enumerate(
+        [("Mono8", np.uint8, 0), ("Mono16", np.uint16, 0), ("RGB8", np.uint8, 3), ("BayerRG8", np.uint8, 0)]
+    ):
         img = asymmetric(48 + i, 64, dtype, ch, seed=i)
-        path, header = write_frame(spool_dir, f"cap-{i}", f"cam{i}", img, fmt, unix_ms=1_797_130_000_000 + i,
-                                   yaw_deg=10.5 * i, pitch_deg=-2.25 * i, frame_id=100 + i)
+        path, header = write_frame(
+            spool_dir,
+            f"cap-{i}",
+            f"cam{i}",
+            img,
+            fmt,
+            unix_ms=1_797_130_000_000 + i,
+            yaw_deg=10.5 * i,
+            pitch_deg=-2.25 * i,
+            frame_id=100 + i,
+        )
         frames[header["capture_id"]] = (path, header, img)
         probe.send(FRAME_TOPIC.format(label=header["label"]), "fgc.camera.frame.v1", frame_event(path, header))
     got = stored(probe, 4)
@@ -99,7 +123,7 @@ def test_lossy_mode_is_within_tolerance(broker, probe, rig_config, stack, tmp_pa
     decoded = check_stored(msg, header, img, tmp_path, lossless=False).astype(float)
     assert msg.data["distance"] == 1.0 and msg.data["bytes"] < img.size
     mse = np.mean((decoded - np.rot90(img, 1)) ** 2)
-    assert 10 * np.log10(255.0 ** 2 / mse) > 35.0
+    assert 10 * np.log10(255.0**2 / mse) > 35.0
 
 
 @pytest.mark.timeout(60)
@@ -163,8 +187,11 @@ def test_unwritable_output_is_an_error_and_retried_until_fixed(broker, probe, ri
     img = asymmetric(16, 24)
     path, header = write_frame(spool_dir, "cap-w", "cam0", img, "Mono8")
     probe.send(FRAME_TOPIC.format(label="cam0"), "fgc.camera.frame.v1", frame_event(path, header))
-    probe.wait_for(lambda _: len(errors(probe, "encoder.write_failed")) >= 2, timeout=20,
-                   what="a write error and at least one retry")
+    probe.wait_for(
+        lambda _: len(errors(probe, "encoder.write_failed")) >= 2,
+        timeout=20,
+        what="a write error and at least one retry",
+    )
     err = errors(probe, "encoder.write_failed")[0]
     store().validate_event(err.json)
     assert err.data["capture_id"] == "cap-w" and "frame kept" in err.data["message"]
@@ -178,8 +205,9 @@ def test_unwritable_output_is_an_error_and_retried_until_fixed(broker, probe, ri
 
 
 @pytest.mark.timeout(60)
-def test_bad_frame_events_and_corrupt_files_are_errors_and_the_worker_carries_on(broker, probe, rig_config,
-                                                                                  stack, tmp_path):
+def test_bad_frame_events_and_corrupt_files_are_errors_and_the_worker_carries_on(
+    broker, probe, rig_config, stack, tmp_path
+):
     cfg, spool_dir, _ = worker_config(rig_config, tmp_path)
     s = start_worker(stack, cfg, probe)
     topic = FRAME_TOPIC.format(label="cam0")
@@ -190,22 +218,31 @@ def test_bad_frame_events_and_corrupt_files_are_errors_and_the_worker_carries_on
     outside.mkdir()
     spool.write(outside, header, spool.pixel_bytes(img, "Mono8"))
     probe.send_raw(topic, b"{not json")
-    probe.send(topic, "fgc.camera.frame.v1", {**good, "width": 0})                              # schema
-    probe.send(topic, "fgc.camera.frame.v1", {**good, "label": "../cam0"})                      # path-like label
+    probe.send(topic, "fgc.camera.frame.v1", {**good, "width": 0})  # schema
+    probe.send(topic, "fgc.camera.frame.v1", {**good, "label": "../cam0"})  # path-like label
     probe.send(topic, "fgc.camera.frame.v1", {**good, "spool_path": str(outside / "cap-x.cam0.frame")})
     probe.send(topic, "fgc.camera.frame.v1", {**good, "spool_path": str(spool_dir / "../elsewhere/cap-x.cam0.frame")})
     probe.send(topic, "fgc.camera.frame.v1", {**good, "spool_path": str(spool_dir / "other.cam0.frame")})
     probe.send(topic, "fgc.camera.frame.v1", good)  # its spool file does not exist: a no-op, not an error
     codes = [e.data["code"] for e in probe.wait_type("fgc.error.v1", count=6)]
-    assert codes == ["input.malformed_json", "input.invalid_data", "input.invalid_data",
-                     "encoder.bad_spool_path", "encoder.bad_spool_path", "encoder.bad_spool_path"]
+    assert codes == [
+        "input.malformed_json",
+        "input.invalid_data",
+        "input.invalid_data",
+        "encoder.bad_spool_path",
+        "encoder.bad_spool_path",
+        "encoder.bad_spool_path",
+    ]
     # corrupt spool files: moved aside, reported, never deleted
     whole = spool.serialize(header, spool.pixel_bytes(img, "Mono8"))
     (spool_dir / "cut.cam0.frame").write_bytes(whole[:-10])
     (spool_dir / "mixed.cam0.frame").write_bytes(whole)  # header says cap-x: not this file's capture
     for name in ("cut", "mixed"):
-        probe.send(topic, "fgc.camera.frame.v1", {**good, "capture_id": name,
-                                                  "spool_path": str(spool_dir / f"{name}.cam0.frame")})
+        probe.send(
+            topic,
+            "fgc.camera.frame.v1",
+            {**good, "capture_id": name, "spool_path": str(spool_dir / f"{name}.cam0.frame")},
+        )
     probe.wait_for(lambda _: len(probe.of_type("fgc.error.v1")) >= 8, what="two spool errors")
     spool_errors = {e.data["message"].split(":")[0]: e.data["code"] for e in probe.of_type("fgc.error.v1")[6:]}
     assert spool_errors == {"cut.cam0.frame": "spool.truncated", "mixed.cam0.frame": "spool.bad_header"}
@@ -229,8 +266,12 @@ def _mount_tmpfs(where: Path, size: str) -> bool:
     where.mkdir(parents=True, exist_ok=True)
     if os.geteuid() != 0:
         return False
-    return subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
-                          capture_output=True).returncode == 0
+    return (
+        subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)], capture_output=True
+        ).returncode
+        == 0
+    )
 
 
 @pytest.mark.timeout(60)

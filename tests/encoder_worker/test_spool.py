@@ -12,8 +12,10 @@ from encoder_worker import spool
 from .helpers import asymmetric
 
 
-@pytest.mark.parametrize("fmt,dtype,channels", [("Mono8", np.uint8, 0), ("Mono16", np.uint16, 0),
-                                                ("RGB8", np.uint8, 3), ("BayerGR8", np.uint8, 0)])
+@pytest.mark.parametrize(
+    "fmt,dtype,channels",
+    [("Mono8", np.uint8, 0), ("Mono16", np.uint16, 0), ("RGB8", np.uint8, 3), ("BayerGR8", np.uint8, 0)],
+)
 def test_round_trip(tmp_path, fmt, dtype, channels):
     img = asymmetric(5, 7, dtype, channels)
     header = spool.make_header("cap-1", "cam0", img, fmt, yaw_deg=12.5, pitch_deg=-3.0, frame_id=9)
@@ -69,8 +71,10 @@ BROKEN = {
     "bool width": (_with(width=True), "spool.bad_header"),
     "string yaw": (_with(yaw_deg="12"), "spool.bad_header"),
     "negative unix_ms": (_with(unix_ms=-1), "spool.bad_header"),
-    "missing frame_id": (spool.serialize({k: v for k, v in _good()[0].items() if k != "frame_id"}, _good()[1]),
-                         "spool.bad_header"),
+    "missing frame_id": (
+        spool.serialize({k: v for k, v in _good()[0].items() if k != "frame_id"}, _good()[1]),
+        "spool.bad_header",
+    ),
 }
 
 

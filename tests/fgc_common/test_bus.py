@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import threading
-import time
-
 import pytest
 
 from fgc_common.bus import Bus, BusOptions
@@ -15,8 +10,9 @@ from fgc_common.schemas import store
 
 
 def make_bus(broker, service="test_svc", **opts) -> Bus:
-    bus = Bus(BrokerSettings(host=broker.host, port=broker.port, keepalive_s=5), "rig1", service,
-              options=BusOptions(**opts))
+    bus = Bus(
+        BrokerSettings(host=broker.host, port=broker.port, keepalive_s=5), "rig1", service, options=BusOptions(**opts)
+    )
     return bus
 
 
@@ -48,8 +44,14 @@ def test_invalid_inputs_become_error_events_and_valid_ones_reach_the_handler(bro
     probe.send(topic, "fgc.control.set.v1", {"control_code": 1, "target_hdg": 90.0})
     errors = probe.wait_type("fgc.error.v1", count=6)
     codes = [e.data["code"] for e in errors]
-    assert codes == ["input.malformed_json", "input.invalid_envelope", "input.too_large",
-                     "input.malformed_json", "input.invalid_data", "input.unexpected_type"]
+    assert codes == [
+        "input.malformed_json",
+        "input.invalid_envelope",
+        "input.too_large",
+        "input.malformed_json",
+        "input.invalid_data",
+        "input.unexpected_type",
+    ]
     for e in errors:
         store().validate_event(e.json)
         assert len(e.data.get("input", "")) <= 1000
@@ -107,6 +109,7 @@ def test_reconnects_and_resubscribes_after_broker_restart(broker, probe):
     broker.restart()
     assert bus.connected.wait(30), "bus did not reconnect"
     from tests.fixtures.bus_probe import Probe
+
     p2 = Probe(broker.host, broker.port, client_id="probe2")
     p2.send("fgc/rig1/control/set", "fgc.control.set.v1", {"interval_s": 3})
     p2.wait_for(lambda _: len(got) == 1, timeout=10, what="delivery after reconnect")

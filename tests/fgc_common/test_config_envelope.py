@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 class Demo(Section):
     speed: float = Field(gt=0)
-    names: list[str] = []
+    names: list[str] = Field(default_factory=list)
 
 
 def test_good_config_loads_own_table_and_ignores_other_tables():

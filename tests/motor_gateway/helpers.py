@@ -33,16 +33,25 @@ def send_cmd(probe, action: str, **fields) -> str:
 
 def outcome(probe, cid: str, timeout: float = 10.0):
     """The accepted/rejected event for a command id."""
-    return probe.wait_type("fgc.motor.event.v1", timeout=timeout,
-                           where=lambda m: m.data.get("command_id") == cid)[0].data
+    return probe.wait_type("fgc.motor.event.v1", timeout=timeout, where=lambda m: m.data.get("command_id") == cid)[
+        0
+    ].data
 
 
 def telemetry_at(probe, yaw: float, pitch: float, tol: float = 0.05, after: float = 0.0, timeout: float = 20.0):
     """Wait for telemetry with both axes standing still within tol degrees of (yaw, pitch)."""
+
     def ok(m):
         d = m.data
-        return (m.at >= after and "pitch" in d and d["yaw"]["standstill"] and d["pitch"]["standstill"]
-                and abs(d["yaw"]["degrees"] - yaw) <= tol and abs(d["pitch"]["degrees"] - pitch) <= tol)
+        return (
+            m.at >= after
+            and "pitch" in d
+            and d["yaw"]["standstill"]
+            and d["pitch"]["standstill"]
+            and abs(d["yaw"]["degrees"] - yaw) <= tol
+            and abs(d["pitch"]["degrees"] - pitch) <= tol
+        )
+
     return probe.wait_type("fgc.motor.telemetry.v1", where=ok, timeout=timeout)[0].data
 
 

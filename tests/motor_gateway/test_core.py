@@ -11,8 +11,7 @@ from motor_gateway.protocol import Overlong
 
 
 def make_core(**kw) -> GatewayCore:
-    core = GatewayCore(Axis("yaw", 100.0, 0, -180.0, 180.0, wrap=True), Axis("pitch", 100.0, 0, -45.0, 90.0),
-                       **kw)
+    core = GatewayCore(Axis("yaw", 100.0, 0, -180.0, 180.0, wrap=True), Axis("pitch", 100.0, 0, -45.0, 90.0), **kw)
     core.on_link_up("/dev/pts/9", 0.0)
     return core
 
@@ -32,8 +31,17 @@ def test_status_line_becomes_calibrated_telemetry():
     (tele,) = valid(core.on_line(b"ST Y:1,-1234,0 P:0,4500,17\r", 1.0, 1700000000000))
     assert tele.type == "fgc.motor.telemetry.v1"
     y, p = tele.data["yaw"], tele.data["pitch"]
-    assert y == {"state": "moving", "counts": -1234, "degrees": -12.34, "flags": 0, "standstill": False,
-                 "fault": False, "limit_low": False, "limit_high": False, "homed": False}
+    assert y == {
+        "state": "moving",
+        "counts": -1234,
+        "degrees": -12.34,
+        "flags": 0,
+        "standstill": False,
+        "fault": False,
+        "limit_low": False,
+        "limit_high": False,
+        "homed": False,
+    }
     assert p["degrees"] == 45.0 and p["standstill"] and p["homed"] and p["state"] == "idle"
     assert tele.data["received_unix_ms"] == 1700000000000
 
@@ -48,8 +56,12 @@ def test_move_is_converted_limited_and_acknowledged():
     outs, line = core.on_command({"command_id": "c1", "action": "move", "yaw_deg": 370.0, "pitch_deg": -10.5}, 1.0)
     assert outs == [] and line == b"MOVE 1000,-1050\n"
     (acc,) = valid(core.on_line(b"OK MOVE", 1.01, 0))
-    assert acc.data == {"kind": "accepted", "command_id": "c1", "action": "move",
-                        "target_counts": {"yaw": 1000, "pitch": -1050}}
+    assert acc.data == {
+        "kind": "accepted",
+        "command_id": "c1",
+        "action": "move",
+        "target_counts": {"yaw": 1000, "pitch": -1050},
+    }
     assert not core.pending
 
 
@@ -77,7 +89,7 @@ def test_replies_match_in_order_and_skipped_commands_are_rejected():
     outs = valid(core.on_line(b"OK HOME", 1.1, 0))
     assert [(o.data["kind"], o.data["command_id"]) for o in outs] == [("rejected", "a"), ("accepted", "b")]
     assert valid(core.on_line(b"OK STOP", 1.1, 0))[0].data["command_id"] == "c"
-    assert core.on_line(b"OK STOP", 1.2, 0) == []             # unsolicited: ignored, not fatal
+    assert core.on_line(b"OK STOP", 1.2, 0) == []  # unsolicited: ignored, not fatal
 
 
 def test_reply_timeout_rejects():
@@ -94,7 +106,7 @@ def test_commands_while_link_down_or_retained_are_rejected():
     outs = valid(core.on_link_down("peer closed", 2.0))
     assert kinds(outs) == ["rejected", "link_down"]
     assert outs[0].data["reason"] == "link down" and outs[1].data["reason"] == "peer closed"
-    assert core.on_link_down("again", 2.1) == []              # reported once
+    assert core.on_link_down("again", 2.1) == []  # reported once
     outs, line = core.on_command({"command_id": "d", "action": "move", "yaw_deg": 1.0, "pitch_deg": 1.0}, 3.0)
     assert line is None and outs[0].data["reason"] == "link down"
     assert kinds(valid(core.on_link_up("/dev/pts/9", 4.0))) == ["link_up"]
@@ -109,12 +121,12 @@ def test_malformed_lines_are_counted_and_reported_at_most_once_a_period():
     assert first.data["last_malformed"] == "garbage" and first.data["reason"] == "unknown line"
     assert core.on_line(b"ST Y:zz", 10.1, 0) == []
     assert core.on_line(Overlong(b"x" * 256), 10.2, 0) == []
-    (tele,) = core.on_line(b"ST Y:0,0,1", 10.3, 0)          # good lines keep flowing, carrying the count
+    (tele,) = core.on_line(b"ST Y:0,0,1", 10.3, 0)  # good lines keep flowing, carrying the count
     assert tele.data["malformed_lines"] == 3
     assert core.tick(10.9) == []
     (second,) = valid(core.tick(11.0))
     assert second.data["malformed_lines"] == 3 and "longer than" in second.data["reason"]
-    assert core.tick(12.5) == []                              # nothing new: no report
+    assert core.tick(12.5) == []  # nothing new: no report
 
 
 def test_non_printable_garbage_is_reported_safely():

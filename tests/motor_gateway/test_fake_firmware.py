@@ -47,7 +47,7 @@ def test_port_is_created_with_dtr_and_rts_low_before_open(fake_pty):
     try:
         assert port.is_open and port.dtr is False and port.rts is False
         with pytest.raises(serial.SerialException, match="exclusively lock"):
-            link.open_port(path, 115200)       # a second gateway on the same device is refused
+            link.open_port(path, 115200)  # a second gateway on the same device is refused
     finally:
         port.close()
 
@@ -64,23 +64,29 @@ def test_malformed_lines_are_counted_reported_and_the_gateway_keeps_working(fake
     assert t["yaw"]["degrees"] == 1.0 and t["pitch"]["degrees"] == 2.0 and t["malformed_lines"] == 0
 
     os.write(master, b"garbage\nST Y:zz\n\xff\xfe\x00\n")
-    os.write(master, b"A" * 5000)              # no LF: must be capped, not buffered
+    os.write(master, b"A" * 5000)  # no LF: must be capped, not buffered
     os.write(master, b"B" * 5000 + b"\n")
-    os.write(master, b"ST Y:0,3")              # a partial line completed by the next write
+    os.write(master, b"ST Y:0,3")  # a partial line completed by the next write
     time.sleep(0.2)
     os.write(master, b"00,1\n")
     t = probe.wait_type("fgc.motor.telemetry.v1", where=lambda m: m.data["yaw"]["counts"] == 300)[0].data
     assert "pitch" not in t and t["malformed_lines"] == 4
-    rep = probe.wait_type("fgc.motor.event.v1", timeout=5,
-                          where=lambda m: m.data["kind"] == "malformed_lines" and m.data["malformed_lines"] == 4)
+    rep = probe.wait_type(
+        "fgc.motor.event.v1",
+        timeout=5,
+        where=lambda m: m.data["kind"] == "malformed_lines" and m.data["malformed_lines"] == 4,
+    )
     assert rep[0].data["last_malformed"] == "A" * 256
 
     # a burst of garbage is reported at most about once a second, never per line
     burst_at = time.monotonic()
     for i in range(200):
         os.write(master, b"noise %d\n" % i)
-    probe.wait_type("fgc.motor.event.v1", timeout=5,
-                    where=lambda m: m.data["kind"] == "malformed_lines" and m.data["malformed_lines"] == 204)
+    probe.wait_type(
+        "fgc.motor.event.v1",
+        timeout=5,
+        where=lambda m: m.data["kind"] == "malformed_lines" and m.data["malformed_lines"] == 204,
+    )
     reports = [m for m in link_events(probe, "malformed_lines") if m.at >= burst_at]
     assert 1 <= len(reports) <= 3
 
@@ -97,7 +103,7 @@ def test_malformed_lines_are_counted_reported_and_the_gateway_keeps_working(fake
     assert ev["kind"] == "rejected" and ev["reason"] == "firmware: busy right now"
 
     cid = send_cmd(probe, "home")
-    assert read_line(master) == b"HOME\n"    # the fake firmware never answers
+    assert read_line(master) == b"HOME\n"  # the fake firmware never answers
     ev = outcome(probe, cid)
     assert ev["kind"] == "rejected" and "no reply" in ev["reason"]
 

@@ -38,9 +38,19 @@ def test_nonsense_targets_raise(bad):
         PITCH.to_counts(bad)
 
 
-@pytest.mark.parametrize("heading,counts", [
-    (0.0, 0), (359.0, -100), (360.0, 0), (370.0, 1000), (-190.0, 17000), (720.5, 50), (-0.5, -50), (90, 9000),
-])
+@pytest.mark.parametrize(
+    "heading,counts",
+    [
+        (0.0, 0),
+        (359.0, -100),
+        (360.0, 0),
+        (370.0, 1000),
+        (-190.0, 17000),
+        (720.5, 50),
+        (-0.5, -50),
+        (90, 9000),
+    ],
+)
 def test_wrap_takes_heading_modulo_360(heading, counts):
     assert YAW.to_counts(heading) == counts
 
@@ -48,13 +58,13 @@ def test_wrap_takes_heading_modulo_360(heading, counts):
 def test_wrap_telemetry_is_normalised():
     assert YAW.degrees(-100) == pytest.approx(-1.0)
     assert YAW.degrees(18000) == pytest.approx(180.0)
-    assert YAW.degrees(-18000) == pytest.approx(180.0)   # (-180, 180]
-    assert YAW.degrees(36_100) == pytest.approx(1.0)     # beyond a full turn
+    assert YAW.degrees(-18000) == pytest.approx(180.0)  # (-180, 180]
+    assert YAW.degrees(36_100) == pytest.approx(1.0)  # beyond a full turn
 
 
 def test_wrap_picks_the_equivalent_nearest_the_current_position():
     wide = Axis("yaw", 100.0, 0, -270.0, 270.0, wrap=True)
-    assert wide.to_counts(200.0) == -16000                    # from 0: -160 is nearer than 200
+    assert wide.to_counts(200.0) == -16000  # from 0: -160 is nearer than 200
     assert wide.to_counts(200.0, current_counts=25000) == 20000  # from 250: 200 is nearer
     assert wide.to_counts(-90.0, current_counts=25000) == 27000  # 270 is the shortest move from 250
     assert YAW.to_counts(180.0, current_counts=-17000) == -18000  # the +-180 tie goes to the near side

@@ -21,7 +21,8 @@ def test_status_pitch_absent():
 
 def test_status_tolerates_crlf_and_extra_whitespace():
     assert p.parse_line(b"  ST  Y: 2 , -7 ,3\tP:3,+8,8 \r\n") == Status(
-        p.AxisStatus(AxisState.HOMING, -7, 3), p.AxisStatus(AxisState.FAULT, 8, 8))
+        p.AxisStatus(AxisState.HOMING, -7, 3), p.AxisStatus(AxisState.FAULT, 8, 8)
+    )
 
 
 def test_fault_from_state_or_flag():
@@ -30,12 +31,34 @@ def test_fault_from_state_or_flag():
     assert not p.parse_line(b"ST Y:0,0,7").yaw.fault
 
 
-@pytest.mark.parametrize("line", [
-    b"ST Y:1,2", b"ST Y:9,0,0", b"ST Y:a,0,0", b"ST Y:0,0,-1", b"ST Y:0,0,65536", b"ST Y:0,99999999999,0",
-    b"ST Y:0,3000000000,0", b"ST P:0,0,0", b"ST Y:0,0,0 P:0,0", b"ST Y:0,0,0 Q:0,0,0", b"ST Y:0,0,0 P:0,0,0 P:0,0,0",
-    b"ST Y:0,0,0,", b"STY:0,0,0", b"st y:0,0,0", b"hello", b"\xff\xfeST Y:0,0,0", b"ST Y:0,\x000,0",
-    b"OK", b"OK MOVE extra", b"ERR MOVE", b"ok MOVE", b"ST Y:0,1.5,0", b"ST Y:0,--1,0",
-])
+@pytest.mark.parametrize(
+    "line",
+    [
+        b"ST Y:1,2",
+        b"ST Y:9,0,0",
+        b"ST Y:a,0,0",
+        b"ST Y:0,0,-1",
+        b"ST Y:0,0,65536",
+        b"ST Y:0,99999999999,0",
+        b"ST Y:0,3000000000,0",
+        b"ST P:0,0,0",
+        b"ST Y:0,0,0 P:0,0",
+        b"ST Y:0,0,0 Q:0,0,0",
+        b"ST Y:0,0,0 P:0,0,0 P:0,0,0",
+        b"ST Y:0,0,0,",
+        b"STY:0,0,0",
+        b"st y:0,0,0",
+        b"hello",
+        b"\xff\xfeST Y:0,0,0",
+        b"ST Y:0,\x000,0",
+        b"OK",
+        b"OK MOVE extra",
+        b"ERR MOVE",
+        b"ok MOVE",
+        b"ST Y:0,1.5,0",
+        b"ST Y:0,--1,0",
+    ],
+)
 def test_garbage_is_a_protocol_error(line):
     with pytest.raises(ProtocolError):
         p.parse_line(line)
@@ -49,12 +72,14 @@ def test_blank_lines_are_not_errors():
 def test_replies():
     assert p.parse_line(b"OK MOVE\r\n") == Reply("MOVE", True)
     assert p.parse_line(b"ERR MOVE yaw target 1 outside limits") == Reply("MOVE", False, "yaw target 1 outside limits")
-    assert p.parse_line(b"ERR ? line too long") == Reply("?", False, "line too long")   # verb unknown
+    assert p.parse_line(b"ERR ? line too long") == Reply("?", False, "line too long")  # verb unknown
 
 
 def test_status_round_trips_through_format():
-    for st in (Status(p.AxisStatus(AxisState.MOVING, -2**31, 0xFFFF), p.AxisStatus(AxisState.FAULT, 2**31 - 1, 8)),
-               Status(p.AxisStatus(AxisState.IDLE, 0, 1))):
+    for st in (
+        Status(p.AxisStatus(AxisState.MOVING, -(2**31), 0xFFFF), p.AxisStatus(AxisState.FAULT, 2**31 - 1, 8)),
+        Status(p.AxisStatus(AxisState.IDLE, 0, 1)),
+    ):
         assert p.parse_line(p.format_status(st)) == st
     assert p.format_status(Status(p.AxisStatus(AxisState.IDLE, -5, 17))) == b"ST Y:0,-5,17\n"
 
@@ -78,10 +103,20 @@ def test_commands():
         p.format_command(Command("JUMP"))
 
 
-@pytest.mark.parametrize("line,verb", [
-    (b"MOVE", "MOVE"), (b"MOVE 1", "MOVE"), (b"MOVE 1,2,3", "MOVE"), (b"MOVE x,2", "MOVE"),
-    (b"MOVE 9999999999,0", "MOVE"), (b"STOP now", "STOP"), (b"jump", "JUMP"), (b"12", "?"), (b"\xff", None),
-])
+@pytest.mark.parametrize(
+    "line,verb",
+    [
+        (b"MOVE", "MOVE"),
+        (b"MOVE 1", "MOVE"),
+        (b"MOVE 1,2,3", "MOVE"),
+        (b"MOVE x,2", "MOVE"),
+        (b"MOVE 9999999999,0", "MOVE"),
+        (b"STOP now", "STOP"),
+        (b"jump", "JUMP"),
+        (b"12", "?"),
+        (b"\xff", None),
+    ],
+)
 def test_bad_commands_name_their_verb(line, verb):
     with pytest.raises(ProtocolError) as exc:
         p.parse_command(line)
@@ -100,10 +135,10 @@ def test_line_buffer_joins_partial_lines():
 def test_line_buffer_caps_long_lines_and_recovers():
     buf = LineBuffer(16)
     out = buf.feed(b"x" * 10)
-    out += buf.feed(b"y" * 10)          # now over the cap: reported once, the rest dropped
+    out += buf.feed(b"y" * 10)  # now over the cap: reported once, the rest dropped
     out += buf.feed(b"z" * 10000)
     assert out == [Overlong(b"x" * 10 + b"y" * 6)]
-    assert buf.pending == 0             # nothing of the long line is held
+    assert buf.pending == 0  # nothing of the long line is held
     assert buf.feed(b"zz\nOK STOP\n") == [b"OK STOP"]
 
 

@@ -60,7 +60,7 @@ def test_overshoot_never_runs_into_a_soft_limit():
 
 def test_standstill_flag_only_after_standstill_ms():
     fw = Firmware(YAW, PITCH)
-    assert fw.status(0.0).yaw.standstill                      # at rest since power-up
+    assert fw.status(0.0).yaw.standstill  # at rest since power-up
     fw.handle(Command("MOVE", 300, 0), 0.0)
     st = fw.status(0.01)
     assert st.yaw.state == AxisState.MOVING and not st.yaw.standstill
@@ -84,7 +84,7 @@ def test_noise_only_while_moving_and_reproducible():
     assert a == b
     diffs = [c - p for c, p in a]
     assert any(diffs) and max(map(abs, diffs)) <= YAW.noise_counts
-    assert a[-1][0] == 3000                                   # at rest: exact
+    assert a[-1][0] == 3000  # at rest: exact
 
 
 def test_move_outside_soft_limits_is_refused_and_nothing_moves():
@@ -145,7 +145,7 @@ def test_fault_stops_the_axis_and_refuses_moves_until_cleared():
     for verb in (Command("MOVE", 0, 0), Command("HOME")):
         r = fw.handle(verb, 0.7)
         assert not r.ok and "fault on yaw" in r.reason
-    assert fw.handle(Command("STOP"), 0.7).ok                 # stopping is always allowed
+    assert fw.handle(Command("STOP"), 0.7).ok  # stopping is always allowed
     fw.advance(2.0)
     assert fw.yaw.pos == frozen
     fw.set_fault("yaw", False, 2.0)

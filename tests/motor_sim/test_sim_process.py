@@ -76,11 +76,11 @@ def exercise(conn: Conn) -> None:
     assert not conn.reply("MOVE").ok
     conn.send(b"X" * 1000 + b"\n")
     assert conn.reply("?").reason == "line too long"
-    conn.send(b"\n  \r\n")                     # blank lines: no reply, no harm
+    conn.send(b"\n  \r\n")  # blank lines: no reply, no harm
     conn.send(b"STOP\n")
     assert conn.reply("STOP").ok
     st = conn.status()
-    assert (st.yaw.counts, st.pitch.counts) == (1500, -700)   # none of the bad lines moved anything
+    assert (st.yaw.counts, st.pitch.counts) == (1500, -700)  # none of the bad lines moved anything
 
 
 def test_protocol_over_pty_and_tcp_with_trace(tmp_path, rig_config, stack):
@@ -94,7 +94,7 @@ def test_protocol_over_pty_and_tcp_with_trace(tmp_path, rig_config, stack):
     deadline = time.monotonic() + 5
     while os.path.realpath(pty_link) not in s.log("motor_sim") and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert os.path.realpath(pty_link) in s.log("motor_sim")    # the slave path is printed on stdout
+    assert os.path.realpath(pty_link) in s.log("motor_sim")  # the slave path is printed on stdout
 
     port = link.open_port(str(pty_link), 115200)
     try:
@@ -121,7 +121,7 @@ def test_protocol_over_pty_and_tcp_with_trace(tmp_path, rig_config, stack):
     records = [json.loads(line) for line in trace.read_text().splitlines()]
     assert len(records) > 100 and all(set(r) == TRACE_FIELDS for r in records)
     yaws = [r["yaw_counts"] for r in records]
-    assert max(yaws) == pytest.approx(1540.0)               # passed 1500 by the overshoot, then settled back
+    assert max(yaws) == pytest.approx(1540.0)  # passed 1500 by the overshoot, then settled back
     assert max(abs(r["yaw_velocity"]) for r in records) <= 6000.0 + 1e-6
     assert records[-1]["yaw_counts"] == 1500.0 and records[-1]["pitch_counts"] == -700.0
     assert all(b["unix_ms"] >= a["unix_ms"] for a, b in zip(records, records[1:]))
@@ -139,16 +139,20 @@ def test_yaw_only_firmware(tmp_path, rig_config, stack):
         port.close()
 
 
-@pytest.mark.parametrize("table,override,needle", [
-    ("motor_sim", {"yaw": {"accel_counts_s2": -1.0}}, "[motor_sim] yaw.accel_counts_s2"),
-    ("motor_sim", {"telemetry_hz": "fast"}, "[motor_sim] telemetry_hz"),
-    ("motor_sim", {"yaw": {"max_speed": 1.0}}, "yaw.max_speed"),
-    ("motor_gateway", {"pitch": {"counts_per_degree": 0.0}}, "counts_per_degree must be finite and non-zero"),
-    ("motor_gateway", {"prot": "x"}, "[motor_gateway] prot"),
-])
+@pytest.mark.parametrize(
+    "table,override,needle",
+    [
+        ("motor_sim", {"yaw": {"accel_counts_s2": -1.0}}, "[motor_sim] yaw.accel_counts_s2"),
+        ("motor_sim", {"telemetry_hz": "fast"}, "[motor_sim] telemetry_hz"),
+        ("motor_sim", {"yaw": {"max_speed": 1.0}}, "yaw.max_speed"),
+        ("motor_gateway", {"pitch": {"counts_per_degree": 0.0}}, "counts_per_degree must be finite and non-zero"),
+        ("motor_gateway", {"prot": "x"}, "[motor_gateway] prot"),
+    ],
+)
 def test_bad_config_fails_at_start_naming_the_key(table, override, needle, rig_config):
     cfg = rig_config(**{table: override})
-    out = subprocess.run([sys.executable, "-m", table, "--config", str(cfg)], cwd=REPO, capture_output=True,
-                         text=True, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", table, "--config", str(cfg)], cwd=REPO, capture_output=True, text=True, timeout=30
+    )
     assert out.returncode == 2
     assert needle in out.stderr

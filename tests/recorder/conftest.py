@@ -24,14 +24,24 @@ def recorded(rig_config, probe):
     for i in range(1, 21):
         sent.append((CMD_TOPIC, envelope("fgc.motor.cmd.v1", cmd(i), i, time_ms=1_700_000_000_000 + i * 100)))
     sent.append((TRIGGER_TOPIC, envelope("fgc.camera.trigger.v1", trigger("capA"), 21, time_ms=1_700_000_003_000)))
-    sent.append(("fgc/rig1/camera/cam0/frame", envelope("fgc.camera.frame.v1", frame("capA", "cam0"), 22,
-                                                        time_ms=1_700_000_003_100)))
-    sent.append(("fgc/rig1/image/cam0/stored", envelope("fgc.image.stored.v1", stored("capA", "cam0"), 23,
-                                                        time_ms=1_700_000_003_200)))
+    sent.append(
+        (
+            "fgc/rig1/camera/cam0/frame",
+            envelope("fgc.camera.frame.v1", frame("capA", "cam0"), 22, time_ms=1_700_000_003_100),
+        )
+    )
+    sent.append(
+        (
+            "fgc/rig1/image/cam0/stored",
+            envelope("fgc.image.stored.v1", stored("capA", "cam0"), 23, time_ms=1_700_000_003_200),
+        )
+    )
     for topic, env in sent:
         probe.send_raw(topic, raw(env))
-    wait_until(lambda: query.count_events(query.connect(r.store.path), source="fgc/rig1/tester") == len(sent),
-               what="the stream to be stored")
+    wait_until(
+        lambda: query.count_events(query.connect(r.store.path), source="fgc/rig1/tester") == len(sent),
+        what="the stream to be stored",
+    )
     yield r.store.path, [e for _, e in sent]
     r.stop()
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from fgc_common.envelope import make_envelope
 
@@ -23,18 +24,38 @@ def trigger(capture_id: str, unix_ms: int = 1_700_000_000_000, yaw: float = 10.0
 
 
 def frame(capture_id: str, label: str, unix_ms: int = 1_700_000_000_000, frame_id: int = 1) -> dict:
-    return {"capture_id": capture_id, "label": label, "spool_path": f"/spool/{capture_id}-{label}.frame",
-            "width": 640, "height": 480, "pixel_format": "Mono8", "unix_ms": unix_ms, "yaw_deg": 10.0,
-            "pitch_deg": 5.0, "frame_id": frame_id}
+    return {
+        "capture_id": capture_id,
+        "label": label,
+        "spool_path": f"/spool/{capture_id}-{label}.frame",
+        "width": 640,
+        "height": 480,
+        "pixel_format": "Mono8",
+        "unix_ms": unix_ms,
+        "yaw_deg": 10.0,
+        "pitch_deg": 5.0,
+        "frame_id": frame_id,
+    }
 
 
 def stored(capture_id: str, label: str, unix_ms: int = 1_700_000_000_000, size: int = 1234) -> dict:
-    return {"capture_id": capture_id, "label": label, "path": f"data/{label}/{unix_ms}.jxl", "unix_ms": unix_ms,
-            "yaw_deg": 10.0, "pitch_deg": 5.0, "width": 480, "height": 640, "bytes": size, "encode_ms": 12.5}
+    return {
+        "capture_id": capture_id,
+        "label": label,
+        "path": f"data/{label}/{unix_ms}.jxl",
+        "unix_ms": unix_ms,
+        "yaw_deg": 10.0,
+        "pitch_deg": 5.0,
+        "width": 480,
+        "height": 640,
+        "bytes": size,
+        "encode_ms": 12.5,
+    }
 
 
-def envelope(event_type: str, data: dict, sequence: int, source: str = "fgc/rig1/tester",
-             time_ms: int | None = None) -> dict:
+def envelope(
+    event_type: str, data: dict, sequence: int, source: str = "fgc/rig1/tester", time_ms: int | None = None
+) -> dict:
     return make_envelope(source, event_type, data, sequence, time_ms=time_ms)
 
 

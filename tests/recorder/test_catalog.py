@@ -6,13 +6,15 @@ from .helpers import frame, stored, trigger
 
 
 def test_a_full_capture_joins_trigger_frames_and_files():
-    cat = project([
-        (TRIGGER, "e1", trigger("cap1", unix_ms=1000, yaw=30.0, pitch=-5.0)),
-        (FRAME, "e2", frame("cap1", "cam0")),
-        (FRAME, "e3", frame("cap1", "cam1")),
-        (STORED, "e4", stored("cap1", "cam1", size=10)),
-        (STORED, "e5", stored("cap1", "cam0", size=20)),
-    ])
+    cat = project(
+        [
+            (TRIGGER, "e1", trigger("cap1", unix_ms=1000, yaw=30.0, pitch=-5.0)),
+            (FRAME, "e2", frame("cap1", "cam0")),
+            (FRAME, "e3", frame("cap1", "cam1")),
+            (STORED, "e4", stored("cap1", "cam1", size=10)),
+            (STORED, "e5", stored("cap1", "cam0", size=20)),
+        ]
+    )
     cap = cat["cap1"]
     assert (cap.trigger_ms, cap.yaw_deg, cap.pitch_deg, cap.grid_index) == (1000, 30.0, -5.0, 3)
     assert cap.cameras == ["cam0", "cam1"] and cap.complete and cap.total_bytes == 30
@@ -22,20 +24,29 @@ def test_a_full_capture_joins_trigger_frames_and_files():
 
 
 def test_missing_file_makes_it_incomplete_and_captures_stay_separate():
-    cat = project([
-        (TRIGGER, "a", trigger("c1")), (FRAME, "b", frame("c1", "cam0")),
-        (TRIGGER, "c", trigger("c2")), (FRAME, "d", frame("c2", "cam0")), (STORED, "e", stored("c2", "cam0")),
-    ])
+    cat = project(
+        [
+            (TRIGGER, "a", trigger("c1")),
+            (FRAME, "b", frame("c1", "cam0")),
+            (TRIGGER, "c", trigger("c2")),
+            (FRAME, "d", frame("c2", "cam0")),
+            (STORED, "e", stored("c2", "cam0")),
+        ]
+    )
     assert list(cat) == ["c1", "c2"]
     assert not cat["c1"].complete and cat["c2"].complete
 
 
 def test_first_trigger_wins_and_a_reencode_replaces_the_file():
-    cat = project([
-        (TRIGGER, "t1", trigger("c", yaw=1.0)), (TRIGGER, "t2", trigger("c", yaw=2.0)),
-        (FRAME, "f", frame("c", "cam0")),
-        (STORED, "s1", stored("c", "cam0", size=5)), (STORED, "s2", stored("c", "cam0", size=5)),
-    ])
+    cat = project(
+        [
+            (TRIGGER, "t1", trigger("c", yaw=1.0)),
+            (TRIGGER, "t2", trigger("c", yaw=2.0)),
+            (FRAME, "f", frame("c", "cam0")),
+            (STORED, "s1", stored("c", "cam0", size=5)),
+            (STORED, "s2", stored("c", "cam0", size=5)),
+        ]
+    )
     cap = cat["c"]
     assert cap.yaw_deg == 1.0 and cap.trigger_event_id == "t1"
     assert len(cap.files) == 1 and cap.files["cam0"].event_id == "s2"

@@ -19,8 +19,7 @@ def test_valid_event_keeps_raw_bytes_and_indexed_columns():
     payload = raw(env)
     row = c(TRIGGER_TOPIC, payload, retained=True)
     assert isinstance(row, EventRow)
-    assert (row.id, row.type, row.source, row.sequence) == (env["id"], "fgc.camera.trigger.v1",
-                                                           "fgc/rig1/tester", 9)
+    assert (row.id, row.type, row.source, row.sequence) == (env["id"], "fgc.camera.trigger.v1", "fgc/rig1/tester", 9)
     assert row.time_ms == 1_700_000_000_123 and row.received_ms == 42 and row.retained
     assert row.capture_id == "cap7" and row.payload == payload and row.topic == TRIGGER_TOPIC
 
@@ -29,16 +28,19 @@ def test_event_without_capture_id_has_none():
     assert c(CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(1), 1))).capture_id is None
 
 
-@pytest.mark.parametrize("topic,payload,code", [
-    (CMD_TOPIC, b"{nope", "input.malformed_json"),
-    (CMD_TOPIC, b"\xff\xfe", "input.malformed_json"),
-    (CMD_TOPIC, b'{"a": NaN}', "input.malformed_json"),
-    (CMD_TOPIC, b"[1, 2]", "input.invalid_envelope"),
-    (CMD_TOPIC, b'{"specversion": "1.0"}', "input.invalid_envelope"),
-    (CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", {"action": "fly"}, 1)), "input.invalid_data"),
-    (CMD_TOPIC, b"x" * (65 * 1024), "input.too_large"),
-    (TRIGGER_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(1), 1)), "input.topic_mismatch"),
-])
+@pytest.mark.parametrize(
+    "topic,payload,code",
+    [
+        (CMD_TOPIC, b"{nope", "input.malformed_json"),
+        (CMD_TOPIC, b"\xff\xfe", "input.malformed_json"),
+        (CMD_TOPIC, b'{"a": NaN}', "input.malformed_json"),
+        (CMD_TOPIC, b"[1, 2]", "input.invalid_envelope"),
+        (CMD_TOPIC, b'{"specversion": "1.0"}', "input.invalid_envelope"),
+        (CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", {"action": "fly"}, 1)), "input.invalid_data"),
+        (CMD_TOPIC, b"x" * (65 * 1024), "input.too_large"),
+        (TRIGGER_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(1), 1)), "input.topic_mismatch"),
+    ],
+)
 def test_invalid_input_is_rejected_with_the_consumers_code(topic, payload, code):
     row = c(topic, payload)
     assert isinstance(row, RejectedRow)

@@ -37,8 +37,20 @@ def test_captures_table_and_json(recorded, rig_config):
 
 def test_events_filters(recorded, rig_config):
     db, sent = recorded
-    res = run("--db", str(db), "--config", str(rig_config()), "events", "--type", "fgc.motor.cmd.v1",
-              "--since", "1700000000500", "--until", "2023-11-14T22:13:21.500Z", "--json")
+    res = run(
+        "--db",
+        str(db),
+        "--config",
+        str(rig_config()),
+        "events",
+        "--type",
+        "fgc.motor.cmd.v1",
+        "--since",
+        "1700000000500",
+        "--until",
+        "2023-11-14T22:13:21.500Z",
+        "--json",
+    )
     assert res.exit_code == 0, res.output
     ids = [json.loads(line)["id"] for line in res.output.splitlines()]
     assert ids == [e["id"] for e in sent[4:14]]  # commands 5..14: times [20.500, 21.500)
@@ -48,8 +60,14 @@ def test_events_filters(recorded, rig_config):
 
 def test_gaps_and_rejected_empty_store_tables(recorded, rig_config):
     cfg = str(rig_config())
-    assert run("--config", cfg, "gaps").output.split() == ["detected", "(UTC)", "source", "expected", "received",
-                                                           "missing"]
+    assert run("--config", cfg, "gaps").output.split() == [
+        "detected",
+        "(UTC)",
+        "source",
+        "expected",
+        "received",
+        "missing",
+    ]
     assert json.loads(run("--config", cfg, "rejected", "--json").output) == []
 
 
@@ -65,17 +83,21 @@ def test_replay_refuses_the_live_rig_without_a_target(recorded, rig_config):
 
 
 def test_replay_command_to_another_rig(recorded, rig_config, probe):
-    res = run("--config", str(rig_config()), "replay", "--speed", "0", "--to-rig", "rigB",
-              "--source", "fgc/rig1/tester")
+    res = run(
+        "--config", str(rig_config()), "replay", "--speed", "0", "--to-rig", "rigB", "--source", "fgc/rig1/tester"
+    )
     assert res.exit_code == 0 and "replayed 23 events (23 acknowledged)" in res.output
     probe.wait_for(lambda m: len([x for x in m if x.topic.startswith("fgc/rigB/")]) == 23, what="23 replayed")
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["events", "--since", "yesterday-ish"], "not a time"),
-    (["captures", "--limit", "0"], "Invalid value"),
-    (["export-mcap", "out.mcap", "--compression", "bzip9"], "unknown compression"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["events", "--since", "yesterday-ish"], "not a time"),
+        (["captures", "--limit", "0"], "Invalid value"),
+        (["export-mcap", "out.mcap", "--compression", "bzip9"], "unknown compression"),
+    ],
+)
 def test_bad_arguments_fail_clearly(recorded, rig_config, args, needle):
     res = runner.invoke(app, ["--config", str(rig_config()), *args])
     assert res.exit_code == 2 and needle in res.output
@@ -91,7 +113,12 @@ def test_missing_database_and_bad_config_fail_clearly(tmp_path):
 
 
 def test_runs_as_a_module(recorded, rig_config):
-    out = subprocess.run([sys.executable, "-m", "recorder.cli", "--config", str(rig_config()), "captures", "--json"],
-                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "recorder.cli", "--config", str(rig_config()), "captures", "--json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)[0]["capture_id"] == "capA"

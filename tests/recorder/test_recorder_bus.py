@@ -85,8 +85,10 @@ def test_invalid_messages_land_in_rejected_and_nothing_else_changes(recorder, pr
     err = probe.wait_type("fgc.error.v1", where=lambda m: m.json["source"] == "fgc/rig1/recorder")
     assert err[0].data["topic"] == "fgc/rig1/nobody/reads/this" and err[0].data["input"] == "garbage"
     store().validate_event(err[0].json)
-    wait_until(lambda: db_count(db, "SELECT count(*) FROM events WHERE type = 'fgc.error.v1'") == 1,
-               what="the recorder's own error event to be recorded too")
+    wait_until(
+        lambda: db_count(db, "SELECT count(*) FROM events WHERE type = 'fgc.error.v1'") == 1,
+        what="the recorder's own error event to be recorded too",
+    )
     assert len(probe.of_type("fgc.error.v1")) == 1
     assert r.counters.rejected == 8
 
@@ -103,7 +105,8 @@ def test_gaps_are_published_and_stored_and_restarts_are_not_gaps(recorder, probe
     db = db_of(r)
     wait_until(lambda: db_count(db, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 9, what="all 9")
     assert query.gaps(query.connect(db)) == [
-        {"source": src, "expected": 4, "received": 6, "missing": 2, "detected_ms": gap_ms(db)}]
+        {"source": src, "expected": 4, "received": 6, "missing": 2, "detected_ms": gap_ms(db)}
+    ]
     assert len(probe.of_type("fgc.recorder.gap.v1")) == 1
 
 
@@ -119,8 +122,9 @@ def test_restart_resumes_the_gap_state_and_keeps_the_store(rig_config, probe):
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
     for seq in (1, 2, 3):
         probe.send_raw(CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(seq), seq, source=src)))
-    wait_until(lambda: db_count(r.store.path, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 3,
-               what="3 stored")
+    wait_until(
+        lambda: db_count(r.store.path, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 3, what="3 stored"
+    )
     r.stop()
     r2 = Recorder(cfg)
     r2.start()
@@ -135,6 +139,7 @@ def test_restart_resumes_the_gap_state_and_keeps_the_store(rig_config, probe):
 
 def test_capture_catalog_from_live_events(recorder, probe):
     from .helpers import frame, stored
+
     r = recorder()
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
     probe.send(TRIGGER_TOPIC, "fgc.camera.trigger.v1", trigger("cap42", unix_ms=1_700_000_000_500))
@@ -176,29 +181,41 @@ def test_bad_config_and_a_file_that_is_not_a_database_fail_at_start_with_a_clear
     import sys
 
     from tests.fixtures.broker import REPO
+
     cfg = rig_config(recorder={"batch_max": 0})
-    out = subprocess.run([sys.executable, "-m", "recorder", "--config", str(cfg)], cwd=REPO, capture_output=True,
-                         text=True, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", "recorder", "--config", str(cfg)], cwd=REPO, capture_output=True, text=True, timeout=30
+    )
     assert out.returncode == 2 and "[recorder] batch_max" in out.stderr
     junk = tmp_path / "junk.sqlite"
     junk.write_bytes(b"this is not a database" * 100)
     from recorder.store import EventStore, StoreError
-    with pytest.raises(StoreError, match="junk.sqlite: cannot open the event database"):
+
+    with pytest.raises(StoreError, match=r"junk\.sqlite: cannot open the event database"):
         EventStore(junk).open()
 
 
 def test_retained_messages_from_before_the_recorder_are_not_gaps(broker, probe, recorder):
     src = "fgc/rig1/scheduler"
     # the scheduler has been running a while: its retained state carries a high sequence number
-    probe.send_raw("fgc/rig1/scheduler/status", raw(envelope("fgc.service.status.v1", {
-        "service": "scheduler", "state": "online", "version": "0.1.0"}, 1, source=src)), retain=True)
+    probe.send_raw(
+        "fgc/rig1/scheduler/status",
+        raw(
+            envelope(
+                "fgc.service.status.v1", {"service": "scheduler", "state": "online", "version": "0.1.0"}, 1, source=src
+            )
+        ),
+        retain=True,
+    )
     probe.send_raw("fgc/rig1/motor/cmd", raw(envelope("fgc.motor.cmd.v1", cmd(1), 57, source=src)), retain=True)
     r = recorder()
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
     for seq in (58, 59):
         probe.send_raw(CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", cmd(seq), seq, source=src)))
-    wait_until(lambda: db_count(r.store.path, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 4,
-               what="2 retained + 2 live")
+    wait_until(
+        lambda: db_count(r.store.path, "SELECT count(*) FROM events WHERE source = ?", (src,)) == 4,
+        what="2 retained + 2 live",
+    )
     assert db_count(r.store.path, "SELECT count(*) FROM events WHERE retained = 1 AND source = ?", (src,)) == 2
     assert db_count(r.store.path, "SELECT count(*) FROM gaps") == 0
     assert probe.of_type("fgc.recorder.gap.v1") == []

@@ -61,8 +61,11 @@ def test_sigkill_for_20s_loses_and_doubles_nothing(rig_config, stack, probe):
     db = cfg.parent / "run" / "events.sqlite"
     s = stack(cfg)
     s.start("recorder")
-    probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status"
-                    and m.data["state"] == "online", timeout=20)
+    probe.wait_type(
+        "fgc.service.status.v1",
+        where=lambda m: m.topic == "fgc/rig1/recorder/status" and m.data["state"] == "online",
+        timeout=20,
+    )
     pub = Publisher(probe)
     pub.start()
     wait_until(lambda: db_count(db, TESTER) >= 1000, what="the recorder to store the first events")

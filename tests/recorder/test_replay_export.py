@@ -34,8 +34,15 @@ def test_replay_to_a_second_broker_keeps_ids_payloads_and_the_range(recorded, br
     p2 = Probe(broker2.host, broker2.port, topic="#", client_id="probe-b")
     try:
         conn = query.connect(db)
-        result = replay(conn, BrokerSettings(host=broker2.host, port=broker2.port), from_rig="rig1", speed=0,
-                        source="fgc/rig1/tester", since_ms=1_700_000_000_500, until_ms=1_700_000_003_100)
+        result = replay(
+            conn,
+            BrokerSettings(host=broker2.host, port=broker2.port),
+            from_rig="rig1",
+            speed=0,
+            source="fgc/rig1/tester",
+            since_ms=1_700_000_000_500,
+            until_ms=1_700_000_003_100,
+        )
         want = [e for e in sent if 1_700_000_000_500 <= _ms(e) < 1_700_000_003_100]
         assert result.published == result.acknowledged == len(want) == 17
         got = p2.wait_for(lambda msgs: msgs if len(msgs) >= len(want) else None, what="the replayed range")
@@ -48,6 +55,7 @@ def test_replay_to_a_second_broker_keeps_ids_payloads_and_the_range(recorded, br
 
 def _ms(env) -> int:
     from recorder.classify import time_ms_of
+
     return time_ms_of(env["time"])
 
 
@@ -64,8 +72,10 @@ def test_replay_under_another_rig_and_prefix_and_a_recorder_there_sees_duplicate
         p2.close()
     # a recorder for rig "shadow" on the second broker: a second replay of the same range adds nothing
     cfg_path = tmp_path / "shadow.toml"
-    cfg_path.write_text(f'[rig]\nname = "shadow"\n[broker]\nhost = "{broker2.host}"\nport = {broker2.port}\n'
-                        f'[recorder]\ndb_path = "{tmp_path / "shadow.sqlite"}"\n')
+    cfg_path.write_text(
+        f'[rig]\nname = "shadow"\n[broker]\nhost = "{broker2.host}"\nport = {broker2.port}\n'
+        f'[recorder]\ndb_path = "{tmp_path / "shadow.sqlite"}"\n'
+    )
     shadow = Recorder(load_config("recorder", RecorderSettings, cfg_path))
     shadow.start()
     try:
@@ -94,8 +104,15 @@ def test_replay_at_speed_follows_the_receive_times(recorded, broker2):
     conn = query.connect(db)
     evs = query.events(conn, source="fgc/rig1/tester")
     span_s = (evs[-1].received_ms - evs[0].received_ms) / 1000
-    replay(conn, BrokerSettings(host=broker2.host, port=broker2.port), from_rig="rig1", speed=10,
-           source="fgc/rig1/tester", sleep=fake_sleep, monotonic=lambda: clock[0])
+    replay(
+        conn,
+        BrokerSettings(host=broker2.host, port=broker2.port),
+        from_rig="rig1",
+        speed=10,
+        source="fgc/rig1/tester",
+        sleep=fake_sleep,
+        monotonic=lambda: clock[0],
+    )
     assert sum(slept) == pytest.approx(span_s / 10, abs=1e-6)
 
 
@@ -104,6 +121,7 @@ def test_replay_refuses_a_bad_prefix_and_an_unreachable_broker(tmp_path):
     with pytest.raises(ReplayError, match="prefix"):
         replay(conn, BrokerSettings(), from_rig="rig1", prefix="a/#/")
     from tests.fixtures.broker import free_port
+
     with pytest.raises(ReplayError, match="cannot reach"):
         replay(conn, BrokerSettings(port=free_port()), from_rig="rig1", connect_timeout_s=0.5)
 

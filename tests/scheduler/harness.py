@@ -8,30 +8,41 @@ from typing import Any
 from fgc_common.schemas import store
 from scheduler.core import CoreConfig, SchedulerCore
 from scheduler.grid import Grid
-from scheduler.messages import (Axis, Connected, ErrorOut, Publish, RestoreState, Telemetry, TimerFired)
+from scheduler.messages import Axis, Connected, ErrorOut, Publish, RestoreState, Telemetry, TimerFired
 
 T0 = 1000.0
 UNIX0 = 1_800_000_000_000
 
-DEFAULTS: dict[str, Any] = dict(interval_s=2.0, settle_tolerance_deg=0.05, settle_ms=150, move_timeout_s=15.0,
-                                trigger_timeout_s=5.0, restore_wait_s=2.0, telemetry_gap_s=1.0)
+DEFAULTS: dict[str, Any] = dict(
+    interval_s=2.0,
+    settle_tolerance_deg=0.05,
+    settle_ms=150,
+    move_timeout_s=15.0,
+    trigger_timeout_s=5.0,
+    restore_wait_s=2.0,
+    telemetry_gap_s=1.0,
+)
 
 
-def tel(yaw: float, pitch: float | None = 0.0, still: bool = True, fault: bool = False,
-        pitch_still: bool | None = None) -> Telemetry:
+def tel(
+    yaw: float, pitch: float | None = 0.0, still: bool = True, fault: bool = False, pitch_still: bool | None = None
+) -> Telemetry:
     def axis(deg: float, s: bool) -> Axis:
-        return Axis(degrees=deg, counts=round(deg * 100), standstill=s, state="idle" if s else "moving",
-                    fault=fault)
-    return Telemetry(yaw=axis(yaw, still), pitch=None if pitch is None else axis(
-        pitch, still if pitch_still is None else pitch_still))
+        return Axis(degrees=deg, counts=round(deg * 100), standstill=s, state="idle" if s else "moving", fault=fault)
+
+    return Telemetry(
+        yaw=axis(yaw, still),
+        pitch=None if pitch is None else axis(pitch, still if pitch_still is None else pitch_still),
+    )
 
 
 class Harness:
     def __init__(self, grid: Grid | None = None, **cfg: Any):
         self.grid = grid or Grid([0.0, 10.0, 20.0], [0.0])
         self._ids = itertools.count(1)
-        self.core = SchedulerCore(CoreConfig(grid=self.grid, **{**DEFAULTS, **cfg}),
-                                  new_id=lambda: f"id{next(self._ids)}")
+        self.core = SchedulerCore(
+            CoreConfig(grid=self.grid, **{**DEFAULTS, **cfg}), new_id=lambda: f"id{next(self._ids)}"
+        )
         self.t = T0
         self.log: list[Publish | ErrorOut] = []
 
@@ -46,8 +57,9 @@ class Harness:
             if isinstance(o, Publish):
                 store().validate_data(o.event_type, o.data)
             else:
-                store().validate_data("fgc.error.v1", {"service": "scheduler", "code": o.code,
-                                                       "message": o.message, **o.fields})
+                store().validate_data(
+                    "fgc.error.v1", {"service": "scheduler", "code": o.code, "message": o.message, **o.fields}
+                )
         self.log.extend(out)
         return out
 

@@ -18,15 +18,18 @@ def running(**cfg) -> Harness:
     return h
 
 
-@pytest.mark.parametrize("data,applied", [
-    ({"control_code": 0}, {"control_code": 0}),
-    ({"control_code": 1}, {"control_code": 1}),                    # the configured target_hdg is known
-    ({"control_code": 1, "target_hdg": 359.5}, {"control_code": 1, "target_hdg": 359.5}),
-    ({"target_hdg": 0}, {"target_hdg": 0.0}),
-    ({"active": False}, {"active": False}),
-    ({"interval_s": 86400}, {"interval_s": 86400.0}),
-    ({"interval_s": 0.01, "active": True, "unknown_field": 3}, {"interval_s": 0.01, "active": True}),
-])
+@pytest.mark.parametrize(
+    "data,applied",
+    [
+        ({"control_code": 0}, {"control_code": 0}),
+        ({"control_code": 1}, {"control_code": 1}),  # the configured target_hdg is known
+        ({"control_code": 1, "target_hdg": 359.5}, {"control_code": 1, "target_hdg": 359.5}),
+        ({"target_hdg": 0}, {"target_hdg": 0.0}),
+        ({"active": False}, {"active": False}),
+        ({"interval_s": 86400}, {"interval_s": 86400.0}),
+        ({"interval_s": 0.01, "active": True, "unknown_field": 3}, {"interval_s": 0.01, "active": True}),
+    ],
+)
 def test_accepted_requests_echo_what_was_applied(data, applied):
     h = running()
     out = h.feed(ControlRequest("env-1", {**data, "correlation_id": "corr-1"}))
@@ -40,30 +43,36 @@ def test_without_correlation_id_the_envelope_id_is_echoed():
     assert res["correlation_id"] == "env-42" and res["request_id"] == "env-42"
 
 
-@pytest.mark.parametrize("data,reason", [
-    ({}, "empty request"),
-    ({"correlation_id": "only-this"}, "empty request"),
-    ({"contol_code": 1}, "unknown fields: contol_code"),
-    ({"control_code": 2}, "unknown control code 2"),
-    ({"control_code": True}, "unknown control code True"),
-    ({"control_code": "1"}, "unknown control code '1'"),
-    ({"target_hdg": 360.0}, "out of range"),
-    ({"target_hdg": -0.5}, "out of range"),
-    ({"target_hdg": float("nan")}, "out of range"),
-    ({"target_hdg": float("inf")}, "out of range"),
-    ({"target_hdg": "north"}, "out of range"),
-    ({"active": "yes"}, "active must be true or false"),
-    ({"interval_s": 0}, "interval_s 0 out of range"),
-    ({"interval_s": -1.0}, "out of range"),
-    ({"interval_s": 86401}, "out of range"),
-    ({"interval_s": 5, "control_code": 7}, "unknown control code 7"),   # one bad field rejects all
-])
+@pytest.mark.parametrize(
+    "data,reason",
+    [
+        ({}, "empty request"),
+        ({"correlation_id": "only-this"}, "empty request"),
+        ({"contol_code": 1}, "unknown fields: contol_code"),
+        ({"control_code": 2}, "unknown control code 2"),
+        ({"control_code": True}, "unknown control code True"),
+        ({"control_code": "1"}, "unknown control code '1'"),
+        ({"target_hdg": 360.0}, "out of range"),
+        ({"target_hdg": -0.5}, "out of range"),
+        ({"target_hdg": float("nan")}, "out of range"),
+        ({"target_hdg": float("inf")}, "out of range"),
+        ({"target_hdg": "north"}, "out of range"),
+        ({"active": "yes"}, "active must be true or false"),
+        ({"interval_s": 0}, "interval_s 0 out of range"),
+        ({"interval_s": -1.0}, "out of range"),
+        ({"interval_s": 86401}, "out of range"),
+        ({"interval_s": 5, "control_code": 7}, "unknown control code 7"),  # one bad field rejects all
+    ],
+)
 def test_rejected_requests_give_the_reason_and_change_nothing(data, reason):
     h = running()
     before = h.core.state()
-    out = h.feed(ControlRequest("env-9", {**data, "correlation_id": "c9"}) if "correlation_id" not in data
-                 else ControlRequest("env-9", data))
-    assert kinds(out) == ["result:rejected"]            # no state publish, no motor command
+    out = h.feed(
+        ControlRequest("env-9", {**data, "correlation_id": "c9"})
+        if "correlation_id" not in data
+        else ControlRequest("env-9", data)
+    )
+    assert kinds(out) == ["result:rejected"]  # no state publish, no motor command
     res = pubs(out, RESULT)[0]
     assert res["accepted"] is False and reason in res["reason"]
     assert res["correlation_id"] in ("c9", "only-this") and res["request_id"] == "env-9"
@@ -80,7 +89,7 @@ def test_a_heading_outside_the_yaw_limits_is_rejected():
     res = pubs(h.feed(ControlRequest("e", {"control_code": 1, "target_hdg": 180.0})), RESULT)[0]
     assert not res["accepted"] and "outside the yaw limits [-90.0, 90.0]" in res["reason"]
     assert h.core.control_code == 0
-    out = h.feed(ControlRequest("e2", {"control_code": 1, "target_hdg": 270.0}))   # = -90, reachable
+    out = h.feed(ControlRequest("e2", {"control_code": 1, "target_hdg": 270.0}))  # = -90, reachable
     assert pubs(out, RESULT)[0]["accepted"]
     assert pubs(out, "fgc.motor.cmd.v1")[0]["yaw_deg"] == -90.0
 

@@ -8,13 +8,25 @@ import pytest
 
 import scheduler.core as core_mod
 from scheduler.grid import Grid
-from scheduler.messages import CameraStatus, Connected, ControlRequest, FrameArrived, MotorEvent, RestoreState, TimerFired
+from scheduler.messages import (
+    CameraStatus,
+    Connected,
+    ControlRequest,
+    FrameArrived,
+    MotorEvent,
+    RestoreState,
+    TimerFired,
+)
 from scheduler.transitions import TRANSITIONS, IllegalTransition, Phase, Trigger, next_phase
 
 from .harness import UNIX0, Harness, errors, kinds, moves, pubs, tel
 
-STATE, TRIG, MOTOR, RESULT = ("fgc.scheduler.state.v1", "fgc.camera.trigger.v1", "fgc.motor.cmd.v1",
-                              "fgc.control.result.v1")
+STATE, TRIG, MOTOR, RESULT = (
+    "fgc.scheduler.state.v1",
+    "fgc.camera.trigger.v1",
+    "fgc.motor.cmd.v1",
+    "fgc.control.result.v1",
+)
 
 
 def started(**cfg) -> Harness:
@@ -33,8 +45,8 @@ def test_nothing_is_published_while_waiting_for_the_retained_state():
     h = Harness()
     assert h.feed(Connected()) == []
     assert h.core.next_deadline() == pytest.approx(h.t + 2.0)
-    assert h.feed(tel(0.0), dt=1.0) == []          # telemetry is recorded, but no move, no state yet
-    out = h.fire()                                # no retained state came: start from config
+    assert h.feed(tel(0.0), dt=1.0) == []  # telemetry is recorded, but no move, no state yet
+    out = h.fire()  # no retained state came: start from config
     assert kinds(out) == ["motor:move", "state:moving"]
     assert moves(out)[0] == {"command_id": "id1", "action": "move", "yaw_deg": 0.0, "pitch_deg": 0.0}
 
@@ -44,34 +56,60 @@ def test_no_move_before_the_first_telemetry():
     h.feed(Connected())
     out = h.fire()
     assert kinds(out) == ["state:idle"]
-    assert h.core.next_deadline() is None          # nothing to wake for: waiting for telemetry
+    assert h.core.next_deadline() is None  # nothing to wake for: waiting for telemetry
     out = h.feed(tel(3.0))
     assert kinds(out) == ["motor:move", "state:moving"]
 
 
 def test_restore_resumes_mode_index_direction_and_settings():
     h = Harness(grid=Grid([0.0, 10.0, 20.0, 30.0], [0.0]))
-    retained = {"control_code": 0, "active": True, "phase": "settling", "grid_index": 2, "grid_direction": -1,
-                "grid_size": 4, "target_hdg": 45.0, "interval_s": 7.5, "captures_total": 12,
-                "last_capture": {"capture_id": "c11", "unix_ms": 5, "yaw_deg": 30.0, "pitch_deg": 0.0}}
+    retained = {
+        "control_code": 0,
+        "active": True,
+        "phase": "settling",
+        "grid_index": 2,
+        "grid_direction": -1,
+        "grid_size": 4,
+        "target_hdg": 45.0,
+        "interval_s": 7.5,
+        "captures_total": 12,
+        "last_capture": {"capture_id": "c11", "unix_ms": 5, "yaw_deg": 30.0, "pitch_deg": 0.0},
+    }
     h.feed(Connected())
     out = h.feed(RestoreState(retained))
-    assert kinds(out) == ["state:idle"]             # restored at once, no need to wait out the 2 s
+    assert kinds(out) == ["state:idle"]  # restored at once, no need to wait out the 2 s
     st = pubs(out, STATE)[0]
-    assert (st["grid_index"], st["grid_direction"], st["interval_s"], st["target_hdg"], st["captures_total"]) == \
-        (2, -1, 7.5, 45.0, 12)
+    assert (st["grid_index"], st["grid_direction"], st["interval_s"], st["target_hdg"], st["captures_total"]) == (
+        2,
+        -1,
+        7.5,
+        45.0,
+        12,
+    )
     out = h.feed(tel(0.0))
-    assert moves(out)[0]["yaw_deg"] == 20.0         # the retained index, not yet captured
+    assert moves(out)[0]["yaw_deg"] == 20.0  # the retained index, not yet captured
     capture_waypoint(h, 20.0)
-    assert h.core.grid_index == 1                   # direction -1 kept
+    assert h.core.grid_index == 1  # direction -1 kept
     assert h.core.next_deadline() == pytest.approx(h.t + 7.5)
 
 
 def test_restore_of_code_1_points_at_the_retained_heading():
     h = Harness()
     h.feed(Connected())
-    h.feed(RestoreState({"control_code": 1, "active": True, "phase": "idle", "grid_index": 0,
-                         "grid_direction": 1, "grid_size": 3, "target_hdg": 270.0, "interval_s": 1.0}))
+    h.feed(
+        RestoreState(
+            {
+                "control_code": 1,
+                "active": True,
+                "phase": "idle",
+                "grid_index": 0,
+                "grid_direction": 1,
+                "grid_size": 3,
+                "target_hdg": 270.0,
+                "interval_s": 1.0,
+            }
+        )
+    )
     out = h.feed(tel(0.0, 12.5))
     assert moves(out)[0] == {"command_id": "id1", "action": "move", "yaw_deg": -90.0, "pitch_deg": 12.5}
 
@@ -79,8 +117,20 @@ def test_restore_of_code_1_points_at_the_retained_heading():
 def test_restore_paused_makes_no_move():
     h = Harness()
     h.feed(Connected())
-    h.feed(RestoreState({"control_code": 0, "active": False, "phase": "idle", "grid_index": 1,
-                         "grid_direction": 1, "grid_size": 3, "target_hdg": None, "interval_s": 1.0}))
+    h.feed(
+        RestoreState(
+            {
+                "control_code": 0,
+                "active": False,
+                "phase": "idle",
+                "grid_index": 1,
+                "grid_direction": 1,
+                "grid_size": 3,
+                "target_hdg": None,
+                "interval_s": 1.0,
+            }
+        )
+    )
     assert moves(h.feed(tel(0.0))) == []
     assert h.core.next_deadline() is None
 
@@ -88,16 +138,40 @@ def test_restore_paused_makes_no_move():
 def test_restore_with_an_index_beyond_the_grid_starts_at_zero():
     h = Harness()
     h.feed(Connected())
-    h.feed(RestoreState({"control_code": 0, "active": True, "phase": "idle", "grid_index": 9,
-                         "grid_direction": -1, "grid_size": 10, "target_hdg": 0.0, "interval_s": 1.0}))
+    h.feed(
+        RestoreState(
+            {
+                "control_code": 0,
+                "active": True,
+                "phase": "idle",
+                "grid_index": 9,
+                "grid_direction": -1,
+                "grid_size": 10,
+                "target_hdg": 0.0,
+                "interval_s": 1.0,
+            }
+        )
+    )
     assert (h.core.grid_index, h.core.grid_direction) == (0, 1)
 
 
 def test_unusable_retained_state_is_an_error_and_config_is_used():
     h = Harness()
     h.feed(Connected())
-    out = h.feed(RestoreState({"control_code": 1, "active": True, "phase": "idle", "grid_index": 0,
-                               "grid_direction": 1, "grid_size": 3, "target_hdg": None, "interval_s": 1.0}))
+    out = h.feed(
+        RestoreState(
+            {
+                "control_code": 1,
+                "active": True,
+                "phase": "idle",
+                "grid_index": 0,
+                "grid_direction": 1,
+                "grid_size": 3,
+                "target_hdg": None,
+                "interval_s": 1.0,
+            }
+        )
+    )
     assert [e.code for e in errors(out)] == ["scheduler.bad_retained_state"]
     assert h.core.control_code == 0 and h.phase == "idle"
 
@@ -105,19 +179,48 @@ def test_unusable_retained_state_is_an_error_and_config_is_used():
 def test_retained_heading_the_limits_no_longer_reach_is_unusable_for_code_1():
     h = Harness(yaw_limits_deg=(-90.0, 90.0))
     h.feed(Connected())
-    out = h.feed(RestoreState({"control_code": 1, "active": True, "phase": "idle", "grid_index": 0,
-                               "grid_direction": 1, "grid_size": 3, "target_hdg": 180.0, "interval_s": 1.0}))
+    out = h.feed(
+        RestoreState(
+            {
+                "control_code": 1,
+                "active": True,
+                "phase": "idle",
+                "grid_index": 0,
+                "grid_direction": 1,
+                "grid_size": 3,
+                "target_hdg": 180.0,
+                "interval_s": 1.0,
+            }
+        )
+    )
     assert [e.code for e in errors(out)] == ["scheduler.bad_retained_state"]
-    assert moves(h.feed(tel(0.0)))[0]["yaw_deg"] == 0.0     # the grid from config, no crash
+    assert moves(h.feed(tel(0.0)))[0]["yaw_deg"] == 0.0  # the grid from config, no crash
 
 
-@pytest.mark.parametrize("bad", [{"grid_index": True}, {"grid_direction": 0}, {"interval_s": float("nan")},
-                                 {"control_code": 2}, {"active": 1}, {"grid_index": None}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"grid_index": True},
+        {"grid_direction": 0},
+        {"interval_s": float("nan")},
+        {"control_code": 2},
+        {"active": 1},
+        {"grid_index": None},
+    ],
+)
 def test_retained_state_with_bad_values_is_unusable(bad):
     h = Harness()
     h.feed(Connected())
-    good = {"control_code": 0, "active": True, "phase": "idle", "grid_index": 1, "grid_direction": 1,
-            "grid_size": 3, "target_hdg": 0.0, "interval_s": 1.0}
+    good = {
+        "control_code": 0,
+        "active": True,
+        "phase": "idle",
+        "grid_index": 1,
+        "grid_direction": 1,
+        "grid_size": 3,
+        "target_hdg": 0.0,
+        "interval_s": 1.0,
+    }
     out = h.feed(RestoreState({**good, **bad}))
     assert [e.code for e in errors(out)] == ["scheduler.bad_retained_state"] and h.core.grid_index == 0
 
@@ -125,8 +228,22 @@ def test_retained_state_with_bad_values_is_unusable(bad):
 def test_restore_disabled_ignores_the_retained_state():
     h = Harness(restore_state=False)
     h.feed(Connected())
-    assert h.feed(RestoreState({"control_code": 0, "active": True, "phase": "idle", "grid_index": 2,
-                                "grid_direction": 1, "grid_size": 3, "interval_s": 1.0})) == []
+    assert (
+        h.feed(
+            RestoreState(
+                {
+                    "control_code": 0,
+                    "active": True,
+                    "phase": "idle",
+                    "grid_index": 2,
+                    "grid_direction": 1,
+                    "grid_size": 3,
+                    "interval_s": 1.0,
+                }
+            )
+        )
+        == []
+    )
     h.fire()
     assert h.core.grid_index == 0
 
@@ -142,30 +259,48 @@ def test_control_during_boot_is_answered_after_the_restore():
     h = Harness()
     h.feed(Connected())
     assert h.feed(ControlRequest("r1", {"interval_s": 9.0})) == []
-    out = h.feed(RestoreState({"control_code": 0, "active": True, "phase": "idle", "grid_index": 1,
-                               "grid_direction": 1, "grid_size": 3, "interval_s": 3.0}))
+    out = h.feed(
+        RestoreState(
+            {
+                "control_code": 0,
+                "active": True,
+                "phase": "idle",
+                "grid_index": 1,
+                "grid_direction": 1,
+                "grid_size": 3,
+                "interval_s": 3.0,
+            }
+        )
+    )
     assert kinds(out) == ["result:ok", "state:idle"]
-    assert h.core.interval_s == 9.0 and h.core.grid_index == 1   # the request wins over the retained value
+    assert h.core.interval_s == 9.0 and h.core.grid_index == 1  # the request wins over the retained value
 
 
 # ---- the cycle ------------------------------------------------------------------------------------
 def test_full_cycle_move_settle_trigger_advance_interval():
     h = started()
     assert h.phase == "moving"
-    out = h.feed(tel(0.01, 0.0), dt=0.5)               # still and within 0.05 deg
+    out = h.feed(tel(0.01, 0.0), dt=0.5)  # still and within 0.05 deg
     assert kinds(out) == ["state:settling"]
-    out = h.feed(tel(0.02, -0.01), dt=0.1)             # 100 ms < settle_ms
+    out = h.feed(tel(0.02, -0.01), dt=0.1)  # 100 ms < settle_ms
     assert kinds(out) == []
-    out = h.feed(tel(0.02, -0.01), dt=0.06)            # 160 ms: settled
-    assert kinds(out) == ["trigger", "state:idle"]     # no camera online: taken at once
+    out = h.feed(tel(0.02, -0.01), dt=0.06)  # 160 ms: settled
+    assert kinds(out) == ["trigger", "state:idle"]  # no camera online: taken at once
     trig = pubs(out, TRIG)[0]
-    assert trig == {"capture_id": "id2", "unix_ms": UNIX0 + 2660, "yaw_deg": 0.02, "pitch_deg": -0.01,
-                    "yaw_counts": 2, "pitch_counts": -1, "grid_index": 0}
+    assert trig == {
+        "capture_id": "id2",
+        "unix_ms": UNIX0 + 2660,
+        "yaw_deg": 0.02,
+        "pitch_deg": -0.01,
+        "yaw_counts": 2,
+        "pitch_counts": -1,
+        "grid_index": 0,
+    }
     st = pubs(out, STATE)[0]
     assert st["grid_index"] == 1 and st["captures_total"] == 1 and st["target"] is None
     assert st["last_capture"] == {"capture_id": "id2", "unix_ms": UNIX0 + 2660, "yaw_deg": 0.02, "pitch_deg": -0.01}
     assert h.core.next_deadline() == pytest.approx(h.t + 2.0)
-    assert kinds(h.feed(tel(0.0), dt=1.0)) == []       # interval not elapsed: no move
+    assert kinds(h.feed(tel(0.0), dt=1.0)) == []  # interval not elapsed: no move
     out = h.fire()
     assert moves(out)[0]["yaw_deg"] == 10.0
 
@@ -178,8 +313,20 @@ def test_ping_pong_order_through_the_grid_over_both_ends():
         visited.append((target.yaw_deg, target.pitch_deg))
         h.feed(tel(target.yaw_deg, target.pitch_deg), dt=0.1)
         h.fire()
-    assert visited == [(0, 0), (10, 0), (20, 0), (20, 5), (10, 5), (0, 5), (10, 5), (20, 5), (20, 0), (10, 0),
-                       (0, 0), (10, 0)]
+    assert visited == [
+        (0, 0),
+        (10, 0),
+        (20, 0),
+        (20, 5),
+        (10, 5),
+        (0, 5),
+        (10, 5),
+        (20, 5),
+        (20, 0),
+        (10, 0),
+        (0, 0),
+        (10, 0),
+    ]
 
 
 def test_a_passing_overshoot_never_counts_as_settled():
@@ -199,8 +346,8 @@ def test_a_passing_overshoot_never_counts_as_settled():
 
 def test_still_but_outside_tolerance_or_one_axis_moving_is_not_settled():
     h = started(settle_ms=0)
-    assert kinds(h.feed(tel(0.06, 0.0), dt=0.1)) == []                   # yaw 0.06 > 0.05
-    assert kinds(h.feed(tel(0.0, 0.051), dt=0.1)) == []                  # pitch out
+    assert kinds(h.feed(tel(0.06, 0.0), dt=0.1)) == []  # yaw 0.06 > 0.05
+    assert kinds(h.feed(tel(0.0, 0.051), dt=0.1)) == []  # pitch out
     assert kinds(h.feed(tel(0.0, 0.0, pitch_still=False), dt=0.1)) == []  # pitch still moving
     assert kinds(h.feed(tel(0.0, 0.0), dt=0.1)) == ["trigger", "state:idle"]
 
@@ -215,7 +362,7 @@ def test_yaw_is_compared_modulo_360():
 def test_a_telemetry_gap_restarts_the_settle_time():
     h = started(settle_ms=150, telemetry_gap_s=1.0)
     h.feed(tel(0.0), dt=0.1)
-    assert kinds(h.feed(tel(0.0), dt=2.0)) == []   # 2 s without telemetry: still-ness unproven
+    assert kinds(h.feed(tel(0.0), dt=2.0)) == []  # 2 s without telemetry: still-ness unproven
     assert kinds(h.feed(tel(0.0), dt=0.15)) == ["trigger", "state:idle"]
 
 
@@ -228,10 +375,10 @@ def test_yaw_only_telemetry_triggers_with_the_commanded_pitch():
 
 def test_no_move_on_stale_telemetry_and_no_busy_timer_while_waiting():
     h = started(settle_ms=0, interval_s=2.0, telemetry_stale_s=3.0)
-    h.feed(tel(0.0), dt=0.1)                      # captured; next move due in 2 s
-    h.t += 5.0                                    # telemetry stopped (link down)
-    assert kinds(h.feed(TimerFired())) == []      # due, but no move that would be rejected and skip
-    assert h.core.next_deadline() is None         # nothing to wake for until telemetry returns
+    h.feed(tel(0.0), dt=0.1)  # captured; next move due in 2 s
+    h.t += 5.0  # telemetry stopped (link down)
+    assert kinds(h.feed(TimerFired())) == []  # due, but no move that would be rejected and skip
+    assert h.core.next_deadline() is None  # nothing to wake for until telemetry returns
     out = h.feed(tel(0.0), dt=1.0)
     assert moves(out)[0]["yaw_deg"] == 10.0
 
@@ -246,8 +393,8 @@ def test_capture_waits_for_a_frame_from_every_online_camera():
     assert kinds(out) == ["trigger", "state:triggering"]
     cid = pubs(out, TRIG)[0]["capture_id"]
     assert kinds(h.feed(FrameArrived(cid, "cam0"), dt=0.1)) == []
-    assert kinds(h.feed(FrameArrived("someone-else", "cam1"), dt=0.1)) == []   # correlated by capture id
-    assert kinds(h.feed(FrameArrived(cid, "cam0"), dt=0.1)) == []              # a duplicate changes nothing
+    assert kinds(h.feed(FrameArrived("someone-else", "cam1"), dt=0.1)) == []  # correlated by capture id
+    assert kinds(h.feed(FrameArrived(cid, "cam0"), dt=0.1)) == []  # a duplicate changes nothing
     out = h.feed(FrameArrived(cid, "cam1"), dt=0.1)
     assert kinds(out) == ["state:idle"]
     assert pubs(out, STATE)[0]["last_capture"]["capture_id"] == cid and h.core.grid_index == 1
@@ -266,7 +413,7 @@ def test_trigger_timeout_names_the_missing_cameras_and_advances():
     assert "cam0, cam3" in err.message and err.fields == {"capture_id": cid}
     assert h.core.grid_index == 1
     assert pubs(out, STATE)[0]["last_error"].startswith("scheduler.trigger_timeout")
-    assert kinds(h.feed(FrameArrived(cid, "cam0"))) == []   # a late frame is ignored
+    assert kinds(h.feed(FrameArrived(cid, "cam0"))) == []  # a late frame is ignored
 
 
 def test_a_camera_going_offline_mid_capture_is_reported_and_not_waited_for():
@@ -300,7 +447,7 @@ def test_a_rejected_move_is_an_error_and_skips_the_waypoint():
     h = started()
     cmd = h.core.target.command_id
     assert kinds(h.feed(MotorEvent("accepted", cmd))) == []
-    assert kinds(h.feed(MotorEvent("rejected", "old-command", "whatever"))) == []   # not the running move
+    assert kinds(h.feed(MotorEvent("rejected", "old-command", "whatever"))) == []  # not the running move
     out = h.feed(MotorEvent("rejected", cmd, "yaw beyond soft limit"))
     assert kinds(out) == ["error:scheduler.move_rejected", "state:idle"]
     assert "yaw beyond soft limit" in errors(out)[0].message
@@ -336,24 +483,28 @@ def test_mode_switch_while_moving_retargets_at_once_with_pitch_held():
     assert kinds(out) == ["result:ok", "motor:move", "state:moving"]
     move = moves(out)[0]
     assert move["yaw_deg"] == -90.0 and move["pitch_deg"] == 15.0 and move["command_id"] != old
-    assert pubs(out, RESULT)[0] == {"correlation_id": "op-7", "request_id": "req-1", "accepted": True,
-                                    "applied": {"control_code": 1, "target_hdg": 270.0}}
-    assert kinds(h.feed(MotorEvent("rejected", old, "superseded"))) == []   # the replaced move's answer
+    assert pubs(out, RESULT)[0] == {
+        "correlation_id": "op-7",
+        "request_id": "req-1",
+        "accepted": True,
+        "applied": {"control_code": 1, "target_hdg": 270.0},
+    }
+    assert kinds(h.feed(MotorEvent("rejected", old, "superseded"))) == []  # the replaced move's answer
     out = h.settle_at(-90.0, 15.0)
     trig = pubs(out, TRIG)[0]
-    assert "grid_index" not in trig and h.core.grid_index == 0    # a heading capture does not advance the grid
+    assert "grid_index" not in trig and h.core.grid_index == 0  # a heading capture does not advance the grid
 
 
 def test_code_1_in_idle_moves_at_once_and_repeats_each_interval():
     h = started(settle_ms=0)
-    h.feed(tel(0.0), dt=0.1)                       # waypoint 0 captured, now idle for 2 s
+    h.feed(tel(0.0), dt=0.1)  # waypoint 0 captured, now idle for 2 s
     out = h.feed(ControlRequest("r", {"control_code": 1, "target_hdg": 90.0}), dt=0.5)
     assert kinds(out) == ["result:ok", "motor:move", "state:moving"]
     assert moves(out)[0]["yaw_deg"] == 90.0
     h.feed(tel(90.0), dt=0.5)
     assert h.phase == "idle"
     out = h.fire()
-    assert moves(out)[0]["yaw_deg"] == 90.0        # same heading again after the interval
+    assert moves(out)[0]["yaw_deg"] == 90.0  # same heading again after the interval
 
 
 def test_heading_change_while_moving_retargets_and_code_0_returns_to_the_grid():
@@ -367,7 +518,7 @@ def test_heading_change_while_moving_retargets_and_code_0_returns_to_the_grid():
 
 def test_heading_nearest_the_current_yaw_is_chosen():
     h = started(control_code=1, target_hdg=180.0, yaw_limits_deg=(-180.0, 180.0))
-    assert h.core.target.yaw_deg == 180.0              # current yaw 5: +180 is nearer than -180
+    assert h.core.target.yaw_deg == 180.0  # current yaw 5: +180 is nearer than -180
     h2 = Harness(control_code=1, target_hdg=180.0)
     h2.boot(telemetry=tel(-170.0))
     assert h2.core.target.yaw_deg == -180.0
@@ -378,9 +529,9 @@ def test_mode_switch_while_triggering_moves_right_after_the_capture():
     h.feed(CameraStatus("cam0", True))
     cid = pubs(h.feed(tel(0.0), dt=0.1), TRIG)[0]["capture_id"]
     out = h.feed(ControlRequest("r", {"control_code": 1, "target_hdg": 45.0}))
-    assert kinds(out) == ["result:ok", "state:triggering"]      # the exposure is not interrupted
+    assert kinds(out) == ["result:ok", "state:triggering"]  # the exposure is not interrupted
     out = h.feed(FrameArrived(cid, "cam0"))
-    assert kinds(out) == ["motor:move", "state:moving"]         # no interval wait
+    assert kinds(out) == ["motor:move", "state:moving"]  # no interval wait
     assert moves(out)[0]["yaw_deg"] == 45.0 and h.core.grid_index == 1
 
 
@@ -401,7 +552,7 @@ def test_pause_while_idle_suppresses_the_next_move_and_resume_honours_the_interv
     h.feed(tel(0.0), dt=0.1)
     assert kinds(h.feed(ControlRequest("p", {"active": False}), dt=0.5)) == ["result:ok", "state:idle"]
     assert h.core.next_deadline() is None
-    out = h.feed(ControlRequest("r", {"active": True}), dt=0.5)   # 1 s since the capture: wait 1 s more
+    out = h.feed(ControlRequest("r", {"active": True}), dt=0.5)  # 1 s since the capture: wait 1 s more
     assert kinds(out) == ["result:ok", "state:idle"]
     assert h.core.next_deadline() == pytest.approx(h.t + 1.0)
     assert moves(h.fire())[0]["yaw_deg"] == 10.0
@@ -422,7 +573,7 @@ def test_interval_change_reschedules_the_next_move():
     end = h.t
     h.feed(ControlRequest("i", {"interval_s": 10.0}), dt=1.0)
     assert h.core.next_deadline() == pytest.approx(end + 10.0)
-    out = h.feed(ControlRequest("i", {"interval_s": 0.5}), dt=0.0)   # already overdue: move now
+    out = h.feed(ControlRequest("i", {"interval_s": 0.5}), dt=0.0)  # already overdue: move now
     assert kinds(out) == ["result:ok", "motor:move", "state:moving"]
 
 
@@ -441,16 +592,21 @@ def test_every_motion_exit_works_from_settling_too():
     h = settling()
     assert kinds(h.feed(ControlRequest("p", {"active": False}))) == ["result:ok", "motor:stop", "state:idle"]
     h = settling()
-    assert kinds(h.feed(ControlRequest("c", {"control_code": 1, "target_hdg": 30.0}))) == \
-        ["result:ok", "motor:move", "state:moving"]
+    assert kinds(h.feed(ControlRequest("c", {"control_code": 1, "target_hdg": 30.0}))) == [
+        "result:ok",
+        "motor:move",
+        "state:moving",
+    ]
     h = settling()
-    assert kinds(h.feed(MotorEvent("rejected", h.core.target.command_id, "no"))) == \
-        ["error:scheduler.move_rejected", "state:idle"]
+    assert kinds(h.feed(MotorEvent("rejected", h.core.target.command_id, "no"))) == [
+        "error:scheduler.move_rejected",
+        "state:idle",
+    ]
     h = settling()
     assert kinds(h.feed(tel(0.0, fault=True), dt=0.1)) == ["error:scheduler.motor_fault", "state:fault"]
     h = settling()
-    h.feed(tel(0.0, 0.0, pitch_still=False), dt=0.1)   # pitch wobbles: back to moving...
-    h.feed(tel(0.0), dt=0.1)                           # ...and settling again, until the move times out
+    h.feed(tel(0.0, 0.0, pitch_still=False), dt=0.1)  # pitch wobbles: back to moving...
+    h.feed(tel(0.0), dt=0.1)  # ...and settling again, until the move times out
     assert h.phase == "settling"
     assert kinds(h.fire()) == ["error:scheduler.move_timeout", "motor:stop", "state:idle"]
 

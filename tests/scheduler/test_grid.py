@@ -18,7 +18,13 @@ def walk(grid: Grid, steps: int, index: int = 0, direction: int = 1) -> list[int
 def test_grid_from_lists_is_pitch_outer_yaw_inner_serpentine():
     g = Grid([-10.0, 0.0, 10.0], [0.0, 20.0])
     assert [(p.yaw_deg, p.pitch_deg) for p in g.points] == [
-        (-10.0, 0.0), (0.0, 0.0), (10.0, 0.0), (10.0, 20.0), (0.0, 20.0), (-10.0, 20.0)]
+        (-10.0, 0.0),
+        (0.0, 0.0),
+        (10.0, 0.0),
+        (10.0, 20.0),
+        (0.0, 20.0),
+        (-10.0, 20.0),
+    ]
 
 
 def test_grid_from_ranges_includes_the_stop_value():
@@ -35,12 +41,15 @@ def test_range_with_fraction_steps_does_not_drift_and_may_stop_short():
     assert expand_range(5.0, 5.0, 1.0) == [5.0]
 
 
-@pytest.mark.parametrize("start,stop,step,msg", [
-    (0, 10, 0, "must not be 0"),
-    (0, 10, -1, "does not lead"),
-    (0, 1, 1e-6, "points"),
-    (0, float("nan"), 1, "finite"),
-])
+@pytest.mark.parametrize(
+    "start,stop,step,msg",
+    [
+        (0, 10, 0, "must not be 0"),
+        (0, 10, -1, "does not lead"),
+        (0, 1, 1e-6, "points"),
+        (0, float("nan"), 1, "finite"),
+    ],
+)
 def test_bad_ranges_are_rejected_with_the_reason(start, stop, step, msg):
     with pytest.raises(ValueError, match=msg):
         expand_range(start, stop, step)

@@ -24,10 +24,16 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 SRC = "fgc/rig1/scheduler"
 TOL = 0.05
 SETTLE_MS = 150
-TELEMETRY_LAG_MS = 50   # the scheduler sees the truth this late at most (20 ms ST period + transport)
-SCHED = {"interval_s": 0.1, "settle_ms": SETTLE_MS, "settle_tolerance_deg": TOL, "move_timeout_s": 10.0,
-         "trigger_timeout_s": 5.0, "restore_wait_s": 1.0,
-         "grid": {"yaw_deg": {"start": 0.0, "stop": 8.0, "step": 2.0}, "pitch_deg": [0.0, 1.5]}}
+TELEMETRY_LAG_MS = 50  # the scheduler sees the truth this late at most (20 ms ST period + transport)
+SCHED = {
+    "interval_s": 0.1,
+    "settle_ms": SETTLE_MS,
+    "settle_tolerance_deg": TOL,
+    "move_timeout_s": 10.0,
+    "trigger_timeout_s": 5.0,
+    "restore_wait_s": 1.0,
+    "grid": {"yaw_deg": {"start": 0.0, "stop": 8.0, "step": 2.0}, "pitch_deg": [0.0, 1.5]},
+}
 
 
 def rig(rig_config, tmp_path: Path, **sched):
@@ -79,8 +85,9 @@ class Truth:
             y = self.yaw.raw_degrees(r["yaw_counts"])
             p = self.pitch.raw_degrees(r["pitch_counts"])
             assert r["yaw_velocity"] == 0 and r["pitch_velocity"] == 0, f"axis moving at {r} (trigger {trigger})"
-            assert abs(wrap180(y - yaw_deg)) <= TOL and abs(p - pitch_deg) <= TOL, \
+            assert abs(wrap180(y - yaw_deg)) <= TOL and abs(p - pitch_deg) <= TOL, (
                 f"true position yaw {y} pitch {p} not within {TOL} of ({yaw_deg}, {pitch_deg}) at {r['unix_ms']}"
+            )
         # what the trigger reports agrees with the truth
         last = recs[-1]
         assert abs(wrap180(trigger["yaw_deg"] - self.yaw.raw_degrees(last["yaw_counts"]))) <= TOL
@@ -126,7 +133,8 @@ def test_twenty_waypoints_trigger_only_when_truly_settled_and_a_restart_resumes(
     assert [t["grid_index"] for t in first_run] == expected_walk(len(grid), before)
     assert second_run[0]["grid_index"] == retained["grid_index"]
     assert [t["grid_index"] for t in second_run] == expected_walk(
-        len(grid), len(second_run), retained["grid_index"], retained["grid_direction"])
+        len(grid), len(second_run), retained["grid_index"], retained["grid_direction"]
+    )
     for t in trigs:
         wp = grid[t["grid_index"]]
         truth.assert_still_at(t, wp.yaw_deg, wp.pitch_deg)
@@ -144,12 +152,11 @@ def test_control_code_1_points_at_a_heading_with_pitch_held(rig_config, tmp_path
     req = probe.send("fgc/rig1/control/set", "fgc.control.set.v1", {"control_code": 1, "target_hdg": 355.0})
     res = probe.wait_type("fgc.control.result.v1")[0].data
     assert res["accepted"] and res["correlation_id"] == req["id"]
-    heading = probe.wait_type("fgc.camera.trigger.v1", where=lambda m: "grid_index" not in m.data, count=2,
-                              timeout=20)
+    heading = probe.wait_type("fgc.camera.trigger.v1", where=lambda m: "grid_index" not in m.data, count=2, timeout=20)
     s.stop("scheduler")
     truth = Truth(cfg, trace)
     for t in heading:
-        truth.assert_still_at(t.data, -5.0, 1.5)        # heading 355 = yaw -5 inside [-180, 180]; pitch held
+        truth.assert_still_at(t.data, -5.0, 1.5)  # heading 355 = yaw -5 inside [-180, 180]; pitch held
     moves = [m.data for m in probe.of_type("fgc.motor.cmd.v1") if m.data["action"] == "move"]
     assert any(m["yaw_deg"] == -5.0 and m["pitch_deg"] == 1.5 for m in moves)
     assert [m.data["code"] for m in probe.of_type("fgc.error.v1")] == []

@@ -31,8 +31,9 @@ def test_no_schema_without_a_registry_entry():
     assert files == set(registry.BY_TYPE)
 
 
-@pytest.mark.parametrize("path", sorted((SCHEMAS / "events").glob("*.json")) + [SCHEMAS / "envelope.json"],
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path", sorted((SCHEMAS / "events").glob("*.json")) + [SCHEMAS / "envelope.json"], ids=lambda p: p.name
+)
 def test_schema_is_valid_2020_12_and_uses_draft7_keywords_only(path: Path):
     schema = json.loads(path.read_text())
     assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
@@ -55,8 +56,9 @@ def test_example_passes_or_fails_as_labelled(path: Path):
 
 
 def test_asyncapi_is_current_with_the_registry():
-    assert (SCHEMAS / "asyncapi.yaml").read_text() == asyncapi.render(), \
+    assert (SCHEMAS / "asyncapi.yaml").read_text() == asyncapi.render(), (
         "schemas/asyncapi.yaml is stale: run `python -m fgc_common.asyncapi > schemas/asyncapi.yaml`"
+    )
 
 
 def _refs(node, trail=""):
