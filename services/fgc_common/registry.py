@@ -1,13 +1,47 @@
-"""The one registry of event types: type -> schema -> topic -> QoS/retain -> publisher.
+"""The one registry of event types and error codes: type -> schema -> topic -> QoS/retain -> publisher.
 
-Subscriptions, validators, the AsyncAPI document and the tests derive from this table, so a topic
-name is written exactly once (here). Topic templates use {rig} and, where a channel has one, {label}
-or {service}.
+Subscriptions, validators, the AsyncAPI document, the C++ header the camera-service compiles against
+(`services/camera_service/src/generated/registry.hpp`), the error schema's code list and the tests
+derive from these tables, so a topic name or an error code is written exactly once (here). Topic
+templates use {rig} and, where a channel has one, {label} or {service}. Regenerate what derives from
+this file with `make generate`; a test fails when a generated file is stale.
 """
 
 from __future__ import annotations
 
+import string
 from dataclasses import dataclass
+from enum import StrEnum
+
+TOPIC_ROOT = "fgc/{rig}"  # every topic of one rig starts here
+
+
+def rig_root(rig: str) -> str:
+    """fgc/<rig>: the prefix of every topic (and of every envelope source) of one rig."""
+    return TOPIC_ROOT.format(rig=rig)
+
+
+def rig_filter(rig: str) -> str:
+    """fgc/<rig>/#: every topic of one rig (the recorder's and the tracers' subscription)."""
+    return rig_root(rig) + "/#"
+
+
+class EventType(StrEnum):
+    """Every event type, as a constant: a typo is an AttributeError at import, not a bad first publish."""
+
+    SERVICE_STATUS = "fgc.service.status.v1"
+    MOTOR_TELEMETRY = "fgc.motor.telemetry.v1"
+    MOTOR_CMD = "fgc.motor.cmd.v1"
+    MOTOR_EVENT = "fgc.motor.event.v1"
+    CONTROL_SET = "fgc.control.set.v1"
+    CONTROL_RESULT = "fgc.control.result.v1"
+    SCHEDULER_STATE = "fgc.scheduler.state.v1"
+    CAMERA_TRIGGER = "fgc.camera.trigger.v1"
+    CAMERA_FRAME = "fgc.camera.frame.v1"
+    CAMERA_STATUS = "fgc.camera.status.v1"
+    IMAGE_STORED = "fgc.image.stored.v1"
+    ERROR = "fgc.error.v1"
+    RECORDER_GAP = "fgc.recorder.gap.v1"
 
 
 @dataclass(frozen=True)
@@ -16,8 +50,14 @@ class EventKind:
     topic: str  # template, e.g. "fgc/{rig}/camera/{label}/frame"
     qos: int
     retain: bool
-    publishers: tuple[str, ...]
+    publishers: tuple[str, ...]  # roles that may publish it ("*": every service, its own topic only)
     summary: str
+    # services that consume it (the ones that validate it and act on it); the recorder and the
+    # read-all roles (operator, viewer, dashboard) read every channel and are not listed
+    subscribers: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "type", str(self.type))  # a plain str, whatever the caller passed
 
     @property
     def schema_file(self) -> str:
@@ -25,8 +65,6 @@ class EventKind:
 
     @property
     def params(self) -> tuple[str, ...]:
-        import string
-
         return tuple(f for _, f, _, _ in string.Formatter().parse(self.topic) if f and f != "rig")
 
     def topic_for(self, rig: str, **params: str) -> str:
@@ -38,34 +76,113 @@ class EventKind:
         return self.topic.format(rig=rig, **values)
 
 
+_R = TOPIC_ROOT
+T = EventType
+
+# fmt: off
 EVENTS: tuple[EventKind, ...] = (
-    EventKind("fgc.service.status.v1", "fgc/{rig}/{service}/status", 1, True, ("*",),
-              "Availability, version and config digest of one service; the offline last will is retained by the broker."),
-    EventKind("fgc.motor.telemetry.v1", "fgc/{rig}/motor/telemetry", 0, False, ("motor_gateway",),
-              "Per axis: state, encoder counts, degrees and flags, one per firmware ST line."),
-    EventKind("fgc.motor.cmd.v1", "fgc/{rig}/motor/cmd", 1, False, ("scheduler",),
-              "Move (yaw, pitch in degrees), stop or home, with a command id."),
-    EventKind("fgc.motor.event.v1", "fgc/{rig}/motor/event", 1, False, ("motor_gateway",),
-              "Command accepted / rejected, fault, link up / down, malformed line counts."),
-    EventKind("fgc.control.set.v1", "fgc/{rig}/control/set", 1, False, ("operator",),
-              "Operator request: control code, target heading, pause/resume, interval."),
-    EventKind("fgc.control.result.v1", "fgc/{rig}/control/result", 1, False, ("scheduler",),
-              "Accepted or rejected with the reason, echoing the request's correlation id."),
-    EventKind("fgc.scheduler.state.v1", "fgc/{rig}/scheduler/state", 1, True, ("scheduler",),
-              "Mode, phase, grid index, target, last capture; the scheduler resumes from it."),
-    EventKind("fgc.camera.trigger.v1", "fgc/{rig}/camera/cmd/trigger", 1, False, ("scheduler",),
-              "Trigger the cameras for one capture, carrying the encoder yaw/pitch and unix_ms."),
-    EventKind("fgc.camera.frame.v1", "fgc/{rig}/camera/{label}/frame", 1, False, ("camera_service",),
-              "One whole frame written to the spool."),
-    EventKind("fgc.camera.status.v1", "fgc/{rig}/camera/{label}/status", 1, True, ("camera_service",),
-              "Per camera online/offline, model, serial, applied settings, counters."),
-    EventKind("fgc.image.stored.v1", "fgc/{rig}/image/{label}/stored", 1, False, ("encoder_worker",),
-              "The CamEvent: a frame stored as JPEG XL, with position, size and encode time."),
-    EventKind("fgc.error.v1", "fgc/{rig}/error", 1, False, ("*",),
-              "A service reporting input it rejected or a failure it survived."),
-    EventKind("fgc.recorder.gap.v1", "fgc/{rig}/recorder/gap", 1, False, ("recorder",),
-              "A source skipped sequence numbers."),
+    EventKind(T.SERVICE_STATUS, _R + "/{service}/status", 1, True, ("*",),
+              "Availability, version and config digest of one service; the offline last will is retained by the broker.", ("scheduler",)),
+    EventKind(T.MOTOR_TELEMETRY, _R + "/motor/telemetry", 0, False, ("motor_gateway",),
+              "Per axis: state, encoder counts, degrees and flags, one per firmware ST line.", ("scheduler",)),
+    EventKind(T.MOTOR_CMD, _R + "/motor/cmd", 1, False, ("scheduler",),
+              "Move (yaw, pitch in degrees), stop or home, with a command id.", ("motor_gateway",)),
+    EventKind(T.MOTOR_EVENT, _R + "/motor/event", 1, False, ("motor_gateway",),
+              "Command accepted / rejected, fault, link up / down, malformed line counts.", ("scheduler",)),
+    EventKind(T.CONTROL_SET, _R + "/control/set", 1, False, ("operator",),
+              "Operator request: control code, target heading, pause/resume, interval.", ("scheduler",)),
+    EventKind(T.CONTROL_RESULT, _R + "/control/result", 1, False, ("scheduler",),
+              "Accepted or rejected with the reason, echoing the request's correlation id.", ("operator",)),
+    EventKind(T.SCHEDULER_STATE, _R + "/scheduler/state", 1, True, ("scheduler",),
+              "Mode, phase, grid index, target, last capture; the scheduler resumes from it.", ("scheduler",)),
+    EventKind(T.CAMERA_TRIGGER, _R + "/camera/cmd/trigger", 1, False, ("scheduler",),
+              "Trigger the cameras for one capture, carrying the encoder yaw/pitch and unix_ms.", ("camera_service",)),
+    EventKind(T.CAMERA_FRAME, _R + "/camera/{label}/frame", 1, False, ("camera_service",),
+              "One whole frame written to the spool.", ("encoder_worker", "scheduler")),
+    EventKind(T.CAMERA_STATUS, _R + "/camera/{label}/status", 1, True, ("camera_service",),
+              "Per camera online/offline, model, serial, applied settings, counters.", ("scheduler",)),
+    EventKind(T.IMAGE_STORED, _R + "/image/{label}/stored", 1, False, ("encoder_worker",),
+              "The CamEvent: a frame stored as JPEG XL, with position, size and encode time.", ()),
+    EventKind(T.ERROR, _R + "/error", 1, False, ("*",),
+              "A service reporting input it rejected or a failure it survived.", ()),
+    EventKind(T.RECORDER_GAP, _R + "/recorder/gap", 1, False, ("recorder",),
+              "A source skipped sequence numbers.", ()),
 )
+# fmt: on
+
+
+class ErrorCode(StrEnum):
+    """Every fgc.error.v1 code, with what it means and who reports it.
+
+    The error schema enumerates exactly these codes (generated), so a code not listed here fails the
+    publisher's own validation; the C++ camera-service compiles against the same list.
+    """
+
+    summary: str
+    raised_by: tuple[str, ...]
+
+    def __new__(cls, code: str, summary: str, raised_by: tuple[str, ...]) -> ErrorCode:
+        member = str.__new__(cls, code)
+        member._value_ = code
+        member.summary = summary
+        member.raised_by = raised_by
+        return member
+
+    # fmt: off
+    # input: what every consumer reports about a message it would not act on
+    INPUT_TOO_LARGE = "input.too_large", "payload over the size limit (64 KiB)", ("*",)
+    INPUT_MALFORMED_JSON = ("input.malformed_json",
+                            "not JSON, or NaN / Infinity / overflowing numbers (Python's json accepts them by default)", ("*",))
+    INPUT_INVALID_ENVELOPE = "input.invalid_envelope", "envelope schema, or `dataschema` not matching `type`", ("*",)
+    INPUT_UNKNOWN_TYPE = "input.unknown_type", "a `type` with no schema", ("*",)
+    INPUT_UNEXPECTED_TYPE = "input.unexpected_type", "a type the subscription does not take", ("*",)
+    INPUT_INVALID_DATA = "input.invalid_data", "data schema", ("*",)
+    INPUT_TOPIC_MISMATCH = "input.topic_mismatch", "a valid event on a topic its type does not belong on", ("recorder",)
+    HANDLER_EXCEPTION = "handler.exception", "the handler raised (a bug); the message was dropped, the service goes on", ("*",)
+    # recorder
+    STORAGE_WRITE_FAILED = ("storage.write_failed",
+                            "the event database could not commit (disk full, I/O error); retried, nothing acked", ("recorder",))
+    # scheduler
+    SCHEDULER_INTERNAL = "scheduler.internal", "the scheduler core raised on an input (a bug); input skipped", ("scheduler",)
+    SCHEDULER_BAD_RETAINED_STATE = ("scheduler.bad_retained_state",
+                                    "the retained scheduler state could not be used; started from the config", ("scheduler",))
+    SCHEDULER_MOTOR_FAULT = "scheduler.motor_fault", "telemetry reports a motor fault; no moves until it clears", ("scheduler",)
+    SCHEDULER_MOVE_REJECTED = "scheduler.move_rejected", "the motor-gateway rejected a move command", ("scheduler",)
+    SCHEDULER_MOVE_TIMEOUT = "scheduler.move_timeout", "a move did not settle in time; STOP sent, waypoint skipped", ("scheduler",)
+    SCHEDULER_TRIGGER_TIMEOUT = ("scheduler.trigger_timeout",
+                                 "a camera sent no frame for a capture in time; the capture advanced without it", ("scheduler",))
+    SCHEDULER_CAMERA_LOST = "scheduler.camera_lost", "a camera went offline while a capture waited for it", ("scheduler",)
+    # camera-service
+    CAMERA_NONE_ONLINE = "camera.none_online", "a trigger arrived while no camera was online", ("camera_service",)
+    CAMERA_UNKNOWN_LABEL = "camera.unknown_label", "a trigger named a camera label this service does not have", ("camera_service",)
+    CAMERA_BUSY = "camera.busy", "a camera was still busy with the previous capture", ("camera_service",)
+    CAMERA_OFFLINE = "camera.offline", "a camera was (or went) offline for this capture", ("camera_service",)
+    CAMERA_TRIGGER_FAILED = "camera.trigger_failed", "the software trigger could not be sent to the camera", ("camera_service",)
+    CAMERA_STREAM_FAILED = "camera.stream_failed", "the camera's stream failed while waiting for the frame", ("camera_service",)
+    CAMERA_TIMEOUT = "camera.timeout", "no frame arrived within frame_timeout_ms", ("camera_service",)
+    CAMERA_FRAME_INCOMPLETE = ("camera.frame_incomplete",
+                               "the frame's buffer was not whole (missing or resent packets)", ("camera_service",))
+    CAMERA_FRAME_MISMATCH = ("camera.frame_mismatch",
+                             "the frame's size or pixel format differs from the configured one", ("camera_service",))
+    # spool (camera-service writes, encoder-worker reads)
+    SPOOL_DIR_FAILED = "spool.dir_failed", "the spool directory cannot be created or is not a directory", ("camera_service",)
+    SPOOL_WRITE_FAILED = "spool.write_failed", "a spool file could not be written", ("camera_service",)
+    SPOOL_EXISTS = "spool.exists", "a spool file of that capture and camera exists already (never overwritten)", ("camera_service",)
+    SPOOL_READ_FAILED = "spool.read_failed", "a spool file could not be read", ("camera_service", "encoder_worker")
+    SPOOL_BAD_MAGIC = "spool.bad_magic", "a spool file does not start with FGCSPL01", ("camera_service", "encoder_worker")
+    SPOOL_TRUNCATED = "spool.truncated", "a spool file is shorter than its header says", ("camera_service", "encoder_worker")
+    SPOOL_BAD_HEADER = "spool.bad_header", "a spool file's header is not valid", ("camera_service", "encoder_worker")
+    SPOOL_BAD_PAYLOAD = "spool.bad_payload", "a spool file holds more pixel bytes than its header says", ("encoder_worker",)
+    # encoder-worker
+    ENCODER_BAD_SPOOL_PATH = ("encoder.bad_spool_path",
+                              "a frame event names a file outside the spool, or not the file of its capture", ("encoder_worker",))
+    ENCODER_READ_FAILED = "encoder.read_failed", "a spool file could not be read (retried)", ("encoder_worker",)
+    ENCODER_ENCODE_FAILED = "encoder.encode_failed", "libjxl could not encode a frame (moved aside) or ran out of memory", ("encoder_worker",)
+    ENCODER_WRITE_FAILED = "encoder.write_failed", "the .jxl or its thumbnail could not be written (frame kept, retried)", ("encoder_worker",)
+    # fmt: on
+
+
+ERRORS: tuple[ErrorCode, ...] = tuple(ErrorCode)
 
 BY_TYPE: dict[str, EventKind] = {k.type: k for k in EVENTS}
 
