@@ -11,8 +11,8 @@ from encoder_worker.config import EncoderWorkerSettings
 from fgc_common.config import load_config
 from motor_gateway.config import MotorGatewaySettings
 from motor_sim.config import MotorSimSettings
-from recorder.settings import RecorderSettings
-from scheduler.settings import SchedulerSettings
+from recorder.config import RecorderSettings
+from scheduler.config import SchedulerSettings
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 MODELS = {

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from fgc_common.registry import ErrorCode
 from fgc_common.schemas import loads_strict
 
 log = logging.getLogger("fgc.encoder_worker.spool")
@@ -52,7 +53,7 @@ class SpoolError(ValueError):
 
     def __init__(self, code: str, message: str):
         super().__init__(message)
-        self.code = code
+        self.code = str(code)  # a plain str also when given an ErrorCode member
 
 
 @dataclass(frozen=True)
@@ -112,7 +113,7 @@ def validate_header(h: Any) -> dict[str, Any]:
     """Check every field the encoder relies on; raises SpoolError('spool.bad_header', ...)."""
 
     def bad(msg: str) -> SpoolError:
-        return SpoolError("spool.bad_header", msg)
+        return SpoolError(ErrorCode.SPOOL_BAD_HEADER, msg)
 
     if not isinstance(h, dict):
         raise bad("header is not a JSON object")
@@ -153,26 +154,26 @@ def parse(data: bytes, name: str | None = None) -> SpoolFrame:
     With `name` (the file's base name), the header's capture_id/label must match it.
     """
     if len(data) < PREFIX_BYTES:
-        raise SpoolError("spool.truncated", f"{len(data)} bytes is shorter than the {PREFIX_BYTES}-byte prefix")
+        raise SpoolError(ErrorCode.SPOOL_TRUNCATED, f"{len(data)} bytes is shorter than the {PREFIX_BYTES}-byte prefix")
     if data[:8] != MAGIC:
-        raise SpoolError("spool.bad_magic", f"magic {data[:8]!r} is not {MAGIC!r}")
+        raise SpoolError(ErrorCode.SPOOL_BAD_MAGIC, f"magic {data[:8]!r} is not {MAGIC!r}")
     n = int.from_bytes(data[8:12], "little")
     if n > MAX_HEADER_BYTES:
-        raise SpoolError("spool.bad_header", f"header length {n} exceeds {MAX_HEADER_BYTES}")
+        raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"header length {n} exceeds {MAX_HEADER_BYTES}")
     if len(data) < PREFIX_BYTES + n:
-        raise SpoolError("spool.truncated", f"header of {n} bytes cut off at {len(data) - PREFIX_BYTES}")
+        raise SpoolError(ErrorCode.SPOOL_TRUNCATED, f"header of {n} bytes cut off at {len(data) - PREFIX_BYTES}")
     try:
         header = loads_strict(data[PREFIX_BYTES : PREFIX_BYTES + n].decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
-        raise SpoolError("spool.bad_header", f"header is not valid UTF-8 JSON: {exc}") from None
+        raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"header is not valid UTF-8 JSON: {exc}") from None
     validate_header(header)
     pixels = data[PREFIX_BYTES + n :]
     if len(pixels) != header["payload_bytes"]:
-        code = "spool.truncated" if len(pixels) < header["payload_bytes"] else "spool.bad_payload"
+        code = ErrorCode.SPOOL_TRUNCATED if len(pixels) < header["payload_bytes"] else ErrorCode.SPOOL_BAD_PAYLOAD
         raise SpoolError(code, f"{len(pixels)} pixel bytes, header says {header['payload_bytes']}")
     if name is not None and name != file_name(header["capture_id"], header["label"]):
         raise SpoolError(
-            "spool.bad_header", f"file {name!r} holds capture {header['capture_id']!r} of {header['label']!r}"
+            ErrorCode.SPOOL_BAD_HEADER, f"file {name!r} holds capture {header['capture_id']!r} of {header['label']!r}"
         )
     return SpoolFrame(header, pixels)
 

@@ -20,6 +20,7 @@ import typer
 
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ConfigError, load_common
+from fgc_common.registry import EventType, rig_root
 
 app = typer.Typer(help="fgc operator tools", no_args_is_help=True, add_completion=False)
 control = typer.Typer(help="send fgc.control.set.v1 and wait for the scheduler's answer", no_args_is_help=True)
@@ -47,7 +48,7 @@ def send_control(config: str | None, request: dict[str, Any], timeout: float) ->
     request = {"correlation_id": correlation_id, **request}
     answers: queue.Queue[Event] = queue.Queue()
     bus.subscribe_event(
-        "fgc.control.result.v1", lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None
+        EventType.CONTROL_RESULT, lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None
     )
     bus.start(wait_s=timeout)
     if not bus.connected.is_set():
@@ -55,7 +56,7 @@ def send_control(config: str | None, request: dict[str, Any], timeout: float) ->
         bus.stop()
         raise typer.Exit(2)
     try:
-        bus.publish("fgc.control.set.v1", request, wait_s=timeout)
+        bus.publish(EventType.CONTROL_SET, request, wait_s=timeout)
         try:
             answer = answers.get(timeout=timeout)
         except queue.Empty:
@@ -138,7 +139,7 @@ def watch(config: str | None = ConfigOpt, topic: str = typer.Option("#", help="f
             line = f"(not JSON) {msg.topic} {msg.payload[:200]!r}"
         typer.echo(line)
 
-    bus.subscribe_raw(f"fgc/{bus.rig}/{topic}", show)
+    bus.subscribe_raw(f"{rig_root(bus.rig)}/{topic}", show)
     bus.start(wait_s=5)
     try:
         import time

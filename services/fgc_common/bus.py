@@ -26,6 +26,7 @@ from . import __version__, registry
 from .clock import rfc3339_ms
 from .config import BrokerSettings
 from .envelope import Sequencer, make_envelope, source_for
+from .registry import ErrorCode, EventType
 from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, store
 
 log = logging.getLogger("fgc.bus")
@@ -143,7 +144,7 @@ class Bus:
             client.username_pw_set(self.broker.username, self.broker.password)
         if self.options.announce:
             client.will_set(
-                self.topic("fgc.service.status.v1"),
+                self.topic(EventType.SERVICE_STATUS),
                 self._status_payload("offline", "connection lost", 0),
                 qos=1,
                 retain=True,
@@ -177,7 +178,7 @@ class Bus:
             return
         if self.connected.is_set() and self.options.announce:
             info = client.publish(
-                self.topic("fgc.service.status.v1"),
+                self.topic(EventType.SERVICE_STATUS),
                 self._status_payload("offline", reason, self._sequence.next()),
                 qos=1,
                 retain=True,
@@ -204,7 +205,7 @@ class Bus:
         if reason:
             data["reason"] = reason
         data.update(self.options.status_extra)
-        env = make_envelope(self.source, "fgc.service.status.v1", data, sequence)
+        env = make_envelope(self.source, EventType.SERVICE_STATUS, data, sequence)
         self.schemas.validate_event(env)
         return json.dumps(env).encode()
 
@@ -226,7 +227,7 @@ class Bus:
             client.subscribe(sub.filter, qos=sub.qos)
         if self.options.announce:
             client.publish(
-                self.topic("fgc.service.status.v1"),
+                self.topic(EventType.SERVICE_STATUS),
                 self._status_payload("online", None, self._sequence.next()),
                 qos=1,
                 retain=True,
@@ -260,7 +261,7 @@ class Bus:
                 topic_filter,
                 qos,
                 handler=handler,
-                accept=frozenset(accept) if accept is not None else None,
+                accept=frozenset(map(str, accept)) if accept is not None else None,
             )
         )
 
@@ -297,7 +298,9 @@ class Bus:
                     self._deliver(sub, msg)
             except Exception as exc:  # never let a handler kill the network thread
                 log.exception("handler for %s failed", msg.topic)
-                self.error("handler.exception", f"{type(exc).__name__}: {exc}", topic=msg.topic, input=msg.payload)
+                self.error(
+                    ErrorCode.HANDLER_EXCEPTION, f"{type(exc).__name__}: {exc}", topic=msg.topic, input=msg.payload
+                )
         if self.options.manual_ack and not any(s.raw_handler is not None for s in subs):
             self.ack(msg)  # validated handlers keep the automatic ack-after-return semantics
 
@@ -317,7 +320,7 @@ class Bus:
             env = self.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
             if sub.accept is not None and env["type"] not in sub.accept:
                 raise InvalidMessage(
-                    "input.unexpected_type",
+                    ErrorCode.INPUT_UNEXPECTED_TYPE,
                     f"type {env['type']!r} not accepted on {sub.match} (expected {sorted(sub.accept)})",
                 )
         except InvalidMessage as exc:
@@ -346,7 +349,7 @@ class Bus:
         `info.is_published()` before dropping a durable copy.
         """
         k = registry.kind(event_type)
-        env = make_envelope(self.source, event_type, data, self._sequence.next())
+        env = make_envelope(self.source, k.type, data, self._sequence.next())
         self.schemas.validate_event(env)  # an invalid outgoing event is a bug: fail loudly
         return self.publish_envelope(
             self.topic(event_type, **params),

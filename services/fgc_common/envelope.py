@@ -9,10 +9,11 @@ from typing import Any
 import uuid6
 
 from .clock import rfc3339_ms
+from .registry import rig_root
 
 
 def source_for(rig: str, service: str) -> str:
-    return f"fgc/{rig}/{service}"
+    return f"{rig_root(rig)}/{service}"
 
 
 def new_id() -> str:
@@ -31,7 +32,7 @@ def make_envelope(
         "specversion": "1.0",
         "id": event_id or new_id(),
         "source": source,
-        "type": event_type,
+        "type": str(event_type),
         "time": rfc3339_ms(time_ms),
         "datacontenttype": "application/json",
         "dataschema": f"urn:fgc:schema:{event_type}",

@@ -13,6 +13,7 @@ from typing import Any
 from jsonschema import Draft202012Validator
 
 from . import registry
+from .registry import ErrorCode
 
 MAX_PAYLOAD_BYTES = 64 * 1024
 
@@ -29,7 +30,7 @@ class InvalidMessage(ValueError):
 
     def __init__(self, code: str, message: str):
         super().__init__(message)
-        self.code = code
+        self.code = str(code)  # a plain str also when given an ErrorCode member
 
 
 def _reject_constant(name: str) -> float:
@@ -76,23 +77,23 @@ class SchemaStore:
     def validate_envelope(self, envelope: Any) -> None:
         errors = sorted(self._envelope.iter_errors(envelope), key=lambda e: list(e.path))
         if errors:
-            raise InvalidMessage("input.invalid_envelope", "envelope: " + _describe(errors[0]))
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: " + _describe(errors[0]))
         event_type = envelope["type"]
         if event_type not in self._data:
-            raise InvalidMessage("input.unknown_type", f"unknown event type {event_type!r}")
+            raise InvalidMessage(ErrorCode.INPUT_UNKNOWN_TYPE, f"unknown event type {event_type!r}")
         if envelope["dataschema"] != f"urn:fgc:schema:{event_type}":
             raise InvalidMessage(
-                "input.invalid_envelope",
+                ErrorCode.INPUT_INVALID_ENVELOPE,
                 f"envelope: dataschema {envelope['dataschema']!r} does not match type {event_type!r}",
             )
 
     def validate_data(self, event_type: str, data: Any) -> None:
         validator = self._data.get(event_type)
         if validator is None:
-            raise InvalidMessage("input.unknown_type", f"unknown event type {event_type!r}")
+            raise InvalidMessage(ErrorCode.INPUT_UNKNOWN_TYPE, f"unknown event type {event_type!r}")
         errors = sorted(validator.iter_errors(data), key=lambda e: list(e.path))
         if errors:
-            raise InvalidMessage("input.invalid_data", f"{event_type} data: " + _describe(errors[0]))
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: " + _describe(errors[0]))
 
     def validate_event(self, envelope: Any) -> None:
         self.validate_envelope(envelope)
@@ -101,13 +102,13 @@ class SchemaStore:
     def parse(self, payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict:
         """Bytes off the wire -> a validated envelope, or InvalidMessage naming the problem."""
         if len(payload) > max_bytes:
-            raise InvalidMessage("input.too_large", f"payload of {len(payload)} bytes exceeds {max_bytes}")
+            raise InvalidMessage(ErrorCode.INPUT_TOO_LARGE, f"payload of {len(payload)} bytes exceeds {max_bytes}")
         try:
             envelope = loads_strict(payload)
         except (ValueError, UnicodeDecodeError) as exc:
-            raise InvalidMessage("input.malformed_json", f"malformed JSON: {exc}") from None
+            raise InvalidMessage(ErrorCode.INPUT_MALFORMED_JSON, f"malformed JSON: {exc}") from None
         if not isinstance(envelope, dict):
-            raise InvalidMessage("input.invalid_envelope", "envelope: not a JSON object")
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object")
         self.validate_event(envelope)
         return envelope
 

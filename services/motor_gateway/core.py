@@ -17,14 +17,16 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import protocol
+import firmware_protocol as protocol
+from fgc_common.registry import EventType
+from firmware_protocol import AxisStatus, Command, Overlong, ProtocolError, Reply, Status
+
 from .geometry import Axis, LimitError
-from .protocol import AxisStatus, Command, Overlong, ProtocolError, Reply, Status
 
 log = logging.getLogger("fgc.motor_gateway.core")
 
-TELEMETRY = "fgc.motor.telemetry.v1"
-EVENT = "fgc.motor.event.v1"
+TELEMETRY = EventType.MOTOR_TELEMETRY
+EVENT = EventType.MOTOR_EVENT
 MAX_PENDING = 32  # commands awaiting OK/ERR; beyond that the firmware is not keeping up
 VERB = {"move": "MOVE", "stop": "STOP", "home": "HOME"}
 

@@ -15,11 +15,12 @@ import serial
 
 from fgc_common.bus import Bus, Event
 from fgc_common.config import ServiceConfig
+from fgc_common.registry import EventType
+from firmware_protocol import LineBuffer
 
 from . import link
 from .config import MotorGatewaySettings
 from .core import GatewayCore, Out
-from .protocol import LineBuffer
 
 log = logging.getLogger("fgc.motor_gateway.service")
 
@@ -53,7 +54,7 @@ class MotorGateway:
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
-        self.bus.subscribe_event("fgc.motor.cmd.v1", self._on_command)
+        self.bus.subscribe_event(EventType.MOTOR_CMD, self._on_command)
         self.bus.start(wait_s=5)
         self._thread = threading.Thread(target=self._run, name="motor-link", daemon=True)
         self._thread.start()

@@ -1,4 +1,4 @@
-"""Entry point: python -m motor_sim --config config/sim.toml"""
+"""Entry point: `python -m motor_sim --config config/sim.toml`."""
 
 import sys
 
@@ -7,5 +7,10 @@ from fgc_common.service import run_service
 from .config import MotorSimSettings
 from .service import build
 
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service("motor_sim", MotorSimSettings, build, argv)
+
+
 if __name__ == "__main__":
-    sys.exit(run_service("motor_sim", MotorSimSettings, build))
+    sys.exit(main())

@@ -13,7 +13,7 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from motor_gateway.protocol import AxisState, AxisStatus, Command, Flags, Reply, Status
+from firmware_protocol import AxisState, AxisStatus, Command, Flags, Reply, Status
 
 MAX_STEP_S = 0.005  # a long gap between steps is integrated in slices this short
 

@@ -14,8 +14,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import firmware_protocol as protocol
 from fgc_common.config import ServiceConfig
-from motor_gateway import protocol
 
 from .config import MotorSimSettings
 from .physics import Firmware

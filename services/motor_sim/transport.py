@@ -14,7 +14,7 @@ import socket
 import tty
 from pathlib import Path
 
-from motor_gateway.protocol import LineBuffer
+from firmware_protocol import LineBuffer
 
 log = logging.getLogger("fgc.motor_sim.transport")
 

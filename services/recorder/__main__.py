@@ -1,13 +1,16 @@
-"""`python -m recorder --config config/sim.toml`: run the event recorder."""
-
-from __future__ import annotations
+"""Entry point: `python -m recorder --config config/sim.toml`."""
 
 import sys
 
 from fgc_common.service import run_service
 
-from .service import Recorder
-from .settings import RecorderSettings
+from .config import RecorderSettings
+from .service import build
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service("recorder", RecorderSettings, build, argv)
+
 
 if __name__ == "__main__":
-    sys.exit(run_service("recorder", RecorderSettings, Recorder))
+    sys.exit(main())

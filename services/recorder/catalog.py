@@ -7,11 +7,13 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from fgc_common.registry import EventType
+
 log = logging.getLogger("fgc.recorder.catalog")
 
-TRIGGER = "fgc.camera.trigger.v1"
-FRAME = "fgc.camera.frame.v1"
-STORED = "fgc.image.stored.v1"
+TRIGGER = EventType.CAMERA_TRIGGER
+FRAME = EventType.CAMERA_FRAME
+STORED = EventType.IMAGE_STORED
 CAPTURE_TYPES = (TRIGGER, FRAME, STORED)
 
 

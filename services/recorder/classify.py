@@ -10,6 +10,7 @@ from typing import Any
 
 from fgc_common import registry
 from fgc_common.bus import topic_matches
+from fgc_common.registry import ErrorCode
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore
 
 log = logging.getLogger("fgc.recorder.classify")
@@ -74,7 +75,8 @@ def classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow | Reject
         kind = registry.kind(env["type"])
         if not topic_matches(kind.filter_for(rig), msg.topic):
             raise InvalidMessage(
-                "input.topic_mismatch", f"type {env['type']!r} does not belong on {msg.topic!r} (expected {kind.topic})"
+                ErrorCode.INPUT_TOPIC_MISMATCH,
+                f"type {env['type']!r} does not belong on {msg.topic!r} (expected {kind.topic})",
             )
     except InvalidMessage as exc:
         return RejectedRow(

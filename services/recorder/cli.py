@@ -22,7 +22,7 @@ from fgc_common.config import BrokerSettings, ConfigError, load_config
 from fgc_common.schemas import store as schema_store
 
 from . import query
-from .settings import RecorderSettings
+from .config import RecorderSettings
 
 app = typer.Typer(
     help="fgc event store: captures, events, gaps, replay, MCAP export", no_args_is_help=True, add_completion=False

@@ -34,9 +34,9 @@ class ReplayError(Exception):
 
 def rewrite_topic(topic: str, from_rig: str, to_rig: str | None, prefix: str = "") -> str:
     """fgc/<from_rig>/x -> <prefix>fgc/<to_rig>/x (pure)."""
-    head = f"fgc/{from_rig}/"
+    head = registry.rig_root(from_rig) + "/"
     if to_rig and topic.startswith(head):
-        topic = f"fgc/{to_rig}/" + topic[len(head) :]
+        topic = registry.rig_root(to_rig) + "/" + topic[len(head) :]
     return prefix + topic
 
 

@@ -23,12 +23,13 @@ from typing import Any
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
+from fgc_common.registry import ErrorCode, EventType, rig_filter
 from fgc_common.schemas import store as schema_store
 
 from .batcher import Batcher
 from .classify import EventRow, Received, RejectedRow, classify
+from .config import RecorderSettings
 from .gaps import Gap, GapTracker
-from .settings import RecorderSettings
 from .store import EventStore
 
 log = logging.getLogger("fgc.recorder.service")
@@ -76,7 +77,7 @@ class Recorder:
         self._accepting.set()
         self._writer = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._writer.start()
-        self.bus.subscribe_raw(f"fgc/{self.rig}/#", self._on_message, qos=1)
+        self.bus.subscribe_raw(rig_filter(self.rig), self._on_message, qos=1)
         self.bus.start(wait_s=5)
         log.info("recording fgc/%s/# into %s (%d events so far)", self.rig, self.store.path, self.store.count())
 
@@ -158,7 +159,7 @@ class Recorder:
                 self.counters.failures += 1
                 log.exception("commit of %d messages failed; retrying", len(batch))
                 if not failed:
-                    self.bus.error("storage.write_failed", f"{type(exc).__name__}: {exc}")
+                    self.bus.error(ErrorCode.STORAGE_WRITE_FAILED, f"{type(exc).__name__}: {exc}")
                 failed = True
                 if not self._accepting.is_set():
                     return  # shutting down: the broker redelivers the un-acked batch
@@ -202,7 +203,7 @@ class Recorder:
         for g in gaps:
             log.warning("gap: %s skipped %d from %d (got %d)", g.source, g.missing, g.expected, g.received)
             self.bus.publish(
-                "fgc.recorder.gap.v1",
+                EventType.RECORDER_GAP,
                 {"source": g.source, "expected": g.expected, "received": g.received, "missing": g.missing},
             )
         self._report_unowned(new_bad)
@@ -213,3 +214,7 @@ class Recorder:
                 self.bus.error(
                     r.code, f"{r.reason} (on a topic no fgc service consumes)", topic=r.topic, input=r.payload
                 )
+
+
+def build(cfg: ServiceConfig[RecorderSettings]) -> Recorder:
+    return Recorder(cfg)

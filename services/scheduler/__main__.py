@@ -4,12 +4,12 @@ import sys
 
 from fgc_common.service import run_service
 
-from .service import SchedulerService
-from .settings import SchedulerSettings
+from .config import SchedulerSettings
+from .service import build
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_service("scheduler", SchedulerSettings, SchedulerService, argv)
+    return run_service("scheduler", SchedulerSettings, build, argv)
 
 
 if __name__ == "__main__":

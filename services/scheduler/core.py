@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from fgc_common.envelope import new_id
+from fgc_common.registry import ErrorCode, EventType
 
 from . import control
 from .grid import Grid
@@ -35,10 +36,10 @@ from .transitions import Phase, Trigger, next_phase
 
 log = logging.getLogger("fgc.scheduler.core")
 
-MOTOR_CMD = "fgc.motor.cmd.v1"
-TRIGGER = "fgc.camera.trigger.v1"
-STATE = "fgc.scheduler.state.v1"
-RESULT = "fgc.control.result.v1"
+MOTOR_CMD = EventType.MOTOR_CMD
+TRIGGER = EventType.CAMERA_TRIGGER
+STATE = EventType.SCHEDULER_STATE
+RESULT = EventType.CONTROL_RESULT
 
 
 @dataclass(frozen=True)
@@ -244,7 +245,7 @@ class SchedulerCore:
 
     def _enter_fault(self) -> None:
         self._error(
-            "scheduler.motor_fault",
+            ErrorCode.SCHEDULER_MOTOR_FAULT,
             f"motor reports a fault in phase {self.phase.value}; no moves until telemetry shows it cleared",
         )
         self.target = None
@@ -266,7 +267,9 @@ class SchedulerCore:
             return
         r = parse_retained(msg.data, len(self.grid), self.cfg.yaw_limits_deg)
         if r is None:
-            self._error("scheduler.bad_retained_state", "retained scheduler state unusable; starting from config")
+            self._error(
+                ErrorCode.SCHEDULER_BAD_RETAINED_STATE, "retained scheduler state unusable; starting from config"
+            )
         else:
             self.control_code, self.grid_index, self.grid_direction = r.control_code, r.grid_index, r.grid_direction
             self.active, self.interval_s, self.target_hdg = r.active, r.interval_s, r.target_hdg
@@ -386,7 +389,7 @@ class SchedulerCore:
         t = self.target
         assert t is not None
         self._error(
-            "scheduler.move_timeout",
+            ErrorCode.SCHEDULER_MOVE_TIMEOUT,
             f"move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg} did not settle within "
             f"{self.cfg.move_timeout_s}s; sent STOP, skipping the waypoint",
         )
@@ -400,7 +403,7 @@ class SchedulerCore:
         assert c is not None
         missing = ", ".join(sorted(c.pending))
         self._error(
-            "scheduler.trigger_timeout",
+            ErrorCode.SCHEDULER_TRIGGER_TIMEOUT,
             f"capture {c.capture_id}: no frame from {missing} within {self.cfg.trigger_timeout_s}s; advancing",
             capture_id=c.capture_id,
         )
@@ -412,7 +415,7 @@ class SchedulerCore:
             return  # not about the running move (a STOP's answer, a stale command, a link event)
         if ev.kind == "rejected":
             self._error(
-                "scheduler.move_rejected",
+                ErrorCode.SCHEDULER_MOVE_REJECTED,
                 f"gateway rejected move {t.command_id} to yaw {t.yaw_deg} pitch {t.pitch_deg}: "
                 f"{ev.reason or 'no reason given'}; skipping the waypoint",
             )
@@ -429,7 +432,7 @@ class SchedulerCore:
         if self.phase is Phase.TRIGGERING and c is not None and st.label in c.pending:
             c.pending.discard(st.label)
             self._error(
-                "scheduler.camera_lost",
+                ErrorCode.SCHEDULER_CAMERA_LOST,
                 f"camera {st.label} went offline during capture {c.capture_id}",
                 capture_id=c.capture_id,
             )

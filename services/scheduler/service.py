@@ -15,8 +15,10 @@ from typing import Any
 from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
+from fgc_common.registry import ErrorCode, EventType
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, loads_strict
 
+from .config import SchedulerSettings
 from .core import SchedulerCore
 from .messages import (
     CameraStatus,
@@ -31,12 +33,11 @@ from .messages import (
     TimerFired,
     telemetry_from_data,
 )
-from .settings import SchedulerSettings
 
 log = logging.getLogger("fgc.scheduler.service")
 
-CONTROL = "fgc.control.set.v1"
-STATE = "fgc.scheduler.state.v1"
+CONTROL = EventType.CONTROL_SET
+STATE = EventType.SCHEDULER_STATE
 _STOP = object()
 
 
@@ -52,15 +53,15 @@ class SchedulerService:
     # ---- life ----------------------------------------------------------------------------------
     def start(self) -> None:
         b = self.bus
-        b.subscribe_event("fgc.motor.telemetry.v1", lambda ev: self._put(telemetry_from_data(ev.data)))
-        b.subscribe_event("fgc.motor.event.v1", self._on_motor_event)
+        b.subscribe_event(EventType.MOTOR_TELEMETRY, lambda ev: self._put(telemetry_from_data(ev.data)))
+        b.subscribe_event(EventType.MOTOR_EVENT, self._on_motor_event)
         b.subscribe_event(
-            "fgc.camera.frame.v1", lambda ev: self._put(FrameArrived(ev.data["capture_id"], ev.data["label"]))
+            EventType.CAMERA_FRAME, lambda ev: self._put(FrameArrived(ev.data["capture_id"], ev.data["label"]))
         )
-        b.subscribe_event("fgc.camera.status.v1", self._on_camera_status)
+        b.subscribe_event(EventType.CAMERA_STATUS, self._on_camera_status)
         # the camera-service's last will says nothing about each camera's retained status: when the
         # service itself goes offline, every camera it announced is gone too
-        b.subscribe_event("fgc.service.status.v1", self._on_camera_service_status, service="camera_service")
+        b.subscribe_event(EventType.SERVICE_STATUS, self._on_camera_service_status, service="camera_service")
         # raw, so that an invalid request is answered on control/result too, not only with fgc.error
         b.subscribe_raw(b.topic(CONTROL), self._on_control_raw, qos=1)
         b.subscribe_raw(b.topic(STATE), self._on_state_raw, qos=1)
@@ -98,7 +99,7 @@ class SchedulerService:
             env = self.bus.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
             if env["type"] != event_type:
                 raise InvalidMessage(
-                    "input.unexpected_type",
+                    ErrorCode.INPUT_UNEXPECTED_TYPE,
                     f"type {env['type']!r} not accepted on {msg.topic} (expected {event_type!r})",
                 )
         except InvalidMessage as exc:
@@ -137,7 +138,7 @@ class SchedulerService:
         }
         if isinstance(rid, str) and 0 < len(rid) <= 64:
             result["request_id"] = rid
-        self.bus.publish("fgc.control.result.v1", result)
+        self.bus.publish(EventType.CONTROL_RESULT, result)
 
     def _on_state_raw(self, msg: RawMessage) -> None:
         # only the retained copy found at (re)connect matters; live copies are the echo of our own publishes
@@ -169,7 +170,7 @@ class SchedulerService:
                 outputs = self.core.handle(item, time.monotonic(), unix_ms())
             except Exception as exc:  # a core bug must not stop the scheduler; report it
                 log.exception("core failed on %r", item)
-                self.bus.error("scheduler.internal", f"{type(exc).__name__}: {exc}", input=repr(item))
+                self.bus.error(ErrorCode.SCHEDULER_INTERNAL, f"{type(exc).__name__}: {exc}", input=repr(item))
                 continue
             for out in outputs:
                 self._emit(out)
@@ -182,3 +183,7 @@ class SchedulerService:
                 self.bus.publish(out.event_type, out.data)
         except Exception:
             log.exception("could not publish %r", out)
+
+
+def build(cfg: ServiceConfig[SchedulerSettings]) -> SchedulerService:
+    return SchedulerService(cfg)

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from encoder_worker.worker import BadFrameEvent, spool_file_for
+from encoder_worker.service import BadFrameEvent, spool_file_for
 from tests.fixtures.broker import REPO
 
 

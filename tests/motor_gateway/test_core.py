@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.schemas import store
+from firmware_protocol import Overlong
 from motor_gateway.core import GatewayCore, Out
 from motor_gateway.geometry import Axis
-from motor_gateway.protocol import Overlong
 
 
 def make_core(**kw) -> GatewayCore:

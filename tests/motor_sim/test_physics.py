@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from motor_gateway.protocol import AxisState, Command, Flags
+from firmware_protocol import AxisState, Command, Flags
 from motor_sim.physics import AxisParams, Firmware
 
 YAW = AxisParams(6000.0, 12000.0, -36000, 36000, overshoot_counts=40, noise_counts=2, standstill_ms=50)

@@ -11,7 +11,8 @@ import time
 
 import pytest
 
-from motor_gateway import link, protocol
+import firmware_protocol as protocol
+from motor_gateway import link
 from tests.fixtures.broker import REPO, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

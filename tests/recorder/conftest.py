@@ -6,8 +6,8 @@ import pytest
 
 from fgc_common.config import load_config
 from recorder import query
+from recorder.config import RecorderSettings
 from recorder.service import Recorder
-from recorder.settings import RecorderSettings
 from tests.fixtures.broker import Broker
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, envelope, frame, raw, stored, trigger, wait_until

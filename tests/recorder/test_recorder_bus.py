@@ -9,8 +9,8 @@ import pytest
 from fgc_common.config import load_config
 from fgc_common.schemas import store
 from recorder import query
+from recorder.config import RecorderSettings
 from recorder.service import Recorder
-from recorder.settings import RecorderSettings
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, db_count, envelope, raw, stored_ids, trigger, wait_until
 

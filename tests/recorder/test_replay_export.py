@@ -11,10 +11,10 @@ from mcap.reader import make_reader
 from fgc_common.config import BrokerSettings, load_config
 from fgc_common.schemas import store
 from recorder import query
+from recorder.config import RecorderSettings
 from recorder.mcap_export import channel_schema, export
 from recorder.replay import ReplayError, due_s, replay, rewrite_topic
 from recorder.service import Recorder
-from recorder.settings import RecorderSettings
 from tests.fixtures.bus_probe import Probe
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, envelope, raw, wait_until

@@ -15,9 +15,9 @@ import pytest
 from fgc_common.config import load_config
 from fgc_common.schemas import store
 from motor_gateway.config import MotorGatewaySettings
+from scheduler.config import SchedulerSettings
 from scheduler.control import wrap180
 from scheduler.grid import Grid
-from scheduler.settings import SchedulerSettings
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ServiceConfig
+from fgc_common.registry import ErrorCode, EventType
 
 from . import spool
 from .backlog import Backlog
@@ -25,7 +26,7 @@ from .config import EncoderWorkerSettings
 from .encode import EncodeError, EncoderSettings, encode_frame, stored_event
 from .files import Claim, atomic_write, list_spool, output_paths, remove_stale_temps
 
-log = logging.getLogger("fgc.encoder_worker.worker")
+log = logging.getLogger("fgc.encoder_worker.service")
 
 SERVICE = "encoder_worker"
 SHARE_GROUP = "encoders"
@@ -35,7 +36,7 @@ STALE_TEMP_S = 300.0  # a temp .jxl this old belongs to a dead worker, not a sib
 class BadFrameEvent(ValueError):
     def __init__(self, code: str, message: str):
         super().__init__(message)
-        self.code = code
+        self.code = str(code)  # a plain str also when given an ErrorCode member
 
 
 def spool_file_for(data: dict, spool_dir: Path) -> Path:
@@ -44,12 +45,12 @@ def spool_file_for(data: dict, spool_dir: Path) -> Path:
     given = Path(os.path.realpath(data["spool_path"]))
     if given.parent != Path(os.path.realpath(spool_dir)):
         raise BadFrameEvent(
-            "encoder.bad_spool_path",
+            ErrorCode.ENCODER_BAD_SPOOL_PATH,
             f"spool_path {data['spool_path']!r} is outside the spool directory {str(spool_dir)!r}",
         )
     if given.name != expected:
         raise BadFrameEvent(
-            "encoder.bad_spool_path",
+            ErrorCode.ENCODER_BAD_SPOOL_PATH,
             f"spool_path {data['spool_path']!r} is not {expected!r} "
             f"for capture {data['capture_id']!r} of {data['label']!r}",
         )
@@ -98,7 +99,7 @@ class EncoderWorker:
         self.spool_dir = Path(os.path.realpath(self.spool_dir))
         remove_stale_temps(self.output_dir, STALE_TEMP_S)
         self.rescan(min_age_s=0.0)  # whatever a crash or a stopped rig left behind, oldest first
-        self.bus.subscribe_event("fgc.camera.frame.v1", self._on_frame, share_group=SHARE_GROUP)
+        self.bus.subscribe_event(EventType.CAMERA_FRAME, self._on_frame, share_group=SHARE_GROUP)
         self.bus.start(wait_s=5.0)
         self._thread = threading.Thread(target=self._run, name="encoder", daemon=True)
         self._thread.start()
@@ -207,18 +208,18 @@ class EncoderWorker:
             return
         except OSError as exc:
             delay = self._retry(key)
-            self.bus.error("encoder.read_failed", f"{name}: {exc}; retry in {delay:.0f}s")
+            self.bus.error(ErrorCode.ENCODER_READ_FAILED, f"{name}: {exc}; retry in {delay:.0f}s")
             return
         cid = frame.capture_id
         try:
             enc = encode_frame(frame, self.encoder)
         except EncodeError as exc:
-            self._reject(claim, key, "encoder.encode_failed", f"{name}: {exc}", capture_id=cid)
+            self._reject(claim, key, ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: {exc}", capture_id=cid)
             return
         except MemoryError as exc:
             delay = self._retry(key)
             self.bus.error(
-                "encoder.encode_failed", f"{name}: out of memory ({exc}); retry in {delay:.0f}s", capture_id=cid
+                ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: out of memory ({exc}); retry in {delay:.0f}s", capture_id=cid
             )
             return
         jxl_path, thumb_path = output_paths(self.output_dir, frame.label, frame.header["unix_ms"])
@@ -230,7 +231,7 @@ class EncoderWorker:
             delay = self._retry(key)
             log.error("cannot write %s: %s (frame kept, retry in %.1fs)", jxl_path, exc, delay)
             self.bus.error(
-                "encoder.write_failed",
+                ErrorCode.ENCODER_WRITE_FAILED,
                 f"cannot write {jxl_path}: {exc}; frame kept in the spool, retry in {delay:.1f}s",
                 capture_id=cid,
             )
@@ -273,7 +274,7 @@ class EncoderWorker:
         # no broker: give up quickly and let the backoff retry, so other frames still get encoded
         if not self.bus.connected.wait(min(timeout, 1.0)):
             return False
-        info = self.bus.publish("fgc.image.stored.v1", data, wait_s=timeout, label=data["label"])
+        info = self.bus.publish(EventType.IMAGE_STORED, data, wait_s=timeout, label=data["label"])
         return info.is_published()
 
     def _reject(self, claim: Claim, key: str, code: str, message: str, **extra) -> None:
@@ -289,3 +290,7 @@ class EncoderWorker:
         log.error("%s", message)
         self.bus.error(code, message, **extra)
         self._finish(key, "rejected")
+
+
+def build(cfg: ServiceConfig[EncoderWorkerSettings]) -> EncoderWorker:
+    return EncoderWorker(cfg)

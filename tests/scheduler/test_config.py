@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fgc_common.config import ConfigError, load_config
-from scheduler.settings import SchedulerSettings
+from scheduler.config import SchedulerSettings
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from motor_gateway import protocol as p
-from motor_gateway.protocol import AxisState, Command, Flags, LineBuffer, Overlong, ProtocolError, Reply, Status
+import firmware_protocol as p
+from firmware_protocol import AxisState, Command, Flags, LineBuffer, Overlong, ProtocolError, Reply, Status
 
 
 def test_status_with_both_axes():
