@@ -140,6 +140,15 @@ channels:
     messages:
       fgc_recorder_gap_v1:
         $ref: '#/components/messages/fgc_recorder_gap_v1'
+  retention_deleted:
+    address: fgc/{rig}/retention/deleted
+    description: 'Retention deleted one stored image (its .jxl, thumbnail and sidecar): why, and what it was.'
+    parameters:
+      rig:
+        description: Rig id from [rig] name in the config (default rig1).
+    messages:
+      fgc_retention_deleted_v1:
+        $ref: '#/components/messages/fgc_retention_deleted_v1'
 operations:
   send_service_status:
     action: send
@@ -297,6 +306,18 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/recorder_gap/messages/fgc_recorder_gap_v1'
+  send_retention_deleted:
+    action: send
+    channel:
+      $ref: '#/channels/retention_deleted'
+    summary: 'Published by: recorder.'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+    messages:
+    - $ref: '#/channels/retention_deleted/messages/fgc_retention_deleted_v1'
 components:
   messages:
     fgc_service_status_v1:
@@ -508,3 +529,19 @@ components:
                 const: fgc.recorder.gap.v1
               data:
                 $ref: events/fgc.recorder.gap.v1.json
+    fgc_retention_deleted_v1:
+      name: fgc.retention.deleted.v1
+      title: fgc.retention.deleted.v1
+      summary: 'Retention deleted one stored image (its .jxl, thumbnail and sidecar): why, and what it was.'
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-07
+        schema:
+          allOf:
+          - $ref: envelope.json
+          - type: object
+            properties:
+              type:
+                const: fgc.retention.deleted.v1
+              data:
+                $ref: events/fgc.retention.deleted.v1.json

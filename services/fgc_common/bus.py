@@ -27,7 +27,7 @@ from .clock import rfc3339_ms
 from .config import BrokerSettings
 from .envelope import Sequencer, make_envelope, source_for
 from .registry import ErrorCode, EventType
-from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, store
+from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, check_channel, store
 
 log = logging.getLogger("fgc.bus")
 
@@ -84,6 +84,10 @@ class BusOptions:
     max_inflight: int = 100
     manual_ack: bool = False  # raw handlers ack QoS 1 messages themselves (Bus.ack) once durable (recorder)
     announce: bool = True  # retained online status + offline will; off for short-lived tools (the CLI)
+    # paho's outgoing queue (messages not yet sent or in flight, also while disconnected); beyond it a
+    # publish fails at once with MQTT_ERR_QUEUE_SIZE, is logged and counted in Bus.queue_full, and the
+    # caller keeps its durable copy (the encoder its spool file) and retries
+    max_queued: int = 10_000
     status_extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -116,6 +120,7 @@ class Bus:
         self._stopping = False
         self._client: mqtt.Client | None = None
         self.on_connect_hooks: list[Callable[[], None]] = []
+        self.queue_full = 0  # publishes refused because paho's outgoing queue was full
 
     # ---- topics -------------------------------------------------------------------------------
     def topic(self, event_type: str, **params: str) -> str:
@@ -140,6 +145,7 @@ class Bus:
         client.enable_logger(logging.getLogger("paho"))
         client.reconnect_delay_set(min_delay=1, max_delay=15)
         client.max_inflight_messages_set(self.options.max_inflight)
+        client.max_queued_messages_set(self.options.max_queued)
         if self.broker.username:
             client.username_pw_set(self.broker.username, self.broker.password)
         if self.options.announce:
@@ -323,6 +329,7 @@ class Bus:
                     ErrorCode.INPUT_UNEXPECTED_TYPE,
                     f"type {env['type']!r} not accepted on {sub.match} (expected {sorted(sub.accept)})",
                 )
+            check_channel(env, msg.topic, bool(msg.retain), self.rig)
         except InvalidMessage as exc:
             if msg.topic == self.topic("fgc.error.v1"):
                 log.warning("ignoring invalid message on the error topic: %s", exc)
@@ -349,29 +356,70 @@ class Bus:
         `info.is_published()` before dropping a durable copy.
         """
         k = registry.kind(event_type)
-        env = make_envelope(self.source, k.type, data, self._sequence.next())
-        self.schemas.validate_event(env)  # an invalid outgoing event is a bug: fail loudly
+        env = self.envelope(event_type, data)
         return self.publish_envelope(
             self.topic(event_type, **params),
             env,
             qos=k.qos,
             retain=k.retain if retain is None else retain,
             wait_s=wait_s,
+            expiry_s=k.expiry_s,
         )
 
+    def envelope(self, event_type: str, data: dict[str, Any]) -> dict[str, Any]:
+        """A validated envelope with this bus's source and next sequence number, not yet sent (the
+        encoder-worker writes it into the sidecar first and then publishes exactly it)."""
+        env = make_envelope(self.source, registry.kind(event_type).type, data, self._sequence.next())
+        self.schemas.validate_event(env)  # an invalid outgoing event is a bug: fail loudly
+        return env
+
     def publish_envelope(
-        self, topic: str, env: dict[str, Any], *, qos: int = 1, retain: bool = False, wait_s: float | None = None
+        self,
+        topic: str,
+        env: dict[str, Any],
+        *,
+        qos: int = 1,
+        retain: bool = False,
+        wait_s: float | None = None,
+        expiry_s: int | None = None,
     ) -> mqtt.MQTTMessageInfo:
         return self.publish_raw(
-            topic, json.dumps(env, separators=(",", ":")).encode(), qos=qos, retain=retain, wait_s=wait_s
+            topic,
+            json.dumps(env, separators=(",", ":")).encode(),
+            qos=qos,
+            retain=retain,
+            wait_s=wait_s,
+            expiry_s=expiry_s,
         )
 
     def publish_raw(
-        self, topic: str, payload: bytes, *, qos: int = 1, retain: bool = False, wait_s: float | None = None
+        self,
+        topic: str,
+        payload: bytes,
+        *,
+        qos: int = 1,
+        retain: bool = False,
+        wait_s: float | None = None,
+        expiry_s: int | None = None,
     ) -> mqtt.MQTTMessageInfo:
+        """expiry_s: MQTT v5 message expiry, so the broker drops a command nobody took in time."""
         if self._client is None:
             raise RuntimeError("bus not started")
-        info = self._client.publish(topic, payload, qos=qos, retain=retain)
+        props = None
+        if expiry_s:
+            props = Properties(PacketTypes.PUBLISH)
+            props.MessageExpiryInterval = int(expiry_s)
+        info = self._client.publish(topic, payload, qos=qos, retain=retain, properties=props)
+        if info.rc == mqtt.MQTT_ERR_QUEUE_SIZE:
+            self.queue_full += 1
+            if self.queue_full == 1 or self.queue_full % 1000 == 0:
+                log.warning(
+                    "outgoing queue full (%d messages): publish to %s refused (%d so far)",
+                    self.options.max_queued,
+                    topic,
+                    self.queue_full,
+                )
+            return info
         if wait_s is not None:
             try:
                 info.wait_for_publish(wait_s)

@@ -37,7 +37,7 @@ def _cpp_str(text: str) -> str:
 def render_cpp_header() -> str:
     kinds = [
         f"inline constexpr EventKind {_cpp_name(k.type)}{{{_cpp_str(k.type)}, {_cpp_str(k.topic)}, {k.qos}, "
-        f"{'true' if k.retain else 'false'}}};"
+        f"{'true' if k.retain else 'false'}, {k.expiry_s or 0}}};"
         for k in registry.EVENTS
     ]
     codes = [f"inline constexpr const char* {_cpp_name(c)} = {_cpp_str(c)};  // {c.summary}" for c in registry.ERRORS]
@@ -53,6 +53,7 @@ def render_cpp_header() -> str:
         "  const char* topic;  // template: {rig}, and {service} or {label} where the channel has one",
         "  int qos;",
         "  bool retain;",
+        "  int expiry_s;  // commands: MQTT v5 message expiry and the age a consumer refuses; 0 = none",
         "};",
         "",
         f"inline constexpr const char* kTopicRoot = {_cpp_str(registry.TOPIC_ROOT)};",

@@ -42,6 +42,7 @@ class EventType(StrEnum):
     IMAGE_STORED = "fgc.image.stored.v1"
     ERROR = "fgc.error.v1"
     RECORDER_GAP = "fgc.recorder.gap.v1"
+    RETENTION_DELETED = "fgc.retention.deleted.v1"
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,9 @@ class EventKind:
     # services that consume it (the ones that validate it and act on it); the recorder and the
     # read-all roles (operator, viewer, dashboard) read every channel and are not listed
     subscribers: tuple[str, ...] = ()
+    # commands only: the MQTT v5 message expiry the publisher sets, and the age (by envelope time)
+    # beyond which a consumer refuses one, so a move queued while its consumer was away is not run later
+    expiry_s: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "type", str(self.type))  # a plain str, whatever the caller passed
@@ -86,7 +90,7 @@ EVENTS: tuple[EventKind, ...] = (
     EventKind(T.MOTOR_TELEMETRY, _R + "/motor/telemetry", 0, False, ("motor_gateway",),
               "Per axis: state, encoder counts, degrees and flags, one per firmware ST line.", ("scheduler",)),
     EventKind(T.MOTOR_CMD, _R + "/motor/cmd", 1, False, ("scheduler",),
-              "Move (yaw, pitch in degrees), stop or home, with a command id.", ("motor_gateway",)),
+              "Move (yaw, pitch in degrees), stop or home, with a command id.", ("motor_gateway",), expiry_s=5),
     EventKind(T.MOTOR_EVENT, _R + "/motor/event", 1, False, ("motor_gateway",),
               "Command accepted / rejected, fault, link up / down, malformed line counts.", ("scheduler",)),
     EventKind(T.CONTROL_SET, _R + "/control/set", 1, False, ("operator",),
@@ -96,7 +100,7 @@ EVENTS: tuple[EventKind, ...] = (
     EventKind(T.SCHEDULER_STATE, _R + "/scheduler/state", 1, True, ("scheduler",),
               "Mode, phase, grid index, target, last capture; the scheduler resumes from it.", ("scheduler",)),
     EventKind(T.CAMERA_TRIGGER, _R + "/camera/cmd/trigger", 1, False, ("scheduler",),
-              "Trigger the cameras for one capture, carrying the encoder yaw/pitch and unix_ms.", ("camera_service",)),
+              "Trigger the cameras for one capture, carrying the encoder yaw/pitch and unix_ms.", ("camera_service",), expiry_s=5),
     EventKind(T.CAMERA_FRAME, _R + "/camera/{label}/frame", 1, False, ("camera_service",),
               "One whole frame written to the spool.", ("encoder_worker", "scheduler")),
     EventKind(T.CAMERA_STATUS, _R + "/camera/{label}/status", 1, True, ("camera_service",),
@@ -107,6 +111,8 @@ EVENTS: tuple[EventKind, ...] = (
               "A service reporting input it rejected or a failure it survived.", ()),
     EventKind(T.RECORDER_GAP, _R + "/recorder/gap", 1, False, ("recorder",),
               "A source skipped sequence numbers.", ()),
+    EventKind(T.RETENTION_DELETED, _R + "/retention/deleted", 1, False, ("recorder",),
+              "Retention deleted one stored image (its .jxl, thumbnail and sidecar): why, and what it was.", ()),
 )
 # fmt: on
 
@@ -137,11 +143,32 @@ class ErrorCode(StrEnum):
     INPUT_UNKNOWN_TYPE = "input.unknown_type", "a `type` with no schema", ("*",)
     INPUT_UNEXPECTED_TYPE = "input.unexpected_type", "a type the subscription does not take", ("*",)
     INPUT_INVALID_DATA = "input.invalid_data", "data schema", ("*",)
-    INPUT_TOPIC_MISMATCH = "input.topic_mismatch", "a valid event on a topic its type does not belong on", ("recorder",)
+    INPUT_TOPIC_MISMATCH = ("input.topic_mismatch",
+                            "a valid event on a topic its type does not belong on, or whose data contradicts the topic", ("*",))
+    INPUT_NOT_UTF8 = "input.not_utf8", "payload not UTF-8, or a \\u escape of a lone surrogate", ("*",)
+    INPUT_TOO_DEEP = "input.too_deep", "arrays/objects nested deeper than 32 levels (refused before parsing)", ("*",)
+    INPUT_DUPLICATE_KEY = "input.duplicate_key", "a JSON object with the same key twice", ("*",)
+    INPUT_OUT_OF_RANGE = ("input.out_of_range",
+                          "an integer outside int64 (what SQLite and C++ hold) or a number that overflows a double", ("*",))
+    INPUT_INVALID_TIME = "input.invalid_time", "an envelope time of the right shape that is no instant (month 13, year 0)", ("*",)
+    INPUT_RETAINED_COPY = ("input.retained_copy",
+                           "a retained copy of a type that is never retained (a stale command or request)", ("*",))
+    INPUT_EXPIRED = ("input.expired",
+                     "a command older than its expiry by its envelope time (or dated in the future beyond the skew)",
+                     ("motor_gateway", "camera_service"))
     HANDLER_EXCEPTION = "handler.exception", "the handler raised (a bug); the message was dropped, the service goes on", ("*",)
     # recorder
     STORAGE_WRITE_FAILED = ("storage.write_failed",
-                            "the event database could not commit (disk full, I/O error); retried, nothing acked", ("recorder",))
+                            "the event database could not commit (disk full, locked, I/O error); retried, nothing acked", ("recorder",))
+    RECORDER_UNSTORABLE = ("recorder.unstorable",
+                           "a message the database refused on its own (not the storage); kept in `rejected`, acked", ("recorder",))
+    RECORDER_QUEUE_FULL = ("recorder.queue_full",
+                           "the writer queue reached its byte or count bound; the network thread waits (back-pressure)", ("recorder",))
+    RECORDER_SOURCES_EVICTED = ("recorder.sources_evicted",
+                                "more sources than the gap tracker keeps; the least recently seen were forgotten", ("recorder",))
+    RETENTION_DELETE_FAILED = "retention.delete_failed", "retention could not delete a file (kept, retried)", ("recorder",)
+    OUTPUT_DISK_FULL = ("output.disk_full",
+                        "the output disk is below its free-space floor and nothing more may be deleted", ("recorder",))
     # scheduler
     SCHEDULER_INTERNAL = "scheduler.internal", "the scheduler core raised on an input (a bug); input skipped", ("scheduler",)
     SCHEDULER_BAD_RETAINED_STATE = ("scheduler.bad_retained_state",
@@ -152,6 +179,10 @@ class ErrorCode(StrEnum):
     SCHEDULER_TRIGGER_TIMEOUT = ("scheduler.trigger_timeout",
                                  "a camera sent no frame for a capture in time; the capture advanced without it", ("scheduler",))
     SCHEDULER_CAMERA_LOST = "scheduler.camera_lost", "a camera went offline while a capture waited for it", ("scheduler",)
+    SCHEDULER_HELD = ("scheduler.held",
+                      "capture held: a camera's spool is full or the motor link is down; resumes by itself", ("scheduler",))
+    SCHEDULER_TOO_MANY_CAMERAS = ("scheduler.too_many_cameras",
+                                  "a camera status for a label beyond the 64 the scheduler tracks; ignored", ("scheduler",))
     # camera-service
     CAMERA_NONE_ONLINE = "camera.none_online", "a trigger arrived while no camera was online", ("camera_service",)
     CAMERA_UNKNOWN_LABEL = "camera.unknown_label", "a trigger named a camera label this service does not have", ("camera_service",)
@@ -173,12 +204,18 @@ class ErrorCode(StrEnum):
     SPOOL_TRUNCATED = "spool.truncated", "a spool file is shorter than its header says", ("camera_service", "encoder_worker")
     SPOOL_BAD_HEADER = "spool.bad_header", "a spool file's header is not valid", ("camera_service", "encoder_worker")
     SPOOL_BAD_PAYLOAD = "spool.bad_payload", "a spool file holds more pixel bytes than its header says", ("encoder_worker",)
+    SPOOL_FULL = "spool.full", "the spool reached its byte quota; frames are refused until space returns", ("camera_service",)
+    SPOOL_REJECTED_DROPPED = ("spool.rejected_dropped",
+                              "rejected/ in the spool was over its bound; the oldest file was deleted", ("encoder_worker",))
     # encoder-worker
     ENCODER_BAD_SPOOL_PATH = ("encoder.bad_spool_path",
                               "a frame event names a file outside the spool, or not the file of its capture", ("encoder_worker",))
     ENCODER_READ_FAILED = "encoder.read_failed", "a spool file could not be read (retried)", ("encoder_worker",)
     ENCODER_ENCODE_FAILED = "encoder.encode_failed", "libjxl could not encode a frame (moved aside) or ran out of memory", ("encoder_worker",)
     ENCODER_WRITE_FAILED = "encoder.write_failed", "the .jxl or its thumbnail could not be written (frame kept, retried)", ("encoder_worker",)
+    ENCODER_NAME_TAKEN = ("encoder.name_taken",
+                          "another capture holds <label>/<unix_ms>.jxl (clock stepped back, replayed trigger): stored as <unix_ms>-<n>.jxl",
+                          ("encoder_worker",))
     # fmt: on
 
 

@@ -1,21 +1,34 @@
-"""Validation of envelopes and event data against the JSON Schemas in schemas/ (the single source)."""
+"""Validation of envelopes and event data against the JSON Schemas in schemas/ (the single source).
+
+`SchemaStore.parse` is the one poison-proof path from wire bytes to a validated envelope for every
+Python consumer: size, UTF-8, nesting depth (checked before json.loads recurses), duplicate keys,
+numbers JSON or SQLite/C++ cannot hold, the envelope and data schemas (patterns matched the way
+ECMAScript/valijson match them), and a `time` that is a real instant. `check_channel` adds what only
+the delivery knows: the topic the event came on and whether it came from the broker's retained store.
+Every refusal is an InvalidMessage whose `code` is the fgc.error code to report.
+"""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from jsonschema import Draft202012Validator
+from jsonschema import Draft202012Validator, ValidationError, validators
 
 from . import registry
 from .registry import ErrorCode
 
 MAX_PAYLOAD_BYTES = 64 * 1024
+MAX_DEPTH = 32  # nesting of arrays/objects; the deepest legitimate event is under 8
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # what SQLite INTEGER and C++ int64_t hold
+_MAX_INT_DIGITS = 20  # a longer literal cannot be an int64 (and int() of a huge one is slow)
 
 
 def default_schema_dir() -> Path:
@@ -33,20 +46,158 @@ class InvalidMessage(ValueError):
         self.code = str(code)  # a plain str also when given an ErrorCode member
 
 
+# ---- JSON that every consumer can hold ---------------------------------------------------------
+
+_TOKENS = re.compile(rb'[\\"\[\]{}]')
+
+
+def too_deep(data: bytes, limit: int = MAX_DEPTH) -> bool:
+    """True if arrays/objects nest deeper than limit (brackets inside strings do not count).
+
+    Runs before json.loads, whose C scanner recurses once per level (a 20 000-level array is a
+    RecursionError, not a ValueError). Linear in the payload; most messages take the first return.
+    """
+    if data.count(b"[") + data.count(b"{") <= limit:
+        return False
+    depth, in_string, skip = 0, False, -1
+    for m in _TOKENS.finditer(data):
+        pos = m.start()
+        if pos == skip:  # the character after a backslash inside a string
+            continue
+        c = data[pos]
+        if in_string:
+            if c == 0x5C:  # backslash
+                skip = pos + 1
+            elif c == 0x22:
+                in_string = False
+        elif c == 0x22:
+            in_string = True
+        elif c in (0x5B, 0x7B):
+            depth += 1
+            if depth > limit:
+                return True
+        else:
+            depth -= 1
+    return False
+
+
 def _reject_constant(name: str) -> float:
-    raise ValueError(f"{name} is not valid JSON")
+    raise InvalidMessage(ErrorCode.INPUT_MALFORMED_JSON, f"{name} is not valid JSON")
 
 
-def _reject_non_finite(text: str) -> float:
+def _finite_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value):
-        raise ValueError(f"number {text} is out of range")
+        raise InvalidMessage(ErrorCode.INPUT_OUT_OF_RANGE, f"number {text[:40]} is out of range")
     return value
 
 
-def loads_strict(payload: bytes | str) -> Any:
-    """json.loads that refuses NaN, Infinity and overflowing numbers (Python accepts them by default)."""
-    return json.loads(payload, parse_constant=_reject_constant, parse_float=_reject_non_finite)
+def _int64(text: str) -> int:
+    digits = len(text) - (text[0] == "-")
+    value = int(text) if digits <= _MAX_INT_DIGITS else None
+    if value is None or not INT64_MIN <= value <= INT64_MAX:
+        raise InvalidMessage(ErrorCode.INPUT_OUT_OF_RANGE, f"integer {text[:40]} does not fit in 64 bits")
+    return value
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise InvalidMessage(ErrorCode.INPUT_DUPLICATE_KEY, f"duplicate key {key[:64]!r}")
+            seen.add(key)
+    return out
+
+
+_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")
+
+
+def loads_strict(payload: bytes | str, max_depth: int = MAX_DEPTH) -> Any:
+    """json.loads for untrusted input: InvalidMessage (a ValueError) for anything a consumer must not take.
+
+    Refused: non-UTF-8 bytes (json.loads would guess UTF-16/32), nesting over max_depth, NaN and
+    Infinity, numbers that overflow a double, integers outside int64, duplicate keys (which of the
+    two would a reader take?) and \\u escapes of lone surrogates (not encodable as UTF-8).
+    """
+    if isinstance(payload, (bytes, bytearray, memoryview)):
+        raw = bytes(payload)
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InvalidMessage(ErrorCode.INPUT_NOT_UTF8, f"not UTF-8: {exc}") from None
+    else:
+        text = payload
+        raw = text.encode("utf-8", "surrogatepass")
+    if too_deep(raw, max_depth):
+        raise InvalidMessage(ErrorCode.INPUT_TOO_DEEP, f"arrays/objects nested deeper than {max_depth} levels")
+    try:
+        value = json.loads(
+            text,
+            parse_constant=_reject_constant,
+            parse_float=_finite_float,
+            parse_int=_int64,
+            object_pairs_hook=_unique_keys,
+        )
+    except InvalidMessage:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise InvalidMessage(ErrorCode.INPUT_MALFORMED_JSON, f"malformed JSON: {exc}") from None
+    if _SURROGATE_ESCAPE.search(text):  # rare: only then is the full check worth it
+        try:
+            json.dumps(value, ensure_ascii=False).encode("utf-8")
+        except UnicodeEncodeError:
+            raise InvalidMessage(ErrorCode.INPUT_NOT_UTF8, "a \\u escape encodes a lone surrogate") from None
+    return value
+
+
+# ---- JSON Schema patterns, matched as ECMAScript (C++/valijson) matches them --------------------
+
+
+def ecma_pattern(pattern: str) -> re.Pattern[str]:
+    """A JSON Schema pattern compiled so that Python matches what ECMAScript matches.
+
+    Python's `$` also matches before a trailing newline ("cam0\\n" passes `^[a-z0-9]+$`); ECMAScript's
+    does not. Every `$` outside a character class becomes `\\Z`; \\d and \\w are ASCII-only as there.
+    """
+    out, i, in_class = [], 0, False
+    while i < len(pattern):
+        c = pattern[i]
+        if c == "\\" and i + 1 < len(pattern):
+            out.append(pattern[i : i + 2])
+            i += 2
+            continue
+        if in_class:
+            in_class = c != "]"
+        elif c == "[":
+            in_class = True
+        elif c == "$":
+            c = r"\Z"
+        out.append(c)
+        i += 1
+    return re.compile("".join(out), re.ASCII)
+
+
+_compiled = lru_cache(maxsize=512)(ecma_pattern)
+
+
+def _pattern_keyword(validator, pattern, instance, schema):
+    if validator.is_type(instance, "string") and not _compiled(pattern).search(instance):
+        yield ValidationError(f"{instance!r} does not match {pattern!r}")
+
+
+Validator = validators.extend(Draft202012Validator, {"pattern": _pattern_keyword})
+
+
+def instant_ms(rfc3339: str) -> int:
+    """'2026-01-02T03:04:05.678Z' -> unix ms; InvalidMessage if it is not a real instant (month 13, year 0)."""
+    try:
+        dt = datetime.strptime(rfc3339, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=UTC)
+    except (ValueError, TypeError) as exc:
+        reason = f"time {str(rfc3339)[:40]!r} is not an instant: {exc}"
+        raise InvalidMessage(ErrorCode.INPUT_INVALID_TIME, reason) from None
+    return (int(dt.timestamp()) * 1000) + dt.microsecond // 1000
 
 
 @dataclass
@@ -58,11 +209,11 @@ class SchemaStore:
     def __post_init__(self) -> None:
         self.schema_dir = Path(self.schema_dir)
         self.envelope_schema = self._load(self.schema_dir / "envelope.json")
-        self._envelope = Draft202012Validator(self.envelope_schema)
-        self._data: dict[str, Draft202012Validator] = {}
+        self._envelope = Validator(self.envelope_schema)
+        self._data: dict[str, Any] = {}
         for kind in registry.EVENTS:
             schema = self._load(self.schema_dir / kind.schema_file)
-            self._data[kind.type] = Draft202012Validator(schema)
+            self._data[kind.type] = Validator(schema)
 
     @staticmethod
     def _load(path: Path) -> dict:
@@ -86,6 +237,7 @@ class SchemaStore:
                 ErrorCode.INPUT_INVALID_ENVELOPE,
                 f"envelope: dataschema {envelope['dataschema']!r} does not match type {event_type!r}",
             )
+        instant_ms(envelope["time"])
 
     def validate_data(self, event_type: str, data: Any) -> None:
         validator = self._data.get(event_type)
@@ -103,14 +255,55 @@ class SchemaStore:
         """Bytes off the wire -> a validated envelope, or InvalidMessage naming the problem."""
         if len(payload) > max_bytes:
             raise InvalidMessage(ErrorCode.INPUT_TOO_LARGE, f"payload of {len(payload)} bytes exceeds {max_bytes}")
-        try:
-            envelope = loads_strict(payload)
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise InvalidMessage(ErrorCode.INPUT_MALFORMED_JSON, f"malformed JSON: {exc}") from None
+        envelope = loads_strict(payload)
         if not isinstance(envelope, dict):
             raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object")
         self.validate_event(envelope)
         return envelope
+
+
+def check_channel(envelope: dict, topic: str, retained: bool, rig: str) -> None:
+    """A valid event must also belong on the topic it came on, and a retained copy only of a retained type.
+
+    The topic must match the type's channel (a motor command on the trigger topic is acted on by
+    nobody), a channel parameter in the topic must agree with the same field in the data (a frame of
+    cam0 on camera/cam1/frame), and a message delivered from the broker's retained store (MQTT sets
+    the retain flag only then) of a type that is never retained is a stale copy: a command or request
+    published with -r would otherwise be acted on again at every reconnect.
+    """
+    kind = registry.kind(envelope["type"])
+    match = _channel_regex(kind.topic, rig).fullmatch(topic)
+    if match is None:
+        raise InvalidMessage(
+            ErrorCode.INPUT_TOPIC_MISMATCH,
+            f"type {kind.type!r} does not belong on {topic[:200]!r} (expected {kind.topic})",
+        )
+    data = envelope.get("data")
+    for name, value in match.groupdict().items():
+        given = data.get(name) if isinstance(data, dict) else None
+        if isinstance(given, str) and given != value:
+            raise InvalidMessage(
+                ErrorCode.INPUT_TOPIC_MISMATCH, f"data {name} {given!r} does not match the topic's {value!r}"
+            )
+    if retained and not kind.retain:
+        raise InvalidMessage(
+            ErrorCode.INPUT_RETAINED_COPY,
+            f"retained copy of {kind.type!r}, a type that is never retained: a stale message, not acted on",
+        )
+
+
+@lru_cache(maxsize=64)
+def _channel_regex(template: str, rig: str) -> re.Pattern[str]:
+    parts = re.split(r"\{(\w+)\}", template)
+    out = []
+    for i, part in enumerate(parts):
+        if i % 2 == 0:
+            out.append(re.escape(part))
+        elif part == "rig":
+            out.append(re.escape(rig))
+        else:
+            out.append(f"(?P<{part}>[^/]+)")
+    return re.compile("".join(out))
 
 
 def _describe(error) -> str:

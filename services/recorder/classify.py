@@ -5,13 +5,12 @@ from __future__ import annotations
 import hashlib
 import logging
 from dataclasses import dataclass
-from datetime import datetime
 from typing import Any
 
 from fgc_common import registry
 from fgc_common.bus import topic_matches
 from fgc_common.registry import ErrorCode
-from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, check_channel, instant_ms
 
 log = logging.getLogger("fgc.recorder.classify")
 
@@ -24,6 +23,7 @@ class Received:
     payload: bytes
     retained: bool
     received_ms: int
+    reconciled: bool = False  # read from a sidecar in the output directory, not received from the broker
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class EventRow:
     retained: bool
     capture_id: str | None
     payload: bytes
+    reconciled: bool = False
 
 
 @dataclass(frozen=True)
@@ -54,8 +55,8 @@ class RejectedRow:
 
 
 def time_ms_of(rfc3339: str) -> int:
-    """'2026-01-02T03:04:05.678Z' -> unix ms (the envelope schema guarantees this exact shape)."""
-    return int(datetime.fromisoformat(rfc3339.replace("Z", "+00:00")).timestamp() * 1000)
+    """'2026-01-02T03:04:05.678Z' -> unix ms (validation has made sure it is a real instant)."""
+    return instant_ms(rfc3339)
 
 
 def capture_id_of(data: Any) -> str | None:
@@ -68,27 +69,34 @@ def owned(topic: str, rig: str) -> bool:
     return any(topic_matches(k.filter_for(rig), topic) for k in registry.EVENTS)
 
 
+def rejected_row(msg: Received, code: str, reason: str, rig: str) -> RejectedRow:
+    topic = msg.topic.encode("utf-8", "replace").decode("utf-8")  # storable whatever it holds
+    return RejectedRow(
+        digest=hashlib.sha256(topic.encode() + b"\0" + msg.payload).hexdigest(),
+        received_ms=msg.received_ms,
+        topic=topic,
+        retained=msg.retained,
+        code=str(code),
+        reason=reason[:2000],
+        payload=msg.payload,
+        owned_topic=owned(topic, rig),
+    )
+
+
 def classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow | RejectedRow:
-    """Validate like every consumer does, plus: the type must belong on the topic it came on."""
+    """Validate like every consumer does (topic and retained copy included); never raises."""
     try:
-        env = schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
-        kind = registry.kind(env["type"])
-        if not topic_matches(kind.filter_for(rig), msg.topic):
-            raise InvalidMessage(
-                ErrorCode.INPUT_TOPIC_MISMATCH,
-                f"type {env['type']!r} does not belong on {msg.topic!r} (expected {kind.topic})",
-            )
+        return _classify(msg, schemas, rig)
     except InvalidMessage as exc:
-        return RejectedRow(
-            digest=hashlib.sha256(msg.topic.encode() + b"\0" + msg.payload).hexdigest(),
-            received_ms=msg.received_ms,
-            topic=msg.topic,
-            retained=msg.retained,
-            code=exc.code,
-            reason=str(exc),
-            payload=msg.payload,
-            owned_topic=owned(msg.topic, rig),
-        )
+        return rejected_row(msg, exc.code, str(exc), rig)
+    except Exception as exc:  # a bug in validation must not stall the store: keep the message, say why
+        log.exception("classify failed on %s", msg.topic)
+        return rejected_row(msg, ErrorCode.HANDLER_EXCEPTION, f"{type(exc).__name__}: {exc}", rig)
+
+
+def _classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow:
+    env = schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
+    check_channel(env, msg.topic, msg.retained, rig)
     return EventRow(
         id=env["id"],
         type=env["type"],
@@ -101,4 +109,5 @@ def classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow | Reject
         retained=msg.retained,
         capture_id=capture_id_of(env["data"]),
         payload=msg.payload,
+        reconciled=msg.reconciled,
     )

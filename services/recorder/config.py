@@ -33,3 +33,12 @@ class RecorderSettings(Section):
         7 * 24 * 3600, ge=60, description="how long the broker keeps queueing for the recorder while it is down"
     )
     queue_max: int = Field(100_000, ge=100, description="received but not yet committed messages held in memory")
+    queue_max_bytes: int = Field(
+        64 * 1024 * 1024, ge=1024 * 1024, description="and their bytes; at either bound the network thread waits"
+    )
+    busy_timeout_s: float = Field(
+        30.0, gt=0, le=600, description="how long a commit waits for a lock another process holds on the database"
+    )
+    max_sources: int = Field(
+        1024, ge=16, le=1_000_000, description="sources the gap tracker follows; the least recently seen is forgotten"
+    )

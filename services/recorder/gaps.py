@@ -4,15 +4,22 @@ A source counts 1, 2, 3 ... for one process life; a 1 after higher numbers is a 
 last will the broker publishes on the source's behalf and is outside the count. MQTT orders messages
 per topic only and paho may send a QoS 0 message ahead of queued QoS 1 ones, so a missing number is
 held as a *hole* for `grace_ms` and reported only if it has not arrived by then.
+
+Bounded: at most `max_sources` sources are tracked (the least recently seen is forgotten, its open
+holes reported at once, so clients inventing source names cannot grow it), and at most MAX_HOLES
+holes per source (the oldest is reported early).
 """
 
 from __future__ import annotations
 
 import copy
 import logging
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 log = logging.getLogger("fgc.recorder.gaps")
+
+MAX_HOLES = 256
 
 
 @dataclass(frozen=True)
@@ -47,10 +54,22 @@ class Stats:
 
 
 class GapTracker:
-    def __init__(self, grace_ms: int = 0, initial: dict[str, int] | None = None):
+    def __init__(self, grace_ms: int = 0, initial: dict[str, int] | None = None, max_sources: int = 1024):
         self.grace_ms = grace_ms
-        self._sources: dict[str, _Source] = {s: _Source(last) for s, last in (initial or {}).items()}
+        self.max_sources = max_sources
+        self._sources: OrderedDict[str, _Source] = OrderedDict(
+            (s, _Source(last)) for s, last in list((initial or {}).items())[-max_sources:]
+        )
+        self._evicted: set[str] = set()
         self.stats = Stats()
+
+    def __len__(self) -> int:
+        return len(self._sources)
+
+    def take_evicted(self) -> set[str]:
+        """Sources forgotten since the last call (the store deletes their saved state)."""
+        out, self._evicted = self._evicted, set()
+        return out
 
     def clone(self) -> GapTracker:
         """A copy to observe a batch on before its transaction commits."""
@@ -76,13 +95,17 @@ class GapTracker:
         if s is None:
             # first sight of a source: no history to compare with (numbers before it predate the store)
             self._sources[source] = _Source(sequence)
-            return []
+            self._evicted.discard(source)
+            return self._evict(now_ms)
+        self._sources.move_to_end(source)
         if sequence == s.last + 1:
             s.last = sequence
             return []
         if sequence > s.last + 1:
             s.holes.append(_Hole(s.last + 1, sequence - 1, sequence, now_ms + self.grace_ms))
             s.last = sequence
+            if len(s.holes) > MAX_HOLES:
+                return [self._gap(source, s.holes.pop(0), now_ms)]
             return []
         if sequence == 1:
             # a new process life: what the old life still owes can no longer arrive in order
@@ -95,6 +118,14 @@ class GapTracker:
         else:
             self.stats.stale += 1
         return []
+
+    def _evict(self, now_ms: int) -> list[Gap]:
+        out: list[Gap] = []
+        while len(self._sources) > self.max_sources:
+            name, s = self._sources.popitem(last=False)
+            self._evicted.add(name)
+            out += [self._gap(name, h, now_ms) for h in s.holes]
+        return out
 
     def expire(self, now_ms: int) -> list[Gap]:
         """Holes whose grace ran out become gaps."""

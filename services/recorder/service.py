@@ -5,6 +5,11 @@ its QoS 1 messages (BusOptions(manual_ack=True)), in arrival order. A SIGKILL at
 loses nothing: what was not committed was not acked, and the broker redelivers it to the persistent
 session on reconnect, where the duplicate ids of anything already committed are ignored.
 
+A batch that fails to commit is told apart by cause: a storage failure (disk full, database locked,
+I/O error) keeps the whole batch un-acked and is retried; anything else is a message the database
+will not take, so the batch is split in halves until that message stands alone, the good ones are
+committed and acked, and the bad one goes to `rejected` (acked) with `recorder.unstorable`.
+
 Errors: consumers already publish fgc.error for invalid input on the topics they subscribe to; the
 recorder sees every topic, so it reports only messages on topics no service consumes (everything it
 rejects is kept in the `rejected` table either way) and its own storage failures.
@@ -13,7 +18,7 @@ rejects is kept in the `rejected` table either way) and its own storage failures
 from __future__ import annotations
 
 import logging
-import queue
+import sqlite3
 import threading
 import time
 from collections.abc import Callable
@@ -27,16 +32,38 @@ from fgc_common.registry import ErrorCode, EventType, rig_filter
 from fgc_common.schemas import store as schema_store
 
 from .batcher import Batcher
-from .classify import EventRow, Received, RejectedRow, classify
+from .classify import EventRow, Received, RejectedRow, classify, rejected_row
 from .config import RecorderSettings
 from .gaps import Gap, GapTracker
-from .store import EventStore
+from .inbox import Empty, Full, Inbox
+from .store import EventStore, StoreError
 
 log = logging.getLogger("fgc.recorder.service")
 
 SUMMARY_EVERY_MS = 60_000
 RETRY_S = 1.0
 _STOP = object()
+
+# a message the database refuses on its own (a value it cannot hold, a bug in a projection): split it out
+_DATA_ERRORS = (
+    sqlite3.IntegrityError,
+    sqlite3.DataError,
+    sqlite3.InterfaceError,
+    sqlite3.ProgrammingError,
+    OverflowError,
+    ValueError,
+    TypeError,
+    KeyError,
+    UnicodeError,
+    RecursionError,
+)
+
+
+def storage_failure(exc: BaseException) -> bool:
+    """True when the store itself failed (retry the batch, ack nothing); False when a message did."""
+    if isinstance(exc, _DATA_ERRORS):
+        return False
+    return isinstance(exc, (sqlite3.OperationalError, sqlite3.DatabaseError, OSError, MemoryError, StoreError))
 
 
 @dataclass
@@ -47,6 +74,8 @@ class Counters:
     gaps: int = 0
     batches: int = 0
     failures: int = 0
+    unstorable: int = 0
+    splits: int = 0
 
 
 class Recorder:
@@ -62,18 +91,20 @@ class Recorder:
             config_digest=cfg.digest,
             options=BusOptions(persistent=True, manual_ack=True, session_expiry_s=self.settings.session_expiry_s),
         )
-        self.store = EventStore(self.settings.db_path, self.settings.synchronous)
+        self.store = EventStore(self.settings.db_path, self.settings.synchronous, self.settings.busy_timeout_s)
         self.schemas = schema_store()
-        self.queue: queue.Queue[Any] = queue.Queue(maxsize=self.settings.queue_max)
+        self.queue = Inbox(self.settings.queue_max, self.settings.queue_max_bytes, on_full=self._inbox_full)
         self.counters = Counters()
-        self.tracker = GapTracker(self.settings.gap_grace_ms)
+        self.tracker = GapTracker(self.settings.gap_grace_ms, max_sources=self.settings.max_sources)
         self._accepting = threading.Event()
         self._writer: threading.Thread | None = None
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
         self.store.open()
-        self.tracker = GapTracker(self.settings.gap_grace_ms, self.store.load_sources())
+        self.tracker = GapTracker(
+            self.settings.gap_grace_ms, self.store.load_sources(), max_sources=self.settings.max_sources
+        )
         self._accepting.set()
         self._writer = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._writer.start()
@@ -100,13 +131,22 @@ class Recorder:
             topic = msg.topic
         except UnicodeDecodeError:  # the broker refuses such topics; never crash on one anyway
             topic = "(invalid utf-8 topic)"
-        item = (msg, Received(topic, bytes(msg.payload), bool(msg.retain), self.clock()))
+        payload = bytes(msg.payload)
+        item = (msg, Received(topic, payload, bool(msg.retain), self.clock()))
         while self._accepting.is_set():
             try:
-                self.queue.put(item, timeout=0.5)  # a full queue pushes back on the socket
+                self.queue.put(item, len(payload) + len(topic), timeout=0.5)  # a full inbox pushes back on the socket
                 return
-            except queue.Full:
-                log.warning("writer queue full (%d); holding the network thread", self.queue.maxsize)
+            except Full:
+                pass
+
+    def _inbox_full(self, items: int, size: int) -> None:
+        log.warning("writer queue full (%d messages, %d bytes): holding the network thread", items, size)
+        self.bus.error(
+            ErrorCode.RECORDER_QUEUE_FULL,
+            f"writer queue at its bound ({items} messages, {size} bytes of "
+            f"{self.settings.queue_max} / {self.settings.queue_max_bytes}); the broker holds the rest un-acked",
+        )
 
     # ---- writer thread --------------------------------------------------------------------------
     def _run(self) -> None:
@@ -117,7 +157,7 @@ class Recorder:
         while True:
             try:
                 item = self.queue.get(timeout=0.05 if batch else 0.5)
-            except queue.Empty:
+            except Empty:
                 item = None
             if item is _STOP:
                 stopping = True
@@ -129,7 +169,7 @@ class Recorder:
                 while True:  # take whatever is still queued
                     try:
                         extra = self.queue.get_nowait()
-                    except queue.Empty:
+                    except Empty:
                         break
                     if extra is not _STOP:
                         batch.append(extra)
@@ -148,22 +188,56 @@ class Recorder:
         return deadline is not None and deadline <= now
 
     def _flush_until_done(self, batch: list[tuple[Any, Received]]) -> None:
+        """Commit every message of batch, in order, each acked exactly once after its commit."""
+        pending = [batch] if batch else [[]]  # chunks still to commit, in arrival order
         failed = False
-        while True:
+        while pending:
+            chunk = pending[0]
             try:
-                self.flush(batch)
+                self.flush(chunk)
+                pending.pop(0)
                 if failed:
                     log.info("storage works again")
-                return
-            except Exception as exc:  # disk full, I/O error: keep the batch un-acked and retry
-                self.counters.failures += 1
-                log.exception("commit of %d messages failed; retrying", len(batch))
-                if not failed:
-                    self.bus.error(ErrorCode.STORAGE_WRITE_FAILED, f"{type(exc).__name__}: {exc}")
-                failed = True
-                if not self._accepting.is_set():
-                    return  # shutting down: the broker redelivers the un-acked batch
-                time.sleep(RETRY_S)
+                    failed = False
+            except Exception as exc:
+                if storage_failure(exc):  # disk full, locked, I/O error: keep it un-acked and retry
+                    self.counters.failures += 1
+                    log.error("commit of %d messages failed (%s: %s); retrying", len(chunk), type(exc).__name__, exc)
+                    if not failed:
+                        self.bus.error(ErrorCode.STORAGE_WRITE_FAILED, f"{type(exc).__name__}: {exc}")
+                    failed = True
+                    if not self._accepting.is_set():
+                        return  # shutting down: the broker redelivers what is un-acked
+                    time.sleep(RETRY_S)
+                elif len(chunk) > 1:  # one message in there is bad: halve until it stands alone
+                    self.counters.splits += 1
+                    log.warning("commit of %d messages failed (%s: %s); splitting", len(chunk), type(exc).__name__, exc)
+                    mid = len(chunk) // 2
+                    pending[0:1] = [chunk[:mid], chunk[mid:]]
+                else:
+                    self._store_unstorable(chunk[0] if chunk else None, exc)
+                    pending.pop(0)
+
+    def _store_unstorable(self, item: tuple[Any, Received] | None, exc: BaseException) -> None:
+        """The message the database refused: into `rejected` (acked), reported; the rest goes on."""
+        if item is None:  # an empty flush (holes expiring) that failed on its own: a bug, logged
+            log.error("flush without messages failed: %s: %s", type(exc).__name__, exc)
+            return
+        msg, received = item
+        reason = f"the event database refused it: {type(exc).__name__}: {exc}"
+        row = rejected_row(received, ErrorCode.RECORDER_UNSTORABLE, reason, self.rig)
+        try:
+            with self.store.transaction():
+                self.store.insert_rejected([row])
+        except Exception as exc2:
+            if storage_failure(exc2):
+                raise
+            log.error("could not keep %s in rejected either (%s); acked: %r", row.topic, exc2, row.payload[:200])
+        if msg is not None:
+            self.bus.ack(msg)
+        self.counters.unstorable += 1
+        log.error("%s on %s: %s", ErrorCode.RECORDER_UNSTORABLE, row.topic, reason)
+        self.bus.error(ErrorCode.RECORDER_UNSTORABLE, reason, topic=row.topic, input=row.payload)
 
     def flush(self, batch: list[tuple[Any, Received]]) -> None:
         """Commit one batch, then ack it, then publish what it revealed."""
@@ -187,11 +261,27 @@ class Recorder:
                 if last is not None:
                     touched[row.source] = last
             gaps += tentative.expire(now)
+            evicted = tentative.take_evicted()
             self.store.insert_gaps(gaps)
-            self.store.save_sources(touched)
+            self.store.save_sources({k: v for k, v in touched.items() if k not in evicted})
+            self.store.forget_sources(evicted)
         self.tracker = tentative
         for msg, _ in batch:
-            self.bus.ack(msg)
+            if msg is not None:  # None: reconciled from a sidecar, nothing to ack
+                self.bus.ack(msg)
+        try:  # after the acks nothing may raise, or a retry would ack the same messages twice
+            self._after_commit(batch, events, bad, new, new_bad, gaps, evicted)
+        except Exception:
+            log.exception("reporting after a commit failed")
+
+    def _after_commit(self, batch, events, bad, new, new_bad, gaps, evicted) -> None:
+        if evicted:
+            log.warning("gap tracker over %d sources: forgot %d", self.settings.max_sources, len(evicted))
+            self.bus.error(
+                ErrorCode.RECORDER_SOURCES_EVICTED,
+                f"more than {self.settings.max_sources} sources: forgot the least recently seen "
+                f"({', '.join(sorted(evicted)[:5])}{', ...' if len(evicted) > 5 else ''})",
+            )
         c = self.counters
         c.stored += len(new)
         c.duplicates += len(events) - len(new)

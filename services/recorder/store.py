@@ -2,18 +2,23 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import posixpath
 import sqlite3
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+
+from fgc_common.registry import EventType
 
 from .classify import EventRow, RejectedRow
 from .gaps import Gap
 
 log = logging.getLogger("fgc.recorder.store")
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"
 
 DDL = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -29,7 +34,8 @@ CREATE TABLE IF NOT EXISTS events (
     topic       TEXT NOT NULL,
     retained    INTEGER NOT NULL,
     capture_id  TEXT,                         -- data.capture_id when the event has one
-    payload     BLOB NOT NULL                 -- the bytes exactly as received
+    payload     BLOB NOT NULL,                -- the bytes exactly as received
+    reconciled  INTEGER NOT NULL DEFAULT 0    -- 1: read from a sidecar in the output directory, not the bus
 );
 CREATE INDEX IF NOT EXISTS events_type_time ON events (type, time_ms);
 CREATE INDEX IF NOT EXISTS events_source_sequence ON events (source, sequence);
@@ -62,6 +68,52 @@ CREATE TABLE IF NOT EXISTS sources (          -- the gap tracker's state, so a r
 );
 """
 
+_FILES_DDL = """
+CREATE TABLE IF NOT EXISTS files (            -- every stored image the catalog knows, and what retention did
+    path        TEXT PRIMARY KEY,             -- <label>/<name>.jxl, relative to the output directory
+    label       TEXT NOT NULL,
+    capture_id  TEXT NOT NULL,
+    unix_ms     INTEGER NOT NULL,
+    bytes       INTEGER NOT NULL,
+    sha256      TEXT,                         -- of the .jxl, from the CamEvent
+    event_id    TEXT NOT NULL,                -- the CamEvent (fgc.image.stored.v1) id
+    stored_ms   INTEGER NOT NULL,             -- when the recorder catalogued it
+    state       TEXT NOT NULL DEFAULT 'present',  -- present | deleting | deleted
+    deleted_ms  INTEGER,
+    reason      TEXT                          -- max_age | min_free
+);
+CREATE INDEX IF NOT EXISTS files_state_time ON files (state, unix_ms);
+"""
+DDL += _FILES_DDL
+
+
+@dataclass(frozen=True)
+class FileRow:
+    path: str
+    label: str
+    capture_id: str
+    unix_ms: int
+    bytes: int
+    sha256: str | None
+    event_id: str
+
+
+def file_row(ev: EventRow) -> FileRow | None:
+    """The catalog's file entry for a stored-image event (None for every other type)."""
+    if ev.type != EventType.IMAGE_STORED:
+        return None
+    data = json.loads(ev.payload)["data"]
+    name = posixpath.basename(str(data["path"]).replace("\\", "/"))
+    return FileRow(
+        f"{data['label']}/{name}",
+        data["label"],
+        data["capture_id"],
+        data["unix_ms"],
+        data["bytes"],
+        data.get("sha256"),
+        ev.id,
+    )
+
 
 class StoreError(Exception):
     pass
@@ -70,9 +122,10 @@ class StoreError(Exception):
 class EventStore:
     """Owns the single read-write connection; used from the recorder's writer thread only."""
 
-    def __init__(self, path: str | Path, synchronous: str = "FULL"):
+    def __init__(self, path: str | Path, synchronous: str = "FULL", busy_timeout_s: float = 30.0):
         self.path = Path(path)
         self.synchronous = synchronous
+        self.busy_timeout_s = busy_timeout_s
         self.conn: sqlite3.Connection | None = None
 
     def open(self) -> None:
@@ -84,7 +137,7 @@ class EventStore:
     def _open(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # check_same_thread off: opened in start(), used by the writer thread only from then on
-        conn = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=30)
+        conn = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=self.busy_timeout_s)
         # WAL: readers (dashboard, CLI) never block the writer and see only committed batches.
         if conn.execute("PRAGMA journal_mode=WAL").fetchone()[0].lower() != "wal":
             raise StoreError(f"{self.path}: cannot switch to WAL mode")
@@ -94,13 +147,54 @@ class EventStore:
         # Group commit keeps the fsync cost per batch, not per event.
         conn.execute(f"PRAGMA synchronous={self.synchronous}")
         conn.execute("PRAGMA foreign_keys=OFF")
-        conn.executescript(DDL)
-        found = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        if found is None:
-            conn.execute("INSERT INTO meta (key, value) VALUES ('schema_version', ?)", (SCHEMA_VERSION,))
-        elif found[0] != SCHEMA_VERSION:
+        conn.execute(f"PRAGMA busy_timeout={int(self.busy_timeout_s * 1000)}")
+        fresh = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0
+        if fresh:
+            # pages freed by retention go back to the OS a few at a time (PRAGMA incremental_vacuum);
+            # it only takes effect before the first table exists (an older file reuses freed pages instead)
+            conn.execute("PRAGMA auto_vacuum=INCREMENTAL")
+        has_events = conn.execute("SELECT 1 FROM sqlite_master WHERE name='events'").fetchone() is not None
+        found = None
+        if has_events:
+            found = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        if found is not None and found[0] == "1":
+            self._migrate_v1(conn)
+        elif found is not None and found[0] != SCHEMA_VERSION:
             raise StoreError(f"{self.path}: schema version {found[0]}, this recorder writes {SCHEMA_VERSION}")
+        conn.executescript(DDL)
+        conn.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)", (SCHEMA_VERSION,))
         self.conn = conn
+
+    @staticmethod
+    def _migrate_v1(conn: sqlite3.Connection) -> None:
+        """v1 -> v2: the reconciled flag and the files table, filled from the stored-image events."""
+        log.info("migrating the event database from schema version 1 to 2")
+        conn.execute("BEGIN IMMEDIATE")
+        conn.execute("ALTER TABLE events ADD COLUMN reconciled INTEGER NOT NULL DEFAULT 0")
+        for statement in filter(str.strip, _FILES_DDL.split(";")):  # executescript would commit first
+            conn.execute(statement)
+        rows = conn.execute(
+            "SELECT id, payload, received_ms FROM events WHERE type = ?", (str(EventType.IMAGE_STORED),)
+        ).fetchall()
+        for event_id, payload, received_ms in rows:
+            data = json.loads(payload)["data"]
+            name = posixpath.basename(str(data["path"]))
+            conn.execute(
+                "INSERT OR IGNORE INTO files (path, label, capture_id, unix_ms, bytes, sha256, event_id, stored_ms) "
+                "VALUES (?,?,?,?,?,?,?,?)",
+                (
+                    f"{data['label']}/{name}",
+                    data["label"],
+                    data["capture_id"],
+                    data["unix_ms"],
+                    data["bytes"],
+                    data.get("sha256"),
+                    event_id,
+                    received_ms,
+                ),
+            )
+        conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (SCHEMA_VERSION,))
+        conn.execute("COMMIT")
 
     def close(self) -> None:
         if self.conn is not None:
@@ -132,7 +226,7 @@ class EventStore:
         for r in rows:
             cur = conn.execute(
                 "INSERT OR IGNORE INTO events (id, type, source, sequence, time, time_ms, received_ms, topic, "
-                "retained, capture_id, payload) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                "retained, capture_id, payload, reconciled) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                 (
                     r.id,
                     r.type,
@@ -145,10 +239,18 @@ class EventStore:
                     int(r.retained),
                     r.capture_id,
                     r.payload,
+                    int(r.reconciled),
                 ),
             )
             if cur.rowcount == 1:
                 new.append(r)
+                f = file_row(r)
+                if f is not None:
+                    conn.execute(
+                        "INSERT OR IGNORE INTO files (path, label, capture_id, unix_ms, bytes, sha256, event_id, "
+                        "stored_ms) VALUES (?,?,?,?,?,?,?,?)",
+                        (f.path, f.label, f.capture_id, f.unix_ms, f.bytes, f.sha256, f.event_id, r.received_ms),
+                    )
         return new
 
     def insert_rejected(self, rows: Iterable[RejectedRow]) -> list[RejectedRow]:
@@ -178,11 +280,14 @@ class EventStore:
     def save_sources(self, last: dict[str, int]) -> None:
         self._c().executemany("INSERT OR REPLACE INTO sources (source, last) VALUES (?, ?)", list(last.items()))
 
+    def forget_sources(self, names: Iterable[str]) -> None:
+        self._c().executemany("DELETE FROM sources WHERE source = ?", [(n,) for n in names])
+
     # ---- at start -------------------------------------------------------------------------------
     def load_sources(self) -> dict[str, int]:
         return dict(self._c().execute("SELECT source, last FROM sources").fetchall())
 
     def count(self, table: str = "events") -> int:
-        if table not in ("events", "rejected", "gaps"):
+        if table not in ("events", "rejected", "gaps", "files"):
             raise ValueError(table)
         return self._c().execute(f"SELECT count(*) FROM {table}").fetchone()[0]

@@ -17,11 +17,19 @@ def c(topic: str, payload: bytes, retained: bool = False):
 def test_valid_event_keeps_raw_bytes_and_indexed_columns():
     env = envelope("fgc.camera.trigger.v1", trigger("cap7"), 9, time_ms=1_700_000_000_123)
     payload = raw(env)
-    row = c(TRIGGER_TOPIC, payload, retained=True)
+    row = c(TRIGGER_TOPIC, payload)
     assert isinstance(row, EventRow)
     assert (row.id, row.type, row.source, row.sequence) == (env["id"], "fgc.camera.trigger.v1", "fgc/rig1/tester", 9)
-    assert row.time_ms == 1_700_000_000_123 and row.received_ms == 42 and row.retained
+    assert row.time_ms == 1_700_000_000_123 and row.received_ms == 42 and not row.retained
     assert row.capture_id == "cap7" and row.payload == payload and row.topic == TRIGGER_TOPIC
+
+
+def test_a_retained_copy_of_a_command_is_rejected_and_a_retained_status_kept():
+    row = c(TRIGGER_TOPIC, raw(envelope("fgc.camera.trigger.v1", trigger("cap8"), 1)), retained=True)
+    assert isinstance(row, RejectedRow) and row.code == "input.retained_copy"
+    status = envelope("fgc.camera.status.v1", {"label": "cam0", "online": True}, 2)
+    row = c("fgc/rig1/camera/cam0/status", raw(status), retained=True)
+    assert isinstance(row, EventRow) and row.retained
 
 
 def test_event_without_capture_id_has_none():
@@ -32,7 +40,7 @@ def test_event_without_capture_id_has_none():
     "topic,payload,code",
     [
         (CMD_TOPIC, b"{nope", "input.malformed_json"),
-        (CMD_TOPIC, b"\xff\xfe", "input.malformed_json"),
+        (CMD_TOPIC, b"\xff\xfe", "input.not_utf8"),
         (CMD_TOPIC, b'{"a": NaN}', "input.malformed_json"),
         (CMD_TOPIC, b"[1, 2]", "input.invalid_envelope"),
         (CMD_TOPIC, b'{"specversion": "1.0"}', "input.invalid_envelope"),

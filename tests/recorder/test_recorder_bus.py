@@ -63,7 +63,7 @@ def test_invalid_messages_land_in_rejected_and_nothing_else_changes(recorder, pr
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
     bad = [
         (CMD_TOPIC, b"{not json", "input.malformed_json"),
-        (CMD_TOPIC, b"\x00\xff binary", "input.malformed_json"),
+        (CMD_TOPIC, b"\x00\xff binary", "input.not_utf8"),
         (CMD_TOPIC, b'{"specversion": "1.0"}', "input.invalid_envelope"),
         (CMD_TOPIC, raw(envelope("fgc.motor.cmd.v1", {"action": "dance"}, 1)), "input.invalid_data"),
         (CMD_TOPIC, b"y" * (70 * 1024), "input.too_large"),
@@ -207,7 +207,10 @@ def test_retained_messages_from_before_the_recorder_are_not_gaps(broker, probe, 
         ),
         retain=True,
     )
-    probe.send_raw("fgc/rig1/motor/cmd", raw(envelope("fgc.motor.cmd.v1", cmd(1), 57, source=src)), retain=True)
+    state = {"control_code": 0, "active": True, "phase": "idle", "grid_index": 0, "grid_direction": 1,
+             "grid_size": 1, "interval_s": 2.0}  # fmt: skip
+    retained_state = raw(envelope("fgc.scheduler.state.v1", state, 57, source=src))
+    probe.send_raw("fgc/rig1/scheduler/state", retained_state, retain=True)
     r = recorder()
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.topic == "fgc/rig1/recorder/status")
     for seq in (58, 59):

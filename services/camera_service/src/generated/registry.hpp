@@ -9,24 +9,26 @@ struct EventKind {
   const char* topic;  // template: {rig}, and {service} or {label} where the channel has one
   int qos;
   bool retain;
+  int expiry_s;  // commands: MQTT v5 message expiry and the age a consumer refuses; 0 = none
 };
 
 inline constexpr const char* kTopicRoot = "fgc/{rig}";
 
 namespace event {
-inline constexpr EventKind kServiceStatus{"fgc.service.status.v1", "fgc/{rig}/{service}/status", 1, true};
-inline constexpr EventKind kMotorTelemetry{"fgc.motor.telemetry.v1", "fgc/{rig}/motor/telemetry", 0, false};
-inline constexpr EventKind kMotorCmd{"fgc.motor.cmd.v1", "fgc/{rig}/motor/cmd", 1, false};
-inline constexpr EventKind kMotorEvent{"fgc.motor.event.v1", "fgc/{rig}/motor/event", 1, false};
-inline constexpr EventKind kControlSet{"fgc.control.set.v1", "fgc/{rig}/control/set", 1, false};
-inline constexpr EventKind kControlResult{"fgc.control.result.v1", "fgc/{rig}/control/result", 1, false};
-inline constexpr EventKind kSchedulerState{"fgc.scheduler.state.v1", "fgc/{rig}/scheduler/state", 1, true};
-inline constexpr EventKind kCameraTrigger{"fgc.camera.trigger.v1", "fgc/{rig}/camera/cmd/trigger", 1, false};
-inline constexpr EventKind kCameraFrame{"fgc.camera.frame.v1", "fgc/{rig}/camera/{label}/frame", 1, false};
-inline constexpr EventKind kCameraStatus{"fgc.camera.status.v1", "fgc/{rig}/camera/{label}/status", 1, true};
-inline constexpr EventKind kImageStored{"fgc.image.stored.v1", "fgc/{rig}/image/{label}/stored", 1, false};
-inline constexpr EventKind kError{"fgc.error.v1", "fgc/{rig}/error", 1, false};
-inline constexpr EventKind kRecorderGap{"fgc.recorder.gap.v1", "fgc/{rig}/recorder/gap", 1, false};
+inline constexpr EventKind kServiceStatus{"fgc.service.status.v1", "fgc/{rig}/{service}/status", 1, true, 0};
+inline constexpr EventKind kMotorTelemetry{"fgc.motor.telemetry.v1", "fgc/{rig}/motor/telemetry", 0, false, 0};
+inline constexpr EventKind kMotorCmd{"fgc.motor.cmd.v1", "fgc/{rig}/motor/cmd", 1, false, 5};
+inline constexpr EventKind kMotorEvent{"fgc.motor.event.v1", "fgc/{rig}/motor/event", 1, false, 0};
+inline constexpr EventKind kControlSet{"fgc.control.set.v1", "fgc/{rig}/control/set", 1, false, 0};
+inline constexpr EventKind kControlResult{"fgc.control.result.v1", "fgc/{rig}/control/result", 1, false, 0};
+inline constexpr EventKind kSchedulerState{"fgc.scheduler.state.v1", "fgc/{rig}/scheduler/state", 1, true, 0};
+inline constexpr EventKind kCameraTrigger{"fgc.camera.trigger.v1", "fgc/{rig}/camera/cmd/trigger", 1, false, 5};
+inline constexpr EventKind kCameraFrame{"fgc.camera.frame.v1", "fgc/{rig}/camera/{label}/frame", 1, false, 0};
+inline constexpr EventKind kCameraStatus{"fgc.camera.status.v1", "fgc/{rig}/camera/{label}/status", 1, true, 0};
+inline constexpr EventKind kImageStored{"fgc.image.stored.v1", "fgc/{rig}/image/{label}/stored", 1, false, 0};
+inline constexpr EventKind kError{"fgc.error.v1", "fgc/{rig}/error", 1, false, 0};
+inline constexpr EventKind kRecorderGap{"fgc.recorder.gap.v1", "fgc/{rig}/recorder/gap", 1, false, 0};
+inline constexpr EventKind kRetentionDeleted{"fgc.retention.deleted.v1", "fgc/{rig}/retention/deleted", 1, false, 0};
 }  // namespace event
 
 inline constexpr EventKind kAllEvents[] = {
@@ -43,6 +45,7 @@ inline constexpr EventKind kAllEvents[] = {
     event::kImageStored,
     event::kError,
     event::kRecorderGap,
+    event::kRetentionDeleted,
 };
 
 namespace error_code {
@@ -52,9 +55,21 @@ inline constexpr const char* kInputInvalidEnvelope = "input.invalid_envelope";  
 inline constexpr const char* kInputUnknownType = "input.unknown_type";  // a `type` with no schema
 inline constexpr const char* kInputUnexpectedType = "input.unexpected_type";  // a type the subscription does not take
 inline constexpr const char* kInputInvalidData = "input.invalid_data";  // data schema
-inline constexpr const char* kInputTopicMismatch = "input.topic_mismatch";  // a valid event on a topic its type does not belong on
+inline constexpr const char* kInputTopicMismatch = "input.topic_mismatch";  // a valid event on a topic its type does not belong on, or whose data contradicts the topic
+inline constexpr const char* kInputNotUtf8 = "input.not_utf8";  // payload not UTF-8, or a \u escape of a lone surrogate
+inline constexpr const char* kInputTooDeep = "input.too_deep";  // arrays/objects nested deeper than 32 levels (refused before parsing)
+inline constexpr const char* kInputDuplicateKey = "input.duplicate_key";  // a JSON object with the same key twice
+inline constexpr const char* kInputOutOfRange = "input.out_of_range";  // an integer outside int64 (what SQLite and C++ hold) or a number that overflows a double
+inline constexpr const char* kInputInvalidTime = "input.invalid_time";  // an envelope time of the right shape that is no instant (month 13, year 0)
+inline constexpr const char* kInputRetainedCopy = "input.retained_copy";  // a retained copy of a type that is never retained (a stale command or request)
+inline constexpr const char* kInputExpired = "input.expired";  // a command older than its expiry by its envelope time (or dated in the future beyond the skew)
 inline constexpr const char* kHandlerException = "handler.exception";  // the handler raised (a bug); the message was dropped, the service goes on
-inline constexpr const char* kStorageWriteFailed = "storage.write_failed";  // the event database could not commit (disk full, I/O error); retried, nothing acked
+inline constexpr const char* kStorageWriteFailed = "storage.write_failed";  // the event database could not commit (disk full, locked, I/O error); retried, nothing acked
+inline constexpr const char* kRecorderUnstorable = "recorder.unstorable";  // a message the database refused on its own (not the storage); kept in `rejected`, acked
+inline constexpr const char* kRecorderQueueFull = "recorder.queue_full";  // the writer queue reached its byte or count bound; the network thread waits (back-pressure)
+inline constexpr const char* kRecorderSourcesEvicted = "recorder.sources_evicted";  // more sources than the gap tracker keeps; the least recently seen were forgotten
+inline constexpr const char* kRetentionDeleteFailed = "retention.delete_failed";  // retention could not delete a file (kept, retried)
+inline constexpr const char* kOutputDiskFull = "output.disk_full";  // the output disk is below its free-space floor and nothing more may be deleted
 inline constexpr const char* kSchedulerInternal = "scheduler.internal";  // the scheduler core raised on an input (a bug); input skipped
 inline constexpr const char* kSchedulerBadRetainedState = "scheduler.bad_retained_state";  // the retained scheduler state could not be used; started from the config
 inline constexpr const char* kSchedulerMotorFault = "scheduler.motor_fault";  // telemetry reports a motor fault; no moves until it clears
@@ -62,6 +77,8 @@ inline constexpr const char* kSchedulerMoveRejected = "scheduler.move_rejected";
 inline constexpr const char* kSchedulerMoveTimeout = "scheduler.move_timeout";  // a move did not settle in time; STOP sent, waypoint skipped
 inline constexpr const char* kSchedulerTriggerTimeout = "scheduler.trigger_timeout";  // a camera sent no frame for a capture in time; the capture advanced without it
 inline constexpr const char* kSchedulerCameraLost = "scheduler.camera_lost";  // a camera went offline while a capture waited for it
+inline constexpr const char* kSchedulerHeld = "scheduler.held";  // capture held: a camera's spool is full or the motor link is down; resumes by itself
+inline constexpr const char* kSchedulerTooManyCameras = "scheduler.too_many_cameras";  // a camera status for a label beyond the 64 the scheduler tracks; ignored
 inline constexpr const char* kCameraNoneOnline = "camera.none_online";  // a trigger arrived while no camera was online
 inline constexpr const char* kCameraUnknownLabel = "camera.unknown_label";  // a trigger named a camera label this service does not have
 inline constexpr const char* kCameraBusy = "camera.busy";  // a camera was still busy with the previous capture
@@ -79,10 +96,13 @@ inline constexpr const char* kSpoolBadMagic = "spool.bad_magic";  // a spool fil
 inline constexpr const char* kSpoolTruncated = "spool.truncated";  // a spool file is shorter than its header says
 inline constexpr const char* kSpoolBadHeader = "spool.bad_header";  // a spool file's header is not valid
 inline constexpr const char* kSpoolBadPayload = "spool.bad_payload";  // a spool file holds more pixel bytes than its header says
+inline constexpr const char* kSpoolFull = "spool.full";  // the spool reached its byte quota; frames are refused until space returns
+inline constexpr const char* kSpoolRejectedDropped = "spool.rejected_dropped";  // rejected/ in the spool was over its bound; the oldest file was deleted
 inline constexpr const char* kEncoderBadSpoolPath = "encoder.bad_spool_path";  // a frame event names a file outside the spool, or not the file of its capture
 inline constexpr const char* kEncoderReadFailed = "encoder.read_failed";  // a spool file could not be read (retried)
 inline constexpr const char* kEncoderEncodeFailed = "encoder.encode_failed";  // libjxl could not encode a frame (moved aside) or ran out of memory
 inline constexpr const char* kEncoderWriteFailed = "encoder.write_failed";  // the .jxl or its thumbnail could not be written (frame kept, retried)
+inline constexpr const char* kEncoderNameTaken = "encoder.name_taken";  // another capture holds <label>/<unix_ms>.jxl (clock stepped back, replayed trigger): stored as <unix_ms>-<n>.jxl
 }  // namespace error_code
 
 inline constexpr const char* kAllErrorCodes[] = {
@@ -93,8 +113,20 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kInputUnexpectedType,
     error_code::kInputInvalidData,
     error_code::kInputTopicMismatch,
+    error_code::kInputNotUtf8,
+    error_code::kInputTooDeep,
+    error_code::kInputDuplicateKey,
+    error_code::kInputOutOfRange,
+    error_code::kInputInvalidTime,
+    error_code::kInputRetainedCopy,
+    error_code::kInputExpired,
     error_code::kHandlerException,
     error_code::kStorageWriteFailed,
+    error_code::kRecorderUnstorable,
+    error_code::kRecorderQueueFull,
+    error_code::kRecorderSourcesEvicted,
+    error_code::kRetentionDeleteFailed,
+    error_code::kOutputDiskFull,
     error_code::kSchedulerInternal,
     error_code::kSchedulerBadRetainedState,
     error_code::kSchedulerMotorFault,
@@ -102,6 +134,8 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kSchedulerMoveTimeout,
     error_code::kSchedulerTriggerTimeout,
     error_code::kSchedulerCameraLost,
+    error_code::kSchedulerHeld,
+    error_code::kSchedulerTooManyCameras,
     error_code::kCameraNoneOnline,
     error_code::kCameraUnknownLabel,
     error_code::kCameraBusy,
@@ -119,10 +153,13 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kSpoolTruncated,
     error_code::kSpoolBadHeader,
     error_code::kSpoolBadPayload,
+    error_code::kSpoolFull,
+    error_code::kSpoolRejectedDropped,
     error_code::kEncoderBadSpoolPath,
     error_code::kEncoderReadFailed,
     error_code::kEncoderEncodeFailed,
     error_code::kEncoderWriteFailed,
+    error_code::kEncoderNameTaken,
 };
 
 }  // namespace fgc::registry
