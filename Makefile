@@ -7,7 +7,7 @@ CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
 
-.PHONY: help setup build run trace control captures lint test test-cpp bench generate asyncapi clean
+.PHONY: help setup build run trace control captures lint test test-cpp bench generate asyncapi clean fuzz faults soak
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
@@ -17,6 +17,9 @@ help:
 	@echo "make lint      ruff (lint + format check); part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
+	@echo "make fuzz      property-based fuzzing of every consumer's handler, >= 10 000 cases each"
+	@echo "make faults    the fault scenarios on the full simulated rig, full size, with their table"
+	@echo "make soak      a long run (30 min; SOAK_MINUTES=N) printing captures, events, database size, RSS"
 
 setup:
 	@bash deploy/scripts/setup.sh
@@ -54,6 +57,16 @@ lint: setup
 
 test: lint build test-cpp
 	.venv/bin/pytest -q tests
+
+# `make test` runs the same fuzz tests with a bounded number of cases (tests/fuzz/conftest.py)
+fuzz: setup
+	FGC_FUZZ=1 .venv/bin/pytest -q -p no:cacheprovider tests/fuzz
+
+faults: build
+	FGC_FAULTS=full .venv/bin/pytest -q -s tests/faults
+
+soak: build
+	.venv/bin/python -m tests.faults.soak --minutes $${SOAK_MINUTES:-30}
 
 bench: build
 	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -21,6 +21,7 @@ import typer
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ConfigError, load_common
 from fgc_common.registry import EventType, rig_root
+from fgc_common.schemas import loads_strict
 
 app = typer.Typer(help="fgc operator tools", no_args_is_help=True, add_completion=False)
 control = typer.Typer(help="send fgc.control.set.v1 and wait for the scheduler's answer", no_args_is_help=True)
@@ -132,12 +133,7 @@ def watch(config: str | None = ConfigOpt, topic: str = typer.Option("#", help="f
     bus = _bus(config, "watch")
 
     def show(msg) -> None:
-        try:
-            env = json.loads(msg.payload)
-            line = f"{env.get('time')} {env.get('type')} {msg.topic} {json.dumps(env.get('data'))}"
-        except ValueError:
-            line = f"(not JSON) {msg.topic} {msg.payload[:200]!r}"
-        typer.echo(line)
+        typer.echo(watch_line(msg.topic, bytes(msg.payload)))
 
     bus.subscribe_raw(f"{rig_root(bus.rig)}/{topic}", show)
     bus.start(wait_s=5)
@@ -150,6 +146,17 @@ def watch(config: str | None = ConfigOpt, topic: str = typer.Option("#", help="f
         pass
     finally:
         bus.stop()
+
+
+def watch_line(topic: str, payload: bytes) -> str:
+    """One line for `fgc watch`, whatever the payload is (poison is shown, never raised)."""
+    try:
+        env = loads_strict(payload)
+    except ValueError as exc:  # InvalidMessage too: too deep, not UTF-8, duplicate keys, huge numbers
+        return f"(not usable JSON: {exc}) {topic} {payload[:200]!r}"
+    if not isinstance(env, dict):
+        return f"(not an envelope) {topic} {json.dumps(env)[:200]}"
+    return f"{env.get('time')} {env.get('type')} {topic} {json.dumps(env.get('data'))[:2000]}"
 
 
 def _mount_optional() -> None:

@@ -51,3 +51,29 @@ class Sequencer:
     def next(self) -> int:
         with self._lock:
             return next(self._counter)
+
+
+# A command is refused when its envelope time is older than its kind's expiry_s plus this allowance
+# (or ahead of the consumer's clock by more than it): the services of one rig share the host clock,
+# so two seconds cover scheduling delays and a broker that held the message briefly, not real skew.
+CLOCK_SKEW_MS = 2000
+
+
+def expired_reason(
+    envelope: dict[str, Any], expiry_s: int | None, now_ms: int, skew_ms: int = CLOCK_SKEW_MS
+) -> str | None:
+    """Why a command must not be acted on any more (None: fresh, or a kind without expiry)."""
+    if not expiry_s:
+        return None
+    from .schemas import InvalidMessage, instant_ms
+
+    try:
+        sent = instant_ms(envelope["time"])
+    except (InvalidMessage, KeyError):
+        return "no valid envelope time"
+    age = now_ms - sent
+    if age > expiry_s * 1000 + skew_ms:
+        return f"expired: sent {age / 1000:.1f} s ago, commands expire after {expiry_s} s"
+    if age < -skew_ms:
+        return f"dated {-age / 1000:.1f} s in the future (clock skew beyond {skew_ms} ms)"
+    return None

@@ -12,6 +12,7 @@ it got them.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections import deque
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ from typing import Any
 
 import firmware_protocol as protocol
 from fgc_common.registry import EventType
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, too_deep
 from firmware_protocol import AxisStatus, Command, Overlong, ProtocolError, Reply, Status
 
 from .geometry import Axis, LimitError
@@ -211,6 +213,11 @@ class GatewayCore:
         self.pending.append(p)
         return [], line
 
+    def on_refused(self, command_id: str, action: str, reason: str) -> list[Out]:
+        """A command the bus checks or the expiry refused: rejected at once, so the sender need not
+        wait for a timeout (a move with an overflowing value, a stale one)."""
+        return [self._reject(Pending(command_id, action, 0.0), reason)]
+
     def on_write_failed(self, command_id: str, reason: str) -> list[Out]:
         """The shell could not write the command: reject it now (the link goes down separately)."""
         for p in list(self.pending):
@@ -232,3 +239,24 @@ class GatewayCore:
     @staticmethod
     def _reject(p: Pending, reason: str) -> Out:
         return Out(EVENT, {"kind": "rejected", "command_id": p.command_id, "action": p.action, "reason": reason[:512]})
+
+
+def salvage_command(payload: bytes) -> tuple[str, str] | None:
+    """(command_id, action) of a command that failed validation, when both can still be read.
+
+    Lenient on purpose (NaN, huge integers and duplicate keys are read here): it only looks for the
+    two strings the rejection must echo; nested, oversized and non-UTF-8 payloads are not read.
+    """
+    if len(payload) > MAX_PAYLOAD_BYTES or too_deep(payload):
+        return None
+    try:
+        env = json.loads(payload.decode("utf-8"))
+    except (ValueError, RecursionError):
+        return None
+    data = env.get("data") if isinstance(env, dict) else None
+    if not isinstance(data, dict):
+        return None
+    cid, action = data.get("command_id"), data.get("action")
+    if isinstance(cid, str) and 0 < len(cid) <= 64 and isinstance(action, str) and action in VERB:
+        return cid, action
+    return None

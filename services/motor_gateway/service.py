@@ -13,14 +13,16 @@ from collections.abc import Callable
 
 import serial
 
-from fgc_common.bus import Bus, Event
+from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.config import ServiceConfig
-from fgc_common.registry import EventType
+from fgc_common.envelope import expired_reason
+from fgc_common.registry import ErrorCode, EventType, kind
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel
 from firmware_protocol import LineBuffer
 
 from . import link
 from .config import MotorGatewaySettings
-from .core import GatewayCore, Out
+from .core import GatewayCore, Out, salvage_command
 
 log = logging.getLogger("fgc.motor_gateway.service")
 
@@ -54,7 +56,8 @@ class MotorGateway:
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
-        self.bus.subscribe_event(EventType.MOTOR_CMD, self._on_command)
+        # raw, so that a command the bus checks refuse is still answered with `rejected` at once
+        self.bus.subscribe_raw(self.bus.topic(EventType.MOTOR_CMD), self._on_command_raw, qos=1)
         self.bus.start(wait_s=5)
         self._thread = threading.Thread(target=self._run, name="motor-link", daemon=True)
         self._thread.start()
@@ -81,6 +84,28 @@ class MotorGateway:
         return result
 
     # ---- bus -> firmware --------------------------------------------------------------------
+    def _on_command_raw(self, msg: RawMessage) -> None:
+        """Validate like the bus does; refuse stale commands by envelope time; answer every refusal."""
+        retained = bool(msg.retain)
+        try:
+            env = self.bus.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
+            if env["type"] != EventType.MOTOR_CMD:
+                raise InvalidMessage(
+                    ErrorCode.INPUT_UNEXPECTED_TYPE, f"type {env['type']!r} not accepted on {msg.topic}"
+                )
+            check_channel(env, msg.topic, retained, self.bus.rig)
+            reason = expired_reason(env, kind(EventType.MOTOR_CMD).expiry_s, self.wall_ms())
+            if reason is not None:
+                raise InvalidMessage(ErrorCode.INPUT_EXPIRED, f"command {env['data']['command_id']!r} {reason}")
+        except InvalidMessage as exc:
+            log.warning("refused command on %s: %s", msg.topic, exc)
+            self.bus.error(exc.code, str(exc), topic=msg.topic, input=msg.payload)
+            ids = salvage_command(msg.payload)
+            if ids is not None:
+                self._publish(self._call(self.core.on_refused, ids[0], ids[1], f"{exc.code}: {exc}"))
+            return
+        self._on_command(Event(msg.topic, env, retained, msg.payload))
+
     def _on_command(self, ev: Event) -> None:
         outs, line = self._call(self.core.on_command, ev.data, self.clock(), retained=ev.retained)
         self._publish(outs)

@@ -80,7 +80,10 @@ def _time(text: str | None) -> int | None:
 def _iso(ms: int | None) -> str:
     if ms is None:
         return "-"
-    return datetime.fromtimestamp(ms / 1000, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.") + f"{ms % 1000:03d}"
+    try:
+        return datetime.fromtimestamp(ms / 1000, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.") + f"{ms % 1000:03d}"
+    except (OverflowError, ValueError, OSError):  # a unix_ms far outside the calendar: show it as it is
+        return f"{ms} ms"
 
 
 def _table(headers: list[str], rows: list[list[Any]]) -> None:

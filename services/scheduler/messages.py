@@ -63,6 +63,7 @@ class MotorEvent:
 class CameraStatus:
     label: str
     online: bool
+    spool_full: bool = False  # the camera-service's spool is at its quota: capture is held
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
 from fgc_common.registry import ErrorCode, EventType
-from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, loads_strict
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel, loads_strict
 
 from .config import SchedulerSettings
 from .core import SchedulerCore
@@ -30,6 +30,7 @@ from .messages import (
     MotorEvent,
     Publish,
     RestoreState,
+    Telemetry,
     TimerFired,
     telemetry_from_data,
 )
@@ -39,6 +40,8 @@ log = logging.getLogger("fgc.scheduler.service")
 CONTROL = EventType.CONTROL_SET
 STATE = EventType.SCHEDULER_STATE
 _STOP = object()
+MAX_CAMERAS = 64  # labels tracked; a flood of invented labels cannot grow the scheduler's state
+QUEUE_MAX = 10_000  # inputs waiting for the core; beyond it telemetry is dropped (the next sample supersedes it)
 
 
 class SchedulerService:
@@ -46,12 +49,20 @@ class SchedulerService:
         self.cfg = cfg
         self.core = SchedulerCore(cfg.service.core_config())
         self.bus = Bus(cfg.broker, cfg.rig.name, "scheduler", config_digest=cfg.digest)
-        self._queue: queue.Queue[Any] = queue.Queue()
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=QUEUE_MAX)
         self._thread: threading.Thread | None = None
         self._camera_labels: set[str] = set()
+        self.dropped_telemetry = 0
 
     # ---- life ----------------------------------------------------------------------------------
     def start(self) -> None:
+        self.subscribe()
+        self._thread = threading.Thread(target=self._run, name="scheduler-core", daemon=True)
+        self._thread.start()
+        self.bus.start()
+
+    def subscribe(self) -> None:
+        """Wire every bus handler (start() calls it; the fuzz tests drive the handlers without a broker)."""
         b = self.bus
         b.subscribe_event(EventType.MOTOR_TELEMETRY, lambda ev: self._put(telemetry_from_data(ev.data)))
         b.subscribe_event(EventType.MOTOR_EVENT, self._on_motor_event)
@@ -66,9 +77,6 @@ class SchedulerService:
         b.subscribe_raw(b.topic(CONTROL), self._on_control_raw, qos=1)
         b.subscribe_raw(b.topic(STATE), self._on_state_raw, qos=1)
         b.on_connect_hooks.append(lambda: self._put(Connected()))
-        self._thread = threading.Thread(target=self._run, name="scheduler-core", daemon=True)
-        self._thread.start()
-        b.start()
 
     def stop(self) -> None:
         self._queue.put(_STOP)
@@ -77,12 +85,28 @@ class SchedulerService:
         self.bus.stop()
 
     def _put(self, item: Input) -> None:
-        self._queue.put(item)
+        if isinstance(item, Telemetry):
+            try:
+                self._queue.put_nowait(item)
+            except queue.Full:
+                self.dropped_telemetry += 1
+                if self.dropped_telemetry in (1, 100) or self.dropped_telemetry % 10_000 == 0:
+                    log.warning("core input queue full: %d telemetry samples dropped", self.dropped_telemetry)
+            return
+        self._queue.put(item)  # everything else waits for room (back-pressure on the network thread)
 
     # ---- bus handlers (network thread) ------------------------------------------------------------
     def _on_camera_status(self, ev: Event) -> None:
-        self._camera_labels.add(ev.data["label"])
-        self._put(CameraStatus(ev.data["label"], ev.data["online"]))
+        label = ev.data["label"]
+        if label not in self._camera_labels and len(self._camera_labels) >= MAX_CAMERAS:
+            self.bus.error(
+                ErrorCode.SCHEDULER_TOO_MANY_CAMERAS,
+                f"camera status for {label!r} ignored: {MAX_CAMERAS} cameras are tracked already",
+                topic=ev.topic,
+            )
+            return
+        self._camera_labels.add(label)
+        self._put(CameraStatus(label, ev.data["online"], bool(ev.data.get("spool_full", False))))
 
     def _on_camera_service_status(self, ev: Event) -> None:
         if ev.data["state"] == "offline":
@@ -102,6 +126,7 @@ class SchedulerService:
                     ErrorCode.INPUT_UNEXPECTED_TYPE,
                     f"type {env['type']!r} not accepted on {msg.topic} (expected {event_type!r})",
                 )
+            check_channel(env, msg.topic, bool(msg.retain), self.bus.rig)
         except InvalidMessage as exc:
             log.warning("rejected message on %s: %s", msg.topic, exc)
             self.bus.error(exc.code, str(exc), topic=msg.topic, input=msg.payload)
@@ -111,7 +136,8 @@ class SchedulerService:
     def _on_control_raw(self, msg: RawMessage) -> None:
         env = self._parse(msg, CONTROL)
         if env is None:
-            self._answer_invalid(msg.payload)
+            if not msg.retain:  # a retained copy is stale: it was answered when it was live
+                self._answer_invalid(msg.payload)
             return
         self._put(ControlRequest(env["id"], env["data"]))
 

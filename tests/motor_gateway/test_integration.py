@@ -116,7 +116,9 @@ def test_bad_bus_input_is_an_error_event_and_nothing_moves(rig_config, stack, pr
     assert outcome(probe, env["data"]["command_id"])["kind"] == "accepted"  # the valid stop still works
     time.sleep(0.5)
     events = probe.of_type("fgc.motor.event.v1")
-    assert not [m for m in events if m.data.get("command_id") in {"n", "a", "b", "c", "e"}]
+    # a command whose id and action can still be read is answered at once, the rest only by fgc.error
+    probe.wait_for(lambda _: all(outcome(probe, c)["kind"] == "rejected" for c in "bce"), what="b, c, e rejected")
+    assert not [m for m in events if m.data.get("command_id") in {"n", "a"}]
     tele = probe.of_type("fgc.motor.telemetry.v1", topic="fgc/rig1/motor/telemetry")
     assert tele and all(m.data["yaw"]["counts"] == 0 and m.data["pitch"]["counts"] == 0 for m in tele)
     assert_gateway_messages_valid(probe)
@@ -177,3 +179,34 @@ def test_a_retained_command_is_never_executed_and_stop_reports_link_down(rig_con
     down = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data["kind"] == "link_down")[0].data
     assert down["reason"] == "gateway stopping"
     assert_gateway_messages_valid(probe)
+
+
+def test_an_overflowing_value_is_rejected_at_once_and_an_expired_command_is_refused(rig_config, stack, probe):
+    start(stack, transport_config(rig_config, "pty"))
+    probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data["kind"] == "link_up", timeout=15)
+    env = make_envelope(
+        "fgc/rig1/test_probe",
+        "fgc.motor.cmd.v1",
+        {"command_id": "big", "action": "move", "yaw_deg": 1, "pitch_deg": 0},
+        1,
+    )
+    text = json.dumps(env).replace('"yaw_deg": 1', '"yaw_deg": ' + "9" * 40)
+    probe.send_raw("fgc/rig1/motor/cmd", text)
+    ev = outcome(probe, "big", timeout=5)
+    assert ev["kind"] == "rejected" and "input.out_of_range" in ev["reason"]
+    huge = send_cmd(probe, "move", yaw_deg=9.0e18, pitch_deg=0.0)  # fits int64, not a plausible angle
+    assert outcome(probe, huge, timeout=5)["kind"] == "rejected"
+    old = make_envelope(
+        "fgc/rig1/test_probe",
+        "fgc.motor.cmd.v1",
+        {"command_id": "old", "action": "move", "yaw_deg": 30.0, "pitch_deg": 0.0},
+        2,
+        time_ms=int(time.time() * 1000) - 60_000,
+    )
+    probe.send_raw("fgc/rig1/motor/cmd", json.dumps(old))
+    ev = outcome(probe, "old", timeout=5)
+    assert ev["kind"] == "rejected" and "expired" in ev["reason"]
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "input.expired")
+    assert err[0].data["service"] == "motor_gateway"
+    time.sleep(0.5)
+    assert all(abs(m.data["yaw"]["degrees"]) < 0.01 for m in probe.of_type("fgc.motor.telemetry.v1"))

@@ -284,3 +284,18 @@ def test_bad_input_on_the_other_topics_is_an_error_and_changes_nothing(broker, p
     probe.wait_type("fgc.control.result.v1")
     assert len(ours(probe, "fgc.scheduler.state.v1")) == n_states
     assert s.alive("scheduler") and "Traceback" not in s.log("scheduler")
+
+
+def test_a_retained_control_request_is_never_applied_on_reconnect(broker, probe, stack, rig_config):
+    # an operator published a pause with -r: it must not pause a scheduler that (re)connects later
+    env = make_envelope(f"{RIG}/operator", "fgc.control.set.v1", {"active": False, "correlation_id": "stale-1"}, 1)
+    probe.send_raw(f"{RIG}/control/set", json.dumps(env), retain=True)
+    s = start(stack, rig_config, probe)
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "input.retained_copy")[0]
+    assert err.data["service"] == "scheduler" and err.data["topic"] == f"{RIG}/control/set"
+    telemetry(probe, 5.0, still=False)
+    probe.wait_type("fgc.motor.cmd.v1")  # still active: it moves
+    assert not probe.of_type("fgc.control.result.v1")  # a stale copy gets no answer either
+    assert all(m.data["active"] for m in ours(probe, "fgc.scheduler.state.v1"))
+    probe.send_raw(f"{RIG}/control/set", b"", retain=True)
+    assert s.alive("scheduler")
