@@ -114,7 +114,7 @@ def rig_config(tmp_path: Path, broker: Broker):
             "motor_gateway": {"port": str(run / "motor-sim.pty")},
             "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas")},
             "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(tmp_path / "data")},
-            "recorder": {"db_path": str(run / "events.sqlite")},
+            "recorder": {"db_path": str(run / "events.sqlite"), "output_dir": str(tmp_path / "data")},
         }
         cfg = _deep_merge(cfg, base)
         cfg = _deep_merge(cfg, overrides)

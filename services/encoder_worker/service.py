@@ -2,8 +2,9 @@
 
 Handlers run on paho's network thread, so they only check the event and queue the spool path; one
 worker thread claims, encodes, writes and announces. The spool file is the durable copy of a frame: it
-is deleted only after the .jxl is durable and the stored event's PUBACK came back, so a crash anywhere
-means the frame is encoded again (to the same file name), never lost.
+is deleted only after the .jxl and its CamEvent sidecar are durable (outbox.py) and the stored event's
+PUBACK came back, so a crash anywhere means the frame is found stored (its sidecar) or encoded again,
+never lost; the same envelope (same id) is announced again, so nothing doubles.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from . import spool
 from .backlog import Backlog
 from .config import EncoderWorkerSettings
 from .encode import EncodeError, EncoderSettings, encode_frame, stored_event
-from .files import Claim, atomic_write, list_spool, output_paths, remove_stale_temps
+from .files import Claim, list_spool, remove_stale_temps
+from .outbox import NameTaken, Slot, Stored, find_stored, sha256, store_frame
 
 log = logging.getLogger("fgc.encoder_worker.service")
 
@@ -88,9 +90,9 @@ class EncoderWorker:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.stats = {"stored": 0, "rejected": 0, "gone": 0, "failed": 0}
-        # spool key -> stored-event data of a frame whose files are durable but whose announcement failed:
-        # a retry only announces again (spool files are never rewritten under the same name)
-        self._written: dict[str, dict] = {}
+        # spool key -> a frame whose files are durable but whose announcement failed: a retry only
+        # announces again (spool files are never rewritten under the same name)
+        self._written: dict[str, Stored] = {}
 
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -197,7 +199,7 @@ class EncoderWorker:
 
     def _encode_claimed(self, claim: Claim, key: str) -> None:
         written = self._written.get(key)
-        if written is not None and Path(written["path"]).exists():
+        if written is not None and written.slot.jxl.exists():
             self._announce_and_delete(claim, key, written)
             return
         name = claim.path.name
@@ -210,7 +212,17 @@ class EncoderWorker:
             delay = self._retry(key)
             self.bus.error(ErrorCode.ENCODER_READ_FAILED, f"{name}: {exc}; retry in {delay:.0f}s")
             return
-        cid = frame.capture_id
+        cid, label, unix_ms = frame.capture_id, frame.label, frame.header["unix_ms"]
+        source_sha = sha256(frame.pixels)
+        try:
+            before = find_stored(self.output_dir, label, unix_ms, cid, source_sha)
+        except OSError:  # an output directory that cannot be read: the write below reports it
+            before = None
+        if before is not None:  # stored before a crash or a lost PUBACK: announce the same envelope again
+            log.info("%s %s already stored as %s: announcing it again", label, cid, before.slot.jxl.name)
+            self._written[key] = before
+            self._announce_and_delete(claim, key, before)
+            return
         try:
             enc = encode_frame(frame, self.encoder)
         except EncodeError as exc:
@@ -222,32 +234,50 @@ class EncoderWorker:
                 ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: out of memory ({exc}); retry in {delay:.0f}s", capture_id=cid
             )
             return
-        jxl_path, thumb_path = output_paths(self.output_dir, frame.label, frame.header["unix_ms"])
+
+        def build(s: Slot, jxl_sha: str) -> dict:
+            data = stored_event(
+                frame, enc, str(s.jxl), str(s.thumb) if enc.thumbnail is not None else None, worker=self.instance
+            )
+            data.update(sha256=jxl_sha, source_sha256=source_sha, sidecar=str(s.sidecar))
+            if s.suffix:
+                data["name_suffix"] = s.suffix
+            return self.bus.envelope(EventType.IMAGE_STORED, data)
+
         try:
-            atomic_write(jxl_path, enc.jxl)
-            if enc.thumbnail is not None:
-                atomic_write(thumb_path, enc.thumbnail)
+            stored = store_frame(self.output_dir, label, unix_ms, cid, source_sha, enc.jxl, enc.thumbnail, build)
+        except NameTaken as exc:
+            self._reject(claim, key, ErrorCode.ENCODER_NAME_TAKEN, f"{name}: {exc}", capture_id=cid)
+            return
         except OSError as exc:
             delay = self._retry(key)
-            log.error("cannot write %s: %s (frame kept, retry in %.1fs)", jxl_path, exc, delay)
+            target = self.output_dir / label / f"{unix_ms}.jxl"
+            log.error("cannot write %s: %s (frame kept, retry in %.1fs)", target, exc, delay)
             self.bus.error(
                 ErrorCode.ENCODER_WRITE_FAILED,
-                f"cannot write {jxl_path}: {exc}; frame kept in the spool, retry in {delay:.1f}s",
+                f"cannot write {target}: {exc}; frame kept in the spool, retry in {delay:.1f}s",
                 capture_id=cid,
             )
             return
-        data = stored_event(
-            frame, enc, str(jxl_path), str(thumb_path) if enc.thumbnail is not None else None, worker=self.instance
-        )
-        self._written[key] = data
-        self._announce_and_delete(claim, key, data)
+        if stored.slot.suffix:
+            taken = f"{label}/{unix_ms}.jxl"
+            log.warning("%s is another capture's: %s %s stored as %s", taken, label, cid, stored.slot.jxl.name)
+            self.bus.error(
+                ErrorCode.ENCODER_NAME_TAKEN,
+                f"{taken} is held by another capture (clock stepped back, replayed trigger or reused capture id): "
+                f"capture {cid} stored as {label}/{stored.slot.jxl.name}, nothing overwritten",
+                capture_id=cid,
+            )
+        self._written[key] = stored
+        self._announce_and_delete(claim, key, stored)
 
-    def _announce_and_delete(self, claim: Claim, key: str, data: dict) -> None:
-        if not self._announce(data):
+    def _announce_and_delete(self, claim: Claim, key: str, stored: Stored) -> None:
+        data = stored.envelope.get("data", {})
+        if not self._announce(stored):
             delay = self._retry(key)
             log.warning(
                 "no PUBACK for %s within %.1fs: frame kept, retry in %.1fs",
-                data["capture_id"],
+                data.get("capture_id"),
                 self.settings.publish_timeout_s,
                 delay,
             )
@@ -256,25 +286,26 @@ class EncoderWorker:
             claim.delete()
         except FileNotFoundError:
             pass
-        except OSError as exc:  # it will be encoded again to the same name: harmless
+        except OSError as exc:  # it will be found stored again and announced again: harmless
             log.warning("could not delete %s after storing it: %s", claim.path.name, exc)
         log.info(
             "stored %s %s -> %s (%d bytes, %.1f ms)",
-            data["label"],
-            data["capture_id"],
-            data["path"],
-            data["bytes"],
-            data["encode_ms"],
+            data.get("label"),
+            data.get("capture_id"),
+            data.get("path"),
+            data.get("bytes", 0),
+            data.get("encode_ms", 0.0),
         )
         self._finish(key, "stored")
 
-    def _announce(self, data: dict) -> bool:
-        """Publish the stored event and wait for its PUBACK; False when it did not come in time."""
+    def _announce(self, stored: Stored) -> bool:
+        """Publish the sidecar's envelope, byte for byte, and wait for its PUBACK; False when it did not come."""
         timeout = self.settings.publish_timeout_s
         # no broker: give up quickly and let the backoff retry, so other frames still get encoded
         if not self.bus.connected.wait(min(timeout, 1.0)):
             return False
-        info = self.bus.publish(EventType.IMAGE_STORED, data, wait_s=timeout, label=data["label"])
+        topic = self.bus.topic(EventType.IMAGE_STORED, label=stored.envelope["data"]["label"])
+        info = self.bus.publish_raw(topic, stored.payload, qos=1, wait_s=timeout)
         return info.is_published()
 
     def _reject(self, claim: Claim, key: str, code: str, message: str, **extra) -> None:

@@ -251,6 +251,26 @@ def replay(
         raise typer.Exit(1)
 
 
+@app.command()
+def verify(
+    output_dir: str | None = typer.Option(None, "--output-dir", help="default: output_dir of the recorder table"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="print only the problems and the summary"),
+) -> None:
+    """Check every catalogued image against its CamEvent's sha256; exit 1 if any is missing or altered."""
+    from .verify import verify as run_verify
+
+    root = output_dir or _cfg().service.output_dir
+    counts: dict[str, int] = {}
+    for f in run_verify(_conn(), root):
+        counts[f.problem] = counts.get(f.problem, 0) + 1
+        if f.problem != "ok" or not quiet:
+            typer.echo(f"{f.problem:9s} {f.path}" + (f"  {f.detail}" if f.detail else ""))
+    summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no files in the catalog"
+    typer.echo(f"verified under {root}: {summary}")
+    if counts.get("missing") or counts.get("altered"):
+        raise typer.Exit(1)
+
+
 @app.command("export-mcap")
 def export_mcap(
     out: str = typer.Argument(..., help="the .mcap file to write"),

@@ -39,6 +39,12 @@ class RecorderSettings(Section):
     busy_timeout_s: float = Field(
         30.0, gt=0, le=600, description="how long a commit waits for a lock another process holds on the database"
     )
+    output_dir: str = Field(
+        "data", description="the encoder-worker's output directory: sidecars reconciled, files verified and retained"
+    )
+    reconcile_s: float = Field(
+        60.0, ge=0, le=86400, description="how often the output directory's sidecars are reconciled; 0 = only at start"
+    )
     max_sources: int = Field(
         1024, ge=16, le=1_000_000, description="sources the gap tracker follows; the least recently seen is forgotten"
     )

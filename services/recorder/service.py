@@ -23,6 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from fgc_common.bus import Bus, BusOptions
@@ -36,6 +37,7 @@ from .classify import EventRow, Received, RejectedRow, classify, rejected_row
 from .config import RecorderSettings
 from .gaps import Gap, GapTracker
 from .inbox import Empty, Full, Inbox
+from .reconcile import Reconciler
 from .store import EventStore, StoreError
 
 log = logging.getLogger("fgc.recorder.service")
@@ -98,6 +100,11 @@ class Recorder:
         self.tracker = GapTracker(self.settings.gap_grace_ms, max_sources=self.settings.max_sources)
         self._accepting = threading.Event()
         self._writer: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.reconciler = Reconciler(
+            Path(self.settings.output_dir), Path(self.settings.db_path), self.rig, self._deliver_reconciled, clock
+        )
+        self._reconcile_thread: threading.Thread | None = None
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -110,11 +117,18 @@ class Recorder:
         self._writer.start()
         self.bus.subscribe_raw(rig_filter(self.rig), self._on_message, qos=1)
         self.bus.start(wait_s=5)
+        self.reconciler.load_known()
+        self._reconcile_thread = threading.Thread(target=self._reconcile, name="recorder-reconcile", daemon=True)
+        self._reconcile_thread.start()
         log.info("recording fgc/%s/# into %s (%d events so far)", self.rig, self.store.path, self.store.count())
 
     def stop(self) -> None:
         # drain and commit what arrived, ack it, then leave; anything later is redelivered next start
         self._accepting.clear()
+        self._stop.set()
+        if self._reconcile_thread is not None:
+            self._reconcile_thread.join(10)
+            self._reconcile_thread = None
         if self._writer is not None:
             self.queue.put(_STOP)
             self._writer.join(30)
@@ -136,6 +150,25 @@ class Recorder:
         while self._accepting.is_set():
             try:
                 self.queue.put(item, len(payload) + len(topic), timeout=0.5)  # a full inbox pushes back on the socket
+                return
+            except Full:
+                pass
+
+    # ---- reconcile thread -----------------------------------------------------------------------
+    def _reconcile(self) -> None:
+        """At start and every reconcile_s: sidecars in the output directory into the writer's inbox."""
+        while not self._stop.is_set():
+            try:
+                self.reconciler.scan(self._stop)
+            except Exception:  # a scan bug must not stop the recorder; the next pass tries again
+                log.exception("reconcile pass failed")
+            if not self.settings.reconcile_s or self._stop.wait(self.settings.reconcile_s):
+                return
+
+    def _deliver_reconciled(self, received: Received) -> None:
+        while self._accepting.is_set():
+            try:
+                self.queue.put((None, received), len(received.payload), timeout=0.5)
                 return
             except Full:
                 pass

@@ -72,14 +72,20 @@ def _recorder() -> Recorder:
 _REC = _recorder()
 
 
+def _total(r: Recorder) -> int:
+    """Messages the store took: events plus every receipt of a rejected one."""
+    rejected = r.store.conn.execute("SELECT coalesce(sum(count), 0) FROM rejected").fetchone()[0]
+    return r.store.count("events") + rejected
+
+
 @given(messages(), messages(), messages())
 def test_recorder_flush_stores_or_rejects_every_message_and_acks_each_once(m1, m2, m3):
     r = _REC
-    before = r.store.count("events") + sum(x[0] for x in r.store.conn.execute("SELECT count FROM rejected"))
+    before = _total(r)
     r.bus.acked.clear()
     batch = [(raw_message(t, p, ret, i + 1), Received(t, p, ret, 1)) for i, (t, p, ret) in enumerate((m1, m2, m3))]
     r._flush_until_done(batch)
-    after = r.store.count("events") + sum(x[0] for x in r.store.conn.execute("SELECT count FROM rejected"))
+    after = _total(r)
     duplicates = 3 - (after - before)
     assert 0 <= duplicates <= 3  # a message seen before is dropped by id, nothing else may vanish
     assert r.bus.acked == [1, 2, 3]
