@@ -38,6 +38,10 @@ class EncoderWorkerSettings(Section):
     orphan_age_s: float = Field(
         3.0, ge=0, le=3600, description="a spool file this old with no event is taken by the rescan"
     )
+    rejected_max_files: int = Field(100, ge=1, le=100_000, description="files kept in <spool_dir>/rejected/")
+    rejected_max_bytes: int = Field(
+        256 * 1024 * 1024, ge=1024 * 1024, description="bytes kept there (the spool is often a tmpfs: memory)"
+    )
     session_expiry_s: int = Field(
         86400, ge=60, le=30 * 86400, description="broker keeps a stopped worker's queued frame events this long"
     )

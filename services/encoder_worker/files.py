@@ -181,3 +181,32 @@ class Claim:
         if self.fd >= 0:
             os.close(self.fd)  # closing drops the flock
             self.fd = -1
+
+
+def prune_rejected(spool_dir: str | os.PathLike, max_files: int, max_bytes: int) -> list[tuple[str, int]]:
+    """Keep <spool_dir>/rejected/ within max_files and max_bytes (the spool is often a tmpfs, i.e.
+    memory): delete the oldest files until it fits. Returns (name, bytes) of each one deleted."""
+    target = Path(spool_dir) / REJECTED_DIR
+    try:
+        entries = [e for e in os.scandir(target) if e.is_file(follow_symlinks=False)]
+    except FileNotFoundError:
+        return []
+    files = []
+    for e in entries:
+        try:
+            st = e.stat(follow_symlinks=False)
+        except FileNotFoundError:
+            continue
+        files.append((st.st_mtime_ns, e.name, st.st_size))
+    files.sort()
+    total = sum(f[2] for f in files)
+    dropped: list[tuple[str, int]] = []
+    while files and (len(files) > max_files or total > max_bytes):
+        _, name, size = files.pop(0)
+        try:
+            os.unlink(target / name)
+        except FileNotFoundError:
+            pass
+        total -= size
+        dropped.append((name, size))
+    return dropped

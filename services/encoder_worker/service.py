@@ -25,7 +25,7 @@ from . import spool
 from .backlog import Backlog
 from .config import EncoderWorkerSettings
 from .encode import EncodeError, EncoderSettings, encode_frame, stored_event
-from .files import Claim, list_spool, remove_stale_temps
+from .files import Claim, list_spool, prune_rejected, remove_stale_temps
 from .outbox import NameTaken, Slot, Stored, find_stored, sha256, store_frame
 
 log = logging.getLogger("fgc.encoder_worker.service")
@@ -321,6 +321,22 @@ class EncoderWorker:
         log.error("%s", message)
         self.bus.error(code, message, **extra)
         self._finish(key, "rejected")
+        self._bound_rejected()
+
+    def _bound_rejected(self) -> None:
+        s = self.settings
+        try:
+            dropped = prune_rejected(self.spool_dir, s.rejected_max_files, s.rejected_max_bytes)
+        except OSError as exc:
+            log.warning("cannot prune %s/rejected: %s", self.spool_dir, exc)
+            return
+        for name, size in dropped:
+            message = (
+                f"rejected/{name} ({size} bytes) deleted: rejected/ keeps at most {s.rejected_max_files} files "
+                f"and {s.rejected_max_bytes} bytes, oldest first"
+            )
+            log.warning("%s", message)
+            self.bus.error(ErrorCode.SPOOL_REJECTED_DROPPED, message)
 
 
 def build(cfg: ServiceConfig[EncoderWorkerSettings]) -> EncoderWorker:

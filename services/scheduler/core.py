@@ -111,6 +111,8 @@ class SchedulerCore:
         self._now = 0.0
         self._unix_ms = 0
         self._out: list[Output] = []
+        # why capture is held, by key ("spool_full:<label>", "motor_link"); empty = not held
+        self.holds: dict[str, str] = {}
 
     # ---- the one entry point --------------------------------------------------------------------
     def handle(self, msg: Input, now: float, unix_ms: int) -> list[Output]:
@@ -159,6 +161,7 @@ class SchedulerCore:
             "last_capture": self.last_capture,
             "captures_total": self.captures_total,
             "last_error": self.last_error,
+            "hold": [self.holds[k] for k in sorted(self.holds)] or None,
         }
 
     # ---- helpers ----------------------------------------------------------------------------------
@@ -226,7 +229,33 @@ class SchedulerCore:
     def _telemetry_fresh(self) -> bool:
         return self._sample_at is not None and self._now - self._sample_at <= self.cfg.telemetry_stale_s
 
+    # ---- holds: the rig itself pauses capture and resumes it when the reason is gone ----------------
+    def _set_hold(self, key: str, reason: str | None) -> None:
+        """reason None clears the hold `key`."""
+        if reason is None:
+            if self.holds.pop(key, None) is not None:
+                log.info("hold cleared: %s", key)
+            return
+        if key not in self.holds:
+            self.holds[key] = reason
+            self._error(ErrorCode.SCHEDULER_HELD, f"capture held: {reason}; it resumes by itself when that clears")
+
+    def _apply_holds(self) -> None:
+        if self.holds and self.phase is Phase.IDLE and self.active:
+            self._go(Trigger.HOLD)
+        elif self.holds and self.phase in (Phase.MOVING, Phase.SETTLING):
+            self._stop_motor()  # stop where it is; the same waypoint is taken when the hold clears
+            self.target = None
+            self._settle_since = None
+            self._cycle_end = None  # the interrupted move is due again at once on release
+            self._go(Trigger.HOLD)
+        elif not self.holds and self.phase is Phase.HELD:
+            self._go(Trigger.RELEASE)  # held from idle: the interval since the last capture still counts
+        elif self.phase is Phase.HELD and not self.active:
+            self._go(Trigger.RELEASE)  # paused by the operator: idle (paused) says more than held
+
     def _maybe_move(self) -> None:
+        self._apply_holds()
         if self.phase is not Phase.IDLE or not self.active or self.sample is None:
             return
         if self.sample.faulted:
@@ -410,7 +439,16 @@ class SchedulerCore:
         self._finish_capture(Trigger.TRIGGER_TIMEOUT)
 
     def _on_motor_event(self, ev: MotorEvent) -> None:
+        if ev.kind == "link_down":
+            self._set_hold("motor_link", f"motor link down ({ev.reason or 'no reason given'})")
+        elif ev.kind == "link_up":
+            self._set_hold("motor_link", None)
         t = self.target
+        running = t is not None and ev.command_id == t.command_id and self.phase in (Phase.MOVING, Phase.SETTLING)
+        if running and ev.kind == "rejected" and (ev.reason or "").startswith("link down"):
+            # not the waypoint's fault: hold on it instead of skipping it (link_down follows)
+            self._set_hold("motor_link", "motor link down")
+            return
         if t is None or ev.command_id != t.command_id or self.phase not in (Phase.MOVING, Phase.SETTLING):
             return  # not about the running move (a STOP's answer, a stale command, a link event)
         if ev.kind == "rejected":
@@ -424,6 +462,7 @@ class SchedulerCore:
             self._end_cycle()
 
     def _on_camera_status(self, st: CameraStatus) -> None:
+        self._set_hold(f"spool_full:{st.label}", f"{st.label}: spool full" if st.spool_full else None)
         if st.online:
             self.cameras_online.add(st.label)
             return

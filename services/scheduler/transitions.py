@@ -16,6 +16,7 @@ class Phase(str, Enum):
     SETTLING = "settling"  # both axes still within tolerance; waiting for settle_ms to pass
     TRIGGERING = "triggering"  # cameras triggered; waiting for a frame from every online camera
     FAULT = "fault"  # telemetry reports a motor fault; no moves until it clears
+    HELD = "held"  # capture held by the rig itself (a camera's spool is full, the motor link is down)
 
 
 class Trigger(str, Enum):
@@ -32,6 +33,8 @@ class Trigger(str, Enum):
     PAUSE = "pause"  # active=false during a move: STOP, stay on the waypoint
     FAULT = "fault"  # an axis reports a fault
     FAULT_CLEARED = "fault_cleared"  # telemetry without a fault again
+    HOLD = "hold"  # a hold reason appeared (spool_full from a camera, link_down from the gateway)
+    RELEASE = "release"  # every hold reason cleared: capture resumes by itself
 
 
 P, T = Phase, Trigger
@@ -47,6 +50,9 @@ TRANSITIONS: dict[tuple[Phase, Trigger], Phase] = {
     (P.TRIGGERING, T.TRIGGER_TIMEOUT): P.IDLE,
     (P.IDLE, T.FAULT): P.FAULT,
     (P.FAULT, T.FAULT_CLEARED): P.IDLE,
+    (P.IDLE, T.HOLD): P.HELD,
+    (P.HELD, T.RELEASE): P.IDLE,
+    **{(p, T.HOLD): P.HELD for p in _MOTION},
     **{(p, T.RETARGET): P.MOVING for p in _MOTION},
     **{(p, T.MOVE_TIMEOUT): P.IDLE for p in _MOTION},
     **{(p, T.MOVE_REJECTED): P.IDLE for p in _MOTION},

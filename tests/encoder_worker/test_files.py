@@ -122,3 +122,18 @@ def test_stale_temp_files_are_removed_fresh_ones_and_others_kept(tmp_path):
     assert remove_stale_temps(tmp_path, 300.0, now=2000.0) == 2
     assert sorted(p.name for p in cam.iterdir()) == [".1798.jxl.77.tmp", ".hidden", "1797.jxl"]
     assert remove_stale_temps(tmp_path / "missing", 300.0) == 0
+
+
+def test_rejected_is_kept_within_its_bounds_oldest_first(tmp_path):
+    from encoder_worker.files import prune_rejected
+
+    rej = tmp_path / "rejected"
+    rej.mkdir()
+    for i in range(5):
+        (rej / f"c{i}.cam0.frame").write_bytes(b"x" * 100)
+        os.utime(rej / f"c{i}.cam0.frame", ns=(10**18 + i, 10**18 + i))
+    assert prune_rejected(tmp_path, 10, 10_000) == []
+    assert prune_rejected(tmp_path, 3, 10_000) == [("c0.cam0.frame", 100), ("c1.cam0.frame", 100)]
+    assert prune_rejected(tmp_path, 10, 150) == [("c2.cam0.frame", 100), ("c3.cam0.frame", 100)]
+    assert sorted(p.name for p in rej.iterdir()) == ["c4.cam0.frame"]
+    assert prune_rejected(tmp_path / "none", 1, 1) == []

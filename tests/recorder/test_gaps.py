@@ -81,3 +81,27 @@ def test_a_hole_split_by_a_late_number_reports_both_parts():
     t = GapTracker(grace_ms=100)
     feed(t, [1, 10, 5])
     assert sorted(t.expire(100), key=lambda g: g.expected) == [Gap(S, 2, 10, 3, 100), Gap(S, 6, 10, 4, 100)]
+
+
+def test_sources_and_holes_are_bounded():
+    from recorder.gaps import MAX_HOLES
+
+    t = GapTracker(grace_ms=1000, max_sources=16)
+    for i in range(100):  # clients inventing source names
+        t.observe(f"fgc/rig1/fake{i}", 1, 0)
+    assert len(t) == 16
+    evicted = t.take_evicted()
+    assert len(evicted) == 84 and "fgc/rig1/fake0" in evicted and "fgc/rig1/fake99" not in evicted
+    assert t.take_evicted() == set()
+    t.observe("fgc/rig1/a", 1, 0)
+    t.observe("fgc/rig1/a", 3, 0)  # a hole of one
+    out = []
+    for i in range(16):
+        out += t.observe(f"fgc/rig1/b{i}", 1, 0)  # pushes a out: its open hole is reported at once
+    assert t.last("fgc/rig1/a") is None
+    assert [(g.source, g.expected, g.missing) for g in out] == [("fgc/rig1/a", 2, 1)]
+    s = GapTracker(grace_ms=10_000)
+    gaps = []
+    for seq in range(1, 2 * (MAX_HOLES + 10), 2):  # every other number missing
+        gaps += s.observe("fgc/rig1/odd", seq, 0)
+    assert s.pending() == MAX_HOLES and len(gaps) >= 9

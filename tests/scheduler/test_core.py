@@ -611,6 +611,56 @@ def test_every_motion_exit_works_from_settling_too():
     assert kinds(h.fire()) == ["error:scheduler.move_timeout", "motor:stop", "state:idle"]
 
 
+# ---- holds: a full spool, a motor link down ----------------------------------------------------------
+def test_a_full_spool_holds_capture_with_a_clear_state_and_it_resumes_by_itself():
+    h = started()
+    h.feed(CameraStatus("cam0", True))
+    cmd = h.core.target.command_id
+    out = h.feed(CameraStatus("cam0", True, spool_full=True))
+    assert kinds(out) == ["error:scheduler.held", "motor:stop", "state:held"]
+    assert pubs(out, STATE)[0]["hold"] == ["cam0: spool full"] and h.core.target is None
+    assert kinds(h.feed(MotorEvent("accepted", cmd))) == []
+    assert kinds(h.feed(tel(0.0), dt=5.0)) == []  # telemetry keeps coming: still held, no move
+    assert h.core.next_deadline() is None
+    out = h.feed(CameraStatus("cam0", True, spool_full=False), dt=0.1)
+    assert kinds(out) == ["motor:move", "state:moving"]
+    assert moves(out)[0]["yaw_deg"] == 0.0 and h.core.grid_index == 0  # the same waypoint
+    assert pubs(out, STATE)[-1]["hold"] is None
+
+
+def test_a_hold_while_idle_and_two_reasons_need_both_cleared():
+    h = started()
+    capture_waypoint(h, 0.0)
+    assert h.phase == "idle"
+    out = h.feed(CameraStatus("cam1", True, spool_full=True))
+    assert kinds(out) == ["error:scheduler.held", "state:held"]
+    out = h.feed(MotorEvent("link_down", reason="port readable but returned no data"))
+    assert kinds(out) == ["error:scheduler.held", "state:held"]
+    assert pubs(out, STATE)[0]["hold"] == ["motor link down (port readable but returned no data)", "cam1: spool full"]
+    out = h.feed(CameraStatus("cam1", True))
+    assert h.phase == "held" and pubs(out, STATE)[0]["hold"] == ["motor link down (port readable but returned no data)"]
+    h.feed(MotorEvent("link_up"), dt=1.0)
+    assert h.phase == "idle"
+    assert kinds(h.feed(tel(0.0), dt=0.1)) == []  # the interval since the last capture still counts
+    out = h.fire()
+    assert moves(out)[0]["yaw_deg"] == 10.0
+
+
+def test_link_down_mid_settle_holds_on_the_waypoint_instead_of_skipping_it():
+    h = started()
+    h.feed(tel(0.0), dt=0.1)
+    assert h.phase == "settling"
+    cmd = h.core.target.command_id
+    out = h.feed(MotorEvent("rejected", cmd, "link down"))
+    assert kinds(out) == ["error:scheduler.held", "motor:stop", "state:held"]
+    assert h.core.grid_index == 0
+    h.feed(MotorEvent("link_down", reason="pty closed"))
+    out = h.feed(MotorEvent("link_up"), dt=4.0)
+    assert kinds(out) == ["state:idle"]  # released, but the last telemetry is stale: wait for fresh
+    out = h.feed(tel(3.0), dt=0.1)
+    assert moves(out)[0]["yaw_deg"] == 0.0
+
+
 # ---- the transition table -----------------------------------------------------------------------------
 def test_an_edge_not_in_the_table_is_refused():
     with pytest.raises(IllegalTransition):

@@ -299,3 +299,25 @@ def test_a_retained_control_request_is_never_applied_on_reconnect(broker, probe,
     assert all(m.data["active"] for m in ours(probe, "fgc.scheduler.state.v1"))
     probe.send_raw(f"{RIG}/control/set", b"", retain=True)
     assert s.alive("scheduler")
+
+
+def test_a_camera_reporting_a_full_spool_holds_capture_until_it_clears(broker, probe, stack, rig_config):
+    def status(full: bool) -> None:
+        data = {"label": "cam0", "online": True, "spool_full": full}
+        env = make_envelope(f"{RIG}/camera_service", "fgc.camera.status.v1", data, 1)
+        probe.send_raw(f"{RIG}/camera/cam0/status", json.dumps(env), retain=True)
+
+    status(True)
+    start(stack, rig_config, probe)
+    telemetry(probe, 5.0, still=False)
+    held = probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["phase"] == "held")[0].data
+    assert held["hold"] == ["cam0: spool full"]
+    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.held")[0]
+    assert "cam0: spool full" in err.data["message"]
+    telemetry(probe, 5.0)
+    assert not probe.of_type("fgc.motor.cmd.v1")
+    status(False)
+    telemetry(probe, 5.0)
+    probe.wait_type("fgc.motor.cmd.v1")
+    probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["phase"] == "moving" and m.data["hold"] is None)
+    probe.send_raw(f"{RIG}/camera/cam0/status", b"", retain=True)
