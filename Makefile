@@ -60,7 +60,7 @@ test: lint build test-cpp
 
 # `make test` runs the same fuzz tests with a bounded number of cases (tests/fuzz/conftest.py)
 fuzz: setup
-	FGC_FUZZ=1 .venv/bin/pytest -q -p no:cacheprovider -o timeout=3600 --durations=0 tests/fuzz
+	FGC_FUZZ=1 .venv/bin/pytest -q -p no:cacheprovider --timeout=3600 --durations=0 tests/fuzz
 
 faults: build
 	FGC_FAULTS=full .venv/bin/pytest -q -s tests/faults

@@ -74,6 +74,9 @@ def dump_toml(data: dict[str, Any]) -> str:
 
     lines: list[str] = []
 
+    def key(k: str) -> str:  # a key with dots (an event type) must be quoted, or TOML nests it
+        return k if all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
+
     def table(prefix: str, d: dict) -> None:
         plain = {
             k: v
@@ -82,7 +85,7 @@ def dump_toml(data: dict[str, Any]) -> str:
         }
         if prefix:
             lines.append(f"[{prefix}]")
-        lines.extend(f"{k} = {scalar(v)}" for k, v in plain.items())
+        lines.extend(f"{key(k)} = {scalar(v)}" for k, v in plain.items())
         lines.append("")
         for k, v in d.items():
             name = f"{prefix}.{k}" if prefix else k

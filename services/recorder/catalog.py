@@ -14,7 +14,8 @@ log = logging.getLogger("fgc.recorder.catalog")
 TRIGGER = EventType.CAMERA_TRIGGER
 FRAME = EventType.CAMERA_FRAME
 STORED = EventType.IMAGE_STORED
-CAPTURE_TYPES = (TRIGGER, FRAME, STORED)
+DELETED = EventType.RETENTION_DELETED
+CAPTURE_TYPES = (TRIGGER, FRAME, STORED, DELETED)
 
 
 @dataclass
@@ -40,6 +41,8 @@ class StoredFile:
     encode_ms: float
     thumbnail_path: str | None
     event_id: str
+    sha256: str | None = None
+    deleted: str | None = None  # why retention deleted it (max_age, min_free); None: on disk
 
 
 @dataclass
@@ -107,6 +110,10 @@ def project(events: Iterable[tuple[str, str, dict[str, Any]]]) -> dict[str, Capt
                 data["unix_ms"],
                 event_id,
             )
+        elif event_type == DELETED:
+            f = cap.files.get(data["label"])
+            if f is not None and f.event_id == data["stored_event_id"]:
+                f.deleted = data["reason"]
         else:
             cap.files[data["label"]] = StoredFile(
                 data["label"],
@@ -118,6 +125,7 @@ def project(events: Iterable[tuple[str, str, dict[str, Any]]]) -> dict[str, Capt
                 data["encode_ms"],
                 data.get("thumbnail_path"),
                 event_id,
+                data.get("sha256"),
             )
             if cap.yaw_deg is None:  # no trigger recorded: the stored event carries the position too
                 cap.yaw_deg, cap.pitch_deg = data["yaw_deg"], data["pitch_deg"]

@@ -8,6 +8,8 @@ from pydantic import Field
 
 from fgc_common.config import Section
 
+from .retention import RetentionSettings
+
 
 class RecorderSettings(Section):
     db_path: str = Field("run/events.sqlite", description="the SQLite event database (the recorder is its only writer)")
@@ -44,6 +46,10 @@ class RecorderSettings(Section):
     )
     reconcile_s: float = Field(
         60.0, ge=0, le=86400, description="how often the output directory's sidecars are reconciled; 0 = only at start"
+    )
+    retention: RetentionSettings = Field(
+        default_factory=RetentionSettings,
+        description="[recorder.retention]: images by age and free space, events by type",
     )
     max_sources: int = Field(
         1024, ge=16, le=1_000_000, description="sources the gap tracker follows; the least recently seen is forgotten"

@@ -38,6 +38,7 @@ from .config import RecorderSettings
 from .gaps import Gap, GapTracker
 from .inbox import Empty, Full, Inbox
 from .reconcile import Reconciler
+from .retention import Retention
 from .store import EventStore, StoreError
 
 log = logging.getLogger("fgc.recorder.service")
@@ -105,10 +106,20 @@ class Recorder:
             Path(self.settings.output_dir), Path(self.settings.db_path), self.rig, self._deliver_reconciled, clock
         )
         self._reconcile_thread: threading.Thread | None = None
+        self.retention = Retention(
+            self.settings.retention,
+            self.store,
+            Path(self.settings.output_dir),
+            self.rig,
+            self.bus.envelope,
+            self._publish_retention,
+            self.bus.error,
+        )
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
         self.store.open()
+        self.retention.finish_interrupted()
         self.tracker = GapTracker(
             self.settings.gap_grace_ms, self.store.load_sources(), max_sources=self.settings.max_sources
         )
@@ -154,6 +165,22 @@ class Recorder:
             except Full:
                 pass
 
+    def _retention_step(self, now: int) -> bool:
+        """One bounded retention step between batches; True when it did a full step (more may be due)."""
+        try:
+            images, rows = self.retention.step(now)
+        except Exception as exc:  # a full or locked database: retried at the next check, nothing lost
+            log.warning("retention step failed: %s: %s", type(exc).__name__, exc)
+            return False
+        r = self.settings.retention
+        return images >= r.files_per_step or rows >= r.rows_per_step
+
+    def _publish_retention(self, env: dict) -> None:
+        try:
+            self.bus.publish_envelope(self.bus.topic(EventType.RETENTION_DELETED), env, qos=1)
+        except Exception as exc:  # stored already; the bus copy is a notice
+            log.warning("could not publish %s: %s", env["type"], exc)
+
     # ---- reconcile thread -----------------------------------------------------------------------
     def _reconcile(self) -> None:
         """At start and every reconcile_s: sidecars in the output directory into the writer's inbox."""
@@ -186,6 +213,7 @@ class Recorder:
         batcher = Batcher(self.settings.batch_max, self.settings.batch_ms)
         batch: list[tuple[Any, Received]] = []
         next_summary = self.clock() + SUMMARY_EVERY_MS
+        next_retention = self.clock()
         stopping = False
         while True:
             try:
@@ -212,6 +240,10 @@ class Recorder:
                 self._flush_until_done(batch)
                 batch = []
                 batcher.reset()
+            if now >= next_retention and not batch:
+                next_retention = now + int(self.settings.retention.check_s * 1000)
+                if self._retention_step(now):
+                    next_retention = now  # more is due: the next step right after the next batch
             if now >= next_summary:
                 next_summary = now + SUMMARY_EVERY_MS
                 log.info("recorder: %s", self.counters)
