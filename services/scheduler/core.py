@@ -96,6 +96,7 @@ class SchedulerCore:
         self.target: Target | None = None
         self.capture: Capture | None = None
         self.cameras_online: set[str] = set()
+        self.cameras_known: set[str] = set()  # every label ever reported; none of them online = hold
         self.sample: Telemetry | None = None
         self.captures_total = 0
         self.last_capture: dict[str, Any] | None = None
@@ -382,6 +383,8 @@ class SchedulerCore:
         }
         if t.pitch is not None:
             data["pitch_counts"] = t.pitch.counts
+        if self.cameras_online:  # exactly the frames this capture expects: every one is stored or reported
+            data["labels"] = sorted(self.cameras_online)
         if self.target.grid_index is not None:
             data["grid_index"] = self.target.grid_index
         self._publish(TRIGGER, data)
@@ -463,10 +466,16 @@ class SchedulerCore:
 
     def _on_camera_status(self, st: CameraStatus) -> None:
         self._set_hold(f"spool_full:{st.label}", f"{st.label}: spool full" if st.spool_full else None)
+        self.cameras_known.add(st.label)
         if st.online:
             self.cameras_online.add(st.label)
+        else:
+            self.cameras_online.discard(st.label)
+        # cameras were there and none is now (the camera-service is down): a capture would be empty
+        none = bool(self.cameras_known) and not self.cameras_online
+        self._set_hold("cameras", "no camera online" if none else None)
+        if st.online:
             return
-        self.cameras_online.discard(st.label)
         c = self.capture
         if self.phase is Phase.TRIGGERING and c is not None and st.label in c.pending:
             c.pending.discard(st.label)
