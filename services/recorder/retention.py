@@ -47,6 +47,9 @@ class RetentionSettings(Section):
     )
     rejected_keep_days: float = Field(30.0, ge=0, description="days a rejected message is kept; 0 = forever")
     gaps_keep_days: float = Field(90.0, ge=0, description="days a gap row is kept; 0 = forever")
+    deleted_files_keep_days: float = Field(
+        90.0, ge=0, description="days the catalog remembers a file retention deleted; 0 = forever"
+    )
 
     @field_validator("events_keep_days")
     @classmethod
