@@ -58,8 +58,9 @@ def test_scheduler_shell_and_core_survive_and_report(msgs):
         errors, queued = len(svc.bus.errors()), svc._queue.qsize()
         svc.bus.feed(topic, payload, retained)
         # each message was queued for the core or answered with an error event, unless it is one the
-        # shell ignores on purpose: a live copy of our own state (an echo), a camera-service status
-        ignorable = (topic == STATE_TOPIC and not retained) or topic == SERVICE_TOPIC
+        # shell ignores on purpose: a live copy of our own state (an echo) or an empty retained one (the
+        # retained state cleared), a camera-service status
+        ignorable = (topic == STATE_TOPIC and (not retained or not payload)) or topic == SERVICE_TOPIC
         assert len(svc.bus.errors()) > errors or svc._queue.qsize() > queued or ignorable
         while not svc._queue.empty():
             for out in svc.core.handle(svc._queue.get_nowait(), now + i, 1_765_000_000_000 + i):
