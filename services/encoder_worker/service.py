@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.bus import Bus, BusOptions, Event, acknowledged
 from fgc_common.config import ServiceConfig
 from fgc_common.registry import ErrorCode, EventType
 
@@ -306,7 +306,7 @@ class EncoderWorker:
             return False
         topic = self.bus.topic(EventType.IMAGE_STORED, label=stored.envelope["data"]["label"])
         info = self.bus.publish_raw(topic, stored.payload, qos=1, wait_s=timeout)
-        return info.is_published()
+        return acknowledged(info)
 
     def _reject(self, claim: Claim, key: str, code: str, message: str, **extra) -> None:
         try:

@@ -61,6 +61,15 @@ Handler = Callable[[Event], None]
 RawHandler = Callable[[RawMessage], None]
 
 
+def acknowledged(info: mqtt.MQTTMessageInfo) -> bool:
+    """True once the broker acknowledged the publish; False while pending or when it was never queued
+    (a full outgoing queue, no connection), where paho's is_published() raises instead."""
+    try:
+        return info.is_published()
+    except (ValueError, RuntimeError):
+        return False
+
+
 def topic_matches(topic_filter: str, topic: str) -> bool:
     """MQTT wildcard matching, so that no service needs paho for it."""
     return mqtt.topic_matches_sub(topic_filter, topic)
@@ -353,7 +362,7 @@ class Bus:
         """Wrap data in an envelope, validate it, publish with the registry's QoS and retain flag.
 
         With wait_s, block until the broker acknowledged (QoS 1) or the time ran out; check
-        `info.is_published()` before dropping a durable copy.
+        `acknowledged(info)` before dropping a durable copy.
         """
         k = registry.kind(event_type)
         env = self.envelope(event_type, data)

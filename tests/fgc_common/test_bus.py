@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from fgc_common.bus import Bus, BusOptions
+from fgc_common.bus import Bus, BusOptions, acknowledged
 from fgc_common.config import BrokerSettings
 from fgc_common.schemas import store
 
@@ -131,3 +131,54 @@ def test_persistent_session_queues_while_down(broker, probe):
     probe.wait_for(lambda _: len(got) == 3, timeout=10, what="queued messages")
     assert [e.data["interval_s"] for e in got] == [1, 2, 3]
     bus2.stop()
+
+
+def test_commands_carry_their_message_expiry_and_other_events_none(broker):
+    import threading
+
+    import paho.mqtt.client as mqtt
+
+    seen: dict[str, object] = {}
+    done = threading.Event()
+
+    def on_message(client, userdata, msg):
+        props = getattr(msg, "properties", None)
+        seen[msg.topic] = getattr(props, "MessageExpiryInterval", None)
+        if len(seen) == 2:
+            done.set()
+
+    sub = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="expiry-probe", protocol=mqtt.MQTTv5)
+    sub.on_message = on_message
+    sub.connect(broker.host, broker.port)
+    sub.subscribe([("fgc/rig1/motor/cmd", 1), ("fgc/rig1/control/result", 1)])
+    sub.loop_start()
+    bus = make_bus(broker, service="scheduler")
+    bus.start(wait_s=5)
+    try:
+        import time
+
+        time.sleep(0.3)  # the probe's subscription is in place
+        bus.publish("fgc.motor.cmd.v1", {"command_id": "e1", "action": "stop"}, wait_s=5)
+        bus.publish("fgc.control.result.v1", {"correlation_id": "c", "accepted": True}, wait_s=5)
+        assert done.wait(10), seen
+        # the broker forwards the remaining lifetime: at most the registry's 5 s
+        assert 0 < seen["fgc/rig1/motor/cmd"] <= 5
+        assert seen["fgc/rig1/control/result"] is None
+    finally:
+        bus.stop()
+        sub.loop_stop()
+        sub.disconnect()
+
+
+def test_a_full_outgoing_queue_refuses_at_once_and_is_counted():
+    from tests.fixtures.broker import free_port
+
+    bus = Bus(BrokerSettings(port=free_port(), keepalive_s=5), "rig1", "test_svc", options=BusOptions(max_queued=3))
+    bus.start()  # nothing listens there: paho keeps the publishes queued
+    try:
+        infos = [bus.publish("fgc.error.v1", {"service": "test_svc", "code": "handler.exception", "message": "x"})
+                 for _ in range(6)]  # fmt: skip
+        assert bus.queue_full >= 3
+        assert not any(acknowledged(i) for i in infos)  # the encoder keeps its spool file and retries
+    finally:
+        bus.stop()
