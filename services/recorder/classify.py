@@ -77,9 +77,10 @@ def rejected_row(msg: Received, code: str, reason: str, rig: str) -> RejectedRow
         topic=topic,
         retained=msg.retained,
         code=str(code),
-        reason=reason[:2000],
+        reason=("sidecar: " if msg.reconciled else "") + reason[:2000],
         payload=msg.payload,
-        owned_topic=owned(topic, rig),
+        # a consumer reports what it rejects on its topics; a sidecar's trouble only the recorder sees
+        owned_topic=owned(topic, rig) and not msg.reconciled,
     )
 
 

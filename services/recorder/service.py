@@ -366,9 +366,7 @@ class Recorder:
     def _report_unowned(self, new_bad: list[RejectedRow]) -> None:
         for r in new_bad:
             if not r.owned_topic:
-                self.bus.error(
-                    r.code, f"{r.reason} (on a topic no fgc service consumes)", topic=r.topic, input=r.payload
-                )
+                self.bus.error(r.code, f"{r.reason} (no other service reports it)", topic=r.topic, input=r.payload)
 
 
 def build(cfg: ServiceConfig[RecorderSettings]) -> Recorder:

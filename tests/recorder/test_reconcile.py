@@ -75,3 +75,17 @@ def test_sidecars_fill_the_catalog_once_and_verify_checks_the_files(rig_config, 
     assert "altered   cam0/1700000000001.jxl" in bad.output and "missing   cam0/1700000000002.jxl" in bad.output
     assert "2 ok" in bad.output
     json.dumps(caps["cap0"].to_dict())
+
+
+def test_a_corrupt_sidecar_is_rejected_and_reported_by_the_recorder(rig_config, tmp_path, probe):
+    (tmp_path / "data" / "cam0").mkdir(parents=True)
+    (tmp_path / "data" / "cam0" / "1700000000000.json").write_bytes(b'{"half": ')
+    r = Recorder(load_config("recorder", RecorderSettings, rig_config(recorder={"reconcile_s": 0})))
+    r.start()
+    try:
+        err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["service"] == "recorder", timeout=20)[0]
+        assert err.data["code"] == "input.malformed_json" and err.data["message"].startswith("sidecar: ")
+        rows = query.rejected(query.connect(r.store.path))
+        assert [x["topic"] for x in rows] == ["fgc/rig1/image/cam0/stored"]
+    finally:
+        r.stop()
