@@ -7,10 +7,11 @@ CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
 
-.PHONY: help setup build run trace control captures lint test test-cpp bench generate asyncapi clean
+.PHONY: help setup build run status trace control captures lint test test-cpp bench generate asyncapi clean
 
 help:
-	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
+	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras), supervised"
+	@echo "make status    what make run's supervisor runs (deploy/scripts/ctl.sh for more)"
 	@echo "make trace     every event live (mosquitto_sub -v -t 'fgc/#')"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
@@ -26,9 +27,13 @@ build: setup
 	  cmake -S services/camera_service -B $(CAMERA_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null && \
 	  cmake --build $(CAMERA_BUILD); fi
 
+# supervisord restarts a process that dies and stops the services before the broker (docs/deploy.md)
 run: build
 	@mkdir -p run data
-	.venv/bin/honcho -d . -f deploy/Procfile start
+	@deploy/scripts/run.sh
+
+status:
+	@deploy/scripts/ctl.sh status
 
 trace: setup
 	mosquitto_sub -h $(BROKER_HOST) -p $(BROKER_PORT) -v -t 'fgc/#'
@@ -49,8 +54,8 @@ test-cpp: build
 	@if [ -d $(CAMERA_BUILD) ]; then ctest --test-dir $(CAMERA_BUILD) --output-on-failure; fi
 
 lint: setup
-	.venv/bin/ruff check services tests benchmarks
-	.venv/bin/ruff format --check services tests benchmarks
+	.venv/bin/ruff check services tests benchmarks deploy
+	.venv/bin/ruff format --check services tests benchmarks deploy
 
 test: lint build test-cpp
 	.venv/bin/pytest -q tests

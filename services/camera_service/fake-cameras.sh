@@ -4,6 +4,9 @@
 # and the script exits when its cameras have exited (status of the last one). A camera that dies alone
 # is reported here and shows as offline in fgc/<rig>/camera/<label>/status; the others keep running.
 # Without root, addresses missing on lo cannot be added: those cameras are skipped with a warning.
+# FGC_FAKE_CAMERA_FIRST=127.0.N.M moves camera i to 127.0.N.(M+i) (tests keep off make run's addresses).
+# Each camera dies with this script, even when it is SIGKILLed (setpriv --pdeathsig), so a restarted
+# script never finds its old cameras still bound to the addresses.
 #
 # usage: fake-cameras.sh [N=4] [extra arv-fake-gv-camera options, e.g. -r 20]
 set -u
@@ -22,6 +25,7 @@ fi
 # The fake camera binds only to an address that exists on an interface (AravisProject/aravis #465).
 have_addr() { ip -4 addr show dev lo | grep -q "inet $1/"; }
 
+first="${FGC_FAKE_CAMERA_FIRST:-127.0.0.1}"
 pids=()
 stop() {
   trap - TERM INT
@@ -32,7 +36,7 @@ stop() {
 trap stop TERM INT
 
 for ((i = 0; i < n; i++)); do
-  addr="127.0.0.$((i + 1))"
+  addr="${first%.*}.$((${first##*.} + i))"
   if ! have_addr "$addr"; then
     if [[ "$(id -u)" == 0 ]]; then
       ip addr add "$addr/8" dev lo 2>/dev/null || true  # "exists" races are fine
@@ -43,7 +47,7 @@ for ((i = 0; i < n; i++)); do
     fi
   fi
   echo "fake-cameras.sh: camera $i serial FGC-SIM-$i on $addr" >&2
-  "$bin" -i "$addr" -s "FGC-SIM-$i" "$@" &
+  setpriv --pdeathsig KILL "$bin" -i "$addr" -s "FGC-SIM-$i" "$@" &
   pids+=("$!")
 done
 if (( ${#pids[@]} == 0 )); then

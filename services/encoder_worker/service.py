@@ -18,6 +18,7 @@ from pathlib import Path
 
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ServiceConfig
+from fgc_common.liveness import Pulse
 from fgc_common.registry import ErrorCode, EventType
 
 from . import spool
@@ -30,6 +31,7 @@ log = logging.getLogger("fgc.encoder_worker.service")
 
 SERVICE = "encoder_worker"
 SHARE_GROUP = "encoders"
+STOP_JOIN_S = 10.0  # the frame being encoded may finish; one cut short stays in the spool for next time
 STALE_TEMP_S = 300.0  # a temp .jxl this old belongs to a dead worker, not a sibling mid-write
 
 
@@ -91,6 +93,7 @@ class EncoderWorker:
         # spool key -> stored-event data of a frame whose files are durable but whose announcement failed:
         # a retry only announces again (spool files are never rewritten under the same name)
         self._written: dict[str, dict] = {}
+        self.pulse = Pulse()  # beaten by the worker thread
 
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -116,7 +119,7 @@ class EncoderWorker:
         with self._cond:
             self._cond.notify_all()
         if self._thread is not None:
-            self._thread.join(timeout=30)
+            self._thread.join(timeout=STOP_JOIN_S)
         self.bus.stop()
 
     # ---- input -----------------------------------------------------------------------------
@@ -151,6 +154,7 @@ class EncoderWorker:
     def _run(self) -> None:
         next_scan = self.clock() + self.settings.rescan_s
         while not self._stop.is_set():
+            self.pulse.beat()
             with self._cond:
                 now = self.clock()
                 key = self.backlog.pop(now)

@@ -187,8 +187,10 @@ class Bus:
                 info.wait_for_publish(2.0)
             except (RuntimeError, ValueError):
                 pass
-        client.disconnect()
+        # network thread first, then DISCONNECT (written at once without a thread): the other order
+        # races paho's loop against the closing socket and logs a spurious ERROR on an orderly stop
         client.loop_stop()
+        client.disconnect()
         self._client = None
         self.connected.clear()
 

@@ -15,6 +15,7 @@ import serial
 
 from fgc_common.bus import Bus, Event
 from fgc_common.config import ServiceConfig
+from fgc_common.liveness import Pulse
 from fgc_common.registry import EventType
 from firmware_protocol import LineBuffer
 
@@ -51,6 +52,7 @@ class MotorGateway:
         self._port: serial.SerialBase | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.pulse = Pulse()  # beaten by the link thread, whether the link is up or not
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -133,6 +135,7 @@ class MotorGateway:
         last_rx = self.clock()
         silence = self.settings.silence_timeout_s
         while not self._stop.is_set():
+            self.pulse.beat()
             try:
                 data = link.read_some(port)
             except link.LinkLost as exc:
@@ -152,6 +155,7 @@ class MotorGateway:
         """Wait while the link is down, still expiring timeouts and flushing reports."""
         deadline = self.clock() + seconds
         while not self._stop.is_set() and self.clock() < deadline:
+            self.pulse.beat()
             self._stop.wait(min(0.1, max(0.0, deadline - self.clock())))
             self._publish(self._call(self.core.tick, self.clock()))
 

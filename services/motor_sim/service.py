@@ -16,6 +16,7 @@ from pathlib import Path
 
 import firmware_protocol as protocol
 from fgc_common.config import ServiceConfig
+from fgc_common.liveness import Pulse
 
 from .config import MotorSimSettings
 from .physics import Firmware
@@ -47,6 +48,7 @@ class MotorSim:
         self._thread: threading.Thread | None = None
         self._fault_toggles: list[str] = []  # filled by the signal handler, applied by the loop
         self._trace = None
+        self.pulse = Pulse()  # beaten by the loop: what the supervisor's watchdog watches
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -90,6 +92,7 @@ class MotorSim:
         next_step = next_tele = self.clock()
         client_registered = None
         while not self._stop.is_set():
+            self.pulse.beat()
             if self.tcp is not None and self.tcp.client is not client_registered:
                 if client_registered is not None:
                     sel.unregister(client_registered)

@@ -23,6 +23,7 @@ from typing import Any
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
+from fgc_common.liveness import Pulse
 from fgc_common.registry import ErrorCode, EventType, rig_filter
 from fgc_common.schemas import store as schema_store
 
@@ -36,6 +37,7 @@ log = logging.getLogger("fgc.recorder.service")
 
 SUMMARY_EVERY_MS = 60_000
 RETRY_S = 1.0
+STOP_JOIN_S = 10.0  # the writer commits what is queued; anything later is redelivered to the session
 _STOP = object()
 
 
@@ -69,6 +71,7 @@ class Recorder:
         self.tracker = GapTracker(self.settings.gap_grace_ms)
         self._accepting = threading.Event()
         self._writer: threading.Thread | None = None
+        self.pulse = Pulse()  # beaten by the writer thread
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -86,7 +89,7 @@ class Recorder:
         self._accepting.clear()
         if self._writer is not None:
             self.queue.put(_STOP)
-            self._writer.join(30)
+            self._writer.join(STOP_JOIN_S)
             self._writer = None
         self.bus.stop()
         self.store.close()
@@ -115,6 +118,7 @@ class Recorder:
         next_summary = self.clock() + SUMMARY_EVERY_MS
         stopping = False
         while True:
+            self.pulse.beat()
             try:
                 item = self.queue.get(timeout=0.05 if batch else 0.5)
             except queue.Empty:
@@ -161,6 +165,7 @@ class Recorder:
                 if not failed:
                     self.bus.error(ErrorCode.STORAGE_WRITE_FAILED, f"{type(exc).__name__}: {exc}")
                 failed = True
+                self.pulse.beat()  # alive, and saying so with the error events
                 if not self._accepting.is_set():
                     return  # shutting down: the broker redelivers the un-acked batch
                 time.sleep(RETRY_S)

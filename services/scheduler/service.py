@@ -15,6 +15,7 @@ from typing import Any
 from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
+from fgc_common.liveness import Pulse
 from fgc_common.registry import ErrorCode, EventType
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, loads_strict
 
@@ -39,6 +40,7 @@ log = logging.getLogger("fgc.scheduler.service")
 CONTROL = EventType.CONTROL_SET
 STATE = EventType.SCHEDULER_STATE
 _STOP = object()
+BEAT_S = 1.0  # the worker wakes at least this often to beat its pulse (the core sees no tick)
 
 
 class SchedulerService:
@@ -49,6 +51,7 @@ class SchedulerService:
         self._queue: queue.Queue[Any] = queue.Queue()
         self._thread: threading.Thread | None = None
         self._camera_labels: set[str] = set()
+        self.pulse = Pulse()  # beaten by the worker
 
     # ---- life ----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -155,15 +158,16 @@ class SchedulerService:
     # ---- the worker --------------------------------------------------------------------------------
     def _run(self) -> None:
         while True:
+            self.pulse.beat()
             deadline = self.core.next_deadline()
             now = time.monotonic()
             if deadline is not None and now >= deadline:
                 item: Any = TimerFired()  # a due timer goes before a backlog of telemetry
             else:
                 try:
-                    item = self._queue.get(timeout=None if deadline is None else deadline - now)
+                    item = self._queue.get(timeout=BEAT_S if deadline is None else min(deadline - now, BEAT_S))
                 except queue.Empty:
-                    item = TimerFired()
+                    continue  # the top of the loop fires the timer once it is due
             if item is _STOP:
                 return
             try:

@@ -1,0 +1,18 @@
+# Sourced by run.sh and ctl.sh: the environment deploy/supervisor/supervisord.conf expands.
+# Expects the checkout as the current directory.
+export FGC_ROOT=$PWD
+export FGC_CONFIG=${FGC_CONFIG:-config/sim.toml}
+export FGC_RUN_DIR=${FGC_RUN_DIR:-$PWD/run}
+export FGC_PYTHON=${FGC_PYTHON:-$PWD/.venv/bin/python}
+FGC_USER=$(id -un)
+export FGC_USER
+mkdir -p "$FGC_RUN_DIR/logs"
+# the control socket's password: the socket is 0700 already, this keeps supervisord from warning
+secret_file=$FGC_RUN_DIR/supervisor.secret
+if [[ ! -s $secret_file ]]; then
+  (umask 077 && od -An -N16 -tx1 /dev/urandom | tr -d ' \n' > "$secret_file")
+fi
+FGC_SUPERVISOR_SECRET=$(cat "$secret_file")
+export FGC_SUPERVISOR_SECRET
+SUPERVISOR_BIN=${FGC_PYTHON%/python}
+SUPERVISOR_CONF=$FGC_ROOT/deploy/supervisor/supervisord.conf

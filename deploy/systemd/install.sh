@@ -1,0 +1,123 @@
+#!/usr/bin/env bash
+# Installs fgc on a rig computer without Docker, as systemd units (docs/deploy.md), or removes it.
+#
+#   install.sh render OUTDIR   render the unit files, target and sysusers file into OUTDIR (no root)
+#   install.sh install         as root: the tree in PREFIX with its venv, the user, the directories,
+#                              the units; daemon-reload; enable fgc.target (SIM=1: fgc-sim.target)
+#   install.sh uninstall       as root: stop, disable and remove the units and PREFIX; keeps the
+#                              config, the data, the event store and the user
+#
+# Settings (environment; make install-systemd passes them): PREFIX=/opt/fgc, CONFIG=/etc/fgc/rig.toml,
+# FGC_USER=fgc, DATA_ROOT=/srv/fgc (where [encoder_worker] output_dir lives), SIM=0,
+# UNIT_DIR=/etc/systemd/system.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+PREFIX=${PREFIX:-/opt/fgc}
+CONFIG=${CONFIG:-/etc/fgc/rig.toml}
+FGC_USER=${FGC_USER:-fgc}
+DATA_ROOT=${DATA_ROOT:-/srv/fgc}
+SIM=${SIM:-0}
+UNIT_DIR=${UNIT_DIR:-/etc/systemd/system}
+TEMPLATES=deploy/systemd
+SYSUSERS=/etc/sysusers.d/fgc.conf
+
+render_one() {
+  sed -e "s|@PREFIX@|$PREFIX|g" -e "s|@CONFIG@|$CONFIG|g" -e "s|@USER@|$FGC_USER|g" \
+    -e "s|@DATA_ROOT@|$DATA_ROOT|g" "$TEMPLATES/$1"
+}
+
+render() {
+  local out=$1 src
+  mkdir -p "$out"
+  for src in "$TEMPLATES"/*.in; do
+    src=$(basename "$src")
+    render_one "$src" > "$out/${src%.in}"
+  done
+}
+
+units() { (cd "$TEMPLATES" && ls fgc*.service.in fgc*.target.in | sed 's/\.in$//'); }
+
+systemd_running() { [[ -d /run/systemd/system ]]; }
+
+need_root() {
+  if [[ $(id -u) -ne 0 ]]; then
+    echo "install.sh: $1 needs root (sudo make $1-systemd)" >&2
+    exit 1
+  fi
+}
+
+install_tree() {
+  if [[ ! -x build/camera_service/fgc-camera-service ]]; then
+    echo "install.sh: build/camera_service/fgc-camera-service missing: run make build first" >&2
+    exit 1
+  fi
+  install -d "$PREFIX"
+  # replace the code, keep the venv (pip updates it below)
+  for part in services schemas config deploy docs; do
+    rm -rf "${PREFIX:?}/$part"
+    cp -a "$part" "$PREFIX/$part"
+  done
+  cp -a pyproject.toml README.md "$PREFIX/"
+  install -D -m 0755 build/camera_service/fgc-camera-service "$PREFIX/build/camera_service/fgc-camera-service"
+  find "$PREFIX" -name __pycache__ -prune -exec rm -rf {} +
+  [[ -x $PREFIX/.venv/bin/python ]] || python3 -m venv "$PREFIX/.venv"
+  # editable, as in a checkout: fgc_common finds schemas/ beside services/ in PREFIX
+  "$PREFIX/.venv/bin/pip" install -q -e "$PREFIX"
+}
+
+install_all() {
+  need_root install
+  install_tree
+  install -d "$(dirname "$SYSUSERS")"
+  render_one fgc.sysusers.in > "$SYSUSERS"
+  systemd-sysusers "$SYSUSERS"
+  install -d -m 0750 -o "$FGC_USER" -g "$FGC_USER" /var/lib/fgc "$DATA_ROOT" "$DATA_ROOT/data"
+  install -d -m 0755 "$(dirname "$CONFIG")"
+  if [[ ! -f $CONFIG ]]; then
+    install -m 0640 -g "$FGC_USER" config/rig.example.toml "$CONFIG"
+    echo "install.sh: $CONFIG is a copy of config/rig.example.toml: edit it for this rig"
+  fi
+  local tmp
+  tmp=$(mktemp -d)
+  render "$tmp"
+  for u in $(units); do install -m 0644 "$tmp/$u" "$UNIT_DIR/$u"; done
+  rm -rf "$tmp"
+  local target=fgc.target
+  [[ $SIM == 1 ]] && target=fgc-sim.target
+  if systemd_running; then
+    systemctl daemon-reload
+    systemctl disable --now mosquitto.service 2>/dev/null || true  # it would hold the broker's port
+    systemctl enable "$target"
+    echo "install.sh: installed; start with: systemctl start $target"
+  else
+    systemctl disable mosquitto.service 2>/dev/null || true
+    systemctl enable "$target" || true
+    echo "install.sh: installed; systemd is not running here: enable and start $target once it is"
+  fi
+}
+
+uninstall_all() {
+  need_root uninstall
+  if systemd_running; then
+    systemctl disable --now fgc-sim.target fgc.target 2>/dev/null || true
+    systemctl stop $(units) 2>/dev/null || true
+  else
+    systemctl disable fgc-sim.target fgc.target 2>/dev/null || true
+  fi
+  for u in $(units); do rm -f "$UNIT_DIR/$u"; done
+  systemd_running && systemctl daemon-reload
+  rm -rf "${PREFIX:?}"
+  rm -f "$SYSUSERS"
+  echo "install.sh: removed the units and $PREFIX; kept $CONFIG, /var/lib/fgc, $DATA_ROOT and user $FGC_USER"
+  echo "install.sh: to remove those too: rm -rf $(dirname "$CONFIG") /var/lib/fgc $DATA_ROOT; userdel $FGC_USER"
+}
+
+case "${1:-}" in
+  render) render "${2:?usage: install.sh render OUTDIR}" ;;
+  install) install_all ;;
+  uninstall) uninstall_all ;;
+  *)
+    sed -n '2,12p' "$0" >&2
+    exit 2
+    ;;
+esac

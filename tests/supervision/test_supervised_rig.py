@@ -1,0 +1,178 @@
+"""`make run`'s supervisor with the whole simulated rig: a crash restarts one process, not the rig.
+
+The broker and then each process in turn is SIGKILLed: it comes back (a new pid, RUNNING), every other
+program keeps its pid, and captures continue (new .jxl files and CamEvents after each kill). The
+recorder holds every event the probe saw, exactly once, and its catalog lists captures from before
+the first kill and after the last. Ctrl-C and SIGTERM of the supervisor stop the services, then the
+simulators, then the broker, each with exit status 0 within its grace period, leave no process behind
+and no ERROR line in any log.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.camera_service.conftest import BINARY
+from tests.fixtures.bus_probe import Probe
+from tests.fixtures.fake_cameras import gvcp_discover, skip_reason
+from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig, dashboard_exists, wait_until
+
+pytestmark = [pytest.mark.integration]
+
+KILL_ORDER = (
+    "broker",
+    "camera_service",
+    "encoder_worker",
+    "recorder",
+    "scheduler",
+    "motor_gateway",
+    "motor_sim",
+    "cameras",
+)
+FAST = {"scheduler": {"interval_s": 0.5, "settle_ms": 100, "restore_wait_s": 0.5}}
+RUNNING = tuple(p for p in PROGRAMS if p != "dashboard" or dashboard_exists())
+ERROR_LINE = re.compile(r"\b(ERROR|CRITICAL|CRIT|Traceback)\b")
+
+
+@pytest.fixture
+def rig(tmp_path: Path):
+    reason = skip_reason()
+    if reason:
+        pytest.skip(reason)
+    if not BINARY.exists():
+        pytest.skip(f"{BINARY} not built (make build)")
+    made: list[SupervisedRig] = []
+
+    def make(**overrides) -> SupervisedRig:
+        r = SupervisedRig(tmp_path, **overrides).start()
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        r.cleanup()
+
+
+def stored(probe: Probe, after_ms: int = 0) -> list[dict]:
+    return [m.data for m in probe.of_type("fgc.image.stored.v1") if m.data["unix_ms"] > after_ms]
+
+
+def jxl_files(rig: SupervisedRig) -> set[Path]:
+    return set(rig.data.glob("*/*.jxl"))
+
+
+def wait_for_captures(rig: SupervisedRig, probe: Probe, after_ms: int, files_before: set[Path], what: str) -> None:
+    """A whole capture (four CamEvents) taken after after_ms, and new .jxl files on disk."""
+    probe.wait_for(lambda _: len(stored(probe, after_ms)) >= 4, timeout=120, what=f"captures {what}")
+    wait_until(lambda: jxl_files(rig) - files_before, 30, f"new .jxl files {what}")
+
+
+def dashboard_state_is_honest(infos: dict[str, dict]) -> None:
+    state = infos["dashboard"]["statename"]
+    assert state == "RUNNING" if dashboard_exists() else state in ("STARTING", "BACKOFF", "FATAL"), state
+
+
+def stop_and_check(rig: SupervisedRig, sig: int) -> None:
+    """The orderly stop: exit 0, services before simulators before the broker, all exit 0 in time,
+    nothing left running, no error lines from the stop."""
+    sizes = {p: len(rig.log(p)) for p in (*PROGRAMS, "supervisord")}
+    assert rig.signal(sig) == 0, rig.terminal.read_text()[-3000:]
+    stop_log = rig.log("supervisord")[sizes["supervisord"] :]
+    stopped = re.findall(r"stopped: (\w+) \((.*?)\)", stop_log)
+    names = [n for n, _ in stopped]
+    assert set(RUNNING) <= set(names), stop_log
+    assert all(how == "exit status 0" for n, how in stopped if n in RUNNING), stopped
+    assert "SIGKILL" not in stop_log, stop_log  # nobody needed more than the grace period
+    last_service = max(names.index(n) for n in SERVICES if n in RUNNING)
+    assert all(names.index(n) > last_service for n in SIMULATORS), names
+    assert names.index("broker") > max(names.index(n) for n in SIMULATORS), names
+    for program in RUNNING:
+        tail = rig.log(program)[sizes[program] :]
+        bad = [line for line in tail.splitlines() if ERROR_LINE.search(line)]
+        assert not bad, f"{program} logged errors while stopping: {bad}"
+    assert not rig.left_behind(), f"processes left behind: {rig.left_behind()}"
+    assert not any(gvcp_discover(a) for a in rig.cameras), "a fake camera still answers"
+    assert not (rig.run_dir / "supervisor.sock").exists() or not rig.left_behind()
+
+
+@pytest.mark.timeout(900)
+def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_path: Path):
+    r = rig(**FAST)
+    probe = Probe("127.0.0.1", r.port, client_id="fgc-test-supervision-probe")
+    try:
+        online = probe.wait_type(
+            "fgc.service.status.v1",
+            timeout=90,
+            where=lambda m: m.topic == "fgc/rig1/recorder/status" and m.data["state"] == "online",
+        )
+        window_from = online[0].at  # from here on the recorder's persistent session misses nothing
+        r.wait_running([p for p in RUNNING if p != "dashboard"])
+        wait_for_captures(r, probe, 0, set(), "at start")
+        first_kill_ms = int(time.time() * 1000)
+        after_kill: dict[str, set[str]] = {}  # capture ids stored after each kill
+
+        for target in KILL_ORDER:
+            before = r.pids([p for p in RUNNING if p != "dashboard"])
+            files = jxl_files(r)
+            killed_ms = int(time.time() * 1000)
+            os.kill(before[target], signal.SIGKILL)
+            infos = wait_until(
+                lambda: (lambda i: i if i[target]["pid"] not in (0, before[target]) else None)(r.infos()),
+                60,
+                f"{target} restarted",
+            )
+            r.wait_running([target])
+            wait_for_captures(r, probe, killed_ms, files, f"after killing {target}")
+            infos = r.infos()
+            moved = {n: (p, infos[n]["pid"]) for n, p in before.items() if n != target and infos[n]["pid"] != p}
+            assert not moved, f"killing {target} changed other programs' pids: {moved}"
+            assert f"exited: {target} (terminated by SIGKILL; not expected)" in r.log("supervisord")
+            dashboard_state_is_honest(infos)
+            after_kill[target] = {d["capture_id"] for d in stored(probe, killed_ms)}
+        last_kill_ms = killed_ms
+
+        # every program's output reached the terminal, prefixed with its name
+        terminal = r.terminal.read_text(errors="replace")
+        for program in (*RUNNING, "supervisord"):
+            assert re.search(rf"^{program}\s+\| ", terminal, re.M), f"no '{program} |' line in the terminal"
+
+        time.sleep(1.0)  # the recorder commits within batch_ms; let the last events land
+        seen = {m.json["id"]: m for m in list(probe.messages) if m.at >= window_from and not m.retained}
+        stop_and_check(r, signal.SIGINT)  # Ctrl-C
+    finally:
+        probe.close()
+
+    from recorder import query
+
+    conn = query.connect(r.run_dir / "events.sqlite")
+    recorded = [e.id for e in query.iter_events(conn)]
+    assert len(recorded) == len(set(recorded)), "an event was stored twice"
+    missing = set(seen) - set(recorded)
+    assert not missing, (
+        f"{len(missing)} of {len(seen)} events the probe saw are not in the recorder: "
+        f"{sorted({(seen[i].topic, seen[i].json['type']) for i in missing})[:10]}"
+    )
+    catalog = {c.capture_id: c for c in query.captures(conn)}
+    with_files = [c for c in catalog.values() if c.files and c.trigger_ms is not None]
+    assert any(c.trigger_ms < first_kill_ms for c in with_files), "the catalog has no capture from before the kills"
+    assert any(c.trigger_ms > last_kill_ms for c in with_files), "the catalog has no capture from after the last kill"
+    for target, ids in after_kill.items():
+        assert any(catalog.get(cid) and catalog[cid].files for cid in ids), f"no capture after killing {target}"
+
+
+@pytest.mark.timeout(300)
+def test_sigterm_stops_services_then_simulators_then_the_broker(rig):
+    r = rig(**FAST)
+    probe = Probe("127.0.0.1", r.port, client_id="fgc-test-supervision-probe")
+    try:
+        r.wait_running([p for p in RUNNING if p != "dashboard"])
+        wait_for_captures(r, probe, 0, set(), "at start")
+    finally:
+        probe.close()
+    stop_and_check(r, signal.SIGTERM)
