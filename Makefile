@@ -7,11 +7,12 @@ CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
 
-.PHONY: help setup build run status trace control captures lint test test-cpp bench generate asyncapi clean
+.PHONY: help setup build run status install-systemd uninstall-systemd trace control captures lint test test-cpp bench generate asyncapi clean
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras), supervised"
 	@echo "make status    what make run's supervisor runs (deploy/scripts/ctl.sh for more)"
+	@echo "make install-systemd   (root) the rig as systemd units on this computer; docs/deploy.md"
 	@echo "make trace     every event live (mosquitto_sub -v -t 'fgc/#')"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
@@ -34,6 +35,17 @@ run: build
 
 status:
 	@deploy/scripts/ctl.sh status
+
+# a rig computer without Docker: the tree in PREFIX, user fgc, units, fgc.target enabled (docs/deploy.md)
+PREFIX ?= /opt/fgc
+RIG_CONFIG ?= /etc/fgc/rig.toml
+DATA_ROOT ?= /srv/fgc
+SIM ?= 0
+install-systemd: build
+	@PREFIX=$(PREFIX) CONFIG=$(RIG_CONFIG) DATA_ROOT=$(DATA_ROOT) SIM=$(SIM) deploy/systemd/install.sh install
+
+uninstall-systemd:
+	@PREFIX=$(PREFIX) CONFIG=$(RIG_CONFIG) DATA_ROOT=$(DATA_ROOT) deploy/systemd/install.sh uninstall
 
 trace: setup
 	mosquitto_sub -h $(BROKER_HOST) -p $(BROKER_PORT) -v -t 'fgc/#'

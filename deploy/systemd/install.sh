@@ -9,7 +9,7 @@
 #
 # Settings (environment; make install-systemd passes them): PREFIX=/opt/fgc, CONFIG=/etc/fgc/rig.toml,
 # FGC_USER=fgc, DATA_ROOT=/srv/fgc (where [encoder_worker] output_dir lives), SIM=0,
-# UNIT_DIR=/etc/systemd/system.
+# UNIT_DIR=/etc/systemd/system, PYTHON=/usr/bin/python3 (the venv's interpreter: one the user fgc can run).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PREFIX=${PREFIX:-/opt/fgc}
@@ -18,6 +18,7 @@ FGC_USER=${FGC_USER:-fgc}
 DATA_ROOT=${DATA_ROOT:-/srv/fgc}
 SIM=${SIM:-0}
 UNIT_DIR=${UNIT_DIR:-/etc/systemd/system}
+PYTHON=${PYTHON:-/usr/bin/python3}
 TEMPLATES=deploy/systemd
 SYSUSERS=/etc/sysusers.d/fgc.conf
 
@@ -60,7 +61,7 @@ install_tree() {
   cp -a pyproject.toml README.md "$PREFIX/"
   install -D -m 0755 build/camera_service/fgc-camera-service "$PREFIX/build/camera_service/fgc-camera-service"
   find "$PREFIX" -name __pycache__ -prune -exec rm -rf {} +
-  [[ -x $PREFIX/.venv/bin/python ]] || python3 -m venv "$PREFIX/.venv"
+  [[ -x $PREFIX/.venv/bin/python ]] || "$PYTHON" -m venv "$PREFIX/.venv"
   # editable, as in a checkout: fgc_common finds schemas/ beside services/ in PREFIX
   "$PREFIX/.venv/bin/pip" install -q -e "$PREFIX"
 }
