@@ -159,7 +159,7 @@ def unit_user() -> tuple[str, int, int]:
     raise RuntimeError("no unprivileged user")
 
 
-def runs_as(user: tuple[str, int, int], argv0: str, needs_python: bool) -> bool:
+def runs_as(user: tuple[str, int, int], argv0: str, needs_python: bool, workdir: str) -> bool:
     """Whether the unit's user can run the command at all (a venv whose interpreter lives under /root
     cannot be, for anyone else)."""
     if os.geteuid() != 0:
@@ -169,7 +169,7 @@ def runs_as(user: tuple[str, int, int], argv0: str, needs_python: bool) -> bool:
     checks = [[*drop, "test", "-x", argv0]]
     if needs_python:  # the way broker.sh and the units call it
         checks.append([*drop, "sh", "-c", "test -x .venv/bin/python && .venv/bin/python -c 'import fgc_common'"])
-    return all(subprocess.run(c, capture_output=True, cwd=REPO).returncode == 0 for c in checks)
+    return all(subprocess.run(c, capture_output=True, cwd=workdir).returncode == 0 for c in checks)
 
 
 class UnitProcess:
@@ -200,7 +200,9 @@ class UnitProcess:
         if watchdog:
             self.env["WATCHDOG_USEC"] = str(int(watchdog[0]) * 1_000_000)
         self.user = unit_user()
-        self.as_user = runs_as(self.user, self.argv[0], needs_python=name != "camera_service")
+        self.as_user = runs_as(
+            self.user, self.argv[0], name != "camera_service", one(self.unit, "Service", "WorkingDirectory")
+        )
         self.log = open(self.root / f"{name}.log", "wb")
         self.proc: subprocess.Popen | None = None
         self.messages: list[str] = []
