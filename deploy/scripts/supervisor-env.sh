@@ -6,6 +6,14 @@ export FGC_RUN_DIR=${FGC_RUN_DIR:-$PWD/run}
 export FGC_PYTHON=${FGC_PYTHON:-$PWD/.venv/bin/python}
 FGC_USER=$(id -un)
 export FGC_USER
+# the simulators (motor_sim, cameras) start only for a config that has a [motor_sim] table: the
+# simulation does, a real rig's does not
+FGC_SIMULATE=$("$FGC_PYTHON" -c 'import sys, tomllib
+try:
+    print(str("motor_sim" in tomllib.load(open(sys.argv[1], "rb"))).lower())
+except (OSError, ValueError):
+    print("true")  # the services will say what is wrong with the file' "$FGC_CONFIG" 2>/dev/null || echo true)
+export FGC_SIMULATE
 mkdir -p "$FGC_RUN_DIR/logs"
 # the control socket's password: the socket is 0700 already, this keeps supervisord from warning
 secret_file=$FGC_RUN_DIR/supervisor.secret
