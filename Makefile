@@ -34,7 +34,7 @@ run: build
 	@deploy/scripts/run.sh
 
 status:
-	@deploy/scripts/ctl.sh status
+	@deploy/scripts/ctl.sh status || true  # non-zero while a program is FATAL: the table says which
 
 # a rig computer without Docker: the tree in PREFIX, user fgc, units, fgc.target enabled (docs/deploy.md)
 PREFIX ?= /opt/fgc

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # `make run`: the whole rig as local processes under supervisord (deploy/supervisor/supervisord.conf).
 # A process that dies is restarted (with backoff, up to a limit) while the others keep running; every
-# program's output shows here prefixed with its name and is kept in run/logs/<program>.log; Ctrl-C or
-# SIGTERM stops the services first and the broker last, then exits 0.
+# program's output shows here prefixed with its name and is kept in run/logs/<program>.log; Ctrl-C,
+# SIGTERM or SIGHUP stops the services first and the broker last, then exits 0.
 #
 # Environment: FGC_CONFIG (the rig file, default config/sim.toml), FGC_RUN_DIR (supervisor socket,
 # pid file, logs and broker state; default run/). deploy/scripts/ctl.sh (`make status`) talks to it.
@@ -18,4 +18,14 @@ export PYTHONUNBUFFERED=1  # each log line reaches the terminal when it is writt
 FGC_SUPERVISOR_LOG_START=$(stat -c %s "$FGC_RUN_DIR/logs/supervisord.log" 2>/dev/null || echo 0)
 export FGC_SUPERVISOR_LOG_START
 if [[ -t 1 ]]; then export FGC_LOG_COLOUR=1; fi
-exec "$SUPERVISOR_BIN/supervisord" -c "$SUPERVISOR_CONF"
+# supervisord in a session of its own, and this script turns Ctrl-C, SIGTERM and a closed terminal
+# (SIGHUP, which supervisord would take as "reload") into one orderly stop: SIGTERM to supervisord
+setsid "$SUPERVISOR_BIN/supervisord" -c "$SUPERVISOR_CONF" &
+pid=$!
+trap 'kill -TERM "$pid" 2>/dev/null || true' INT TERM HUP
+rc=0
+while kill -0 "$pid" 2>/dev/null; do
+  wait "$pid" && rc=0 || rc=$?  # a trapped signal interrupts the wait: keep waiting for the stop
+done
+wait "$pid" 2>/dev/null && rc=0 || { r=$?; ((r == 127)) || rc=$r; }
+exit "$rc"
