@@ -149,3 +149,20 @@ def test_a_missing_config_file_exits_2(tmp_path):
         [sys.executable, "-m", "scheduler", "--config", str(tmp_path / "nope.toml")], capture_output=True, text=True
     )
     assert code.returncode == 2 and "config file not found" in code.stderr
+
+
+def health(path: Path, max_age: float) -> int:
+    cmd = [sys.executable, "-m", "fgc_common.health", str(path), "--max-age", str(max_age)]
+    return subprocess.run(cmd, capture_output=True).returncode
+
+
+def test_heartbeat_file_is_fresh_while_connected_and_goes_stale_without_the_broker(broker, rig_config, stack, tmp_path):
+    beat = tmp_path / "heartbeat" / "scheduler"
+    s = stack(rig_config())
+    s.env["FGC_HEARTBEAT_FILE"] = str(beat)
+    s.start("scheduler")
+    wait_until(lambda: beat.exists() and health(beat, 3) == 0, 60, "a fresh heartbeat file")
+    broker.stop()  # the bus is gone: the service is not alive, whatever its loop does
+    wait_until(lambda: health(beat, 3) == 1, 30, "the heartbeat file to go stale")
+    assert s.alive("scheduler")  # not the service's call: a supervisor or health check acts on it
+    assert sigterm_and_wait(s, "scheduler") == 0
