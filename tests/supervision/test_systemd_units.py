@@ -290,6 +290,7 @@ def camera_service_notifies() -> bool:
             marks=pytest.mark.xfail(
                 not camera_service_notifies(),
                 reason="the camera-service's own sd_notify (READY/WATCHDOG from its loop) is not in this tree yet",
+                run=False,  # it would only wait the READY timeout out; runs as soon as the source notifies
                 strict=True,
             ),
         ),
