@@ -18,11 +18,14 @@ from typing import Any
 from urllib.parse import quote
 
 from fgc_common.clock import unix_ms
+from fgc_common.registry import EventType
 
 from .catalog import CAPTURE_TYPES, Capture, project
 from .classify import EventRow
 
 log = logging.getLogger("fgc.recorder.query")
+
+MOTOR_CMD = str(EventType.MOTOR_CMD)
 
 
 class QueryError(Exception):
@@ -196,7 +199,11 @@ def captures(
     if limit is not None:
         sql += " LIMIT ?"
         args.append(int(limit))
-    ids = [r[0] for r in conn.execute(sql, args)]
+    return _load_captures(conn, [r[0] for r in conn.execute(sql, args)])
+
+
+def _load_captures(conn: sqlite3.Connection, ids: list[str]) -> list[Capture]:
+    """The catalog entries of these capture ids, in the order given."""
     if not ids:
         return []
     rows: list[tuple[str, str, dict[str, Any]]] = []
@@ -208,3 +215,78 @@ def captures(
         rows += [(t, i, json.loads(p)["data"]) for t, i, p in conn.execute(sql, [*chunk, *CAPTURE_TYPES])]
     catalog = project(rows)  # each capture lies in one chunk, so its own events stay in arrival order
     return [catalog[i] for i in ids if i in catalog]
+
+
+@dataclass(frozen=True)
+class CapturePage:
+    captures: list[Capture]
+    total: int  # captures matching the filters, on every page
+    offset: int
+    limit: int
+
+
+_DATA = "json_extract(CAST(payload AS TEXT), '$.data.{}')"
+
+
+def capture_page(
+    conn: sqlite3.Connection,
+    *,
+    since_ms: int | None = None,
+    until_ms: int | None = None,
+    label: str | None = None,
+    grid_index: int | None = None,
+    yaw_deg: float | None = None,
+    pitch_deg: float | None = None,
+    tolerance_deg: float = 0.5,
+    offset: int = 0,
+    limit: int = 50,
+) -> CapturePage:
+    """One page of the catalog, newest first, filtered by time range, camera and position.
+
+    label: a frame or stored image of that camera; grid_index: the trigger's scan-grid index; yaw/pitch:
+    the trigger's (or, without one, a stored image's) encoder position within tolerance_deg (yaw
+    compared modulo 360).
+    """
+    if offset < 0 or limit < 0:
+        raise QueryError(f"offset and limit must not be negative (got {offset}, {limit})")
+    where, args = _where(CAPTURE_TYPES, None, since_ms, until_ms, None, None)
+    where += " AND capture_id IS NOT NULL"
+    having: list[str] = []
+    hargs: list[Any] = []
+    trigger, frame, stored = (str(t) for t in CAPTURE_TYPES)
+    if label is not None:
+        having.append(f"max(type IN (?, ?) AND {_DATA.format('label')} = ?)")
+        hargs += [frame, stored, label]
+    if grid_index is not None:
+        having.append(f"max(type = ? AND {_DATA.format('grid_index')} = ?)")
+        hargs += [trigger, grid_index]
+    if yaw_deg is not None:
+        d = f"({_DATA.format('yaw_deg')} - ?)"
+        having.append(f"max(type IN (?, ?) AND abs({d} - 360.0 * round({d} / 360.0)) <= ?)")
+        hargs += [trigger, stored, yaw_deg, yaw_deg, tolerance_deg]
+    if pitch_deg is not None:
+        having.append(f"max(type IN (?, ?) AND abs({_DATA.format('pitch_deg')} - ?) <= ?)")
+        hargs += [trigger, stored, pitch_deg, tolerance_deg]
+    sql = f"SELECT capture_id, min(pos) AS first FROM events{where} GROUP BY capture_id"
+    if having:
+        sql += " HAVING " + " AND ".join(having)
+    base = [*args, *hargs]
+    total = conn.execute(f"SELECT count(*) FROM ({sql})", base).fetchone()[0]
+    ids = [r[0] for r in conn.execute(f"{sql} ORDER BY first DESC LIMIT ? OFFSET ?", [*base, limit, offset])]
+    return CapturePage(_load_captures(conn, ids), total, offset, limit)
+
+
+def move_before(conn: sqlite3.Connection, trigger: StoredEvent, window_ms: int = 120_000) -> StoredEvent | None:
+    """The move command that led to a trigger: the scheduler's last `move` before it in its own sequence
+    (one publisher, so its sequence orders the two; arrival order across topics would not), within
+    window_ms before the trigger so that an earlier process life is not taken for it."""
+    sql = (
+        f"SELECT {_EVENT_COLS} FROM events WHERE type = ? AND source = ? AND sequence < ? "
+        "AND time_ms BETWEEN ? AND ? ORDER BY sequence DESC LIMIT 50"
+    )
+    args = [MOTOR_CMD, trigger.source, trigger.sequence, trigger.time_ms - window_ms, trigger.time_ms]
+    for row in conn.execute(sql, args):
+        ev = StoredEvent(*row[1:9], bool(row[9]), row[10], bytes(row[11]), pos=row[0])
+        if ev.data.get("action") == "move":
+            return ev
+    return None

@@ -1,0 +1,104 @@
+"""The [dashboard] table, and the paths it borrows from the recorder's, encoder-worker's and scheduler's tables."""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field
+
+from fgc_common.config import ConfigError, Section, ServiceConfig, load_config
+
+log = logging.getLogger("fgc.dashboard.config")
+
+
+class DashboardSettings(Section):
+    host: str = Field(
+        "127.0.0.1", description="address to listen on; anything but loopback needs a login for every page"
+    )
+    port: int = Field(8080, ge=0, le=65535, description="HTTP port (0 = any free port, logged at start)")
+    control_username: str = Field(
+        "dashboard_control",
+        pattern=r"^[A-Za-z0-9_-]{1,64}$",
+        description="broker user of the second connection, the one that publishes control/set",
+    )
+    login_password_file: str = Field(
+        "run/credentials/dashboard_login.password",
+        description="operator login password (or token); generated with mode 0600 on first start if missing",
+    )
+    open_reads_on_loopback: bool = Field(
+        True, description="read-only pages need no login while the dashboard listens on loopback only"
+    )
+    session_max_age_s: int = Field(12 * 3600, ge=60, le=30 * 86400, description="how long a login lasts")
+    cookie_secure: bool = Field(False, description="mark the session cookie Secure (behind a TLS proxy)")
+    db_path: str = Field("", description="the recorder's event database, opened read-only; '' = [recorder] db_path")
+    output_dir: str = Field("", description="where the images are; '' = [encoder_worker] output_dir")
+    spool_dir: str = Field("", description="the frame spool whose use is shown; '' = [encoder_worker] spool_dir")
+    control_timeout_s: float = Field(5.0, gt=0, le=60, description="wait this long for the scheduler's control/result")
+    history_s: int = Field(600, ge=60, le=86400, description="time span of the yaw/pitch and capture-rate plot")
+    image_cache_items: int = Field(32, ge=1, le=10_000, description="decoded full images kept in memory (LRU)")
+    image_cache_mb: int = Field(256, ge=1, le=65536, description="memory bound of that cache")
+    disk_poll_s: float = Field(5.0, gt=0, le=3600, description="how often disk free space and spool use are measured")
+    stream_period_s: float = Field(
+        1.0, gt=0, le=60, description="how often the overview's event stream sends a snapshot"
+    )
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The scan grid as the mosaic draws it: distinct yaw columns and pitch rows, and each index's waypoint."""
+
+    points: tuple[tuple[float, float], ...]  # grid index -> (yaw, pitch), in the scheduler's order
+
+    @property
+    def yaws(self) -> list[float]:
+        return sorted({y for y, _ in self.points})
+
+    @property
+    def pitches(self) -> list[float]:
+        return sorted({p for _, p in self.points}, reverse=True)  # highest row on top
+
+
+@dataclass(frozen=True)
+class Paths:
+    db_path: Path
+    output_dir: Path
+    spool_dir: Path
+    grid: Grid
+
+
+def _other_table(cfg: ServiceConfig[Any], table: str, model: type) -> Any:
+    """Another service's validated table from the same file (env overrides apply); its defaults if absent."""
+    try:
+        return load_config(table, model, cfg.path).service
+    except ConfigError as exc:
+        if f"missing table [{table}]" in str(exc):
+            return model()
+        raise
+
+
+def resolve_paths(cfg: ServiceConfig[DashboardSettings]) -> Paths:
+    from encoder_worker.config import EncoderWorkerSettings
+    from recorder.config import RecorderSettings
+    from scheduler.config import SchedulerSettings
+
+    s = cfg.service
+    db = s.db_path or _other_table(cfg, "recorder", RecorderSettings).db_path
+    enc = None if (s.output_dir and s.spool_dir) else _other_table(cfg, "encoder_worker", EncoderWorkerSettings)
+    out = s.output_dir or enc.output_dir
+    spool = s.spool_dir or enc.spool_dir
+    sched = _other_table(cfg, "scheduler", SchedulerSettings)
+    grid = Grid(tuple((wp.yaw_deg, wp.pitch_deg) for wp in sched.build_grid().points))
+    return Paths(Path(db), Path(out).absolute(), Path(spool).absolute(), grid)
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
