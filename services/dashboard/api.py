@@ -1,0 +1,356 @@
+"""The JSON API under /api/ (documented by FastAPI's OpenAPI at /docs), /healthz and /metrics."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from recorder import query
+
+from .access import Caller, api_reader, operator
+from .auth import COOKIE
+from .controls import ControlUnavailable
+from .images import FORMATS, contained
+from .store import StoreUnavailable
+
+router = APIRouter()
+
+CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="a capture id (UUIDv7 or similar)")]
+Label = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="a camera label")]
+NOT_FOUND = {404: {"description": "no such capture, camera or file"}}
+NEEDS_LOGIN = {401: {"description": "login required"}}
+STORE_DOWN = {503: {"description": "the recorder's database cannot be read"}}
+
+
+def _store_down(exc: StoreUnavailable) -> HTTPException:
+    return HTTPException(503, f"event store unavailable: {exc}")
+
+
+# ---- live state -------------------------------------------------------------------------------------
+@router.get("/api/state", tags=["live"], responses=NEEDS_LOGIN)
+def state(request: Request, _: Caller = Depends(api_reader)) -> dict[str, Any]:
+    """The whole read model: services, motor, scheduler, cameras, captures, errors, gaps, disk, history."""
+    return request.app.state.dash.snapshot()
+
+
+@router.get("/api/coverage", tags=["live"], responses=NEEDS_LOGIN)
+def coverage(request: Request, _: Caller = Depends(api_reader)) -> dict[str, Any]:
+    """The scan grid as rows of pitch × columns of yaw, each cell the latest image of each camera there;
+    in control code 1 the headings pointed at."""
+    return request.app.state.dash.coverage()
+
+
+@router.get("/api/tail", tags=["live"], responses=NEEDS_LOGIN)
+def tail(
+    request: Request,
+    after: Annotated[int, Query(ge=0, description="only entries after this serial number")] = 0,
+    type: Annotated[str | None, Query(max_length=64, description="event type or its prefix")] = None,
+    topic: Annotated[str | None, Query(max_length=256, description="MQTT filter (+, #) or substring")] = None,
+    source: Annotated[str | None, Query(max_length=128, description="substring of the envelope source")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    _: Caller = Depends(api_reader),
+) -> dict[str, Any]:
+    """The newest bus events the dashboard saw (it keeps the last 2000), oldest first."""
+    dash = request.app.state.dash
+    with dash.lock:
+        entries = dash.state.tail.query(after=after, type_=type, topic=topic, source=source, limit=limit)
+        last = dash.state.tail.last_seq
+    return {"last_seq": last, "entries": [e.view() for e in entries]}
+
+
+# ---- the catalog ------------------------------------------------------------------------------------
+def _capture_json(cap) -> dict[str, Any]:
+    d = cap.to_dict()
+    base = f"/api/captures/{cap.capture_id}"
+    for f in d["files"]:
+        f["urls"] = {
+            "thumbnail": f"{base}/{f['label']}/thumbnail" if f.get("thumbnail_path") else None,
+            "png": f"{base}/{f['label']}/image?format=png",
+            "jpeg": f"{base}/{f['label']}/image?format=jpeg",
+            "jxl": f"{base}/{f['label']}/jxl",
+            "metadata": f"{base}/{f['label']}/metadata",
+        }
+    d["trace_url"] = f"/api/trace/{cap.capture_id}"
+    return d
+
+
+def _time(value: str | None, name: str) -> int | None:
+    try:
+        return query.parse_time(value)
+    except query.QueryError as exc:
+        raise HTTPException(422, f"{name}: {exc}") from None
+
+
+@router.get("/api/captures", tags=["captures"], responses={**NEEDS_LOGIN, **STORE_DOWN, 422: {}})
+def captures(
+    request: Request,
+    since: Annotated[str | None, Query(max_length=64, description="unix ms, ISO 8601, or -10m / -2h / -1d")] = None,
+    until: Annotated[str | None, Query(max_length=64, description="end of the range (exclusive), same forms")] = None,
+    camera: Annotated[str | None, Query(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="camera label")] = None,
+    grid_index: Annotated[int | None, Query(ge=0, le=1_000_000, description="scan-grid waypoint")] = None,
+    yaw: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger yaw, degrees (modulo 360)")] = None,
+    pitch: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger pitch, degrees")] = None,
+    tolerance: Annotated[float, Query(ge=0, le=180, description="for yaw and pitch, degrees")] = 0.5,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    limit: Annotated[int, Query(ge=1, le=200)] = 20,
+    _: Caller = Depends(api_reader),
+) -> dict[str, Any]:
+    """One page of the recorder's capture catalog, newest first."""
+    since_ms, until_ms = _time(since, "since"), _time(until, "until")
+    try:
+        page = request.app.state.dash.store.page(
+            since_ms=since_ms,
+            until_ms=until_ms,
+            label=camera,
+            grid_index=grid_index,
+            yaw_deg=yaw,
+            pitch_deg=pitch,
+            tolerance_deg=tolerance,
+            offset=offset,
+            limit=limit,
+        )
+    except StoreUnavailable as exc:
+        raise _store_down(exc) from None
+    nxt = offset + limit if offset + limit < page.total else None
+    return {
+        "total": page.total,
+        "offset": offset,
+        "limit": limit,
+        "next_offset": nxt,
+        "prev_offset": max(0, offset - limit) if offset > 0 else None,
+        "items": [_capture_json(c) for c in page.captures],
+    }
+
+
+@router.get("/api/captures/{capture_id}", tags=["captures"], responses={**NOT_FOUND, **NEEDS_LOGIN, **STORE_DOWN})
+def capture(request: Request, capture_id: CaptureId, _: Caller = Depends(api_reader)) -> dict[str, Any]:
+    """One capture: trigger position and time, each camera's frame and stored file."""
+    try:
+        cap = request.app.state.dash.store.capture(capture_id)
+    except StoreUnavailable as exc:
+        raise _store_down(exc) from None
+    if cap is None:
+        raise HTTPException(404, f"no capture {capture_id!r} in the catalog")
+    return _capture_json(cap)
+
+
+def _file(request: Request, capture_id: str, label: str, key: str, suffix: str):
+    dash = request.app.state.dash
+    data = dash.stored_file(capture_id, label)
+    if data is None or not data.get(key):
+        raise HTTPException(404, f"no stored image of camera {label!r} for capture {capture_id!r}")
+    path = contained(dash.paths.output_dir, data[key], suffix)
+    if path is None:  # missing, or a path (or symlink) that leads outside the output directory
+        raise HTTPException(404, f"the file of {capture_id}/{label} is not in the output directory")
+    return data, path
+
+
+IMAGE = {200: {"content": {"image/jpeg": {}, "image/png": {}}}}
+
+
+@router.get(
+    "/api/captures/{capture_id}/{label}/thumbnail",
+    tags=["images"],
+    response_class=Response,
+    responses={**IMAGE, **NOT_FOUND, **NEEDS_LOGIN},
+)
+def thumbnail(request: Request, capture_id: CaptureId, label: Label, _: Caller = Depends(api_reader)):
+    """The encoder-worker's JPEG thumbnail."""
+    _, path = _file(request, capture_id, label, "thumbnail_path", ".thumb.jpg")
+    return Response(path.read_bytes(), media_type="image/jpeg", headers={"Cache-Control": "max-age=3600"})
+
+
+@router.get(
+    "/api/captures/{capture_id}/{label}/image",
+    tags=["images"],
+    response_class=Response,
+    responses={**IMAGE, **NOT_FOUND, **NEEDS_LOGIN},
+)
+def image(
+    request: Request,
+    capture_id: CaptureId,
+    label: Label,
+    format: Annotated[Literal["png", "jpeg"], Query(description="the browser cannot show JPEG XL")] = "jpeg",
+    _: Caller = Depends(api_reader),
+):
+    """The full image, decoded on the server from its .jxl (cached, least recently used out)."""
+    data, path = _file(request, capture_id, label, "path", ".jxl")
+    try:
+        body = request.app.state.dash.cache.get(path, data.get("pixel_format"), format)
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise HTTPException(422, f"cannot decode {path.name}: {exc}") from None
+    return Response(body, media_type=FORMATS[format], headers={"Cache-Control": "max-age=3600"})
+
+
+@router.get(
+    "/api/captures/{capture_id}/{label}/jxl",
+    tags=["images"],
+    response_class=Response,
+    responses={200: {"content": {"image/jxl": {}}}, **NOT_FOUND, **NEEDS_LOGIN},
+)
+def jxl(request: Request, capture_id: CaptureId, label: Label, _: Caller = Depends(api_reader)):
+    """The stored JPEG XL file itself, as a download."""
+    _, path = _file(request, capture_id, label, "path", ".jxl")
+    name = f"{label}-{path.name}"
+    return Response(
+        path.read_bytes(), media_type="image/jxl", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
+
+
+@router.get("/api/captures/{capture_id}/{label}/metadata", tags=["images"], responses={**NOT_FOUND, **NEEDS_LOGIN})
+def metadata(request: Request, capture_id: CaptureId, label: Label, _: Caller = Depends(api_reader)):
+    """The CamEvent of that image (fgc.image.stored.v1 data), as a download."""
+    data, path = _file(request, capture_id, label, "path", ".jxl")
+    name = f"{label}-{path.stem}.json"
+    return JSONResponse(data, headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+
+@router.get("/api/trace/{capture_id}", tags=["captures"], responses={**NOT_FOUND, **NEEDS_LOGIN, **STORE_DOWN})
+def trace(request: Request, capture_id: CaptureId, _: Caller = Depends(api_reader)) -> dict[str, Any]:
+    """Every recorded event of one capture, from the motor command to the last stored image, with the time
+    between steps."""
+    try:
+        found = request.app.state.dash.store.trace(capture_id)
+    except StoreUnavailable as exc:
+        raise _store_down(exc) from None
+    if found is None:
+        raise HTTPException(404, f"no events of capture {capture_id!r} in the store")
+    return found
+
+
+# ---- login and controls -----------------------------------------------------------------------------
+class Login(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    password: str = Field(min_length=1, max_length=256)
+
+
+@router.post("/api/login", tags=["login"], responses={401: {}, 403: {}, 429: {}})
+def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
+    """Log in as the operator; sets the session cookie (HttpOnly, SameSite=Strict) and returns the CSRF token."""
+    from .auth import same_origin
+
+    dash = request.app.state.dash
+    if request.headers.get("origin") and not same_origin(
+        request.headers.get("origin"), None, request.headers.get("host")
+    ):
+        raise HTTPException(403, "cross-origin login refused")
+    if dash.limiter.blocked():
+        raise HTTPException(429, "too many failed logins; try again in a minute")
+    if not dash.sessions.check_password(body.password):
+        dash.limiter.failed()
+        raise HTTPException(401, "wrong password")
+    cookie, session = dash.sessions.issue()
+    response.set_cookie(
+        COOKIE,
+        cookie,
+        max_age=dash.settings.session_max_age_s,
+        httponly=True,
+        samesite="strict",
+        secure=dash.settings.cookie_secure,
+        path="/",
+    )
+    return {"user": session.user, "csrf": session.csrf}
+
+
+@router.post("/api/logout", tags=["login"])
+def logout(response: Response) -> dict[str, Any]:
+    response.delete_cookie(COOKIE, path="/")
+    return {"logged_in": False}
+
+
+@router.get("/api/session", tags=["login"])
+def session(request: Request) -> dict[str, Any]:
+    """Whether this browser is logged in (and its CSRF token), and whether reads need a login."""
+    from .access import caller_of
+
+    c = caller_of(request)
+    return {
+        "logged_in": c.session is not None,
+        "user": c.user if c.operator else None,
+        "csrf": c.session.csrf if c.session else None,
+        "reads_open": request.app.state.dash.reads_open,
+    }
+
+
+class Point(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    heading: float = Field(ge=0, lt=360, description="heading in degrees, [0, 360)")
+
+
+class Interval(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    seconds: float = Field(gt=0, le=86400, description="seconds from one capture to the next move")
+
+
+class ControlAnswer(BaseModel):
+    correlation_id: str
+    accepted: bool
+    reason: str | None = None
+    applied: dict[str, Any] | None = None
+
+
+CONTROL = {
+    401: {"description": "not logged in"},
+    403: {"description": "Origin or CSRF token check failed"},
+    504: {"description": "the scheduler did not answer"},
+}
+
+
+def _send(request: Request, caller: Caller, data: dict[str, Any]) -> ControlAnswer:
+    try:
+        answer = request.app.state.dash.controls.send(data, caller.user)
+    except ControlUnavailable as exc:
+        raise HTTPException(504, str(exc)) from None
+    return ControlAnswer(**{k: answer.get(k) for k in ("correlation_id", "accepted", "reason", "applied")})
+
+
+@router.post("/api/control/pause", tags=["controls"], responses=CONTROL)
+def pause(request: Request, caller: Caller = Depends(operator)) -> ControlAnswer:
+    """Stop capturing (the scheduler's answer: accepted, or the reason it was rejected)."""
+    return _send(request, caller, {"active": False})
+
+
+@router.post("/api/control/resume", tags=["controls"], responses=CONTROL)
+def resume(request: Request, caller: Caller = Depends(operator)) -> ControlAnswer:
+    return _send(request, caller, {"active": True})
+
+
+@router.post("/api/control/scan", tags=["controls"], responses=CONTROL)
+def scan(request: Request, caller: Caller = Depends(operator)) -> ControlAnswer:
+    """Control code 0: ping-pong through the scan grid."""
+    return _send(request, caller, {"control_code": 0})
+
+
+@router.post("/api/control/point", tags=["controls"], responses=CONTROL)
+def point(request: Request, body: Point, caller: Caller = Depends(operator)) -> ControlAnswer:
+    """Control code 1: yaw to the heading, pitch held (the scheduler rejects a heading outside its yaw limits)."""
+    return _send(request, caller, {"control_code": 1, "target_hdg": body.heading})
+
+
+@router.post("/api/control/interval", tags=["controls"], responses=CONTROL)
+def interval(request: Request, body: Interval, caller: Caller = Depends(operator)) -> ControlAnswer:
+    return _send(request, caller, {"interval_s": body.seconds})
+
+
+# ---- health and metrics -----------------------------------------------------------------------------
+@router.get("/healthz", tags=["health"], responses={503: {"description": "bus down or store unreadable"}})
+def healthz(request: Request) -> JSONResponse:
+    """200 when the viewer connection is up and the store is readable, else 503 with which one failed."""
+    h = request.app.state.dash.health()
+    return JSONResponse(h, status_code=200 if h["bus"] and h["store"] else 503)
+
+
+@router.get("/metrics", tags=["health"], response_class=Response, responses={**NEEDS_LOGIN})
+def metrics(request: Request, _: Caller = Depends(api_reader)) -> Response:
+    """Prometheus text format: captures per camera, encode time, errors by code, services up, spool and disk."""
+    dash = request.app.state.dash
+    body = dash.metrics.render(dash.snapshot(), dash.bus.connected.is_set())
+    return Response(body, media_type="text/plain; version=0.0.4; charset=utf-8")
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False)

@@ -1,0 +1,138 @@
+"""The HTML pages: server-rendered Jinja2 templates; the overview, tail and controls add a little plain JS."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+from urllib.parse import urlencode
+
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
+from fastapi.responses import HTMLResponse
+
+from recorder import query
+
+from .access import Caller, caller_of, page_reader
+from .api import dumps
+from .app import templates
+from .store import StoreUnavailable
+
+router = APIRouter(include_in_schema=False)
+PAGE_SIZE = 20
+CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
+def render(request: Request, name: str, caller: Caller | None, status: int = 200, **ctx: Any) -> HTMLResponse:
+    dash = request.app.state.dash
+    ctx.update(
+        request=request,
+        rig=dash.rig,
+        caller=caller,
+        logged_in=bool(caller and caller.session),
+        csrf=caller.session.csrf if caller and caller.session else "",
+        page=name.removesuffix(".html"),
+    )
+    return templates.TemplateResponse(request, name, ctx, status_code=status)
+
+
+@router.get("/", response_class=HTMLResponse)
+def overview(request: Request, caller: Caller = Depends(page_reader)):
+    snap = request.app.state.dash.snapshot()
+    return render(request, "overview.html", caller, snapshot_json=dumps(snap), snap=snap)
+
+
+@router.get("/coverage", response_class=HTMLResponse)
+def coverage(request: Request, fragment: bool = False, caller: Caller = Depends(page_reader)):
+    cov = request.app.state.dash.coverage()
+    return render(request, "_coverage.html" if fragment else "coverage.html", caller, cov=cov)
+
+
+@router.get("/captures", response_class=HTMLResponse)
+def captures(
+    request: Request,
+    since: Annotated[str, Query(max_length=64)] = "",
+    until: Annotated[str, Query(max_length=64)] = "",
+    camera: Annotated[str, Query(max_length=32)] = "",
+    grid_index: Annotated[str, Query(max_length=12)] = "",
+    yaw: Annotated[str, Query(max_length=24)] = "",
+    pitch: Annotated[str, Query(max_length=24)] = "",
+    offset: Annotated[int, Query(ge=0)] = 0,
+    caller: Caller = Depends(page_reader),
+):
+    form = {"since": since, "until": until, "camera": camera, "grid_index": grid_index, "yaw": yaw, "pitch": pitch}
+    error, page = None, None
+    try:
+        filters = {
+            "since_ms": query.parse_time(since or None),
+            "until_ms": query.parse_time(until or None),
+            "label": camera or None,
+            "grid_index": int(grid_index) if grid_index else None,
+            "yaw_deg": float(yaw) if yaw else None,
+            "pitch_deg": float(pitch) if pitch else None,
+        }
+        page = request.app.state.dash.store.page(**filters, offset=offset, limit=PAGE_SIZE)
+    except (query.QueryError, ValueError) as exc:
+        error = str(exc)
+    except StoreUnavailable as exc:
+        error = f"the event store cannot be read: {exc}"
+    qs = urlencode({k: v for k, v in form.items() if v})
+    return render(
+        request,
+        "captures.html",
+        caller,
+        form=form,
+        page=page,
+        error=error,
+        qs=qs,
+        size=PAGE_SIZE,
+        labels=[c["label"] for c in request.app.state.dash.snapshot()["cameras"]],
+    )
+
+
+@router.get("/captures/{capture_id}", response_class=HTMLResponse)
+def capture(request: Request, capture_id: CaptureId, caller: Caller = Depends(page_reader)):
+    try:
+        cap = request.app.state.dash.store.capture(capture_id)
+    except StoreUnavailable as exc:
+        raise HTTPException(503, str(exc)) from None
+    if cap is None:
+        return render(request, "missing.html", caller, status=404, what=f"capture {capture_id}")
+    return render(request, "capture.html", caller, cap=cap)
+
+
+@router.get("/trace/{capture_id}", response_class=HTMLResponse)
+def trace(request: Request, capture_id: CaptureId, caller: Caller = Depends(page_reader)):
+    try:
+        tr = request.app.state.dash.store.trace(capture_id)
+    except StoreUnavailable as exc:
+        raise HTTPException(503, str(exc)) from None
+    if tr is None:
+        return render(request, "missing.html", caller, status=404, what=f"events of capture {capture_id}")
+    return render(request, "trace.html", caller, tr=tr)
+
+
+@router.get("/tail", response_class=HTMLResponse)
+def tail(
+    request: Request,
+    type: Annotated[str, Query(max_length=64)] = "",
+    topic: Annotated[str, Query(max_length=256)] = "",
+    source: Annotated[str, Query(max_length=128)] = "",
+    caller: Caller = Depends(page_reader),
+):
+    return render(request, "tail.html", caller, f={"type": type, "topic": topic, "source": source})
+
+
+@router.get("/controls", response_class=HTMLResponse)
+def controls(request: Request, caller: Caller = Depends(page_reader)):
+    snap = request.app.state.dash.snapshot()
+    return render(request, "controls.html", caller, snap=snap)
+
+
+@router.get("/login", response_class=HTMLResponse)
+def login(request: Request, next: Annotated[str, Query(max_length=256)] = "/"):
+    target = next if next.startswith("/") and not next.startswith("//") else "/"
+    return render(
+        request,
+        "login.html",
+        caller_of(request),
+        next=target,
+        password_file=request.app.state.dash.settings.login_password_file,
+    )

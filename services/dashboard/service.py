@@ -1,0 +1,220 @@
+"""The dashboard's shell: two broker connections (viewing as `dashboard`, controls as
+`[dashboard] control_username`), the read model behind a lock, the read-only store, and uvicorn run
+programmatically on a socket bound in start() (a taken port fails the start; port 0 picks a free one)."""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from collections import OrderedDict
+from typing import Any
+
+import uvicorn
+
+from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.clock import unix_ms
+from fgc_common.config import BrokerSettings, ServiceConfig, load_config
+from fgc_common.registry import EventType, rig_filter
+
+from .auth import LoginLimiter, Sessions, load_or_create_password
+from .config import DashboardSettings, Paths, is_loopback, resolve_paths
+from .controls import ControlClient
+from .disk import disk_report
+from .images import ImageCache
+from .metrics import Metrics
+from .readmodel import RigState
+from .store import StoreReader, StoreUnavailable
+
+log = logging.getLogger("fgc.dashboard.service")
+
+SEED_EVENTS = 5000  # past triggers and stored images that fill the mosaic after a restart
+RECENT_FILES = 1000  # (capture id, label) -> stored event, to find a new image before the store has it
+SHUTDOWN_S = 3.0
+T = EventType
+
+
+def broker_as(broker: BrokerSettings, username: str) -> BrokerSettings:
+    """The same broker settings as another broker user (credential lookup goes by the username)."""
+    return broker.model_copy(update={"username": username})
+
+
+class Dashboard:
+    def __init__(
+        self,
+        cfg: ServiceConfig[DashboardSettings],
+        paths: Paths,
+        bus: Bus | None = None,
+        control_bus: Bus | None = None,
+    ):
+        self.cfg = cfg
+        self.settings = s = cfg.service
+        self.paths = paths
+        self.rig = cfg.rig.name
+        self.viewer_user = cfg.broker.username or "dashboard"
+        self.bus = bus or Bus(broker_as(cfg.broker, self.viewer_user), self.rig, "dashboard", config_digest=cfg.digest)
+        self.control_bus = control_bus or Bus(
+            broker_as(cfg.broker, s.control_username),
+            self.rig,
+            "dashboard",
+            options=BusOptions(announce=False, client_id=f"fgc-{self.rig}-dashboard-control"),
+        )
+        self.controls = ControlClient(self.control_bus, s.control_timeout_s)
+        self.state = RigState(self.rig, paths.grid, history_s=s.history_s, pending_s=self._pending_s())
+        self.lock = threading.Lock()
+        self.store = StoreReader(paths.db_path)
+        self.cache = ImageCache(s.image_cache_items, s.image_cache_mb * 1024 * 1024)
+        self.metrics = Metrics()
+        self.reads_open = s.open_reads_on_loopback and is_loopback(s.host)
+        self.sessions: Sessions | None = None
+        self.limiter = LoginLimiter(time.monotonic)
+        self.recent_files: OrderedDict[tuple[str, str], dict[str, Any]] = OrderedDict()
+        self.stopping = threading.Event()
+        self.port: int | None = None
+        self._server: uvicorn.Server | None = None
+        self._threads: list[threading.Thread] = []
+
+    def _pending_s(self) -> float:
+        from scheduler.config import SchedulerSettings
+
+        try:
+            return load_config("scheduler", SchedulerSettings, self.cfg.path).service.trigger_timeout_s + 2.0
+        except Exception:
+            return 10.0
+
+    # ---- life -----------------------------------------------------------------------------------
+    def start(self) -> None:
+        from .app import create_app
+
+        self.sessions = Sessions(
+            load_or_create_password(self.settings.login_password_file), self.settings.session_max_age_s
+        )
+        sock = socket.socket(socket.AF_INET6 if ":" in self.settings.host else socket.AF_INET)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((self.settings.host, self.settings.port))
+        except OSError as exc:
+            sock.close()
+            raise RuntimeError(f"cannot listen on {self.settings.host}:{self.settings.port}: {exc.strerror}") from None
+        sock.listen(128)
+        sock.set_inheritable(True)
+        self.port = sock.getsockname()[1]
+        self._seed()
+        self.bus.subscribe(rig_filter(self.rig), self._on_event, qos=1)
+        self.bus.start(wait_s=None)
+        self.controls.start()
+        self._spawn("dashboard-disk", self._poll_disk)
+        config = uvicorn.Config(
+            create_app(self),
+            log_config=None,
+            access_log=False,
+            timeout_graceful_shutdown=int(SHUTDOWN_S),
+            lifespan="off",
+        )
+        self._server = uvicorn.Server(config)
+        self._spawn("dashboard-http", lambda: self._server.run(sockets=[sock]))
+        log.info(
+            "dashboard on http://%s:%d/ (reads %s; viewer %s, controls as %s; store %s; images %s)",
+            self.settings.host,
+            self.port,
+            "open on loopback" if self.reads_open else "need a login",
+            self.viewer_user,
+            self.settings.control_username,
+            self.paths.db_path,
+            self.paths.output_dir,
+        )
+
+    def stop(self) -> None:
+        self.stopping.set()
+        if self._server is not None:
+            self._server.should_exit = True
+        for t in self._threads:
+            t.join(SHUTDOWN_S + 2)
+            if t.is_alive() and self._server is not None:
+                self._server.force_exit = True
+                t.join(2)
+        self.controls.stop()
+        self.bus.stop()
+
+    def _spawn(self, name: str, target) -> None:
+        t = threading.Thread(target=target, name=name, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def _seed(self) -> None:
+        """Fill the mosaic, each camera's latest image and the gaps from what the recorder already holds."""
+        try:
+            past = self.store.recent([T.CAMERA_TRIGGER, T.IMAGE_STORED], SEED_EVENTS)
+            errors = self.store.recent([T.ERROR], 20)
+            gaps = self.store.gaps(20)
+        except StoreUnavailable as exc:
+            log.info("no history to show yet: %s", exc)
+            return
+        with self.lock:
+            for ev in past:
+                self.state.seed(ev.envelope)
+                if ev.type == T.IMAGE_STORED:
+                    self._remember_file(ev.data)
+            for ev in errors:
+                self.state.seed_error(ev.data, ev.time_ms)
+            for g in reversed(gaps):
+                self.state.seed_gap(g)
+        log.info("seeded from the store: %d capture events, %d errors, %d gaps", len(past), len(errors), len(gaps))
+
+    def _poll_disk(self) -> None:
+        while not self.stopping.is_set():
+            report = disk_report(self.paths.output_dir, self.paths.spool_dir)
+            with self.lock:
+                self.state.set_disk(report)
+            self.stopping.wait(self.settings.disk_poll_s)
+
+    # ---- bus thread -----------------------------------------------------------------------------
+    def _on_event(self, ev: Event) -> None:
+        now = unix_ms()
+        with self.lock:
+            self.state.apply(ev.topic, ev.envelope, ev.retained, now)
+            if ev.type == T.IMAGE_STORED:
+                self._remember_file(ev.data)
+        if not ev.retained:
+            self.metrics.observe(ev.type, ev.data)
+
+    def _remember_file(self, data: dict[str, Any]) -> None:
+        key = (str(data.get("capture_id")), str(data.get("label")))
+        self.recent_files[key] = data
+        self.recent_files.move_to_end(key)
+        while len(self.recent_files) > RECENT_FILES:
+            self.recent_files.popitem(last=False)
+
+    # ---- for the routes -------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        with self.lock:
+            return self.state.snapshot(unix_ms())
+
+    def coverage(self) -> dict[str, Any]:
+        with self.lock:
+            return self.state.coverage_view(unix_ms())
+
+    def stored_file(self, capture_id: str, label: str) -> dict[str, Any] | None:
+        """The stored event of one camera's image of a capture: from the bus if recent, else the store."""
+        with self.lock:
+            data = self.recent_files.get((capture_id, label))
+        if data is not None:
+            return data
+        try:
+            return self.store.stored_event(capture_id, label)
+        except StoreUnavailable:
+            return None
+
+    def health(self) -> dict[str, Any]:
+        store_ok, store_detail = self.store.readable()
+        return {
+            "bus": self.bus.connected.is_set(),
+            "control_bus": self.control_bus.connected.is_set(),
+            "store": store_ok,
+            "store_detail": store_detail,
+        }
+
+
+def build(cfg: ServiceConfig[DashboardSettings], bus: Bus | None = None) -> Dashboard:
+    return Dashboard(cfg, resolve_paths(cfg), bus=bus)
