@@ -78,9 +78,23 @@ def _capture_json(cap) -> dict[str, Any]:
     return d
 
 
+MAX_MS = 2**53  # any time a browser or SQLite can hold
+
+
+def parse_ms(value: str | None) -> int | None:
+    """query.parse_time, plus a range check (an absurd '-1e20d' would overflow SQLite's integers)."""
+    try:
+        ms = query.parse_time(value)
+    except (OverflowError, ValueError) as exc:  # QueryError is a ValueError's sibling: caught below
+        raise query.QueryError(f"not a time: {value!r} ({exc})") from None
+    if ms is not None and not -MAX_MS <= ms <= MAX_MS:
+        raise query.QueryError(f"time {value!r} out of range")
+    return ms
+
+
 def _time(value: str | None, name: str) -> int | None:
     try:
-        return query.parse_time(value)
+        return parse_ms(value)
     except query.QueryError as exc:
         raise HTTPException(422, f"{name}: {exc}") from None
 

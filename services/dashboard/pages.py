@@ -11,7 +11,7 @@ from fastapi.responses import HTMLResponse
 from recorder import query
 
 from .access import Caller, caller_of, page_reader
-from .api import dumps
+from .api import dumps, parse_ms
 from .app import templates
 from .store import StoreUnavailable
 
@@ -45,6 +45,15 @@ def coverage(request: Request, fragment: bool = False, caller: Caller = Depends(
     return render(request, "_coverage.html" if fragment else "coverage.html", caller, cov=cov)
 
 
+def _bounded(kind, text: str, lo: float, hi: float, name: str):
+    if not text:
+        return None
+    value = kind(text)  # ValueError names the bad text
+    if not lo <= value <= hi:  # also false for NaN
+        raise ValueError(f"{name} {text!r} outside [{lo:g}, {hi:g}]")
+    return value
+
+
 @router.get("/captures", response_class=HTMLResponse)
 def captures(
     request: Request,
@@ -61,15 +70,15 @@ def captures(
     error, page = None, None
     try:
         filters = {
-            "since_ms": query.parse_time(since or None),
-            "until_ms": query.parse_time(until or None),
+            "since_ms": parse_ms(since or None),
+            "until_ms": parse_ms(until or None),
             "label": camera or None,
-            "grid_index": int(grid_index) if grid_index else None,
-            "yaw_deg": float(yaw) if yaw else None,
-            "pitch_deg": float(pitch) if pitch else None,
+            "grid_index": _bounded(int, grid_index, 0, 1_000_000, "grid index"),
+            "yaw_deg": _bounded(float, yaw, -1e6, 1e6, "yaw"),
+            "pitch_deg": _bounded(float, pitch, -1e6, 1e6, "pitch"),
         }
         page = request.app.state.dash.store.page(**filters, offset=offset, limit=PAGE_SIZE)
-    except (query.QueryError, ValueError) as exc:
+    except (query.QueryError, ValueError, OverflowError) as exc:
         error = str(exc)
     except StoreUnavailable as exc:
         error = f"the event store cannot be read: {exc}"
