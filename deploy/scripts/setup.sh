@@ -12,6 +12,7 @@ APT_PACKAGES=(
   nlohmann-json3-dev libmosquitto-dev libtoml11-dev libvalijson-dev libgtest-dev
   cmake ninja-build pkg-config g++ make
   python3-venv iproute2
+  chromium                                         # the dashboard's browser tests (Playwright drives it)
 )
 
 missing=()

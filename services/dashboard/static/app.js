@@ -52,25 +52,29 @@ function drawTicks() {
 }
 
 function plot(hist) {
-  const W = 600, H = 160, span = hist.span_s || 600;
+  const W = 600, H = 160;
+  // the axis spans the data held (at least a minute), so a fresh start is not a sliver at the right
+  const first = hist.t.length ? hist.t[0] : hist.span_s, offset = Math.max(0, Math.min(first, hist.span_s - 60));
+  const span = hist.span_s - offset;
   const ys = hist.yaw.concat(hist.pitch.filter((p) => p !== null));
   const lo = Math.min(-10, ...ys), hi = Math.max(10, ...ys);
-  const x = (t) => ((t / span) * W).toFixed(1);
+  const x = (t) => (((t - offset) / span) * W).toFixed(1);
   const y = (v) => (H - 4 - ((v - lo) / (hi - lo)) * (H - 8)).toFixed(1);
   $("#plot-yaw").setAttribute("points", hist.t.map((t, i) => `${x(t)},${y(hist.yaw[i])}`).join(" "));
   $("#plot-pitch").setAttribute("points", hist.t.map((t, i) => (hist.pitch[i] === null ? "" : `${x(t)},${y(hist.pitch[i])}`)).join(" "));
   const g = $("#plot-rate");
   g.replaceChildren();
-  const maxRate = Math.max(1, ...hist.rate), bw = W / hist.rate.length;
+  const maxRate = Math.max(1, ...hist.rate), bw = (W * hist.rate_bucket_s) / span;
   hist.rate.forEach((n, i) => {
-    if (!n) return;
+    const x0 = ((i * hist.rate_bucket_s - offset) / span) * W;
+    if (!n || x0 < 0) return;
     const r = document.createElementNS("http://www.w3.org/2000/svg", "rect");
     const bh = (n / maxRate) * (H * 0.4);
-    r.setAttribute("x", (i * bw).toFixed(1)); r.setAttribute("width", Math.max(1, bw - 1).toFixed(1));
+    r.setAttribute("x", x0.toFixed(1)); r.setAttribute("width", Math.max(1, bw - 1).toFixed(1));
     r.setAttribute("y", (H - bh).toFixed(1)); r.setAttribute("height", bh.toFixed(1)); r.setAttribute("class", "rate");
     g.append(r);
   });
-  text("plot-range", `last ${Math.round(span / 60)} min, ${lo.toFixed(0)}…${hi.toFixed(0)}°`);
+  text("plot-range", `last ${span < 120 ? `${Math.round(span)} s` : `${Math.round(span / 60)} min`}, ${lo.toFixed(0)}…${hi.toFixed(0)}°`);
 }
 
 function thumb(cam) {
@@ -78,6 +82,19 @@ function thumb(cam) {
   if (!l || !l.thumbnail) return h("div", { class: "nothumb" }, "no image yet");
   return h("a", { href: `/captures/${l.capture_id}` },
     h("img", { src: `/api/captures/${l.capture_id}/${cam.label}/thumbnail`, alt: `${cam.label} latest`, class: "thumb" }));
+}
+
+const pick = (s, ...keys) => { for (const k of keys) if (s[k] !== undefined) return s[k]; return undefined; };
+
+function settingsView(s) {
+  const fmtName = pick(s, "PixelFormat", "pixel_format"), w = pick(s, "Width", "width"), hh = pick(s, "Height", "height");
+  const exp = pick(s, "ExposureTime", "ExposureTimeAbs", "exposure_us"), gain = pick(s, "Gain", "gain_db", "gain_raw");
+  const summary = [fmtName, w && hh ? `${w}×${hh}` : null, exp !== undefined ? `exposure ${exp} µs` : null,
+    gain !== undefined ? `gain ${gain}` : null].filter(Boolean).join(" · ") || "–";
+  const all = Object.entries(s);
+  if (!all.length) return summary;
+  return h("details", {}, h("summary", {}, summary),
+    h("ul", { class: "settings" }, ...all.map(([k, v]) => h("li", {}, `${k}: ${typeof v === "object" ? JSON.stringify(v) : v}`))));
 }
 
 function renderCameras(cams) {
@@ -91,7 +108,7 @@ function renderCameras(cams) {
         h("dt", {}, "since"), h("dd", {}, age(c.since_s)),
         c.reason ? h("dt", {}, "reason") : null, c.reason ? h("dd", {}, c.reason) : null,
         h("dt", {}, "device"), h("dd", {}, [c.model, c.serial, c.address].filter(Boolean).join(" · ") || "–"),
-        h("dt", {}, "settings"), h("dd", {}, Object.entries(s).map(([k, v]) => `${k} ${v}`).join(", ") || "–"),
+        h("dt", {}, "settings"), h("dd", {}, settingsView(s)),
         h("dt", {}, "frames"), h("dd", {}, `${st.frames ?? "–"} (incomplete ${st.incomplete ?? 0}, timeouts ${st.timeouts ?? 0}, reconnects ${st.reconnects ?? 0})`),
         h("dt", {}, "latest"), h("dd", {}, c.latest ? age(c.latest.age_s) : "–")));
   }));
