@@ -35,6 +35,12 @@ SHUTDOWN_S = 3.0
 T = EventType
 
 
+def _drop_color_message(record: logging.LogRecord) -> bool:
+    """uvicorn attaches an ANSI-coloured copy of each message, which the fgc log format would print as an extra."""
+    record.__dict__.pop("color_message", None)
+    return True
+
+
 def broker_as(broker: BrokerSettings, username: str) -> BrokerSettings:
     """The same broker settings as another broker user (credential lookup goes by the username)."""
     return broker.model_copy(update={"username": username})
@@ -112,6 +118,7 @@ class Dashboard:
             timeout_graceful_shutdown=int(SHUTDOWN_S),
             lifespan="off",
         )
+        logging.getLogger("uvicorn.error").addFilter(_drop_color_message)
         self._server = uvicorn.Server(config)
         self._spawn("dashboard-http", lambda: self._server.run(sockets=[sock]))
         log.info(
