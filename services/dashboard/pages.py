@@ -28,7 +28,7 @@ def render(request: Request, name: str, caller: Caller | None, status: int = 200
         caller=caller,
         logged_in=bool(caller and caller.session),
         csrf=caller.session.csrf if caller and caller.session else "",
-        page=name.removesuffix(".html"),
+        page_name=name.removesuffix(".html"),
     )
     return templates.TemplateResponse(request, name, ctx, status_code=status)
 

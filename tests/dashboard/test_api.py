@@ -183,3 +183,23 @@ def test_logged_in_controls_show_the_schedulers_answer(running):
     sets = running.probe.of_type("fgc.control.set.v1")
     assert sets and all(m.json["source"] == "fgc/rig1/dashboard" for m in sets)
     wait_until(lambda: running.dash.snapshot()["scheduler"]["interval_s"] == 3.5, 10, "the interval applied")
+
+
+def test_the_html_pages_render_from_the_same_sources(running):
+    cid = running.recorded.capture_ids[-1]
+    with running.client() as c:
+        listing = c.get("/captures", params={"camera": "cam2"})
+        assert listing.status_code == 200 and 'id="capture-list"' in listing.text, listing.text[-2000:]
+        total = c.get("/api/captures", params={"camera": "cam2"}).json()["total"]
+        assert f"/captures/{cid}" in listing.text and f"{total} captures, 1–20" in listing.text
+        older = c.get("/captures", params={"camera": "cam2", "offset": 40})
+        assert 'id="newer"' in older.text and 'id="older"' not in older.text
+        bad = c.get("/captures", params={"since": "soon", "grid_index": "123456789012"})
+        assert bad.status_code == 200 and 'class="error"' in bad.text
+        page = c.get(f"/captures/{cid}")
+        assert page.status_code == 200 and page.text.count('class="image"') == 4
+        assert c.get("/captures/unknown-capture").status_code == 404
+        assert c.get(f"/trace/{cid}").status_code == 200 and c.get("/trace/unknown").status_code == 404
+        for path in ("/", "/coverage", "/coverage?fragment=1", "/tail", "/controls", "/login"):
+            assert c.get(path).status_code == 200, path
+        assert "<script>" not in c.get("/login", params={"next": "<script>"}).text.split("</head>")[1]

@@ -205,6 +205,16 @@ def test_the_trace_of_a_capture_lists_its_four_stored_images(rig, page):
     page.goto(f"{rig.url}/captures/{cid}")
     page.wait_for_function("() => [...document.querySelectorAll('figure img')].every(i => i.naturalWidth > 0)")
     assert page.locator("figure.image").count() == 4  # every full image decoded on the server
+    page.goto(f"{rig.url}/captures?camera=cam2")
+    assert page.locator("#capture-list tbody tr").count() >= 1
+    assert page.text_content("#captures-summary").split()[0].isdigit()
+    shot(rig, page, "captures-desktop")
+    page.set_viewport_size(PHONE)
+    for path in ("/captures", f"/trace/{cid}", f"/captures/{cid}", "/coverage", "/controls", "/tail"):
+        page.goto(rig.url + path)
+        width = page.evaluate("() => document.documentElement.scrollWidth")
+        assert width <= PHONE["width"] + 1, f"{path} scrolls sideways on a phone ({width}px wide)"
+    shot(rig, page, "tail-phone")
 
 
 def test_without_login_the_control_is_refused_and_the_rig_does_not_move(rig, page):
@@ -230,6 +240,7 @@ def test_after_login_point_to_heading_135_moves_the_rig_and_the_page_follows(rig
     page.click("#login-submit")
     page.wait_for_url(rig.url + "/controls")
     assert not page.is_visible("#login-needed")
+    shot(rig, page, "controls-desktop")
     page.fill("#heading", "135")
     page.click("#point")
     page.wait_for_function("() => document.querySelector('#control-result').dataset.status")
