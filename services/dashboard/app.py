@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
@@ -18,6 +19,7 @@ from .access import LoginRequired
 if TYPE_CHECKING:
     from .service import Dashboard
 
+log = logging.getLogger("fgc.dashboard.app")
 HERE = Path(__file__).parent
 templates = Jinja2Templates(directory=HERE / "templates")
 
@@ -51,7 +53,8 @@ def create_app(dash: Dashboard) -> FastAPI:
         return RedirectResponse(f"/login?next={quote(request.url.path)}", status_code=303)
 
     @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception):  # logged by Starlette; the client sees a 500
+    async def _unexpected(request: Request, exc: Exception):  # a bug: logged with its traceback
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
         return JSONResponse({"detail": f"internal error: {type(exc).__name__}"}, status_code=500)
 
     return app

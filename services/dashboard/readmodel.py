@@ -109,6 +109,8 @@ class RigState:
         self.coverage = Coverage(grid)
         self.tail = Tail()
         self.events_seen = 0
+        self.rejected_count = 0
+        self.last_rejected: dict[str, Any] | None = None
 
     # ---- folding ---------------------------------------------------------------------------------
     def apply(self, topic: str, env: dict[str, Any], retained: bool, now_ms: int) -> None:
@@ -123,6 +125,11 @@ class RigState:
         handler = self._handlers.get(env.get("type", ""))
         if handler is not None:
             handler(self, topic, env, data, at)
+
+    def rejected(self, topic: str, code: str, reason: str, now_ms: int) -> None:
+        """A message that failed validation (its consumer reports it on the error topic; shown, not repeated)."""
+        self.rejected_count += 1
+        self.last_rejected = {"topic": topic, "code": code, "reason": reason[:300], "at_ms": now_ms}
 
     def seed(self, env: dict[str, Any]) -> None:
         """A past trigger or stored event from the recorder's store: fills the mosaic and each camera's
@@ -278,6 +285,7 @@ class RigState:
             "now_ms": now_ms,
             "now": rfc3339_ms(now_ms),
             "events_seen": self.events_seen,
+            "rejected": {"count": self.rejected_count, "last": self.last_rejected},
             "services": self._services_view(now_ms),
             "motor": self._motor_view(now_ms),
             "scheduler": self._scheduler_view(now_ms),

@@ -13,10 +13,11 @@ from typing import Any
 
 import uvicorn
 
-from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.bus import Bus, BusOptions, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import BrokerSettings, ServiceConfig, load_config
 from fgc_common.registry import EventType, rig_filter
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage
 
 from .auth import LoginLimiter, Sessions, load_or_create_password
 from .config import DashboardSettings, Paths, is_loopback, resolve_paths
@@ -42,8 +43,16 @@ def _drop_color_message(record: logging.LogRecord) -> bool:
 
 
 def broker_as(broker: BrokerSettings, username: str) -> BrokerSettings:
-    """The same broker settings as another broker user (credential lookup goes by the username)."""
-    return broker.model_copy(update={"username": username})
+    """The same broker settings as another broker user: its own password comes from the usual lookup
+    by username (<credentials_dir>/<username>.password), never the viewer's explicit one."""
+    if username == broker.username:
+        return broker
+    fields = type(broker).model_fields
+    update: dict[str, Any] = {"username": username}
+    for name in ("password", "password_file"):
+        if name in fields:
+            update[name] = fields[name].default
+    return broker.model_copy(update=update)
 
 
 class Dashboard:
@@ -107,7 +116,9 @@ class Dashboard:
         sock.set_inheritable(True)
         self.port = sock.getsockname()[1]
         self._seed()
-        self.bus.subscribe(rig_filter(self.rig), self._on_event, qos=1)
+        # raw: the bus would answer every invalid message with an fgc.error, repeating what the
+        # message's consumer already reports (the recorder holds back for the same reason)
+        self.bus.subscribe_raw(rig_filter(self.rig), self._on_raw, qos=1)
         self.bus.start(wait_s=None)
         self.controls.start()
         self._spawn("dashboard-disk", self._poll_disk)
@@ -177,6 +188,15 @@ class Dashboard:
             self.stopping.wait(self.settings.disk_poll_s)
 
     # ---- bus thread -----------------------------------------------------------------------------
+    def _on_raw(self, msg: RawMessage) -> None:
+        try:
+            env = self.bus.schemas.parse(bytes(msg.payload), MAX_PAYLOAD_BYTES)
+        except InvalidMessage as exc:
+            with self.lock:
+                self.state.rejected(msg.topic, exc.code, str(exc), unix_ms())
+            return
+        self._on_event(Event(msg.topic, env, bool(msg.retain), bytes(msg.payload)))
+
     def _on_event(self, ev: Event) -> None:
         now = unix_ms()
         with self.lock:

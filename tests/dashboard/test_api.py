@@ -203,3 +203,16 @@ def test_the_html_pages_render_from_the_same_sources(running):
         for path in ("/", "/coverage", "/coverage?fragment=1", "/tail", "/controls", "/login"):
             assert c.get(path).status_code == 200, path
         assert "<script>" not in c.get("/login", params={"next": "<script>"}).text.split("</head>")[1]
+
+
+def test_invalid_bus_messages_are_counted_not_answered_with_errors_of_its_own(running):
+    before = running.dash.snapshot()["rejected"]["count"]
+    running.probe.send_raw("fgc/rig1/camera/cam0/status", b"{not json")
+    running.probe.send_raw("fgc/rig1/motor/telemetry", b'{"specversion": "1.0"}')
+    wait_until(lambda: running.dash.snapshot()["rejected"]["count"] >= before + 2, 10, "two rejected messages")
+    snap = running.dash.snapshot()
+    assert snap["rejected"]["last"]["topic"] == "fgc/rig1/motor/telemetry"
+    assert snap["rejected"]["last"]["code"] == "input.invalid_envelope"
+    assert [c["label"] for c in snap["cameras"] if c["online"]] == LABELS  # nothing taken from them
+    ours = [m for m in running.probe.of_type("fgc.error.v1") if m.json["source"] == "fgc/rig1/dashboard"]
+    assert ours == []

@@ -281,3 +281,21 @@ def test_a_taken_port_fails_the_start_with_a_clear_message(tmp_path):
         dash = _dashboard(tmp_path, port=port, login_password_file=str(tmp_path / "pw"))
         with pytest.raises(RuntimeError, match=f"cannot listen on 127.0.0.1:{port}"):
             dash.start()
+
+
+def test_the_control_identity_is_its_own_broker_user():
+    from dashboard.service import broker_as
+    from fgc_common.config import BrokerSettings
+
+    viewer = BrokerSettings(host="127.0.0.1", port=1884, username="viewer", password="viewer-secret")
+    control = broker_as(viewer, "dashboard_control")
+    assert (control.username, control.host, control.port) == ("dashboard_control", "127.0.0.1", 1884)
+    assert control.password != viewer.password  # never the viewer's password under another name
+    assert broker_as(viewer, "viewer") is viewer
+
+
+def test_two_connections_with_their_own_client_ids(tmp_path):
+    dash = _dashboard(tmp_path, control_username="ops_ctl", login_password_file=str(tmp_path / "pw"))
+    assert dash.bus.client_id == "fgc-rig1-dashboard" and dash.bus.options.announce
+    assert dash.control_bus.client_id == "fgc-rig1-dashboard-control" and not dash.control_bus.options.announce
+    assert dash.control_bus.broker.username == "ops_ctl" and dash.viewer_user == "dashboard"

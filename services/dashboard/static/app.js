@@ -144,6 +144,8 @@ function renderOverview(s) {
   const d = s.disk || {};
   text("disk-free", d.free_bytes !== undefined ? `${bytes(d.free_bytes)} of ${bytes(d.total_bytes)}` : d.error || "–");
   text("spool-use", d.spool_files !== undefined ? `${d.spool_files} frames, ${bytes(d.spool_bytes)}` : "–");
+  const rj = s.rejected || { count: 0 };
+  text("rejected", rj.count ? `${rj.count} (last: ${rj.last.code} on ${rj.last.topic})` : "none");
   plot(s.history);
   renderCameras(s.cameras);
   rows($("#services tbody"), s.services, (v) => [v.name, h("span", { class: `badge ${v.online ? "ok" : "bad"}`, "data-service": v.name }, v.state), age(v.heard_s), v.version || "–", v.reason || ""]);
