@@ -37,10 +37,6 @@ def wait_until(predicate, timeout: float, what: str, every: float = 0.2):
         time.sleep(every)
 
 
-def dashboard_exists() -> bool:
-    return (REPO / "services" / "dashboard" / "__main__.py").exists()
-
-
 def descendants(root: int) -> set[int]:
     """Every live process below root (by parent pid, from /proc)."""
     children: dict[int, list[int]] = {}
@@ -94,6 +90,7 @@ class SupervisedRig:
             "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas"), "cameras": cams},
             "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(self.data), "instance": "sup"},
             "recorder": {"db_path": str(run / "events.sqlite")},
+            "dashboard": {"port": free_port(), "login_password_file": str(run / "dashboard_login.password")},
         }
         path = self.tmp / "rig.toml"
         path.write_text(dump_toml(_deep_merge(_deep_merge(cfg, base), overrides)))

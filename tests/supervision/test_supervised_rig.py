@@ -21,7 +21,7 @@ import pytest
 from tests.camera_service.conftest import BINARY
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.fake_cameras import gvcp_discover, skip_reason
-from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig, dashboard_exists, wait_until
+from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig, wait_until
 
 pytestmark = [pytest.mark.integration]
 
@@ -32,11 +32,12 @@ KILL_ORDER = (
     "recorder",
     "scheduler",
     "motor_gateway",
+    "dashboard",
     "motor_sim",
     "cameras",
 )
 FAST = {"scheduler": {"interval_s": 0.5, "settle_ms": 100, "restore_wait_s": 0.5}}
-RUNNING = tuple(p for p in PROGRAMS if p != "dashboard" or dashboard_exists())
+RUNNING = PROGRAMS
 ERROR_LINE = re.compile(r"\b(ERROR|CRITICAL|CRIT|Traceback)\b")
 
 
@@ -73,11 +74,6 @@ def wait_for_captures(rig: SupervisedRig, probe: Probe, after_ms: int, files_bef
     wait_until(lambda: jxl_files(rig) - files_before, 30, f"new .jxl files {what}")
 
 
-def dashboard_state_is_honest(infos: dict[str, dict]) -> None:
-    state = infos["dashboard"]["statename"]
-    assert state == "RUNNING" if dashboard_exists() else state in ("STARTING", "BACKOFF", "FATAL"), state
-
-
 def stop_and_check(rig: SupervisedRig, sig: int) -> None:
     """The orderly stop: exit 0, services before simulators before the broker, all exit 0 in time,
     nothing left running, no error lines from the stop."""
@@ -112,13 +108,13 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
             where=lambda m: m.topic == "fgc/rig1/recorder/status" and m.data["state"] == "online",
         )
         window_from = online[0].at  # from here on the recorder's persistent session misses nothing
-        r.wait_running([p for p in RUNNING if p != "dashboard"])
+        r.wait_running(list(RUNNING))
         wait_for_captures(r, probe, 0, set(), "at start")
         first_kill_ms = int(time.time() * 1000)
         after_kill: dict[str, set[str]] = {}  # capture ids stored after each kill
 
         for target in KILL_ORDER:
-            before = r.pids([p for p in RUNNING if p != "dashboard"])
+            before = r.pids(list(RUNNING))
             files = jxl_files(r)
             killed_ms = int(time.time() * 1000)
             os.kill(before[target], signal.SIGKILL)
@@ -133,7 +129,7 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
             moved = {n: (p, infos[n]["pid"]) for n, p in before.items() if n != target and infos[n]["pid"] != p}
             assert not moved, f"killing {target} changed other programs' pids: {moved}"
             assert f"exited: {target} (terminated by SIGKILL; not expected)" in r.log("supervisord")
-            dashboard_state_is_honest(infos)
+            assert all(infos[p]["statename"] == "RUNNING" for p in RUNNING), infos
             after_kill[target] = {d["capture_id"] for d in stored(probe, killed_ms)}
         last_kill_ms = killed_ms
 
@@ -171,7 +167,7 @@ def test_sigterm_stops_services_then_simulators_then_the_broker(rig):
     r = rig(**FAST)
     probe = Probe("127.0.0.1", r.port, client_id="fgc-test-supervision-probe")
     try:
-        r.wait_running([p for p in RUNNING if p != "dashboard"])
+        r.wait_running(list(RUNNING))
         wait_for_captures(r, probe, 0, set(), "at start")
     finally:
         probe.close()

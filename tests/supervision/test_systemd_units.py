@@ -36,7 +36,7 @@ INSTALL = REPO / "deploy" / "systemd" / "install.sh"
 SYSTEMD_PATH = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
 RIG_UNITS = ("broker", "motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard")
 SIM_UNITS = ("motor_sim", "cameras")
-PYTHON_UNITS = ("motor_sim", "motor_gateway", "scheduler", "encoder_worker", "recorder")
+PYTHON_UNITS = ("motor_sim", "motor_gateway", "scheduler", "encoder_worker", "recorder", "dashboard")
 
 
 def parse_unit(path: Path) -> dict[str, dict[str, list[str]]]:
@@ -95,6 +95,7 @@ def deployed():
             },
             "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(root / "data"), "instance": "unit"},
             "recorder": {"db_path": str(state / "fgc" / "events.sqlite")},
+            "dashboard": {"port": free_port(), "login_password_file": str(state / "fgc" / "dashboard_login.password")},
         },
     )
     config = root / "rig.toml"
