@@ -6,12 +6,17 @@ PY := .venv/bin/python
 CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
+CREDENTIALS = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.credentials_dir)")
+PROVISION := $(PY) -m fgc_common.provision
 
-.PHONY: help setup build run trace control captures lint test test-cpp bench generate asyncapi clean
+.PHONY: help setup build run credentials certs client-cert trace control captures lint test test-cpp bench generate asyncapi clean
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
-	@echo "make trace     every event live (mosquitto_sub -v -t 'fgc/#')"
+	@echo "make trace     every event live (mosquitto_sub as the read-only user viewer)"
+	@echo "make credentials   broker users, passwords (run/credentials), passwd + ACL (run/mosquitto)"
+	@echo "make certs     test CA + server certificate for the TLS listener (run/tls)"
+	@echo "make client-cert NAME=alice   a client certificate signed by that CA"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
 	@echo "make lint      ruff (lint + format check); part of make test"
@@ -26,13 +31,28 @@ build: setup
 	  cmake -S services/camera_service -B $(CAMERA_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null && \
 	  cmake --build $(CAMERA_BUILD); fi
 
-run: build
+run: build credentials certs
 	@mkdir -p run data
 	.venv/bin/honcho -d . -f deploy/Procfile start
 
-trace: setup
-	mosquitto_sub -h $(BROKER_HOST) -p $(BROKER_PORT) -v -t 'fgc/#'
+# every user's password (made once, kept), the hashed password file and the ACL from the registry
+credentials: setup
+	@$(PROVISION) credentials
 
+# the test CA and the broker's server certificate (kept while [mosquitto] tls_hosts stays the same)
+certs: setup
+	@$(PROVISION) certs
+
+client-cert: setup
+	@test -n "$(NAME)" || { echo "usage: make client-cert NAME=<operator>"; exit 2; }
+	@$(PROVISION) client-cert $(NAME)
+
+# read-only: `viewer` reads everything; a trace as `operator` would be kicked off by every `make control`
+# (the broker binds the client id to the user: one connection per user)
+trace: setup
+	mosquitto_sub -h $(BROKER_HOST) -p $(BROKER_PORT) -u viewer -P "$$(cat $(CREDENTIALS)/viewer.password)" -v -t 'fgc/#'
+
+# as the broker user `operator` (its password from <credentials_dir>/operator.password)
 control: setup
 	.venv/bin/fgc control $(ARGS)
 

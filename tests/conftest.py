@@ -9,6 +9,7 @@ from typing import Any
 
 import pytest
 
+from fgc_common import access
 from tests.fixtures.broker import REPO, Broker
 from tests.fixtures.bus_probe import Probe
 
@@ -101,7 +102,9 @@ def dump_toml(data: dict[str, Any]) -> str:
 @pytest.fixture
 def rig_config(tmp_path: Path, broker: Broker):
     """make_config(**tables) -> Path of a TOML copy of config/sim.toml pointed at the test broker,
-    with run paths under tmp_path and the given tables deep-merged over it."""
+    with run paths under tmp_path and the given tables deep-merged over it. [broker] credentials_dir is
+    the test process's credentials, so every service logs in as its own user; a configured
+    encoder-worker instance gets its user (encoder_worker_<instance>) on the test broker."""
 
     def make(name: str = "rig.toml", **overrides: Any) -> Path:
         with open(SIM_CONFIG, "rb") as f:
@@ -109,7 +112,7 @@ def rig_config(tmp_path: Path, broker: Broker):
         run = tmp_path / "run"
         run.mkdir(exist_ok=True)
         base = {
-            "broker": {"host": broker.host, "port": broker.port},
+            "broker": broker.client_config(),
             "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
             "motor_gateway": {"port": str(run / "motor-sim.pty")},
             "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas")},
@@ -118,6 +121,9 @@ def rig_config(tmp_path: Path, broker: Broker):
         }
         cfg = _deep_merge(cfg, base)
         cfg = _deep_merge(cfg, overrides)
+        instance = cfg.get("encoder_worker", {}).get("instance")
+        if instance:
+            broker.ensure_users({f"encoder_worker_{instance}": access.ROLES["encoder_worker"]})
         path = tmp_path / name
         path.write_text(dump_toml(cfg))
         return path

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ServiceConfig
+from fgc_common.credentials import Slot, claim_slot
 from fgc_common.registry import ErrorCode, EventType
 
 from . import spool
@@ -30,6 +31,7 @@ log = logging.getLogger("fgc.encoder_worker.service")
 
 SERVICE = "encoder_worker"
 SHARE_GROUP = "encoders"
+SLOT_DIR = ".slots"  # identity locks in the spool dir, the one directory every replica shares
 STALE_TEMP_S = 300.0  # a temp .jxl this old belongs to a dead worker, not a sibling mid-write
 
 
@@ -58,7 +60,13 @@ def spool_file_for(data: dict, spool_dir: Path) -> Path:
 
 
 class EncoderWorker:
-    def __init__(self, cfg: ServiceConfig[EncoderWorkerSettings], *, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        cfg: ServiceConfig[EncoderWorkerSettings],
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        slot: Slot | None = None,
+    ):
         self.cfg = cfg
         s = cfg.service
         self.settings = s
@@ -66,7 +74,9 @@ class EncoderWorker:
         self.output_dir = Path(s.output_dir).absolute()
         self.encoder = EncoderSettings.from_config(s)
         self.clock = clock
-        self.instance = s.instance_id
+        # the identity slot (build() claims it): the broker user encoder_worker_<instance>, unique among replicas
+        self.slot = slot
+        self.instance = slot.instance if slot is not None else s.instance_id
         # one client id per instance: the same instance resumes its persistent session after a restart.
         # One source and status topic per instance too: scaled workers must not share a sequence counter
         # (the recorder would see false gaps) nor overwrite each other's retained status / last will.
@@ -118,6 +128,8 @@ class EncoderWorker:
         if self._thread is not None:
             self._thread.join(timeout=30)
         self.bus.stop()
+        if self.slot is not None:
+            self.slot.release()
 
     # ---- input -----------------------------------------------------------------------------
     def _on_frame(self, ev: Event) -> None:
@@ -293,4 +305,7 @@ class EncoderWorker:
 
 
 def build(cfg: ServiceConfig[EncoderWorkerSettings]) -> EncoderWorker:
-    return EncoderWorker(cfg)
+    # each replica locks one broker user's password file (or, without one, a lock in the spool the
+    # replicas share): a distinct, stable identity each (docs/security.md)
+    slot_dir = Path(cfg.service.spool_dir).absolute() / SLOT_DIR
+    return EncoderWorker(cfg, slot=claim_slot(cfg.broker, SERVICE, slot_dir, instance=cfg.service.instance))

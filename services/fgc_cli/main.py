@@ -31,6 +31,9 @@ TimeoutOpt = typer.Option(5.0, "--timeout", help="seconds to wait for control/re
 
 
 def _bus(config: str | None, name: str = "operator") -> Bus:
+    """A bus for a short-lived tool. `name` is the broker user ([broker] username overrides it): control
+    requests go out as `operator`, `watch` reads as `viewer`; the password comes from
+    <credentials_dir>/<user>.password (make credentials), so nobody types it (docs/security.md)."""
     logging.getLogger("paho").setLevel(logging.ERROR)
     logging.getLogger("fgc.bus").setLevel(logging.ERROR)
     try:
@@ -52,7 +55,8 @@ def send_control(config: str | None, request: dict[str, Any], timeout: float) ->
     )
     bus.start(wait_s=timeout)
     if not bus.connected.is_set():
-        typer.echo(f"cannot reach the broker at {bus.broker.host}:{bus.broker.port}", err=True)
+        who = bus.identity.username if bus.identity else "?"
+        typer.echo(f"cannot connect to the broker at {bus.broker.host}:{bus.broker.port} as {who}", err=True)
         bus.stop()
         raise typer.Exit(2)
     try:
@@ -129,7 +133,7 @@ def control_raw(
 @app.command("watch")
 def watch(config: str | None = ConfigOpt, topic: str = typer.Option("#", help="filter below fgc/<rig>/")):
     """Print every event as one line: time, type, source, data."""
-    bus = _bus(config, "watch")
+    bus = _bus(config, "viewer")  # reading needs no more rights
 
     def show(msg) -> None:
         try:

@@ -22,9 +22,9 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
-from . import __version__, registry
+from . import __version__, credentials, registry
 from .clock import rfc3339_ms
-from .config import BrokerSettings
+from .config import BrokerSettings, ConfigError
 from .envelope import Sequencer, make_envelope, source_for
 from .registry import ErrorCode, EventType
 from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, store
@@ -32,6 +32,7 @@ from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, store
 log = logging.getLogger("fgc.bus")
 
 ERROR_INPUT_CHARS = 1000
+SESSION_TAKEN_OVER = 142  # MQTT v5 DISCONNECT reason code
 
 
 @dataclass
@@ -116,6 +117,7 @@ class Bus:
         self._stopping = False
         self._client: mqtt.Client | None = None
         self.on_connect_hooks: list[Callable[[], None]] = []
+        self.identity: credentials.Identity | None = None  # resolved in start()
 
     # ---- topics -------------------------------------------------------------------------------
     def topic(self, event_type: str, **params: str) -> str:
@@ -140,8 +142,7 @@ class Bus:
         client.enable_logger(logging.getLogger("paho"))
         client.reconnect_delay_set(min_delay=1, max_delay=15)
         client.max_inflight_messages_set(self.options.max_inflight)
-        if self.broker.username:
-            client.username_pw_set(self.broker.username, self.broker.password)
+        self._authenticate(client)
         if self.options.announce:
             client.will_set(
                 self.topic(EventType.SERVICE_STATUS),
@@ -152,6 +153,7 @@ class Bus:
         client.on_connect = self._on_connect
         client.on_disconnect = self._on_disconnect
         client.on_message = self._on_message
+        client.on_publish = self._on_publish
         self._client = client
         props = Properties(PacketTypes.CONNECT)
         if self.options.persistent:
@@ -169,6 +171,22 @@ class Bus:
             log.warning(
                 "broker %s:%s not reachable yet; retrying in the background", self.broker.host, self.broker.port
             )
+
+    def _authenticate(self, client: mqtt.Client) -> None:
+        """Username and password from the [broker] contract (fgc_common.credentials); TLS when tls_ca is set."""
+        ident = credentials.resolve(self.broker, self.service)
+        self.identity = ident
+        client.username_pw_set(ident.username, ident.password)
+        if ident.password is None:
+            log.warning("no password for broker user %s: %s", ident.username, ident.source)
+        b = self.broker
+        if b.tls_ca:
+            try:
+                client.tls_set(ca_certs=b.tls_ca, certfile=b.tls_cert or None, keyfile=b.tls_key or None)
+            except (OSError, ValueError) as exc:  # ssl.SSLError is an OSError
+                raise ConfigError(f"[broker] TLS files (tls_ca {b.tls_ca!r}, tls_cert {b.tls_cert!r}): {exc}") from None
+        tls = f", TLS with CA {b.tls_ca}" if b.tls_ca else ""
+        log.info("broker user %s (password from %s)%s", ident.username, ident.source, tls)
 
     def stop(self, reason: str = "shutdown") -> None:
         """Publish offline (retained), disconnect, stop the network loop."""
@@ -211,7 +229,13 @@ class Bus:
 
     def _on_connect(self, client, userdata, flags, reason_code, properties) -> None:
         if reason_code.is_failure:
-            log.error("broker refused the connection: %s", reason_code)
+            ident = self.identity
+            log.error(
+                "broker refused the connection as user %s (password from %s): %s",
+                ident.username if ident else "?",
+                ident.source if ident else "?",
+                reason_code,
+            )
             return
         log.info(
             "connected to %s:%s as %s (session present: %s)",
@@ -241,8 +265,22 @@ class Bus:
 
     def _on_disconnect(self, client, userdata, flags, reason_code, properties) -> None:
         self.connected.clear()
-        if not self._stopping:
+        if self._stopping:
+            return
+        if reason_code == SESSION_TAKEN_OVER:
+            # the broker binds the client id to the user: another process connected with our identity
+            log.error(
+                "another client connected as broker user %s and took this session over: is a second %s running?",
+                self.identity.username if self.identity else "?",
+                self.service,
+            )
+        else:
             log.warning("disconnected from broker (%s); reconnecting", reason_code)
+
+    def _on_publish(self, client, userdata, mid, reason_code, properties) -> None:
+        if reason_code.is_failure:  # QoS 1 only: the broker drops a refused QoS 0 publish silently
+            user = self.identity.username if self.identity else "?"
+            log.error("broker refused publish mid %s from user %s: %s (see the ACL)", mid, user, reason_code)
 
     # ---- subscribe ----------------------------------------------------------------------------
     def subscribe(

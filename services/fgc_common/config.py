@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, create_model, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
 
 DEFAULT_CONFIG = Path("config/sim.toml")
@@ -30,11 +30,29 @@ class RigSettings(Section):
 
 
 class BrokerSettings(Section):
+    """Where the broker is and who this client is on it (fgc_common.credentials resolves user and password)."""
+
     host: str = Field("127.0.0.1", description="MQTT broker host")
     port: int = Field(1883, ge=1, le=65535, description="MQTT broker port")
     keepalive_s: int = Field(30, ge=5, le=3600, description="MQTT keepalive")
-    username: str | None = Field(None, description="optional broker user")
-    password: str | None = Field(None, description="optional broker password")
+    username: str = Field("", description='broker user; "" = the service\'s own name (each service is its own user)')
+    # a SecretStr never shows up in a repr, a log line or the published config digest
+    password: SecretStr = Field(SecretStr(""), description="broker password (discouraged: use password_file)")
+    password_file: str = Field(
+        "", description='file holding the password; "" = <credentials_dir>/<username>.password when it exists'
+    )
+    credentials_dir: str = Field("run/credentials", description="directory of the per-user password files")
+    tls_ca: str = Field("", description="CA certificate file; non-empty = connect with TLS and verify the broker")
+    tls_cert: str = Field("", description="client certificate file (optional; with tls_key)")
+    tls_key: str = Field("", description="client certificate's private key file (optional; with tls_cert)")
+
+    @model_validator(mode="after")
+    def _client_certificate_pair(self) -> BrokerSettings:
+        if bool(self.tls_cert) != bool(self.tls_key):
+            raise ValueError("tls_cert and tls_key go together: give both or neither")
+        if self.tls_cert and not self.tls_ca:
+            raise ValueError("a client certificate (tls_cert) needs TLS: set tls_ca too")
+        return self
 
 
 class LoggingSettings(Section):

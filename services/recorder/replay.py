@@ -74,10 +74,11 @@ def replay(
     if prefix and (prefix.startswith("/") or "#" in prefix or "+" in prefix):
         raise ReplayError(f"bad topic prefix {prefix!r}: no leading '/', no wildcards")
     rig = to_rig or from_rig
+    # the broker user `replay` (its own role: it re-publishes other services' events; docs/security.md)
     bus = Bus(
         broker,
         rig,
-        "recorder_replay",
+        "replay",
         options=BusOptions(announce=False, client_id=f"fgc-{rig}-replay-{uuid.uuid4().hex[:8]}"),
     )
     bus.start(wait_s=connect_timeout_s)

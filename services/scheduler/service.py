@@ -141,14 +141,13 @@ class SchedulerService:
         self.bus.publish(EventType.CONTROL_RESULT, result)
 
     def _on_state_raw(self, msg: RawMessage) -> None:
-        # only the retained copy found at (re)connect matters; live copies are the echo of our own publishes
+        # only the retained copy found at (re)connect matters; live copies are the echo of our own publishes.
+        # The topic is the proof of origin: the broker's ACL lets only the scheduler's user write it
+        # (docs/security.md); the envelope's `source` is a string anyone could have written.
         if not msg.retain or not msg.payload:
             return
         env = self._parse(msg, STATE)
         if env is None:
-            return
-        if env["source"] != self.bus.source:
-            log.warning("retained state from %s, not %s: ignored", env["source"], self.bus.source)
             return
         self._put(RestoreState(env["data"]))
 

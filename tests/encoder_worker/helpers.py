@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from encoder_worker import spool
+from tests.fixtures.broker import broker_on
 from tests.fixtures.bus_probe import Received
 
 DJXL = shutil.which("djxl") or "/usr/bin/djxl"
@@ -113,6 +114,7 @@ class SessionObserver:
         self._subscribed = threading.Event()
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5)
         self.client.reconnect_delay_set(min_delay=0.2, max_delay=1)
+        self.client.username_pw_set(*broker_on(port).login(client_id))  # a test-only user (tests/fixtures/broker.py)
 
         def on_connect(c, u, flags, rc, props):
             if not flags.session_present:

@@ -5,15 +5,12 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.bus import Bus, BusOptions
-from fgc_common.config import BrokerSettings
 from fgc_common.schemas import store
 
 
 def make_bus(broker, service="test_svc", **opts) -> Bus:
-    bus = Bus(
-        BrokerSettings(host=broker.host, port=broker.port, keepalive_s=5), "rig1", service, options=BusOptions(**opts)
-    )
-    return bus
+    # a test-only broker user of that name (tests/fixtures/broker.py)
+    return Bus(broker.client_settings(service, keepalive_s=5), "rig1", service, options=BusOptions(**opts))
 
 
 def test_online_status_is_retained_and_last_will_marks_offline(broker, probe):

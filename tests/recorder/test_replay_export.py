@@ -36,7 +36,7 @@ def test_replay_to_a_second_broker_keeps_ids_payloads_and_the_range(recorded, br
         conn = query.connect(db)
         result = replay(
             conn,
-            BrokerSettings(host=broker2.host, port=broker2.port),
+            broker2.client_settings(),
             from_rig="rig1",
             speed=0,
             source="fgc/rig1/tester",
@@ -62,7 +62,7 @@ def _ms(env) -> int:
 @pytest.mark.integration
 def test_replay_under_another_rig_and_prefix_and_a_recorder_there_sees_duplicates(recorded, broker2, tmp_path):
     db, sent = recorded
-    b2 = BrokerSettings(host=broker2.host, port=broker2.port)
+    b2 = broker2.client_settings()
     p2 = Probe(broker2.host, broker2.port, topic="#", client_id="probe-b")
     try:
         replay(query.connect(db), b2, from_rig="rig1", prefix="replay/", speed=0, source="fgc/rig1/tester")
@@ -74,6 +74,7 @@ def test_replay_under_another_rig_and_prefix_and_a_recorder_there_sees_duplicate
     cfg_path = tmp_path / "shadow.toml"
     cfg_path.write_text(
         f'[rig]\nname = "shadow"\n[broker]\nhost = "{broker2.host}"\nport = {broker2.port}\n'
+        f'credentials_dir = "{broker2.credentials_dir}"\n'
         f'[recorder]\ndb_path = "{tmp_path / "shadow.sqlite"}"\n'
     )
     shadow = Recorder(load_config("recorder", RecorderSettings, cfg_path))
@@ -106,7 +107,7 @@ def test_replay_at_speed_follows_the_receive_times(recorded, broker2):
     span_s = (evs[-1].received_ms - evs[0].received_ms) / 1000
     replay(
         conn,
-        BrokerSettings(host=broker2.host, port=broker2.port),
+        broker2.client_settings(),
         from_rig="rig1",
         speed=10,
         source="fgc/rig1/tester",

@@ -1,0 +1,172 @@
+"""Who may publish and read what on the bus: roles and users derived from the event registry (pure).
+
+The broker's ACL file, the role table in docs/security.md and the tests that walk the ACL against a
+real Mosquitto all come from here, and this module takes every channel's publishers and subscribers
+from `registry.EVENTS`, so a new event type gets its access rules with no second list to keep:
+
+- a service publishes the channels the registry names it a publisher of; a `"*"` channel (status,
+  error) only on its own topic (`fgc/<rig>/<service>/status`) or the shared one (`fgc/<rig>/error`);
+- a service reads the channels the registry names it a subscriber of; the recorder, the dashboard,
+  the operator and the viewer read everything;
+- `operator` publishes what the registry gives "operator" (control/set); `viewer` publishes nothing;
+- `replay` (`fgc recorder replay`) re-publishes recorded events under their original topics, so it
+  writes every fgc topic (and replay/...) and reads nothing.
+
+Topics are written with `+` for the rig: one broker serves one rig, and the same file fits every rig name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from . import registry
+from .registry import EventKind
+
+ANY_RIG = "+"
+# every broker user of a rig that is a service (the dashboard is one too: it announces its own status)
+SERVICES = ("motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard")
+# roles that read every channel (the registry lists only the services that act on a channel)
+READ_ALL = frozenset({"recorder", "dashboard", "operator", "viewer"})
+SCALED = {"encoder_worker"}  # one user per replica: <role>_<instance> (fgc_common.credentials.claim_slot)
+
+
+@dataclass(frozen=True)
+class Role:
+    name: str
+    summary: str
+    service: bool = False  # a service: also publishes its own status and the shared error channel ("*")
+    writes_all: bool = False  # publishes on every fgc topic (the replay role)
+    extra_write: tuple[str, ...] = ()  # topic filters outside fgc/ (the replay role's prefix)
+
+    @property
+    def reads_all(self) -> bool:
+        return self.name in READ_ALL
+
+    def publishes(self, kind: EventKind) -> bool:
+        return self.writes_all or self.name in kind.publishers or (self.service and "*" in kind.publishers)
+
+    def reads(self, kind: EventKind) -> bool:
+        return self.reads_all or self.name in kind.subscribers
+
+    def write_topics(self, user: str) -> list[str]:
+        """The topic filters `user` (of this role) may publish to."""
+        if self.writes_all:
+            return [registry.rig_filter(ANY_RIG), *self.extra_write]
+        return _unique([*(_topic(k, own=user) for k in registry.EVENTS if self.publishes(k)), *self.extra_write])
+
+    def read_topics(self, user: str) -> list[str]:
+        if self.reads_all:
+            return [registry.rig_filter(ANY_RIG)]
+        return _unique(_topic(k) for k in registry.EVENTS if self.reads(k))
+
+
+def _topic(kind: EventKind, own: str | None = None) -> str:
+    """The kind's topic with `+` for the rig and every parameter; a "*" channel keyed by service gets `own`."""
+    params = dict.fromkeys(kind.params, "+")
+    if own is not None and "*" in kind.publishers and "service" in params:
+        params["service"] = own
+    return kind.topic.format(rig=ANY_RIG, **params)
+
+
+def _unique(items: Iterable[str]) -> list[str]:
+    return list(dict.fromkeys(items))
+
+
+ROLES: dict[str, Role] = {
+    "motor_gateway": Role("motor_gateway", "the serial link to the motor firmware", service=True),
+    "scheduler": Role("scheduler", "commands motors and cameras; the capture state machine", service=True),
+    "camera_service": Role("camera_service", "the GigE Vision cameras: frames and camera status", service=True),
+    "encoder_worker": Role("encoder_worker", "JPEG XL encoding; one user per replica", service=True),
+    "recorder": Role("recorder", "the event store: reads everything, publishes only its own events", service=True),
+    "dashboard": Role("dashboard", "the dashboard's reading connection: viewer rights + its own status", service=True),
+    "operator": Role("operator", "people steering the rig: control requests, reads everything"),
+    "viewer": Role("viewer", "read-only: tracing, dashboards, monitoring"),
+    "replay": Role(
+        "replay",
+        "`fgc recorder replay`: re-publishes recorded events under their original topics",
+        writes_all=True,
+        extra_write=("replay/#",),
+    ),
+}
+
+
+def users(
+    operators: Iterable[str] = ("operator",),
+    viewers: Iterable[str] = ("viewer",),
+    instances: Mapping[str, Iterable[str]] | None = None,
+) -> dict[str, Role]:
+    """Every broker user of a rig and its role. `instances`: the replicas of each scaled service
+    (default encoder_worker 0..3), each its own user `<role>_<instance>`."""
+    instances = {"encoder_worker": ("0", "1", "2", "3")} if instances is None else instances
+    out: dict[str, Role] = {}
+    for name in SERVICES:
+        if name in SCALED:
+            for inst in instances.get(name, ()):
+                out[f"{name}_{inst}"] = ROLES[name]
+        else:
+            out[name] = ROLES[name]
+    out["dashboard_control"] = ROLES["operator"]  # the dashboard's control connection
+    out["replay"] = ROLES["replay"]
+    for name in operators:
+        out[name] = ROLES["operator"]
+    for name in viewers:
+        out[name] = ROLES["viewer"]
+    return out
+
+
+@dataclass(frozen=True)
+class Grant:
+    """Raw ACL lines for one user, for users that are no role of the rig (the tests' probe)."""
+
+    write: tuple[str, ...] = ()
+    read: tuple[str, ...] = ()
+    readwrite: tuple[str, ...] = ()
+
+
+def render_acl(rig_users: Mapping[str, Role], extra: Mapping[str, Grant] | None = None) -> str:
+    """The Mosquitto acl_file: one `user` block each. Nothing is granted to a user without a block,
+    and anonymous clients are refused before the ACL is consulted (allow_anonymous false)."""
+    lines = [
+        "# Generated from services/fgc_common/access.py (the event registry's publishers and subscribers):",
+        "# do not edit by hand; `make credentials` rewrites it. docs/security.md explains the roles.",
+    ]
+    for user, role in rig_users.items():
+        lines += ["", f"# {user}: role {role.name} ({role.summary})", f"user {user}"]
+        lines += [f"topic write {t}" for t in role.write_topics(user)]
+        lines += [f"topic read {t}" for t in role.read_topics(user)]
+    for user, grant in (extra or {}).items():
+        lines += ["", f"user {user}"]
+        for access, topics in (("write", grant.write), ("read", grant.read), ("readwrite", grant.readwrite)):
+            lines += [f"topic {access} {t}" for t in topics]
+    return "\n".join(lines) + "\n"
+
+
+def example_user(role: str) -> str:
+    """A user of `role` in the default set (for the docs and the tests)."""
+    if role in SCALED:
+        return f"{role}_0"
+    return role
+
+
+def render_role_table() -> str:
+    """docs/security.md's table: every event type against every role (P publish, P* own topic only, R read)."""
+    roles = list(ROLES.values())
+    head = "| event type | topic | " + " | ".join(f"`{r.name}`" for r in roles) + " |"
+    rule = "|---|---|" + "---|" * len(roles)
+    rows = []
+    for k in registry.EVENTS:
+        cells = []
+        for r in roles:
+            own = r.publishes(k) and not r.writes_all and "*" in k.publishers and "service" in k.params
+            cell = ("P*" if own else "P") if r.publishes(k) else ""
+            cell += (" " if cell else "") + ("R" if r.reads(k) else "")
+            cells.append(cell.strip() or "·")
+        rows.append(f"| `{k.type}` | `{k.topic}` | " + " | ".join(cells) + " |")
+    legend = (
+        "P: may publish · P*: only on its own topic (`{service}` = its user) · R: may read · ·: neither. "
+        "`replay` publishes on any `fgc/+/#` topic (any service's too) and under `replay/#`."
+    )
+    users_head = "| user | role |\n|---|---|"
+    users_rows = [f"| `{u}` | `{r.name}` |" for u, r in users().items()]
+    return "\n".join([head, rule, *rows, "", legend, "", users_head, *users_rows]) + "\n"

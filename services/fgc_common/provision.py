@@ -1,0 +1,306 @@
+"""The broker's side of access control: users' passwords, the hashed password file, the ACL, mosquitto.conf.
+
+    python -m fgc_common.provision credentials     # every missing password, then passwd + acl (`make credentials`)
+    python -m fgc_common.provision certs           # test CA + server certificate (`make certs`)
+    python -m fgc_common.provision client-cert alice   # a client certificate signed by that CA
+    python -m fgc_common.provision rotate scheduler    # a new password for one user, then passwd again
+    python -m fgc_common.provision conf            # run/mosquitto/mosquitto.conf for `make run` (+ container.conf)
+    python -m fgc_common.provision broker          # all of it that is missing, then conf (deploy/scripts/broker.sh)
+
+Every file is written whole to a temporary name and renamed (a broker reloading on SIGHUP never reads
+half a file); secrets are 0600 in 0700 directories. The password file uses Mosquitto's own format
+(PBKDF2-SHA512, `$7$<iterations>$<salt>$<hash>`, what `mosquitto_passwd` writes). The users and the ACL
+come from fgc_common.access; the broker-side settings from the [mosquitto] table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import getpass
+import hashlib
+import hmac
+import os
+import secrets
+import subprocess
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+
+from pydantic import Field, field_validator
+
+from . import access
+from .config import BrokerSettings, ConfigError, Section, load_config
+from .credentials import PASSWORD_SUFFIX
+
+REPO = Path(__file__).resolve().parents[2]
+BASE_CONF = REPO / "deploy" / "mosquitto" / "test.conf"
+CERTS_SCRIPT = REPO / "deploy" / "mosquitto" / "certs.sh"
+PLAIN_BIND = "127.0.0.1"  # the password-only listener never leaves the host
+ITERATIONS = 101  # mosquitto_passwd's default; the generated passwords are 256-bit random, not guessable
+USER_NAME = r"^[A-Za-z0-9_-]{1,64}$"
+# where compose mounts the broker's files (container.conf uses these paths; docs/security.md)
+CONTAINER_CONF_DIR = "/etc/fgc/mosquitto"
+CONTAINER_TLS_DIR = "/etc/fgc/tls"
+CONTAINER_PERSISTENCE = "/var/lib/mosquitto/"
+
+
+class MosquittoSettings(Section):
+    """[mosquitto]: the broker's own settings (the clients' side is [broker])."""
+
+    dir: str = Field("run/mosquitto", description="generated mosquitto.conf, passwd, acl, and the persistence")
+    tls_port: int = Field(8883, ge=0, le=65535, description="TLS listener for remote operators; 0 = none")
+    tls_bind: str = Field(
+        "127.0.0.1", description="address of the TLS listener: the rig's LAN address or 0.0.0.0 for remote access"
+    )
+    tls_dir: str = Field("run/tls", description="ca.crt, ca.key, server.crt, server.key (make certs)")
+    tls_hosts: list[str] = Field(
+        ["localhost", "127.0.0.1"], description="DNS names and IP addresses the server certificate is valid for"
+    )
+    tls_days: int = Field(825, ge=1, le=3650, description="validity of the generated certificates")
+    require_certificate: bool = Field(False, description="TLS clients must also present a certificate of the CA")
+    operators: list[str] = Field(["operator"], description="users with the operator role")
+    viewers: list[str] = Field(["viewer"], description="users with the read-only viewer role")
+    encoder_worker_instances: list[str] = Field(
+        ["0", "1", "2", "3"], description="one user encoder_worker_<instance> for each replica that may run"
+    )
+
+    @field_validator("operators", "viewers", "encoder_worker_instances")
+    @classmethod
+    def _names(cls, names: list[str]) -> list[str]:
+        import re
+
+        for n in names:
+            if not re.match(USER_NAME, n):
+                raise ValueError(f"{n!r} is not a user name (letters, digits, _ and -)")
+        if len(set(names)) != len(names):
+            raise ValueError("names repeat")
+        return names
+
+    def rig_users(self) -> dict[str, access.Role]:
+        """Every broker user of the rig and its role (fgc_common.access.users with these names)."""
+        instances = {"encoder_worker": self.encoder_worker_instances}
+        taken = set(access.users((), (), instances))
+        clash = sorted((set(self.operators) | set(self.viewers)) & taken | set(self.operators) & set(self.viewers))
+        if clash:
+            raise ConfigError(f"[mosquitto] operators/viewers: {', '.join(clash)} is already another user")
+        return access.users(self.operators, self.viewers, instances)
+
+
+# ---- passwords -----------------------------------------------------------------------------------
+
+
+def new_password() -> str:
+    return secrets.token_urlsafe(32)
+
+
+def hash_password(password: str, salt: bytes | None = None, iterations: int = ITERATIONS) -> str:
+    """Mosquitto's PBKDF2-SHA512 entry: `$7$<iterations>$<base64 salt>$<base64 hash>`."""
+    salt = secrets.token_bytes(12) if salt is None else salt
+    digest = hashlib.pbkdf2_hmac("sha512", password.encode(), salt, iterations)
+    return f"$7${iterations}${base64.b64encode(salt).decode()}${base64.b64encode(digest).decode()}"
+
+
+def verify_password(entry: str, password: str) -> bool:
+    """Whether a `$7$` entry (ours or mosquitto_passwd's) matches `password`."""
+    parts = entry.split("$")
+    if len(parts) != 5 or parts[1] != "7":
+        raise ValueError("not a PBKDF2-SHA512 ($7$) entry")
+    salt = base64.b64decode(parts[3])
+    digest = hashlib.pbkdf2_hmac("sha512", password.encode(), salt, int(parts[2]))
+    return hmac.compare_digest(base64.b64encode(digest).decode(), parts[4])
+
+
+def private_dir(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    os.chmod(path, 0o700)
+    return path
+
+
+def write_private(path: Path, text: str, mode: int = 0o600) -> None:
+    """Write `text` to `path` atomically (temp + fsync + rename), with `mode` (owner-only by default)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def ensure_passwords(broker: BrokerSettings, users: list[str]) -> list[str]:
+    """A password file for every user that has none yet; returns the users created."""
+    private_dir(Path(broker.credentials_dir))
+    created = []
+    for user in users:
+        path = Path(broker.credentials_dir) / f"{user}{PASSWORD_SUFFIX}"
+        if not path.is_file():
+            write_private(path, new_password() + "\n")
+            created.append(user)
+    return created
+
+
+def rotate(broker: BrokerSettings, user: str) -> Path:
+    path = Path(broker.credentials_dir) / f"{user}{PASSWORD_SUFFIX}"
+    write_private(path, new_password() + "\n")
+    return path
+
+
+def render_passwd(broker: BrokerSettings, users: list[str]) -> str:
+    lines = []
+    for user in users:
+        path = Path(broker.credentials_dir) / f"{user}{PASSWORD_SUFFIX}"
+        lines.append(f"{user}:{hash_password(path.read_text().strip())}")
+    return "\n".join(lines) + "\n"
+
+
+def write_auth_files(
+    settings: MosquittoSettings,
+    broker: BrokerSettings,
+    extra: Mapping[str, access.Grant] | None = None,
+    out_dir: Path | None = None,
+) -> tuple[Path, Path]:
+    """passwd and acl for every rig user (plus `extra` users with raw grants); missing passwords created."""
+    rig_users = settings.rig_users()
+    names = [*rig_users, *(extra or {})]
+    ensure_passwords(broker, names)
+    out = private_dir(Path(out_dir or settings.dir))
+    passwd, acl = out / "passwd", out / "acl"
+    write_private(passwd, render_passwd(broker, names))
+    write_private(acl, access.render_acl(rig_users, extra))
+    return passwd, acl
+
+
+# ---- mosquitto.conf ------------------------------------------------------------------------------
+
+
+def render_conf(
+    settings: MosquittoSettings,
+    *,
+    port: int,
+    passwd: str,
+    acl: str,
+    persistence: str,
+    tls_dir: str,
+    run_as: str | None = None,
+    bind: str = PLAIN_BIND,
+    base: str | None = None,
+) -> str:
+    """The base config (deploy/mosquitto/test.conf) plus the listeners and the access files."""
+    tls = Path(tls_dir)
+    lines = [
+        (BASE_CONF.read_text() if base is None else base).rstrip("\n"),
+        "",
+        "# ---- generated by fgc_common.provision from the [mosquitto] and [broker] tables ----",
+        "per_listener_settings false",
+        f"password_file {passwd}",
+        f"acl_file {acl}",
+        f"persistence_location {persistence}",
+        *([f"user {run_as}"] if run_as else []),
+        "# the client id is the user name: nobody can take over another user's session (docs/security.md)",
+        f"listener {port} {bind}",
+        "use_username_as_clientid true",
+    ]
+    if settings.tls_port:
+        lines += [
+            f"listener {settings.tls_port} {settings.tls_bind}",
+            "use_username_as_clientid true",
+            f"cafile {tls / 'ca.crt'}",
+            f"certfile {tls / 'server.crt'}",
+            f"keyfile {tls / 'server.key'}",
+            f"require_certificate {'true' if settings.require_certificate else 'false'}",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def write_conf(settings: MosquittoSettings, broker: BrokerSettings) -> Path:
+    """run/mosquitto/mosquitto.conf for a broker on this host, and container.conf for compose."""
+    d = Path(settings.dir).absolute()
+    conf = render_conf(
+        settings,
+        port=broker.port,
+        passwd=str(d / "passwd"),
+        acl=str(d / "acl"),
+        persistence=f"{d}/",
+        tls_dir=str(Path(settings.tls_dir).absolute()),
+        run_as=getpass.getuser(),  # as root, mosquitto would drop to a user that cannot read run/
+    )
+    container = render_conf(
+        settings,
+        port=broker.port,
+        passwd=f"{CONTAINER_CONF_DIR}/passwd",
+        acl=f"{CONTAINER_CONF_DIR}/acl",
+        persistence=CONTAINER_PERSISTENCE,
+        tls_dir=CONTAINER_TLS_DIR,
+    )
+    write_private(d / "mosquitto.conf", conf, mode=0o644)
+    write_private(d / "container.conf", container, mode=0o644)
+    return d / "mosquitto.conf"
+
+
+# ---- certificates --------------------------------------------------------------------------------
+
+
+def certs(settings: MosquittoSettings, *, client: str | None = None) -> None:
+    """The test CA and server certificate (kept if present), or one client certificate."""
+    args = ["client", settings.tls_dir, client] if client else ["server", settings.tls_dir, *settings.tls_hosts]
+    env = {**os.environ, "FGC_TLS_DAYS": str(settings.tls_days)}
+    res = subprocess.run(["bash", str(CERTS_SCRIPT), *args], env=env, stdout=sys.stderr)  # stdout: the conf path
+    if res.returncode != 0:
+        raise ConfigError(f"{CERTS_SCRIPT.name} {' '.join(args)} failed (exit {res.returncode})")
+
+
+# ---- command line --------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fgc_common.provision", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", help="rig TOML (default $FGC_CONFIG or config/sim.toml)")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("credentials", help="create missing passwords; write passwd and acl")
+    sub.add_parser("conf", help="write mosquitto.conf (this host) and container.conf (compose)")
+    sub.add_parser("broker", help="credentials, certs (when tls_port is set) and conf; prints the conf path")
+    sub.add_parser("certs", help="test CA and server certificate for the TLS listener")
+    cc = sub.add_parser("client-cert", help="a client certificate signed by the test CA")
+    cc.add_argument("name")
+    rot = sub.add_parser("rotate", help="a new password for USER; then reload the broker, restart USER's client")
+    rot.add_argument("user")
+    args = parser.parse_args(argv)
+    try:
+        cfg = load_config("mosquitto", MosquittoSettings, args.config)
+        s, b = cfg.service, cfg.broker
+        if args.command == "credentials":
+            created = ensure_passwords(b, list(s.rig_users()))
+            passwd, acl = write_auth_files(s, b)
+            print(f"{len(s.rig_users())} users ({len(created)} new) in {b.credentials_dir}; wrote {passwd}, {acl}")
+        elif args.command == "conf":
+            print(write_conf(s, b))
+        elif args.command == "broker":
+            write_auth_files(s, b)
+            if s.tls_port:
+                certs(s)
+            print(write_conf(s, b))
+        elif args.command == "certs":
+            certs(s)
+        elif args.command == "client-cert":
+            certs(s, client=args.name)
+        elif args.command == "rotate":
+            if args.user not in s.rig_users():
+                raise ConfigError(f"{args.user!r} is no user of this rig (see [mosquitto] and docs/security.md)")
+            path = rotate(b, args.user)
+            write_auth_files(s, b)
+            print(f"new password in {path}; send the broker SIGHUP (or restart it), then restart {args.user}")
+    except ConfigError as exc:
+        print(f"provision: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
