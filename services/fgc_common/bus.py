@@ -236,6 +236,13 @@ class Bus:
                 ident.source if ident else "?",
                 reason_code,
             )
+            # read the password again before the next attempt: `make credentials` may have run since, or
+            # the password was rotated
+            try:
+                self.identity = credentials.resolve(self.broker, self.service)
+                client.username_pw_set(self.identity.username, self.identity.password)
+            except ConfigError as exc:
+                log.error("%s", exc)
             return
         log.info(
             "connected to %s:%s as %s (session present: %s)",

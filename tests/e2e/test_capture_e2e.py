@@ -71,7 +71,7 @@ def camera_failures(probe) -> set[tuple[str, str]]:
 
 @pytest.mark.timeout(300)
 def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
-    fake_cameras, reference_tables, rig_config, stack, probe, tmp_path
+    fake_cameras, reference_tables, rig_config, stack, probe, broker, tmp_path
 ):
     if not BINARY.exists():
         pytest.skip(f"{BINARY} not built (cmake --build build/camera_service)")
@@ -178,6 +178,8 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
     assert not list((tmp_path / "run" / "spool").glob("*.frame")), "frames left in the spool"
     assert s.log("encoder_worker").count("==== start #") == 2
     assert s.alive("recorder") and s.alive("camera_service")
+    # every service, the C++ one too, logged in as its own broker user: none anonymous, none refused
+    broker.assert_logged_in("recorder", "encoder_worker_e2e", "camera_service", "motor_gateway", "scheduler")
 
     # the recorder holds every event that was published, exactly once, and its catalog (a projection
     # of those events) lists every capture with its four files

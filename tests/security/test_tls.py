@@ -1,0 +1,201 @@
+"""The TLS listener for remote operators: the test CA's clients get in (and receive events), clients
+with no or another CA do not, client certificates when required; the password listener is loopback
+only (checked from another network namespace over a veth pair)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import ssl
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from fgc_common.bus import Bus, BusOptions
+from fgc_common.provision import CERTS_SCRIPT
+from tests.fixtures.broker import Broker, free_port
+from tests.fixtures.bus_probe import Probe
+
+from .helpers import Client, tls_args
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+
+
+def make_ca(where: Path, *hosts: str) -> Path:
+    subprocess.run(["bash", str(CERTS_SCRIPT), "server", str(where), *hosts], check=True, capture_output=True)
+    return where
+
+
+@pytest.fixture
+def tls_broker(tmp_path):
+    b = Broker(tmp_path / "mq", tls_port=free_port()).start()
+    yield b
+    b.stop()
+
+
+def test_a_client_trusting_the_test_ca_connects_over_tls_and_receives_events(tls_broker):
+    b = tls_broker
+    probe = Probe(b.host, b.port)
+    settings = b.client_settings("viewer", host="localhost", port=b.tls_port, tls_ca=str(b.tls_ca))
+    bus = Bus(settings, "rig1", "viewer", options=BusOptions(announce=False))
+    got: list = []
+    arrived = threading.Event()
+    bus.subscribe_event("fgc.service.status.v1", lambda ev: (got.append(ev), arrived.set()), service="scheduler")
+    # a retained status first (it arrives once the subscription stands), then a live one
+    status = {
+        "service": "scheduler",
+        "state": "online",
+        "version": "t",
+        "config_digest": "",
+        "pid": 1,
+        "host": "h",
+        "started_at": "2026-01-01T00:00:00.000Z",
+    }
+    env = probe.send("fgc/rig1/scheduler/status", "fgc.service.status.v1", status)  # on the password listener
+    probe.send_raw("fgc/rig1/scheduler/status", json.dumps(env), retain=True)
+    bus.start(wait_s=10)
+    try:
+        assert bus.connected.is_set(), "no TLS connection with the test CA"
+        assert arrived.wait(10) and got[0].retained and got[0].data["state"] == "online"
+        probe.send("fgc/rig1/scheduler/status", "fgc.service.status.v1", {**status, "state": "offline"})
+        probe.wait_for(lambda _: len(got) == 2, what="the live event over TLS")
+        assert not got[1].retained and got[1].data["state"] == "offline"
+        assert ("viewer", "viewer") in b.logins()
+    finally:
+        bus.stop()
+        probe.close()
+
+
+def test_no_ca_or_another_ca_is_refused(tls_broker, tmp_path, caplog):
+    b = tls_broker
+    other = make_ca(tmp_path / "other", "localhost", "127.0.0.1")
+    for ca in (None, str(other / "ca.crt")):  # None: the system's CAs, which never signed the test CA
+        c = Client("localhost", b.tls_port, "viewer", b.password("viewer"), tls=tls_args(ca))
+        with pytest.raises(ssl.SSLCertVerificationError):
+            c.connect()
+    # the bus with the wrong CA never counts as connected, and says why
+    settings = b.client_settings("viewer", host="localhost", port=b.tls_port, tls_ca=str(other / "ca.crt"))
+    bus = Bus(settings, "rig1", "viewer", options=BusOptions(announce=False))
+    bus.start(wait_s=3)
+    bus.stop()
+    assert not bus.connected.is_set()
+    # a plain MQTT client on the TLS port gets nothing either
+    plain = Client("127.0.0.1", b.tls_port, "viewer", b.password("viewer"))
+    with pytest.raises((OSError, AssertionError)):
+        plain.connect(timeout=3)
+        assert plain.accepted
+    assert ("viewer", "viewer") not in b.logins()
+
+
+def test_required_client_certificates(tmp_path):
+    tls = make_ca(tmp_path / "tls", "localhost", "127.0.0.1")
+    subprocess.run(["bash", str(CERTS_SCRIPT), "client", str(tls), "alice"], check=True, capture_output=True)
+    assert oct((tls / "clients" / "alice.key").stat().st_mode & 0o777) == "0o600"
+    b = Broker(tmp_path / "mq", tls_port=free_port(), tls_files=tls, require_certificate=True).start()
+    try:
+        args = tls_args(str(tls / "ca.crt"))
+        without = Client("localhost", b.tls_port, "operator", b.password("operator"), tls=args)
+        with pytest.raises((ssl.SSLError, OSError, AssertionError)):
+            without.connect(timeout=3)
+            assert without.accepted  # some TLS stacks report the refusal only after the handshake
+        with_cert = tls_args(str(tls / "ca.crt"), str(tls / "clients/alice.crt"), str(tls / "clients/alice.key"))
+        ok = Client("localhost", b.tls_port, "operator", b.password("operator"), tls=with_cert).connect()
+        assert ok.accepted
+        ok.close()
+        # a certificate still needs the user's password
+        bad = Client("localhost", b.tls_port, "operator", "wrong", tls=with_cert).connect()
+        assert not bad.accepted
+    finally:
+        b.stop()
+
+
+NS = f"fgcacl{os.getpid() % 100000}"
+HOST_IF, NS_IF = f"fa{os.getpid() % 100000}h", f"fa{os.getpid() % 100000}n"
+HOST_IP, NS_IP = "10.213.77.1", "10.213.77.2"
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True)
+
+
+@pytest.fixture
+def netns():
+    """A network namespace joined to this host by a veth pair: a machine on the rig's LAN."""
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("needs root and iproute2 to make a network namespace")
+    _ip("netns", "add", NS)
+    try:
+        _ip("link", "add", HOST_IF, "type", "veth", "peer", "name", NS_IF)
+        _ip("link", "set", NS_IF, "netns", NS)
+        _ip("addr", "add", f"{HOST_IP}/30", "dev", HOST_IF)
+        _ip("link", "set", HOST_IF, "up")
+        _ip("-n", NS, "addr", "add", f"{NS_IP}/30", "dev", NS_IF)
+        _ip("-n", NS, "link", "set", NS_IF, "up")
+        _ip("-n", NS, "link", "set", "lo", "up")
+        yield NS
+    finally:
+        subprocess.run(["ip", "link", "del", HOST_IF], capture_output=True)
+        subprocess.run(["ip", "netns", "del", NS], capture_output=True)
+
+
+REMOTE = """
+import json, ssl, sys, socket
+import paho.mqtt.client as mqtt
+host, plain, tls_port, ca, password = sys.argv[1:6]
+out = {}
+try:
+    socket.create_connection((host, int(plain)), timeout=3).close()
+    out["plain"] = "connected"
+except OSError as exc:
+    out["plain"] = type(exc).__name__
+c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, protocol=mqtt.MQTTv5)
+c.username_pw_set("operator", password)
+c.tls_set(ca_certs=ca, cert_reqs=ssl.CERT_REQUIRED)
+codes = []
+c.on_connect = lambda cl, u, f, rc, p: codes.append(rc.value)
+c.connect(host, int(tls_port), keepalive=10)
+for _ in range(50):
+    c.loop(0.1)
+    if codes:
+        break
+out["tls_connack"] = codes
+print(json.dumps(out))
+"""
+
+
+def test_the_password_listener_is_not_reachable_from_the_network_but_tls_is(netns, tmp_path):
+    import json
+
+    tls = make_ca(tmp_path / "tls", "localhost", "127.0.0.1", HOST_IP)
+    b = Broker(tmp_path / "mq", tls_port=free_port(), tls_bind="0.0.0.0", tls_files=tls).start()
+    try:
+        res = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                netns,
+                sys.executable,
+                "-c",
+                REMOTE,
+                HOST_IP,
+                str(b.port),
+                str(b.tls_port),
+                str(tls / "ca.crt"),
+                b.password("operator"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert res.returncode == 0, res.stderr
+        out = json.loads(res.stdout)
+        assert out["plain"] == "ConnectionRefusedError"  # nothing listens there but on loopback
+        assert out["tls_connack"] == [0]  # a remote operator gets in over TLS, with a password
+        assert ("operator", "operator") in b.logins()
+    finally:
+        b.stop()
