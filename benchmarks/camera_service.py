@@ -47,13 +47,14 @@ def rss_kib(pid: int) -> tuple[int, int]:
 class Bus:
     """Sends triggers, records frame/error events with their arrival time, deletes spool files."""
 
-    def __init__(self, host: str, port: int):
+    def __init__(self, host: str, port: int, login: tuple[str, str]):
         self.cond = threading.Condition()
         self.frames: dict[str, dict[str, float]] = {}
         self.errors: list[dict] = []
         self.online: set[str] = set()
         self.seq = 0
         self.c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="fgc-bench-camera", protocol=mqtt.MQTTv5)
+        self.c.username_pw_set(*login)
         self.c.on_message = self.on_message
         ready = threading.Event()
         self.c.on_connect = lambda c, u, f, rc, p: c.subscribe(f"fgc/{RIG}/#", qos=1)
@@ -155,6 +156,7 @@ name = "{RIG}"
 [broker]
 host = "{broker.host}"
 port = {broker.port}
+credentials_dir = "{broker.credentials_dir}"
 keepalive_s = 30
 [logging]
 level = "WARNING"
@@ -166,7 +168,7 @@ schema_dir = "{REPO / "schemas"}"
     log = open(work / "camera_service.log", "wb")
     proc = subprocess.Popen([str(BINARY), "--config", str(config)], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     try:
-        bus = Bus(broker.host, broker.port)
+        bus = Bus(broker.host, broker.port, broker.login("fgc-bench-camera"))
         if not bus.wait(lambda: len(bus.online) == 4, 30):
             print(f"cameras not online: {sorted(bus.online)}; see {work / 'camera_service.log'}")
             return 1

@@ -35,7 +35,7 @@ def run(transport: str, tmp: Path) -> str:
     b = fb.Broker(tmp / "mq").start()
     probe = Probe(b.host, b.port, client_id="bench-probe")
     over: dict = {
-        "broker": {"host": b.host, "port": b.port},
+        "broker": b.client_config(),  # each service logs in with the test credentials
         "motor_sim": {"pty_link": str(tmp / "sim.pty")},
         "motor_gateway": {"port": str(tmp / "sim.pty")},
     }

@@ -66,7 +66,7 @@ def main() -> int:
     cfg = _deep_merge(
         cfg,
         {
-            "broker": {"host": broker.host, "port": broker.port},
+            "broker": broker.client_config(),  # each service logs in with the test credentials
             "logging": {"level": "WARNING"},
             "camera_service": {
                 "spool_dir": str(work / "spool"),

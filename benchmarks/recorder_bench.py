@@ -133,11 +133,13 @@ def main() -> None:
         cfg = tmp / "rig.toml"
         cfg.write_text(
             f'[rig]\nname = "rig1"\n[broker]\nhost = "{broker.host}"\nport = {broker.port}\n'
+            f'credentials_dir = "{broker.credentials_dir}"\n'
             f'[logging]\nlevel = "WARNING"\n'
             f'[recorder]\ndb_path = "{db}"\nsynchronous = "{args.synchronous}"\n'
         )
         status: list[bytes] = []
         client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-pub", protocol=mqtt.MQTTv5)
+        client.username_pw_set(*broker.login("bench-pub"))  # a test-only user
         client.max_inflight_messages_set(1000)
         client.max_queued_messages_set(0)
         client.on_message = lambda c, u, m: status.append(m.payload)
