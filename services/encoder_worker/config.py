@@ -22,8 +22,8 @@ class EncoderWorkerSettings(Section):
     output_dir: str = Field("data", description="JPEG XL files go to <output_dir>/<label>/<unix_ms>.jxl")
     instance: str = Field(
         "",
-        description="worker instance: the broker user encoder_worker_<instance>; empty = the first free one "
-        "of the provisioned users (a lock in <spool_dir>/.slots keeps replicas apart; docs/security.md)",
+        description="worker instance: the broker user encoder_worker_<instance>; empty = the first one of "
+        "the provisioned users no other replica holds (docs/security.md)",
     )
     lossless: bool = Field(True, description="lossless JPEG XL (Bayer frames are always stored lossless)")
     effort: int = Field(3, ge=1, le=10, description="libjxl effort 1 (fast) .. 10 (slow, small)")

@@ -31,7 +31,7 @@ log = logging.getLogger("fgc.encoder_worker.service")
 
 SERVICE = "encoder_worker"
 SHARE_GROUP = "encoders"
-SLOT_DIR = ".slots"  # identity locks in the spool dir, the one directory every replica shares
+SLOT_DIR = ".slots"  # in the spool (which every replica shares): locks of identities without a password file
 STALE_TEMP_S = 300.0  # a temp .jxl this old belongs to a dead worker, not a sibling mid-write
 
 

@@ -245,10 +245,10 @@ class Bus:
                 log.error("%s", exc)
             return
         log.info(
-            "connected to %s:%s as %s (session present: %s)",
+            "connected to %s:%s as user %s (session present: %s)",  # the broker makes the user the client id
             self.broker.host,
             self.broker.port,
-            self.client_id,
+            self.identity.username if self.identity else self.client_id,
             flags.session_present,
         )
         _no_delay(client)
