@@ -65,6 +65,9 @@ def test_forged_commands_are_dropped_and_the_operator_steers_the_rig(broker, pro
         forged.append(f"forged-{user}")
         c.close()
     since_forged = len(probe.messages)
+    # a trace (make trace logs in as viewer) keeps running while the operator steers: two users, two sessions
+    trace = login(broker, "viewer")
+    trace.subscribe("fgc/#")
 
     res = fgc_cli(cfg, "control", "point", "135")
     assert res.returncode == 0, res.stderr
@@ -79,6 +82,8 @@ def test_forged_commands_are_dropped_and_the_operator_steers_the_rig(broker, pro
     results = [m.data["correlation_id"] for m in probe.of_type("fgc.control.result.v1")]
     assert not set(forged) & (set(events) | set(results))
     assert answer["correlation_id"] in results
+    assert trace.disconnects == [] and "fgc/rig1/control/result" in trace.topics()
+    trace.close()
     # and until the operator's request the gimbal stood at 0: the forged move to 90 never ran
     between = [m for m in probe.messages[since_forged:] if m.type == "fgc.motor.telemetry.v1"]
     first_turn = next(i for i, m in enumerate(between) if abs(yaw(m)) > 0.1)
