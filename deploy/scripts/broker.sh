@@ -1,17 +1,15 @@
 #!/usr/bin/env bash
-# Runs Mosquitto for `make run` on the host/port of the rig config's [broker] table,
-# with persistence under run/ (or $FGC_RUN_DIR) so sessions survive a broker restart.
+# Runs Mosquitto for `make run`: users and passwords (run/credentials, made once), the hashed password
+# file and the ACL generated from the event registry, the TLS certificates when [mosquitto] tls_port is
+# set, and run/mosquitto/mosquitto.conf: the password listener on 127.0.0.1 at the [broker] port, the
+# TLS listener at [mosquitto] tls_bind:tls_port, persistence under run/ so sessions survive a restart.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-read -r host port < <(.venv/bin/python -c \
-  "from fgc_common.config import load_common; b = load_common().broker; print(b.host, b.port)")
-state="${FGC_RUN_DIR:-$PWD/run}/mosquitto"
-mkdir -p "$state"
-# `user`: as root, mosquitto would otherwise drop to a user that cannot write run/mosquitto
-{
-  cat deploy/mosquitto/test.conf
-  echo "listener $port $host"
-  echo "persistence_location $state/"
-  echo "user $(id -un)"
-} > "$state/mosquitto.conf"
-exec mosquitto -c "$state/mosquitto.conf"
+# under systemd (FGC_RUN_DIR=%S/fgc) or a test rig: the broker's files and the credentials live there
+if [[ -n "${FGC_RUN_DIR:-}" ]]; then
+  export FGC_MOSQUITTO__DIR="${FGC_MOSQUITTO__DIR:-$FGC_RUN_DIR/mosquitto}"
+  export FGC_MOSQUITTO__TLS_DIR="${FGC_MOSQUITTO__TLS_DIR:-$FGC_RUN_DIR/tls}"
+  export FGC_BROKER__CREDENTIALS_DIR="${FGC_BROKER__CREDENTIALS_DIR:-$FGC_RUN_DIR/credentials}"
+fi
+conf=$(.venv/bin/python -m fgc_common.provision broker)
+exec mosquitto -c "$conf"

@@ -16,6 +16,7 @@ from supervisor.xmlrpc import SupervisorTransport
 
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.broker import REPO, free_port, wait_port
+from tests.fixtures.bus_probe import Probe
 from tests.fixtures.fake_cameras import camera_address, gvcp_discover
 
 RUN_SH = REPO / "deploy" / "scripts" / "run.sh"
@@ -84,7 +85,9 @@ class SupervisedRig:
         run = self.run_dir
         cams = [dict(c, device_id=addr) for c, addr in zip(cfg["camera_service"]["cameras"], self.cameras)]
         base = {
-            "broker": {"host": "127.0.0.1", "port": self.port},
+            "broker": {"host": "127.0.0.1", "port": self.port, "credentials_dir": str(run / "credentials")},
+            # the broker's generated files in the run dir too; no TLS listener (its port is fixed)
+            "mosquitto": {"dir": str(run / "mosquitto"), "tls_port": 0, "tls_dir": str(run / "tls")},
             "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
             "motor_gateway": {"port": str(run / "motor-sim.pty")},
             "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas"), "cameras": cams},
@@ -117,6 +120,11 @@ class SupervisedRig:
         assert self.proc.poll() is None, self.terminal.read_text()
         wait_port("127.0.0.1", self.port, timeout=30)
         return self
+
+    def probe(self) -> Probe:
+        """A read-only probe as the rig's own `viewer` user (a supervised rig has no test users)."""
+        password = (self.run_dir / "credentials" / "viewer.password").read_text().strip()
+        return Probe("127.0.0.1", self.port, client_id="viewer", username="viewer", password=password)
 
     def rpc(self):
         secret = (self.run_dir / "supervisor.secret").read_text()

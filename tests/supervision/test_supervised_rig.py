@@ -100,7 +100,7 @@ def stop_and_check(rig: SupervisedRig, sig: int) -> None:
 @pytest.mark.timeout(900)
 def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_path: Path):
     r = rig(**FAST)
-    probe = Probe("127.0.0.1", r.port, client_id="fgc-test-supervision-probe")
+    probe = r.probe()
     try:
         online = probe.wait_type(
             "fgc.service.status.v1",
@@ -165,7 +165,7 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
 @pytest.mark.timeout(300)
 def test_sigterm_stops_services_then_simulators_then_the_broker(rig):
     r = rig(**FAST)
-    probe = Probe("127.0.0.1", r.port, client_id="fgc-test-supervision-probe")
+    probe = r.probe()
     try:
         r.wait_running(list(RUNNING))
         wait_for_captures(r, probe, 0, set(), "at start")

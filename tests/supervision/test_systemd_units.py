@@ -83,6 +83,7 @@ def deployed():
         cfg,
         {
             "broker": {"port": free_port()},
+            "mosquitto": {"tls_port": 0},  # the TLS listener's port is fixed; these tests need none
             "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
             "motor_gateway": {"port": str(run / "motor-sim.pty")},
             # nothing answers at these addresses: the camera-service keeps retrying, which is all this needs
