@@ -16,6 +16,7 @@ import serial
 from fgc_common.bus import Bus, Event, RawMessage
 from fgc_common.config import ServiceConfig
 from fgc_common.envelope import expired_reason
+from fgc_common.liveness import Pulse
 from fgc_common.registry import ErrorCode, EventType, kind
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel
 from firmware_protocol import LineBuffer
@@ -53,6 +54,7 @@ class MotorGateway:
         self._port: serial.SerialBase | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.pulse = Pulse()  # beaten by the link thread, whether the link is up or not
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -158,6 +160,7 @@ class MotorGateway:
         last_rx = self.clock()
         silence = self.settings.silence_timeout_s
         while not self._stop.is_set():
+            self.pulse.beat()
             try:
                 data = link.read_some(port)
             except link.LinkLost as exc:
@@ -177,6 +180,7 @@ class MotorGateway:
         """Wait while the link is down, still expiring timeouts and flushing reports."""
         deadline = self.clock() + seconds
         while not self._stop.is_set() and self.clock() < deadline:
+            self.pulse.beat()
             self._stop.wait(min(0.1, max(0.0, deadline - self.clock())))
             self._publish(self._call(self.core.tick, self.clock()))
 

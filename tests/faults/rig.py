@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fgc_common import access
 from tests.camera_service.conftest import BINARY, camera_entry
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.broker import Broker
@@ -77,7 +78,8 @@ class FaultRig:
         self.data = self.workdir / "data"
         self.run.mkdir(parents=True, exist_ok=True)
         self.data.mkdir(parents=True, exist_ok=True)
-        self.broker = Broker(self.workdir / "mosquitto", extra_conf=broker_conf)
+        edit = (lambda conf: conf + "\n" + broker_conf + "\n") if broker_conf else None
+        self.broker = Broker(self.workdir / "mosquitto", conf_edit=edit)
         self.entries = [camera_entry(f"cam{i}", c.host, "Mono8", W, H) for i, c in enumerate(cams)]
         self.labels = [e["label"] for e in self.entries]
         self.tables = tables
@@ -95,7 +97,7 @@ class FaultRig:
         with open(SIM_CONFIG, "rb") as f:
             cfg = tomllib.load(f)
         base = {
-            "broker": {"host": self.broker.host, "port": self.broker.port, "keepalive_s": 5},
+            "broker": {**self.broker.client_config(), "keepalive_s": 5},
             "motor_sim": {"pty_link": str(self.run / "motor-sim.pty")},
             "motor_gateway": {"port": str(self.run / "motor-sim.pty"), "reconnect_s": 0.5, "silence_timeout_s": 2.0},
             "camera_service": {
@@ -141,6 +143,8 @@ class FaultRig:
         if not BINARY.exists():
             raise RuntimeError(f"{BINARY} not built (make build)")
         self.broker.start()
+        # each service logs in as its own user; the encoder-worker instance "faults" is one more
+        self.broker.ensure_users({"encoder_worker_faults": access.ROLES["encoder_worker"]})
         self.write_config()
         self.stack = Stack(self.config, self.workdir / "logs", self.env)
         if self.proxied:

@@ -10,10 +10,8 @@ from fgc_common.schemas import store
 
 
 def make_bus(broker, service="test_svc", **opts) -> Bus:
-    bus = Bus(
-        BrokerSettings(host=broker.host, port=broker.port, keepalive_s=5), "rig1", service, options=BusOptions(**opts)
-    )
-    return bus
+    # a test-only broker user of that name (tests/fixtures/broker.py)
+    return Bus(broker.client_settings(service, keepalive_s=5), "rig1", service, options=BusOptions(**opts))
 
 
 def test_online_status_is_retained_and_last_will_marks_offline(broker, probe):
@@ -148,6 +146,7 @@ def test_commands_carry_their_message_expiry_and_other_events_none(broker):
             done.set()
 
     sub = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="expiry-probe", protocol=mqtt.MQTTv5)
+    sub.username_pw_set(*broker.login("expiry-probe"))  # a test-only user (tests/fixtures/broker.py)
     sub.on_message = on_message
     sub.connect(broker.host, broker.port)
     sub.subscribe([("fgc/rig1/motor/cmd", 1), ("fgc/rig1/control/result", 1)])
