@@ -86,7 +86,7 @@ def test_a_message_the_database_refuses_is_split_out_and_the_rest_is_stored(rig_
 def test_a_locked_database_is_a_storage_failure_retried_until_it_is_free(recorder, probe):
     r = recorder(busy_timeout_s=0.2)
     online(probe)
-    blocker = sqlite3.connect(r.store.path, isolation_level=None, timeout=0)
+    blocker = sqlite3.connect(r.store.path, isolation_level=None, timeout=10)  # waits out a commit in progress
     blocker.execute("BEGIN EXCLUSIVE")
     envs = [envelope("fgc.motor.cmd.v1", cmd(i), i) for i in range(1, 11)]
     for env in envs:

@@ -76,6 +76,7 @@ def test_the_recorder_reads_everything_and_publishes_only_its_own_events():
         "topic write fgc/+/recorder/status",
         "topic write fgc/+/error",
         "topic write fgc/+/recorder/gap",
+        "topic write fgc/+/retention/deleted",
         "topic read fgc/+/#",
     ]
 
