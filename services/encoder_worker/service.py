@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.bus_base import BusBase
 from fgc_common.config import ServiceConfig
 from fgc_common.registry import ErrorCode, EventType
 
@@ -57,8 +58,30 @@ def spool_file_for(data: dict, spool_dir: Path) -> Path:
     return given
 
 
+def service_name(instance: str) -> str:
+    """The bus name of one worker instance: its status topic, its envelope source."""
+    return f"{SERVICE}_{re.sub(r'[^a-z0-9_]', '_', instance.lower())}"
+
+
+def bus_options(cfg: ServiceConfig[EncoderWorkerSettings]) -> BusOptions:
+    """A persistent session under a client id of its own per instance (see EncoderWorker)."""
+    s = cfg.service
+    return BusOptions(
+        persistent=True,
+        session_expiry_s=s.session_expiry_s,
+        client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{s.instance_id}",
+        status_extra={"instance": s.instance_id},
+    )
+
+
 class EncoderWorker:
-    def __init__(self, cfg: ServiceConfig[EncoderWorkerSettings], *, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        cfg: ServiceConfig[EncoderWorkerSettings],
+        *,
+        bus: BusBase | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.cfg = cfg
         s = cfg.service
         self.settings = s
@@ -70,18 +93,9 @@ class EncoderWorker:
         # one client id per instance: the same instance resumes its persistent session after a restart.
         # One source and status topic per instance too: scaled workers must not share a sequence counter
         # (the recorder would see false gaps) nor overwrite each other's retained status / last will.
-        self.service_name = f"{SERVICE}_{re.sub(r'[^a-z0-9_]', '_', self.instance.lower())}"
-        self.bus = Bus(
-            cfg.broker,
-            cfg.rig.name,
-            self.service_name,
-            config_digest=cfg.digest,
-            options=BusOptions(
-                persistent=True,
-                session_expiry_s=s.session_expiry_s,
-                client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{self.instance}",
-                status_extra={"instance": self.instance},
-            ),
+        self.service_name = service_name(self.instance)
+        self.bus = bus or Bus(
+            cfg.broker, cfg.rig.name, self.service_name, config_digest=cfg.digest, options=bus_options(cfg)
         )
         self.backlog = Backlog(s.retry_initial_s, s.retry_max_s)
         self._cond = threading.Condition()
@@ -292,5 +306,5 @@ class EncoderWorker:
         self._finish(key, "rejected")
 
 
-def build(cfg: ServiceConfig[EncoderWorkerSettings]) -> EncoderWorker:
-    return EncoderWorker(cfg)
+def build(cfg: ServiceConfig[EncoderWorkerSettings], bus: BusBase | None = None) -> EncoderWorker:
+    return EncoderWorker(cfg, bus=bus)

@@ -32,7 +32,7 @@ TimeoutOpt = typer.Option(5.0, "--timeout", help="seconds to wait for control/re
 
 def _bus(config: str | None, name: str = "operator") -> Bus:
     logging.getLogger("paho").setLevel(logging.ERROR)
-    logging.getLogger("fgc.bus").setLevel(logging.ERROR)
+    logging.getLogger("fgc.common.bus").setLevel(logging.ERROR)
     try:
         cfg = load_common(config)
     except ConfigError as exc:

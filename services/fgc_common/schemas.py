@@ -28,9 +28,10 @@ def default_schema_dir() -> Path:
 class InvalidMessage(ValueError):
     """A message that must be rejected; `code` is the fgc.error code to report."""
 
-    def __init__(self, code: str, message: str):
+    def __init__(self, code: str, message: str, document: Any = None):
         super().__init__(message)
         self.code = str(code)  # a plain str also when given an ErrorCode member
+        self.document = document  # the decoded payload, when it got that far (None otherwise)
 
 
 def _reject_constant(name: str) -> float:
@@ -108,8 +109,12 @@ class SchemaStore:
         except (ValueError, UnicodeDecodeError) as exc:
             raise InvalidMessage(ErrorCode.INPUT_MALFORMED_JSON, f"malformed JSON: {exc}") from None
         if not isinstance(envelope, dict):
-            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object")
-        self.validate_event(envelope)
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object", document=envelope)
+        try:
+            self.validate_event(envelope)
+        except InvalidMessage as exc:
+            exc.document = envelope
+            raise
         return envelope
 
 

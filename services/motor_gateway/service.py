@@ -14,6 +14,7 @@ from collections.abc import Callable
 import serial
 
 from fgc_common.bus import Bus, Event
+from fgc_common.bus_base import BusBase
 from fgc_common.config import ServiceConfig
 from fgc_common.registry import EventType
 from firmware_protocol import LineBuffer
@@ -32,7 +33,7 @@ class MotorGateway:
         self,
         cfg: ServiceConfig[MotorGatewaySettings],
         *,
-        bus: Bus | None = None,
+        bus: BusBase | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000,
     ):
@@ -156,5 +157,5 @@ class MotorGateway:
             self._publish(self._call(self.core.tick, self.clock()))
 
 
-def build(cfg: ServiceConfig[MotorGatewaySettings]) -> MotorGateway:
-    return MotorGateway(cfg)
+def build(cfg: ServiceConfig[MotorGatewaySettings], bus: BusBase | None = None) -> MotorGateway:
+    return MotorGateway(cfg, bus=bus)

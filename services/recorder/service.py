@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fgc_common.bus import Bus, BusOptions
+from fgc_common.bus_base import BusBase
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
 from fgc_common.registry import ErrorCode, EventType, rig_filter
@@ -49,18 +50,25 @@ class Counters:
     failures: int = 0
 
 
+def bus_options(settings: RecorderSettings) -> BusOptions:
+    """A persistent session that acks only what is committed."""
+    return BusOptions(persistent=True, manual_ack=True, session_expiry_s=settings.session_expiry_s)
+
+
 class Recorder:
-    def __init__(self, cfg: ServiceConfig[RecorderSettings], clock: Callable[[], int] = unix_ms):
+    def __init__(
+        self,
+        cfg: ServiceConfig[RecorderSettings],
+        clock: Callable[[], int] = unix_ms,
+        *,
+        bus: BusBase | None = None,
+    ):
         self.cfg = cfg
         self.settings = cfg.service
         self.rig = cfg.rig.name
         self.clock = clock
-        self.bus = Bus(
-            cfg.broker,
-            self.rig,
-            "recorder",
-            config_digest=cfg.digest,
-            options=BusOptions(persistent=True, manual_ack=True, session_expiry_s=self.settings.session_expiry_s),
+        self.bus = bus or Bus(
+            cfg.broker, self.rig, "recorder", config_digest=cfg.digest, options=bus_options(self.settings)
         )
         self.store = EventStore(self.settings.db_path, self.settings.synchronous)
         self.schemas = schema_store()
@@ -216,5 +224,5 @@ class Recorder:
                 )
 
 
-def build(cfg: ServiceConfig[RecorderSettings]) -> Recorder:
-    return Recorder(cfg)
+def build(cfg: ServiceConfig[RecorderSettings], bus: BusBase | None = None) -> Recorder:
+    return Recorder(cfg, bus=bus)

@@ -77,3 +77,32 @@ def check_request(data: Any, *, known_target_hdg: float | None, yaw_limits: tupl
     if changes.get("control_code") == 1 and "target_hdg" not in changes and known_target_hdg is None:
         raise Rejected("control code 1 needs a target_hdg and none is known yet")
     return changes
+
+
+def _usable_id(value: Any) -> bool:
+    return isinstance(value, str) and 0 < len(value) <= 64
+
+
+def invalid_request_result(document: Mapping[str, Any] | None, event_type: str) -> dict[str, Any] | None:
+    """The rejected fgc.control.result.v1 data for a request the bus refused (it already sent the
+    fgc.error), or None when it cannot be correlated: not a control envelope, or no usable id.
+
+    `document` is the refused payload as decoded by the bus (None when it was not a JSON object).
+    """
+    if document is None or document.get("type") != event_type:
+        return None
+    request_id = document.get("id")
+    data = document.get("data")
+    corr = data.get("correlation_id") if isinstance(data, Mapping) else None
+    if not _usable_id(corr):
+        corr = request_id
+    if not _usable_id(corr):
+        return None
+    result: dict[str, Any] = {
+        "correlation_id": corr,
+        "accepted": False,
+        "reason": f"request does not match {event_type} (see the fgc.error event)",
+    }
+    if _usable_id(request_id):
+        result["request_id"] = request_id
+    return result

@@ -10,15 +10,17 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
-from fgc_common.bus import Bus, Event, RawMessage
+from fgc_common.bus import Bus, Event, RawMessage, Rejection
+from fgc_common.bus_base import BusBase
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
 from fgc_common.registry import ErrorCode, EventType
-from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, loads_strict
 
 from .config import SchedulerSettings
+from .control import invalid_request_result
 from .core import SchedulerCore
 from .messages import (
     CameraStatus,
@@ -36,17 +38,29 @@ from .messages import (
 
 log = logging.getLogger("fgc.scheduler.service")
 
-CONTROL = EventType.CONTROL_SET
-STATE = EventType.SCHEDULER_STATE
 _STOP = object()
 
 
 class SchedulerService:
-    def __init__(self, cfg: ServiceConfig[SchedulerSettings]):
+    """threaded=False (tests): no worker thread; each input is handled on the thread that delivers it
+    and due timers fire on the next input or on fire_due(), against the injected clock."""
+
+    def __init__(
+        self,
+        cfg: ServiceConfig[SchedulerSettings],
+        *,
+        bus: BusBase | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_ms: Callable[[], int] = unix_ms,
+        threaded: bool = True,
+    ):
         self.cfg = cfg
         self.core = SchedulerCore(cfg.service.core_config())
-        self.bus = Bus(cfg.broker, cfg.rig.name, "scheduler", config_digest=cfg.digest)
+        self.bus = bus or Bus(cfg.broker, cfg.rig.name, "scheduler", config_digest=cfg.digest)
+        self.clock, self.wall_ms = clock, wall_ms
+        self.threaded = threaded
         self._queue: queue.Queue[Any] = queue.Queue()
+        self._inline = threading.Lock()  # threaded=False: one input at a time, whoever delivers it
         self._thread: threading.Thread | None = None
         self._camera_labels: set[str] = set()
 
@@ -62,12 +76,14 @@ class SchedulerService:
         # the camera-service's last will says nothing about each camera's retained status: when the
         # service itself goes offline, every camera it announced is gone too
         b.subscribe_event(EventType.SERVICE_STATUS, self._on_camera_service_status, service="camera_service")
-        # raw, so that an invalid request is answered on control/result too, not only with fgc.error
-        b.subscribe_raw(b.topic(CONTROL), self._on_control_raw, qos=1)
-        b.subscribe_raw(b.topic(STATE), self._on_state_raw, qos=1)
+        # an invalid request is answered on control/result too (on_invalid), not only with fgc.error
+        b.subscribe_event(EventType.CONTROL_SET, self._on_control, on_invalid=self._on_invalid_control)
+        # only the retained copy found at (re)connect matters; live copies are the echo of our own publishes
+        b.subscribe_event(EventType.SCHEDULER_STATE, self._on_state, retained_only=True)
         b.on_connect_hooks.append(lambda: self._put(Connected()))
-        self._thread = threading.Thread(target=self._run, name="scheduler-core", daemon=True)
-        self._thread.start()
+        if self.threaded:
+            self._thread = threading.Thread(target=self._run, name="scheduler-core", daemon=True)
+            self._thread.start()
         b.start()
 
     def stop(self) -> None:
@@ -77,7 +93,22 @@ class SchedulerService:
         self.bus.stop()
 
     def _put(self, item: Input) -> None:
-        self._queue.put(item)
+        if self.threaded:
+            self._queue.put(item)
+            return
+        with self._inline:
+            self._fire_due_locked()
+            self._handle(item)
+
+    def fire_due(self) -> None:
+        """threaded=False: fire the core's timer if its deadline has passed on the injected clock."""
+        with self._inline:
+            self._fire_due_locked()
+
+    def _fire_due_locked(self) -> None:
+        deadline = self.core.next_deadline()
+        if deadline is not None and self.clock() >= deadline:
+            self._handle(TimerFired())
 
     # ---- bus handlers (network thread) ------------------------------------------------------------
     def _on_camera_status(self, ev: Event) -> None:
@@ -93,70 +124,26 @@ class SchedulerService:
         d = ev.data
         self._put(MotorEvent(d["kind"], d.get("command_id"), d.get("reason")))
 
-    def _parse(self, msg: RawMessage, event_type: str) -> dict | None:
-        """The validated envelope, or None after an fgc.error (the bus's checks, for a raw subscription)."""
-        try:
-            env = self.bus.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
-            if env["type"] != event_type:
-                raise InvalidMessage(
-                    ErrorCode.INPUT_UNEXPECTED_TYPE,
-                    f"type {env['type']!r} not accepted on {msg.topic} (expected {event_type!r})",
-                )
-        except InvalidMessage as exc:
-            log.warning("rejected message on %s: %s", msg.topic, exc)
-            self.bus.error(exc.code, str(exc), topic=msg.topic, input=msg.payload)
-            return None
-        return env
+    def _on_control(self, ev: Event) -> None:
+        self._put(ControlRequest(ev.id, ev.data))
 
-    def _on_control_raw(self, msg: RawMessage) -> None:
-        env = self._parse(msg, CONTROL)
-        if env is None:
-            self._answer_invalid(msg.payload)
-            return
-        self._put(ControlRequest(env["id"], env["data"]))
-
-    def _answer_invalid(self, payload: bytes) -> None:
+    def _on_invalid_control(self, rejection: Rejection, msg: RawMessage) -> None:
         """A request that failed validation still gets a rejected result when it can be correlated."""
-        if len(payload) > MAX_PAYLOAD_BYTES:
-            return
-        try:
-            env = loads_strict(payload)
-        except (ValueError, UnicodeDecodeError):
-            return
-        if not isinstance(env, dict) or env.get("type") != CONTROL:
-            return
-        rid = env.get("id")
-        data = env.get("data") if isinstance(env.get("data"), dict) else {}
-        corr = data.get("correlation_id")
-        corr = corr if isinstance(corr, str) and 0 < len(corr) <= 64 else rid
-        if not isinstance(corr, str) or not 0 < len(corr) <= 64:
-            return
-        result: dict[str, Any] = {
-            "correlation_id": corr,
-            "accepted": False,
-            "reason": "request does not match fgc.control.set.v1 (see the fgc.error event)",
-        }
-        if isinstance(rid, str) and 0 < len(rid) <= 64:
-            result["request_id"] = rid
-        self.bus.publish(EventType.CONTROL_RESULT, result)
+        result = invalid_request_result(rejection.document, EventType.CONTROL_SET)
+        if result is not None:
+            self.bus.publish(EventType.CONTROL_RESULT, result)
 
-    def _on_state_raw(self, msg: RawMessage) -> None:
-        # only the retained copy found at (re)connect matters; live copies are the echo of our own publishes
-        if not msg.retain or not msg.payload:
+    def _on_state(self, ev: Event) -> None:
+        if ev.envelope["source"] != self.bus.source:
+            log.warning("retained state from %s, not %s: ignored", ev.envelope["source"], self.bus.source)
             return
-        env = self._parse(msg, STATE)
-        if env is None:
-            return
-        if env["source"] != self.bus.source:
-            log.warning("retained state from %s, not %s: ignored", env["source"], self.bus.source)
-            return
-        self._put(RestoreState(env["data"]))
+        self._put(RestoreState(ev.data))
 
     # ---- the worker --------------------------------------------------------------------------------
     def _run(self) -> None:
         while True:
             deadline = self.core.next_deadline()
-            now = time.monotonic()
+            now = self.clock()
             if deadline is not None and now >= deadline:
                 item: Any = TimerFired()  # a due timer goes before a backlog of telemetry
             else:
@@ -166,14 +153,17 @@ class SchedulerService:
                     item = TimerFired()
             if item is _STOP:
                 return
-            try:
-                outputs = self.core.handle(item, time.monotonic(), unix_ms())
-            except Exception as exc:  # a core bug must not stop the scheduler; report it
-                log.exception("core failed on %r", item)
-                self.bus.error(ErrorCode.SCHEDULER_INTERNAL, f"{type(exc).__name__}: {exc}", input=repr(item))
-                continue
-            for out in outputs:
-                self._emit(out)
+            self._handle(item)
+
+    def _handle(self, item: Input) -> None:
+        try:
+            outputs = self.core.handle(item, self.clock(), self.wall_ms())
+        except Exception as exc:  # a core bug must not stop the scheduler; report it
+            log.exception("core failed on %r", item)
+            self.bus.error(ErrorCode.SCHEDULER_INTERNAL, f"{type(exc).__name__}: {exc}", input=repr(item))
+            return
+        for out in outputs:
+            self._emit(out)
 
     def _emit(self, out: Publish | ErrorOut) -> None:
         try:
@@ -185,5 +175,5 @@ class SchedulerService:
             log.exception("could not publish %r", out)
 
 
-def build(cfg: ServiceConfig[SchedulerSettings]) -> SchedulerService:
-    return SchedulerService(cfg)
+def build(cfg: ServiceConfig[SchedulerSettings], bus: BusBase | None = None) -> SchedulerService:
+    return SchedulerService(cfg, bus=bus)
