@@ -150,3 +150,17 @@ def stack(tmp_path: Path, service_env):
     yield make
     for s in stacks:
         s.stop_all()
+
+
+@pytest.fixture
+def fake_broker():
+    """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
+    message a client published must validate, sit on its registry topic and carry the registry's
+    QoS and retain flag (tests/fixtures/contract_check.py); input a test injected is exempt."""
+    from fgc_common.fakebus import FakeBroker
+    from tests.fixtures.fakes import check_everything_carried
+
+    broker = FakeBroker()
+    yield broker
+    bad = check_everything_carried(broker)
+    assert not bad, "messages that break the contract:\n" + "\n".join(bad)

@@ -124,13 +124,14 @@ class FakeBroker:
 
     # ---- what tests look at ------------------------------------------------------------------
     def sent_by(self, service: str, event_type: str | None = None) -> list[Sent]:
-        """Every envelope a service published (matched by its source fgc/<rig>/<service>), in order."""
+        """Every envelope a service published (matched by its source fgc/<rig>/<service>), in order;
+        a test's injected messages do not count, even in the service's name."""
         with self._lock:
             sent = list(self.sent)
         out = []
         for m in sent:
             env = m.envelope
-            if env is None or not str(env.get("source", "")).endswith("/" + service):
+            if m.test_input or env is None or not str(env.get("source", "")).endswith("/" + service):
                 continue
             if event_type is None or env.get("type") == event_type:
                 out.append(m)

@@ -17,6 +17,7 @@ from fgc_common.bus import Bus, Event, RawMessage, Rejection
 from fgc_common.bus_base import BusBase
 from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
+from fgc_common.envelope import new_id
 from fgc_common.registry import ErrorCode, EventType
 
 from .config import SchedulerSettings
@@ -53,9 +54,10 @@ class SchedulerService:
         clock: Callable[[], float] = time.monotonic,
         wall_ms: Callable[[], int] = unix_ms,
         threaded: bool = True,
+        new_id: Callable[[], str] = new_id,
     ):
         self.cfg = cfg
-        self.core = SchedulerCore(cfg.service.core_config())
+        self.core = SchedulerCore(cfg.service.core_config(), new_id=new_id)
         self.bus = bus or Bus(cfg.broker, cfg.rig.name, "scheduler", config_digest=cfg.digest)
         self.clock, self.wall_ms = clock, wall_ms
         self.threaded = threaded

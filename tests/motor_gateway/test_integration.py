@@ -1,13 +1,14 @@
-"""motor-gateway <-> motor-sim as real processes over a real pty and TCP, against a real Mosquitto."""
+"""motor-gateway <-> motor-sim as real processes over a real pty and TCP, against a real Mosquitto.
+
+The shell's own behaviour (exact events, bad bus input, retained commands, garbage from the firmware)
+is in test_shell.py on the FakeBus."""
 
 from __future__ import annotations
 
-import json
 import time
 
 import pytest
 
-from fgc_common.envelope import make_envelope
 from tests.motor_gateway.helpers import (
     assert_gateway_messages_valid,
     link_events,
@@ -82,46 +83,6 @@ def test_sim_killed_and_restarted_link_down_then_up(transport, rig_config, stack
     assert_gateway_messages_valid(probe)
 
 
-def test_bad_bus_input_is_an_error_event_and_nothing_moves(rig_config, stack, probe):
-    start(stack, transport_config(rig_config, "pty"))
-    probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data["kind"] == "link_up", timeout=15)
-    topic = "fgc/rig1/motor/cmd"
-    probe.send_raw(topic, b"{not json")
-    probe.send_raw(topic, b'{"command_id": "n", "action": "move", "yaw_deg": NaN, "pitch_deg": 0}')
-    probe.send(topic, "fgc.motor.cmd.v1", {"command_id": "a", "action": "jump"})
-    probe.send(topic, "fgc.motor.cmd.v1", {"command_id": "b", "action": "move", "yaw_deg": 10.0})
-    probe.send(topic, "fgc.motor.cmd.v1", {"command_id": "c", "action": "move", "yaw_deg": "10", "pitch_deg": 0})
-    probe.send(topic, "fgc.motor.telemetry.v1", {"yaw": {}, "received_unix_ms": 0})
-    probe.send(
-        topic,
-        "fgc.motor.telemetry.v1",
-        {
-            "received_unix_ms": 0,
-            "yaw": {"state": "idle", "counts": 0, "degrees": 0.0, "flags": 1, "standstill": True, "fault": False},
-        },
-    )
-    # NaN inside an otherwise valid envelope
-    env = probe.send(topic, "fgc.motor.cmd.v1", {"command_id": "d", "action": "stop"})
-    raw = (
-        b'{"specversion":"1.0","id":"x1","source":"fgc/rig1/test_probe","type":"fgc.motor.cmd.v1",'
-        b'"time":"' + env["time"].encode() + b'","datacontenttype":"application/json",'
-        b'"dataschema":"urn:fgc:schema:fgc.motor.cmd.v1","sequence":9,'
-        b'"data":{"command_id":"e","action":"move","yaw_deg":NaN,"pitch_deg":1}}'
-    )
-    probe.send_raw(topic, raw)
-    errors = probe.wait_type("fgc.error.v1", count=8, where=lambda m: m.data["service"] == "motor_gateway")
-    codes = [e.data["code"] for e in errors]
-    assert codes.count("input.malformed_json") == 3 and codes.count("input.invalid_data") == 4
-    assert codes.count("input.unexpected_type") == 1
-    assert outcome(probe, env["data"]["command_id"])["kind"] == "accepted"  # the valid stop still works
-    time.sleep(0.5)
-    events = probe.of_type("fgc.motor.event.v1")
-    assert not [m for m in events if m.data.get("command_id") in {"n", "a", "b", "c", "e"}]
-    tele = probe.of_type("fgc.motor.telemetry.v1", topic="fgc/rig1/motor/telemetry")
-    assert tele and all(m.data["yaw"]["counts"] == 0 and m.data["pitch"]["counts"] == 0 for m in tele)
-    assert_gateway_messages_valid(probe)
-
-
 def test_fault_switch_reports_fault_and_refuses_moves(rig_config, stack, probe):
     import signal
 
@@ -152,28 +113,3 @@ def test_broker_restart_the_gateway_resumes_by_itself(rig_config, stack, probe, 
     telemetry_at(probe, -20.0, 10.0, after=restarted)
     assert s.alive("motor_gateway") and s.alive("motor_sim")
     assert not link_events(probe, "link_down")  # the serial link never noticed
-
-
-def test_a_retained_command_is_never_executed_and_stop_reports_link_down(rig_config, stack, probe):
-    # a stale command left retained on the broker must not move the rig when the gateway starts
-    env = make_envelope(
-        "fgc/rig1/test_probe",
-        "fgc.motor.cmd.v1",
-        {"command_id": "stale", "action": "move", "yaw_deg": 45.0, "pitch_deg": 10.0},
-        1,
-    )
-    probe.send_raw("fgc/rig1/motor/cmd", json.dumps(env), retain=True)
-    s = start(stack, transport_config(rig_config, "pty"))
-    ev = probe.wait_type(
-        "fgc.motor.event.v1",
-        where=lambda m: m.data.get("command_id") == "stale" and m.data["kind"] == "rejected",
-        timeout=15,
-    )[0].data
-    assert "retained" in ev["reason"]
-    probe.wait_type("fgc.motor.telemetry.v1", count=10)
-    assert all(m.data["yaw"]["counts"] == 0 for m in probe.of_type("fgc.motor.telemetry.v1"))
-    probe.send_raw("fgc/rig1/motor/cmd", b"", retain=True)  # clear the retained message
-    s.stop("motor_gateway")
-    down = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data["kind"] == "link_down")[0].data
-    assert down["reason"] == "gateway stopping"
-    assert_gateway_messages_valid(probe)

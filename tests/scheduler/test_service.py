@@ -1,12 +1,11 @@
-"""The scheduler process against a real Mosquitto: messages in from the probe, exact publishes out."""
+"""The scheduler as a real process against a real Mosquitto: what only a broker and the process show
+(its worker thread and real timers, the retained state across a restart). Everything else about the
+shell, bad input and error replies included, is in test_shell.py on the FakeBus."""
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
-from fgc_common.envelope import make_envelope
 from fgc_common.schemas import store
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -109,109 +108,6 @@ def test_cycle_without_cameras_move_settle_trigger_advance(broker, probe, stack,
     ]
 
 
-def test_capture_waits_for_frames_from_online_cameras_and_times_out_naming_the_missing(
-    broker, probe, stack, rig_config
-):
-    for label in ("cam0", "cam1"):  # retained status, as the camera-service publishes it
-        env = make_envelope(f"{RIG}/camera_service", "fgc.camera.status.v1", {"label": label, "online": True}, 1)
-        probe.send_raw(f"{RIG}/camera/{label}/status", json.dumps(env), retain=True)
-    start(stack, rig_config, probe, trigger_timeout_s=1.5)
-    move_and_settle(probe, 0.0)
-    trig = probe.wait_type("fgc.camera.trigger.v1")[0].data
-    probe.send(
-        f"{RIG}/camera/cam0/frame",
-        "fgc.camera.frame.v1",
-        {
-            "capture_id": trig["capture_id"],
-            "label": "cam0",
-            "spool_path": "/tmp/x",
-            "width": 4,
-            "height": 4,
-            "pixel_format": "Mono8",
-            "unix_ms": trig["unix_ms"],
-            "yaw_deg": 0.0,
-            "pitch_deg": 0.0,
-            "frame_id": 1,
-        },
-    )
-    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.trigger_timeout")[0]
-    assert "cam1" in err.data["message"] and "cam0" not in err.data["message"]
-    assert err.data["capture_id"] == trig["capture_id"]
-    st = probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["grid_index"] == 1)[0]
-    assert st.data["phase"] == "idle" and st.data["last_error"].startswith("scheduler.trigger_timeout")
-
-
-def test_camera_service_going_offline_releases_a_waiting_capture(broker, probe, stack, rig_config):
-    env = make_envelope(f"{RIG}/camera_service", "fgc.camera.status.v1", {"label": "cam0", "online": True}, 1)
-    probe.send_raw(f"{RIG}/camera/cam0/status", json.dumps(env), retain=True)
-    start(stack, rig_config, probe, trigger_timeout_s=60.0)
-    move_and_settle(probe, 0.0)
-    trig = probe.wait_type("fgc.camera.trigger.v1")[0].data
-    # the camera-service dies: its last will is the only thing the broker publishes for it
-    will = make_envelope(
-        f"{RIG}/camera_service",
-        "fgc.service.status.v1",
-        {"service": "camera_service", "state": "offline", "version": "0"},
-        0,
-    )
-    probe.send_raw(f"{RIG}/camera_service/status", json.dumps(will), retain=True)
-    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.camera_lost")[0]
-    assert err.data["capture_id"] == trig["capture_id"]
-    st = probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["grid_index"] == 1)[0]
-    assert st.data["last_capture"]["capture_id"] == trig["capture_id"]
-
-
-def test_control_requests_are_answered_and_bad_input_is_rejected_without_a_state_change(
-    broker, probe, stack, rig_config
-):
-    s = start(stack, rig_config, probe, active=False)
-    topic = f"{RIG}/control/set"
-    n_states = len(ours(probe, "fgc.scheduler.state.v1"))
-    ok = probe.send(topic, "fgc.control.set.v1", {"interval_s": 5.0, "correlation_id": "op-1"})
-    res = probe.wait_type("fgc.control.result.v1")[0]
-    assert res.data == {
-        "correlation_id": "op-1",
-        "request_id": ok["id"],
-        "accepted": True,
-        "applied": {"interval_s": 5.0},
-    }
-    probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["interval_s"] == 5.0)
-    n_states = len(ours(probe, "fgc.scheduler.state.v1"))
-
-    probe.send_raw(topic, b"{not json")
-    probe.send_raw(topic, b'{"specversion": "1.0", "data": {"target_hdg": NaN}}')
-    probe.send_raw(topic, b"x" * (64 * 1024 + 1))
-    bad_code = probe.send(topic, "fgc.control.set.v1", {"control_code": 5, "correlation_id": "op-2"})
-    bad_hdg = probe.send(topic, "fgc.control.set.v1", {"control_code": 1, "target_hdg": 400.0})
-    probe.send(topic, "fgc.control.set.v1", {"correlation_id": "op-4"})
-    errors = probe.wait_type("fgc.error.v1", count=5)
-    assert [e.data["code"] for e in errors] == [
-        "input.malformed_json",
-        "input.malformed_json",
-        "input.too_large",
-        "input.invalid_data",
-        "input.invalid_data",
-    ]
-    assert all(e.data["service"] == "scheduler" and e.data["topic"] == topic for e in errors)
-    assert "control_code" in errors[3].data["message"] and "target_hdg" in errors[4].data["message"]
-    results = probe.wait_type("fgc.control.result.v1", count=4)[1:]
-    assert [(r.data["correlation_id"], r.data["accepted"]) for r in results] == [
-        ("op-2", False),
-        (bad_hdg["id"], False),
-        ("op-4", False),
-    ]
-    assert results[0].data["request_id"] == bad_code["id"] and "empty request" in results[2].data["reason"]
-    # the semantically bad request got no fgc.error from the bus, only its rejected result
-    assert len(probe.of_type("fgc.error.v1")) == 5
-    probe.send(topic, "fgc.control.set.v1", {"active": True, "correlation_id": "op-5"})
-    probe.wait_type("fgc.control.result.v1", count=5)
-    probe.wait_type("fgc.scheduler.state.v1", where=lambda m: m.data["active"] is True)
-    states = ours(probe, "fgc.scheduler.state.v1")[n_states:]
-    assert [s.data["active"] for s in states] == [True]  # only the good request changed the state
-    assert states[0].data["interval_s"] == 5.0 and states[0].data["control_code"] == 0
-    assert "Traceback" not in s.log("scheduler")
-
-
 def test_restart_resumes_from_the_retained_state(broker, probe, stack, rig_config):
     s = start(stack, rig_config, probe)
     topic = f"{RIG}/control/set"
@@ -231,56 +127,3 @@ def test_restart_resumes_from_the_retained_state(broker, probe, stack, rig_confi
     telemetry(probe, 3.0)
     cmd = probe.wait_type("fgc.motor.cmd.v1")[0]
     assert cmd.data["yaw_deg"] == 10.0  # waypoint 1: the retained index
-
-
-def test_move_timeout_and_rejection_over_the_bus(broker, probe, stack, rig_config):
-    start(stack, rig_config, probe, move_timeout_s=1.0)
-    telemetry(probe, 5.0, still=False)
-    first = probe.wait_type("fgc.motor.cmd.v1")[0].data
-    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.move_timeout")[0]
-    assert first["command_id"] in err.data["message"]
-    cmds = probe.wait_type("fgc.motor.cmd.v1", count=3)
-    assert cmds[1].data["action"] == "stop"
-    second = cmds[2].data
-    assert (second["action"], second["yaw_deg"]) == ("move", 10.0)  # waypoint 0 skipped
-    probe.send(
-        f"{RIG}/motor/event",
-        "fgc.motor.event.v1",
-        {"kind": "rejected", "command_id": second["command_id"], "reason": "pitch outside limits"},
-    )
-    err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "scheduler.move_rejected")[0]
-    assert "pitch outside limits" in err.data["message"]
-    third = probe.wait_type("fgc.motor.cmd.v1", count=4)[3].data
-    assert (third["action"], third["yaw_deg"]) == ("move", 20.0)
-
-
-def test_bad_input_on_the_other_topics_is_an_error_and_changes_nothing(broker, probe, stack, rig_config):
-    env = make_envelope("fgc/rig1/scheduler", "fgc.scheduler.state.v1", {"phase": "nonsense"}, 1)
-    probe.send_raw(f"{RIG}/scheduler/state", json.dumps(env), retain=True)  # a corrupt retained state
-    s = start(stack, rig_config, probe)
-    err = probe.wait_type("fgc.error.v1")[0].data
-    assert (err["code"], err["topic"]) == ("input.invalid_data", f"{RIG}/scheduler/state")
-    st = probe.wait_for(
-        lambda _: ours(probe, "fgc.scheduler.state.v1", exclude=frozenset({env["id"]})),
-        what="the scheduler's own state",
-    )[-1].data
-    assert (st["phase"], st["grid_index"], st["interval_s"]) == ("idle", 0, FAST["interval_s"])  # from config
-    probe.messages.clear()
-    n_states = len(ours(probe, "fgc.scheduler.state.v1"))
-    probe.send(f"{RIG}/motor/telemetry", "fgc.motor.telemetry.v1", {"received_unix_ms": 1})  # no yaw
-    probe.send_raw(f"{RIG}/motor/event", b'{"kind": "accepted"')
-    probe.send(f"{RIG}/camera/cam0/frame", "fgc.camera.frame.v1", {"capture_id": "bad id!", "label": "cam0"})
-    probe.send(f"{RIG}/camera/cam0/status", "fgc.camera.status.v1", {"label": "cam0", "online": "yes"})
-    errors = probe.wait_type("fgc.error.v1", count=4)
-    assert sorted(e.data["code"] for e in errors) == ["input.invalid_data"] * 3 + ["input.malformed_json"]
-    assert {e.data["topic"] for e in errors} == {
-        f"{RIG}/motor/telemetry",
-        f"{RIG}/motor/event",
-        f"{RIG}/camera/cam0/frame",
-        f"{RIG}/camera/cam0/status",
-    }
-    # still alive and unchanged: a valid request is answered, no state was published for the bad input
-    probe.send(f"{RIG}/control/set", "fgc.control.set.v1", {"active": True})
-    probe.wait_type("fgc.control.result.v1")
-    assert len(ours(probe, "fgc.scheduler.state.v1")) == n_states
-    assert s.alive("scheduler") and "Traceback" not in s.log("scheduler")
