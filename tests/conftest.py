@@ -41,10 +41,14 @@ def broker(tmp_path: Path):
 
 @pytest.fixture
 def probe(broker: Broker):
-    """Records every message under fgc/#; see tests/fixtures/bus_probe.py."""
+    """Records every message under fgc/#; see tests/fixtures/bus_probe.py. At teardown everything it
+    saw, except what the test sent through it, must keep the contract (validate, registry topic,
+    publisher and QoS)."""
     p = Probe(broker.host, broker.port)
     yield p
     p.close()
+    bad = p.check()
+    assert not bad, "messages seen on the bus that break the contract:\n" + "\n".join(bad[:20])
 
 
 def _deep_merge(base: dict, override: dict) -> dict:

@@ -3,6 +3,7 @@ over GigE Vision on loopback. Each test says messages in -> files and events out
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
@@ -12,13 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.fixtures.wait import wait_until
+
 from . import pattern
+from .conftest import RIG, read_spool
 
 try:  # the encoder-worker's spool reader, when that service is present in this checkout
     from encoder_worker import spool as encoder_spool
 except ImportError:  # pragma: no cover
     encoder_spool = None
-from .conftest import RIG, read_spool
 
 pytestmark = pytest.mark.integration
 
@@ -88,19 +91,22 @@ def test_killed_camera_goes_offline_others_keep_capturing_and_it_comes_back(came
     killed_at = time.monotonic()
     rig.cams[1].kill()
     # keep triggering like the scheduler would; cam1 must go offline, the rest keep delivering
-    n = 0
-    deadline = time.monotonic() + 20
-    while rig.status("cam1")["online"] and time.monotonic() < deadline:
-        rig.trigger(f"during-{n}")
-        time.sleep(0.3)
-        n += 1
+    n = itertools.count()
+    wait_until(
+        lambda: rig.trigger(f"during-{next(n)}") and not rig.status("cam1")["online"],
+        20,
+        "cam1 offline while triggers keep coming",
+        interval=0.3,
+    )
     off = rig.wait_status("cam1", False, after=killed_at, timeout=1)
     assert off["reason"]
     for i in range(5):
         rig.trigger(f"off-{i}")
         frames = rig.wait_frames(f"off-{i}", 3)
         assert sorted(f.data["label"] for f in frames) == ["cam0", "cam2", "cam3"]
-    time.sleep(0.5)
+    # the service itself says cam1 is offline: it was never handed off-4, so no frame can follow
+    rig.trigger("probe-cam1", labels=["cam1"])
+    rig.probe.wait_for(lambda _: rig.errors("probe-cam1", "camera.offline"), 5, "camera.offline for cam1")
     assert not rig.frames(label="cam1", capture_id="off-4")
 
     restarted_at = time.monotonic()
@@ -141,7 +147,18 @@ def test_packet_loss_frames_are_whole_or_reported(camera_rig, reference_tables):
                 assert errs[0].data["code"] in ("camera.frame_incomplete", "camera.timeout")
                 assert not spool.exists(), f"{spool} written for a failed frame"
     assert not list(rig.spool.glob(".*.tmp"))
-    time.sleep(2.5)  # the retained status is refreshed every 2 s
+    # the retained status (refreshed at most every 2 s) catches up with the frames reported failed
+    rig.probe.wait_for(
+        lambda _: (
+            sum(
+                rig.status(e["label"])["stats"]["incomplete"] + rig.status(e["label"])["stats"]["timeouts"]
+                for e in rig.entries
+            )
+            >= failed
+        ),
+        10,
+        "the status counters to include every failed frame",
+    )
     stats = [rig.status(e["label"])["stats"] for e in rig.entries]
     incomplete = sum(s["incomplete"] + s["timeouts"] for s in stats)
     missing = sum(s["missing_packets"] for s in stats)
@@ -202,14 +219,16 @@ def test_duplicate_capture_id_is_ignored(camera_rig):
     mtimes = {f.data["label"]: os.stat(f.data["spool_path"]).st_mtime_ns for f in first}
     rig.trigger("dup-1")
     rig.trigger("other-1")
+    # each camera takes its captures in order and announces them in order on its own topic: a frame
+    # for the repeated dup-1 would come before that camera's other-1 frame
     rig.wait_frames("other-1", 2)
-    time.sleep(0.5)
     assert len(rig.frames("dup-1")) == 2
     assert {f.data["label"]: os.stat(f.data["spool_path"]).st_mtime_ns for f in first} == mtimes
     # named labels: only that camera
     rig.trigger("only-1", labels=["cam1"])
     only = rig.wait_frames("only-1", 1)
-    time.sleep(0.5)
+    rig.trigger("after-only")  # both cameras, after only-1: once both answered, cam0 had its chance
+    rig.wait_frames("after-only", 2)
     assert [f.data["label"] for f in rig.frames("only-1")] == ["cam1"] == [only[0].data["label"]]
     rig.assert_all_valid()
 
@@ -278,13 +297,14 @@ def test_broker_restart_reconnects_resubscribes_and_republishes(camera_rig, brok
     )
     assert svc
     rig.wait_status("cam0", True, after=restarted, timeout=10)
-    deadline = time.monotonic() + 10
-    while not rig.frames("after-restart") and time.monotonic() < deadline:
-        # the trigger subscription must have been renewed on reconnect; a trigger sent before that is
-        # simply lost, so repeat it (the service drops repeats of a capture id it already took)
-        rig.trigger("after-restart")
-        time.sleep(1.0)
-    assert rig.frames("after-restart"), "no frame after the broker restart"
+    # the trigger subscription must have been renewed on reconnect; a trigger sent before that is
+    # simply lost, so repeat it (the service drops repeats of a capture id it already took)
+    wait_until(
+        lambda: rig.trigger("after-restart") and rig.frames("after-restart"),
+        10,
+        "a frame after the broker restart",
+        interval=1.0,
+    )
     rig.assert_all_valid()
 
 
@@ -318,7 +338,7 @@ def test_service_started_before_the_broker_connects_when_it_comes(camera_rig, br
     assert rig.stack.stop("camera_service") == 0
     broker.stop()
     rig.start_service()  # no broker: it must keep trying
-    time.sleep(2.5)
+    time.sleep(2.5)  # the thing under test: 2.5 s without a broker, and the service is still there
     assert rig.stack.alive("camera_service")
     broker.start()
     back = time.monotonic()
@@ -331,9 +351,10 @@ def test_service_started_before_the_broker_connects_when_it_comes(camera_rig, br
         30,
         "service online",
     )
-    deadline = time.monotonic() + 15
-    while not rig.frames("late-broker") and time.monotonic() < deadline:
-        rig.trigger("late-broker")
-        time.sleep(1.0)
-    assert rig.frames("late-broker")
+    wait_until(
+        lambda: rig.trigger("late-broker") and rig.frames("late-broker"),
+        15,
+        "a frame once the broker came",
+        interval=1.0,
+    )
     rig.assert_all_valid()

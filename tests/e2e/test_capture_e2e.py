@@ -15,7 +15,6 @@ and at least K captures are whole. The recorder must hold every published event 
 from __future__ import annotations
 
 import collections
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from tests.camera_service import pattern
 from tests.camera_service.conftest import BINARY, camera_entry, reference_tables, schemas  # noqa: F401 (fixtures)
 from tests.encoder_worker.helpers import DJXL, djxl_decode
 from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers the fixture)
+from tests.fixtures.wait import wait_until
 
 pytestmark = [pytest.mark.integration]
 
@@ -183,12 +183,21 @@ def test_k_captures_become_4k_decodable_jxl_files_through_an_encoder_crash(
     # of those events) lists every capture with its four files
     for name in ("camera_service", "encoder_worker", "motor_gateway", "motor_sim"):
         s.stop(name)
-    time.sleep(1.5)  # the recorder commits within batch_ms; let the last offline statuses land
-    published = {m.json["id"] for m in list(probe.messages)}
-    s.stop("recorder")
     from recorder import query
 
-    conn = query.connect(tmp_path / "run" / "events.sqlite")
+    db = tmp_path / "run" / "events.sqlite"
+    published = {m.json["id"] for m in list(probe.messages)}  # the last offline statuses included
+
+    def recorded_ids() -> set[str]:
+        conn = query.connect(db)
+        try:
+            return {e.id for e in query.iter_events(conn)}
+        finally:
+            conn.close()
+
+    wait_until(lambda: published <= recorded_ids(), 20, "the recorder to commit everything published", interval=0.2)
+    s.stop("recorder")
+    conn = query.connect(db)
     recorded = [e.id for e in query.iter_events(conn)]
     assert len(recorded) == len(set(recorded)), "an event was stored twice"
     missing = published - set(recorded)

@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from encoder_worker import spool
-from tests.fixtures.bus_probe import Received
 
 DJXL = shutil.which("djxl") or "/usr/bin/djxl"
 
@@ -95,52 +93,3 @@ def frame_event(path: Path, header: dict) -> dict:
         "serial",
     )
     return {"spool_path": str(path), **{k: header[k] for k in keys if k in header}}
-
-
-class SessionObserver:
-    """A paho client with a persistent session (clean start off): it gets what was published while it
-    was reconnecting after a broker restart, which the fgc/# probe (clean session) can miss."""
-
-    def __init__(self, host: str, port: int, topic: str, client_id: str = "fgc-test-observer"):
-        import threading
-
-        import paho.mqtt.client as mqtt
-        from paho.mqtt.packettypes import PacketTypes
-        from paho.mqtt.properties import Properties
-
-        self.messages: list[Received] = []
-        self._cond = threading.Condition()
-        self._subscribed = threading.Event()
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5)
-        self.client.reconnect_delay_set(min_delay=0.2, max_delay=1)
-
-        def on_connect(c, u, flags, rc, props):
-            if not flags.session_present:
-                c.subscribe(topic, qos=1)
-
-        def on_message(c, u, msg):
-            with self._cond:
-                self.messages.append(Received(msg.topic, msg.payload, bool(msg.retain), time.monotonic()))
-                self._cond.notify_all()
-
-        self.client.on_connect = on_connect
-        self.client.on_subscribe = lambda *a: self._subscribed.set()
-        self.client.on_message = on_message
-        props = Properties(PacketTypes.CONNECT)
-        props.SessionExpiryInterval = 600
-        self.client.connect(host, port, clean_start=False, properties=props)
-        self.client.loop_start()
-        assert self._subscribed.wait(10), "observer could not subscribe"
-
-    def wait(self, count: int, timeout: float) -> list[Received]:
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while len(self.messages) < count:
-                left = deadline - time.monotonic()
-                assert left > 0, f"observer got {len(self.messages)} of {count} messages in {timeout}s"
-                self._cond.wait(min(left, 0.2))
-            return list(self.messages)
-
-    def close(self) -> None:
-        self.client.loop_stop()
-        self.client.disconnect()

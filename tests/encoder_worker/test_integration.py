@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 from fgc_common.schemas import store
+from tests.fixtures.bus_probe import Probe
+from tests.fixtures.wait import wait_until
 
-from .helpers import SessionObserver, asymmetric, djxl_decode, needs_djxl, write_frame
+from .helpers import asymmetric, djxl_decode, needs_djxl, write_frame
 
 pytestmark = [pytest.mark.integration, needs_djxl]
 
@@ -83,30 +85,30 @@ def check_stored(msg, header, img, tmp_path, lossless=True):
 @pytest.mark.timeout(60)
 def test_spool_file_is_kept_until_the_stored_event_is_acknowledged(broker, probe, rig_config, stack, tmp_path):
     cfg, spool_dir, _ = worker_config(rig_config, tmp_path)
-    start_worker(stack, cfg, probe)
+    s = start_worker(stack, cfg, probe)
     # the worker may announce before the probe has reconnected: a persistent session does not miss it
-    observer = SessionObserver(broker.host, broker.port, "fgc/rig1/image/+/stored")
-    time.sleep(1.5)  # let the broker save the observer's session (autosave) before it is killed
+    subscribed_at = time.time()
+    observer = Probe(broker.host, broker.port, "fgc/rig1/image/+/stored", "fgc-test-observer", persistent=True)
+    saved = broker.workdir / "mosquitto.db"
+    wait_until(
+        lambda: saved.exists() and saved.stat().st_mtime > subscribed_at,
+        10,
+        "the broker to save the observer's session",
+    )
     broker.kill()
     img = asymmetric(16, 24)
     path, header = write_frame(spool_dir, "cap-nb", "cam0", img, "Mono8")
     jxl = tmp_path / "data" / "cam0" / f"{header['unix_ms']}.jxl"
-    deadline = time.monotonic() + 20
-    while not jxl.exists() and time.monotonic() < deadline:  # the spool scan takes it; no broker to ack
-        time.sleep(0.1)
-    assert jxl.exists(), "frame never encoded while the broker was down"
-    time.sleep(3.0)  # longer than publish_timeout_s: at least one announce attempt failed
+    wait_until(jxl.exists, 20, "the frame encoded while the broker is down (the spool scan takes it)")
+    wait_until(lambda: "no PUBACK for cap-nb" in s.log("encoder_worker"), 20, "an announcement that got no PUBACK")
     assert path.exists(), "spool file deleted without a PUBACK"
     inode = jxl.stat().st_ino
     broker.start()
     try:
-        msg = observer.wait(1, timeout=40)[0]
+        msg = observer.wait_type("fgc.image.stored.v1", timeout=40)[0]
+        assert not observer.check()
     finally:
         observer.close()
     check_stored(msg, header, img, tmp_path)
     assert jxl.stat().st_ino == inode, "the retry encoded and wrote the file again instead of only announcing"
-    for _ in range(50):
-        if not path.exists():
-            break
-        time.sleep(0.1)
-    assert not path.exists()
+    wait_until(lambda: not path.exists(), 5, "the spool file deleted after the PUBACK")

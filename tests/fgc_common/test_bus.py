@@ -1,8 +1,8 @@
-"""The bus client against a real Mosquitto: status + last will, validation, error events, reconnect."""
+"""The bus client against a real Mosquitto, for what only a broker shows: the retained status and the
+last will, reconnect with re-subscription, a persistent session queueing while the client is away.
+Validation, error events and dispatch are BusBase's, tested once on the FakeBus (test_fakebus.py)."""
 
 from __future__ import annotations
-
-import pytest
 
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.config import BrokerSettings
@@ -25,79 +25,6 @@ def test_online_status_is_retained_and_last_will_marks_offline(broker, probe):
     # kill the connection without a clean disconnect: the broker must publish the will
     bus._client._sock.close()  # simulate a network loss from the client side
     probe.wait_type("fgc.service.status.v1", where=lambda m: m.data["state"] == "offline", timeout=20)
-    bus.stop()
-
-
-def test_invalid_inputs_become_error_events_and_valid_ones_reach_the_handler(broker, probe):
-    bus = make_bus(broker)
-    got: list = []
-    bus.subscribe_event("fgc.control.set.v1", got.append)
-    bus.start(wait_s=5)
-    probe.wait_type("fgc.service.status.v1")
-    topic = "fgc/rig1/control/set"
-    probe.send_raw(topic, b"{not json")
-    probe.send_raw(topic, b'{"specversion": "1.0"}')
-    probe.send_raw(topic, b"x" * (65 * 1024))
-    probe.send_raw(topic, b'{"a": NaN}')
-    probe.send(topic, "fgc.control.set.v1", {"control_code": 7})
-    probe.send(topic, "fgc.motor.cmd.v1", {"command_id": "c1", "action": "stop"})
-    probe.send(topic, "fgc.control.set.v1", {"control_code": 1, "target_hdg": 90.0})
-    errors = probe.wait_type("fgc.error.v1", count=6)
-    codes = [e.data["code"] for e in errors]
-    assert codes == [
-        "input.malformed_json",
-        "input.invalid_envelope",
-        "input.too_large",
-        "input.malformed_json",
-        "input.invalid_data",
-        "input.unexpected_type",
-    ]
-    for e in errors:
-        store().validate_event(e.json)
-        assert len(e.data.get("input", "")) <= 1000
-    probe.wait_for(lambda _: len(got) == 1, what="the valid request")
-    assert got[0].data == {"control_code": 1, "target_hdg": 90.0}
-    bus.stop()
-
-
-def test_handler_exception_is_reported_and_the_bus_keeps_working(broker, probe):
-    bus = make_bus(broker)
-    calls: list = []
-
-    def handler(event):
-        calls.append(event)
-        if len(calls) == 1:
-            raise RuntimeError("boom")
-
-    bus.subscribe_event("fgc.control.set.v1", handler)
-    bus.start(wait_s=5)
-    probe.wait_type("fgc.service.status.v1")
-    probe.send("fgc/rig1/control/set", "fgc.control.set.v1", {"active": False})
-    probe.send("fgc/rig1/control/set", "fgc.control.set.v1", {"active": True})
-    err = probe.wait_type("fgc.error.v1")[0]
-    assert err.data["code"] == "handler.exception" and "boom" in err.data["message"]
-    probe.wait_for(lambda _: len(calls) == 2, what="second delivery")
-    bus.stop()
-
-
-def test_publish_refuses_schema_invalid_data(broker):
-    bus = make_bus(broker)
-    bus.start(wait_s=5)
-    with pytest.raises(ValueError):
-        bus.publish("fgc.motor.cmd.v1", {"command_id": "x", "action": "fly"})
-    bus.stop()
-
-
-def test_sequence_counts_per_source_and_envelopes_validate(broker, probe):
-    bus = make_bus(broker)
-    bus.start(wait_s=5)
-    for i in range(5):
-        bus.publish("fgc.motor.cmd.v1", {"command_id": f"c{i}", "action": "stop"}, wait_s=5)
-    cmds = probe.wait_type("fgc.motor.cmd.v1", count=5)
-    seqs = [m.json["sequence"] for m in cmds]
-    assert seqs == sorted(seqs) and len(set(seqs)) == 5 and seqs[-1] - seqs[0] == 4
-    ids = {m.json["id"] for m in cmds}
-    assert len(ids) == 5
     bus.stop()
 
 

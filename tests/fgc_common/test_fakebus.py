@@ -228,3 +228,36 @@ def test_acks_pubacks_and_publishes_while_down():
     broker.come_up()
     assert pub.connected.is_set() and info.is_published()
     assert broker.sent_by("pub", EventType.MOTOR_CMD)[-1].data["command_id"] == "d"
+
+
+def test_a_failing_handler_is_reported_and_the_bus_goes_on():
+    broker = FakeBroker()
+    b = bus(broker)
+    calls: list = []
+
+    def handler(event) -> None:
+        calls.append(event)
+        if len(calls) == 1:
+            raise RuntimeError("boom")
+
+    b.subscribe_event(EventType.CONTROL_SET, handler)
+    b.start()
+    for active in (False, True):
+        broker.inject(CONTROL_TOPIC, envelope(EventType.CONTROL_SET, {"active": active}))
+    (err,) = broker.sent_by("svc", EventType.ERROR)
+    assert err.data["code"] == ErrorCode.HANDLER_EXCEPTION and err.data["message"] == "RuntimeError: boom"
+    assert [e.data["active"] for e in calls] == [False, True]
+
+
+def test_publish_refuses_invalid_data_and_numbers_each_envelope():
+    broker = FakeBroker()
+    b = bus(broker, "scheduler")
+    b.start()
+    with pytest.raises(ValueError):
+        b.publish(EventType.MOTOR_CMD, {"command_id": "x", "action": "fly"})
+    for i in range(5):
+        b.publish(EventType.MOTOR_CMD, {"command_id": f"c{i}", "action": "stop"})
+    cmds = broker.sent_by("scheduler", EventType.MOTOR_CMD)
+    seqs = [m.envelope["sequence"] for m in cmds]
+    assert seqs == list(range(seqs[0], seqs[0] + 5)) and len({m.envelope["id"] for m in cmds}) == 5
+    assert {(m.topic, m.qos, m.retain) for m in cmds} == {("fgc/rig1/motor/cmd", 1, False)}

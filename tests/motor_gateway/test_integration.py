@@ -67,7 +67,6 @@ def test_sim_killed_and_restarted_link_down_then_up(transport, rig_config, stack
     s.kill("motor_sim")
     down = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data["kind"] == "link_down", timeout=10)
     assert down[0].data["reason"]
-    time.sleep(0.5)  # let telemetry already in flight drain
     cid = send_cmd(probe, "move", yaw_deg=10.0, pitch_deg=0.0)
     ev = outcome(probe, cid)
     assert ev["kind"] == "rejected" and ev["reason"] == "link down"

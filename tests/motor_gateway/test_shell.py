@@ -21,6 +21,7 @@ from motor_gateway.config import MotorGatewaySettings
 from motor_gateway.service import MotorGateway, build
 from tests.fixtures.broker import REPO
 from tests.fixtures.fakes import client, service_config
+from tests.fixtures.wait import wait_until
 
 T = EventType
 CMD_TOPIC = "fgc/rig1/motor/cmd"
@@ -38,15 +39,15 @@ def firmware():
 
 
 def read_line(fd: int, timeout: float = 5.0) -> bytes:
-    """One line the gateway wrote to the firmware (a blocking read with a deadline)."""
-    buf = b""
-    deadline = time.monotonic() + timeout
-    while not buf.endswith(b"\n"):
-        left = deadline - time.monotonic()
-        assert left > 0, f"no line from the gateway (got {buf!r})"
-        if select.select([fd], [], [], left)[0]:
-            buf += os.read(fd, 1)
-    return buf
+    """One line the gateway wrote to the firmware (byte by byte, so nothing of the next line is taken)."""
+    buf = bytearray()
+
+    def line() -> bytes | None:
+        if select.select([fd], [], [], 0.1)[0]:
+            buf.extend(os.read(fd, 1))
+        return bytes(buf) if buf.endswith(b"\n") else None
+
+    return wait_until(line, timeout, "a line from the gateway", interval=0)
 
 
 def nothing_written(fd: int) -> bool:

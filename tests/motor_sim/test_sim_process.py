@@ -7,13 +7,13 @@ import os
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 
 import firmware_protocol as protocol
 from motor_gateway import link
 from tests.fixtures.broker import REPO, free_port
+from tests.fixtures.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -43,14 +43,15 @@ class Conn:
         return link.read_some(self.port, 0.2)
 
     def next_line(self, pred=lambda parsed: True, timeout: float = 10.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        def take():
             while self.queue:
                 parsed = protocol.parse_line(self.queue.pop(0))
                 if parsed is not None and pred(parsed):
                     return parsed
             self.queue += [ln for ln in self.lines.feed(self._more()) if isinstance(ln, bytes)]
-        raise AssertionError("expected line did not arrive")
+            return None
+
+        return wait_until(take, timeout, "the expected line", interval=0)  # each try blocks in a read
 
     def reply(self, verb: str) -> protocol.Reply:
         return self.next_line(lambda p: isinstance(p, protocol.Reply) and p.verb == verb)
@@ -92,10 +93,8 @@ def test_protocol_over_pty_and_tcp_with_trace(tmp_path, rig_config, stack):
     s.start("motor_sim")
     pty_link = tmp_path / "run" / "motor-sim.pty"
     s.wait_file(pty_link)
-    deadline = time.monotonic() + 5
-    while os.path.realpath(pty_link) not in s.log("motor_sim") and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert os.path.realpath(pty_link) in s.log("motor_sim")  # the slave path is printed on stdout
+    # the slave path is printed on stdout
+    wait_until(lambda: os.path.realpath(pty_link) in s.log("motor_sim"), 5, "the pty path on stdout")
 
     port = link.open_port(str(pty_link), 115200)
     try:

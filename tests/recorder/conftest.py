@@ -9,8 +9,9 @@ from recorder import query
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
 from tests.fixtures.broker import Broker
+from tests.fixtures.wait import wait_until
 
-from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, envelope, frame, raw, stored, trigger, wait_until
+from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, envelope, frame, raw, stored, trigger
 
 
 @pytest.fixture

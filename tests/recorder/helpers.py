@@ -1,11 +1,9 @@
-"""Shared by the recorder tests: valid sample events, an in-process recorder, waiting on the database."""
+"""Shared by the recorder tests: valid sample events, reading the database."""
 
 from __future__ import annotations
 
 import json
 import sqlite3
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -73,16 +71,6 @@ def db_count(db: Path, sql: str = "SELECT count(*) FROM events", args: tuple = (
         return -1
     finally:
         conn.close()
-
-
-def wait_until(predicate: Callable[[], Any], timeout: float = 20.0, what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
 
 
 def stored_ids(db: Path, where: str = "source = 'fgc/rig1/tester'") -> list[str]:

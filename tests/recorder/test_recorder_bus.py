@@ -9,8 +9,9 @@ import pytest
 from fgc_common.config import load_config
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.fixtures.wait import wait_until
 
-from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw, wait_until
+from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw
 
 pytestmark = pytest.mark.integration
 

@@ -7,7 +7,9 @@ import time
 
 import pytest
 
-from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw, stored_ids, wait_until
+from tests.fixtures.wait import wait_stable, wait_until
+
+from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw, stored_ids
 
 pytestmark = pytest.mark.integration
 
@@ -33,26 +35,11 @@ class Publisher(threading.Thread):
                     self.kill_midburst = None
                 seq += 1
                 env = envelope("fgc.motor.cmd.v1", cmd(seq), seq)
-                infos.append(self.probe.client.publish(CMD_TOPIC, raw(env), qos=1))
+                infos.append(self.probe.publish_nowait(CMD_TOPIC, raw(env), qos=1))
                 self.ids.append(env["id"])
             for info in infos:
                 info.wait_for_publish(10)
-            time.sleep(self.pause_s)
-
-
-def wait_settled(count, target: int, quiet_s: float = 5.0, timeout: float = 60.0) -> None:
-    """Until count() reaches target, or stops growing for quiet_s (then the assertions say what is wrong)."""
-    deadline = time.monotonic() + timeout
-    last, since = -1, time.monotonic()
-    while time.monotonic() < deadline:
-        n = count()
-        if n >= target:
-            return
-        if n != last:
-            last, since = n, time.monotonic()
-        elif time.monotonic() - since > quiet_s:
-            return
-        time.sleep(0.1)
+            time.sleep(self.pause_s)  # the load's shape (bursts), not a wait for anything
 
 
 @pytest.mark.timeout(150)
@@ -75,14 +62,14 @@ def test_sigkill_for_20s_loses_and_doubles_nothing(rig_config, stack, probe):
     pub.kill_midburst = lambda: (s.kill("recorder"), killed.set())
     assert killed.wait(10)
     before = db_count(db, TESTER)
-    time.sleep(20)
+    time.sleep(20)  # the outage under test: events keep coming while the recorder is dead
     s.start("recorder")
-    time.sleep(3)
+    wait_until(lambda: db_count(db, TESTER) > before + 500, 30, "the restarted recorder storing again")
     pub.halt.set()
     pub.join(20)
     published = list(pub.ids)
     assert len(published) > before + 1000  # a good part of the stream was published while it was down
-    wait_settled(lambda: db_count(db, TESTER), len(published))
+    wait_stable(lambda: db_count(db, TESTER), len(published))
     ids = stored_ids(db)
     missing = set(published) - set(ids)
     assert not missing, f"{len(missing)} of {len(published)} events lost"

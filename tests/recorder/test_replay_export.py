@@ -16,8 +16,9 @@ from recorder.mcap_export import channel_schema, export
 from recorder.replay import ReplayError, due_s, replay, rewrite_topic
 from recorder.service import Recorder
 from tests.fixtures.bus_probe import Probe
+from tests.fixtures.wait import wait_until
 
-from .helpers import CMD_TOPIC, TRIGGER_TOPIC, envelope, raw, wait_until
+from .helpers import CMD_TOPIC, TRIGGER_TOPIC, envelope, raw
 
 
 def test_rewrite_topic_and_pacing_are_pure():
