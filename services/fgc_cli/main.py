@@ -4,7 +4,13 @@ fgc control point 135        # control code 1: yaw to heading 135, pitch held
 fgc control scan             # control code 0: scan grid
 fgc control pause | resume
 fgc control interval 5
+fgc control raw '{"control_code": 1, "target_hdg": 90}'
 fgc watch                    # every event, one line each
+
+A request is checked against fgc.control.set.v1 before anything is sent (no NaN, nothing out of range,
+no field the schema does not name), so a typo is refused at once with the schema's message.
+Exit codes of `fgc control`: 0 accepted, 1 rejected by the scheduler, 2 refused before sending (or a
+bad config, no broker), 3 no answer from the scheduler in time.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import typer
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.config import ConfigError, load_common
 from fgc_common.registry import EventType, rig_root
+from fgc_common.schemas import InvalidMessage, loads_strict, store
 
 app = typer.Typer(help="fgc operator tools", no_args_is_help=True, add_completion=False)
 control = typer.Typer(help="send fgc.control.set.v1 and wait for the scheduler's answer", no_args_is_help=True)
@@ -31,7 +38,8 @@ TimeoutOpt = typer.Option(5.0, "--timeout", help="seconds to wait for control/re
 
 
 def _bus(config: str | None, name: str = "operator") -> Bus:
-    logging.getLogger("paho").setLevel(logging.ERROR)
+    # a tool's own messages say what went wrong; the bus's and paho's logs would only repeat it
+    logging.getLogger("paho").setLevel(logging.CRITICAL)
     logging.getLogger("fgc.common.bus").setLevel(logging.ERROR)
     try:
         cfg = load_common(config)
@@ -42,10 +50,26 @@ def _bus(config: str | None, name: str = "operator") -> Bus:
     return Bus(cfg.broker, cfg.rig.name, name, options=BusOptions(announce=False, client_id=client_id))
 
 
+EXIT_REJECTED, EXIT_REFUSED, EXIT_NO_ANSWER = 1, 2, 3
+
+
+def check_request(request: dict[str, Any]) -> None:
+    """Refuse locally what the scheduler would refuse or ignore; InvalidMessage with the schema's message.
+
+    Strict: a field the schema does not name is refused too (the scheduler would silently ignore it)."""
+    store().validate_data(EventType.CONTROL_SET, request, strict=True)
+
+
 def send_control(config: str | None, request: dict[str, Any], timeout: float) -> None:
+    try:
+        check_request(request)  # as given: an empty request is refused, not made valid by our id
+        request = {"correlation_id": f"cli-{uuid.uuid4().hex[:12]}", **request}
+        check_request(request)
+    except InvalidMessage as exc:
+        typer.echo(f"refused before sending: {exc}", err=True)
+        raise typer.Exit(EXIT_REFUSED) from None
+    correlation_id = request["correlation_id"]
     bus = _bus(config)
-    correlation_id = f"cli-{uuid.uuid4().hex[:12]}"
-    request = {"correlation_id": correlation_id, **request}
     answers: queue.Queue[Event] = queue.Queue()
     bus.subscribe_event(
         EventType.CONTROL_RESULT, lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None
@@ -54,19 +78,23 @@ def send_control(config: str | None, request: dict[str, Any], timeout: float) ->
     if not bus.connected.is_set():
         typer.echo(f"cannot reach the broker at {bus.broker.host}:{bus.broker.port}", err=True)
         bus.stop()
-        raise typer.Exit(2)
+        raise typer.Exit(EXIT_REFUSED)
     try:
         bus.publish(EventType.CONTROL_SET, request, wait_s=timeout)
         try:
             answer = answers.get(timeout=timeout)
         except queue.Empty:
-            typer.echo(f"no control/result within {timeout}s — is the scheduler running?", err=True)
-            raise typer.Exit(2) from None
+            typer.echo(
+                f"no answer on {bus.topic(EventType.CONTROL_RESULT)} within {timeout:g} s: "
+                f"is the scheduler of rig {bus.rig!r} running on {bus.broker.host}:{bus.broker.port}?",
+                err=True,
+            )
+            raise typer.Exit(EXIT_NO_ANSWER) from None
     finally:
         bus.stop()
     typer.echo(json.dumps(answer.data, indent=2))
     if not answer.data["accepted"]:
-        raise typer.Exit(1)
+        raise typer.Exit(EXIT_REJECTED)
 
 
 @control.command("scan")
@@ -113,17 +141,16 @@ def control_raw(
     config: str | None = ConfigOpt,
     timeout: float = TimeoutOpt,
 ):
-    """Send any control/set data (schema-checked before sending)."""
+    """Send any control/set data (checked against the schema before sending)."""
     try:
-        data = json.loads(request)
+        data = loads_strict(request)
     except ValueError as exc:
-        typer.echo(f"not JSON: {exc}", err=True)
-        raise typer.Exit(2) from None
-    try:
-        send_control(config, data, timeout)
-    except ValueError as exc:
-        typer.echo(f"rejected before sending: {exc}", err=True)
-        raise typer.Exit(2) from None
+        typer.echo(f"refused before sending: not JSON: {exc}", err=True)
+        raise typer.Exit(EXIT_REFUSED) from None
+    if not isinstance(data, dict):
+        typer.echo("refused before sending: the request must be a JSON object", err=True)
+        raise typer.Exit(EXIT_REFUSED)
+    send_control(config, data, timeout)
 
 
 @app.command("watch")

@@ -357,9 +357,9 @@ class BusBase:
     def publish_envelope(
         self, topic: str, env: dict[str, Any], *, qos: int = 1, retain: bool = False, wait_s: float | None = None
     ) -> PublishInfo:
-        return self.publish_raw(
-            topic, json.dumps(env, separators=(",", ":")).encode(), qos=qos, retain=retain, wait_s=wait_s
-        )
+        # allow_nan=False: Python would write NaN / Infinity, which no JSON reader (ours included) accepts
+        payload = json.dumps(env, separators=(",", ":"), allow_nan=False).encode()
+        return self.publish_raw(topic, payload, qos=qos, retain=retain, wait_s=wait_s)
 
     def error(
         self, code: str, message: str, *, topic: str | None = None, input: bytes | str | None = None, **extra: Any

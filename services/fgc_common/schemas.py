@@ -88,10 +88,19 @@ class SchemaStore:
                 f"envelope: dataschema {envelope['dataschema']!r} does not match type {event_type!r}",
             )
 
-    def validate_data(self, event_type: str, data: Any) -> None:
+    def validate_data(self, event_type: str, data: Any, *, strict: bool = False) -> None:
+        """InvalidMessage naming the first problem. strict: also refuse top-level fields the schema
+        does not name (for a sender, which must not invent fields; receivers ignore unknown ones)."""
         validator = self._data.get(event_type)
         if validator is None:
             raise InvalidMessage(ErrorCode.INPUT_UNKNOWN_TYPE, f"unknown event type {event_type!r}")
+        where = _non_finite(data)
+        if where is not None:  # jsonschema's number checks let NaN through; JSON has no such number
+            raise InvalidMessage(
+                ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: {where[0]}: {where[1]!r} is not a finite number"
+            )
+        if strict:
+            validator = Draft202012Validator({**validator.schema, "additionalProperties": False})
         errors = sorted(validator.iter_errors(data), key=lambda e: list(e.path))
         if errors:
             raise InvalidMessage(ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: " + _describe(errors[0]))
@@ -116,6 +125,23 @@ class SchemaStore:
             exc.document = envelope
             raise
         return envelope
+
+
+def _non_finite(value: Any, path: str = "(root)") -> tuple[str, float] | None:
+    """(where, value) of the first NaN or infinity in a decoded document, or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return path, value
+    if isinstance(value, dict):
+        items: Any = value.items()
+    elif isinstance(value, list):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        hit = _non_finite(item, str(key) if path == "(root)" else f"{path}/{key}")
+        if hit is not None:
+            return hit
+    return None
 
 
 def _describe(error) -> str:
