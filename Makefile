@@ -14,7 +14,7 @@ help:
 	@echo "make trace     every event live (mosquitto_sub -v -t 'fgc/#')"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
-	@echo "make lint      ruff (lint + format check); part of make test"
+	@echo "make lint      ruff (lint + format check) and mypy (strict for fgc_common and the pure cores); part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 
@@ -51,6 +51,7 @@ test-cpp: build
 lint: setup
 	.venv/bin/ruff check services tests benchmarks
 	.venv/bin/ruff format --check services tests benchmarks
+	.venv/bin/mypy
 
 test: lint build test-cpp
 	.venv/bin/pytest -q tests

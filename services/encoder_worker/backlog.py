@@ -20,7 +20,7 @@ class Backlog:
     _due: dict[str, float] = field(default_factory=dict)  # waiting key -> its due time
     _failures: dict[str, int] = field(default_factory=dict)
     _busy: set[str] = field(default_factory=set)
-    _order: itertools.count = field(default_factory=itertools.count)
+    _order: itertools.count[int] = field(default_factory=itertools.count)
 
     def __len__(self) -> int:
         return len(self._due) + len(self._busy)
@@ -62,7 +62,7 @@ class Backlog:
         self._busy.discard(key)
         n = self._failures.get(key, 0)
         self._failures[key] = n + 1
-        delay = min(self.retry_max_s, self.retry_initial_s * (2**n))
+        delay: float = min(self.retry_max_s, self.retry_initial_s * 2.0**n)
         self._push(key, now + delay)
         return delay
 

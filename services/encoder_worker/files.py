@@ -16,7 +16,7 @@ from .spool import REJECTED_DIR, parse_name
 log = logging.getLogger("fgc.encoder_worker.files")
 
 
-def fsync_dir(path: str | os.PathLike) -> None:
+def fsync_dir(path: str | os.PathLike[str]) -> None:
     """Make a rename durable; some filesystems (tmpfs) refuse fsync on a directory, which is harmless."""
     fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
     try:
@@ -28,7 +28,7 @@ def fsync_dir(path: str | os.PathLike) -> None:
         os.close(fd)
 
 
-def atomic_write(path: str | os.PathLike, data: bytes) -> None:
+def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     """Write data to path so a reader sees the old file or the whole new one, never a part.
 
     A temporary name in the same directory, fsync, rename over the target, fsync the directory: after
@@ -59,7 +59,7 @@ def atomic_write(path: str | os.PathLike, data: bytes) -> None:
 _TEMP_RE = re.compile(r"^\..+\.\d+\.tmp$")
 
 
-def remove_stale_temps(output_dir: str | os.PathLike, older_than_s: float, now: float | None = None) -> int:
+def remove_stale_temps(output_dir: str | os.PathLike[str], older_than_s: float, now: float | None = None) -> int:
     """Delete temp files a killed worker left in <output_dir>/<label>/ (only old ones: a sibling may be
     writing a fresh one right now). Returns how many were removed; errors are logged, never raised."""
     now = time.time() if now is None else now
@@ -89,7 +89,7 @@ def remove_stale_temps(output_dir: str | os.PathLike, older_than_s: float, now: 
     return removed
 
 
-def output_paths(output_dir: str | os.PathLike, label: str, unix_ms: int) -> tuple[Path, Path]:
+def output_paths(output_dir: str | os.PathLike[str], label: str, unix_ms: int) -> tuple[Path, Path]:
     """(<output_dir>/<label>/<unix_ms>.jxl, ...thumb.jpg): a capture encoded twice gets the same names."""
     base = Path(output_dir).absolute() / label
     return base / f"{unix_ms}.jxl", base / f"{unix_ms}.thumb.jpg"
@@ -103,7 +103,7 @@ class SpoolEntry:
     mtime: float
 
 
-def list_spool(spool_dir: str | os.PathLike) -> list[SpoolEntry]:
+def list_spool(spool_dir: str | os.PathLike[str]) -> list[SpoolEntry]:
     """Final spool files, oldest first (temp files, the rejected/ folder and strangers are skipped)."""
     out: list[SpoolEntry] = []
     try:

@@ -38,8 +38,7 @@ def bayer_after_rot90_ccw(pattern: str, width: int) -> str:
     if pattern not in BAYER:
         raise ValueError(f"not a Bayer pattern: {pattern!r}")
     tile = _tile(pattern)
-    colour = lambda r, c: tile[r % 2][c % 2]  # noqa: E731
-    top = [colour(j, width - 1 - i) for i, j in ((0, 0), (0, 1))]
+    top = [tile[j % 2][(width - 1 - i) % 2] for i, j in ((0, 0), (0, 1))]
     return "Bayer" + "".join(top) + "8"
 
 

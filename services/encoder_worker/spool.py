@@ -63,15 +63,15 @@ class SpoolFrame:
 
     @property
     def capture_id(self) -> str:
-        return self.header["capture_id"]
+        return str(self.header["capture_id"])
 
     @property
     def label(self) -> str:
-        return self.header["label"]
+        return str(self.header["label"])
 
     @property
     def pixel_format(self) -> str:
-        return self.header["pixel_format"]
+        return str(self.header["pixel_format"])
 
     def array(self) -> np.ndarray:
         """The pixels as (height, width) or (height, width, 3), native byte order."""
@@ -190,7 +190,7 @@ def json_bytes(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":")).encode("utf-8")
 
 
-def write(spool_dir: str | os.PathLike, header: dict[str, Any], pixels: bytes) -> Path:
+def write(spool_dir: str | os.PathLike[str], header: dict[str, Any], pixels: bytes) -> Path:
     """Write a spool file the way the camera-service does: hidden temp, fsync, rename. For tests and tools."""
     d = Path(spool_dir)
     d.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ A test fails when the committed document differs from what the registry renders.
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import yaml
 
@@ -29,9 +30,9 @@ def message_id(event_type: str) -> str:
 
 
 def render() -> str:
-    channels: dict = {}
-    operations: dict = {}
-    messages: dict = {}
+    channels: dict[str, Any] = {}
+    operations: dict[str, Any] = {}
+    messages: dict[str, Any] = {}
     for k in registry.EVENTS:
         cid, mid = channel_id(k.type), message_id(k.type)
         params = {"rig": {"description": PARAM_DOCS["rig"]}}

@@ -201,7 +201,8 @@ def _no_delay(client: mqtt.Client) -> None:
     with the broker's set_tcp_nodelay too)."""
     sock = client.socket()
     try:
-        if sock is not None and sock.family in (socket.AF_INET, socket.AF_INET6):
+        # a plain TCP socket (a TLS one is an ssl.SSLSocket, a socket subclass: it takes the option too)
+        if isinstance(sock, socket.socket) and sock.family in (socket.AF_INET, socket.AF_INET6):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    except (OSError, AttributeError):
+    except OSError:
         pass

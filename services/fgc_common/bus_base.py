@@ -36,7 +36,7 @@ class RawMessage(Protocol):
     @property
     def topic(self) -> str: ...
     @property
-    def payload(self) -> bytes: ...
+    def payload(self) -> bytes | bytearray: ...
     @property
     def retain(self) -> bool: ...
     @property
@@ -333,7 +333,7 @@ class BusBase:
                 sub.on_invalid(Rejection(exc.code, str(exc), document), msg)
             return
         assert sub.handler is not None
-        sub.handler(Event(msg.topic, env, bool(msg.retain), msg.payload))
+        sub.handler(Event(msg.topic, env, bool(msg.retain), bytes(msg.payload)))
 
     # ---- publish ------------------------------------------------------------------------------
     def publish(
@@ -362,14 +362,20 @@ class BusBase:
         return self.publish_raw(topic, payload, qos=qos, retain=retain, wait_s=wait_s)
 
     def error(
-        self, code: str, message: str, *, topic: str | None = None, input: bytes | str | None = None, **extra: Any
+        self,
+        code: str,
+        message: str,
+        *,
+        topic: str | None = None,
+        input: bytes | bytearray | str | None = None,
+        **extra: Any,
     ) -> None:
         """Publish an fgc.error event; the offending input is truncated."""
         data: dict[str, Any] = {"service": self.service, "code": str(code), "message": message[:2000]}
         if topic is not None:
             data["topic"] = topic[:1000]
         if input is not None:
-            raw = input if isinstance(input, bytes) else input.encode("utf-8", "replace")
+            raw = input.encode("utf-8", "replace") if isinstance(input, str) else bytes(input)
             data["input_bytes"] = len(raw)
             data["input"] = raw[:ERROR_INPUT_CHARS].decode("utf-8", "replace")[:ERROR_INPUT_CHARS]
         data.update({k: v for k, v in extra.items() if v is not None})

@@ -65,15 +65,17 @@ class ServiceConfig(Generic[M]):
         return "sha256:" + hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def config_path(explicit: str | os.PathLike | None = None) -> Path:
+def config_path(explicit: str | os.PathLike[str] | None = None) -> Path:
     if explicit:
         return Path(explicit)
     return Path(os.environ.get("FGC_CONFIG", DEFAULT_CONFIG))
 
 
-def load_config(table: str | None, model: type[M] | None, path: str | os.PathLike | None = None) -> ServiceConfig[M]:
+def load_config(
+    table: str | None, model: type[M] | None, path: str | os.PathLike[str] | None = None
+) -> ServiceConfig[M]:
     """Load and validate [rig], [broker], [logging] and [<table>] from the rig TOML file."""
-    path = config_path(path)
+    path = file = config_path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found (set --config or FGC_CONFIG)")
     try:
@@ -91,33 +93,39 @@ def load_config(table: str | None, model: type[M] | None, path: str | os.PathLik
 
         @classmethod
         def settings_customise_sources(
-            cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
+            cls,
+            settings_cls: type[BaseSettings],
+            init_settings: PydanticBaseSettingsSource,
+            env_settings: PydanticBaseSettingsSource,
+            dotenv_settings: PydanticBaseSettingsSource,
+            file_secret_settings: PydanticBaseSettingsSource,
         ) -> tuple[PydanticBaseSettingsSource, ...]:
-            return (env_settings, TomlConfigSettingsSource(settings_cls, toml_file=path))
+            return (env_settings, TomlConfigSettingsSource(settings_cls, toml_file=file))
 
-    root = create_model(
-        f"Root_{table}",
-        __base__=_Root,
-        rig=(RigSettings, RigSettings()),
-        broker=(BrokerSettings, BrokerSettings()),
-        logging=(LoggingSettings, LoggingSettings()),
-        **({table: (model, ...)} if table is not None and model is not None else {}),
-    )
+    fields: dict[str, Any] = {
+        "rig": (RigSettings, RigSettings()),
+        "broker": (BrokerSettings, BrokerSettings()),
+        "logging": (LoggingSettings, LoggingSettings()),
+    }
+    if table is not None and model is not None:
+        fields[table] = (model, ...)
+    root = create_model(f"Root_{table}", __base__=_Root, **fields)
     try:
         loaded: Any = root()
     except ValidationError as exc:
         raise ConfigError(format_validation_error(path, exc)) from None
+    service: Any = getattr(loaded, table) if table else None  # None only for load_common
     return ServiceConfig(
         path=path,
         rig=loaded.rig,
         broker=loaded.broker,
         logging=loaded.logging,
-        service=getattr(loaded, table) if table else None,
+        service=service,
         table=table or "",
     )
 
 
-def load_common(path: str | os.PathLike | None = None) -> ServiceConfig[Any]:
+def load_common(path: str | os.PathLike[str] | None = None) -> ServiceConfig[Any]:
     """Only [rig], [broker], [logging]: for tools (the CLI) that belong to no service table."""
     return load_config(None, None, path)
 

@@ -10,12 +10,14 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from jsonschema import Draft202012Validator
+from jsonschema import Draft202012Validator, ValidationError
 
 from . import registry
 from .registry import ErrorCode
 
 MAX_PAYLOAD_BYTES = 64 * 1024
+
+Schema = dict[str, Any]  # a JSON Schema document as loaded
 
 
 def default_schema_dir() -> Path:
@@ -45,7 +47,7 @@ def _reject_non_finite(text: str) -> float:
     return value
 
 
-def loads_strict(payload: bytes | str) -> Any:
+def loads_strict(payload: bytes | bytearray | str) -> Any:
     """json.loads that refuses NaN, Infinity and overflowing numbers (Python accepts them by default)."""
     return json.loads(payload, parse_constant=_reject_constant, parse_float=_reject_non_finite)
 
@@ -60,20 +62,22 @@ class SchemaStore:
         self.schema_dir = Path(self.schema_dir)
         self.envelope_schema = self._load(self.schema_dir / "envelope.json")
         self._envelope = Draft202012Validator(self.envelope_schema)
+        self._schemas: dict[str, Schema] = {}
         self._data: dict[str, Draft202012Validator] = {}
         for kind in registry.EVENTS:
             schema = self._load(self.schema_dir / kind.schema_file)
+            self._schemas[kind.type] = schema
             self._data[kind.type] = Draft202012Validator(schema)
 
     @staticmethod
-    def _load(path: Path) -> dict:
+    def _load(path: Path) -> Schema:
         with open(path, encoding="utf-8") as f:
-            schema = json.load(f)
+            schema: Schema = json.load(f)
         Draft202012Validator.check_schema(schema)
         return schema
 
-    def data_schema(self, event_type: str) -> dict:
-        return self._data[event_type].schema
+    def data_schema(self, event_type: str) -> Schema:
+        return self._schemas[event_type]
 
     def validate_envelope(self, envelope: Any) -> None:
         errors = sorted(self._envelope.iter_errors(envelope), key=lambda e: list(e.path))
@@ -100,7 +104,7 @@ class SchemaStore:
                 ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: {where[0]}: {where[1]!r} is not a finite number"
             )
         if strict:
-            validator = Draft202012Validator({**validator.schema, "additionalProperties": False})
+            validator = Draft202012Validator({**self._schemas[event_type], "additionalProperties": False})
         errors = sorted(validator.iter_errors(data), key=lambda e: list(e.path))
         if errors:
             raise InvalidMessage(ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: " + _describe(errors[0]))
@@ -109,7 +113,7 @@ class SchemaStore:
         self.validate_envelope(envelope)
         self.validate_data(envelope["type"], envelope["data"])
 
-    def parse(self, payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict:
+    def parse(self, payload: bytes | bytearray, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict[str, Any]:
         """Bytes off the wire -> a validated envelope, or InvalidMessage naming the problem."""
         if len(payload) > max_bytes:
             raise InvalidMessage(ErrorCode.INPUT_TOO_LARGE, f"payload of {len(payload)} bytes exceeds {max_bytes}")
@@ -144,7 +148,7 @@ def _non_finite(value: Any, path: str = "(root)") -> tuple[str, float] | None:
     return None
 
 
-def _describe(error) -> str:
+def _describe(error: ValidationError) -> str:
     where = "/".join(str(p) for p in error.absolute_path) or "(root)"
     return f"{where}: {error.message}"[:1000]
 

@@ -16,15 +16,14 @@ class LinkLost(Exception):
     """The port is gone (closed pty, TCP reset, unplugged adapter, silent firmware)."""
 
 
-def make_port(url: str, baudrate: int) -> serial.SerialBase:
+def make_port(url: str, baudrate: int) -> serial.Serial:
     """An unopened port with DTR and RTS already false.
 
     pyserial raises DTR when it opens a port by default, and on many boards DTR is wired to reset
     (grbl-Mega-5X #279): create the port unopened, set both lines false, then open.
     """
     # exclusive (flock) on a device: a second gateway on the same port would interleave commands
-    extra = {} if "://" in url else {"exclusive": True}
-    port = serial.serial_for_url(url, baudrate, do_not_open=True, **extra)
+    port = serial.serial_for_url(url, baudrate, exclusive=None if "://" in url else True, do_not_open=True)
     port.dtr = False
     port.rts = False
     port.timeout = 0  # reads return what is there; we wait with select on fileno()
@@ -32,7 +31,7 @@ def make_port(url: str, baudrate: int) -> serial.SerialBase:
     return port
 
 
-def open_port(url: str, baudrate: int) -> serial.SerialBase:
+def open_port(url: str, baudrate: int) -> serial.Serial:
     port = make_port(url, baudrate)
     port.open()
     try:
@@ -42,7 +41,7 @@ def open_port(url: str, baudrate: int) -> serial.SerialBase:
     return port
 
 
-def read_some(port: serial.SerialBase, timeout: float = POLL_S) -> bytes:
+def read_some(port: serial.Serial, timeout: float = POLL_S) -> bytes:
     """Wait up to timeout for input and return what is there (b'' on timeout); LinkLost when gone."""
     try:
         fd = port.fileno()
@@ -66,7 +65,7 @@ def read_some(port: serial.SerialBase, timeout: float = POLL_S) -> bytes:
         raise LinkLost(str(exc) or type(exc).__name__) from exc
 
 
-def write_line(port: serial.SerialBase, data: bytes) -> None:
+def write_line(port: serial.Serial, data: bytes) -> None:
     try:
         port.write(data)
     except (serial.SerialException, OSError) as exc:

@@ -49,7 +49,7 @@ class MotorGateway:
         self.clock, self.wall_ms = clock, wall_ms
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()
-        self._port: serial.SerialBase | None = None
+        self._port: serial.Serial | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -128,7 +128,7 @@ class MotorGateway:
             self._publish(self._call(self.core.on_link_down, reason, self.clock()))
             self._idle(s.reconnect_s)
 
-    def _pump(self, port: serial.SerialBase) -> str | None:
+    def _pump(self, port: serial.Serial) -> str | None:
         """Read lines until the link is lost (returns the reason) or the service stops (None)."""
         lines = LineBuffer()
         last_rx = self.clock()

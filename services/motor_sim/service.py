@@ -13,6 +13,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TextIO
 
 import firmware_protocol as protocol
 from fgc_common.config import ServiceConfig
@@ -46,7 +47,7 @@ class MotorSim:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._fault_toggles: list[str] = []  # filled by the signal handler, applied by the loop
-        self._trace = None
+        self._trace: TextIO | None = None
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -100,6 +101,7 @@ class MotorSim:
             for key, _ in sel.select(timeout):
                 try:
                     if key.data == "accept":
+                        assert self.tcp is not None  # only its server socket is registered as "accept"
                         self.tcp.accept()
                     else:
                         self._serve(key.data)

@@ -14,7 +14,7 @@ import logging
 import sqlite3
 import sys
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 
@@ -65,7 +65,7 @@ def _conn() -> sqlite3.Connection:
         _fail(str(exc))
 
 
-def _fail(message: str, code: int = 2):
+def _fail(message: str, code: int = 2) -> NoReturn:
     typer.echo(f"recorder: {message}", err=True)
     raise typer.Exit(code)
 

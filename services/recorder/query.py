@@ -92,7 +92,8 @@ def _where(
     capture_id: str | None,
     after_pos: int | None,
 ) -> tuple[str, list[Any]]:
-    clauses, args = [], []
+    clauses: list[str] = []
+    args: list[Any] = []
     if types:
         clauses.append(f"type IN ({','.join('?' * len(types))})")
         args += list(types)
@@ -132,8 +133,23 @@ def iter_events(
     if limit is not None:
         sql += " LIMIT ?"
         args.append(int(limit))
-    for row in conn.execute(sql, args):
-        yield StoredEvent(*row[1:9], bool(row[9]), row[10], bytes(row[11]), pos=row[0])
+    for pos, eid, etype, source, seq, etime, time_ms, received_ms, topic, retained, cid, payload in conn.execute(
+        sql, args
+    ):
+        yield StoredEvent(
+            id=eid,
+            type=etype,
+            source=source,
+            sequence=seq,
+            time=etime,
+            time_ms=time_ms,
+            received_ms=received_ms,
+            topic=topic,
+            retained=bool(retained),
+            capture_id=cid,
+            payload=bytes(payload),
+            pos=pos,
+        )
 
 
 def events(conn: sqlite3.Connection, **filters: Any) -> list[StoredEvent]:

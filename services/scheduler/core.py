@@ -235,6 +235,7 @@ class SchedulerCore:
         if self._cycle_end is not None and self._now < self._cycle_end + self.interval_s:
             return
         if not self._telemetry_fresh():
+            assert self._sample_at is not None  # set with every sample, and there is one
             # a move now would be rejected (link down) and skip waypoints one by one: wait instead
             if not self._stale_logged:
                 log.warning("move due but no telemetry for %.1fs; waiting for it", self._now - self._sample_at)

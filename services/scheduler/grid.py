@@ -41,7 +41,7 @@ def expand_range(start: float, stop: float, step: float) -> list[float]:
     return [round(start + i * step, 9) for i in range(count)]
 
 
-def axis_values(spec: Sequence[float] | dict) -> list[float]:
+def axis_values(spec: Sequence[float] | dict[str, float]) -> list[float]:
     """A list of degrees as given, or a {start, stop, step} mapping expanded."""
     if isinstance(spec, dict):
         return expand_range(float(spec["start"]), float(spec["stop"]), float(spec["step"]))
@@ -69,7 +69,7 @@ class Grid:
         self.points: tuple[Waypoint, ...] = tuple(points)
 
     @classmethod
-    def from_spec(cls, yaw: Sequence[float] | dict, pitch: Sequence[float] | dict) -> Grid:
+    def from_spec(cls, yaw: Sequence[float] | dict[str, float], pitch: Sequence[float] | dict[str, float]) -> Grid:
         return cls(axis_values(yaw), axis_values(pitch))
 
     def __len__(self) -> int:
