@@ -7,7 +7,7 @@ CAMERA_BUILD := build/camera_service
 BROKER_HOST = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.host)")
 BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.port)")
 
-.PHONY: help setup build run trace control captures lint test test-cpp bench generate asyncapi clean
+.PHONY: help setup build run trace control captures lint test test-cpp contracts bench generate asyncapi clean
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras)"
@@ -16,6 +16,7 @@ help:
 	@echo "make captures  list the captures the recorder holds"
 	@echo "make lint      ruff (lint + format check) and mypy (strict for fgc_common and the pure cores); part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
+	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 
 setup:
@@ -55,6 +56,10 @@ lint: setup
 
 test: lint build test-cpp
 	.venv/bin/pytest -q tests
+
+# every consumer against every schema example, every publisher's topics/QoS/retain, on a real broker
+contracts: build
+	.venv/bin/pytest -q tests/contracts
 
 bench: build
 	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -146,6 +146,8 @@ operations:
     channel:
       $ref: '#/channels/service_status'
     summary: 'Published by: every service.'
+    x-fgc-publishers:
+    - '*'
     bindings:
       mqtt:
         qos: 1
@@ -153,11 +155,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/service_status/messages/fgc_service_status_v1'
+  receive_service_status:
+    action: receive
+    channel:
+      $ref: '#/channels/service_status'
+    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - scheduler
+    messages:
+    - $ref: '#/channels/service_status/messages/fgc_service_status_v1'
   send_motor_telemetry:
     action: send
     channel:
       $ref: '#/channels/motor_telemetry'
     summary: 'Published by: motor_gateway.'
+    x-fgc-publishers:
+    - motor_gateway
     bindings:
       mqtt:
         qos: 0
@@ -165,11 +178,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/motor_telemetry/messages/fgc_motor_telemetry_v1'
+  receive_motor_telemetry:
+    action: receive
+    channel:
+      $ref: '#/channels/motor_telemetry'
+    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - scheduler
+    messages:
+    - $ref: '#/channels/motor_telemetry/messages/fgc_motor_telemetry_v1'
   send_motor_cmd:
     action: send
     channel:
       $ref: '#/channels/motor_cmd'
     summary: 'Published by: scheduler.'
+    x-fgc-publishers:
+    - scheduler
     bindings:
       mqtt:
         qos: 1
@@ -177,11 +201,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/motor_cmd/messages/fgc_motor_cmd_v1'
+  receive_motor_cmd:
+    action: receive
+    channel:
+      $ref: '#/channels/motor_cmd'
+    summary: 'Consumed by: motor_gateway; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - motor_gateway
+    messages:
+    - $ref: '#/channels/motor_cmd/messages/fgc_motor_cmd_v1'
   send_motor_event:
     action: send
     channel:
       $ref: '#/channels/motor_event'
     summary: 'Published by: motor_gateway.'
+    x-fgc-publishers:
+    - motor_gateway
     bindings:
       mqtt:
         qos: 1
@@ -189,11 +224,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/motor_event/messages/fgc_motor_event_v1'
+  receive_motor_event:
+    action: receive
+    channel:
+      $ref: '#/channels/motor_event'
+    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - scheduler
+    messages:
+    - $ref: '#/channels/motor_event/messages/fgc_motor_event_v1'
   send_control_set:
     action: send
     channel:
       $ref: '#/channels/control_set'
     summary: 'Published by: operator.'
+    x-fgc-publishers:
+    - operator
     bindings:
       mqtt:
         qos: 1
@@ -201,11 +247,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/control_set/messages/fgc_control_set_v1'
+  receive_control_set:
+    action: receive
+    channel:
+      $ref: '#/channels/control_set'
+    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - scheduler
+    messages:
+    - $ref: '#/channels/control_set/messages/fgc_control_set_v1'
   send_control_result:
     action: send
     channel:
       $ref: '#/channels/control_result'
     summary: 'Published by: scheduler.'
+    x-fgc-publishers:
+    - scheduler
     bindings:
       mqtt:
         qos: 1
@@ -213,11 +270,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/control_result/messages/fgc_control_result_v1'
+  receive_control_result:
+    action: receive
+    channel:
+      $ref: '#/channels/control_result'
+    summary: 'Consumed by: operator; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - operator
+    messages:
+    - $ref: '#/channels/control_result/messages/fgc_control_result_v1'
   send_scheduler_state:
     action: send
     channel:
       $ref: '#/channels/scheduler_state'
     summary: 'Published by: scheduler.'
+    x-fgc-publishers:
+    - scheduler
     bindings:
       mqtt:
         qos: 1
@@ -225,11 +293,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/scheduler_state/messages/fgc_scheduler_state_v1'
+  receive_scheduler_state:
+    action: receive
+    channel:
+      $ref: '#/channels/scheduler_state'
+    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - scheduler
+    messages:
+    - $ref: '#/channels/scheduler_state/messages/fgc_scheduler_state_v1'
   send_camera_trigger:
     action: send
     channel:
       $ref: '#/channels/camera_trigger'
     summary: 'Published by: scheduler.'
+    x-fgc-publishers:
+    - scheduler
     bindings:
       mqtt:
         qos: 1
@@ -237,11 +316,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/camera_trigger/messages/fgc_camera_trigger_v1'
+  receive_camera_trigger:
+    action: receive
+    channel:
+      $ref: '#/channels/camera_trigger'
+    summary: 'Consumed by: camera_service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - camera_service
+    messages:
+    - $ref: '#/channels/camera_trigger/messages/fgc_camera_trigger_v1'
   send_camera_frame:
     action: send
     channel:
       $ref: '#/channels/camera_frame'
     summary: 'Published by: camera_service.'
+    x-fgc-publishers:
+    - camera_service
     bindings:
       mqtt:
         qos: 1
@@ -249,11 +339,23 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/camera_frame/messages/fgc_camera_frame_v1'
+  receive_camera_frame:
+    action: receive
+    channel:
+      $ref: '#/channels/camera_frame'
+    summary: 'Consumed by: encoder_worker, scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - encoder_worker
+    - scheduler
+    messages:
+    - $ref: '#/channels/camera_frame/messages/fgc_camera_frame_v1'
   send_camera_status:
     action: send
     channel:
       $ref: '#/channels/camera_status'
     summary: 'Published by: camera_service.'
+    x-fgc-publishers:
+    - camera_service
     bindings:
       mqtt:
         qos: 1
@@ -261,11 +363,22 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/camera_status/messages/fgc_camera_status_v1'
+  receive_camera_status:
+    action: receive
+    channel:
+      $ref: '#/channels/camera_status'
+    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers:
+    - scheduler
+    messages:
+    - $ref: '#/channels/camera_status/messages/fgc_camera_status_v1'
   send_image_stored:
     action: send
     channel:
       $ref: '#/channels/image_stored'
     summary: 'Published by: encoder_worker.'
+    x-fgc-publishers:
+    - encoder_worker
     bindings:
       mqtt:
         qos: 1
@@ -273,11 +386,21 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/image_stored/messages/fgc_image_stored_v1'
+  receive_image_stored:
+    action: receive
+    channel:
+      $ref: '#/channels/image_stored'
+    summary: 'Consumed by: no service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers: []
+    messages:
+    - $ref: '#/channels/image_stored/messages/fgc_image_stored_v1'
   send_error:
     action: send
     channel:
       $ref: '#/channels/error'
     summary: 'Published by: every service.'
+    x-fgc-publishers:
+    - '*'
     bindings:
       mqtt:
         qos: 1
@@ -285,16 +408,34 @@ operations:
         bindingVersion: 0.2.0
     messages:
     - $ref: '#/channels/error/messages/fgc_error_v1'
+  receive_error:
+    action: receive
+    channel:
+      $ref: '#/channels/error'
+    summary: 'Consumed by: no service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers: []
+    messages:
+    - $ref: '#/channels/error/messages/fgc_error_v1'
   send_recorder_gap:
     action: send
     channel:
       $ref: '#/channels/recorder_gap'
     summary: 'Published by: recorder.'
+    x-fgc-publishers:
+    - recorder
     bindings:
       mqtt:
         qos: 1
         retain: false
         bindingVersion: 0.2.0
+    messages:
+    - $ref: '#/channels/recorder_gap/messages/fgc_recorder_gap_v1'
+  receive_recorder_gap:
+    action: receive
+    channel:
+      $ref: '#/channels/recorder_gap'
+    summary: 'Consumed by: no service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers: []
     messages:
     - $ref: '#/channels/recorder_gap/messages/fgc_recorder_gap_v1'
 components:

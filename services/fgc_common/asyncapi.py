@@ -47,7 +47,16 @@ def render() -> str:
             "action": "send",
             "channel": {"$ref": f"#/channels/{cid}"},
             "summary": f"Published by: {', '.join('every service' if p == '*' else p for p in k.publishers)}.",
+            "x-fgc-publishers": list(k.publishers),
             "bindings": {"mqtt": {"qos": k.qos, "retain": k.retain, "bindingVersion": "0.2.0"}},
+            "messages": [{"$ref": f"#/channels/{cid}/messages/{mid}"}],
+        }
+        consumers = ", ".join(k.subscribers) if k.subscribers else "no service"
+        operations[f"receive_{cid}"] = {
+            "action": "receive",
+            "channel": {"$ref": f"#/channels/{cid}"},
+            "summary": f"Consumed by: {consumers}; recorded by the recorder, which keeps every channel.",
+            "x-fgc-subscribers": list(k.subscribers),
             "messages": [{"$ref": f"#/channels/{cid}/messages/{mid}"}],
         }
         messages[mid] = {

@@ -1,0 +1,148 @@
+"""The contract matrix, derived from the registry and the schema examples (nothing here names a topic).
+
+Consume rows: for every (service, event type) the registry lists as subscriber -> subscribed type (and
+the recorder, the reader of every channel), every example of that type, every envelope example and a
+few generic cases, each with what the service must do: accept it, or reject it with the documented
+fgc.error code (docs/events.md):
+  valid-*.json of the type            accepted (handed to the service; it may still refuse it on its own
+                                      terms, e.g. a frame outside its spool: that is not a contract error)
+  invalid-*.json of the type          input.invalid_data        (the data schema)
+  envelope/invalid-type-unknown.json  input.unknown_type
+  envelope/invalid-*.json             input.invalid_envelope
+  a valid event of another type       input.unexpected_type     (the recorder: input.topic_mismatch)
+  not JSON                            input.malformed_json
+  over 64 KiB                         input.too_large
+
+Publish rows: for every service the registry lists as a publisher of a type (every service for the
+'*' types), the type must be seen from it in its contract run, on the registry's topic with the
+registry's QoS and retain flag.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fgc_common import registry
+from fgc_common.registry import ErrorCode, EventType
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLES = REPO / "schemas" / "examples"
+RIG = "rig1"
+LABEL = r"(?!cmd$)[A-Za-z0-9_-]{1,32}"  # a camera label (docs/events.md)
+
+# who consumes everything without being listed as a subscriber (registry.EventKind.subscribers)
+READERS_OF_EVERYTHING = ("recorder",)
+# the services (or roles) that run in this matrix, each as a real process or its shell on a real bus
+SERVICES = ("scheduler", "motor_gateway", "camera_service", "encoder_worker", "recorder", "operator")
+ROLES_THAT_ARE_NOT_SERVICES = ("operator",)  # run as the `fgc control` CLI
+
+
+# Where a service answers differently from the documented code today: (service, case) -> the code it
+# gives and why. The matrix expects exactly that code, so fixing the service fails the row until the
+# entry is deleted here. Keep this empty; each entry is a bug report.
+KNOWN_DEVIATIONS: dict[tuple[str, str], tuple[str, str]] = {
+    # services/camera_service/src/inbound.cpp checks the type against its subscription right after the
+    # envelope schema, skipping the registry's unknown-type and dataschema-matches-type checks
+    ("camera_service", "envelope/invalid-type-unknown"): (
+        ErrorCode.INPUT_UNEXPECTED_TYPE,
+        "inbound.cpp: no unknown-type check before the unexpected-type check",
+    ),
+    ("camera_service", "envelope/invalid-dataschema-mismatch"): (
+        ErrorCode.INPUT_UNEXPECTED_TYPE,
+        "inbound.cpp: dataschema is not compared with type",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class ConsumeRow:
+    service: str
+    event_type: str
+    case: str  # e.g. "valid-move", "invalid-unknown-action", "envelope/invalid-id-missing", "not-json"
+    payload: bytes
+    expect: str | None  # None: accepted; else the fgc.error code (recorder: the rejected row's code)
+
+    @property
+    def id(self) -> str:
+        return f"{self.service}:{self.event_type}:{self.case}"
+
+
+def subscriptions() -> set[tuple[str, str]]:
+    """(service, type) of every consumer the registry knows, plus the readers of everything."""
+    pairs = {(s, k.type) for k in registry.EVENTS for s in k.subscribers}
+    pairs |= {(s, k.type) for k in registry.EVENTS for s in READERS_OF_EVERYTHING}
+    return pairs
+
+
+def publications() -> set[tuple[str, str]]:
+    """(service, type) of every publisher the registry knows; '*' is each service of the matrix."""
+    services = [s for s in SERVICES if s not in ROLES_THAT_ARE_NOT_SERVICES]
+    out = set()
+    for k in registry.EVENTS:
+        for p in k.publishers:
+            out |= {(s, k.type) for s in services} if p == "*" else {(p, k.type)}
+    return out
+
+
+def _examples(directory: Path) -> list[Path]:
+    return sorted(directory.glob("*.json"))
+
+
+def envelope_code(name: str) -> str:
+    return ErrorCode.INPUT_UNKNOWN_TYPE if name == "invalid-type-unknown" else ErrorCode.INPUT_INVALID_ENVELOPE
+
+
+def foreign_example(event_type: str) -> bytes:
+    """A valid event of some other type (for the unexpected-type row)."""
+    other = EventType.MOTOR_CMD if event_type != EventType.MOTOR_CMD else EventType.CAMERA_TRIGGER
+    return _first_valid(other)
+
+
+def _first_valid(event_type: str) -> bytes:
+    return next(p for p in _examples(EXAMPLES / event_type) if p.name.startswith("valid-")).read_bytes()
+
+
+def consume_rows(service: str, event_type: str) -> list[ConsumeRow]:
+    rows: list[ConsumeRow] = []
+    for p in _examples(EXAMPLES / event_type):
+        expect = None if p.name.startswith("valid-") else ErrorCode.INPUT_INVALID_DATA
+        rows.append(ConsumeRow(service, event_type, p.stem, p.read_bytes(), expect))
+    for p in _examples(EXAMPLES / "envelope"):
+        if p.name.startswith("invalid-"):
+            rows.append(ConsumeRow(service, event_type, f"envelope/{p.stem}", p.read_bytes(), envelope_code(p.stem)))
+    foreign = ErrorCode.INPUT_TOPIC_MISMATCH if service in READERS_OF_EVERYTHING else ErrorCode.INPUT_UNEXPECTED_TYPE
+    rows.append(ConsumeRow(service, event_type, "another-type", foreign_example(event_type), foreign))
+    rows.append(ConsumeRow(service, event_type, "not-json", b'{"not": json', ErrorCode.INPUT_MALFORMED_JSON))
+    rows.append(ConsumeRow(service, event_type, "too-large", b" " * (64 * 1024 + 1), ErrorCode.INPUT_TOO_LARGE))
+    return [_with_deviation(r) for r in rows]
+
+
+def _with_deviation(row: ConsumeRow) -> ConsumeRow:
+    known = KNOWN_DEVIATIONS.get((row.service, row.case))
+    if known is None:
+        return row
+    return ConsumeRow(row.service, row.event_type, row.case + " (known deviation)", row.payload, known[0])
+
+
+def topic_for(event_type: str, payload: bytes, **params: str) -> str:
+    """The registry's topic for a row; parameters not given come from the example (its service, its
+    camera label) or are 'cam0'."""
+    kind = registry.kind(event_type)
+    try:
+        doc: Any = json.loads(payload)
+    except ValueError:
+        doc = None
+    doc = doc if isinstance(doc, dict) else {}
+    data = doc.get("data") if isinstance(doc.get("data"), dict) else {}
+    source = str(doc.get("source", ""))
+    label = data.get("label")
+    derived = {
+        "service": source.rsplit("/", 1)[-1] if source.count("/") == 2 else "camera_service",
+        "label": label if isinstance(label, str) and re.fullmatch(LABEL, label) else "cam0",
+    }
+    values = {p: params.get(p, derived[p]) for p in kind.params}
+    return kind.topic_for(RIG, **values)
