@@ -40,7 +40,7 @@ control: setup
 captures: setup
 	.venv/bin/fgc recorder captures
 
-# every file derived from the registry: asyncapi.yaml, the camera-service's C++ header, the error schema's codes
+# every file derived from the code: asyncapi.yaml, the C++ header, the error schema's codes, the docs' tables
 generate: setup
 	$(PY) -m fgc_common.codegen
 

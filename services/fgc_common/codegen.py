@@ -1,14 +1,16 @@
-"""Renders every file that derives from the registry, and checks that the committed copies are current.
+"""Renders every file (or region of a doc) derived from the code, and checks the committed copies are current.
 
     python -m fgc_common.codegen           # rewrite them (`make generate`)
     python -m fgc_common.codegen --check   # exit 1 naming each stale file (the tests do the same)
 
 Each target is a path (relative to the repository) and a function returning the file's text, so a new
-derived file is one more entry in TARGETS.
+derived file is one more entry in TARGETS. A table in a hand-written doc is a region between
+`<!-- generated:NAME -->` and `<!-- /generated:NAME -->`: only that region is rewritten.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import sys
@@ -89,10 +91,72 @@ def render_error_schema() -> str:
     return json.dumps(schema, indent=2) + "\n"
 
 
+def _md(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _topic(template: str) -> str:
+    return "`" + re.sub(r"\{(\w+)\}", r"<\1>", template) + "`"
+
+
+def _who(names: tuple[str, ...], everyone: str) -> str:
+    return ", ".join(everyone if n == "*" else n for n in names) or "—"
+
+
+def render_topic_table() -> str:
+    """docs/events.md: every channel of the registry."""
+    rows = [
+        "| topic | type | QoS | retained | published by | consumed by | what |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for k in registry.EVENTS:
+        rows.append(
+            f"| {_topic(k.topic)} | {k.type} | {k.qos} | {'yes' if k.retain else 'no'} "
+            f"| {_who(k.publishers, 'every service')} | {_who(k.subscribers, '')} | {_md(k.summary)} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
+def render_error_table() -> str:
+    """docs/events.md: every fgc.error code of the registry."""
+    rows = ["| code | meaning | reported by |", "|---|---|---|"]
+    for c in registry.ERRORS:
+        rows.append(f"| `{c}` | {_md(c.summary)} | {_who(c.raised_by, 'every consumer')} |")
+    return "\n".join(rows) + "\n"
+
+
+def render_transition_table() -> str:
+    """docs/scheduler.md: the scheduler's state diagram, from the code that enforces it."""
+    transitions = importlib.import_module("scheduler.transitions")  # a service package: loaded only here
+    table: str = transitions.render_table()
+    return table
+
+
+def render_regions(rel: str, regions: dict[str, Callable[[], str]]) -> Callable[[], str]:
+    """A target that rewrites only the generated regions of a hand-written markdown file."""
+
+    def render() -> str:
+        text = (REPO / rel).read_text()
+        for name, make in regions.items():
+            start, end = f"<!-- generated:{name} -->", f"<!-- /generated:{name} -->"
+            pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
+            if not pattern.search(text):
+                raise ValueError(f"{rel}: no {start} ... {end} region")
+            body = f"{start}\n<!-- rendered by `make generate` from the code; edit that, not this table -->\n"
+            text = pattern.sub(lambda _: body + make() + end, text, count=1)
+        return text
+
+    return render
+
+
 TARGETS: dict[str, Callable[[], str]] = {
     "schemas/asyncapi.yaml": asyncapi.render,
     CPP_HEADER: render_cpp_header,
     ERROR_SCHEMA: render_error_schema,
+    "docs/events.md": render_regions(
+        "docs/events.md", {"topics": render_topic_table, "error-codes": render_error_table}
+    ),
+    "docs/scheduler.md": render_regions("docs/scheduler.md", {"transitions": render_transition_table}),
 }
 
 

@@ -6,6 +6,7 @@ edge listed here, so the table below is the whole state diagram (rendered in doc
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import Enum
 
 
@@ -37,22 +38,63 @@ class Trigger(str, Enum):
 P, T = Phase, Trigger
 _MOTION = (P.MOVING, P.SETTLING)
 
-TRANSITIONS: dict[tuple[Phase, Trigger], Phase] = {
-    (P.BOOT, T.BOOT_DONE): P.IDLE,
-    (P.IDLE, T.MOVE): P.MOVING,
-    (P.MOVING, T.IN_TOLERANCE): P.SETTLING,
-    (P.SETTLING, T.LEFT_TOLERANCE): P.MOVING,
-    (P.SETTLING, T.SETTLED): P.TRIGGERING,
-    (P.TRIGGERING, T.CAPTURED): P.IDLE,
-    (P.TRIGGERING, T.TRIGGER_TIMEOUT): P.IDLE,
-    (P.IDLE, T.FAULT): P.FAULT,
-    (P.FAULT, T.FAULT_CLEARED): P.IDLE,
-    **{(p, T.RETARGET): P.MOVING for p in _MOTION},
-    **{(p, T.MOVE_TIMEOUT): P.IDLE for p in _MOTION},
-    **{(p, T.MOVE_REJECTED): P.IDLE for p in _MOTION},
-    **{(p, T.PAUSE): P.IDLE for p in _MOTION},
-    **{(p, T.FAULT): P.FAULT for p in _MOTION},
-}
+
+@dataclass(frozen=True)
+class Edge:
+    """One row of the state diagram: from any of `sources`, on `trigger`, to `target`; `when` says
+    when the core takes it and what it publishes (**bold** in docs/scheduler.md, rendered from here)."""
+
+    sources: tuple[Phase, ...]
+    trigger: Trigger
+    target: Phase
+    when: str
+
+
+# fmt: off
+EDGES: tuple[Edge, ...] = (
+    Edge((P.BOOT,), T.BOOT_DONE, P.IDLE,
+         "our retained state arrived (applied), or `restore_wait_s` passed after the first connect"),
+    Edge((P.IDLE,), T.MOVE, P.MOVING,
+         "active, fresh telemetry, no fault, and `interval_s` since the last cycle ended (or a due-at-once flag): "
+         "**motor move**"),
+    Edge((P.MOVING,), T.IN_TOLERANCE, P.SETTLING,
+         "a telemetry sample with both axes still (standstill flag and state `idle`) and within "
+         "`settle_tolerance_deg`"),
+    Edge((P.SETTLING,), T.LEFT_TOLERANCE, P.MOVING,
+         "a sample that is not still or not within tolerance: the settle time starts over"),
+    Edge((P.SETTLING,), T.SETTLED, P.TRIGGERING,
+         "a sample within tolerance with `settle_ms` passed since the first one: **camera trigger**"),
+    Edge((P.TRIGGERING,), T.CAPTURED, P.IDLE,
+         "a frame for the capture id from every camera online at trigger time (at once when none): advance the grid"),
+    Edge((P.TRIGGERING,), T.TRIGGER_TIMEOUT, P.IDLE,
+         "`trigger_timeout_s` passed: **error `scheduler.trigger_timeout`** naming the missing labels; advance"),
+    Edge(_MOTION, T.RETARGET, P.MOVING,
+         "mode changed, or heading changed in code 1: **new motor move** at once"),
+    Edge(_MOTION, T.MOVE_TIMEOUT, P.IDLE,
+         "`move_timeout_s` since the move was commanded: **error `scheduler.move_timeout`**, **motor stop**; "
+         "skip the waypoint"),
+    Edge(_MOTION, T.MOVE_REJECTED, P.IDLE,
+         "the gateway rejected the running move: **error `scheduler.move_rejected`** with its reason; "
+         "skip the waypoint"),
+    Edge(_MOTION, T.PAUSE, P.IDLE,
+         "`active=false`: **motor stop**; the waypoint is kept; resume moves there at once"),
+    Edge((P.IDLE, *_MOTION), T.FAULT, P.FAULT,
+         "an axis reports a fault: **error `scheduler.motor_fault`**; no moves"),
+    Edge((P.FAULT,), T.FAULT_CLEARED, P.IDLE,
+         "a sample without a fault; the same waypoint is retried after `interval_s`"),
+)
+# fmt: on
+
+TRANSITIONS: dict[tuple[Phase, Trigger], Phase] = {(p, e.trigger): e.target for e in EDGES for p in e.sources}
+
+
+def render_table() -> str:
+    """The transition table of docs/scheduler.md (markdown), one row an edge."""
+    rows = ["| from | trigger | to | when / what is published |", "|---|---|---|---|"]
+    for e in EDGES:
+        sources = ", ".join(p.value for p in e.sources)
+        rows.append(f"| {sources} | {e.trigger.value} | {e.target.value} | {e.when} |")
+    return "\n".join(rows) + "\n"
 
 
 class IllegalTransition(RuntimeError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 from fgc_common import codegen, registry
 
@@ -41,3 +42,33 @@ def test_an_unknown_code_fails_the_publishers_own_validation():
         assert exc.code == "input.invalid_data"
     else:
         raise AssertionError("an unlisted error code validated")
+
+
+def test_doc_tables_are_regions_rendered_from_the_code_and_a_hand_edit_is_stale(tmp_path, monkeypatch):
+    events = (codegen.REPO / "docs" / "events.md").read_text()
+    for k in registry.EVENTS:
+        assert f"| {k.type} |" in events
+    for c in registry.ERRORS:
+        assert f"| `{c}` |" in events
+    from scheduler.transitions import EDGES
+
+    scheduler_doc = (codegen.REPO / "docs" / "scheduler.md").read_text()
+    assert all(f"| {e.trigger.value} | {e.target.value} |" in scheduler_doc for e in EDGES)
+    # a copy of the repository's docs with one cell edited by hand is reported stale
+    (tmp_path / "docs").mkdir()
+    for rel in ("docs/events.md", "docs/scheduler.md"):
+        (tmp_path / rel).write_text((codegen.REPO / rel).read_text())
+    edited = (tmp_path / "docs" / "scheduler.md").read_text().replace("| boot | boot_done |", "| boot | booted |")
+    (tmp_path / "docs" / "scheduler.md").write_text(edited)
+    stale = [rel for rel in codegen.stale(tmp_path) if rel.startswith("docs/")]
+    assert stale == ["docs/scheduler.md"]
+
+
+def test_a_doc_without_its_region_markers_is_an_error(tmp_path, monkeypatch):
+    import pytest
+
+    monkeypatch.setattr(codegen, "REPO", tmp_path)
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "x.md").write_text("no markers here\n")
+    with pytest.raises(ValueError, match=re.escape("no <!-- generated:t --> ... <!-- /generated:t --> region")):
+        codegen.render_regions("docs/x.md", {"t": lambda: "table\n"})()
