@@ -51,3 +51,36 @@ def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
         if p not in allowed and re.match(r"\s*(import paho|from paho)", line)
     ]
     assert not bad, "paho outside the probe and fgc_common.bus:\n" + "\n".join(bad)
+
+
+SERVICES = REPO / "services"
+PACKAGE_LOG_NAME = {"fgc_common": "common", "fgc_cli": "cli"}  # the two packages that are no service
+
+
+def test_every_module_logs_as_fgc_service_module():
+    """Logger names are fgc.<service>.<module> (docs: one log format), so a line says where it is from."""
+    bad = []
+    for path in sorted(SERVICES.glob("*/*.py")):
+        package, module = path.parent.name, path.stem
+        if package == "camera_service":
+            continue
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            m = re.search(r'^log = logging\.getLogger\((f?)"([^"]+)"\)', line)
+            if not m or m.group(2) == "paho":  # paho's own logger keeps its name
+                continue
+            want = f"fgc.{PACKAGE_LOG_NAME.get(package, package)}.{module}"
+            if m.group(2) != want and not m.group(1):
+                bad.append(f"{path.relative_to(REPO)}:{n}: {m.group(2)} (want {want})")
+    assert not bad, "\n".join(bad)
+
+
+def test_every_python_service_has_the_same_shape():
+    """service.py (the shell, with build(cfg, bus=None) where it has a bus), config.py, __main__.main(argv)."""
+    for name in ("scheduler", "motor_gateway", "motor_sim", "encoder_worker", "recorder"):
+        pkg = SERVICES / name
+        assert (pkg / "service.py").is_file() and (pkg / "config.py").is_file(), name
+        service = (pkg / "service.py").read_text()
+        assert re.search(r"^def build\(cfg: ServiceConfig\[\w+\]", service, re.M), name
+        uses_bus = "Bus(" in service
+        assert uses_bus == (re.search(r"^def build\(.*bus: BusBase \| None = None", service, re.M) is not None), name
+        assert "def main(argv: list[str] | None = None) -> int:" in (pkg / "__main__.py").read_text(), name

@@ -40,7 +40,7 @@ TimeoutOpt = typer.Option(5.0, "--timeout", help="seconds to wait for control/re
 def _bus(config: str | None, name: str = "operator") -> Bus:
     # a tool's own messages say what went wrong; the bus's and paho's logs would only repeat it
     logging.getLogger("paho").setLevel(logging.CRITICAL)
-    logging.getLogger("fgc.common.bus").setLevel(logging.ERROR)
+    logging.getLogger("fgc.common").setLevel(logging.ERROR)
     try:
         cfg = load_common(config)
     except ConfigError as exc:

@@ -25,7 +25,7 @@ from .envelope import Sequencer, make_envelope, source_for
 from .registry import ErrorCode, EventType
 from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, store
 
-log = logging.getLogger("fgc.common.bus")
+log = logging.getLogger("fgc.common.bus_base")
 
 ERROR_INPUT_CHARS = 1000
 

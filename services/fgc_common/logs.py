@@ -8,6 +8,8 @@ import sys
 
 from .clock import rfc3339_ms
 
+# 2026-12-13 21:50:54,123 INFO fgc.<service>.<module>: message key=value
+TEXT_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 _STD_ATTRS = set(vars(logging.LogRecord("", 0, "", 0, "", (), None))) | {"message", "asctime"}
 
 
@@ -37,7 +39,7 @@ def setup_logging(level: str = "INFO", fmt: str = "text") -> None:
     if fmt == "json":
         handler.setFormatter(JsonFormatter())
     else:
-        handler.setFormatter(TextFormatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        handler.setFormatter(TextFormatter(TEXT_FORMAT))
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(level)

@@ -35,7 +35,7 @@ def run_service(
         print(f"fgc-{table}: {exc}", file=sys.stderr)
         return 2
     setup_logging(cfg.logging.level, cfg.logging.format)
-    log = logging.getLogger(f"fgc.{table}")
+    log = logging.getLogger(f"fgc.{table}.main")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
