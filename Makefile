@@ -9,7 +9,7 @@ BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print
 CREDENTIALS = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.credentials_dir)")
 PROVISION := $(PY) -m fgc_common.provision
 
-.PHONY: help setup build run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint test test-cpp bench generate asyncapi clean
+.PHONY: help setup build run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint test test-cpp contracts bench generate asyncapi clean
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras), supervised"
@@ -21,8 +21,9 @@ help:
 	@echo "make client-cert NAME=alice   a client certificate signed by that CA"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
-	@echo "make lint      ruff (lint + format check); part of make test"
+	@echo "make lint      ruff (lint + format check) and mypy (strict for fgc_common and the pure cores); part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
+	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 
 setup:
@@ -76,7 +77,7 @@ control: setup
 captures: setup
 	.venv/bin/fgc recorder captures
 
-# every file derived from the registry: asyncapi.yaml, the camera-service's C++ header, the error schema's codes
+# every file derived from the code: asyncapi.yaml, the C++ header, the error schema's codes, the docs' tables
 generate: setup
 	$(PY) -m fgc_common.codegen
 
@@ -88,9 +89,14 @@ test-cpp: build
 lint: setup
 	.venv/bin/ruff check services tests benchmarks deploy
 	.venv/bin/ruff format --check services tests benchmarks deploy
+	.venv/bin/mypy
 
 test: lint build test-cpp
 	.venv/bin/pytest -q tests
+
+# every consumer against every schema example, every publisher's topics/QoS/retain, on a real broker
+contracts: build
+	.venv/bin/pytest -q tests/contracts
 
 bench: build
 	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -42,10 +42,14 @@ def broker(tmp_path: Path):
 
 @pytest.fixture
 def probe(broker: Broker):
-    """Records every message under fgc/#; see tests/fixtures/bus_probe.py."""
+    """Records every message under fgc/#; see tests/fixtures/bus_probe.py. At teardown everything it
+    saw, except what the test sent through it, must keep the contract (validate, registry topic,
+    publisher and QoS)."""
     p = Probe(broker.host, broker.port)
     yield p
     p.close()
+    bad = p.check()
+    assert not bad, "messages seen on the bus that break the contract:\n" + "\n".join(bad[:20])
 
 
 def _deep_merge(base: dict, override: dict) -> dict:
@@ -156,3 +160,17 @@ def stack(tmp_path: Path, service_env):
     yield make
     for s in stacks:
         s.stop_all()
+
+
+@pytest.fixture
+def fake_broker():
+    """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
+    message a client published must validate, sit on its registry topic and carry the registry's
+    QoS and retain flag (tests/fixtures/contract_check.py); input a test injected is exempt."""
+    from fgc_common.fakebus import FakeBroker
+    from tests.fixtures.fakes import check_everything_carried
+
+    broker = FakeBroker()
+    yield broker
+    bad = check_everything_carried(broker)
+    assert not bad, "messages that break the contract:\n" + "\n".join(bad)

@@ -229,7 +229,7 @@ class RigState:
         self._trim(self.stored_times, at)
 
     def _latest_image(self, data: dict) -> None:
-        label = data.get("label")
+        label = str(data["label"])  # schema-valid: every stored event names its camera
         old = self.camera_latest.get(label)
         if old is None or int(data.get("unix_ms", 0)) >= old["unix_ms"]:
             self.camera_latest[label] = {
@@ -343,7 +343,7 @@ class RigState:
             return None
         code = s.get("control_code")
         index = s.get("grid_index")
-        nxt = None
+        nxt: dict[str, Any] | None = None
         if code == 0 and isinstance(index, int) and 0 <= index < len(self.grid.points):
             nxt = {"yaw_deg": self.grid.points[index][0], "pitch_deg": self.grid.points[index][1]}
         elif code == 1 and s.get("target_hdg") is not None:

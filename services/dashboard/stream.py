@@ -10,10 +10,10 @@ from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import StreamingResponse
 
 from .access import Caller, api_reader
-from .api import dumps
+from .api import Responses, dumps
 
 router = APIRouter()
-SSE = {200: {"content": {"text/event-stream": {}}}}
+SSE: Responses = {200: {"content": {"text/event-stream": {}}}}
 TAIL_POLL_S = 0.5
 
 

@@ -13,13 +13,22 @@ MAX_TELEMETRY_STEPS = 24
 
 
 class EventLike(Protocol):
-    id: str
-    type: str
-    source: str
-    topic: str
-    time: str
-    time_ms: int
-    pos: int
+    """What the trace reads of an event (the recorder's StoredEvent is one; its fields are read-only)."""
+
+    @property
+    def id(self) -> str: ...
+    @property
+    def type(self) -> str: ...
+    @property
+    def source(self) -> str: ...
+    @property
+    def topic(self) -> str: ...
+    @property
+    def time(self) -> str: ...
+    @property
+    def time_ms(self) -> int: ...
+    @property
+    def pos(self) -> int: ...
 
     @property
     def data(self) -> dict[str, Any]: ...
@@ -60,7 +69,7 @@ def _summary(ev: EventLike) -> tuple[str, str | None]:
     return ev.type, label
 
 
-STEP_NAMES = {
+STEP_NAMES: dict[str, str] = {
     T.MOTOR_CMD: "command",
     T.MOTOR_EVENT: "motor",
     T.SCHEDULER_STATE: "phase",

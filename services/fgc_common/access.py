@@ -8,7 +8,8 @@ from `registry.EVENTS`, so a new event type gets its access rules with no second
   error) only on its own topic (`fgc/<rig>/<service>/status`) or the shared one (`fgc/<rig>/error`);
 - a service reads the channels the registry names it a subscriber of; the recorder, the dashboard,
   the operator and the viewer read everything;
-- `operator` publishes what the registry gives "operator" (control/set); `viewer` publishes nothing;
+- `operator` publishes what the registry gives "operator" (control/set) and, as a consumer of
+  control/result, the shared error channel; `viewer` publishes nothing;
 - `replay` (`fgc recorder replay`) re-publishes recorded events under their original topics, so it
   writes every fgc topic (and replay/...) and reads nothing.
 
@@ -38,13 +39,16 @@ class Role:
     service: bool = False  # a service: also publishes its own status and the shared error channel ("*")
     writes_all: bool = False  # publishes on every fgc topic (the replay role)
     extra_write: tuple[str, ...] = ()  # topic filters outside fgc/ (the replay role's prefix)
+    reports_errors: bool = False  # a consumer that is no service (the CLI): it may publish fgc.error
 
     @property
     def reads_all(self) -> bool:
         return self.name in READ_ALL
 
     def publishes(self, kind: EventKind) -> bool:
-        return self.writes_all or self.name in kind.publishers or (self.service and "*" in kind.publishers)
+        if self.writes_all or self.name in kind.publishers or (self.service and "*" in kind.publishers):
+            return True
+        return self.reports_errors and kind.type == registry.EventType.ERROR
 
     def reads(self, kind: EventKind) -> bool:
         return self.reads_all or self.name in kind.subscribers
@@ -80,7 +84,12 @@ ROLES: dict[str, Role] = {
     "encoder_worker": Role("encoder_worker", "JPEG XL encoding; one user per replica", service=True),
     "recorder": Role("recorder", "the event store: reads everything, publishes only its own events", service=True),
     "dashboard": Role("dashboard", "the dashboard's reading connection: viewer rights + its own status", service=True),
-    "operator": Role("operator", "people steering the rig: control requests, reads everything"),
+    # `fgc control` validates the result it gets like every consumer, so it may report bad input
+    "operator": Role(
+        "operator",
+        "people steering the rig: control requests (and errors about answers), reads everything",
+        reports_errors=True,
+    ),
     "viewer": Role("viewer", "read-only: tracing, dashboards, monitoring"),
     "replay": Role(
         "replay",

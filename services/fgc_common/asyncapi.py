@@ -8,6 +8,7 @@ A test fails when the committed document differs from what the registry renders.
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import yaml
 
@@ -29,9 +30,9 @@ def message_id(event_type: str) -> str:
 
 
 def render() -> str:
-    channels: dict = {}
-    operations: dict = {}
-    messages: dict = {}
+    channels: dict[str, Any] = {}
+    operations: dict[str, Any] = {}
+    messages: dict[str, Any] = {}
     for k in registry.EVENTS:
         cid, mid = channel_id(k.type), message_id(k.type)
         params = {"rig": {"description": PARAM_DOCS["rig"]}}
@@ -46,7 +47,16 @@ def render() -> str:
             "action": "send",
             "channel": {"$ref": f"#/channels/{cid}"},
             "summary": f"Published by: {', '.join('every service' if p == '*' else p for p in k.publishers)}.",
+            "x-fgc-publishers": list(k.publishers),
             "bindings": {"mqtt": {"qos": k.qos, "retain": k.retain, "bindingVersion": "0.2.0"}},
+            "messages": [{"$ref": f"#/channels/{cid}/messages/{mid}"}],
+        }
+        consumers = ", ".join(k.subscribers) if k.subscribers else "no service"
+        operations[f"receive_{cid}"] = {
+            "action": "receive",
+            "channel": {"$ref": f"#/channels/{cid}"},
+            "summary": f"Consumed by: {consumers}; recorded by the recorder, which keeps every channel.",
+            "x-fgc-subscribers": list(k.subscribers),
             "messages": [{"$ref": f"#/channels/{cid}/messages/{mid}"}],
         }
         messages[mid] = {

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .config import BrokerSettings, ConfigError
 
-log = logging.getLogger("fgc.credentials")
+log = logging.getLogger("fgc.common.credentials")
 
 PASSWORD_SUFFIX = ".password"
 SLOT_NAME = r"[A-Za-z0-9_-]{1,48}"

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import serial
 
 from fgc_common.bus import Bus, Event
+from fgc_common.bus_base import BusBase
 from fgc_common.config import ServiceConfig
 from fgc_common.liveness import Pulse
 from fgc_common.registry import EventType
@@ -33,7 +34,7 @@ class MotorGateway:
         self,
         cfg: ServiceConfig[MotorGatewaySettings],
         *,
-        bus: Bus | None = None,
+        bus: BusBase | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000,
     ):
@@ -49,7 +50,7 @@ class MotorGateway:
         self.clock, self.wall_ms = clock, wall_ms
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()
-        self._port: serial.SerialBase | None = None
+        self._port: serial.Serial | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.pulse = Pulse()  # beaten by the link thread, whether the link is up or not
@@ -129,7 +130,7 @@ class MotorGateway:
             self._publish(self._call(self.core.on_link_down, reason, self.clock()))
             self._idle(s.reconnect_s)
 
-    def _pump(self, port: serial.SerialBase) -> str | None:
+    def _pump(self, port: serial.Serial) -> str | None:
         """Read lines until the link is lost (returns the reason) or the service stops (None)."""
         lines = LineBuffer()
         last_rx = self.clock()
@@ -160,5 +161,5 @@ class MotorGateway:
             self._publish(self._call(self.core.tick, self.clock()))
 
 
-def build(cfg: ServiceConfig[MotorGatewaySettings]) -> MotorGateway:
-    return MotorGateway(cfg)
+def build(cfg: ServiceConfig[MotorGatewaySettings], bus: BusBase | None = None) -> MotorGateway:
+    return MotorGateway(cfg, bus=bus)

@@ -50,6 +50,25 @@ class StoredEvent(EventRow):
 _EVENT_COLS = "pos, id, type, source, sequence, time, time_ms, received_ms, topic, retained, capture_id, payload"
 
 
+def _stored(row: tuple[Any, ...]) -> StoredEvent:
+    """One row of `SELECT {_EVENT_COLS}` as a StoredEvent."""
+    pos, eid, etype, source, seq, etime, time_ms, received_ms, topic, retained, cid, payload = row
+    return StoredEvent(
+        id=eid,
+        type=etype,
+        source=source,
+        sequence=seq,
+        time=etime,
+        time_ms=time_ms,
+        received_ms=received_ms,
+        topic=topic,
+        retained=bool(retained),
+        capture_id=cid,
+        payload=bytes(payload),
+        pos=pos,
+    )
+
+
 def connect(db_path: str | Path) -> sqlite3.Connection:
     path = Path(db_path)
     if not path.is_file():
@@ -95,7 +114,8 @@ def _where(
     capture_id: str | None,
     after_pos: int | None,
 ) -> tuple[str, list[Any]]:
-    clauses, args = [], []
+    clauses: list[str] = []
+    args: list[Any] = []
     if types:
         clauses.append(f"type IN ({','.join('?' * len(types))})")
         args += list(types)
@@ -136,7 +156,7 @@ def iter_events(
         sql += " LIMIT ?"
         args.append(int(limit))
     for row in conn.execute(sql, args):
-        yield StoredEvent(*row[1:9], bool(row[9]), row[10], bytes(row[11]), pos=row[0])
+        yield _stored(row)
 
 
 def events(conn: sqlite3.Connection, **filters: Any) -> list[StoredEvent]:
@@ -286,7 +306,7 @@ def move_before(conn: sqlite3.Connection, trigger: StoredEvent, window_ms: int =
     )
     args = [MOTOR_CMD, trigger.source, trigger.sequence, trigger.time_ms - window_ms, trigger.time_ms]
     for row in conn.execute(sql, args):
-        ev = StoredEvent(*row[1:9], bool(row[9]), row[10], bytes(row[11]), pos=row[0])
+        ev = _stored(row)
         if ev.data.get("action") == "move":
             return ev
     return None

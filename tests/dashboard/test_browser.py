@@ -20,11 +20,12 @@ import httpx
 import pytest
 
 from tests.camera_service.conftest import BINARY, camera_entry
-from tests.dashboard.conftest import wait_until, write_config
+from tests.dashboard.conftest import write_config
 from tests.fixtures.broker import Broker, free_port
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.fake_cameras import FakeCameras, skip_reason, start_fake_cameras
 from tests.fixtures.stack import Stack
+from tests.fixtures.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
@@ -146,11 +147,12 @@ def test_overview_shows_yaw_changing_live_and_all_four_cameras_online(rig, page)
     page.wait_for_function("() => document.querySelector('#live-dot').classList.contains('on')")
     page.wait_for_function("() => /-?\\d+\\.\\d+°/.test(document.querySelector('#yaw-value').textContent)")
     seen = {yaw_on_page(page)}
-    deadline = time.monotonic() + 30
-    while len(seen) < 3 and time.monotonic() < deadline:  # the scan moves yaw; the page follows, no reload
-        page.wait_for_timeout(300)
+
+    def yaw_moved() -> bool:  # the scan moves yaw; the page follows, no reload
         seen.add(yaw_on_page(page))
-    assert len(seen) >= 3, f"yaw on the page did not change: {seen}"
+        return len(seen) >= 3
+
+    wait_until(yaw_moved, 30, f"yaw on the page to change (seen {seen})", interval=0.3)
     page.wait_for_selector('.camera[data-label="cam0"] img.thumb', timeout=30_000)
     assert page.text_content("#sched-mode").startswith("scan")
     assert page.locator('#services [data-service="scheduler"]').text_content() == "online"
@@ -178,12 +180,7 @@ def test_the_mosaic_fills_with_thumbnails(rig, page):
             ".some(i => i.complete && i.naturalWidth > 0)).length"
         )
 
-    deadline = time.monotonic() + 90
-    n = filled()
-    while n < 6 and time.monotonic() < deadline:
-        page.wait_for_timeout(2000)
-        n = filled()
-    assert n == 6, f"{n} of 6 waypoints show a thumbnail"
+    wait_until(lambda: filled() == 6, 90, "a thumbnail at all 6 waypoints", interval=2.0)
     assert "6 of 6 waypoints" in page.text_content("#coverage-summary")
     shot(rig, page, "coverage-desktop")
 

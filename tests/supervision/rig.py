@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import time
 import tomllib
 import xmlrpc.client
 from pathlib import Path
@@ -18,6 +17,7 @@ from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.broker import REPO, free_port, wait_port
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.fake_cameras import camera_address, gvcp_discover
+from tests.fixtures.wait import wait_until as shared_wait_until
 
 RUN_SH = REPO / "deploy" / "scripts" / "run.sh"
 FIRST_CAMERA = 71  # 127.0.<FGC_TEST_NET>.71..74: apart from the other tests' cameras
@@ -27,15 +27,8 @@ PROGRAMS = ("broker", *SIMULATORS, *SERVICES)
 
 
 def wait_until(predicate, timeout: float, what: str, every: float = 0.2):
-    """Poll predicate until it returns something truthy (returned), or fail naming `what`."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout}s waiting for {what}")
-        time.sleep(every)
+    """The suite's one wait (tests/fixtures/wait.py), polling every 0.2 s: each poll asks supervisord."""
+    return shared_wait_until(predicate, timeout, what, interval=every)
 
 
 def descendants(root: int) -> set[int]:

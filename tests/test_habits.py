@@ -1,0 +1,86 @@
+"""The test habits, enforced: one wait helper (no hand-written polling loops, no sleep as
+synchronisation), one MQTT client (the probe), and only fgc_common.bus talks to paho in services."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TESTS = REPO / "tests"
+WAIT_HELPER = TESTS / "fixtures" / "wait.py"
+
+
+def _lines(root: Path):
+    for path in sorted(root.rglob("*.py")):
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            yield path, n, line
+
+
+def test_a_sleep_in_a_test_is_the_thing_under_test_and_says_so():
+    bad = [
+        f"{p.relative_to(REPO)}:{n}: {line.strip()}"
+        for p, n, line in _lines(TESTS)
+        if p != WAIT_HELPER and re.match(r"\s*time\.sleep\(", line) and "#" not in line
+    ]
+    assert not bad, "wait for evidence with tests/fixtures/wait.py instead (or say why the sleep is the test):\n" + (
+        "\n".join(bad)
+    )
+
+
+def test_no_hand_written_polling_loops():
+    loop = re.compile(r"while .*(time\.monotonic\(\)|deadline)")
+    bad = [
+        f"{p.relative_to(REPO)}:{n}: {line.strip()}"
+        for p, n, line in _lines(TESTS)
+        if p not in (WAIT_HELPER, Path(__file__)) and loop.search(line)
+    ]
+    assert not bad, "use tests/fixtures/wait.py wait_until:\n" + "\n".join(bad)
+
+
+def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
+    allowed = {
+        TESTS / "fixtures" / "bus_probe.py",  # the probe
+        TESTS / "fgc_common" / "test_fakebus.py",  # compares the bus's topic matching with paho's
+        REPO / "services" / "fgc_common" / "bus.py",
+    }
+    bad = [
+        f"{p.relative_to(REPO)}:{n}"
+        for root in (TESTS, REPO / "services")
+        for p, n, line in _lines(root)
+        if p not in allowed and re.match(r"\s*(import paho|from paho)", line)
+    ]
+    assert not bad, "paho outside the probe and fgc_common.bus:\n" + "\n".join(bad)
+
+
+SERVICES = REPO / "services"
+PACKAGE_LOG_NAME = {"fgc_common": "common", "fgc_cli": "cli"}  # the two packages that are no service
+
+
+def test_every_module_logs_as_fgc_service_module():
+    """Logger names are fgc.<service>.<module> (docs: one log format), so a line says where it is from."""
+    bad = []
+    for path in sorted(SERVICES.glob("*/*.py")):
+        package, module = path.parent.name, path.stem
+        if package == "camera_service":
+            continue
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            m = re.search(r'^log = logging\.getLogger\((f?)"([^"]+)"\)', line)
+            if not m or m.group(2) == "paho":  # paho's own logger keeps its name
+                continue
+            want = f"fgc.{PACKAGE_LOG_NAME.get(package, package)}.{module}"
+            if m.group(2) != want and not m.group(1):
+                bad.append(f"{path.relative_to(REPO)}:{n}: {m.group(2)} (want {want})")
+    assert not bad, "\n".join(bad)
+
+
+def test_every_python_service_has_the_same_shape():
+    """service.py (the shell, with build(cfg, bus=None) where it has a bus), config.py, __main__.main(argv)."""
+    for name in ("scheduler", "motor_gateway", "motor_sim", "encoder_worker", "recorder"):
+        pkg = SERVICES / name
+        assert (pkg / "service.py").is_file() and (pkg / "config.py").is_file(), name
+        service = (pkg / "service.py").read_text()
+        assert re.search(r"^def build\(cfg: ServiceConfig\[\w+\]", service, re.M), name
+        uses_bus = "Bus(" in service
+        assert uses_bus == (re.search(r"^def build\(.*bus: BusBase \| None = None", service, re.M) is not None), name
+        assert "def main(argv: list[str] | None = None) -> int:" in (pkg / "__main__.py").read_text(), name
