@@ -272,10 +272,12 @@ class AravisFactory final : public DeviceFactory {
       arv_update_device_list();
       const unsigned n = arv_get_n_devices();
       for (unsigned i = 0; i < n; ++i) {
-        if (str_or_empty(arv_get_device_serial_nbr(i)) == device_id || str_or_empty(arv_get_device_id(i)) == device_id ||
+        if (str_or_empty(arv_get_device_serial_nbr(i)) == device_id ||
+            str_or_empty(arv_get_device_id(i)) == device_id ||
             str_or_empty(arv_get_device_physical_id(i)) == device_id) {
           name = str_or_empty(arv_get_device_id(i));
-          log::debug(kLog, "device " + device_id + " found as " + name + " at " + str_or_empty(arv_get_device_address(i)));
+          log::debug(kLog,
+                     "device " + device_id + " found as " + name + " at " + str_or_empty(arv_get_device_address(i)));
           break;
         }
       }

@@ -32,8 +32,9 @@ MqttBus::MqttBus(BusOptions options) : options_(std::move(options)) {
   mosquitto_message_v5_callback_set(mosq_, &MqttBus::handle_message);
   mosquitto_publish_v5_callback_set(mosq_, &MqttBus::handle_publish);
   if (!options_.will_topic.empty()) {
-    const int rc = mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(), static_cast<int>(options_.will_payload.size()),
-                                         options_.will_payload.data(), 1, true, nullptr);
+    const int rc =
+        mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(), static_cast<int>(options_.will_payload.size()),
+                              options_.will_payload.data(), 1, true, nullptr);
     if (rc != MOSQ_ERR_SUCCESS) throw std::runtime_error(std::string("mosquitto_will_set: ") + mosquitto_strerror(rc));
   }
 }
@@ -76,8 +77,10 @@ void MqttBus::run() {
         rc = mosquitto_loop(mosq_, 200, 1);
         if (rc != MOSQ_ERR_SUCCESS) break;
         if (stopping_) {  // give the DISCONNECT a moment to leave, then go
-          if (stop_deadline == stop_deadline_unset) stop_deadline = std::chrono::steady_clock::now() + std::chrono::seconds(1);
-          else if (std::chrono::steady_clock::now() > stop_deadline) break;
+          if (stop_deadline == stop_deadline_unset)
+            stop_deadline = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+          else if (std::chrono::steady_clock::now() > stop_deadline)
+            break;
         }
       }
       const bool was_connected = connected_.exchange(false);

@@ -106,8 +106,8 @@ bool CameraWorker::connect() {
     // stream (a camera whose GVSP never reaches us would otherwise time out every capture).
     dev->software_trigger();
     if (dev->wait_frame(cfg_.frame_timeout_ms, [](const FrameView&) {}) == FrameStatus::timeout)
-      throw DeviceError("settings applied, but no test frame arrived within " +
-                        std::to_string(cfg_.frame_timeout_ms) + " ms (stream silent)");
+      throw DeviceError("settings applied, but no test frame arrived within " + std::to_string(cfg_.frame_timeout_ms) +
+                        " ms (stream silent)");
     {
       std::lock_guard<std::mutex> lock(mutex_);
       info_ = info;
@@ -156,7 +156,8 @@ void CameraWorker::go_offline(const std::string& reason, bool abandon) {
     dropped.swap(jobs_);
   }
   log::warning(kLog, cfg_.label + ": offline: " + reason);
-  for (const auto& t : dropped) report("camera.offline", "camera went offline before this capture: " + reason, t.capture_id);
+  for (const auto& t : dropped)
+    report("camera.offline", "camera went offline before this capture: " + reason, t.capture_id);
   publish_status();
 }
 
@@ -235,14 +236,16 @@ void CameraWorker::capture(const Trigger& t) {
   FrameStatus st = FrameStatus::timeout;
   try {
     st = dev_->wait_frame(cfg_.frame_timeout_ms, [&](const FrameView& v) {
-      if (v.status == FrameStatus::success) handle_frame(t, v);
+      if (v.status == FrameStatus::success)
+        handle_frame(t, v);
       else {
         {
           std::lock_guard<std::mutex> lock(mutex_);
           ++stats_.incomplete;
         }
-        report("camera.frame_incomplete", "frame " + std::to_string(v.frame_id) + " not whole (buffer status " +
-                                              v.status_name + "); not spooled", t.capture_id);
+        report("camera.frame_incomplete",
+               "frame " + std::to_string(v.frame_id) + " not whole (buffer status " + v.status_name + "); not spooled",
+               t.capture_id);
       }
     });
   } catch (const DeviceError& e) {
@@ -300,8 +303,8 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   const std::size_t stride = row + static_cast<std::size_t>(v.x_padding);
   const std::size_t needed = stride * (static_cast<std::size_t>(cfg_.height) - 1) + row;
   if (v.data == nullptr || v.size < needed) {
-    reject("camera.frame_incomplete", "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) +
-                                          " expected");
+    reject("camera.frame_incomplete",
+           "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) + " expected");
     return;
   }
   const void* pixels = v.data;

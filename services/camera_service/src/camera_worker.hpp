@@ -79,7 +79,7 @@ class CameraWorker final : public CaptureTarget {
 
   std::unique_ptr<CameraDevice> dev_;  // used by the worker thread only
   static constexpr int kTimeoutsBeforeReopen = 3;
-  int consecutive_timeouts_ = 0;       // worker thread only
+  int consecutive_timeouts_ = 0;  // worker thread only
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   std::atomic<bool> online_{false};

@@ -17,23 +17,34 @@ namespace fgc {
 namespace {
 
 const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "cameras"};
-const std::set<std::string> kCameraKeys = {"label",       "device_id",   "pixel_format", "width",
-                                           "height",      "offset_x",    "offset_y",     "exposure_us",
-                                           "gain_db",     "packet_size", "inter_packet_delay",
-                                           "frame_timeout_ms"};
-const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME", "FGC_BROKER__HOST", "FGC_BROKER__PORT",
-                                        "FGC_BROKER__KEEPALIVE_S", "FGC_LOGGING__LEVEL", "FGC_LOGGING__FORMAT",
-                                        "FGC_CAMERA_SERVICE__SPOOL_DIR", "FGC_CAMERA_SERVICE__SCHEMA_DIR"};
+const std::set<std::string> kCameraKeys = {"label",   "device_id",   "pixel_format",       "width",
+                                           "height",  "offset_x",    "offset_y",           "exposure_us",
+                                           "gain_db", "packet_size", "inter_packet_delay", "frame_timeout_ms"};
+const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME",
+                                        "FGC_BROKER__HOST",
+                                        "FGC_BROKER__PORT",
+                                        "FGC_BROKER__KEEPALIVE_S",
+                                        "FGC_LOGGING__LEVEL",
+                                        "FGC_LOGGING__FORMAT",
+                                        "FGC_CAMERA_SERVICE__SPOOL_DIR",
+                                        "FGC_CAMERA_SERVICE__SCHEMA_DIR"};
 
 std::string show(const toml::value& v) {
   std::ostringstream os;
-  if (v.is_string()) os << '"' << v.as_string().str << '"';
-  else if (v.is_integer()) os << v.as_integer();
-  else if (v.is_floating()) os << v.as_floating();
-  else if (v.is_boolean()) os << (v.as_boolean() ? "true" : "false");
-  else if (v.is_array()) os << "<array>";
-  else if (v.is_table()) os << "<table>";
-  else os << "<value>";
+  if (v.is_string())
+    os << '"' << v.as_string().str << '"';
+  else if (v.is_integer())
+    os << v.as_integer();
+  else if (v.is_floating())
+    os << v.as_floating();
+  else if (v.is_boolean())
+    os << (v.as_boolean() ? "true" : "false");
+  else if (v.is_array())
+    os << "<array>";
+  else if (v.is_table())
+    os << "<table>";
+  else
+    os << "<value>";
   return os.str();
 }
 
@@ -72,9 +83,12 @@ std::int64_t as_int(const toml::value& v, const std::string& key, std::int64_t l
 
 double as_number(const toml::value& v, const std::string& key, double lo, double hi) {
   double x = 0;
-  if (v.is_floating()) x = v.as_floating();
-  else if (v.is_integer()) x = static_cast<double>(v.as_integer());
-  else bad(key, show(v), "must be a number");
+  if (v.is_floating())
+    x = v.as_floating();
+  else if (v.is_integer())
+    x = static_cast<double>(v.as_integer());
+  else
+    bad(key, show(v), "must be a number");
   if (!std::isfinite(x) || x < lo || x > hi) {
     std::ostringstream os;
     os << "must be a finite number in [" << lo << ", " << hi << "]";
@@ -131,8 +145,7 @@ CameraConfig parse_camera(const toml::value& v, std::size_t index) {
   if (const auto* x = get(&t, "packet_size")) c.packet_size = as_int(*x, key("packet_size"), 576, 9000);
   if (const auto* x = get(&t, "inter_packet_delay"))
     c.inter_packet_delay = as_int(*x, key("inter_packet_delay"), 0, 1000000000);
-  if (const auto* x = get(&t, "frame_timeout_ms"))
-    c.frame_timeout_ms = as_int(*x, key("frame_timeout_ms"), 10, 600000);
+  if (const auto* x = get(&t, "frame_timeout_ms")) c.frame_timeout_ms = as_int(*x, key("frame_timeout_ms"), 10, 600000);
   return c;
 }
 
@@ -189,7 +202,8 @@ Config build(const toml::value& root, const Env& env) {
   cfg.schema_dir = absolute_path(schemas);
 
   const toml::value* cams = get(svc, "cameras");
-  if (cams == nullptr) throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
+  if (cams == nullptr)
+    throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
   if (!cams->is_array()) bad("camera_service.cameras", show(*cams), "must be an array of tables");
   const auto& arr = cams->as_array();
   if (arr.empty() || arr.size() > 4)
@@ -210,8 +224,8 @@ Config build(const toml::value& root, const Env& env) {
 }  // namespace
 
 bool pixel_format_bytes(const std::string& name, int& bytes_per_pixel) {
-  static const std::map<std::string, int> kFormats = {{"Mono8", 1},    {"Mono16", 2},   {"BayerGR8", 1}, {"BayerRG8", 1},
-                                                      {"BayerGB8", 1}, {"BayerBG8", 1}, {"RGB8", 3}};
+  static const std::map<std::string, int> kFormats = {
+      {"Mono8", 1}, {"Mono16", 2}, {"BayerGR8", 1}, {"BayerRG8", 1}, {"BayerGB8", 1}, {"BayerBG8", 1}, {"RGB8", 3}};
   const auto it = kFormats.find(name);
   if (it == kFormats.end()) return false;
   bytes_per_pixel = it->second;

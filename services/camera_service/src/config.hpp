@@ -19,7 +19,7 @@ class ConfigError : public std::runtime_error {
 
 struct CameraConfig {
   std::string label;
-  std::string device_id;          // serial number, user id, device id or IPv4 address
+  std::string device_id;  // serial number, user id, device id or IPv4 address
   std::string pixel_format = "Mono8";
   std::int64_t width = 0;
   std::int64_t height = 0;
@@ -27,8 +27,8 @@ struct CameraConfig {
   std::int64_t offset_y = 0;
   double exposure_us = 10000.0;
   double gain_db = 0.0;
-  std::int64_t packet_size = 1400;        // GevSCPSPacketSize, bytes; never auto-negotiated
-  std::int64_t inter_packet_delay = 0;    // GevSCPD, device ticks
+  std::int64_t packet_size = 1400;      // GevSCPSPacketSize, bytes; never auto-negotiated
+  std::int64_t inter_packet_delay = 0;  // GevSCPD, device ticks
   std::int64_t frame_timeout_ms = 3000;
 };
 

@@ -25,11 +25,11 @@ enum class FrameStatus { success, timeout, incomplete };
 // A received buffer, valid only during the callback of wait_frame.
 struct FrameView {
   FrameStatus status = FrameStatus::timeout;
-  std::string status_name;        // Aravis' buffer status name, for error messages
+  std::string status_name;  // Aravis' buffer status name, for error messages
   const void* data = nullptr;
-  std::size_t size = 0;           // bytes of image data in the buffer
+  std::size_t size = 0;  // bytes of image data in the buffer
   std::int64_t width = 0, height = 0;
-  std::string pixel_format;       // "" if the device sent a format this service does not know
+  std::string pixel_format;  // "" if the device sent a format this service does not know
   std::int64_t x_padding = 0, y_padding = 0;
   std::uint64_t frame_id = 0, device_timestamp_ns = 0, system_timestamp_ns = 0;
 };

@@ -74,10 +74,14 @@ std::string truncate_utf8(const std::string& bytes, std::size_t max_chars) {
   while (i < n && chars < max_chars) {
     const auto c = static_cast<unsigned char>(bytes[i]);
     std::size_t len = 0;
-    if (c < 0x80) len = 1;
-    else if ((c & 0xe0) == 0xc0 && c >= 0xc2) len = 2;
-    else if ((c & 0xf0) == 0xe0) len = 3;
-    else if ((c & 0xf8) == 0xf0 && c <= 0xf4) len = 4;
+    if (c < 0x80)
+      len = 1;
+    else if ((c & 0xe0) == 0xc0 && c >= 0xc2)
+      len = 2;
+    else if ((c & 0xf0) == 0xe0)
+      len = 3;
+    else if ((c & 0xf8) == 0xf0 && c <= 0xf4)
+      len = 4;
     bool ok = len > 0 && i + len <= n;
     for (std::size_t k = 1; ok && k < len; ++k) ok = (static_cast<unsigned char>(bytes[i + k]) & 0xc0) == 0x80;
     if (ok && len == 3) {  // reject overlongs and surrogates

@@ -33,8 +33,8 @@ std::string now_text() {
   std::tm tm{};
   gmtime_r(&secs, &tm);
   char buf[64];
-  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1,
-                tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms % 1000));
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms % 1000));
   return buf;
 }
 }  // namespace
@@ -45,11 +45,16 @@ void configure(Level level, bool json_format) {
 }
 
 bool parse_level(const std::string& text, Level& out) {
-  if (text == "DEBUG") out = Level::debug;
-  else if (text == "INFO") out = Level::info;
-  else if (text == "WARNING") out = Level::warning;
-  else if (text == "ERROR") out = Level::error;
-  else return false;
+  if (text == "DEBUG")
+    out = Level::debug;
+  else if (text == "INFO")
+    out = Level::info;
+  else if (text == "WARNING")
+    out = Level::warning;
+  else if (text == "ERROR")
+    out = Level::error;
+  else
+    return false;
   return true;
 }
 
@@ -58,8 +63,10 @@ bool enabled(Level level) { return static_cast<int>(level) >= g_level.load(); }
 void write(Level level, const char* module, const std::string& message) {
   std::string line;
   if (g_json) {
-    nlohmann::json j = {{"time", now_text()}, {"level", level_name(level)},
-                        {"logger", std::string("camera_service.") + module}, {"message", message}};
+    nlohmann::json j = {{"time", now_text()},
+                        {"level", level_name(level)},
+                        {"logger", std::string("camera_service.") + module},
+                        {"message", message}};
     line = j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   } else {
     line = now_text() + " " + level_name(level) + " camera_service." + module + ": " + message;

@@ -15,9 +15,15 @@ bool enabled(Level level);
 // Writes one line to stderr; thread safe. `module` names the emitting file's concern (e.g. "settings").
 void write(Level level, const char* module, const std::string& message);
 
-inline void debug(const char* m, const std::string& s) { if (enabled(Level::debug)) write(Level::debug, m, s); }
-inline void info(const char* m, const std::string& s) { if (enabled(Level::info)) write(Level::info, m, s); }
-inline void warning(const char* m, const std::string& s) { if (enabled(Level::warning)) write(Level::warning, m, s); }
+inline void debug(const char* m, const std::string& s) {
+  if (enabled(Level::debug)) write(Level::debug, m, s);
+}
+inline void info(const char* m, const std::string& s) {
+  if (enabled(Level::info)) write(Level::info, m, s);
+}
+inline void warning(const char* m, const std::string& s) {
+  if (enabled(Level::warning)) write(Level::warning, m, s);
+}
 inline void error(const char* m, const std::string& s) { write(Level::error, m, s); }
 
 }  // namespace fgc::log

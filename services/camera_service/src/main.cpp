@@ -25,8 +25,10 @@ int main(int argc, char** argv) {
   if (const char* env = std::getenv("FGC_CONFIG"); env != nullptr && *env != '\0') config_path = env;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if ((a == "--config" || a == "-c") && i + 1 < argc) config_path = argv[++i];
-    else if (a.rfind("--config=", 0) == 0) config_path = a.substr(9);
+    if ((a == "--config" || a == "-c") && i + 1 < argc)
+      config_path = argv[++i];
+    else if (a.rfind("--config=", 0) == 0)
+      config_path = a.substr(9);
     else if (a == "--help" || a == "-h") {
       usage();
       return 0;

@@ -77,7 +77,9 @@ SchemaRegistry::SchemaRegistry(const std::string& dir) {
 
 SchemaRegistry::~SchemaRegistry() = default;
 
-std::string SchemaRegistry::validate_envelope(const nlohmann::json& envelope) const { return run(*envelope_, envelope); }
+std::string SchemaRegistry::validate_envelope(const nlohmann::json& envelope) const {
+  return run(*envelope_, envelope);
+}
 
 std::string SchemaRegistry::validate_data(const std::string& type, const nlohmann::json& data) const {
   const auto it = data_.find(type);

@@ -29,7 +29,8 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
       factory_(std::move(factory)) {
   for (const char* t : {event_type::kServiceStatus, event_type::kCameraStatus, event_type::kCameraFrame,
                         event_type::kError, event_type::kCameraTrigger})
-    if (!schemas_.has_type(t)) throw SchemaError(std::string("no schema for ") + t + " in " + cfg_.schema_dir + "/events");
+    if (!schemas_.has_type(t))
+      throw SchemaError(std::string("no schema for ") + t + " in " + cfg_.schema_dir + "/events");
   ensure_spool_dir(cfg_.spool_dir);
   const std::string canonical = config_to_json(cfg_).dump();
   gchar* sum = g_compute_checksum_for_string(G_CHECKSUM_SHA256, canonical.c_str(), -1);
@@ -50,7 +51,8 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
   bo.keepalive_s = cfg_.keepalive_s;
   bo.client_id = "fgc-" + cfg_.rig_name + "-" + kServiceName;
   bo.will_topic = topics_.service_status();
-  bo.will_payload = envelopes_.make_last_will(event_type::kServiceStatus, service_status("offline", "last will")).dump();
+  bo.will_payload =
+      envelopes_.make_last_will(event_type::kServiceStatus, service_status("offline", "last will")).dump();
   bus_ = std::make_unique<MqttBus>(bo);
   bus_->subscribe(topics_.trigger());
   bus_->on_connect([this] { on_connect(); });
@@ -91,8 +93,10 @@ void Service::stop() {
   for (auto& w : workers_) w->request_stop();
   for (auto& w : workers_) w->stop();
   if (bus_->connected()) {
-    for (auto& w : workers_) publish(topics_.camera_status(w->label()), event_type::kCameraStatus, w->status_data(), true, 1000);
-    publish(topics_.service_status(), event_type::kServiceStatus, service_status("offline", "clean shutdown"), true, 2000);
+    for (auto& w : workers_)
+      publish(topics_.camera_status(w->label()), event_type::kCameraStatus, w->status_data(), true, 1000);
+    publish(topics_.service_status(), event_type::kServiceStatus, service_status("offline", "clean shutdown"), true,
+            2000);
   }
   bus_->stop();
   log::info(kLog, "stopped");
@@ -127,7 +131,8 @@ void Service::on_message(const std::string& topic, const void* payload, std::siz
   orchestrator_->handle(*r.trigger);
 }
 
-void Service::publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain, int wait_ms) {
+void Service::publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain,
+                      int wait_ms) {
   // Offline, the message could not leave: do not spend a sequence number on it (the recorder would
   // report a gap). Statuses are re-sent on connect; a frame stays in the spool, where the
   // encoder-worker's rescan finds it.
@@ -135,7 +140,8 @@ void Service::publish(const std::string& topic, const char* type, nlohmann::orde
     log::warning(kLog, std::string("broker offline: not publishing ") + type + " on " + topic);
     return;
   }
-  const std::string text = envelopes_.make(type, std::move(data)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+  const std::string text =
+      envelopes_.make(type, std::move(data)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   // A message that fails its own schema is a bug here: say so loudly, still publish (dropping a frame
   // event would lose a capture).
   const std::string err = schemas_.validate_message(text);

@@ -44,7 +44,8 @@ void set_exact_int(CameraDevice& d, AppliedSettings& out, const std::string& lab
                    const std::string& key, std::int64_t value, bool required) {
   if (!d.has_feature(feature)) {
     if (required) throw SettingError(feature + "=" + std::to_string(value) + " rejected: the device has no " + feature);
-    if (value != 0) throw SettingError(feature + "=" + std::to_string(value) + " rejected: the device has no " + feature);
+    if (value != 0)
+      throw SettingError(feature + "=" + std::to_string(value) + " rejected: the device has no " + feature);
     note_unsupported(out, label, key + " (no " + feature + " feature)");
     return;
   }
@@ -102,7 +103,8 @@ const std::vector<Step>& steps() {
            d.set_float(f, c.exposure_us);
            const double back = d.get_float(f);
            if (std::fabs(back - c.exposure_us) > std::max(1.0, 0.01 * c.exposure_us))
-             log::warning(kLog, label + ": " + f + " = " + num(c.exposure_us) + " requested, device reads " + num(back));
+             log::warning(kLog,
+                          label + ": " + f + " = " + num(c.exposure_us) + " requested, device reads " + num(back));
            out.values["exposure_us"] = back;
            out.values["exposure_feature"] = f;
            out.exposure_us = back;
@@ -155,8 +157,8 @@ const std::vector<Step>& steps() {
          d.set_integer("GevSCPD", c.inter_packet_delay);
          const std::int64_t back = d.get_integer("GevSCPD");
          if (back != c.inter_packet_delay)
-           log::warning(kLog, label + ": GevSCPD = " + std::to_string(c.inter_packet_delay) + " requested, device reads " +
-                                  std::to_string(back));
+           log::warning(kLog, label + ": GevSCPD = " + std::to_string(c.inter_packet_delay) +
+                                  " requested, device reads " + std::to_string(back));
          out.values["inter_packet_delay"] = back;
          log::info(kLog, label + ": GevSCPD = " + std::to_string(back));
        }},

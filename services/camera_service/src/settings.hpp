@@ -21,10 +21,10 @@ class SettingError : public DeviceError {
 
 struct AppliedSettings {
   nlohmann::ordered_json values = nlohmann::ordered_json::object();  // read back from the device
-  std::vector<std::string> unsupported;                               // "gain_db (no Gain feature)"...
-  std::optional<double> exposure_us;                                  // absent when unsupported
+  std::vector<std::string> unsupported;                              // "gain_db (no Gain feature)"...
+  std::optional<double> exposure_us;                                 // absent when unsupported
   std::optional<double> gain_db;
-  nlohmann::ordered_json to_json() const;                            // the camera status `settings`
+  nlohmann::ordered_json to_json() const;  // the camera status `settings`
 };
 
 // The order, as data (also what docs/camera-service.md lists and the unit test checks).

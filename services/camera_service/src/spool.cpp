@@ -94,7 +94,8 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
   const std::string final_path = spool_final_path(dir, capture_id, label);
   const std::string temp_path = spool_temp_path(dir, capture_id, label);
   std::error_code ec;
-  if (std::filesystem::exists(final_path, ec)) throw SpoolError("spool.exists", "spool file already exists: " + final_path);
+  if (std::filesystem::exists(final_path, ec))
+    throw SpoolError("spool.exists", "spool file already exists: " + final_path);
 
   const std::string text = header.dump();
   const std::uint32_t n = static_cast<std::uint32_t>(text.size());

@@ -41,8 +41,8 @@ int TriggerOrchestrator::handle(const Trigger& t) {
     }
   } else {
     for (const auto& label : t.labels) {
-      auto it = std::find_if(targets_.begin(), targets_.end(),
-                             [&](CaptureTarget* c) { return c->target_label() == label; });
+      auto it =
+          std::find_if(targets_.begin(), targets_.end(), [&](CaptureTarget* c) { return c->target_label() == label; });
       if (it == targets_.end()) {
         sink_.error(error_data("camera.unknown_label", "no camera is labelled " + label, "", "", -1, t.capture_id));
         continue;
@@ -53,8 +53,10 @@ int TriggerOrchestrator::handle(const Trigger& t) {
   int n = 0;
   for (auto* c : chosen) {
     std::string why;
-    if (c->target_submit(t, &why)) ++n;
-    else sink_.error(error_data(c->target_online() ? "camera.busy" : "camera.offline", why, "", "", -1, t.capture_id));
+    if (c->target_submit(t, &why))
+      ++n;
+    else
+      sink_.error(error_data(c->target_online() ? "camera.busy" : "camera.offline", why, "", "", -1, t.capture_id));
   }
   log::debug(kLog, "capture " + t.capture_id + " handed to " + std::to_string(n) + " camera(s)");
   return n;

@@ -26,9 +26,13 @@ struct ScriptedFrame {
 class FakeDevice : public CameraDevice {
  public:
   FakeDevice() {
-    strings = {{"TriggerSelector", "FrameStart"}, {"TriggerMode", "Off"}, {"TriggerSource", "Software"},
-               {"AcquisitionMode", "Continuous"}, {"PixelFormat", "Mono8"}};
-    ints = {{"Width", 640}, {"Height", 480}, {"OffsetX", 0}, {"OffsetY", 0}, {"GevSCPSPacketSize", 1500}, {"GainRaw", 0}};
+    strings = {{"TriggerSelector", "FrameStart"},
+               {"TriggerMode", "Off"},
+               {"TriggerSource", "Software"},
+               {"AcquisitionMode", "Continuous"},
+               {"PixelFormat", "Mono8"}};
+    ints = {{"Width", 640}, {"Height", 480}, {"OffsetX", 0}, {"OffsetY", 0}, {"GevSCPSPacketSize", 1500},
+            {"GainRaw", 0}};
     floats = {{"ExposureTimeAbs", 10000.0}};
     commands = {"AcquisitionStop", "TriggerSoftware"};
   }
@@ -43,21 +47,33 @@ class FakeDevice : public CameraDevice {
     if (reject.count(n + "=" + v)) throw DeviceError(n + "=" + v + " rejected: fake");
     strings[n] = v;
   }
-  std::string get_string(const std::string& n) override { check_alive(); return strings.at(n); }
+  std::string get_string(const std::string& n) override {
+    check_alive();
+    return strings.at(n);
+  }
   void set_integer(const std::string& n, std::int64_t v) override {
     check_alive();
     log.push_back(n + "=" + std::to_string(v));
     if (reject.count(n + "=" + std::to_string(v))) throw DeviceError(n + "=" + std::to_string(v) + " rejected: fake");
     ints[n] = round_to.count(n) ? v / round_to[n] * round_to[n] : v;
   }
-  std::int64_t get_integer(const std::string& n) override { check_alive(); return ints.at(n); }
+  std::int64_t get_integer(const std::string& n) override {
+    check_alive();
+    return ints.at(n);
+  }
   void set_float(const std::string& n, double v) override {
     check_alive();
     log.push_back(n + "=" + std::to_string(static_cast<long long>(v)));
     floats[n] = v;
   }
-  double get_float(const std::string& n) override { check_alive(); return floats.at(n); }
-  void execute(const std::string& n) override { check_alive(); log.push_back(n + "()"); }
+  double get_float(const std::string& n) override {
+    check_alive();
+    return floats.at(n);
+  }
+  void execute(const std::string& n) override {
+    check_alive();
+    log.push_back(n + "()");
+  }
   void disable_packet_size_negotiation() override { log.push_back("no-packet-size-negotiation"); }
   void start_streaming(int) override {
     check_alive();

@@ -14,10 +14,20 @@ const fgc::SchemaRegistry& schemas() {
 }
 
 fgc::ojson frame_data() {
-  return {{"capture_id", "c-1"}, {"label", "cam0"}, {"width", 640}, {"height", 480}, {"pixel_format", "Mono8"},
-          {"unix_ms", 1797130237584}, {"yaw_deg", -30.0}, {"pitch_deg", 20.0}, {"frame_id", 65401},
-          {"device_timestamp_ns", 1797130237584279000ull}, {"system_timestamp_ns", 1797130237588437000ull},
-          {"exposure_us", 2000.0}, {"payload_bytes", 307200}, {"serial", "FGC-SIM-0"},
+  return {{"capture_id", "c-1"},
+          {"label", "cam0"},
+          {"width", 640},
+          {"height", 480},
+          {"pixel_format", "Mono8"},
+          {"unix_ms", 1797130237584},
+          {"yaw_deg", -30.0},
+          {"pitch_deg", 20.0},
+          {"frame_id", 65401},
+          {"device_timestamp_ns", 1797130237584279000ull},
+          {"system_timestamp_ns", 1797130237588437000ull},
+          {"exposure_us", 2000.0},
+          {"payload_bytes", 307200},
+          {"serial", "FGC-SIM-0"},
           {"spool_path", "/work/main/run/spool/c-1.cam0.frame"}};
 }
 }  // namespace
@@ -42,7 +52,8 @@ TEST(Envelope, FieldsAreExact) {
   std::snprintf(hex, sizeof hex, "%012llx", 1797130237584ull);
   const std::string id = e1["id"].get<std::string>();
   EXPECT_EQ(id.substr(0, 8) + id.substr(9, 4), std::string(hex));
-  const auto will = f.make_last_will(fgc::event_type::kServiceStatus, {{"service", "camera_service"}, {"state", "offline"}, {"version", "0.1.0"}});
+  const auto will = f.make_last_will(fgc::event_type::kServiceStatus,
+                                     {{"service", "camera_service"}, {"state", "offline"}, {"version", "0.1.0"}});
   EXPECT_EQ(will["sequence"], 0);
   EXPECT_EQ(f.make(fgc::event_type::kError, fgc::error_data("x.y", "m"))["sequence"], 3);
 }
@@ -54,15 +65,28 @@ TEST(Envelope, TimeIsUtcWithMilliseconds) {
 
 TEST(Contract, EveryPublishedTypeValidates) {
   fgc::EnvelopeFactory f("fgc/rig1/camera_service");
-  fgc::ojson status = {{"label", "cam0"},        {"online", true},       {"device_id", "127.0.0.1"},
-                       {"model", "Fake"},        {"vendor", "Aravis"},   {"serial", "FGC-SIM-0"},
+  fgc::ojson status = {{"label", "cam0"},
+                       {"online", true},
+                       {"device_id", "127.0.0.1"},
+                       {"model", "Fake"},
+                       {"vendor", "Aravis"},
+                       {"serial", "FGC-SIM-0"},
                        {"address", "127.0.0.1"},
                        {"settings", {{"pixel_format", "Mono8"}, {"unsupported", {"gain_db (no Gain feature)"}}}},
-                       {"stats", {{"frames", 3}, {"incomplete", 0}, {"timeouts", 1}, {"resent_packets", 0},
-                                  {"missing_packets", 0}, {"reconnects", 0}}}};
+                       {"stats",
+                        {{"frames", 3},
+                         {"incomplete", 0},
+                         {"timeouts", 1},
+                         {"resent_packets", 0},
+                         {"missing_packets", 0},
+                         {"reconnects", 0}}}};
   fgc::ojson offline = {{"label", "cam1"}, {"online", false}, {"reason", "cannot open camera"}};
-  fgc::ojson service = {{"service", "camera_service"}, {"state", "online"}, {"version", "0.1.0"},
-                        {"config_digest", "sha256:00"}, {"pid", 42}, {"host", "vm"},
+  fgc::ojson service = {{"service", "camera_service"},
+                        {"state", "online"},
+                        {"version", "0.1.0"},
+                        {"config_digest", "sha256:00"},
+                        {"pid", 42},
+                        {"host", "vm"},
                         {"started_at", "2026-12-13T02:45:40.123Z"}};
   const std::vector<std::pair<const char*, fgc::ojson>> cases = {
       {fgc::event_type::kCameraFrame, frame_data()},
@@ -70,8 +94,8 @@ TEST(Contract, EveryPublishedTypeValidates) {
       {fgc::event_type::kCameraStatus, offline},
       {fgc::event_type::kServiceStatus, service},
       {fgc::event_type::kError, fgc::error_data("camera.timeout", "cam0: no frame within 3000 ms", "", "", -1, "c-1")},
-      {fgc::event_type::kError,
-       fgc::error_data("input.malformed_json", "parse error", "fgc/rig1/camera/cmd/trigger", std::string(5000, 'x'), 5000)},
+      {fgc::event_type::kError, fgc::error_data("input.malformed_json", "parse error", "fgc/rig1/camera/cmd/trigger",
+                                                std::string(5000, 'x'), 5000)},
   };
   for (const auto& [type, data] : cases) {
     const std::string text = f.make(type, data).dump();
@@ -92,7 +116,9 @@ TEST(Contract, ValidatorRejectsInvalidDocuments) {
   auto env = f.make(fgc::event_type::kCameraFrame, frame_data());
   env["time"] = "2026-12-13T02:45:40Z";
   EXPECT_NE(schemas().validate_message(env.dump()), "");
-  EXPECT_NE(schemas().validate_data(fgc::event_type::kError, {{"service", "Camera Service"}, {"code", "x"}, {"message", "m"}}), "");
+  EXPECT_NE(schemas().validate_data(fgc::event_type::kError,
+                                    {{"service", "Camera Service"}, {"code", "x"}, {"message", "m"}}),
+            "");
 }
 
 TEST(Contract, ErrorInputIsTruncatedToValidUtf8) {

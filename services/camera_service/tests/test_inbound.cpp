@@ -21,8 +21,12 @@ std::string code(const std::string& s) {
 }  // namespace
 
 TEST(Inbound, ValidTriggerIsParsed) {
-  const auto r = parse(trigger_text({{"capture_id", "c-7"}, {"unix_ms", 1700000000000}, {"yaw_deg", 12.5},
-                                     {"pitch_deg", -3}, {"labels", {"cam0", "cam2"}}, {"grid_index", 3}}));
+  const auto r = parse(trigger_text({{"capture_id", "c-7"},
+                                     {"unix_ms", 1700000000000},
+                                     {"yaw_deg", 12.5},
+                                     {"pitch_deg", -3},
+                                     {"labels", {"cam0", "cam2"}},
+                                     {"grid_index", 3}}));
   ASSERT_TRUE(r.trigger) << (r.rejection ? r.rejection->message : "");
   EXPECT_EQ(r.trigger->capture_id, "c-7");
   EXPECT_EQ(r.trigger->unix_ms, 1700000000000);
@@ -55,7 +59,10 @@ TEST(Inbound, Rejections) {
             "input.invalid_data");
   EXPECT_EQ(code(trigger_text({{"capture_id", "c"}, {"unix_ms", 1}, {"yaw_deg", "0"}, {"pitch_deg", 0.0}})),
             "input.invalid_data");
-  EXPECT_EQ(code(trigger_text({{"capture_id", "c"}, {"unix_ms", 1}, {"yaw_deg", 0.0}, {"pitch_deg", 0.0},
+  EXPECT_EQ(code(trigger_text({{"capture_id", "c"},
+                               {"unix_ms", 1},
+                               {"yaw_deg", 0.0},
+                               {"pitch_deg", 0.0},
                                {"labels", {"a", "b", "c", "d", "e"}}})),
             "input.invalid_data");
 }

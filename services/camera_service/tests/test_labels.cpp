@@ -15,7 +15,8 @@ TEST(Labels, RejectsBadLabels) {
   std::string why;
   EXPECT_FALSE(fgc::is_valid_label("", &why));
   EXPECT_FALSE(fgc::is_valid_label(std::string(33, 'a')));
-  for (const char* s : {"cam 0", "cam/0", "cam.0", "cam+", "cam#", "kamera\xc3\xa9"}) EXPECT_FALSE(fgc::is_valid_label(s)) << s;
+  for (const char* s : {"cam 0", "cam/0", "cam.0", "cam+", "cam#", "kamera\xc3\xa9"})
+    EXPECT_FALSE(fgc::is_valid_label(s)) << s;
   EXPECT_FALSE(fgc::is_valid_label("cmd", &why));
   EXPECT_NE(why.find("reserved"), std::string::npos);
 }

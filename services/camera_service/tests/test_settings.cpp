@@ -35,10 +35,20 @@ TEST(Settings, AppliedInTheDocumentedOrder) {
   d.ints["GevSCPD"] = 0;
   const auto applied = fgc::apply_settings(d, cam(), "cam0");
   const auto& L = d.log;
-  const std::vector<std::string> expected = {"AcquisitionStop()", "TriggerMode=Off", "PixelFormat=Mono16", "Width=320",
-                                             "Height=240", "OffsetX=16", "OffsetY=8", "ExposureTimeAbs=2000",
-                                             "no-packet-size-negotiation", "GevSCPSPacketSize=1400", "GevSCPD=100",
-                                             "TriggerSelector=FrameStart", "TriggerMode=On", "TriggerSource=Software",
+  const std::vector<std::string> expected = {"AcquisitionStop()",
+                                             "TriggerMode=Off",
+                                             "PixelFormat=Mono16",
+                                             "Width=320",
+                                             "Height=240",
+                                             "OffsetX=16",
+                                             "OffsetY=8",
+                                             "ExposureTimeAbs=2000",
+                                             "no-packet-size-negotiation",
+                                             "GevSCPSPacketSize=1400",
+                                             "GevSCPD=100",
+                                             "TriggerSelector=FrameStart",
+                                             "TriggerMode=On",
+                                             "TriggerSource=Software",
                                              "AcquisitionMode=Continuous"};
   std::size_t last = 0;
   for (const auto& e : expected) {

@@ -20,10 +20,20 @@ class SpoolTest : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
   nlohmann::ordered_json header(std::size_t bytes) {
-    return {{"capture_id", "c1"}, {"label", "cam0"}, {"width", 4}, {"height", 2}, {"pixel_format", "Mono16"},
-            {"unix_ms", 1700000000000}, {"yaw_deg", 1.5}, {"pitch_deg", -2.0}, {"frame_id", 7},
-            {"device_timestamp_ns", 1}, {"system_timestamp_ns", 2}, {"exposure_us", 2000.0},
-            {"payload_bytes", bytes}, {"serial", "S1"}};
+    return {{"capture_id", "c1"},
+            {"label", "cam0"},
+            {"width", 4},
+            {"height", 2},
+            {"pixel_format", "Mono16"},
+            {"unix_ms", 1700000000000},
+            {"yaw_deg", 1.5},
+            {"pitch_deg", -2.0},
+            {"frame_id", 7},
+            {"device_timestamp_ns", 1},
+            {"system_timestamp_ns", 2},
+            {"exposure_us", 2000.0},
+            {"payload_bytes", bytes},
+            {"serial", "S1"}};
   }
   fs::path dir_;
 };

@@ -94,7 +94,10 @@ TEST_F(WorkerTest, WholeFrameIsSpooledThenAnnounced) {
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   std::string why;
   ASSERT_TRUE(w.submit(trig("c1"), &why)) << why;
-  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return !sink_.frames.empty(); }));
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return !sink_.frames.empty();
+  }));
   w.stop();
   const auto& ev = sink_.frames[0].second;
   EXPECT_EQ(ev["spool_path"], (dir_ / "c1.cam0.frame").string());
@@ -122,7 +125,10 @@ TEST_F(WorkerTest, IncompleteTimeoutAndMismatchAreErrorsWithoutSpool) {
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   std::string why;
   for (const char* id : {"a", "b", "c", "d"}) ASSERT_TRUE(w.submit(trig(id), &why));
-  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return sink_.errors.size() >= 4; }));
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return sink_.errors.size() >= 4;
+  }));
   w.stop();
   EXPECT_EQ(sink_.errors[0]["code"], "camera.frame_incomplete");
   EXPECT_EQ(sink_.errors[0]["capture_id"], "a");
@@ -175,7 +181,10 @@ TEST_F(WorkerTest, SilentStreamIsReopenedAfterThreeTimeouts) {
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   std::string why;
   for (const char* id : {"s1", "s2"}) ASSERT_TRUE(w.submit(trig(id), &why)) << why;
-  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return sink_.errors.size() >= 2; }));
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return sink_.errors.size() >= 2;
+  }));
   EXPECT_EQ(factory_.opens, 1);  // two timeouts: still the first connection
   ASSERT_TRUE(w.submit(trig("s3"), &why)) << why;
   ASSERT_TRUE(eventually([&] { return factory_.opens >= 2 && w.online(); }));
@@ -216,6 +225,7 @@ TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
   w.stop();
   bool idle_reason = false;
   for (const auto& st : sink_.statuses)
-    if (st.second.contains("reason")) idle_reason |= st.second["reason"].get<std::string>().find("idle") != std::string::npos;
+    if (st.second.contains("reason"))
+      idle_reason |= st.second["reason"].get<std::string>().find("idle") != std::string::npos;
   EXPECT_TRUE(idle_reason);
 }
