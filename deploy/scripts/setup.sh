@@ -11,6 +11,8 @@ APT_PACKAGES=(
   libjxl-tools                                     # djxl: an independent JPEG XL decoder for tests
   nlohmann-json3-dev libmosquitto-dev libtoml11-dev libvalijson-dev libgtest-dev
   cmake ninja-build pkg-config g++ make
+  clang libclang-rt-14-dev clang-format clang-tidy # camera-service: sanitizers, fuzzing, lint
+  libsystemd-dev                                   # camera-service: sd_notify
   python3-venv iproute2
 )
 

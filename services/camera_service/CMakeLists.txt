@@ -11,6 +11,26 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()
 
+# Warnings are errors: fix them, do not silence them.
+set(FGC_WARNINGS -Wall -Wextra -Werror)
+
+# FGC_SANITIZE=address (ASan + UBSan) or thread (TSan, for the worker/network threads): a separate
+# build directory whose ctest runs the unit tests under the sanitizer (`make test-cpp` runs both).
+set(FGC_SANITIZE "" CACHE STRING "'' | address | thread")
+if(FGC_SANITIZE STREQUAL "address")
+  set(FGC_SANITIZER_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  set(FGC_SANITIZER_ENV "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1")
+elseif(FGC_SANITIZE STREQUAL "thread")
+  set(FGC_SANITIZER_FLAGS -fsanitize=thread -fno-omit-frame-pointer)
+  set(FGC_SANITIZER_ENV "TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1")
+elseif(NOT FGC_SANITIZE STREQUAL "")
+  message(FATAL_ERROR "FGC_SANITIZE must be '', 'address' or 'thread', not '${FGC_SANITIZE}'")
+endif()
+if(FGC_SANITIZER_FLAGS)
+  add_compile_options(${FGC_SANITIZER_FLAGS})
+  add_link_options(${FGC_SANITIZER_FLAGS})
+endif()
+
 find_package(PkgConfig REQUIRED)
 # aravis-0.8.pc lists libusb-1.0 as a private requirement that Debian's libaravis-dev does not pull in;
 # so take glib from pkg-config and Aravis' header and library directly (no extra -dev package needed).
@@ -44,13 +64,13 @@ add_library(fgc_camera_core STATIC
 )
 target_include_directories(fgc_camera_core PUBLIC src ${VALIJSON_INCLUDE_DIR})
 target_compile_definitions(fgc_camera_core PUBLIC _GNU_SOURCE)
-target_compile_options(fgc_camera_core PRIVATE -Wall -Wextra)
+target_compile_options(fgc_camera_core PRIVATE ${FGC_WARNINGS})
 target_link_libraries(fgc_camera_core PUBLIC fgc_aravis PkgConfig::MOSQUITTO nlohmann_json::nlohmann_json
                       toml11::toml11 Threads::Threads)
 
 add_executable(fgc-camera-service src/main.cpp)
 target_link_libraries(fgc-camera-service PRIVATE fgc_camera_core)
-target_compile_options(fgc-camera-service PRIVATE -Wall -Wextra)
+target_compile_options(fgc-camera-service PRIVATE ${FGC_WARNINGS})
 
 enable_testing()
 add_executable(fgc-camera-service-tests
@@ -64,10 +84,12 @@ add_executable(fgc-camera-service-tests
   tests/test_worker.cpp
 )
 target_link_libraries(fgc-camera-service-tests PRIVATE fgc_camera_core GTest::gtest GTest::gtest_main)
+target_compile_options(fgc-camera-service-tests PRIVATE ${FGC_WARNINGS})
 # Assets and the repository's real schema files, found from the source tree (works from a clean clone).
 get_filename_component(FGC_REPO_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/../.." ABSOLUTE)
 target_compile_definitions(fgc-camera-service-tests PRIVATE
   FGC_TEST_ASSETS="${CMAKE_CURRENT_SOURCE_DIR}/tests/assets"
   FGC_SCHEMA_DIR="${FGC_REPO_ROOT}/schemas")
 include(GoogleTest)
-gtest_discover_tests(fgc-camera-service-tests DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 60)
+gtest_discover_tests(fgc-camera-service-tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
+                     ENVIRONMENT "${FGC_SANITIZER_ENV}")

@@ -276,8 +276,10 @@ class AravisFactory final : public DeviceFactory {
             str_or_empty(arv_get_device_id(i)) == device_id ||
             str_or_empty(arv_get_device_physical_id(i)) == device_id) {
           name = str_or_empty(arv_get_device_id(i));
-          log::debug(kLog,
-                     "device " + device_id + " found as " + name + " at " + str_or_empty(arv_get_device_address(i)));
+          std::string found = "device ";
+          found.append(device_id).append(" found as ").append(name).append(" at ");
+          found.append(str_or_empty(arv_get_device_address(i)));
+          log::debug(kLog, found);
           break;
         }
       }

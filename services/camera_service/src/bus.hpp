@@ -12,9 +12,7 @@
 #include <thread>
 #include <vector>
 
-struct mosquitto;
-struct mosquitto_message;
-typedef struct mqtt5__property mosquitto_property;
+#include <mosquitto.h>
 
 namespace fgc {
 

@@ -235,7 +235,8 @@ bool pixel_format_bytes(const std::string& name, int& bytes_per_pixel) {
 Env environment_overrides() {
   Env env;
   for (const std::string& key : kEnvKeys) {
-    const char* v = std::getenv(key.c_str());
+    // Read once at start, before any thread exists (getenv is unsafe only against a concurrent setenv).
+    const char* v = std::getenv(key.c_str());  // NOLINT(concurrency-mt-unsafe)
     if (v != nullptr) env[key] = v;
   }
   return env;

@@ -12,7 +12,7 @@
 
 namespace fgc {
 
-inline constexpr std::size_t kMaxMessageBytes = 64 * 1024;
+inline constexpr std::size_t kMaxMessageBytes = std::size_t{64} * 1024;
 
 struct Trigger {
   std::string capture_id;

@@ -22,6 +22,7 @@ void usage() {
 
 int main(int argc, char** argv) {
   std::string config_path;
+  // NOLINTNEXTLINE(concurrency-mt-unsafe): read before any thread starts
   if (const char* env = std::getenv("FGC_CONFIG"); env != nullptr && *env != '\0') config_path = env;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -63,7 +64,7 @@ int main(int argc, char** argv) {
     service.start();
     int sig = 0;
     sigwait(&set, &sig);
-    fgc::log::info("main", std::string("signal ") + strsignal(sig) + ": stopping");
+    fgc::log::info("main", std::string(sig == SIGTERM ? "SIGTERM" : "SIGINT") + ": stopping");
     service.stop();
   } catch (const fgc::SchemaError& e) {
     fgc::log::error("main", std::string("schemas: ") + e.what());

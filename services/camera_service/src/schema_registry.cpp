@@ -68,7 +68,7 @@ SchemaRegistry::SchemaRegistry(const std::string& dir) {
   envelope_ = load(root / "envelope.json");
   std::error_code ec;
   for (const auto& entry : std::filesystem::directory_iterator(root / "events", ec)) {
-    const auto p = entry.path();
+    const auto& p = entry.path();
     if (p.extension() != ".json") continue;
     data_[p.stem().string()] = load(p);
   }

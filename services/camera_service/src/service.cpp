@@ -59,7 +59,13 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
   bus_->on_message([this](const std::string& t, const void* p, std::size_t n) { on_message(t, p, n); });
 }
 
-Service::~Service() { stop(); }
+Service::~Service() {
+  try {
+    stop();
+  } catch (const std::exception& e) {  // a destructor must not throw; stop() publishes and joins
+    log::error(kLog, std::string("stop during destruction failed: ") + e.what());
+  }
+}
 
 nlohmann::ordered_json Service::service_status(const std::string& state, const std::string& reason) const {
   nlohmann::ordered_json d;

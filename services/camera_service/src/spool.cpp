@@ -10,12 +10,14 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <system_error>
 #include <vector>
 
 namespace fgc {
 namespace {
 
-std::string errno_text() { return std::strerror(errno); }
+// std::strerror is not thread safe (one worker thread a camera writes here); the error category is.
+std::string errno_text() { return std::generic_category().message(errno); }
 
 // RAII file descriptor.
 class Fd {
@@ -91,7 +93,7 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size) {
   if (!header.contains("payload_bytes") || header["payload_bytes"].get<std::uint64_t>() != size)
     throw SpoolError("spool.bad_header", "header payload_bytes does not match the pixel data size");
-  const std::string final_path = spool_final_path(dir, capture_id, label);
+  std::string final_path = spool_final_path(dir, capture_id, label);
   const std::string temp_path = spool_temp_path(dir, capture_id, label);
   std::error_code ec;
   if (std::filesystem::exists(final_path, ec))

@@ -35,6 +35,7 @@ void ensure_spool_dir(const std::string& dir);
 std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size);
 
+// NOLINTNEXTLINE(bugprone-exception-escape): the implicit members of nlohmann::json and std::string
 struct SpoolFile {
   nlohmann::json header;
   std::string pixels;

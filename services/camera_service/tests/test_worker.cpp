@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <thread>
@@ -37,7 +38,7 @@ class FakeFactory : public fgc::DeviceFactory {
     return d;
   }
   std::mutex m;
-  int opens = 0;
+  std::atomic<int> opens{0};  // read by the test thread while the worker opens
   int fail_opens = 0;
   int silent_opens = 0;  // devices whose stream never delivers the test frame
   std::deque<ScriptedFrame> next_frames;
@@ -204,12 +205,12 @@ TEST_F(WorkerTest, CameraWithSilentStreamIsNotOnlineUntilAFrameArrives) {
   w.start();
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   EXPECT_EQ(factory_.opens, 3);
+  w.stop();  // the worker thread is done with the sink: read it without a race
   bool reported = false;
   for (const auto& s : sink_.statuses)
     reported |= !s.second["online"].get<bool>() &&
                 s.second.value("reason", std::string()).find("no test frame") != std::string::npos;
   EXPECT_TRUE(reported);
-  w.stop();
 }
 
 TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
