@@ -31,10 +31,10 @@ MqttBus::MqttBus(BusOptions options) : options_(std::move(options)) {
   mosquitto_disconnect_v5_callback_set(mosq_, &MqttBus::handle_disconnect);
   mosquitto_message_v5_callback_set(mosq_, &MqttBus::handle_message);
   mosquitto_publish_v5_callback_set(mosq_, &MqttBus::handle_publish);
-  if (!options_.will_topic.empty()) {
-    const int rc =
-        mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(), static_cast<int>(options_.will_payload.size()),
-                              options_.will_payload.data(), 1, true, nullptr);
+  if (!options_.will_topic.empty() && options_.will_kind != nullptr) {
+    const int rc = mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(),
+                                         static_cast<int>(options_.will_payload.size()), options_.will_payload.data(),
+                                         options_.will_kind->qos, options_.will_kind->retain, nullptr);
     if (rc != MOSQ_ERR_SUCCESS) throw std::runtime_error(std::string("mosquitto_will_set: ") + mosquitto_strerror(rc));
   }
 }
@@ -44,9 +44,9 @@ MqttBus::~MqttBus() {
   if (mosq_ != nullptr) mosquitto_destroy(mosq_);
 }
 
-void MqttBus::subscribe(const std::string& topic) {
+void MqttBus::subscribe(const registry::EventKind& kind, const std::string& topic) {
   std::lock_guard<std::mutex> lock(mutex_);
-  subscriptions_.push_back(topic);
+  subscriptions_.emplace_back(topic, kind.qos);
 }
 
 void MqttBus::start() {
@@ -100,7 +100,10 @@ void MqttBus::run() {
   mosquitto_disconnect(mosq_);  // closes the socket if still open (no-op otherwise)
 }
 
-bool MqttBus::publish(const std::string& topic, const std::string& payload, int qos, bool retain, int wait_ms) {
+bool MqttBus::publish(const registry::EventKind& kind, const std::string& topic, const std::string& payload,
+                      int wait_ms) {
+  const int qos = kind.qos;
+  const bool retain = kind.retain;
   const bool wait = wait_ms > 0 && qos > 0;
   int mid = 0;
   std::unique_lock<std::mutex> lock(mutex_, std::defer_lock);
@@ -144,14 +147,14 @@ void MqttBus::handle_connect(mosquitto* m, void* self_ptr, int rc, int, const mo
   self->connected_ = true;
   log::info(kLog, "connected to " + self->options_.host + ":" + std::to_string(self->options_.port) + " as " +
                       self->options_.client_id);
-  std::vector<std::string> subs;
+  std::vector<std::pair<std::string, int>> subs;
   {
     std::lock_guard<std::mutex> lock(self->mutex_);
     subs = self->subscriptions_;
   }
-  for (const auto& t : subs) {
-    const int src = mosquitto_subscribe_v5(m, nullptr, t.c_str(), 1, 0, nullptr);
-    if (src != MOSQ_ERR_SUCCESS) log::error(kLog, "subscribe " + t + " failed: " + mosquitto_strerror(src));
+  for (const auto& [topic, qos] : subs) {
+    const int src = mosquitto_subscribe_v5(m, nullptr, topic.c_str(), qos, 0, nullptr);
+    if (src != MOSQ_ERR_SUCCESS) log::error(kLog, "subscribe " + topic + " failed: " + mosquitto_strerror(src));
   }
   if (self->connect_handler_) self->connect_handler_();
 }

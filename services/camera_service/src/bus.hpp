@@ -1,6 +1,6 @@
 // Purpose: the only module that talks to the broker (libmosquitto, MQTT v5): connect with a retained
 // last will, reconnect by itself (also when the very first connect fails), renew subscriptions on
-// every connect, publish at QoS 1.
+// every connect; QoS and retain of every publish and subscription come from the registry's event kind.
 #pragma once
 
 #include <atomic>
@@ -14,6 +14,8 @@
 
 #include <mosquitto.h>
 
+#include "generated/registry.hpp"
+
 namespace fgc {
 
 struct BusOptions {
@@ -22,7 +24,8 @@ struct BusOptions {
   int keepalive_s = 30;
   std::string client_id;
   std::string will_topic;
-  std::string will_payload;  // retained, QoS 1
+  std::string will_payload;
+  const registry::EventKind* will_kind = nullptr;  // QoS and retain of the will
 };
 
 class MqttBus {
@@ -38,11 +41,13 @@ class MqttBus {
   // Handlers run on the network thread; set them before start().
   void on_message(MessageHandler h) { message_handler_ = std::move(h); }
   void on_connect(ConnectHandler h) { connect_handler_ = std::move(h); }
-  void subscribe(const std::string& topic);  // remembered; (re)subscribed on every connect, QoS 1
+  // Remembered and (re)subscribed on every connect, at the kind's QoS.
+  void subscribe(const registry::EventKind& kind, const std::string& topic);
 
   void start();  // non-blocking: connects in the background and keeps reconnecting
-  // Publishes and waits up to wait_ms for the broker's PUBACK (0 = don't wait). Returns false if not sent.
-  bool publish(const std::string& topic, const std::string& payload, int qos, bool retain, int wait_ms = 0);
+  // Publishes at the kind's QoS and retain flag and waits up to wait_ms for the broker's PUBACK
+  // (0 = don't wait). Returns false if not sent (or not acknowledged in time).
+  bool publish(const registry::EventKind& kind, const std::string& topic, const std::string& payload, int wait_ms = 0);
   void stop();  // clean DISCONNECT (the broker then does not publish the will)
   bool connected() const { return connected_.load(); }
 
@@ -63,7 +68,7 @@ class MqttBus {
   std::condition_variable acked_cv_;
   std::set<int> waiting_;  // mids a publish() call waits for
   std::set<int> acked_;
-  std::vector<std::string> subscriptions_;
+  std::vector<std::pair<std::string, int>> subscriptions_;  // topic, QoS
   std::atomic<bool> connected_{false};
   std::atomic<bool> stopping_{false};
   std::thread thread_;

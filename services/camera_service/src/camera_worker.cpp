@@ -84,8 +84,8 @@ void CameraWorker::publish_status() {
   sink_.camera_status(cfg_.label, status_data());
 }
 
-void CameraWorker::report(const std::string& code, const std::string& message, const std::string& capture_id) {
-  log::warning(kLog, cfg_.label + ": " + code + ": " + message);
+void CameraWorker::report(const char* code, const std::string& message, const std::string& capture_id) {
+  log::warning(kLog, cfg_.label + ": " + code + ": " + message, {{"capture_id", capture_id}});
   sink_.error(error_data(code, cfg_.label + ": " + message, "", "", -1, capture_id));
 }
 
@@ -157,7 +157,7 @@ void CameraWorker::go_offline(const std::string& reason, bool abandon) {
   }
   log::warning(kLog, cfg_.label + ": offline: " + reason);
   for (const auto& t : dropped)
-    report("camera.offline", "camera went offline before this capture: " + reason, t.capture_id);
+    report(error_code::kCameraOffline, "camera went offline before this capture: " + reason, t.capture_id);
   publish_status();
 }
 
@@ -229,7 +229,7 @@ void CameraWorker::capture(const Trigger& t) {
     if (stale > 0) log::debug(kLog, cfg_.label + ": dropped " + std::to_string(stale) + " stale buffer(s)");
     dev_->software_trigger();
   } catch (const DeviceError& e) {
-    report("camera.trigger_failed", e.what(), t.capture_id);
+    report(error_code::kCameraTriggerFailed, e.what(), t.capture_id);
     go_offline(std::string("trigger failed: ") + e.what(), true);
     return;
   }
@@ -243,13 +243,13 @@ void CameraWorker::capture(const Trigger& t) {
           std::lock_guard<std::mutex> lock(mutex_);
           ++stats_.incomplete;
         }
-        report("camera.frame_incomplete",
+        report(error_code::kCameraFrameIncomplete,
                "frame " + std::to_string(v.frame_id) + " not whole (buffer status " + v.status_name + "); not spooled",
                t.capture_id);
       }
     });
   } catch (const DeviceError& e) {
-    report("camera.stream_failed", e.what(), t.capture_id);
+    report(error_code::kCameraStreamFailed, e.what(), t.capture_id);
     go_offline(std::string("stream failed: ") + e.what(), true);
     return;
   }
@@ -261,7 +261,8 @@ void CameraWorker::capture(const Trigger& t) {
       std::lock_guard<std::mutex> lock(mutex_);
       ++stats_.timeouts;
     }
-    report("camera.timeout", "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms", t.capture_id);
+    report(error_code::kCameraTimeout, "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms",
+           t.capture_id);
     // A timeout may mean the camera is gone: probe the control channel before the next capture.
     try {
       dev_->probe();
@@ -286,7 +287,7 @@ void CameraWorker::capture(const Trigger& t) {
 void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   const std::size_t row = static_cast<std::size_t>(cfg_.width) * bytes_per_pixel_;
   const std::size_t expected = row * static_cast<std::size_t>(cfg_.height);
-  auto reject = [&](const std::string& code, const std::string& why) {
+  auto reject = [&](const char* code, const std::string& why) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       ++stats_.incomplete;
@@ -294,16 +295,16 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
     report(code, "frame " + std::to_string(v.frame_id) + ": " + why + "; not spooled", t.capture_id);
   };
   if (v.width != cfg_.width || v.height != cfg_.height || v.pixel_format != cfg_.pixel_format) {
-    reject("camera.frame_mismatch", "got " + std::to_string(v.width) + "x" + std::to_string(v.height) + " " +
-                                        (v.pixel_format.empty() ? "unknown format" : v.pixel_format) + ", configured " +
-                                        std::to_string(cfg_.width) + "x" + std::to_string(cfg_.height) + " " +
-                                        cfg_.pixel_format);
+    reject(error_code::kCameraFrameMismatch, "got " + std::to_string(v.width) + "x" + std::to_string(v.height) + " " +
+                                                 (v.pixel_format.empty() ? "unknown format" : v.pixel_format) +
+                                                 ", configured " + std::to_string(cfg_.width) + "x" +
+                                                 std::to_string(cfg_.height) + " " + cfg_.pixel_format);
     return;
   }
   const std::size_t stride = row + static_cast<std::size_t>(v.x_padding);
   const std::size_t needed = stride * (static_cast<std::size_t>(cfg_.height) - 1) + row;
   if (v.data == nullptr || v.size < needed) {
-    reject("camera.frame_incomplete",
+    reject(error_code::kCameraFrameIncomplete,
            "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) + " expected");
     return;
   }

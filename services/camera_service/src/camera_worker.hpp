@@ -68,7 +68,7 @@ class CameraWorker final : public CaptureTarget {
   void update_stream_stats();
   void publish_status();
   void sleep_interruptible(std::int64_t ms);
-  void report(const std::string& code, const std::string& message, const std::string& capture_id);
+  void report(const char* code, const std::string& message, const std::string& capture_id);
 
   CameraConfig cfg_;
   DeviceFactory& factory_;

@@ -6,6 +6,7 @@
 #include <ctime>
 #include <mutex>
 #include <random>
+#include <stdexcept>
 
 namespace fgc {
 
@@ -47,9 +48,47 @@ std::string uuid_v7(std::int64_t unix_ms) {
   return out;
 }
 
-ojson EnvelopeFactory::make(const std::string& type, ojson data) { return build(type, std::move(data), ++sequence_); }
+ojson EnvelopeFactory::make(const registry::EventKind& kind, ojson data) {
+  return build(kind.type, std::move(data), ++sequence_);
+}
 
-ojson EnvelopeFactory::make_last_will(const std::string& type, ojson data) { return build(type, std::move(data), 0); }
+ojson EnvelopeFactory::make_last_will(const registry::EventKind& kind, ojson data) {
+  return build(kind.type, std::move(data), 0);
+}
+
+std::string format_topic(const char* templ, const std::string& rig, const TopicParams& params) {
+  std::string out;
+  const std::string t = templ;
+  std::size_t i = 0;
+  while (i < t.size()) {
+    if (t[i] != '{') {
+      out.push_back(t[i++]);
+      continue;
+    }
+    const std::size_t close = t.find('}', i);
+    if (close == std::string::npos) throw std::logic_error("unterminated placeholder in topic " + t);
+    const std::string name = t.substr(i + 1, close - i - 1);
+    const std::string* value = nullptr;
+    if (name == "rig")
+      value = &rig;
+    else if (name == "label")
+      value = &params.label;
+    else if (name == "service")
+      value = &params.service;
+    if (value == nullptr || value->empty()) throw std::logic_error("topic " + t + " needs a value for {" + name + "}");
+    out += *value;
+    i = close + 1;
+  }
+  return out;
+}
+
+std::string source_of(const std::string& rig) { return format_topic(registry::kTopicRoot, rig) + "/" + kServiceName; }
+
+bool is_registered_error_code(const std::string& code) {
+  for (const char* c : registry::kAllErrorCodes)
+    if (code == c) return true;
+  return false;
+}
 
 ojson EnvelopeFactory::build(const std::string& type, ojson data, std::uint64_t sequence) {
   const std::int64_t ms = clock_();
@@ -107,8 +146,8 @@ std::string truncate_utf8(const std::string& bytes, std::size_t max_chars) {
   return out;
 }
 
-ojson error_data(const std::string& code, const std::string& message, const std::string& topic,
-                 const std::string& input, std::int64_t input_bytes, const std::string& capture_id) {
+ojson error_data(const char* code, const std::string& message, const std::string& topic, const std::string& input,
+                 std::int64_t input_bytes, const std::string& capture_id) {
   ojson d;
   d["service"] = kServiceName;
   d["code"] = code;

@@ -1,5 +1,5 @@
-// Purpose: the event registry of this service (types, topics) and the CloudEvents envelope builder
-// (UUIDv7 ids, millisecond UTC time, per-process sequence).
+// Purpose: topics from the generated registry and the CloudEvents envelope builder (UUIDv7 ids,
+// millisecond UTC time, per-process sequence), plus the fgc.error payload.
 #pragma once
 
 #include <atomic>
@@ -9,6 +9,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "generated/registry.hpp"
+
 namespace fgc {
 
 using ojson = nlohmann::ordered_json;
@@ -16,29 +18,27 @@ using ojson = nlohmann::ordered_json;
 inline constexpr const char* kServiceName = "camera_service";
 inline constexpr const char* kServiceVersion = "0.1.0";
 
-// Every event type this service publishes or consumes, in one place.
-namespace event_type {
-inline constexpr const char* kServiceStatus = "fgc.service.status.v1";
-inline constexpr const char* kCameraStatus = "fgc.camera.status.v1";
-inline constexpr const char* kCameraFrame = "fgc.camera.frame.v1";
-inline constexpr const char* kError = "fgc.error.v1";
-inline constexpr const char* kCameraTrigger = "fgc.camera.trigger.v1";
-}  // namespace event_type
+// Every event type, topic template, QoS, retain flag and error code comes from the generated registry
+// header (services/fgc_common/registry.py -> `make generate`); nothing here repeats them.
+namespace event = registry::event;
+namespace error_code = registry::error_code;
 
-// Topic names, built from the rig name once.
-class Topics {
- public:
-  explicit Topics(std::string rig) : rig_(std::move(rig)) {}
-  std::string service_status() const { return "fgc/" + rig_ + "/" + kServiceName + "/status"; }
-  std::string camera_status(const std::string& label) const { return "fgc/" + rig_ + "/camera/" + label + "/status"; }
-  std::string camera_frame(const std::string& label) const { return "fgc/" + rig_ + "/camera/" + label + "/frame"; }
-  std::string error() const { return "fgc/" + rig_ + "/error"; }
-  std::string trigger() const { return "fgc/" + rig_ + "/camera/cmd/trigger"; }
-  std::string source() const { return "fgc/" + rig_ + "/" + kServiceName; }
-
- private:
-  std::string rig_;
+// The values of a topic template's placeholders other than {rig}.
+struct TopicParams {
+  std::string label;    // {label}: a camera label
+  std::string service;  // {service}: a service name
 };
+
+// Fills a registry topic template ({rig}, {label}, {service}); throws std::logic_error when a
+// placeholder the template has is not given (a bug, caught by the unit tests).
+std::string format_topic(const char* templ, const std::string& rig, const TopicParams& params = {});
+inline std::string topic_of(const registry::EventKind& kind, const std::string& rig, const TopicParams& params = {}) {
+  return format_topic(kind.topic, rig, params);
+}
+// fgc/<rig>/camera_service: the envelope source of everything this service publishes.
+std::string source_of(const std::string& rig);
+// True when `code` is one of the registry's fgc.error codes.
+bool is_registered_error_code(const std::string& code);
 
 std::int64_t now_unix_ms();
 std::string format_time_ms(std::int64_t unix_ms);  // 2026-12-13T02:45:40.123Z
@@ -51,9 +51,9 @@ class EnvelopeFactory {
   explicit EnvelopeFactory(std::string source, Clock clock = now_unix_ms)
       : source_(std::move(source)), clock_(std::move(clock)) {}
 
-  ojson make(const std::string& type, ojson data);
+  ojson make(const registry::EventKind& kind, ojson data);
   // sequence 0: a message the broker publishes on our behalf (the last will).
-  ojson make_last_will(const std::string& type, ojson data);
+  ojson make_last_will(const registry::EventKind& kind, ojson data);
 
  private:
   ojson build(const std::string& type, ojson data, std::uint64_t sequence);
@@ -65,8 +65,8 @@ class EnvelopeFactory {
 // Valid UTF-8, at most max_chars code points (JSON Schema maxLength counts code points).
 std::string truncate_utf8(const std::string& bytes, std::size_t max_chars);
 
-// data of an fgc.error.v1 event; optional fields are left out when empty.
-ojson error_data(const std::string& code, const std::string& message, const std::string& topic = "",
+// data of an fgc.error.v1 event; `code` is one of registry::error_code; optional fields are left out when empty.
+ojson error_data(const char* code, const std::string& message, const std::string& topic = "",
                  const std::string& input = "", std::int64_t input_bytes = -1, const std::string& capture_id = "");
 
 }  // namespace fgc

@@ -14,25 +14,25 @@ InboundResult parse_trigger_message(const void* payload, std::size_t size, const
     return r;
   };
   if (size > kMaxMessageBytes)
-    return reject("input.too_large", "message of " + std::to_string(size) + " bytes exceeds the limit of " +
-                                         std::to_string(kMaxMessageBytes));
-  if (size == 0 || payload == nullptr) return reject("input.malformed_json", "empty message");
+    return reject(error_code::kInputTooLarge, "message of " + std::to_string(size) + " bytes exceeds the limit of " +
+                                                  std::to_string(kMaxMessageBytes));
+  if (size == 0 || payload == nullptr) return reject(error_code::kInputMalformedJson, "empty message");
   const char* p = static_cast<const char*>(payload);
   nlohmann::json j;
   try {
     // nlohmann rejects NaN/Infinity tokens (not JSON) and numbers that overflow a double.
     j = nlohmann::json::parse(p, p + size);
   } catch (const std::exception& e) {
-    return reject("input.malformed_json", e.what());
+    return reject(error_code::kInputMalformedJson, e.what());
   }
   std::string err = schemas.validate_envelope(j);
-  if (!err.empty()) return reject("input.invalid_envelope", err);
+  if (!err.empty()) return reject(error_code::kInputInvalidEnvelope, err);
   const std::string type = j["type"].get<std::string>();
-  if (type != event_type::kCameraTrigger)
-    return reject("input.unexpected_type", "type " + type + " is not " + event_type::kCameraTrigger);
+  if (type != event::kCameraTrigger.type)
+    return reject(error_code::kInputUnexpectedType, "type " + type + " is not " + event::kCameraTrigger.type);
   const auto& data = j["data"];
   err = schemas.validate_data(type, data);
-  if (!err.empty()) return reject("input.invalid_data", err);
+  if (!err.empty()) return reject(error_code::kInputInvalidData, err);
   Trigger t;
   t.capture_id = data["capture_id"].get<std::string>();
   t.unix_ms = data["unix_ms"].get<std::int64_t>();

@@ -24,7 +24,7 @@ struct Trigger {
 };
 
 struct Rejection {
-  std::string code;  // e.g. input.too_large, input.malformed_json, input.invalid_envelope
+  const char* code = nullptr;  // one of registry::error_code (input.too_large, input.malformed_json, ...)
   std::string message;
 };
 

@@ -1,4 +1,4 @@
-// Purpose: implementation of the leveled stderr logger (text or JSON lines).
+// Purpose: implementation of the leveled stderr logger (text or JSON lines, fgc_common.logs' format).
 #include "log.hpp"
 
 #include <atomic>
@@ -25,16 +25,25 @@ const char* level_name(Level l) {
   return "INFO";
 }
 
-std::string now_text() {
-  using namespace std::chrono;
-  const auto now = system_clock::now();
-  const auto ms = duration_cast<milliseconds>(now.time_since_epoch()).count();
-  const std::time_t secs = static_cast<std::time_t>(ms / 1000);
+// Python's logging asctime: local time, "2026-12-13 21:50:54,123".
+std::string asctime_text(long long unix_ms) {
+  const auto secs = static_cast<std::time_t>(unix_ms / 1000);
+  std::tm tm{};
+  localtime_r(&secs, &tm);
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02d %02d:%02d:%02d,%03d", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(unix_ms % 1000));
+  return buf;
+}
+
+// fgc_common.clock.rfc3339_ms: UTC, "2026-12-13T21:50:54.123Z".
+std::string rfc3339_text(long long unix_ms) {
+  const auto secs = static_cast<std::time_t>(unix_ms / 1000);
   std::tm tm{};
   gmtime_r(&secs, &tm);
   char buf[64];
   std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
-                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms % 1000));
+                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(unix_ms % 1000));
   return buf;
 }
 }  // namespace
@@ -60,17 +69,24 @@ bool parse_level(const std::string& text, Level& out) {
 
 bool enabled(Level level) { return static_cast<int>(level) >= g_level.load(); }
 
-void write(Level level, const char* module, const std::string& message) {
-  std::string line;
-  if (g_json) {
-    nlohmann::json j = {{"time", now_text()},
-                        {"level", level_name(level)},
-                        {"logger", std::string("camera_service.") + module},
-                        {"message", message}};
-    line = j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
-  } else {
-    line = now_text() + " " + level_name(level) + " camera_service." + module + ": " + message;
+std::string format_line(Level level, const char* module, const std::string& message, const Fields& fields,
+                        bool json_format, long long unix_ms) {
+  const std::string logger = std::string("fgc.camera_service.") + module;
+  if (json_format) {
+    nlohmann::ordered_json j = {
+        {"time", rfc3339_text(unix_ms)}, {"level", level_name(level)}, {"logger", logger}, {"msg", message}};
+    for (const auto& [k, v] : fields) j[k] = v;
+    return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   }
+  std::string line = asctime_text(unix_ms) + " " + level_name(level) + " " + logger + ": " + message;
+  for (const auto& [k, v] : fields) line.append(" ").append(k).append("=").append(v);
+  return line;
+}
+
+void write(Level level, const char* module, const std::string& message, const Fields& fields) {
+  using namespace std::chrono;
+  const long long ms = duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
+  const std::string line = format_line(level, module, message, fields, g_json.load(), ms);
   std::lock_guard<std::mutex> lock(g_mutex);
   std::fprintf(stderr, "%s\n", line.c_str());
   std::fflush(stderr);

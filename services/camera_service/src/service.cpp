@@ -23,14 +23,14 @@ std::string hostname() {
 
 Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
     : cfg_(std::move(cfg)),
-      topics_(cfg_.rig_name),
+      trigger_topic_(topic_of(event::kCameraTrigger, cfg_.rig_name)),
       schemas_(cfg_.schema_dir),
-      envelopes_(topics_.source()),
+      envelopes_(source_of(cfg_.rig_name)),
       factory_(std::move(factory)) {
-  for (const char* t : {event_type::kServiceStatus, event_type::kCameraStatus, event_type::kCameraFrame,
-                        event_type::kError, event_type::kCameraTrigger})
-    if (!schemas_.has_type(t))
-      throw SchemaError(std::string("no schema for ") + t + " in " + cfg_.schema_dir + "/events");
+  for (const auto* k :
+       {&event::kServiceStatus, &event::kCameraStatus, &event::kCameraFrame, &event::kError, &event::kCameraTrigger})
+    if (!schemas_.has_type(k->type))
+      throw SchemaError(std::string("no schema for ") + k->type + " in " + cfg_.schema_dir + "/events");
   ensure_spool_dir(cfg_.spool_dir);
   const std::string canonical = config_to_json(cfg_).dump();
   gchar* sum = g_compute_checksum_for_string(G_CHECKSUM_SHA256, canonical.c_str(), -1);
@@ -50,11 +50,11 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
   bo.port = cfg_.broker_port;
   bo.keepalive_s = cfg_.keepalive_s;
   bo.client_id = "fgc-" + cfg_.rig_name + "-" + kServiceName;
-  bo.will_topic = topics_.service_status();
-  bo.will_payload =
-      envelopes_.make_last_will(event_type::kServiceStatus, service_status("offline", "last will")).dump();
+  bo.will_topic = topic_of(event::kServiceStatus, cfg_.rig_name, {"", kServiceName});
+  bo.will_kind = &event::kServiceStatus;
+  bo.will_payload = envelopes_.make_last_will(event::kServiceStatus, service_status("offline", "last will")).dump();
   bus_ = std::make_unique<MqttBus>(bo);
-  bus_->subscribe(topics_.trigger());
+  bus_->subscribe(event::kCameraTrigger, trigger_topic_);
   bus_->on_connect([this] { on_connect(); });
   bus_->on_message([this](const std::string& t, const void* p, std::size_t n) { on_message(t, p, n); });
 }
@@ -99,10 +99,8 @@ void Service::stop() {
   for (auto& w : workers_) w->request_stop();
   for (auto& w : workers_) w->stop();
   if (bus_->connected()) {
-    for (auto& w : workers_)
-      publish(topics_.camera_status(w->label()), event_type::kCameraStatus, w->status_data(), true, 1000);
-    publish(topics_.service_status(), event_type::kServiceStatus, service_status("offline", "clean shutdown"), true,
-            2000);
+    for (auto& w : workers_) publish(event::kCameraStatus, {w->label(), ""}, w->status_data(), 1000);
+    publish(event::kServiceStatus, {"", kServiceName}, service_status("offline", "clean shutdown"), 2000);
   }
   bus_->stop();
   log::info(kLog, "stopped");
@@ -120,12 +118,12 @@ void Service::housekeeping() {
 }
 
 void Service::on_connect() {
-  publish(topics_.service_status(), event_type::kServiceStatus, service_status("online", ""), true);
+  publish(event::kServiceStatus, {"", kServiceName}, service_status("online", ""));
   for (auto& w : workers_) camera_status(w->label(), w->status_data());
 }
 
 void Service::on_message(const std::string& topic, const void* payload, std::size_t size) {
-  if (topic != topics_.trigger()) return;
+  if (topic != trigger_topic_) return;
   const InboundResult r = parse_trigger_message(payload, size, schemas_);
   if (r.rejection) {
     const std::size_t shown = std::min(size, kMaxLoggedInput * 4);
@@ -137,32 +135,33 @@ void Service::on_message(const std::string& topic, const void* payload, std::siz
   orchestrator_->handle(*r.trigger);
 }
 
-void Service::publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain,
+void Service::publish(const registry::EventKind& kind, const TopicParams& params, nlohmann::ordered_json data,
                       int wait_ms) {
+  const std::string topic = topic_of(kind, cfg_.rig_name, params);
   // Offline, the message could not leave: do not spend a sequence number on it (the recorder would
   // report a gap). Statuses are re-sent on connect; a frame stays in the spool, where the
   // encoder-worker's rescan finds it.
   if (!bus_->connected()) {
-    log::warning(kLog, std::string("broker offline: not publishing ") + type + " on " + topic);
+    log::warning(kLog, std::string("broker offline: not publishing ") + kind.type + " on " + topic);
     return;
   }
   const std::string text =
-      envelopes_.make(type, std::move(data)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+      envelopes_.make(kind, std::move(data)).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   // A message that fails its own schema is a bug here: say so loudly, still publish (dropping a frame
   // event would lose a capture).
   const std::string err = schemas_.validate_message(text);
-  if (!err.empty()) log::error(kLog, std::string("outgoing ") + type + " does not validate: " + err);
-  bus_->publish(topic, text, 1, retain, wait_ms);
+  if (!err.empty()) log::error(kLog, std::string("outgoing ") + kind.type + " does not validate: " + err);
+  bus_->publish(kind, topic, text, wait_ms);
 }
 
 void Service::frame(const std::string& label, const nlohmann::ordered_json& data) {
-  publish(topics_.camera_frame(label), event_type::kCameraFrame, data, false);
+  publish(event::kCameraFrame, {label, ""}, data);
 }
 
-void Service::error(const nlohmann::ordered_json& data) { publish(topics_.error(), event_type::kError, data, false); }
+void Service::error(const nlohmann::ordered_json& data) { publish(event::kError, {}, data); }
 
 void Service::camera_status(const std::string& label, const nlohmann::ordered_json& data) {
-  publish(topics_.camera_status(label), event_type::kCameraStatus, data, true);
+  publish(event::kCameraStatus, {label, ""}, data);
 }
 
 }  // namespace fgc

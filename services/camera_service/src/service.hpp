@@ -35,12 +35,14 @@ class Service final : public EventSink {
  private:
   void on_connect();
   void on_message(const std::string& topic, const void* payload, std::size_t size);
-  void publish(const std::string& topic, const char* type, nlohmann::ordered_json data, bool retain, int wait_ms = 0);
+  // The only publish: topic, QoS and retain come from the registry's kind.
+  void publish(const registry::EventKind& kind, const TopicParams& params, nlohmann::ordered_json data,
+               int wait_ms = 0);
   nlohmann::ordered_json service_status(const std::string& state, const std::string& reason) const;
   void housekeeping();
 
   Config cfg_;
-  Topics topics_;
+  std::string trigger_topic_;
   SchemaRegistry schemas_;
   EnvelopeFactory envelopes_;
   std::unique_ptr<DeviceFactory> factory_;

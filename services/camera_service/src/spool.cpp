@@ -13,6 +13,8 @@
 #include <system_error>
 #include <vector>
 
+#include "events.hpp"
+
 namespace fgc {
 namespace {
 
@@ -44,7 +46,7 @@ void write_all(int fd, const void* data, std::size_t size, const std::string& pa
     const ssize_t n = ::write(fd, p, size);
     if (n < 0) {
       if (errno == EINTR) continue;
-      throw SpoolError("spool.write_failed", "write " + path + ": " + errno_text());
+      throw SpoolError(error_code::kSpoolWriteFailed, "write " + path + ": " + errno_text());
     }
     p += n;
     size -= static_cast<std::size_t>(n);
@@ -60,13 +62,13 @@ void fsync_dir(const std::string& dir) {
 void rename_noreplace(const std::string& from, const std::string& to) {
 #ifdef RENAME_NOREPLACE
   if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return;
-  if (errno == EEXIST) throw SpoolError("spool.exists", "spool file already exists: " + to);
+  if (errno == EEXIST) throw SpoolError(error_code::kSpoolExists, "spool file already exists: " + to);
   if (errno != EINVAL && errno != ENOSYS)
-    throw SpoolError("spool.write_failed", "rename " + from + " -> " + to + ": " + errno_text());
+    throw SpoolError(error_code::kSpoolWriteFailed, "rename " + from + " -> " + to + ": " + errno_text());
 #endif
   if (::link(from.c_str(), to.c_str()) != 0) {
-    if (errno == EEXIST) throw SpoolError("spool.exists", "spool file already exists: " + to);
-    throw SpoolError("spool.write_failed", "link " + from + " -> " + to + ": " + errno_text());
+    if (errno == EEXIST) throw SpoolError(error_code::kSpoolExists, "spool file already exists: " + to);
+    throw SpoolError(error_code::kSpoolWriteFailed, "link " + from + " -> " + to + ": " + errno_text());
   }
   ::unlink(from.c_str());
 }
@@ -84,20 +86,20 @@ std::string spool_temp_path(const std::string& dir, const std::string& capture_i
 void ensure_spool_dir(const std::string& dir) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
-  if (ec) throw SpoolError("spool.dir_failed", "cannot create spool dir " + dir + ": " + ec.message());
+  if (ec) throw SpoolError(error_code::kSpoolDirFailed, "cannot create spool dir " + dir + ": " + ec.message());
   if (!std::filesystem::is_directory(dir, ec))
-    throw SpoolError("spool.dir_failed", "spool dir is not a directory: " + dir);
+    throw SpoolError(error_code::kSpoolDirFailed, "spool dir is not a directory: " + dir);
 }
 
 std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size) {
   if (!header.contains("payload_bytes") || header["payload_bytes"].get<std::uint64_t>() != size)
-    throw SpoolError("spool.bad_header", "header payload_bytes does not match the pixel data size");
+    throw SpoolError(error_code::kSpoolBadHeader, "header payload_bytes does not match the pixel data size");
   std::string final_path = spool_final_path(dir, capture_id, label);
   const std::string temp_path = spool_temp_path(dir, capture_id, label);
   std::error_code ec;
   if (std::filesystem::exists(final_path, ec))
-    throw SpoolError("spool.exists", "spool file already exists: " + final_path);
+    throw SpoolError(error_code::kSpoolExists, "spool file already exists: " + final_path);
 
   const std::string text = header.dump();
   const std::uint32_t n = static_cast<std::uint32_t>(text.size());
@@ -106,14 +108,15 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
                                    static_cast<unsigned char>((n >> 24) & 0xff)};
   {
     Fd fd(::open(temp_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
-    if (fd.get() < 0) throw SpoolError("spool.write_failed", "open " + temp_path + ": " + errno_text());
+    if (fd.get() < 0) throw SpoolError(error_code::kSpoolWriteFailed, "open " + temp_path + ": " + errno_text());
     try {
       write_all(fd.get(), kSpoolMagic, sizeof kSpoolMagic, temp_path);
       write_all(fd.get(), len_le, sizeof len_le, temp_path);
       write_all(fd.get(), text.data(), text.size(), temp_path);
       write_all(fd.get(), pixels, size, temp_path);
-      if (::fsync(fd.get()) != 0) throw SpoolError("spool.write_failed", "fsync " + temp_path + ": " + errno_text());
-      if (fd.close() != 0) throw SpoolError("spool.write_failed", "close " + temp_path + ": " + errno_text());
+      if (::fsync(fd.get()) != 0)
+        throw SpoolError(error_code::kSpoolWriteFailed, "fsync " + temp_path + ": " + errno_text());
+      if (fd.close() != 0) throw SpoolError(error_code::kSpoolWriteFailed, "close " + temp_path + ": " + errno_text());
     } catch (...) {
       ::unlink(temp_path.c_str());
       throw;
@@ -131,18 +134,18 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
 
 SpoolFile read_spool_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw SpoolError("spool.read_failed", "cannot open " + path);
+  if (!in) throw SpoolError(error_code::kSpoolReadFailed, "cannot open " + path);
   std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (all.size() < 12 || std::memcmp(all.data(), kSpoolMagic, 8) != 0)
-    throw SpoolError("spool.bad_magic", path + ": not a FGCSPL01 file");
+    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a FGCSPL01 file");
   const auto* b = reinterpret_cast<const unsigned char*>(all.data());
   const std::uint32_t n = b[8] | (b[9] << 8) | (b[10] << 16) | (static_cast<std::uint32_t>(b[11]) << 24);
-  if (all.size() < 12ull + n) throw SpoolError("spool.truncated", path + ": header truncated");
+  if (all.size() < 12ull + n) throw SpoolError(error_code::kSpoolTruncated, path + ": header truncated");
   SpoolFile f;
   f.header = nlohmann::json::parse(all.substr(12, n));
   f.pixels = all.substr(12 + n);
   if (f.pixels.size() != f.header.at("payload_bytes").get<std::uint64_t>())
-    throw SpoolError("spool.truncated", path + ": pixel data size differs from payload_bytes");
+    throw SpoolError(error_code::kSpoolTruncated, path + ": pixel data size differs from payload_bytes");
   return f;
 }
 

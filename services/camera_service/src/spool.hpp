@@ -15,11 +15,11 @@ inline constexpr char kSpoolMagic[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '1'};
 
 class SpoolError : public std::runtime_error {
  public:
-  SpoolError(std::string code, const std::string& what) : std::runtime_error(what), code_(std::move(code)) {}
-  const std::string& code() const { return code_; }  // fgc.error code, e.g. "spool.exists"
+  SpoolError(const char* code, const std::string& what) : std::runtime_error(what), code_(code) {}
+  const char* code() const { return code_; }  // one of registry::error_code, e.g. spool.exists
 
  private:
-  std::string code_;
+  const char* code_;
 };
 
 // <dir>/<capture_id>.<label>.frame and its temporary sibling <dir>/.<capture_id>.<label>.frame.tmp

@@ -35,8 +35,8 @@ int TriggerOrchestrator::handle(const Trigger& t) {
     for (auto* c : targets_)
       if (c->target_online()) chosen.push_back(c);
     if (chosen.empty()) {
-      sink_.error(error_data("camera.none_online", "no camera is online for capture " + t.capture_id, "", "", -1,
-                             t.capture_id));
+      sink_.error(error_data(error_code::kCameraNoneOnline, "no camera is online for capture " + t.capture_id, "", "",
+                             -1, t.capture_id));
       return 0;
     }
   } else {
@@ -44,7 +44,8 @@ int TriggerOrchestrator::handle(const Trigger& t) {
       auto it =
           std::find_if(targets_.begin(), targets_.end(), [&](CaptureTarget* c) { return c->target_label() == label; });
       if (it == targets_.end()) {
-        sink_.error(error_data("camera.unknown_label", "no camera is labelled " + label, "", "", -1, t.capture_id));
+        sink_.error(
+            error_data(error_code::kCameraUnknownLabel, "no camera is labelled " + label, "", "", -1, t.capture_id));
         continue;
       }
       if (std::find(chosen.begin(), chosen.end(), *it) == chosen.end()) chosen.push_back(*it);
@@ -56,7 +57,8 @@ int TriggerOrchestrator::handle(const Trigger& t) {
     if (c->target_submit(t, &why))
       ++n;
     else
-      sink_.error(error_data(c->target_online() ? "camera.busy" : "camera.offline", why, "", "", -1, t.capture_id));
+      sink_.error(error_data(c->target_online() ? error_code::kCameraBusy : error_code::kCameraOffline, why, "", "", -1,
+                             t.capture_id));
   }
   log::debug(kLog, "capture " + t.capture_id + " handed to " + std::to_string(n) + " camera(s)");
   return n;

@@ -9,9 +9,9 @@ const fgc::SchemaRegistry& schemas() {
   static fgc::SchemaRegistry r(FGC_SCHEMA_DIR);
   return r;
 }
-std::string trigger_text(fgc::ojson data, const std::string& type = fgc::event_type::kCameraTrigger) {
+std::string trigger_text(fgc::ojson data, const fgc::registry::EventKind& kind = fgc::event::kCameraTrigger) {
   fgc::EnvelopeFactory f("fgc/rig1/scheduler");
-  return f.make(type, std::move(data)).dump();
+  return f.make(kind, std::move(data)).dump();
 }
 fgc::InboundResult parse(const std::string& s) { return fgc::parse_trigger_message(s.data(), s.size(), schemas()); }
 std::string code(const std::string& s) {
@@ -51,7 +51,7 @@ TEST(Inbound, Rejections) {
   EXPECT_EQ(code(std::string(fgc::kMaxMessageBytes + 1, ' ')), "input.too_large");
   EXPECT_EQ(code("[1,2]"), "input.invalid_envelope");
   EXPECT_EQ(code("{\"specversion\":\"1.0\"}"), "input.invalid_envelope");
-  EXPECT_EQ(code(trigger_text({{"capture_id", "c"}}, "fgc.motor.cmd.v1")), "input.unexpected_type");
+  EXPECT_EQ(code(trigger_text({{"capture_id", "c"}}, fgc::event::kMotorCmd)), "input.unexpected_type");
   EXPECT_EQ(code(trigger_text({{"capture_id", "c"}, {"unix_ms", 1}, {"yaw_deg", 0.0}})), "input.invalid_data");
   EXPECT_EQ(code(trigger_text({{"capture_id", "../x"}, {"unix_ms", 1}, {"yaw_deg", 0.0}, {"pitch_deg", 0.0}})),
             "input.invalid_data");

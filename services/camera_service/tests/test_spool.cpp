@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "generated/registry.hpp"
 #include "spool.hpp"
 
 namespace fs = std::filesystem;
@@ -73,7 +74,7 @@ TEST_F(SpoolTest, NeverReplacesAnExistingFrame) {
     fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), b.data(), b.size());
     FAIL() << "second write accepted";
   } catch (const fgc::SpoolError& e) {
-    EXPECT_EQ(e.code(), "spool.exists");
+    EXPECT_STREQ(e.code(), fgc::registry::error_code::kSpoolExists);
   }
   EXPECT_EQ(fgc::read_spool_file((dir_ / "c1.cam0.frame").string()).pixels, a);
   EXPECT_FALSE(fs::exists(dir_ / ".c1.cam0.frame.tmp"));
