@@ -31,6 +31,23 @@ MqttBus::MqttBus(BusOptions options) : options_(std::move(options)) {
   mosquitto_disconnect_v5_callback_set(mosq_, &MqttBus::handle_disconnect);
   mosquitto_message_v5_callback_set(mosq_, &MqttBus::handle_message);
   mosquitto_publish_v5_callback_set(mosq_, &MqttBus::handle_publish);
+  mosquitto_log_callback_set(mosq_, &MqttBus::handle_log);  // TLS failures are explained only there
+  if (!options_.username.empty()) {
+    const int rc = mosquitto_username_pw_set(mosq_, options_.username.c_str(),
+                                             options_.password.empty() ? nullptr : options_.password.c_str());
+    if (rc != MOSQ_ERR_SUCCESS)
+      throw std::runtime_error(std::string("mosquitto_username_pw_set: ") + mosquitto_strerror(rc));
+  }
+  if (!options_.tls_ca.empty()) {
+    const auto opt = [](const std::string& s) { return s.empty() ? nullptr : s.c_str(); };
+    int rc = mosquitto_tls_set(mosq_, options_.tls_ca.c_str(), nullptr, opt(options_.tls_cert), opt(options_.tls_key),
+                               nullptr);
+    if (rc != MOSQ_ERR_SUCCESS) throw std::runtime_error(std::string("mosquitto_tls_set: ") + mosquitto_strerror(rc));
+    // Verify the broker's certificate (and its host name: libmosquitto checks it unless told not to).
+    rc = mosquitto_tls_opts_set(mosq_, 1, nullptr, nullptr);
+    if (rc != MOSQ_ERR_SUCCESS)
+      throw std::runtime_error(std::string("mosquitto_tls_opts_set: ") + mosquitto_strerror(rc));
+  }
   if (!options_.will_topic.empty() && options_.will_kind != nullptr) {
     const int rc = mosquitto_will_set_v5(mosq_, options_.will_topic.c_str(),
                                          static_cast<int>(options_.will_payload.size()), options_.will_payload.data(),
@@ -140,13 +157,22 @@ void MqttBus::stop() {
 
 void MqttBus::handle_connect(mosquitto* m, void* self_ptr, int rc, int, const mosquitto_property*) {
   auto* self = static_cast<MqttBus*>(self_ptr);
-  if (rc != 0) {  // refused: not connected; libmosquitto retries
-    log::warning(kLog, std::string("broker refused the connection: ") + mosquitto_reason_string(rc));
+  if (rc != 0) {  // refused (CONNACK reason code): not connected; the network thread retries with backoff
+    const std::string who = self->options_.username.empty() ? "anonymously" : "as user " + self->options_.username;
+    std::string hint;
+    if (rc == MQTT_RC_BAD_USERNAME_OR_PASSWORD || rc == MQTT_RC_NOT_AUTHORIZED)
+      hint = " (check [broker] username, password_file / credentials_dir against the broker's password file)";
+    log::error(kLog,
+               "broker " + self->options_.host + ":" + std::to_string(self->options_.port) +
+                   " refused the connection " + who + ": " + mosquitto_reason_string(rc) + hint,
+               {{"reason_code", std::to_string(rc)}});
     return;
   }
   self->connected_ = true;
-  log::info(kLog, "connected to " + self->options_.host + ":" + std::to_string(self->options_.port) + " as " +
-                      self->options_.client_id);
+  log::info(kLog,
+            "connected to " + self->options_.host + ":" + std::to_string(self->options_.port) +
+                (self->options_.tls_ca.empty() ? "" : " (TLS)") + " as " + self->options_.client_id,
+            {{"user", self->options_.username}});
   std::vector<std::pair<std::string, int>> subs;
   {
     std::lock_guard<std::mutex> lock(self->mutex_);
@@ -173,6 +199,11 @@ void MqttBus::handle_message(mosquitto*, void* self_ptr, const mosquitto_message
   } catch (const std::exception& e) {  // a handler bug must not take the network thread down
     log::error(kLog, std::string("message handler failed: ") + e.what());
   }
+}
+
+void MqttBus::handle_log(mosquitto*, void*, int level, const char* text) {
+  // libmosquitto's own messages: only errors matter here (e.g. "OpenSSL Error ... certificate verify failed").
+  if ((level & MOSQ_LOG_ERR) != 0 && text != nullptr) log::error(kLog, std::string("libmosquitto: ") + text);
 }
 
 void MqttBus::handle_publish(mosquitto*, void* self_ptr, int mid, int, const mosquitto_property*) {

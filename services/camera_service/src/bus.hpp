@@ -23,6 +23,11 @@ struct BusOptions {
   int port = 1883;
   int keepalive_s = 30;
   std::string client_id;
+  std::string username;  // "" = anonymous
+  std::string password;  // "" = none
+  std::string tls_ca;    // non-empty: TLS, the broker's certificate verified against this CA
+  std::string tls_cert;  // optional client certificate and key
+  std::string tls_key;
   std::string will_topic;
   std::string will_payload;
   const registry::EventKind* will_kind = nullptr;  // QoS and retain of the will
@@ -59,6 +64,7 @@ class MqttBus {
   static void handle_disconnect(mosquitto*, void* self, int rc, const mosquitto_property*);
   static void handle_message(mosquitto*, void* self, const mosquitto_message* msg, const mosquitto_property*);
   static void handle_publish(mosquitto*, void* self, int mid, int reason, const mosquitto_property*);
+  static void handle_log(mosquitto*, void* self, int level, const char* text);
 
   BusOptions options_;
   mosquitto* mosq_ = nullptr;

@@ -4,11 +4,13 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <sstream>
 
 #include <toml.hpp>
 
+#include "events.hpp"
 #include "labels.hpp"
 
 extern char** environ;
@@ -24,6 +26,13 @@ const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME",
                                         "FGC_BROKER__HOST",
                                         "FGC_BROKER__PORT",
                                         "FGC_BROKER__KEEPALIVE_S",
+                                        "FGC_BROKER__USERNAME",
+                                        "FGC_BROKER__PASSWORD",
+                                        "FGC_BROKER__PASSWORD_FILE",
+                                        "FGC_BROKER__CREDENTIALS_DIR",
+                                        "FGC_BROKER__TLS_CA",
+                                        "FGC_BROKER__TLS_CERT",
+                                        "FGC_BROKER__TLS_KEY",
                                         "FGC_LOGGING__LEVEL",
                                         "FGC_LOGGING__FORMAT",
                                         "FGC_CAMERA_SERVICE__SPOOL_DIR",
@@ -111,6 +120,68 @@ std::string absolute_path(const std::string& p) {
   return std::filesystem::absolute(std::filesystem::path(p)).lexically_normal().string();
 }
 
+// A [broker] string that may be empty ("" = the default behaviour), the environment winning.
+std::string broker_string(const toml::table* broker, const Env& env, const std::string& key, std::string value) {
+  if (const auto* x = get(broker, key)) {
+    if (!x->is_string()) bad("broker." + key, show(*x), "must be a string");
+    value = x->as_string().str;
+  }
+  std::string env_key = "FGC_BROKER__" + key;
+  for (auto& ch : env_key) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  if (env.count(env_key)) value = env.at(env_key);
+  return value;
+}
+
+std::string read_secret_file(const std::string& key, const std::string& path) {
+  std::ifstream in(path);
+  if (!in) bad(key, '"' + path + '"', "cannot read the password file");
+  std::string line;
+  std::getline(in, line);
+  while (!line.empty() && (line.back() == '\r' || line.back() == '\n' || line.back() == ' ')) line.pop_back();
+  if (line.empty()) bad(key, '"' + path + '"', "the password file is empty");
+  return line;
+}
+
+// Broker client settings (the brief's contract, as fgc_common.config.BrokerSettings): username ""
+// = the service's own name; password (discouraged) wins over password_file; password_file "" =
+// <credentials_dir>/<username>.password when that file exists; tls_ca non-empty = TLS.
+void read_credentials(const toml::table* broker, const Env& env, Config& cfg) {
+  cfg.broker_username = broker_string(broker, env, "username", "");
+  if (cfg.broker_username.empty()) cfg.broker_username = kServiceName;
+  cfg.broker_credentials_dir = absolute_path(broker_string(broker, env, "credentials_dir", "run/credentials"));
+  const std::string password = broker_string(broker, env, "password", "");
+  const std::string password_file = broker_string(broker, env, "password_file", "");
+  if (!password.empty()) {
+    cfg.broker_password = password;
+    cfg.broker_password_source = "broker.password";
+  } else if (!password_file.empty()) {
+    cfg.broker_password = read_secret_file("broker.password_file", absolute_path(password_file));
+    cfg.broker_password_source = absolute_path(password_file);
+  } else {
+    const std::string implied = cfg.broker_credentials_dir + "/" + cfg.broker_username + ".password";
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(implied, ec)) {
+      cfg.broker_password = read_secret_file("broker.credentials_dir", implied);
+      cfg.broker_password_source = implied;
+    }
+  }
+  const auto tls_file = [&](const char* key) {
+    const std::string v = broker_string(broker, env, key, "");
+    if (v.empty()) return v;
+    const std::string p = absolute_path(v);
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(p, ec)) bad(std::string("broker.") + key, '"' + v + '"', "no such file");
+    return p;
+  };
+  cfg.broker_tls_ca = tls_file("tls_ca");
+  cfg.broker_tls_cert = tls_file("tls_cert");
+  cfg.broker_tls_key = tls_file("tls_key");
+  if (cfg.broker_tls_cert.empty() != cfg.broker_tls_key.empty())
+    bad("broker.tls_cert", '"' + cfg.broker_tls_cert + '"', "tls_cert and tls_key go together");
+  if (!cfg.broker_tls_cert.empty() && cfg.broker_tls_ca.empty())
+    bad("broker.tls_cert", '"' + cfg.broker_tls_cert + '"', "a client certificate needs tls_ca (TLS)");
+}
+
 CameraConfig parse_camera(const toml::value& v, std::size_t index) {
   const std::string prefix = "camera_service.cameras[" + std::to_string(index) + "]";
   if (!v.is_table()) bad(prefix, show(v), "must be a table ([[camera_service.cameras]])");
@@ -174,6 +245,7 @@ Config build(const toml::value& root, const Env& env) {
   if (env.count("FGC_BROKER__PORT")) cfg.broker_port = static_cast<int>(env_int(env, "FGC_BROKER__PORT", 1, 65535));
   if (env.count("FGC_BROKER__KEEPALIVE_S"))
     cfg.keepalive_s = static_cast<int>(env_int(env, "FGC_BROKER__KEEPALIVE_S", 5, 3600));
+  read_credentials(broker, env, cfg);
 
   const toml::table* logging = table_or_null(root, "logging");
   if (const auto* x = get(logging, "level")) cfg.log_level = as_string(*x, "logging.level", 16);
@@ -286,7 +358,13 @@ nlohmann::json config_to_json(const Config& cfg) {
                     {"frame_timeout_ms", c.frame_timeout_ms}});
   }
   return {{"rig", {{"name", cfg.rig_name}}},
-          {"broker", {{"host", cfg.broker_host}, {"port", cfg.broker_port}, {"keepalive_s", cfg.keepalive_s}}},
+          {"broker",
+           {{"host", cfg.broker_host},
+            {"port", cfg.broker_port},
+            {"keepalive_s", cfg.keepalive_s},
+            {"username", cfg.broker_username},  // never the password
+            {"tls_ca", cfg.broker_tls_ca},
+            {"tls_cert", cfg.broker_tls_cert}}},
           {"logging", {{"level", cfg.log_level}, {"format", cfg.log_format}}},
           {"camera_service", {{"spool_dir", cfg.spool_dir}, {"schema_dir", cfg.schema_dir}, {"cameras", cams}}}};
 }

@@ -37,6 +37,14 @@ struct Config {
   std::string broker_host = "127.0.0.1";
   int broker_port = 1883;
   int keepalive_s = 30;
+  // [broker] credentials and TLS: the same keys as fgc_common.config.BrokerSettings.
+  std::string broker_username = "camera_service";  // "" in the file = the service's own name
+  std::string broker_password;                     // resolved from password / password_file / credentials_dir
+  std::string broker_password_source;              // where it came from (for the log), "" = no password
+  std::string broker_credentials_dir;              // absolute, normalised
+  std::string broker_tls_ca;                       // non-empty = connect with TLS, verifying the broker with it
+  std::string broker_tls_cert;                     // optional client certificate (with tls_key)
+  std::string broker_tls_key;
   std::string log_level = "INFO";
   std::string log_format = "text";
   std::string spool_dir;   // absolute, normalised

@@ -49,6 +49,11 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
   bo.host = cfg_.broker_host;
   bo.port = cfg_.broker_port;
   bo.keepalive_s = cfg_.keepalive_s;
+  bo.username = cfg_.broker_username;
+  bo.password = cfg_.broker_password;
+  bo.tls_ca = cfg_.broker_tls_ca;
+  bo.tls_cert = cfg_.broker_tls_cert;
+  bo.tls_key = cfg_.broker_tls_key;
   bo.client_id = "fgc-" + cfg_.rig_name + "-" + kServiceName;
   bo.will_topic = topic_of(event::kServiceStatus, cfg_.rig_name, {"", kServiceName});
   bo.will_kind = &event::kServiceStatus;
@@ -83,8 +88,12 @@ nlohmann::ordered_json Service::service_status(const std::string& state, const s
 void Service::start() {
   if (started_) return;
   started_ = true;
-  log::info(kLog, "starting: rig " + cfg_.rig_name + ", " + std::to_string(workers_.size()) + " camera(s), spool " +
-                      cfg_.spool_dir + ", broker " + cfg_.broker_host + ":" + std::to_string(cfg_.broker_port));
+  log::info(kLog,
+            "starting: rig " + cfg_.rig_name + ", " + std::to_string(workers_.size()) + " camera(s), spool " +
+                cfg_.spool_dir + ", broker " + cfg_.broker_host + ":" + std::to_string(cfg_.broker_port),
+            {{"user", cfg_.broker_username},
+             {"password_from", cfg_.broker_password_source.empty() ? "none" : cfg_.broker_password_source},
+             {"tls", cfg_.broker_tls_ca.empty() ? "off" : "ca " + cfg_.broker_tls_ca}});
   bus_->start();
   for (auto& w : workers_) w->start();
   housekeeping_ = std::thread([this] { housekeeping(); });

@@ -1,7 +1,10 @@
 // Purpose: unit tests of config loading: the good asset, each bad asset's message, env overrides, sim.toml.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <filesystem>
+#include <fstream>
 
 #include "config.hpp"
 
@@ -125,3 +128,74 @@ INSTANTIATE_TEST_SUITE_P(
         if (!std::isalnum(static_cast<unsigned char>(ch))) ch = '_';
       return n;
     });
+
+namespace {
+std::string minimal(const std::string& broker_lines) {
+  return "[broker]\n" + broker_lines +
+         "\n[camera_service]\n[[camera_service.cameras]]\nlabel = \"c\"\ndevice_id = \"127.0.0.9\"\n"
+         "pixel_format = \"Mono8\"\nwidth = 8\nheight = 8\n";
+}
+struct TempDir {
+  TempDir() : path(std::filesystem::temp_directory_path() / ("fgc-cfg-" + std::to_string(::getpid()))) {
+    std::filesystem::create_directories(path);
+  }
+  ~TempDir() { std::filesystem::remove_all(path); }
+  std::filesystem::path path;
+};
+void write_file(const std::filesystem::path& p, const std::string& text) { std::ofstream(p) << text; }
+}  // namespace
+
+TEST(Config, BrokerUserDefaultsToTheServiceNameWithoutPassword) {
+  TempDir d;
+  const auto cfg = fgc::load_config_text(minimal("credentials_dir = \"" + (d.path / "none").string() + "\""), {});
+  EXPECT_EQ(cfg.broker_username, "camera_service");
+  EXPECT_EQ(cfg.broker_password, "");
+  EXPECT_EQ(cfg.broker_tls_ca, "");
+}
+
+TEST(Config, PasswordFromCredentialsDirByUserName) {
+  TempDir d;
+  write_file(d.path / "camera_service.password", "from-dir\n");
+  const auto cfg = fgc::load_config_text(minimal("credentials_dir = \"" + d.path.string() + "\""), {});
+  EXPECT_EQ(cfg.broker_password, "from-dir");
+  EXPECT_EQ(cfg.broker_password_source, (d.path / "camera_service.password").string());
+}
+
+TEST(Config, PasswordFileWinsOverCredentialsDirAndPasswordWinsOverBoth) {
+  TempDir d;
+  write_file(d.path / "camera_service.password", "from-dir");
+  write_file(d.path / "other", "from-file\r\n");
+  const std::string lines = "credentials_dir = \"" + d.path.string() + "\"\npassword_file = \"" +
+                            (d.path / "other").string() + "\"\nusername = \"\"";
+  EXPECT_EQ(fgc::load_config_text(minimal(lines), {}).broker_password, "from-file");
+  EXPECT_EQ(fgc::load_config_text(minimal(lines), {{"FGC_BROKER__PASSWORD", "inline"}}).broker_password, "inline");
+  const auto env = fgc::load_config_text(minimal(lines), {{"FGC_BROKER__USERNAME", "cam-b"}});
+  EXPECT_EQ(env.broker_username, "cam-b");
+}
+
+TEST(Config, MissingPasswordFileOrTlsFileNamesTheKey) {
+  std::string msg;
+  try {
+    fgc::load_config_text(minimal("password_file = \"/nonexistent/pw\""), {});
+  } catch (const fgc::ConfigError& e) {
+    msg = e.what();
+  }
+  EXPECT_NE(msg.find("broker.password_file"), std::string::npos) << msg;
+  msg.clear();
+  try {
+    fgc::load_config_text(minimal(""), {{"FGC_BROKER__TLS_CA", "/nonexistent/ca.crt"}});
+  } catch (const fgc::ConfigError& e) {
+    msg = e.what();
+  }
+  EXPECT_NE(msg.find("broker.tls_ca"), std::string::npos) << msg;
+}
+
+TEST(Config, ClientCertificateNeedsItsKeyAndTls) {
+  TempDir d;
+  write_file(d.path / "c.crt", "x");
+  EXPECT_THROW(fgc::load_config_text(minimal("tls_cert = \"" + (d.path / "c.crt").string() + "\""), {}),
+               fgc::ConfigError);
+  const std::string ok = "tls_ca = \"" + (d.path / "c.crt").string() + "\"\ntls_cert = \"" +
+                         (d.path / "c.crt").string() + "\"\ntls_key = \"" + (d.path / "c.crt").string() + "\"";
+  EXPECT_EQ(fgc::load_config_text(minimal(ok), {}).broker_tls_key, (d.path / "c.crt").string());
+}
