@@ -41,6 +41,7 @@ add_library(fgc_aravis INTERFACE)
 target_include_directories(fgc_aravis INTERFACE ${ARAVIS_INCLUDE_DIR})
 target_link_libraries(fgc_aravis INTERFACE ${ARAVIS_LIBRARY} PkgConfig::GLIB)
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)  # sd_notify
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(toml11 REQUIRED)
 find_package(Threads REQUIRED)
@@ -61,11 +62,12 @@ add_library(fgc_camera_core STATIC
   src/aravis_device.cpp
   src/bus.cpp
   src/service.cpp
+  src/liveness.cpp
 )
 target_include_directories(fgc_camera_core PUBLIC src ${VALIJSON_INCLUDE_DIR})
 target_compile_definitions(fgc_camera_core PUBLIC _GNU_SOURCE)
 target_compile_options(fgc_camera_core PRIVATE ${FGC_WARNINGS})
-target_link_libraries(fgc_camera_core PUBLIC fgc_aravis PkgConfig::MOSQUITTO nlohmann_json::nlohmann_json
+target_link_libraries(fgc_camera_core PUBLIC fgc_aravis PkgConfig::MOSQUITTO PkgConfig::SYSTEMD nlohmann_json::nlohmann_json
                       toml11::toml11 Threads::Threads)
 
 add_executable(fgc-camera-service src/main.cpp)

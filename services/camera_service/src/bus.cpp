@@ -18,6 +18,10 @@ struct LibInit {
   ~LibInit() { mosquitto_lib_cleanup(); }
 };
 void ensure_lib() { static LibInit init; }
+std::int64_t steady_ms() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
 }  // namespace
 
 MqttBus::MqttBus(BusOptions options) : options_(std::move(options)) {
@@ -61,6 +65,10 @@ MqttBus::~MqttBus() {
   if (mosq_ != nullptr) mosquitto_destroy(mosq_);
 }
 
+bool MqttBus::alive(std::int64_t max_age_ms) const {
+  return connected_.load() && steady_ms() - last_loop_ms_.load() <= max_age_ms;
+}
+
 void MqttBus::subscribe(const registry::EventKind& kind, const std::string& topic) {
   std::lock_guard<std::mutex> lock(mutex_);
   subscriptions_.emplace_back(topic, kind.qos);
@@ -92,6 +100,7 @@ void MqttBus::run() {
       auto stop_deadline = stop_deadline_unset;
       while (true) {
         rc = mosquitto_loop(mosq_, 200, 1);
+        last_loop_ms_ = steady_ms();
         if (rc != MOSQ_ERR_SUCCESS) break;
         if (stopping_) {  // give the DISCONNECT a moment to leave, then go
           if (stop_deadline == stop_deadline_unset)

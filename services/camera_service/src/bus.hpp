@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <cstdint>
 #include <functional>
 #include <mutex>
 #include <set>
@@ -55,6 +56,8 @@ class MqttBus {
   bool publish(const registry::EventKind& kind, const std::string& topic, const std::string& payload, int wait_ms = 0);
   void stop();  // clean DISCONNECT (the broker then does not publish the will)
   bool connected() const { return connected_.load(); }
+  // Connected, and the network thread went round its loop within max_age_ms (it is not stuck).
+  bool alive(std::int64_t max_age_ms) const;
 
  private:
   void run();  // the network thread: connect, loop, reconnect with backoff (1 s doubling to 10 s)
@@ -77,6 +80,7 @@ class MqttBus {
   std::vector<std::pair<std::string, int>> subscriptions_;  // topic, QoS
   std::atomic<bool> connected_{false};
   std::atomic<bool> stopping_{false};
+  std::atomic<std::int64_t> last_loop_ms_{0};  // steady clock, ms
   std::thread thread_;
   bool started_ = false;
 };

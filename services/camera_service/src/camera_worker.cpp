@@ -23,7 +23,9 @@ CameraWorker::CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string
   reason_ = "not connected yet";
 }
 
-CameraWorker::~CameraWorker() { stop(); }
+CameraWorker::~CameraWorker() {
+  if (!abandoned_) stop();
+}
 
 void CameraWorker::start() {
   stopping_ = false;
@@ -41,6 +43,38 @@ void CameraWorker::request_stop() {
 void CameraWorker::stop() {
   request_stop();
   if (thread_.joinable()) thread_.join();
+}
+
+bool CameraWorker::stop_within(std::chrono::steady_clock::time_point deadline) {
+  request_stop();
+  if (!thread_.joinable()) return true;
+  bool finished = false;
+  {
+    std::unique_lock<std::mutex> lock(mutex_);
+    finished = cv_.wait_until(lock, deadline, [&] { return finished_; });
+  }
+  if (finished) {
+    thread_.join();
+    return true;
+  }
+  log::error(kLog, cfg_.label + ": the camera thread did not finish in time (an Aravis call on a dead camera?); " +
+                       "leaving it behind");
+  abandoned_ = true;
+  thread_.detach();
+  return false;
+}
+
+FrameStatus CameraWorker::wait_frame_interruptible(CameraDevice& dev, std::int64_t timeout_ms,
+                                                   const std::function<void(const FrameView&)>& use) {
+  constexpr std::int64_t kSliceMs = 200;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  while (true) {
+    const auto left =
+        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()).count();
+    if (left <= 0 || stopping_) return FrameStatus::timeout;
+    const FrameStatus st = dev.wait_frame(std::min(left, kSliceMs), use);
+    if (st != FrameStatus::timeout) return st;
+  }
 }
 
 bool CameraWorker::submit(const Trigger& t, std::string* why) {
@@ -105,7 +139,7 @@ bool CameraWorker::connect() {
     // Online means frames arrive, not only that the control channel answers: one test frame proves the
     // stream (a camera whose GVSP never reaches us would otherwise time out every capture).
     dev->software_trigger();
-    if (dev->wait_frame(cfg_.frame_timeout_ms, [](const FrameView&) {}) == FrameStatus::timeout)
+    if (wait_frame_interruptible(*dev, cfg_.frame_timeout_ms, [](const FrameView&) {}) == FrameStatus::timeout)
       throw DeviceError("settings applied, but no test frame arrived within " + std::to_string(cfg_.frame_timeout_ms) +
                         " ms (stream silent)");
     {
@@ -205,9 +239,13 @@ void CameraWorker::run() {
     update_stream_stats();
     dev_.reset();
   }
-  std::lock_guard<std::mutex> lock(mutex_);
-  online_ = false;
-  reason_ = "service stopped";
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    online_ = false;
+    reason_ = "service stopped";
+    finished_ = true;
+  }
+  cv_.notify_all();
 }
 
 void CameraWorker::update_stream_stats() {
@@ -235,7 +273,7 @@ void CameraWorker::capture(const Trigger& t) {
   }
   FrameStatus st = FrameStatus::timeout;
   try {
-    st = dev_->wait_frame(cfg_.frame_timeout_ms, [&](const FrameView& v) {
+    st = wait_frame_interruptible(*dev_, cfg_.frame_timeout_ms, [&](const FrameView& v) {
       if (v.status == FrameStatus::success)
         handle_frame(t, v);
       else {
@@ -256,6 +294,10 @@ void CameraWorker::capture(const Trigger& t) {
   update_stream_stats();
   dirty_ = true;
   const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(clock::now() - t0).count();
+  if (st == FrameStatus::timeout && stopping_) {  // interrupted by a stop: no probe of a camera that may be gone
+    report(error_code::kCameraOffline, "the service stopped before the frame arrived", t.capture_id);
+    return;
+  }
   if (st == FrameStatus::timeout) {
     {
       std::lock_guard<std::mutex> lock(mutex_);

@@ -3,9 +3,11 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -46,6 +48,10 @@ class CameraWorker final : public CaptureTarget {
   // cameras that are already gone time out in parallel rather than one after another.
   void request_stop();
   void stop();  // joins the thread; the camera is released
+  // Bounded stop: waits until `deadline` for the thread to finish (a dead camera can hold an Aravis call
+  // for seconds). False: the thread was left running (detached) and this object must outlive the
+  // process, which then exits without destroying it.
+  bool stop_within(std::chrono::steady_clock::time_point deadline);
 
   const std::string& label() const { return cfg_.label; }
   bool online() const { return online_.load(); }
@@ -68,6 +74,9 @@ class CameraWorker final : public CaptureTarget {
   void update_stream_stats();
   void publish_status();
   void sleep_interruptible(std::int64_t ms);
+  // wait_frame in slices, so that a stop request never waits for a whole frame timeout.
+  FrameStatus wait_frame_interruptible(CameraDevice& dev, std::int64_t timeout_ms,
+                                       const std::function<void(const FrameView&)>& use);
   void report(const char* code, const std::string& message, const std::string& capture_id);
 
   CameraConfig cfg_;
@@ -84,6 +93,8 @@ class CameraWorker final : public CaptureTarget {
   std::atomic<bool> stopping_{false};
   std::atomic<bool> online_{false};
   std::atomic<bool> dirty_{false};
+  bool finished_ = false;   // run() returned (guarded by mutex_)
+  bool abandoned_ = false;  // stop_within gave up on the thread
 
   mutable std::mutex mutex_;  // guards everything below
   std::condition_variable cv_;

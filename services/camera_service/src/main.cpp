@@ -1,22 +1,47 @@
-// Purpose: entry point of fgc-camera-service: parse arguments, load the config, run until SIGINT/SIGTERM.
+// Purpose: entry point of fgc-camera-service: arguments, config, the main loop that proves the service
+// alive to its supervisor, and the exit codes the brief fixes (0 orderly stop, 2 config error, 1 fatal).
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
-#include <cstring>
+#include <ctime>
 #include <string>
 
 #include "config.hpp"
 #include "device.hpp"
+#include "liveness.hpp"
 #include "log.hpp"
 #include "schema_registry.hpp"
 #include "service.hpp"
 #include "spool.hpp"
 
 namespace {
+constexpr int kExitStopped = 0;
+constexpr int kExitFatal = 1;
+constexpr int kExitConfig = 2;
+constexpr int kBeatEveryS = 2;       // WATCHDOG=1 and the heartbeat file, well inside the brief's 5 s
+constexpr int kStopBudgetMs = 4000;  // cameras that do not let go by then are left behind
+
 void usage() {
   std::fprintf(stderr,
                "usage: fgc-camera-service [--config PATH]\n"
-               "  PATH defaults to $FGC_CONFIG, then config/sim.toml (relative to the working directory).\n");
+               "  PATH defaults to $FGC_CONFIG, then config/sim.toml (relative to the working directory).\n"
+               "exit status: 0 after SIGTERM/SIGINT, 2 for a configuration error, 1 for any other fatal error\n");
+}
+
+// Runs until SIGINT/SIGTERM; beats while the service is healthy. Returns the signal's name.
+std::string run_until_signal(const fgc::Service& service, fgc::Liveness& liveness, const sigset_t& set) {
+  std::time_t last_beat = 0;
+  while (true) {
+    const timespec tick{1, 0};
+    siginfo_t info{};
+    const int sig = sigtimedwait(&set, &info, &tick);
+    if (sig == SIGINT || sig == SIGTERM) return sig == SIGTERM ? "SIGTERM" : "SIGINT";
+    const std::time_t now = std::time(nullptr);
+    if (now - last_beat >= kBeatEveryS && service.healthy()) {
+      liveness.beat();
+      last_beat = now;
+    }
+  }
 }
 }  // namespace
 
@@ -32,10 +57,10 @@ int main(int argc, char** argv) {
       config_path = a.substr(9);
     else if (a == "--help" || a == "-h") {
       usage();
-      return 0;
+      return kExitStopped;
     } else {
       usage();
-      return 2;
+      return kExitConfig;
     }
   }
   if (config_path.empty()) config_path = "config/sim.toml";
@@ -45,11 +70,12 @@ int main(int argc, char** argv) {
     cfg = fgc::load_config(config_path, fgc::environment_overrides());
   } catch (const fgc::ConfigError& e) {
     std::fprintf(stderr, "fgc-camera-service: %s (file %s)\n", e.what(), config_path.c_str());
-    return 2;
+    return kExitConfig;
   }
   fgc::log::Level level = fgc::log::Level::info;
   fgc::log::parse_level(cfg.log_level, level);
   fgc::log::configure(level, cfg.log_format == "json");
+  fgc::Liveness liveness = fgc::Liveness::from_environment();
 
   // Block the stop signals in every thread; the main thread waits for them synchronously.
   sigset_t set;
@@ -62,19 +88,24 @@ int main(int argc, char** argv) {
   try {
     fgc::Service service(cfg, fgc::make_aravis_factory());
     service.start();
-    int sig = 0;
-    sigwait(&set, &sig);
-    fgc::log::info("main", std::string(sig == SIGTERM ? "SIGTERM" : "SIGINT") + ": stopping");
-    service.stop();
+    const std::string sig = run_until_signal(service, liveness, set);
+    fgc::log::info("main", sig + ": stopping");
+    liveness.stopping();
+    if (!service.stop(kStopBudgetMs)) {
+      // A camera thread is still inside an Aravis call: do not wait for it, and do not run destructors
+      // that would (the statuses and the clean disconnect have been sent already).
+      std::fflush(stderr);
+      std::_Exit(kExitStopped);
+    }
   } catch (const fgc::SchemaError& e) {
     fgc::log::error("main", std::string("schemas: ") + e.what());
-    return 2;
+    return kExitConfig;
   } catch (const fgc::SpoolError& e) {
     fgc::log::error("main", std::string("spool: ") + e.what());
-    return 2;
+    return kExitConfig;
   } catch (const std::exception& e) {
     fgc::log::error("main", std::string("fatal: ") + e.what());
-    return 1;
+    return kExitFatal;
   }
-  return 0;
+  return kExitStopped;
 }

@@ -66,7 +66,7 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
 
 Service::~Service() {
   try {
-    stop();
+    stop();                            // (main stops it first, with the budget; this is for tests and error paths)
   } catch (const std::exception& e) {  // a destructor must not throw; stop() publishes and joins
     log::error(kLog, std::string("stop during destruction failed: ") + e.what());
   }
@@ -99,26 +99,52 @@ void Service::start() {
   housekeeping_ = std::thread([this] { housekeeping(); });
 }
 
-void Service::stop() {
-  if (!started_) return;
+bool Service::stop(int budget_ms) {
+  if (!started_) return true;
   started_ = false;
-  stopping_ = true;
+  const auto t0 = std::chrono::steady_clock::now();
+  {
+    std::lock_guard<std::mutex> lock(hk_mutex_);  // no lost wake-up of the housekeeping wait
+    stopping_ = true;
+  }
   hk_cv_.notify_all();
   if (housekeeping_.joinable()) housekeeping_.join();
+  // Every worker is asked first, so cameras that are gone time out in parallel, and all within one budget.
   for (auto& w : workers_) w->request_stop();
-  for (auto& w : workers_) w->stop();
+  const auto deadline = t0 + std::chrono::milliseconds(budget_ms);
+  bool all_released = true;
+  for (auto& w : workers_) all_released = w->stop_within(deadline) && all_released;
   if (bus_->connected()) {
-    for (auto& w : workers_) publish(event::kCameraStatus, {w->label(), ""}, w->status_data(), 1000);
+    for (auto& w : workers_) {
+      auto st = w->status_data();
+      st["online"] = false;  // also for a camera whose thread was left behind
+      st["reason"] = "service stopped";
+      publish(event::kCameraStatus, {w->label(), ""}, st, 1000);
+    }
     publish(event::kServiceStatus, {"", kServiceName}, service_status("offline", "clean shutdown"), 2000);
   }
   bus_->stop();
-  log::info(kLog, "stopped");
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count();
+  log::info(kLog, all_released ? "stopped" : "stopped, leaving camera threads behind",
+            {{"stop_ms", std::to_string(ms)}});
+  return all_released;
+}
+
+bool Service::healthy() const {
+  const auto now =
+      std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
+          .count();
+  // the housekeeping loop ticks every 2 s, the network loop every 200 ms
+  return started_ && bus_->alive(5000) && now - housekeeping_tick_ms_.load() <= 5000;
 }
 
 void Service::housekeeping() {
   // Stats change with every frame; the retained status is refreshed at most every 2 s.
   std::unique_lock<std::mutex> lock(hk_mutex_);
   while (!stopping_) {
+    housekeeping_tick_ms_ =
+        std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
+            .count();
     hk_cv_.wait_for(lock, std::chrono::seconds(2), [&] { return stopping_.load(); });
     if (stopping_) break;
     for (auto& w : workers_)

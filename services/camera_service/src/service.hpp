@@ -25,7 +25,11 @@ class Service final : public EventSink {
   ~Service() override;
 
   void start();
-  void stop();  // publishes offline statuses, then disconnects cleanly
+  // Publishes offline statuses, then disconnects cleanly; bounded: cameras that do not let go within
+  // budget_ms are left behind. Returns false then (the process must exit without destroying this).
+  bool stop(int budget_ms = 4000);
+  // Connected to the broker and every loop of the service went round recently (for the watchdog).
+  bool healthy() const;
 
   // EventSink
   void frame(const std::string& label, const nlohmann::ordered_json& data) override;
@@ -55,6 +59,7 @@ class Service final : public EventSink {
   std::mutex hk_mutex_;
   std::condition_variable hk_cv_;
   std::atomic<bool> stopping_{false};
+  std::atomic<std::int64_t> housekeeping_tick_ms_{0};  // steady clock
   bool started_ = false;
 };
 

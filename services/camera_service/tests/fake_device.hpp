@@ -2,6 +2,8 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
+#include <thread>
 #include <deque>
 #include <map>
 #include <mutex>
@@ -83,6 +85,8 @@ class FakeDevice : public CameraDevice {
   void stop_streaming() override {}
   int flush_stale_buffers() override { return 0; }
   void software_trigger() override {
+    // a GVCP call to a dead camera: it blocks, whatever the caller wants
+    if (trigger_hang_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(trigger_hang_ms.load()));
     check_alive();
     ++triggers;
   }
@@ -133,7 +137,8 @@ class FakeDevice : public CameraDevice {
   int probes = 0;
   bool silent_stream = false;  // the test frame after start_streaming never arrives
   bool test_frame_pending = false;
-  std::atomic<bool> dead{false};  // flipped by the test thread while the worker uses the device
+  std::atomic<bool> dead{false};
+  std::atomic<int> trigger_hang_ms{0};  // software_trigger blocks this long  // flipped by the test thread while the worker uses the device
 };
 
 // Records everything a worker would publish.

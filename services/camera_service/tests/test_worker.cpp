@@ -230,3 +230,38 @@ TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
       idle_reason |= st.second["reason"].get<std::string>().find("idle") != std::string::npos;
   EXPECT_TRUE(idle_reason);
 }
+
+TEST_F(WorkerTest, StopInterruptsALongFrameWait) {
+  cfg_.frame_timeout_ms = 60000;  // no frame will come; a stop must not wait for this
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100000});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("long"), &why)) << why;
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(factory_.m);
+    return factory_.last->triggers >= 2;  // the test frame's trigger, then this capture's
+  }));
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_TRUE(w.stop_within(t0 + std::chrono::seconds(10)));
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));  // a hang check, not a timing
+  ASSERT_FALSE(sink_.errors.empty());
+  EXPECT_EQ(sink_.errors.back()["code"], "camera.offline");
+  EXPECT_EQ(sink_.errors.back()["capture_id"], "long");
+}
+
+TEST_F(WorkerTest, StopWithinLeavesAThreadStuckInTheDeviceBehind) {
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100000});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    factory_.last->trigger_hang_ms = 1500;  // the next trigger blocks like GVCP against a dead camera
+  }
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("stuck"), &why)) << why;
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));  // let the worker enter the call
+  EXPECT_FALSE(w.stop_within(std::chrono::steady_clock::now() + std::chrono::milliseconds(200)));
+  // the detached thread still uses the worker: keep it alive until the call returns and the thread ends
+  std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+}
