@@ -85,6 +85,7 @@ add_executable(fgc-camera-service-tests
   tests/test_trigger.cpp
   tests/test_worker.cpp
   tests/test_log.cpp
+  tests/test_inbound_fuzz.cpp
 )
 target_link_libraries(fgc-camera-service-tests PRIVATE fgc_camera_core GTest::gtest GTest::gtest_main)
 target_compile_options(fgc-camera-service-tests PRIVATE ${FGC_WARNINGS})

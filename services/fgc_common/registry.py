@@ -138,6 +138,13 @@ class ErrorCode(StrEnum):
     INPUT_UNEXPECTED_TYPE = "input.unexpected_type", "a type the subscription does not take", ("*",)
     INPUT_INVALID_DATA = "input.invalid_data", "data schema", ("*",)
     INPUT_TOPIC_MISMATCH = "input.topic_mismatch", "a valid event on a topic its type does not belong on", ("recorder",)
+    INPUT_TOO_DEEP = "input.too_deep", "JSON nested deeper than the consumer accepts (refused while parsing)", ("camera_service",)
+    INPUT_DUPLICATE_KEY = "input.duplicate_key", "a JSON object with the same key twice", ("camera_service",)
+    INPUT_NUMBER_OUT_OF_RANGE = ("input.number_out_of_range",
+                                 "an integer beyond 64 bits, or beyond what the consumer holds (e.g. a unix_ms past 9999)", ("camera_service",))
+    INPUT_INVALID_TIME = ("input.invalid_time",
+                          "a timestamp that matches the pattern but is no real instant (month 13, year 0000)", ("camera_service",))
+    INPUT_RETAINED = "input.retained", "a retained copy of a command; never acted on", ("camera_service",)
     HANDLER_EXCEPTION = "handler.exception", "the handler raised (a bug); the message was dropped, the service goes on", ("*",)
     # recorder
     STORAGE_WRITE_FAILED = ("storage.write_failed",
@@ -164,9 +171,14 @@ class ErrorCode(StrEnum):
                                "the frame's buffer was not whole (missing or resent packets)", ("camera_service",))
     CAMERA_FRAME_MISMATCH = ("camera.frame_mismatch",
                              "the frame's size or pixel format differs from the configured one", ("camera_service",))
+    CAMERA_TRIGGER_EXPIRED = ("camera.trigger_expired",
+                              "a trigger older than trigger_max_age_ms (or from the future by as much); not acted on", ("camera_service",))
+    CAMERA_DUPLICATE_CAPTURE = ("camera.duplicate_capture",
+                                "a capture id already taken (remembered across restarts); refused, no image overwritten", ("camera_service",))
     # spool (camera-service writes, encoder-worker reads)
     SPOOL_DIR_FAILED = "spool.dir_failed", "the spool directory cannot be created or is not a directory", ("camera_service",)
     SPOOL_WRITE_FAILED = "spool.write_failed", "a spool file could not be written", ("camera_service",)
+    SPOOL_FULL = "spool.full", "the spool is at its byte quota (spool_max_bytes): the frame was not written", ("camera_service",)
     SPOOL_EXISTS = "spool.exists", "a spool file of that capture and camera exists already (never overwritten)", ("camera_service",)
     SPOOL_READ_FAILED = "spool.read_failed", "a spool file could not be read", ("camera_service", "encoder_worker")
     SPOOL_BAD_MAGIC = "spool.bad_magic", "a spool file does not start with FGCSPL01", ("camera_service", "encoder_worker")

@@ -65,6 +65,11 @@ MqttBus::~MqttBus() {
   if (mosq_ != nullptr) mosquitto_destroy(mosq_);
 }
 
+std::size_t MqttBus::pending() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return pending_.size();
+}
+
 bool MqttBus::alive(std::int64_t max_age_ms) const {
   return connected_.load() && steady_ms() - last_loop_ms_.load() <= max_age_ms;
 }
@@ -132,16 +137,24 @@ bool MqttBus::publish(const registry::EventKind& kind, const std::string& topic,
   const bool retain = kind.retain;
   const bool wait = wait_ms > 0 && qos > 0;
   int mid = 0;
-  std::unique_lock<std::mutex> lock(mutex_, std::defer_lock);
   // Register the mid before the PUBACK can be handled (handle_publish takes the same lock).
-  if (wait) lock.lock();
+  std::unique_lock<std::mutex> lock(mutex_);
+  if (qos > 0 && pending_.size() >= kMaxPending) {
+    if (refused_full_++ % 100 == 0)  // the first of a run, then every 100th: the log must not flood either
+      log::error(kLog,
+                 "outgoing queue full (" + std::to_string(kMaxPending) + " unacknowledged): refused " +
+                     std::to_string(refused_full_) + " publish(es) so far",
+                 {{"topic", topic}});
+    return false;
+  }
   const int rc = mosquitto_publish_v5(mosq_, &mid, topic.c_str(), static_cast<int>(payload.size()), payload.data(), qos,
                                       retain, nullptr);
   if (rc != MOSQ_ERR_SUCCESS) {
-    if (wait) lock.unlock();
+    lock.unlock();
     log::warning(kLog, "publish to " + topic + " failed: " + mosquitto_strerror(rc));
     return false;
   }
+  if (qos > 0) pending_.insert(mid);
   if (!wait) return true;
   waiting_.insert(mid);
   const bool ok = acked_cv_.wait_for(lock, std::chrono::milliseconds(wait_ms), [&] { return acked_.count(mid) != 0; });
@@ -177,6 +190,11 @@ void MqttBus::handle_connect(mosquitto* m, void* self_ptr, int rc, int, const mo
                {{"reason_code", std::to_string(rc)}});
     return;
   }
+  {
+    // clean start: what the old session had in flight is gone (or re-sent and acknowledged anew)
+    std::lock_guard<std::mutex> lock(self->mutex_);
+    self->pending_.clear();
+  }
   self->connected_ = true;
   log::info(kLog,
             "connected to " + self->options_.host + ":" + std::to_string(self->options_.port) +
@@ -204,7 +222,7 @@ void MqttBus::handle_message(mosquitto*, void* self_ptr, const mosquitto_message
   auto* self = static_cast<MqttBus*>(self_ptr);
   if (!self->message_handler_ || msg == nullptr || msg->topic == nullptr) return;
   try {
-    self->message_handler_(msg->topic, msg->payload, static_cast<std::size_t>(msg->payloadlen));
+    self->message_handler_(msg->topic, msg->payload, static_cast<std::size_t>(msg->payloadlen), msg->retain);
   } catch (const std::exception& e) {  // a handler bug must not take the network thread down
     log::error(kLog, std::string("message handler failed: ") + e.what());
   }
@@ -219,6 +237,7 @@ void MqttBus::handle_publish(mosquitto*, void* self_ptr, int mid, int, const mos
   auto* self = static_cast<MqttBus*>(self_ptr);
   {
     std::lock_guard<std::mutex> lock(self->mutex_);
+    self->pending_.erase(mid);
     if (self->waiting_.count(mid) == 0) return;  // nobody waits for this one
     self->acked_.insert(mid);
   }

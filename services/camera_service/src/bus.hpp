@@ -36,7 +36,12 @@ struct BusOptions {
 
 class MqttBus {
  public:
-  using MessageHandler = std::function<void(const std::string& topic, const void* payload, std::size_t size)>;
+  using MessageHandler =
+      std::function<void(const std::string& topic, const void* payload, std::size_t size, bool retained)>;
+  // Unacknowledged QoS 1 publishes held at most (libmosquitto's own queue has no bound): past it a
+  // publish is refused and counted (a frame event refused stays in the spool, where the encoder's
+  // rescan finds it; statuses are re-sent).
+  static constexpr std::size_t kMaxPending = 1000;
   using ConnectHandler = std::function<void()>;
 
   explicit MqttBus(BusOptions options);
@@ -56,6 +61,7 @@ class MqttBus {
   bool publish(const registry::EventKind& kind, const std::string& topic, const std::string& payload, int wait_ms = 0);
   void stop();  // clean DISCONNECT (the broker then does not publish the will)
   bool connected() const { return connected_.load(); }
+  std::size_t pending() const;
   // Connected, and the network thread went round its loop within max_age_ms (it is not stuck).
   bool alive(std::int64_t max_age_ms) const;
 
@@ -73,10 +79,12 @@ class MqttBus {
   mosquitto* mosq_ = nullptr;
   MessageHandler message_handler_;
   ConnectHandler connect_handler_;
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
   std::condition_variable acked_cv_;
   std::set<int> waiting_;  // mids a publish() call waits for
   std::set<int> acked_;
+  std::set<int> pending_;           // every unacknowledged QoS 1 mid (the outgoing queue, bounded)
+  std::uint64_t refused_full_ = 0;  // publishes refused because pending_ was full
   std::vector<std::pair<std::string, int>> subscriptions_;  // topic, QoS
   std::atomic<bool> connected_{false};
   std::atomic<bool> stopping_{false};

@@ -17,8 +17,13 @@ constexpr std::size_t kMaxQueuedJobs = 16;
 }  // namespace
 
 CameraWorker::CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink,
-                           Backoff backoff)
-    : cfg_(std::move(cfg)), factory_(factory), spool_dir_(std::move(spool_dir)), sink_(sink), backoff_(backoff) {
+                           Backoff backoff, SpoolQuota* quota)
+    : cfg_(std::move(cfg)),
+      factory_(factory),
+      spool_dir_(std::move(spool_dir)),
+      sink_(sink),
+      backoff_(backoff),
+      quota_(quota) {
   pixel_format_bytes(cfg_.pixel_format, bytes_per_pixel_);
   reason_ = "not connected yet";
 }
@@ -104,6 +109,7 @@ nlohmann::ordered_json CameraWorker::status_data() const {
   if (!info_.address.empty()) d["address"] = info_.address;
   if (!online_) d["reason"] = truncate_utf8(reason_, 512);
   if (ever_online_) d["settings"] = applied_.to_json();
+  if (quota_ != nullptr) d["spool_full"] = quota_->full();
   d["stats"] = {{"frames", stats_.frames},
                 {"incomplete", stats_.incomplete},
                 {"timeouts", stats_.timeouts},
@@ -384,13 +390,25 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   h["payload_bytes"] = expected;
   h["serial"] = truncate_utf8(serial, 64);
 
+  // The file's size, within a few bytes: magic, length, the header text (dumped again when written).
+  const std::uint64_t file_bytes = 12 + h.dump().size() + expected;
+  if (quota_ != nullptr && !quota_->reserve(file_bytes)) {
+    report(error_code::kSpoolFull,
+           "spool at its quota of " + std::to_string(quota_->max_bytes()) + " bytes: frame " +
+               std::to_string(v.frame_id) + " of capture " + t.capture_id + " (" + std::to_string(file_bytes) +
+               " bytes) not written",
+           t.capture_id);
+    return;
+  }
   std::string path;
   try {
     path = write_spool_file(spool_dir_, t.capture_id, cfg_.label, h, pixels, expected);
   } catch (const SpoolError& e) {
+    if (quota_ != nullptr) quota_->release(file_bytes);
     report(e.code(), e.what(), t.capture_id);
     return;
   }
+  if (quota_ != nullptr) quota_->release(file_bytes);
   {
     std::lock_guard<std::mutex> lock(mutex_);
     ++stats_.frames;

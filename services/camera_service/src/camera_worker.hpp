@@ -21,6 +21,7 @@
 #include "event_sink.hpp"
 #include "inbound.hpp"
 #include "settings.hpp"
+#include "spool.hpp"
 #include "trigger.hpp"
 
 namespace fgc {
@@ -38,7 +39,9 @@ struct CameraStats {
 
 class CameraWorker final : public CaptureTarget {
  public:
-  CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink, Backoff backoff = {});
+  // quota: the spool's byte quota shared by every camera (nullptr: none).
+  CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink, Backoff backoff = {},
+               SpoolQuota* quota = nullptr);
   ~CameraWorker() override;
   CameraWorker(const CameraWorker&) = delete;
   CameraWorker& operator=(const CameraWorker&) = delete;
@@ -84,6 +87,7 @@ class CameraWorker final : public CaptureTarget {
   std::string spool_dir_;
   EventSink& sink_;
   Backoff backoff_;
+  SpoolQuota* quota_;
   int bytes_per_pixel_ = 1;
 
   std::unique_ptr<CameraDevice> dev_;  // used by the worker thread only

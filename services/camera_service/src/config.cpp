@@ -18,7 +18,8 @@ extern char** environ;
 namespace fgc {
 namespace {
 
-const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "cameras"};
+const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "spool_max_bytes", "trigger_max_age_ms",
+                                            "cameras"};
 const std::set<std::string> kCameraKeys = {"label",   "device_id",   "pixel_format",       "width",
                                            "height",  "offset_x",    "offset_y",           "exposure_us",
                                            "gain_db", "packet_size", "inter_packet_delay", "frame_timeout_ms"};
@@ -36,7 +37,9 @@ const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME",
                                         "FGC_LOGGING__LEVEL",
                                         "FGC_LOGGING__FORMAT",
                                         "FGC_CAMERA_SERVICE__SPOOL_DIR",
-                                        "FGC_CAMERA_SERVICE__SCHEMA_DIR"};
+                                        "FGC_CAMERA_SERVICE__SCHEMA_DIR",
+                                        "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES",
+                                        "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"};
 
 std::string show(const toml::value& v) {
   std::ostringstream os;
@@ -56,6 +59,8 @@ std::string show(const toml::value& v) {
     os << "<value>";
   return os.str();
 }
+
+constexpr std::int64_t kMaxSpoolBytes = std::int64_t{1} << 50;  // 1 PiB: more is a typo
 
 [[noreturn]] void bad(const std::string& key, const std::string& value, const std::string& why) {
   throw ConfigError("config: " + key + " = " + value + ": " + why);
@@ -272,6 +277,14 @@ Config build(const toml::value& root, const Env& env) {
   if (schemas.empty()) bad("camera_service.schema_dir", "\"\"", "must not be empty");
   cfg.spool_dir = absolute_path(spool);
   cfg.schema_dir = absolute_path(schemas);
+  if (const auto* x = get(svc, "spool_max_bytes"))
+    cfg.spool_max_bytes = as_int(*x, "camera_service.spool_max_bytes", 1, kMaxSpoolBytes);
+  if (env.count("FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES"))
+    cfg.spool_max_bytes = env_int(env, "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES", 1, kMaxSpoolBytes);
+  if (const auto* x = get(svc, "trigger_max_age_ms"))
+    cfg.trigger_max_age_ms = as_int(*x, "camera_service.trigger_max_age_ms", 100, 3600000);
+  if (env.count("FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"))
+    cfg.trigger_max_age_ms = env_int(env, "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS", 100, 3600000);
 
   const toml::value* cams = get(svc, "cameras");
   if (cams == nullptr)
@@ -366,7 +379,12 @@ nlohmann::json config_to_json(const Config& cfg) {
             {"tls_ca", cfg.broker_tls_ca},
             {"tls_cert", cfg.broker_tls_cert}}},
           {"logging", {{"level", cfg.log_level}, {"format", cfg.log_format}}},
-          {"camera_service", {{"spool_dir", cfg.spool_dir}, {"schema_dir", cfg.schema_dir}, {"cameras", cams}}}};
+          {"camera_service",
+           {{"spool_dir", cfg.spool_dir},
+            {"schema_dir", cfg.schema_dir},
+            {"spool_max_bytes", cfg.spool_max_bytes},
+            {"trigger_max_age_ms", cfg.trigger_max_age_ms},
+            {"cameras", cams}}}};
 }
 
 }  // namespace fgc

@@ -47,8 +47,10 @@ struct Config {
   std::string broker_tls_key;
   std::string log_level = "INFO";
   std::string log_format = "text";
-  std::string spool_dir;   // absolute, normalised
-  std::string schema_dir;  // absolute, normalised
+  std::string spool_dir;                                 // absolute, normalised
+  std::string schema_dir;                                // absolute, normalised
+  std::int64_t spool_max_bytes = std::int64_t{1} << 30;  // 1 GiB; a frame beyond it is refused (spool.full)
+  std::int64_t trigger_max_age_ms = 5000;                // an older trigger (by its envelope time) is refused
   std::vector<CameraConfig> cameras;
 };
 

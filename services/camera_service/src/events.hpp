@@ -42,6 +42,9 @@ bool is_registered_error_code(const std::string& code);
 
 std::int64_t now_unix_ms();
 std::string format_time_ms(std::int64_t unix_ms);  // 2026-12-13T02:45:40.123Z
+// Exactly YYYY-MM-DDTHH:MM:SS.mmmZ naming a real instant (year 0001-9999, month 1-12, a day the month
+// has, no second 60, nothing after the Z). False otherwise.
+bool parse_time_ms(const std::string& text, std::int64_t& unix_ms);
 std::string uuid_v7(std::int64_t unix_ms);
 
 // Builds envelopes; the sequence starts at 1 for each process and is shared by every type it publishes.

@@ -1,5 +1,6 @@
-// Purpose: the validation pipeline for every incoming message (size, JSON, envelope schema, type, data
-// schema) turning a trigger message into a typed Trigger or a rejection with an fgc.error code.
+// Purpose: the validation pipeline of every incoming message (size, strict JSON, envelope schema, a
+// real instant, type, data schema, ranges, age), turning a trigger message into a typed Trigger or a
+// rejection with its fgc.error code. Pure: no clock, no I/O (the caller passes now).
 #pragma once
 
 #include <cstddef>
@@ -8,11 +9,18 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "schema_registry.hpp"
 
 namespace fgc {
 
 inline constexpr std::size_t kMaxMessageBytes = std::size_t{64} * 1024;
+// Deeper JSON is refused while parsing, before a deep value is built (destroying a deep nlohmann value
+// recurses, and 20,000 levels overflow the stack); an envelope needs 3 levels, a trigger 4.
+inline constexpr std::size_t kMaxJsonDepth = 32;
+// 9999-12-31T23:59:59.999Z: the last instant an RFC 3339 time can name.
+inline constexpr std::int64_t kMaxUnixMs = 253402300799999;
 
 struct Trigger {
   std::string capture_id;
@@ -21,6 +29,7 @@ struct Trigger {
   double pitch_deg = 0.0;
   std::vector<std::string> labels;  // empty: every online camera
   std::string event_id;
+  std::int64_t event_ms = 0;  // the envelope's time
 };
 
 struct Rejection {
@@ -33,6 +42,17 @@ struct InboundResult {
   std::optional<Rejection> rejection;
 };
 
-InboundResult parse_trigger_message(const void* payload, std::size_t size, const SchemaRegistry& schemas);
+struct InboundContext {
+  std::int64_t now_ms = 0;         // wall clock, for the age check
+  std::int64_t max_age_ms = 5000;  // [camera_service] trigger_max_age_ms
+  bool retained = false;           // the MQTT retain flag of the delivery
+};
+
+// Strict JSON: at most kMaxJsonDepth levels, no duplicate keys, no integer beyond 64 bits (nlohmann
+// would silently make a double of it), UTF-8, no NaN/Infinity. Returns the rejection or nullopt.
+std::optional<Rejection> parse_strict_json(const char* text, std::size_t size, nlohmann::json& out);
+
+InboundResult parse_trigger_message(const void* payload, std::size_t size, const SchemaRegistry& schemas,
+                                    const InboundContext& context);
 
 }  // namespace fgc

@@ -13,6 +13,7 @@ namespace fgc {
 namespace {
 constexpr const char* kLog = "service";
 constexpr std::size_t kMaxLoggedInput = 1024;
+constexpr std::size_t kRememberedCaptureIds = 4096;
 
 std::string hostname() {
   char buf[256] = {0};
@@ -31,7 +32,10 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
        {&event::kServiceStatus, &event::kCameraStatus, &event::kCameraFrame, &event::kError, &event::kCameraTrigger})
     if (!schemas_.has_type(k->type))
       throw SchemaError(std::string("no schema for ") + k->type + " in " + cfg_.schema_dir + "/events");
-  ensure_spool_dir(cfg_.spool_dir);
+  const int leftovers = prepare_spool_dir(cfg_.spool_dir);
+  if (leftovers > 0)
+    log::info(kLog, "removed " + std::to_string(leftovers) + " temporary spool file(s) a previous run left behind");
+  quota_ = std::make_unique<SpoolQuota>(cfg_.spool_dir, cfg_.spool_max_bytes);
   const std::string canonical = config_to_json(cfg_).dump();
   gchar* sum = g_compute_checksum_for_string(G_CHECKSUM_SHA256, canonical.c_str(), -1);
   config_digest_ = std::string("sha256:") + sum;
@@ -40,10 +44,13 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
 
   std::vector<CaptureTarget*> targets;
   for (const auto& c : cfg_.cameras) {
-    workers_.push_back(std::make_unique<CameraWorker>(c, *factory_, cfg_.spool_dir, *this));
+    workers_.push_back(std::make_unique<CameraWorker>(c, *factory_, cfg_.spool_dir, *this, Backoff{}, quota_.get()));
     targets.push_back(workers_.back().get());
   }
-  orchestrator_ = std::make_unique<TriggerOrchestrator>(targets, *this);
+  // Capture ids taken survive a restart (a replayed trigger must not overwrite an image): a small file,
+  // hidden so that spool readers skip it.
+  orchestrator_ =
+      std::make_unique<TriggerOrchestrator>(targets, *this, kRememberedCaptureIds, cfg_.spool_dir + "/.capture-ids");
 
   BusOptions bo;
   bo.host = cfg_.broker_host;
@@ -61,7 +68,7 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
   bus_ = std::make_unique<MqttBus>(bo);
   bus_->subscribe(event::kCameraTrigger, trigger_topic_);
   bus_->on_connect([this] { on_connect(); });
-  bus_->on_message([this](const std::string& t, const void* p, std::size_t n) { on_message(t, p, n); });
+  bus_->on_message([this](const std::string& t, const void* p, std::size_t n, bool r) { on_message(t, p, n, r); });
 }
 
 Service::~Service() {
@@ -147,8 +154,16 @@ void Service::housekeeping() {
             .count();
     hk_cv_.wait_for(lock, std::chrono::seconds(2), [&] { return stopping_.load(); });
     if (stopping_) break;
+    // Space may come back while nothing is triggered (the scheduler pauses on spool_full): look again.
+    quota_->recheck();
+    const bool full = quota_->full();
+    const bool changed = full != spool_full_published_;
+    if (changed) {
+      log::warning(kLog, full ? "spool full: frames are refused until space returns" : "spool has room again");
+      spool_full_published_ = full;
+    }
     for (auto& w : workers_)
-      if (w->take_dirty()) camera_status(w->label(), w->status_data());
+      if (w->take_dirty() || changed) camera_status(w->label(), w->status_data());
   }
 }
 
@@ -157,9 +172,10 @@ void Service::on_connect() {
   for (auto& w : workers_) camera_status(w->label(), w->status_data());
 }
 
-void Service::on_message(const std::string& topic, const void* payload, std::size_t size) {
+void Service::on_message(const std::string& topic, const void* payload, std::size_t size, bool retained) {
   if (topic != trigger_topic_) return;
-  const InboundResult r = parse_trigger_message(payload, size, schemas_);
+  const InboundResult r =
+      parse_trigger_message(payload, size, schemas_, {now_unix_ms(), cfg_.trigger_max_age_ms, retained});
   if (r.rejection) {
     const std::size_t shown = std::min(size, kMaxLoggedInput * 4);
     const std::string input(static_cast<const char*>(payload), payload != nullptr ? shown : 0);

@@ -15,6 +15,7 @@
 #include "config.hpp"
 #include "events.hpp"
 #include "schema_registry.hpp"
+#include "spool.hpp"
 #include "trigger.hpp"
 
 namespace fgc {
@@ -38,7 +39,7 @@ class Service final : public EventSink {
 
  private:
   void on_connect();
-  void on_message(const std::string& topic, const void* payload, std::size_t size);
+  void on_message(const std::string& topic, const void* payload, std::size_t size, bool retained);
   // The only publish: topic, QoS and retain come from the registry's kind.
   void publish(const registry::EventKind& kind, const TopicParams& params, nlohmann::ordered_json data,
                int wait_ms = 0);
@@ -50,6 +51,8 @@ class Service final : public EventSink {
   SchemaRegistry schemas_;
   EnvelopeFactory envelopes_;
   std::unique_ptr<DeviceFactory> factory_;
+  std::unique_ptr<SpoolQuota> quota_;
+  bool spool_full_published_ = false;  // housekeeping thread only
   std::vector<std::unique_ptr<CameraWorker>> workers_;
   std::unique_ptr<TriggerOrchestrator> orchestrator_;
   std::unique_ptr<MqttBus> bus_;

@@ -91,6 +91,75 @@ void ensure_spool_dir(const std::string& dir) {
     throw SpoolError(error_code::kSpoolDirFailed, "spool dir is not a directory: " + dir);
 }
 
+int prepare_spool_dir(const std::string& dir) {
+  ensure_spool_dir(dir);
+  struct stat st {};
+  if (::stat(dir.c_str(), &st) != 0)
+    throw SpoolError(error_code::kSpoolDirFailed, "cannot stat spool dir " + dir + ": " + errno_text());
+  if (st.st_uid != ::geteuid())
+    throw SpoolError(error_code::kSpoolDirFailed, "spool dir " + dir + " is owned by uid " + std::to_string(st.st_uid) +
+                                                      ", not by this service's user (uid " +
+                                                      std::to_string(::geteuid()) + ")");
+  if ((st.st_mode & (S_IWGRP | S_IWOTH)) != 0) {
+    char mode[8];
+    std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
+    throw SpoolError(error_code::kSpoolDirFailed, "spool dir " + dir + " has mode " + mode +
+                                                      ": it must not be group- or world-writable (chmod go-w)");
+  }
+  int removed = 0;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const bool temp = name.size() > 11 && name[0] == '.' && name.compare(name.size() - 10, 10, ".frame.tmp") == 0;
+    if (temp && e.is_regular_file(ec) && std::filesystem::remove(e.path(), ec)) ++removed;
+  }
+  return removed;
+}
+
+std::uint64_t SpoolQuota::measure() const {
+  std::uint64_t total = 0;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir_, ec)) {
+    std::error_code fe;
+    if (!e.is_regular_file(fe)) continue;
+    const auto n = e.file_size(fe);
+    if (!fe) total += n;  // a file the encoder deleted meanwhile counts nothing
+  }
+  return total;
+}
+
+bool SpoolQuota::reserve(std::uint64_t bytes) {
+  const std::uint64_t used = measure();
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (used + reserved_ + bytes > max_bytes_) {
+    full_ = true;
+    refused_bytes_ = bytes;
+    return false;
+  }
+  reserved_ += bytes;
+  full_ = false;
+  return true;
+}
+
+void SpoolQuota::release(std::uint64_t bytes) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  reserved_ -= std::min(reserved_, bytes);
+}
+
+bool SpoolQuota::recheck() {
+  const std::uint64_t used = measure();
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!full_) return false;
+  if (used + reserved_ + refused_bytes_ > max_bytes_) return false;
+  full_ = false;
+  return true;
+}
+
+bool SpoolQuota::full() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return full_;
+}
+
 std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size) {
   if (!header.contains("payload_bytes") || header["payload_bytes"].get<std::uint64_t>() != size)

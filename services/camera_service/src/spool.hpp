@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 
@@ -28,6 +29,34 @@ std::string spool_temp_path(const std::string& dir, const std::string& capture_i
 
 // Creates dir (and parents) when missing. Throws SpoolError.
 void ensure_spool_dir(const std::string& dir);
+
+// At start: ensure_spool_dir, then refuse a directory that is not owned by this process's user or is
+// group/world-writable (another user could plant or swap frames the encoder trusts), and remove the
+// hidden temporary files a crash left behind. Returns how many were removed. Throws SpoolError.
+int prepare_spool_dir(const std::string& dir);
+
+// The spool's byte quota ([camera_service] spool_max_bytes), shared by every camera: a frame is written
+// only when the files already there, plus frames being written, plus it stay within the quota.
+class SpoolQuota {
+ public:
+  SpoolQuota(std::string dir, std::uint64_t max_bytes) : dir_(std::move(dir)), max_bytes_(max_bytes) {}
+  // Reserves room for a file of `bytes` about to be written; false (and full) when it does not fit.
+  bool reserve(std::uint64_t bytes);
+  void release(std::uint64_t bytes);  // once the file is written (it counts itself now) or given up
+  // Measures again; full clears when the last refused frame would fit now. True when full() changed.
+  bool recheck();
+  bool full() const;
+  std::uint64_t max_bytes() const { return max_bytes_; }
+
+ private:
+  std::uint64_t measure() const;  // bytes of the regular files in dir
+  std::string dir_;
+  std::uint64_t max_bytes_;
+  mutable std::mutex mutex_;
+  std::uint64_t reserved_ = 0;
+  std::uint64_t refused_bytes_ = 0;
+  bool full_ = false;
+};
 
 // Writes header + pixels (exactly header["payload_bytes"] == size) and renames into place without
 // replacing an existing file (a capture id taken before a restart must not overwrite an unencoded

@@ -3,12 +3,12 @@
 
 #include <atomic>
 #include <chrono>
-#include <thread>
 #include <deque>
 #include <map>
 #include <mutex>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "device.hpp"
@@ -138,7 +138,8 @@ class FakeDevice : public CameraDevice {
   bool silent_stream = false;  // the test frame after start_streaming never arrives
   bool test_frame_pending = false;
   std::atomic<bool> dead{false};
-  std::atomic<int> trigger_hang_ms{0};  // software_trigger blocks this long  // flipped by the test thread while the worker uses the device
+  std::atomic<int> trigger_hang_ms{
+      0};  // software_trigger blocks this long  // flipped by the test thread while the worker uses the device
 };
 
 // Records everything a worker would publish.

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <string>
 
 #include "generated/registry.hpp"
 #include "spool.hpp"
@@ -93,4 +94,42 @@ TEST_F(SpoolTest, ReaderRejectsTruncatedFile) {
   const auto path = fgc::write_spool_file(dir_.string(), "c1", "cam0", header(16), a.data(), a.size());
   fs::resize_file(path, fs::file_size(path) - 1);
   EXPECT_THROW(fgc::read_spool_file(path), fgc::SpoolError);
+}
+
+TEST_F(SpoolTest, PrepareRefusesAWritableDirAndRemovesLeftovers) {
+  fs::create_directories(dir_);
+  fs::permissions(dir_, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec);
+  { std::ofstream(dir_ / ".c9.cam0.frame.tmp") << "half"; }
+  { std::ofstream(dir_ / "c8.cam0.frame") << "whole"; }
+  { std::ofstream(dir_ / ".capture-ids") << "c8\n"; }
+  EXPECT_EQ(fgc::prepare_spool_dir(dir_.string()), 1);
+  EXPECT_FALSE(fs::exists(dir_ / ".c9.cam0.frame.tmp"));
+  EXPECT_TRUE(fs::exists(dir_ / "c8.cam0.frame"));  // only temporary files go
+  EXPECT_TRUE(fs::exists(dir_ / ".capture-ids"));
+  fs::permissions(dir_, fs::perms::group_write, fs::perm_options::add);
+  try {
+    fgc::prepare_spool_dir(dir_.string());
+    ADD_FAILURE() << "a group-writable spool dir was accepted";
+  } catch (const fgc::SpoolError& e) {
+    EXPECT_STREQ(e.code(), fgc::registry::error_code::kSpoolDirFailed);
+    EXPECT_NE(std::string(e.what()).find("0770"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(SpoolTest, QuotaRefusesWhatDoesNotFitAndClearsWhenSpaceReturns) {
+  fgc::ensure_spool_dir(dir_.string());
+  fgc::SpoolQuota q(dir_.string(), 1000);
+  { std::ofstream(dir_ / "a.cam0.frame") << std::string(600, 'x'); }
+  EXPECT_TRUE(q.reserve(300));   // 600 + 300 <= 1000
+  EXPECT_FALSE(q.reserve(200));  // 600 + 300 reserved + 200 > 1000
+  EXPECT_TRUE(q.full());
+  q.release(300);
+  EXPECT_TRUE(q.recheck());  // the refused 200 fits now: full clears, reported as a change
+  EXPECT_FALSE(q.full());
+  EXPECT_FALSE(q.reserve(500));
+  EXPECT_FALSE(q.recheck());  // still 600 used: the refused 500 does not fit
+  EXPECT_TRUE(q.full());
+  fs::remove(dir_ / "a.cam0.frame");  // the encoder took the frame
+  EXPECT_TRUE(q.recheck());
+  EXPECT_FALSE(q.full());
 }

@@ -1,5 +1,9 @@
 // Purpose: unit tests of trigger orchestration: duplicates, label selection, offline and unknown cameras.
 #include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
 
 #include "fake_device.hpp"
 #include "trigger.hpp"
@@ -51,7 +55,33 @@ TEST(Orchestrator, FansOutToOnlineCamerasAndDropsDuplicates) {
   EXPECT_EQ(a.got, std::vector<std::string>{"x1"});
   EXPECT_EQ(b.got, std::vector<std::string>{"x1"});
   EXPECT_TRUE(c.got.empty());
-  EXPECT_TRUE(sink.errors.empty());  // an offline camera not asked for is not an error
+  // the repeat is refused with an error (no image overwritten); an offline camera not asked for is no error
+  ASSERT_EQ(sink.errors.size(), 1u);
+  EXPECT_EQ(sink.errors[0]["code"], "camera.duplicate_capture");
+  EXPECT_EQ(sink.errors[0]["capture_id"], "x1");
+}
+
+TEST(RecentIds, SurviveARestartThroughTheirFileWhichStaysBounded) {
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("fgc-ids-" + std::to_string(::getpid()) + ".txt")).string();
+  std::filesystem::remove(path);
+  {
+    fgc::RecentIds r(3, path);
+    for (const char* id : {"a", "b", "c", "d", "e", "f", "g"}) EXPECT_TRUE(r.insert(id));
+  }
+  fgc::RecentIds again(3, path);  // a restart: the last three are remembered, older ones forgotten
+  EXPECT_EQ(again.size(), 3u);
+  EXPECT_FALSE(again.insert("g"));
+  EXPECT_FALSE(again.insert("e"));
+  EXPECT_TRUE(again.insert("a"));
+  std::ifstream in(path);
+  std::size_t lines = 0;
+  for (std::string l; std::getline(in, l);) ++lines;
+  EXPECT_LE(lines, 6u + 1u);                            // rewritten whenever it reaches twice the capacity
+  { std::ofstream(path, std::ios::app) << "torn-li"; }  // a crash mid-line: skipped or kept, never fatal
+  fgc::RecentIds third(3, path);
+  EXPECT_FALSE(third.insert("a"));
+  std::filesystem::remove(path);
 }
 
 TEST(Orchestrator, NamedLabels) {

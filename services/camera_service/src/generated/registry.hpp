@@ -53,6 +53,11 @@ inline constexpr const char* kInputUnknownType = "input.unknown_type";  // a `ty
 inline constexpr const char* kInputUnexpectedType = "input.unexpected_type";  // a type the subscription does not take
 inline constexpr const char* kInputInvalidData = "input.invalid_data";  // data schema
 inline constexpr const char* kInputTopicMismatch = "input.topic_mismatch";  // a valid event on a topic its type does not belong on
+inline constexpr const char* kInputTooDeep = "input.too_deep";  // JSON nested deeper than the consumer accepts (refused while parsing)
+inline constexpr const char* kInputDuplicateKey = "input.duplicate_key";  // a JSON object with the same key twice
+inline constexpr const char* kInputNumberOutOfRange = "input.number_out_of_range";  // an integer beyond 64 bits, or beyond what the consumer holds (e.g. a unix_ms past 9999)
+inline constexpr const char* kInputInvalidTime = "input.invalid_time";  // a timestamp that matches the pattern but is no real instant (month 13, year 0000)
+inline constexpr const char* kInputRetained = "input.retained";  // a retained copy of a command; never acted on
 inline constexpr const char* kHandlerException = "handler.exception";  // the handler raised (a bug); the message was dropped, the service goes on
 inline constexpr const char* kStorageWriteFailed = "storage.write_failed";  // the event database could not commit (disk full, I/O error); retried, nothing acked
 inline constexpr const char* kSchedulerInternal = "scheduler.internal";  // the scheduler core raised on an input (a bug); input skipped
@@ -71,8 +76,11 @@ inline constexpr const char* kCameraStreamFailed = "camera.stream_failed";  // t
 inline constexpr const char* kCameraTimeout = "camera.timeout";  // no frame arrived within frame_timeout_ms
 inline constexpr const char* kCameraFrameIncomplete = "camera.frame_incomplete";  // the frame's buffer was not whole (missing or resent packets)
 inline constexpr const char* kCameraFrameMismatch = "camera.frame_mismatch";  // the frame's size or pixel format differs from the configured one
+inline constexpr const char* kCameraTriggerExpired = "camera.trigger_expired";  // a trigger older than trigger_max_age_ms (or from the future by as much); not acted on
+inline constexpr const char* kCameraDuplicateCapture = "camera.duplicate_capture";  // a capture id already taken (remembered across restarts); refused, no image overwritten
 inline constexpr const char* kSpoolDirFailed = "spool.dir_failed";  // the spool directory cannot be created or is not a directory
 inline constexpr const char* kSpoolWriteFailed = "spool.write_failed";  // a spool file could not be written
+inline constexpr const char* kSpoolFull = "spool.full";  // the spool is at its byte quota (spool_max_bytes): the frame was not written
 inline constexpr const char* kSpoolExists = "spool.exists";  // a spool file of that capture and camera exists already (never overwritten)
 inline constexpr const char* kSpoolReadFailed = "spool.read_failed";  // a spool file could not be read
 inline constexpr const char* kSpoolBadMagic = "spool.bad_magic";  // a spool file does not start with FGCSPL01
@@ -93,6 +101,11 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kInputUnexpectedType,
     error_code::kInputInvalidData,
     error_code::kInputTopicMismatch,
+    error_code::kInputTooDeep,
+    error_code::kInputDuplicateKey,
+    error_code::kInputNumberOutOfRange,
+    error_code::kInputInvalidTime,
+    error_code::kInputRetained,
     error_code::kHandlerException,
     error_code::kStorageWriteFailed,
     error_code::kSchedulerInternal,
@@ -111,8 +124,11 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kCameraTimeout,
     error_code::kCameraFrameIncomplete,
     error_code::kCameraFrameMismatch,
+    error_code::kCameraTriggerExpired,
+    error_code::kCameraDuplicateCapture,
     error_code::kSpoolDirFailed,
     error_code::kSpoolWriteFailed,
+    error_code::kSpoolFull,
     error_code::kSpoolExists,
     error_code::kSpoolReadFailed,
     error_code::kSpoolBadMagic,
