@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
+import subprocess
 import tomllib
 from pathlib import Path
 
 import pytest
 
 from encoder_worker.config import EncoderWorkerSettings
+from fgc_common.camera_config import CameraServiceSettings
 from fgc_common.config import load_config
 from motor_gateway.config import MotorGatewaySettings
 from motor_sim.config import MotorSimSettings
 from recorder.config import RecorderSettings
 from scheduler.config import SchedulerSettings
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "config"
+CAMERA_BINARY = REPO / "build" / "camera_service" / "fgc-camera-service"
+CAMERA_ASSETS = REPO / "services" / "camera_service" / "tests" / "assets"
 MODELS = {
+    "camera_service": CameraServiceSettings,
     "motor_gateway": MotorGatewaySettings,
     "motor_sim": MotorSimSettings,
     "scheduler": SchedulerSettings,
@@ -36,7 +42,7 @@ def test_every_python_service_table_validates(name):
         cfg = load_config(table, model, path)
         assert cfg.table == table
         checked += 1
-    assert checked >= 4
+    assert checked >= 5
 
 
 def test_the_example_rig_differs_from_the_simulation_where_it_matters():
@@ -44,3 +50,66 @@ def test_the_example_rig_differs_from_the_simulation_where_it_matters():
     assert "motor_sim" not in rig
     assert not rig["motor_gateway"]["port"].startswith("run/")
     assert all(not c["device_id"].startswith("127.") for c in rig["camera_service"]["cameras"])
+
+
+def check_config(path: Path) -> subprocess.CompletedProcess:
+    if not CAMERA_BINARY.exists():
+        pytest.skip(f"{CAMERA_BINARY} not built (make build)")
+    return subprocess.run(
+        [str(CAMERA_BINARY), "--config", str(path), "--check-config"], capture_output=True, text=True, timeout=30
+    )
+
+
+@pytest.mark.parametrize("name", ["sim.toml", "rig.example.toml"])
+def test_the_camera_service_accepts_the_shipped_configs(name):
+    r = check_config(CONFIG / name)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "valid" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "asset, needles",
+    [
+        ("bad_unknown_camera_key.toml", ["[camera_service] cameras[0]", "'exposure'"]),
+        ("bad_unknown_service_key.toml", ["[camera_service]", "'spool_directory'"]),
+        ("bad_pixel_format.toml", ['cameras[0].pixel_format = "Mono12"']),
+        ("bad_width_type.toml", ['cameras[0].width = "640"']),
+        ("bad_packet_size.toml", ["cameras[0].packet_size = 65000"]),
+        ("bad_label_cmd.toml", ['cameras[0].label = "cmd"']),
+        ("bad_five_cameras.toml", ["[camera_service] cameras"]),
+        ("bad_no_cameras.toml", ["[camera_service]", "cameras"]),
+        ("bad_duplicate_label.toml", ['camera_service.cameras[1].label = "cam0"', "duplicate label"]),
+        ("bad_syntax.toml", ["TOML"]),
+    ],
+)
+def test_the_camera_service_names_table_and_key_of_every_problem(asset, needles):
+    r = check_config(CAMERA_ASSETS / asset)
+    assert r.returncode == 2, r.stdout + r.stderr
+    for needle in needles:
+        assert needle in r.stdout, r.stdout
+
+
+def test_check_config_lists_every_problem_not_only_the_first(tmp_path):
+    path = tmp_path / "many.toml"
+    text = (CONFIG / "sim.toml").read_text()
+    text = text.replace('name = "rig1"', 'name = "rig 1"').replace("port = 1883", "port = 0")
+    text = text.replace('format = "text"', 'format = "xml"')
+    assert 'name = "rig 1"' in text and "port = 0" in text and 'format = "xml"' in text
+    path.write_text(text)
+    r = check_config(path)
+    assert r.returncode == 2
+    for needle in ('[rig] name = "rig 1"', "[broker] port = 0", '[logging] format = "xml"'):
+        assert needle in r.stdout, r.stdout
+
+
+def test_the_python_camera_service_model_rejects_what_the_cpp_rejects():
+    from fgc_common.config import ConfigError, load_config
+
+    for asset in (
+        "bad_unknown_camera_key.toml",
+        "bad_width_type.toml",
+        "bad_duplicate_label.toml",
+        "bad_label_cmd.toml",
+    ):
+        with pytest.raises(ConfigError):
+            load_config("camera_service", CameraServiceSettings, CAMERA_ASSETS / asset)

@@ -63,6 +63,7 @@ add_library(fgc_camera_core STATIC
   src/bus.cpp
   src/service.cpp
   src/liveness.cpp
+  src/config_schema.cpp
 )
 target_include_directories(fgc_camera_core PUBLIC src ${VALIJSON_INCLUDE_DIR})
 target_compile_definitions(fgc_camera_core PUBLIC _GNU_SOURCE)
@@ -86,6 +87,7 @@ add_executable(fgc-camera-service-tests
   tests/test_worker.cpp
   tests/test_log.cpp
   tests/test_inbound_fuzz.cpp
+  tests/test_config_schema.cpp
 )
 target_link_libraries(fgc-camera-service-tests PRIVATE fgc_camera_core GTest::gtest GTest::gtest_main)
 target_compile_options(fgc-camera-service-tests PRIVATE ${FGC_WARNINGS})

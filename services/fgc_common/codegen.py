@@ -89,10 +89,34 @@ def render_error_schema() -> str:
     return json.dumps(schema, indent=2) + "\n"
 
 
+def render_config_schema(table: str) -> Callable[[], str]:
+    """The JSON Schema of one config table, from its pydantic model (extra keys forbidden)."""
+
+    def render() -> str:
+        from . import camera_config, config
+
+        model = {
+            "rig": config.RigSettings,
+            "broker": config.BrokerSettings,
+            "logging": config.LoggingSettings,
+            "camera_service": camera_config.CameraServiceSettings,
+        }[table]
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": f"urn:fgc:config:{table}",
+            "description": f"The [{table}] table of the rig TOML (generated from {model.__module__}.{model.__name__}).",
+            **model.model_json_schema(mode="validation"),
+        }
+        return json.dumps(schema, indent=2) + "\n"
+
+    return render
+
+
 TARGETS: dict[str, Callable[[], str]] = {
     "schemas/asyncapi.yaml": asyncapi.render,
     CPP_HEADER: render_cpp_header,
     ERROR_SCHEMA: render_error_schema,
+    **{f"schemas/config/{t}.json": render_config_schema(t) for t in ("rig", "broker", "logging", "camera_service")},
 }
 
 

@@ -33,8 +33,15 @@ class BrokerSettings(Section):
     host: str = Field("127.0.0.1", description="MQTT broker host")
     port: int = Field(1883, ge=1, le=65535, description="MQTT broker port")
     keepalive_s: int = Field(30, ge=5, le=3600, description="MQTT keepalive")
-    username: str | None = Field(None, description="optional broker user")
-    password: str | None = Field(None, description="optional broker password")
+    username: str = Field("", description='broker user; "" = the service\'s own name')
+    password: str = Field("", description="broker password (discouraged: prefer password_file)")
+    password_file: str = Field(
+        "", description='file holding the password; "" = <credentials_dir>/<username>.password when it exists'
+    )
+    credentials_dir: str = Field("run/credentials", description="where the per-user password files live")
+    tls_ca: str = Field("", description="CA file; non-empty = connect with TLS, verifying the broker against it")
+    tls_cert: str = Field("", description="optional client certificate (with tls_key)")
+    tls_key: str = Field("", description="private key of tls_cert")
 
 
 class LoggingSettings(Section):

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "config.hpp"
+#include "config_schema.hpp"
 #include "device.hpp"
 #include "liveness.hpp"
 #include "log.hpp"
@@ -23,8 +24,10 @@ constexpr int kStopBudgetMs = 4000;  // cameras that do not let go by then are l
 
 void usage() {
   std::fprintf(stderr,
-               "usage: fgc-camera-service [--config PATH]\n"
+               "usage: fgc-camera-service [--config PATH] [--check-config]\n"
                "  PATH defaults to $FGC_CONFIG, then config/sim.toml (relative to the working directory).\n"
+               "  --check-config: validate the file (schemas/config, then the service's own checks), print\n"
+               "                  every problem naming table and key, exit 0 (valid) or 2; touches nothing else\n"
                "exit status: 0 after SIGTERM/SIGINT, 2 for a configuration error, 1 for any other fatal error\n");
 }
 
@@ -47,6 +50,7 @@ std::string run_until_signal(const fgc::Service& service, fgc::Liveness& livenes
 
 int main(int argc, char** argv) {
   std::string config_path;
+  bool check_only = false;
   // NOLINTNEXTLINE(concurrency-mt-unsafe): read before any thread starts
   if (const char* env = std::getenv("FGC_CONFIG"); env != nullptr && *env != '\0') config_path = env;
   for (int i = 1; i < argc; ++i) {
@@ -55,6 +59,8 @@ int main(int argc, char** argv) {
       config_path = argv[++i];
     else if (a.rfind("--config=", 0) == 0)
       config_path = a.substr(9);
+    else if (a == "--check-config")
+      check_only = true;
     else if (a == "--help" || a == "-h") {
       usage();
       return kExitStopped;
@@ -67,10 +73,15 @@ int main(int argc, char** argv) {
 
   fgc::Config cfg;
   try {
-    cfg = fgc::load_config(config_path, fgc::environment_overrides());
+    cfg = fgc::load_validated_config(config_path, fgc::environment_overrides());
   } catch (const fgc::ConfigError& e) {
-    std::fprintf(stderr, "fgc-camera-service: %s (file %s)\n", e.what(), config_path.c_str());
+    std::fprintf(check_only ? stdout : stderr, "fgc-camera-service: %s (file %s)\n", e.what(), config_path.c_str());
     return kExitConfig;
+  }
+  if (check_only) {
+    std::printf("%s: valid ([rig], [broker], [logging], [camera_service]: %zu camera(s))\n", config_path.c_str(),
+                cfg.cameras.size());
+    return kExitStopped;
   }
   fgc::log::Level level = fgc::log::Level::info;
   fgc::log::parse_level(cfg.log_level, level);

@@ -63,6 +63,29 @@ std::string run(const valijson::Schema& schema, const nlohmann::json& value) {
 
 }  // namespace
 
+// One loaded schema file, for callers outside the registry (the config schemas).
+struct LoadedSchema::Impl {
+  std::unique_ptr<valijson::Schema> schema;
+};
+LoadedSchema::LoadedSchema(const std::string& path) : impl_(std::make_unique<Impl>()) { impl_->schema = load(path); }
+LoadedSchema::~LoadedSchema() = default;
+
+std::vector<SchemaProblem> LoadedSchema::problems(const nlohmann::json& value) const {
+  valijson::Validator validator(valijson::Validator::kStrongTypes);
+  valijson::ValidationResults results;
+  valijson::adapters::NlohmannJsonAdapter adapter(value);
+  std::vector<SchemaProblem> out;
+  try {
+    if (validator.validate(*impl_->schema, adapter, &results)) return out;
+  } catch (const std::exception& e) {
+    out.push_back({{}, std::string("validator failed: ") + e.what()});
+    return out;
+  }
+  valijson::ValidationResults::Error err;
+  while (results.popError(err)) out.push_back({err.context, err.description});
+  return out;
+}
+
 SchemaRegistry::SchemaRegistry(const std::string& dir) {
   const std::filesystem::path root(dir);
   envelope_ = load(root / "envelope.json");

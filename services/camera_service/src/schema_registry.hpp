@@ -6,6 +6,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -18,6 +19,26 @@ namespace fgc {
 class SchemaError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
+};
+
+// One validation problem: where (valijson's context, "<root>", "[key]", "[0]", ...) and what.
+struct SchemaProblem {
+  std::vector<std::string> context;
+  std::string description;
+};
+
+// One schema file (same loading rules as the registry's), validating any JSON value.
+class LoadedSchema {
+ public:
+  explicit LoadedSchema(const std::string& path);  // throws SchemaError
+  ~LoadedSchema();
+  LoadedSchema(const LoadedSchema&) = delete;
+  LoadedSchema& operator=(const LoadedSchema&) = delete;
+  std::vector<SchemaProblem> problems(const nlohmann::json& value) const;  // every one valijson reports
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
 };
 
 class SchemaRegistry {

@@ -1,0 +1,140 @@
+// Purpose: implementation of the config-schema check (toml11 -> nlohmann JSON -> valijson).
+#include "config_schema.hpp"
+
+#include <filesystem>
+#include <set>
+#include <sstream>
+
+#include <toml.hpp>
+
+#include "schema_registry.hpp"
+
+namespace fgc {
+namespace {
+
+nlohmann::json to_json(const toml::value& v) {
+  if (v.is_table()) {
+    nlohmann::json j = nlohmann::json::object();
+    for (const auto& [k, x] : v.as_table()) j[k] = to_json(x);
+    return j;
+  }
+  if (v.is_array()) {
+    nlohmann::json j = nlohmann::json::array();
+    for (const auto& x : v.as_array()) j.push_back(to_json(x));
+    return j;
+  }
+  if (v.is_string()) return v.as_string().str;
+  if (v.is_integer()) return v.as_integer();
+  if (v.is_floating()) return v.as_floating();
+  if (v.is_boolean()) return v.as_boolean();
+  std::ostringstream os;  // dates and times: their TOML text (no schema of ours takes one)
+  os << v;
+  return os.str();
+}
+
+// valijson's context ["<root>", "[cameras]", "[0]", "[width]"] -> "cameras[0].width"
+std::string key_path(const std::vector<std::string>& context) {
+  std::string out;
+  for (const auto& c : context) {
+    if (c == "<root>" || c.size() < 2) continue;
+    const std::string inner = c.substr(1, c.size() - 2);
+    const bool index = !inner.empty() && inner.find_first_not_of("0123456789") == std::string::npos;
+    if (index)
+      out += "[" + inner + "]";
+    else
+      out += (out.empty() ? "" : ".") + inner;
+  }
+  return out.empty() ? "(table)" : out;
+}
+
+// The value the context points at, shown after the key (" = 2000"), "" when there is none.
+std::string shown_value(const nlohmann::json& table, const std::vector<std::string>& context) {
+  const nlohmann::json* at = &table;
+  for (const auto& c : context) {
+    if (c == "<root>" || c.size() < 2) continue;
+    const std::string inner = c.substr(1, c.size() - 2);
+    if (at->is_object() && at->contains(inner))
+      at = &(*at)[inner];
+    else if (at->is_array() && !inner.empty() && inner.find_first_not_of("0123456789") == std::string::npos &&
+             std::stoul(inner) < at->size())
+      at = &(*at)[std::stoul(inner)];
+    else
+      return "";
+  }
+  if (at->is_object() || at->is_array() || at == &table) return "";
+  std::string text = at->dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+  if (text.size() > 80) text = text.substr(0, 80) + "...";
+  return " = " + text;
+}
+
+}  // namespace
+
+nlohmann::json toml_file_to_json(const std::string& path) {
+  try {
+    return to_json(toml::parse(path));
+  } catch (const toml::syntax_error& e) {
+    throw ConfigError(std::string("config: TOML syntax error: ") + e.what());
+  } catch (const std::exception& e) {
+    throw ConfigError("config: cannot read " + path + ": " + e.what());
+  }
+}
+
+nlohmann::json toml_text_to_json(const std::string& text) {
+  std::istringstream in(text);
+  try {
+    return to_json(toml::parse(in, "<text>"));
+  } catch (const std::exception& e) {
+    throw ConfigError(std::string("config: TOML syntax error: ") + e.what());
+  }
+}
+
+std::string config_schema_dir(const nlohmann::json& document, const Env& env) {
+  std::string dir = "schemas";
+  const auto svc = document.find("camera_service");
+  if (svc != document.end() && svc->is_object()) {
+    const auto it = svc->find("schema_dir");
+    if (it != svc->end() && it->is_string() && !it->get<std::string>().empty()) dir = it->get<std::string>();
+  }
+  const auto e = env.find("FGC_CAMERA_SERVICE__SCHEMA_DIR");
+  if (e != env.end() && !e->second.empty()) dir = e->second;
+  return std::filesystem::absolute(dir).lexically_normal().string();
+}
+
+std::vector<std::string> config_schema_problems(const nlohmann::json& document, const std::string& schema_dir) {
+  std::vector<std::string> out;
+  for (const auto& table : config_tables()) {
+    const std::string file = schema_dir + "/config/" + table + ".json";
+    std::unique_ptr<LoadedSchema> schema;
+    try {
+      schema = std::make_unique<LoadedSchema>(file);
+    } catch (const SchemaError& e) {
+      throw ConfigError(std::string("config: cannot load the config schema: ") + e.what() +
+                        " (camera_service.schema_dir)");
+    }
+    const auto it = document.find(table);
+    // a table left out takes its defaults; [camera_service] has required keys, so its absence is a problem
+    const nlohmann::json value = it != document.end() ? *it : nlohmann::json::object();
+    std::set<std::string> seen;  // valijson repeats a problem for every enclosing value
+    for (const auto& p : schema->problems(value)) {
+      // the enclosing "Failed to validate item #n" lines add nothing to the leaf problem they wrap
+      if (p.description.rfind("Failed to validate", 0) == 0) continue;
+      const std::string line =
+          "[" + table + "] " + key_path(p.context) + shown_value(value, p.context) + ": " + p.description;
+      if (seen.insert(line).second) out.push_back(line);
+    }
+  }
+  return out;
+}
+
+Config load_validated_config(const std::string& path, const Env& env) {
+  const nlohmann::json document = toml_file_to_json(path);
+  const auto problems = config_schema_problems(document, config_schema_dir(document, env));
+  if (!problems.empty()) {
+    std::string text = "config: " + std::to_string(problems.size()) + " problem(s) against schemas/config:";
+    for (const auto& p : problems) text += "\n  " + p;
+    throw ConfigError(text);
+  }
+  return load_config(path, env);  // the checks a schema cannot state (unique labels, files that must exist, ...)
+}
+
+}  // namespace fgc

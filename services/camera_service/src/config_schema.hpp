@@ -1,0 +1,37 @@
+// Purpose: the one config contract: the C++ view of the rig TOML (converted to JSON) is validated
+// against the JSON Schemas generated from the Python models (schemas/config/<table>.json, unknown keys
+// forbidden) before the camera-service's own checks; every problem is reported, naming table and key.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "config.hpp"
+
+namespace fgc {
+
+// The tables this service reads, each with its schema file schemas/config/<table>.json.
+inline const std::vector<std::string>& config_tables() {
+  static const std::vector<std::string> kTables = {"rig", "broker", "logging", "camera_service"};
+  return kTables;
+}
+
+// A TOML document as JSON (integers stay integers, dates become their TOML text).
+nlohmann::json toml_file_to_json(const std::string& path);  // throws ConfigError (unreadable, bad TOML)
+nlohmann::json toml_text_to_json(const std::string& text);
+
+// Every schema problem of the tables present, as "[table] key.path: what"; empty when valid.
+// schema_dir holds config/<table>.json. Throws ConfigError when a schema file cannot be loaded.
+std::vector<std::string> config_schema_problems(const nlohmann::json& document, const std::string& schema_dir);
+
+// The schema_dir the document names ([camera_service] schema_dir, FGC_CAMERA_SERVICE__SCHEMA_DIR,
+// else "schemas"), absolute.
+std::string config_schema_dir(const nlohmann::json& document, const Env& env);
+
+// The start path and --check-config: schema check first (all problems), then load_config's own checks.
+// Throws ConfigError whose text lists every problem, one a line.
+Config load_validated_config(const std::string& path, const Env& env);
+
+}  // namespace fgc

@@ -1,0 +1,51 @@
+// Purpose: unit tests of the config contract: the TOML as JSON against the schemas generated from the
+// Python models, every problem named by table and key (and value), then the service's own checks.
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "config_schema.hpp"
+
+namespace {
+std::vector<std::string> problems_of(const std::string& toml) {
+  return fgc::config_schema_problems(fgc::toml_text_to_json(toml), FGC_SCHEMA_DIR);
+}
+std::string joined(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += x + "\n";
+  return s;
+}
+const char* kCamera =
+    "[camera_service]\n[[camera_service.cameras]]\nlabel = \"c\"\ndevice_id = \"127.0.0.9\"\n"
+    "pixel_format = \"Mono8\"\nwidth = 8\nheight = 8\n";
+}  // namespace
+
+TEST(ConfigSchema, ShippedConfigsAreValid) {
+  for (const char* name : {"sim.toml", "rig.example.toml"}) {
+    const auto doc = fgc::toml_file_to_json(std::string(FGC_SCHEMA_DIR) + "/../config/" + name);
+    EXPECT_EQ(joined(fgc::config_schema_problems(doc, FGC_SCHEMA_DIR)), "") << name;
+  }
+  EXPECT_EQ(joined(problems_of(kCamera)), "");
+}
+
+TEST(ConfigSchema, EveryProblemIsNamedByTableKeyAndValue) {
+  const std::string bad = std::string("[rig]\nname = \"no spaces\"\n[broker]\nport = 70000\nuser = \"x\"\n") +
+                          "[logging]\nlevel = \"LOUD\"\n" + kCamera + "exposure = 2000.0\npixel_format2 = 1\n";
+  const std::string all = joined(problems_of(bad));
+  for (const char* needle : {"[rig] name = \"no spaces\"", "[broker] port = 70000", "[broker]", "'user'",
+                             "[logging] level = \"LOUD\"", "[camera_service] cameras[0]", "'exposure'"})
+    EXPECT_NE(all.find(needle), std::string::npos) << needle << " not in\n" << all;
+}
+
+TEST(ConfigSchema, TypesAndRangesComeFromThePythonModels) {
+  std::string s = kCamera;
+  s.replace(s.find("width = 8"), 9, "width = \"8\"");
+  EXPECT_NE(joined(problems_of(s)).find("cameras[0].width = \"8\""), std::string::npos) << joined(problems_of(s));
+  std::string cmd = kCamera;
+  cmd.replace(cmd.find("label = \"c\""), 11, "label = \"cmd\"");
+  EXPECT_NE(joined(problems_of(cmd)).find("label = \"cmd\""), std::string::npos);
+  EXPECT_NE(joined(problems_of(std::string(kCamera) + "[camera_service.extra]\n")).find("'extra'"), std::string::npos);
+  EXPECT_NE(joined(problems_of("[camera_service]\nspool_max_bytes = 0\ncameras = []\n")).find("spool_max_bytes = 0"),
+            std::string::npos);
+  EXPECT_FALSE(problems_of("[rig]\n").empty());  // no [camera_service]: its cameras are required
+}
