@@ -170,10 +170,10 @@ void read_credentials(const toml::table* broker, const Env& env, Config& cfg) {
       cfg.broker_password_source = implied;
     }
   }
-  const auto tls_file = [&](const char* key) {
-    const std::string v = broker_string(broker, env, key, "");
+  const auto tls_file = [&](const char* key) -> std::string {
+    std::string v = broker_string(broker, env, key, "");
     if (v.empty()) return v;
-    const std::string p = absolute_path(v);
+    std::string p = absolute_path(v);
     std::error_code ec;
     if (!std::filesystem::is_regular_file(p, ec)) bad(std::string("broker.") + key, '"' + v + '"', "no such file");
     return p;

@@ -103,7 +103,8 @@ std::string config_schema_dir(const nlohmann::json& document, const Env& env) {
 std::vector<std::string> config_schema_problems(const nlohmann::json& document, const std::string& schema_dir) {
   std::vector<std::string> out;
   for (const auto& table : config_tables()) {
-    const std::string file = schema_dir + "/config/" + table + ".json";
+    std::string file = schema_dir;
+    file.append("/config/").append(table).append(".json");
     std::unique_ptr<LoadedSchema> schema;
     try {
       schema = std::make_unique<LoadedSchema>(file);

@@ -113,7 +113,11 @@ std::string format_topic(const char* templ, const std::string& rig, const TopicP
       value = &params.label;
     else if (name == "service")
       value = &params.service;
-    if (value == nullptr || value->empty()) throw std::logic_error("topic " + t + " needs a value for {" + name + "}");
+    if (value == nullptr || value->empty()) {
+      std::string why = "topic ";
+      why.append(t).append(" needs a value for {").append(name).append("}");
+      throw std::logic_error(why);
+    }
     out += *value;
     i = close + 1;
   }

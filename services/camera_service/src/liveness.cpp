@@ -28,7 +28,7 @@ Liveness Liveness::from_environment() {
   return Liveness(file != nullptr ? file : "", sock != nullptr && *sock != '\0');
 }
 
-void Liveness::notify(const char* state) {
+void Liveness::notify(const char* state) const {
   if (!notify_systemd_) return;
   const int rc = sd_notify(0, state);
   if (rc < 0)

@@ -20,7 +20,7 @@ class Liveness {
   bool ready() const { return ready_; }
 
  private:
-  void notify(const char* state);
+  void notify(const char* state) const;
   std::string heartbeat_file_;
   bool notify_systemd_;
   bool ready_ = false;
