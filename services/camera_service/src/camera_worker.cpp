@@ -250,8 +250,9 @@ void CameraWorker::run() {
     online_ = false;
     reason_ = "service stopped";
     finished_ = true;
+    // Under the lock: once stop_within (or anyone) sees finished_, this thread touches the object no more.
+    cv_.notify_all();
   }
-  cv_.notify_all();
 }
 
 void CameraWorker::update_stream_stats() {

@@ -133,7 +133,7 @@ class FakeDevice : public CameraDevice {
   std::map<std::string, std::int64_t> round_to;
   std::vector<std::string> log;
   std::deque<ScriptedFrame> frames;
-  int triggers = 0;
+  std::atomic<int> triggers{0};  // read by the test thread while the worker triggers
   int probes = 0;
   bool silent_stream = false;  // the test frame after start_streaming never arrives
   bool test_frame_pending = false;

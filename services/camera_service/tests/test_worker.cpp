@@ -263,5 +263,5 @@ TEST_F(WorkerTest, StopWithinLeavesAThreadStuckInTheDeviceBehind) {
   std::this_thread::sleep_for(std::chrono::milliseconds(100));  // let the worker enter the call
   EXPECT_FALSE(w.stop_within(std::chrono::steady_clock::now() + std::chrono::milliseconds(200)));
   // the detached thread still uses the worker: keep it alive until the call returns and the thread ends
-  std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+  EXPECT_TRUE(eventually([&] { return w.status_data()["reason"] == "service stopped"; }, 5000));
 }
