@@ -36,6 +36,18 @@ void Liveness::notify(const char* state) const {
 }
 
 void Liveness::beat() {
+  // The file first: a supervisor told READY=1 may look at it at once.
+  if (!heartbeat_file_.empty()) {
+    // Create if missing, then set the mtime to now: the health check reads only the mtime.
+    const int fd = ::open(heartbeat_file_.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
+    const bool ok = fd >= 0 && ::futimens(fd, nullptr) == 0;
+    const int err = errno;
+    if (fd >= 0) ::close(fd);
+    if (!ok && !heartbeat_failed_)
+      log::warning(kLog,
+                   "cannot touch the heartbeat file " + heartbeat_file_ + ": " + std::generic_category().message(err));
+    heartbeat_failed_ = !ok;
+  }
   if (!ready_) {
     notify("READY=1");
     ready_ = true;
@@ -43,16 +55,6 @@ void Liveness::beat() {
   } else {
     notify("WATCHDOG=1");
   }
-  if (heartbeat_file_.empty()) return;
-  // Create if missing, then set the mtime to now: the health check reads only the mtime.
-  const int fd = ::open(heartbeat_file_.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
-  const bool ok = fd >= 0 && ::futimens(fd, nullptr) == 0;
-  const int err = errno;
-  if (fd >= 0) ::close(fd);
-  if (!ok && !heartbeat_failed_)
-    log::warning(kLog,
-                 "cannot touch the heartbeat file " + heartbeat_file_ + ": " + std::generic_category().message(err));
-  heartbeat_failed_ = !ok;
 }
 
 void Liveness::stopping() { notify("STOPPING=1"); }
