@@ -88,6 +88,7 @@ add_executable(fgc-camera-service-tests
   tests/test_log.cpp
   tests/test_inbound_fuzz.cpp
   tests/test_config_schema.cpp
+  tests/test_bus_queue.cpp
 )
 target_link_libraries(fgc-camera-service-tests PRIVATE fgc_camera_core GTest::gtest GTest::gtest_main)
 target_compile_options(fgc-camera-service-tests PRIVATE ${FGC_WARNINGS})
