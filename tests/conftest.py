@@ -9,7 +9,6 @@ from typing import Any
 
 import pytest
 
-from fgc_common import access
 from tests.fixtures.broker import REPO, Broker
 from tests.fixtures.bus_probe import Probe
 
@@ -125,9 +124,7 @@ def rig_config(tmp_path: Path, broker: Broker):
         }
         cfg = _deep_merge(cfg, base)
         cfg = _deep_merge(cfg, overrides)
-        instance = cfg.get("encoder_worker", {}).get("instance")
-        if instance:
-            broker.ensure_users({f"encoder_worker_{instance}": access.ROLES["encoder_worker"]})
+        broker.ensure_config_users(cfg)
         path = tmp_path / name
         path.write_text(dump_toml(cfg))
         return path

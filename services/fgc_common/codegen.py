@@ -17,6 +17,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from pydantic import BaseModel
+
 from . import access, asyncapi, registry
 
 REPO = Path(__file__).resolve().parents[2]
@@ -160,6 +162,30 @@ def render_regions(rel: str, regions: dict[str, Callable[[], str]]) -> Callable[
     return render
 
 
+def render_config_schema(table: str) -> Callable[[], str]:
+    """The JSON Schema of one config table, from its pydantic model (extra keys forbidden)."""
+
+    def render() -> str:
+        from . import camera_config, config
+
+        models: dict[str, type[BaseModel]] = {
+            "rig": config.RigSettings,
+            "broker": config.BrokerSettings,
+            "logging": config.LoggingSettings,
+            "camera_service": camera_config.CameraServiceSettings,
+        }
+        model = models[table]
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": f"urn:fgc:config:{table}",
+            "description": f"The [{table}] table of the rig TOML (generated from {model.__module__}.{model.__name__}).",
+            **model.model_json_schema(mode="validation"),
+        }
+        return json.dumps(schema, indent=2) + "\n"
+
+    return render
+
+
 TARGETS: dict[str, Callable[[], str]] = {
     "schemas/asyncapi.yaml": asyncapi.render,
     CPP_HEADER: render_cpp_header,
@@ -169,6 +195,7 @@ TARGETS: dict[str, Callable[[], str]] = {
         "docs/events.md", {"topics": render_topic_table, "error-codes": render_error_table}
     ),
     "docs/scheduler.md": render_regions("docs/scheduler.md", {"transitions": render_transition_table}),
+    **{f"schemas/config/{t}.json": render_config_schema(t) for t in ("rig", "broker", "logging", "camera_service")},
 }
 
 

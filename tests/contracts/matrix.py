@@ -44,18 +44,9 @@ ROLES_THAT_ARE_NOT_SERVICES = ("operator",)  # run as the `fgc control` CLI
 # Where a service answers differently from the documented code today: (service, case) -> the code it
 # gives and why. The matrix expects exactly that code, so fixing the service fails the row until the
 # entry is deleted here. Keep this empty; each entry is a bug report.
-KNOWN_DEVIATIONS: dict[tuple[str, str], tuple[str, str]] = {
-    # services/camera_service/src/inbound.cpp checks the type against its subscription right after the
-    # envelope schema, skipping the registry's unknown-type and dataschema-matches-type checks
-    ("camera_service", "envelope/invalid-type-unknown"): (
-        ErrorCode.INPUT_UNEXPECTED_TYPE,
-        "inbound.cpp: no unknown-type check before the unexpected-type check",
-    ),
-    ("camera_service", "envelope/invalid-dataschema-mismatch"): (
-        ErrorCode.INPUT_UNEXPECTED_TYPE,
-        "inbound.cpp: dataschema is not compared with type",
-    ),
-}
+# (service, case) -> (the code it answers instead, why): none today; a deviation found is fixed, or
+# listed here with its reason until it is
+KNOWN_DEVIATIONS: dict[tuple[str, str], tuple[str, str]] = {}
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ def write_config(tmp: Path, broker: Broker, **overrides: Any) -> Path:
         "dashboard": {"port": 0, "login_password_file": str(run / "credentials" / "dashboard_login.password")},
     }
     cfg = _deep_merge(_deep_merge(cfg, base), overrides)
+    broker.ensure_config_users(cfg)
     path = tmp / "rig.toml"
     path.write_text(dump_toml(cfg))
     return path

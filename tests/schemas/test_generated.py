@@ -56,7 +56,7 @@ def test_doc_tables_are_regions_rendered_from_the_code_and_a_hand_edit_is_stale(
     assert all(f"| {e.trigger.value} | {e.target.value} |" in scheduler_doc for e in EDGES)
     # a copy of the repository's docs with one cell edited by hand is reported stale
     (tmp_path / "docs").mkdir()
-    for rel in ("docs/events.md", "docs/scheduler.md"):
+    for rel in (t for t in codegen.TARGETS if t.startswith("docs/")):
         (tmp_path / rel).write_text((codegen.REPO / rel).read_text())
     edited = (tmp_path / "docs" / "scheduler.md").read_text().replace("| boot | boot_done |", "| boot | booted |")
     (tmp_path / "docs" / "scheduler.md").write_text(edited)

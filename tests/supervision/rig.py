@@ -84,7 +84,7 @@ class SupervisedRig:
             "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
             "motor_gateway": {"port": str(run / "motor-sim.pty")},
             "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas"), "cameras": cams},
-            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(self.data), "instance": "sup"},
+            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(self.data), "instance": "0"},
             "recorder": {"db_path": str(run / "events.sqlite")},
             "dashboard": {"port": free_port(), "login_password_file": str(run / "dashboard_login.password")},
         }

@@ -70,7 +70,9 @@ def deployed():
     root.chmod(0o755)
     state, runtime = root / "state", root / "runtime"
     user = unit_user()
-    for d in (state / "fgc", runtime / "fgc", root / "data"):
+    # the spool too: every unit runs as the one user on a rig, but here the Python units run as root (the
+    # venv lives under /root) and the camera-service, which checks the spool's owner, as the unit's user
+    for d in (state / "fgc", runtime / "fgc", runtime / "fgc" / "spool", root / "data"):
         d.mkdir(parents=True)
         if os.geteuid() == 0:  # as systemd does for StateDirectory= and RuntimeDirectory=
             os.chown(d, user[1], user[2])
@@ -94,7 +96,7 @@ def deployed():
                     dict(c, device_id=camera_address(81 + i)) for i, c in enumerate(cfg["camera_service"]["cameras"])
                 ],
             },
-            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(root / "data"), "instance": "unit"},
+            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(root / "data"), "instance": "0"},
             "recorder": {"db_path": str(state / "fgc" / "events.sqlite")},
             "dashboard": {"port": free_port(), "login_password_file": str(state / "fgc" / "dashboard_login.password")},
         },
@@ -272,6 +274,15 @@ def unit_broker(deployed):
         b.wait_message("READY=1", 30)
         wait_port("127.0.0.1", deployed["cfg"]["broker"]["port"], timeout=10)
         assert (deployed["state"] / "fgc" / "mosquitto" / "mosquitto.conf").exists()  # %S/fgc, as StateDirectory
+        # on a rig the broker and every service are the one user; here the broker ran as root, so hand the
+        # passwords it made to the unit user the camera-service runs as (root reads them anyway)
+        if os.geteuid() == 0:
+            _, uid, gid = unit_user()
+            for p in [
+                deployed["state"] / "fgc" / "credentials",
+                *(deployed["state"] / "fgc" / "credentials").iterdir(),
+            ]:
+                os.chown(p, uid, gid)
         yield b
         assert b.stop() == 0
     finally:

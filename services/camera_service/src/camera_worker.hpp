@@ -3,9 +3,11 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -19,6 +21,7 @@
 #include "event_sink.hpp"
 #include "inbound.hpp"
 #include "settings.hpp"
+#include "spool.hpp"
 #include "trigger.hpp"
 
 namespace fgc {
@@ -36,7 +39,9 @@ struct CameraStats {
 
 class CameraWorker final : public CaptureTarget {
  public:
-  CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink, Backoff backoff = {});
+  // quota: the spool's byte quota shared by every camera (nullptr: none).
+  CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink, Backoff backoff = {},
+               SpoolQuota* quota = nullptr);
   ~CameraWorker() override;
   CameraWorker(const CameraWorker&) = delete;
   CameraWorker& operator=(const CameraWorker&) = delete;
@@ -46,6 +51,10 @@ class CameraWorker final : public CaptureTarget {
   // cameras that are already gone time out in parallel rather than one after another.
   void request_stop();
   void stop();  // joins the thread; the camera is released
+  // Bounded stop: waits until `deadline` for the thread to finish (a dead camera can hold an Aravis call
+  // for seconds). False: the thread was left running (detached) and this object must outlive the
+  // process, which then exits without destroying it.
+  bool stop_within(std::chrono::steady_clock::time_point deadline);
 
   const std::string& label() const { return cfg_.label; }
   bool online() const { return online_.load(); }
@@ -68,22 +77,28 @@ class CameraWorker final : public CaptureTarget {
   void update_stream_stats();
   void publish_status();
   void sleep_interruptible(std::int64_t ms);
-  void report(const std::string& code, const std::string& message, const std::string& capture_id);
+  // wait_frame in slices, so that a stop request never waits for a whole frame timeout.
+  FrameStatus wait_frame_interruptible(CameraDevice& dev, std::int64_t timeout_ms,
+                                       const std::function<void(const FrameView&)>& use);
+  void report(const char* code, const std::string& message, const std::string& capture_id);
 
   CameraConfig cfg_;
   DeviceFactory& factory_;
   std::string spool_dir_;
   EventSink& sink_;
   Backoff backoff_;
+  SpoolQuota* quota_;
   int bytes_per_pixel_ = 1;
 
   std::unique_ptr<CameraDevice> dev_;  // used by the worker thread only
   static constexpr int kTimeoutsBeforeReopen = 3;
-  int consecutive_timeouts_ = 0;       // worker thread only
+  int consecutive_timeouts_ = 0;  // worker thread only
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   std::atomic<bool> online_{false};
   std::atomic<bool> dirty_{false};
+  bool finished_ = false;   // run() returned (guarded by mutex_)
+  bool abandoned_ = false;  // stop_within gave up on the thread
 
   mutable std::mutex mutex_;  // guards everything below
   std::condition_variable cv_;

@@ -19,7 +19,7 @@ class ConfigError : public std::runtime_error {
 
 struct CameraConfig {
   std::string label;
-  std::string device_id;          // serial number, user id, device id or IPv4 address
+  std::string device_id;  // serial number, user id, device id or IPv4 address
   std::string pixel_format = "Mono8";
   std::int64_t width = 0;
   std::int64_t height = 0;
@@ -27,8 +27,8 @@ struct CameraConfig {
   std::int64_t offset_y = 0;
   double exposure_us = 10000.0;
   double gain_db = 0.0;
-  std::int64_t packet_size = 1400;        // GevSCPSPacketSize, bytes; never auto-negotiated
-  std::int64_t inter_packet_delay = 0;    // GevSCPD, device ticks
+  std::int64_t packet_size = 1400;      // GevSCPSPacketSize, bytes; never auto-negotiated
+  std::int64_t inter_packet_delay = 0;  // GevSCPD, device ticks
   std::int64_t frame_timeout_ms = 3000;
 };
 
@@ -37,10 +37,20 @@ struct Config {
   std::string broker_host = "127.0.0.1";
   int broker_port = 1883;
   int keepalive_s = 30;
+  // [broker] credentials and TLS: the same keys as fgc_common.config.BrokerSettings.
+  std::string broker_username = "camera_service";  // "" in the file = the service's own name
+  std::string broker_password;                     // resolved from password / password_file / credentials_dir
+  std::string broker_password_source;              // where it came from (for the log), "" = no password
+  std::string broker_credentials_dir;              // absolute, normalised
+  std::string broker_tls_ca;                       // non-empty = connect with TLS, verifying the broker with it
+  std::string broker_tls_cert;                     // optional client certificate (with tls_key)
+  std::string broker_tls_key;
   std::string log_level = "INFO";
   std::string log_format = "text";
-  std::string spool_dir;   // absolute, normalised
-  std::string schema_dir;  // absolute, normalised
+  std::string spool_dir;                                 // absolute, normalised
+  std::string schema_dir;                                // absolute, normalised
+  std::int64_t spool_max_bytes = std::int64_t{1} << 30;  // 1 GiB; a frame beyond it is refused (spool.full)
+  std::int64_t trigger_max_age_ms = 5000;                // an older trigger (by its envelope time) is refused
   std::vector<CameraConfig> cameras;
 };
 

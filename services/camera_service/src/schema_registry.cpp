@@ -63,12 +63,35 @@ std::string run(const valijson::Schema& schema, const nlohmann::json& value) {
 
 }  // namespace
 
+// One loaded schema file, for callers outside the registry (the config schemas).
+struct LoadedSchema::Impl {
+  std::unique_ptr<valijson::Schema> schema;
+};
+LoadedSchema::LoadedSchema(const std::string& path) : impl_(std::make_unique<Impl>()) { impl_->schema = load(path); }
+LoadedSchema::~LoadedSchema() = default;
+
+std::vector<SchemaProblem> LoadedSchema::problems(const nlohmann::json& value) const {
+  valijson::Validator validator(valijson::Validator::kStrongTypes);
+  valijson::ValidationResults results;
+  valijson::adapters::NlohmannJsonAdapter adapter(value);
+  std::vector<SchemaProblem> out;
+  try {
+    if (validator.validate(*impl_->schema, adapter, &results)) return out;
+  } catch (const std::exception& e) {
+    out.push_back({{}, std::string("validator failed: ") + e.what()});
+    return out;
+  }
+  valijson::ValidationResults::Error err;
+  while (results.popError(err)) out.push_back({err.context, err.description});
+  return out;
+}
+
 SchemaRegistry::SchemaRegistry(const std::string& dir) {
   const std::filesystem::path root(dir);
   envelope_ = load(root / "envelope.json");
   std::error_code ec;
   for (const auto& entry : std::filesystem::directory_iterator(root / "events", ec)) {
-    const auto p = entry.path();
+    const auto& p = entry.path();
     if (p.extension() != ".json") continue;
     data_[p.stem().string()] = load(p);
   }
@@ -77,7 +100,9 @@ SchemaRegistry::SchemaRegistry(const std::string& dir) {
 
 SchemaRegistry::~SchemaRegistry() = default;
 
-std::string SchemaRegistry::validate_envelope(const nlohmann::json& envelope) const { return run(*envelope_, envelope); }
+std::string SchemaRegistry::validate_envelope(const nlohmann::json& envelope) const {
+  return run(*envelope_, envelope);
+}
 
 std::string SchemaRegistry::validate_data(const std::string& type, const nlohmann::json& data) const {
   const auto it = data_.find(type);
