@@ -32,6 +32,7 @@ from .messages import (
     TimerFired,
 )
 from .restore import parse_retained
+from .settle import LinePeriod, window_complete
 from .transitions import Phase, Trigger, next_phase
 
 log = logging.getLogger("fgc.scheduler.core")
@@ -102,7 +103,9 @@ class SchedulerCore:
         self.last_error: str | None = None
         self._sample_at: float | None = None
         self._stale_logged = False
-        self._settle_since: float | None = None
+        self._settle_since: float | None = None  # line stamp (ms) of the settle window's first line
+        self._line_ms: float | None = None  # stamp of the last line
+        self._lines = LinePeriod(cfg.telemetry_gap_s * 1000.0)
         self._cycle_end: float | None = None  # end of the last cycle; None = the next move is due at once
         self._retarget_pending = False  # a mode/heading change came in while triggering
         self._connected_at: float | None = None
@@ -305,6 +308,10 @@ class SchedulerCore:
 
     def _on_telemetry(self, t: Telemetry) -> None:
         prev_at, self._sample_at, self.sample = self._sample_at, self._now, t
+        # the settle window is judged on the lines' own stamps (settle.py says why)
+        line_ms = float(t.line_ms) if t.line_ms is not None else self._now * 1000.0
+        prev_line, self._line_ms = self._line_ms, line_ms
+        self._lines.observe(line_ms)
         if t.faulted:
             if self.phase in (Phase.MOVING, Phase.SETTLING):
                 self._enter_fault()
@@ -319,17 +326,24 @@ class SchedulerCore:
         if self.phase is Phase.MOVING:
             if not within:
                 return
-            self._settle_since = self._now
+            self._settle_since = line_ms
             self._go(Trigger.IN_TOLERANCE)
         elif not within:
             self._settle_since = None
             self._go(Trigger.LEFT_TOLERANCE)
             return
-        elif prev_at is not None and self._now - prev_at > self.cfg.telemetry_gap_s:
-            self._settle_since = self._now  # a gap in telemetry: still-ness is unproven, start again
+        elif self._telemetry_gap(prev_at, prev_line, line_ms):
+            self._settle_since = line_ms  # still-ness is unproven: start again
         assert self._settle_since is not None
-        if (self._now - self._settle_since) * 1000.0 + 1e-6 >= self.cfg.settle_ms:  # float slack
+        if window_complete(line_ms - self._settle_since, self.cfg.settle_ms, self._lines.period_ms):
             self._trigger(t)
+
+    def _telemetry_gap(self, prev_at: float | None, prev_line: float | None, line_ms: float) -> bool:
+        """A gap in telemetry (by receive time or by line stamps) or a line stamped before the last one."""
+        gap_s = self.cfg.telemetry_gap_s
+        if prev_at is not None and self._now - prev_at > gap_s:
+            return True
+        return prev_line is not None and not 0 <= line_ms - prev_line <= gap_s * 1000.0
 
     def _within(self, t: Telemetry) -> bool:
         assert self.target is not None

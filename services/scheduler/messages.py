@@ -42,6 +42,10 @@ class Axis:
 class Telemetry:
     yaw: Axis
     pitch: Axis | None = None  # None: the firmware reports yaw only
+    # when the gateway read the firmware line (its received_unix_ms): every line is stamped by the same
+    # reader, so differences between stamps are the firmware's own spacing plus the gateway's read jitter,
+    # free of the bus and queue delays in front of the scheduler. None: use the scheduler's receive time.
+    line_ms: int | None = None
 
     @property
     def faulted(self) -> bool:
@@ -115,4 +119,8 @@ def _axis(d: Mapping[str, Any]) -> Axis:
 
 def telemetry_from_data(data: Mapping[str, Any]) -> Telemetry:
     pitch = data.get("pitch")
-    return Telemetry(yaw=_axis(data["yaw"]), pitch=_axis(pitch) if pitch is not None else None)
+    return Telemetry(
+        yaw=_axis(data["yaw"]),
+        pitch=_axis(pitch) if pitch is not None else None,
+        line_ms=int(data["received_unix_ms"]) if "received_unix_ms" in data else None,
+    )
