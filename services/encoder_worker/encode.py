@@ -1,8 +1,8 @@
 """The pure encode path: a spool frame -> rotated JPEG XL bytes + JPEG thumbnail + the facts to announce.
 
-No I/O; the clock is injected so encode_ms is testable. Bayer mosaics are always stored lossless as a
-single-channel image (a lossy codec smears the CFA pattern, libjxl #4282) and the stored pixel format
-names the pattern after rotation.
+No I/O; the clocks are injected so encode_ms and the start stamp are testable. Bayer mosaics are
+always stored lossless as a single-channel image (a lossy codec smears the CFA pattern, libjxl #4282)
+and the stored pixel format names the pattern after rotation.
 """
 
 from __future__ import annotations
@@ -74,16 +74,25 @@ class Encoded:
     effort: int
     distance: float | None
     encode_ms: float
+    started_unix_ms: int | None = None  # wall clock when the encode began (a stage of the pipeline's latency)
 
 
 class EncodeError(Exception):
     """libjxl or the JPEG encoder refused a frame that passed the spool checks."""
 
 
+def _wall_ms() -> int:
+    return time.time_ns() // 1_000_000
+
+
 def encode_frame(
-    frame: SpoolFrame, settings: EncoderSettings, clock: Callable[[], float] = time.perf_counter
+    frame: SpoolFrame,
+    settings: EncoderSettings,
+    clock: Callable[[], float] = time.perf_counter,
+    wall_ms: Callable[[], int] = _wall_ms,
 ) -> Encoded:
     fmt = frame.pixel_format
+    started = wall_ms()
     t0 = clock()
     rotated = rotate_ccw(frame.array())
     params = settings.jxl_params(fmt)
@@ -115,6 +124,7 @@ def encode_frame(
         effort=settings.effort,
         distance=None if lossless else settings.distance,
         encode_ms=max(0.0, encode_ms),
+        started_unix_ms=started,
     )
 
 
@@ -148,6 +158,8 @@ def stored_event(
     }
     if enc.distance is not None:
         data["distance"] = enc.distance
+    if enc.started_unix_ms is not None:
+        data["encode_started_unix_ms"] = enc.started_unix_ms
     if worker:
         data["worker"] = worker
     return data

@@ -113,3 +113,32 @@ def test_encode_ms_comes_from_the_injected_clock_and_the_event_validates():
     assert data["yaw_deg"] == 33.25 and data["pitch_deg"] == -4.5 and data["frame_id"] == 17
     assert (data["width"], data["height"], data["bytes"]) == (6, 4, len(enc.jxl))
     assert data["thumbnail_path"] is None and "distance" not in data
+
+
+@pytest.mark.parametrize(
+    "fmt,dtype,channels",
+    [("Mono8", np.uint8, 0), ("Mono16", np.uint16, 0), ("RGB8", np.uint8, 3), ("BayerGR8", np.uint8, 0)],
+)
+def test_a_full_size_frame_decodes_pixel_exact_to_the_rotated_frame(fmt, dtype, channels):
+    # the rig's 2448 x 2048 frame (several rotation tiles, none dividing a side): what is stored is the frame
+    # turned 90 deg CCW, pixel for pixel, and the thumbnail is the JPEG of the plain full-frame definition
+    from .test_imaging import _reference_thumbnail
+
+    shape = (2048, 2448, channels) if channels else (2048, 2448)
+    img = np.random.default_rng(7).integers(0, np.iinfo(dtype).max, shape, dtype=dtype, endpoint=True)
+    settings = EncoderSettings(lossless=True, effort=1, thumbnail_px=256)
+    frame = _frame(img, fmt)
+    enc = encode_frame(frame, settings)
+    assert np.array_equal(imagecodecs.jpegxl_decode(enc.jxl), np.rot90(img, 1))
+    assert (enc.width, enc.height) == (2048, 2448)
+    reference = _reference_thumbnail(np.rot90(img, 1), enc.pixel_format, 256)
+    assert enc.thumbnail == bytes(imagecodecs.jpeg8_encode(np.ascontiguousarray(reference), level=80))
+
+
+def test_the_encode_start_comes_from_the_injected_wall_clock_and_is_announced():
+    frame = _frame(asymmetric(6, 4), "Mono8")
+    enc = encode_frame(frame, EncoderSettings(thumbnail_px=0), wall_ms=lambda: 1_797_130_000_500)
+    assert enc.started_unix_ms == 1_797_130_000_500
+    data = stored_event(frame, enc, "/data/cam1/1797130000123.jxl", None)
+    store().validate_data("fgc.image.stored.v1", data)
+    assert data["encode_started_unix_ms"] == 1_797_130_000_500

@@ -71,3 +71,72 @@ def test_thumbnail_longest_side_and_8_bit():
     small = np.zeros((10, 20), np.uint8)
     assert thumbnail(small, "Mono8", 256).shape == (10, 20)  # never upscaled
     assert thumbnail(np.zeros((64, 48), np.uint8), "BayerRG8", 16).shape == (16, 12, 3)
+
+
+# ---- the faster rotation and thumbnail store exactly what the plain definitions give ------------------
+def _reference_thumbnail(img: np.ndarray, pixel_format: str, longest: int) -> np.ndarray:
+    """The definition the thumbnail keeps: convert (or debayer) the whole frame, then nearest-sample it."""
+    if pixel_format in BAYER:
+        img = debayer_superpixel(img, pixel_format)
+    if img.dtype != np.uint8:
+        img = (img >> 8).astype(np.uint8)
+    h, w = img.shape[:2]
+    scale = min(1.0, longest / max(h, w))
+    th, tw = max(1, round(h * scale)), max(1, round(w * scale))
+    rows = ((np.arange(th) + 0.5) * h / th).astype(np.intp)
+    cols = ((np.arange(tw) + 0.5) * w / tw).astype(np.intp)
+    return img[rows][:, cols]
+
+
+def _random(shape: tuple[int, ...], dtype, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, np.iinfo(dtype).max, shape, dtype=dtype, endpoint=True)
+
+
+@pytest.mark.parametrize(
+    "shape,dtype",
+    [
+        ((2048, 2448), np.uint8),  # the rig's frame: tiles that do not divide either side
+        ((513, 257), np.uint8),
+        ((256, 256), np.uint8),  # exactly one tile
+        ((1, 1000), np.uint8),
+        ((1000, 1), np.uint16),
+        ((777, 1031), np.uint16),
+        ((300, 517, 3), np.uint8),
+        ((2048, 2448, 3), np.uint8),
+    ],
+)
+def test_tiled_rotation_equals_numpy_rot90(shape, dtype):
+    img = _random(shape, dtype, seed=sum(shape))
+    rot = rotate_ccw(img)
+    assert np.array_equal(rot, np.rot90(img, 1))
+    assert rot.dtype == img.dtype and rot.flags.c_contiguous and rot.flags.writeable
+
+
+def test_rotation_of_a_read_only_spool_buffer():
+    buf = _random((600, 700, 3), np.uint8, seed=3).tobytes()
+    img = np.frombuffer(buf, np.uint8).reshape(600, 700, 3)  # as SpoolFrame.array() gives it
+    assert np.array_equal(rotate_ccw(img), np.rot90(img, 1))
+
+
+@pytest.mark.parametrize(
+    "fmt,shape,dtype",
+    [
+        ("Mono8", (2448, 2048), np.uint8),
+        ("Mono16", (2448, 2048), np.uint16),
+        ("RGB8", (2448, 2048, 3), np.uint8),
+        ("Mono8", (37, 50), np.uint8),
+        ("Mono16", (5, 3000), np.uint16),
+        ("RGB8", (100, 3), np.uint8),
+        *((p, (2448, 2048), np.uint8) for p in BAYER),
+        ("BayerRG8", (51, 37), np.uint8),  # odd sides: the last row/column is no whole block
+        ("BayerGB8", (2, 9), np.uint8),
+        ("BayerBG8", (1, 9), np.uint8),  # not one whole block
+    ],
+)
+@pytest.mark.parametrize("longest", [16, 100, 256, 5000])
+def test_decimated_thumbnail_equals_the_full_frame_definition(fmt, shape, dtype, longest):
+    img = _random(shape, dtype, seed=len(fmt) + longest)
+    got = thumbnail(img, fmt, longest)
+    want = _reference_thumbnail(img, fmt, longest)
+    assert got.dtype == np.uint8 and got.flags.c_contiguous
+    assert got.shape == want.shape and np.array_equal(got, want)
