@@ -1,93 +1,299 @@
-"""Benchmark: the encoder-worker's encode path vs a bare imagecodecs.jpegxl_encode call (prints, asserts nothing).
+"""Benchmark, target 1: the encoder-worker's whole path per frame against a direct libjxl call.
 
-Same 2448x2048 Mono8 frame and settings on both sides, effort 1/3/7, lossless and lossy (distance 1):
-  direct  = imagecodecs.jpegxl_encode(frame)                                (no rotation, no thumbnail)
-  encode  = encoder_worker.encode.encode_frame (rotate 90° CCW + JPEG XL + JPEG thumbnail)
-  worker  = spool.parse + encode_frame + two durable atomic writes (what one frame costs the worker,
-            minus MQTT)
-Ratio = path throughput / direct throughput (1.0 = no overhead).
-Run: .venv/bin/python benchmarks/encoder_bench.py [--threads N] [--min-seconds S]
+Same 2448x2048 frame (the rig's sensor), same settings and threads on both sides:
+  direct  imagecodecs.jpegxl_encode(frame)                        (libjxl alone, no rotation)
+  path    what the worker does for one frame, with the worker's own functions: claim and read the spool
+          file (tmpfs), parse, encode_frame (rotate 90 deg CCW, JPEG XL, thumbnail), two durable atomic
+          writes (disk), the stored event published to a real Mosquitto and its PUBACK awaited, the spool
+          file deleted
+  service the real encoder-worker process fed frames through the spool and frame events (a few modes)
+Ratio = direct time / path time (1.0 = the path costs nothing over libjxl). The two sides run
+interleaved and each keeps its best time, so a load change hits both alike. Lossless effort 1/3/7 and
+lossy distance 1 effort 1/3/7 on Mono8; Mono16 and RGB8 at effort 1 and 3.
+
+usage: .venv/bin/python benchmarks/encoder_bench.py [--threads 2] [--min-seconds 1.5]
 """
 
 from __future__ import annotations
 
-import argparse
-import platform
-import tempfile
+import os
 import time
+from pathlib import Path
 
 import imagecodecs
 import numpy as np
+from _report import Report, suite_args
+from _rig import BenchClient, Broker, Stack, remove, rig_config, workdir
+from _stats import best_of
 
 from encoder_worker import spool
-from encoder_worker.encode import EncoderSettings, encode_frame
-from encoder_worker.files import atomic_write, output_paths
+from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
+from encoder_worker.files import Claim, atomic_write, fsync_dir, output_paths
+from encoder_worker.imaging import rotate_ccw, thumbnail
+from fgc_common.bus import Bus
+from fgc_common.config import BrokerSettings
+from fgc_common.registry import EventType
 
 W, H = 2448, 2048
+MONO8 = [(True, 1), (True, 3), (True, 7), (False, 1), (False, 3), (False, 7)]
+OTHERS = [(True, 1), (True, 3), (False, 3)]
+MODES = [("Mono8", ll, e) for ll, e in MONO8] + [(f, ll, e) for f in ("Mono16", "RGB8") for ll, e in OTHERS]
+SERVICE_MODES = [("Mono8", True, 1), ("Mono8", True, 3)]
+STAGES = ("read", "parse", "encode_frame", "write_jxl", "write_thumb", "announce", "delete")
 
 
-def scene(seed: int = 0) -> np.ndarray:
-    """A camera-like frame: smooth shading, some edges, sensor noise (pure noise would not compress)."""
+def scene(fmt: str, seed: int = 0) -> np.ndarray:
+    """A camera-like frame: smooth shading, edges, sensor noise (pure noise would not compress)."""
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:H, 0:W].astype(np.float32)
     img = 90 + 60 * np.sin(x / 150.0) * np.cos(y / 110.0) + 40 * ((x // 200 + y // 200) % 2)
     img += rng.normal(0, 3.0, img.shape)
-    return np.clip(img, 0, 255).astype(np.uint8)
+    if fmt == "Mono16":
+        return np.clip(img * 256, 0, 65535).astype(np.uint16)
+    mono = np.clip(img, 0, 255).astype(np.uint8)
+    if fmt == "RGB8":
+        return np.ascontiguousarray(np.stack([mono, np.roll(mono, 40, axis=1), mono[::-1]], axis=-1))
+    return mono
 
 
-def timed(fn, min_seconds: float, min_reps: int = 3) -> float:
-    """Seconds per call (best of the runs, after one warm-up)."""
-    fn()
-    best, total, reps = float("inf"), 0.0, 0
-    while reps < min_reps or total < min_seconds:
-        t0 = time.perf_counter()
-        fn()
-        dt = time.perf_counter() - t0
-        best, total, reps = min(best, dt), total + dt, reps + 1
-    return best
+class WorkerPath:
+    """One frame through the worker's steps, each timed; the spool file is written untimed beforehand."""
+
+    def __init__(self, img: np.ndarray, fmt: str, settings: EncoderSettings, spool_dir: Path, out: Path, bus: Bus):
+        self.img, self.fmt, self.settings = img, fmt, settings
+        self.spool_dir, self.out, self.bus = spool_dir, out, bus
+        self.pixels = spool.pixel_bytes(img, fmt)
+        self.n = 0
+        self.stages: dict[str, list[float]] = {s: [] for s in STAGES}
+
+    def prepare(self) -> Path:
+        self.n += 1
+        header = spool.make_header(f"bench-{self.n}", "cam0", self.img, self.fmt, unix_ms=1_800_000_000_000 + self.n)
+        return spool.write(self.spool_dir, header, self.pixels)
+
+    def __call__(self, path: Path) -> None:
+        t = [time.perf_counter()]
+        claim = Claim.take(path)
+        assert claim is not None
+        blob = claim.read()
+        t.append(time.perf_counter())
+        frame = spool.parse(blob, path.name)
+        t.append(time.perf_counter())
+        enc = encode_frame(frame, self.settings)
+        t.append(time.perf_counter())
+        jxl, thumb = output_paths(self.out, frame.label, frame.header["unix_ms"])
+        atomic_write(jxl, enc.jxl)
+        t.append(time.perf_counter())
+        atomic_write(thumb, enc.thumbnail)
+        t.append(time.perf_counter())
+        info = self.bus.publish(
+            EventType.IMAGE_STORED, stored_event(frame, enc, str(jxl), str(thumb)), wait_s=10, label="cam0"
+        )
+        assert info.is_published()
+        t.append(time.perf_counter())
+        claim.delete()
+        claim.release()
+        t.append(time.perf_counter())
+        for name, a, b in zip(STAGES, t, t[1:]):
+            self.stages[name].append(b - a)
+        jxl.unlink()
+        thumb.unlink()
+
+
+def service_throughput(
+    work: Path, broker: Broker, img: np.ndarray, fmt: str, lossless: bool, effort: int, threads: int, frames: int
+) -> float:
+    """Frames/s of the real encoder-worker process: every frame in the spool and announced at once."""
+    sub = work / f"svc-{fmt}-{effort}"
+    config = rig_config(sub, broker, encoder_worker={"lossless": lossless, "effort": effort, "threads": threads})
+    spool_dir = sub / "run" / "spool"
+    spool_dir.mkdir(parents=True, exist_ok=True)
+    stack = Stack(config, sub / "logs")
+    bus = BenchClient(broker.host, broker.port, client_id=f"bench-enc-{effort}")
+    pixels = spool.pixel_bytes(img, fmt)
+    try:
+        stack.start("encoder_worker")
+        bus.wait(
+            lambda: any(
+                m.data.get("state") == "online" and "encoder" in m.data.get("service", "")
+                for m in bus.by_type.get("fgc.service.status.v1", [])
+            ),
+            30,
+            "encoder online",
+        )
+        t0 = time.monotonic()
+        for i in range(frames):
+            header = spool.make_header(f"svc-{effort}-{i}", "cam0", img, fmt, unix_ms=1_800_000_100_000 + i)
+            path = spool.write(spool_dir, header, pixels)
+            keys = (
+                "capture_id",
+                "label",
+                "width",
+                "height",
+                "pixel_format",
+                "unix_ms",
+                "yaw_deg",
+                "pitch_deg",
+                "frame_id",
+            )
+            bus.send(
+                "fgc/rig1/camera/cam0/frame",
+                "fgc.camera.frame.v1",
+                {"spool_path": str(path), **{k: header[k] for k in keys}},
+            )
+        bus.wait(lambda: len(bus.by_type.get("fgc.image.stored.v1", [])) >= frames, 60 + frames * 10, "stored")
+        first_done = bus.of("fgc.image.stored.v1")[0].at
+        last = bus.of("fgc.image.stored.v1")[-1].at
+        # from the first stored to the last: the steady per-frame rate, not the process's warm-up
+        return (frames - 1) / (last - first_done) if frames > 1 else 1 / (last - t0)
+    finally:
+        bus.close()
+        stack.stop_all()
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    """atomic_write without its directory sync (the proposal measured: one sync for all files of a frame)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        os.write(fd, data)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+
+
+def write_policies(out: Path, jxl_bytes: int, scale: float) -> dict[str, float]:
+    """The worker's two durable writes of one frame as now (each file: fsync, rename, directory fsync)
+    against one directory fsync for both, on the same disk."""
+    out.mkdir(parents=True, exist_ok=True)
+    jxl, thumb = os.urandom(jxl_bytes), os.urandom(20_000)
+
+    def as_now() -> None:
+        atomic_write(out / "a.jxl", jxl)
+        atomic_write(out / "a.thumb.jpg", thumb)
+
+    def one_dirsync() -> None:
+        _write_synced(out / "b.jxl", jxl)
+        _write_synced(out / "b.thumb.jpg", thumb)
+        fsync_dir(out)
+
+    t = best_of({"as_now": as_now, "one_dirsync": one_dirsync}, 1.0 * scale, 10)
+    return {f"{k}_ms": round(min(v["wall"]) * 1000, 2) for k, v in t.items()} | {
+        f"{k}_p50_ms": round(sorted(v["wall"])[len(v["wall"]) // 2] * 1000, 2) for k, v in t.items()
+    }
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = suite_args(__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--min-seconds", type=float, default=2.0)
+    ap.add_argument("--min-seconds", type=float, default=1.5)
     args = ap.parse_args()
-    img = scene()
-    header = spool.make_header("bench", "cam0", img, "Mono8")
-    blob = spool.serialize(header, spool.pixel_bytes(img, "Mono8"))
-    mp = W * H / 1e6
+    rep = Report("encoder")
+    work = workdir("encoder")  # on disk: the durable writes go where data/ would be
+    spool_dir = workdir("encoder-spool", shm=True)
+    broker = Broker(work / "mosquitto").start()
+    bus = Bus(BrokerSettings(host=broker.host, port=broker.port), "rig1", "encoder_worker_bench")
+    bus.start(wait_s=10)
     print(
-        f"{imagecodecs.jpegxl_version()}, imagecodecs {imagecodecs.__version__}, numpy {np.__version__}, "
-        f"{platform.processor() or platform.machine()}, threads={args.threads}, frame {W}x{H} Mono8 ({mp:.1f} MP)"
+        f"{imagecodecs.jpegxl_version()}, imagecodecs {imagecodecs.__version__}, threads={args.threads}, "
+        f"{W}x{H} frames, spool {spool_dir}, output {work}"
     )
-    print(
-        f"{'mode':>8} {'effort':>6} {'bytes':>9} {'direct fps':>10} {'encode fps':>10} {'ratio':>6} {'worker fps':>10} "
-        f"{'ratio':>6} {'MP/s':>6}"
-    )
-    with tempfile.TemporaryDirectory() as out:
-        for lossless, effort in [(True, 1), (True, 3), (True, 7), (False, 1), (False, 3), (False, 7)]:
-            settings = EncoderSettings(
-                lossless=lossless, effort=effort, distance=1.0, threads=args.threads, thumbnail_px=256
+    results = {}
+    try:
+        for fmt, lossless, effort in MODES:
+            img = scene(fmt)
+            settings = EncoderSettings(lossless=lossless, effort=effort, distance=1.0, threads=args.threads)
+            params = settings.jxl_params(fmt)
+            path = WorkerPath(img, fmt, settings, spool_dir, work / "data", bus)
+            slow = effort >= 7 or (effort >= 3 and fmt == "RGB8")
+            t = best_of(
+                {"direct": lambda: imagecodecs.jpegxl_encode(img, **params), "path": (path.prepare, path)},
+                min_seconds=args.min_seconds * args.scale,
+                min_reps=2 if slow else 3,
             )
-            params = settings.jxl_params("Mono8")
+            direct, whole = min(t["direct"]["wall"]), min(t["path"]["wall"])
+            cpu_ratio = min(t["direct"]["cpu"]) / min(t["path"]["cpu"])
+            rot = min(best_of({"r": lambda: rotate_ccw(img)}, 0.2, 5)["r"]["wall"])
+            rotated = rotate_ccw(img)
+            jpeg = lambda: imagecodecs.jpeg8_encode(thumbnail(rotated, fmt, 256), level=80)  # noqa: E731
+            thumb = min(best_of({"t": jpeg}, 0.1, 5)["t"]["wall"])
+            name = f"{fmt} {'lossless' if lossless else 'd=1'} e{effort}"
+            key = f"encode.{fmt.lower()}.{'lossless' if lossless else 'd1'}.e{effort}"
+            stages = {s: round(min(v) * 1000, 2) for s, v in path.stages.items()}
+            encode = min(path.stages["encode_frame"])
             size = len(imagecodecs.jpegxl_encode(img, **params))
-
-            def worker_path() -> None:
-                frame = spool.parse(blob, "bench.cam0.frame")
-                enc = encode_frame(frame, settings)
-                jxl, thumb = output_paths(out, "cam0", header["unix_ms"])
-                atomic_write(jxl, enc.jxl)
-                atomic_write(thumb, enc.thumbnail)
-
-            direct = timed(lambda: imagecodecs.jpegxl_encode(img, **params), args.min_seconds)
-            encode = timed(
-                lambda: encode_frame(spool.SpoolFrame(header, blob[-img.size :]), settings), args.min_seconds
-            )
-            worker = timed(worker_path, args.min_seconds)
+            results[key] = {
+                "direct_ms": round(direct * 1000, 1),
+                "path_ms": round(whole * 1000, 1),
+                "ratio": round(direct / whole, 3),
+                "encode_frame_ratio": round(direct / encode, 3),
+                "cpu_ratio": round(cpu_ratio, 3),
+                "rotate_ms": round(rot * 1000, 2),
+                "thumbnail_ms": round(thumb * 1000, 2),
+                "stages_best_ms": stages,
+                "bytes": size,
+                "reps": len(t["direct"]["wall"]),
+            }
             print(
-                f"{'lossless' if lossless else 'd=1.0':>8} {effort:>6} {size:>9} {1 / direct:>10.2f} {1 / encode:>10.2f} {direct / encode:>6.2f} "
-                f"{1 / worker:>10.2f} {direct / worker:>6.2f} {mp / worker:>6.1f}"
+                f"  {name:22} libjxl {direct * 1000:7.1f} ms  path {whole * 1000:7.1f} ms  ratio {direct / whole:.2f}"
+                f"  (encode_frame only {direct / encode:.2f}, CPU time {cpu_ratio:.2f}; rotate {rot * 1000:.1f}, "
+                f"thumbnail {thumb * 1000:.1f}; best stages {stages})",
+                flush=True,
             )
+            rep.add(
+                f"{key}.ratio",
+                f"encode {name}: path / libjxl",
+                direct / whole,
+                "",
+                1,
+                f"libjxl {direct * 1000:.0f} ms",
+                direct / whole,
+                ">= 0.95",
+                direct / whole >= 0.95,
+                f"path {whole * 1000:.0f} ms; CPU-time ratio {cpu_ratio:.2f}",
+            )
+        writes = write_policies(work / "data", results["encode.mono8.lossless.e1"]["bytes"], args.scale)
+        results["writes"] = writes
+        print(f"  the two durable writes of one frame: {writes}")
+        rep.add(
+            "encode.writes.one_dirsync",
+            "  writes with one directory sync / as now",
+            writes["one_dirsync_ms"],
+            "ms",
+            None,
+            f"as now {writes['as_now_ms']:.1f} ms",
+            writes["one_dirsync_ms"] / writes["as_now_ms"],
+        )
+        for fmt, lossless, effort in SERVICE_MODES:
+            img = scene(fmt)
+            key = f"encode.{fmt.lower()}.{'lossless' if lossless else 'd1'}.e{effort}"
+            frames = max(3, round((30 if effort == 1 else 8) * args.scale))
+            fps = service_throughput(work, broker, img, fmt, lossless, effort, args.threads, frames)
+            direct_ms = results[key]["direct_ms"]
+            ratio = 1000.0 / direct_ms / fps
+            results[key]["service_fps"] = round(fps, 2)
+            print(f"  service {fmt} lossless e{effort}: {fps:.1f} frames/s = ratio {ratio:.2f} ({frames} frames)")
+            rep.add(
+                f"{key}.service_ratio",
+                f"  the real worker process, {fmt} lossless e{effort}",
+                ratio,
+                "",
+                1,
+                f"libjxl {1000 / direct_ms:.1f} fps",
+                ratio,
+                ">= 0.95",
+                ratio >= 0.95,
+                f"{fps:.1f} frames/s",
+            )
+    finally:
+        bus.stop()
+        broker.stop()
+        remove(work)
+        remove(spool_dir)
+    rep.detail("modes", results)
+    rep.detail("threads", args.threads)
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

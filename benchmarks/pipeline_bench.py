@@ -1,139 +1,368 @@
-"""Benchmark (figures only, asserts nothing about time): trigger -> CamEvent latency with four cameras.
+"""Benchmark, target 3: trigger -> CamEvent at full resolution, with a per-stage breakdown, and the ceiling.
 
-A real Mosquitto, four Aravis fake cameras on 127.0.0.31..34, the C++ camera-service and one
-encoder-worker (lossless, effort 3, as config/sim.toml) run as real processes. Triggers are sent one
-at a time, as the scheduler does; for each camera the time from publishing fgc.camera.trigger.v1 to
-receiving its fgc.image.stored.v1 is taken, and p50/p99 printed per camera and over all.
+Real processes: Mosquitto, four Aravis fake cameras at 2048x2048 (the fake camera's largest frame;
+Mono8, Mono8, Mono16, RGB8 as config/sim.toml), the C++ camera-service (spool on tmpfs), one and then two
+encoder-workers (lossless effort 3, output on disk).
+  camera    the camera-service alone (this client deletes each spool file when its frame event comes):
+            trigger -> frame event per camera, frames/s with two captures in flight, its memory against
+            its stream buffers (4 per camera) x frame size
+  captures  one trigger at a time, as the scheduler sends them: trigger -> the capture's last CamEvent,
+            and per frame trigger -> frame in spool -> encode start -> stored -> announced from the events'
+            own timestamps; held against the target's bound, 1.2 x (slowest camera delivery + the capture's
+            encode time / workers), per capture
+  ceiling   motor-sim, gateway and scheduler drive zero-length moves (one waypoint, settle 0, interval
+            0.01 s) for a while: captures per minute triggered and stored
 
-usage: .venv/bin/python benchmarks/pipeline_bench.py [--triggers 40] [--width 640] [--height 480]
+usage: .venv/bin/python benchmarks/pipeline_bench.py [--captures 8] [--ceiling-s 20]
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
-import tempfile
+import os
 import time
-import tomllib
-from pathlib import Path
+from datetime import datetime
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from _report import Report, scaled, suite_args
+from _rig import (
+    CAMERA_BINARY,
+    BenchClient,
+    Broker,
+    Msg,
+    Stack,
+    camera_tables,
+    memory_mib,
+    remove,
+    rig_config,
+    skip_reason,
+    start_fake_cameras,
+    workdir,
+)
+from _stats import fmt_summary, summary
 
-from _stats import percentile  # noqa: E402
-
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml  # noqa: E402
-from tests.fixtures.broker import Broker  # noqa: E402
-from tests.fixtures.bus_probe import Probe  # noqa: E402
-from tests.fixtures.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402
-from tests.fixtures.stack import COMMANDS, Stack  # noqa: E402
-
-FORMATS = ("Mono8", "Mono8", "Mono16", "RGB8")  # as config/sim.toml
+FORMATS = ["Mono8", "Mono8", "Mono16", "RGB8"]
+BYTES_PER_PIXEL = {"Mono8": 1, "Mono16": 2, "RGB8": 3}
+SIDE = 2048
+STREAM_BUFFERS = 4  # kStreamBuffers, services/camera_service/src/camera_worker.cpp
+LABELS = [f"cam{i}" for i in range(4)]
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--triggers", type=int, default=40)
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--height", type=int, default=480)
+def envelope_ms(m: Msg) -> float:
+    return datetime.fromisoformat(m.env["time"].replace("Z", "+00:00")).timestamp() * 1000.0
+
+
+def trigger(bus: BenchClient, cid: str) -> float:
+    """Publish a trigger; returns its wall-clock time in ms."""
+    at = time.time() * 1000.0
+    bus.send(
+        "fgc/rig1/camera/cmd/trigger",
+        "fgc.camera.trigger.v1",
+        {"capture_id": cid, "unix_ms": int(at), "yaw_deg": 0.0, "pitch_deg": 0.0},
+    )
+    return at
+
+
+def by_capture(msgs: list[Msg]) -> dict[str, list[Msg]]:
+    out: dict[str, list[Msg]] = {}
+    for m in msgs:
+        out.setdefault(m.data.get("capture_id"), []).append(m)
+    return out
+
+
+def finished(bus: BenchClient, cid: str, event_type: str) -> bool:
+    got = {m.data["label"] for m in bus.by_type.get(event_type, []) if m.data.get("capture_id") == cid}
+    failed = [m for m in bus.by_type.get("fgc.error.v1", []) if m.data.get("capture_id") == cid]
+    return len(got) + len(failed) >= len(LABELS)
+
+
+# ---- phase 1: the camera-service alone ----------------------------------------------------------------
+def camera_phase(bus: BenchClient, pid: int, triggers: int, seconds: float) -> dict:
+    def drain(m: Msg) -> None:
+        if m.type == "fgc.camera.frame.v1":
+            try:
+                os.unlink(m.data["spool_path"])
+            except OSError:
+                pass
+
+    bus.hooks.append(drain)
+    rss_idle = memory_mib(pid)
+    sent = {}
+    for i in range(triggers):
+        cid = f"cam-{i}"
+        sent[cid] = trigger(bus, cid)
+        bus.wait(lambda: finished(bus, cid, "fgc.camera.frame.v1"), 15, f"frames of {cid}")
+    lat = {lb: [] for lb in LABELS}
+    for cid, frames in by_capture(bus.of("fgc.camera.frame.v1")).items():
+        for f in frames:
+            if cid in sent:
+                lat[f.data["label"]].append(f.wall_ms - sent[cid])
+    t0, n, inflight = time.monotonic(), 0, []
+    while time.monotonic() - t0 < seconds:
+        cid = f"tp-{n}"
+        trigger(bus, cid)
+        inflight.append(cid)
+        n += 1
+        if len(inflight) >= 2:
+            first = inflight.pop(0)
+            bus.wait(lambda: finished(bus, first, "fgc.camera.frame.v1"), 15, f"frames of {first}")
+    for cid in inflight:
+        bus.wait(lambda: finished(bus, cid, "fgc.camera.frame.v1"), 15, f"frames of {cid}")
+    elapsed = time.monotonic() - t0
+    frames = sum(1 for m in bus.of("fgc.camera.frame.v1") if m.data["capture_id"].startswith("tp-"))
+    bus.hooks.remove(drain)
+    return {
+        "latency": {lb: summary(v) for lb, v in lat.items()},
+        "all": summary([x for v in lat.values() for x in v]),
+        "frames_per_s": round(frames / elapsed, 2),
+        "mb_per_s": round(frames / elapsed * sum(BYTES_PER_PIXEL[f] for f in FORMATS) / 4 * SIDE * SIDE / 1e6, 1),
+        "rss_idle": rss_idle,
+        "rss_after": memory_mib(pid),
+        "errors": len(bus.of("fgc.error.v1")),
+    }
+
+
+# ---- phase 2: sequential captures through the encoder-workers -----------------------------------------------
+def capture_phase(bus: BenchClient, workers: int, captures: int) -> dict:
+    sent: dict[str, float] = {}
+    for i in range(captures):
+        cid = f"w{workers}-{i}"
+        sent[cid] = trigger(bus, cid)
+        bus.wait(lambda: finished(bus, cid, "fgc.image.stored.v1"), 60, f"CamEvents of {cid}")
+    frames = by_capture([m for m in bus.of("fgc.camera.frame.v1") if m.data["capture_id"] in sent])
+    stored = by_capture([m for m in bus.of("fgc.image.stored.v1") if m.data["capture_id"] in sent])
+    stages = {k: [] for k in ("delivery", "queue", "encode_write", "announce")}
+    e2e, bounds, ratios, per_format = [], [], [], {}
+    for cid, t0 in sent.items():
+        spool_at = {f.data["label"]: envelope_ms(f) for f in frames.get(cid, [])}
+        cams = stored.get(cid, [])
+        if len(cams) < len(LABELS):
+            continue
+        busy = []
+        for s in cams:
+            d, lb = s.data, s.data["label"]
+            start = d.get("encode_started_unix_ms")
+            stored_at = envelope_ms(s)
+            delivery = spool_at.get(lb, float("nan")) - t0
+            stages["delivery"].append(delivery)
+            if start is not None:
+                stages["queue"].append(start - spool_at.get(lb, float("nan")))
+                stages["encode_write"].append(stored_at - start)
+                busy.append(stored_at - start)
+                per_format.setdefault(d["source_pixel_format"], []).append(stored_at - start)
+            stages["announce"].append(s.wall_ms - stored_at)
+        last = max(s.wall_ms for s in cams) - t0
+        e2e.append(last)
+        if len(busy) == len(LABELS):
+            bound = max(spool_at[lb] - t0 for lb in LABELS if lb in spool_at) + sum(busy) / workers
+            bounds.append(bound)
+            ratios.append(last / bound)
+    return {
+        "e2e": summary(e2e),
+        "bound": summary(bounds),
+        "ratio": summary(ratios, 3),
+        "stages": {k: summary(v) for k, v in stages.items()},
+        "encode_write_by_format": {k: summary(v) for k, v in per_format.items()},
+    }
+
+
+# ---- phase 3: the scheduler's loop with zero-length moves -------------------------------------------------
+def ceiling_phase(bus: BenchClient, stack: Stack, seconds: float) -> dict:
+    for name in ("motor_sim", "motor_gateway", "scheduler"):
+        stack.start(name)
+    bus.wait(lambda: len(bus.by_type.get("fgc.camera.trigger.v1", [])) >= 2, 60, "the scheduler's first captures")
+    time.sleep(min(5.0, seconds / 4))  # let the encoders' backlog build: the steady state is encode-bound
+    t0, wall0 = time.monotonic(), time.time() * 1000
+    n_trig = len(bus.of("fgc.camera.trigger.v1"))
+    time.sleep(seconds)
+    elapsed = time.monotonic() - t0
+    wall1 = wall0 + elapsed * 1000
+    triggers = len(bus.of("fgc.camera.trigger.v1")) - n_trig
+    stored = [m for m in bus.of("fgc.image.stored.v1") if wall0 <= m.wall_ms <= wall1]
+    for name in ("scheduler", "motor_gateway", "motor_sim"):
+        stack.stop(name)
+    return {
+        "seconds": round(elapsed, 1),
+        "triggers_per_min": round(triggers / elapsed * 60, 1),
+        "stored_captures_per_min": round(len(stored) / len(LABELS) / elapsed * 60, 1),
+    }
+
+
+def main() -> None:
+    ap = suite_args(__doc__.splitlines()[0])
+    ap.add_argument("--captures", type=int, default=8)
+    ap.add_argument("--ceiling-s", type=float, default=20.0)
     args = ap.parse_args()
-    binary = Path(COMMANDS["camera_service"][0])
-    reason = skip_reason() or (None if binary.exists() else f"{binary} not built")
+    rep = Report("pipeline")
+    reason = skip_reason() or (None if CAMERA_BINARY.exists() else f"{CAMERA_BINARY} not built")
     if reason:
-        print(f"pipeline benchmark skipped: {reason}")
-        return 0
-    work = Path(tempfile.mkdtemp(prefix="fgc-bench-pipeline-"))
+        rep.add("pipeline.skipped", f"pipeline not measured: {reason}", None)
+        rep.write(args.json)
+        return
+    work, shm = workdir("pipeline"), workdir("pipeline-spool", shm=True)
     broker = Broker(work / "mosquitto").start()
     cams = start_fake_cameras(4, first=31, serial_prefix="FGC-PIPE-", logdir=work / "logs")
-    cfg = tomllib.loads(SIM_CONFIG.read_text())
-    cameras = [
-        {
-            "label": f"cam{i}",
-            "device_id": c.host,
-            "pixel_format": fmt,
-            "width": args.width,
-            "height": args.height,
-            "offset_x": 0,
-            "offset_y": 0,
-            "exposure_us": 2000.0,
-            "gain_db": 0.0,
-            "packet_size": 1400,
-            "inter_packet_delay": 0,
-            "frame_timeout_ms": 3000,
-        }
-        for i, (c, fmt) in enumerate(zip(cams, FORMATS))
-    ]
-    cfg = _deep_merge(
-        cfg,
-        {
-            "broker": {"host": broker.host, "port": broker.port},
-            "logging": {"level": "WARNING"},
-            "camera_service": {
-                "spool_dir": str(work / "spool"),
-                "schema_dir": str(REPO / "schemas"),
-                "cameras": cameras,
-            },
-            "encoder_worker": {"spool_dir": str(work / "spool"), "output_dir": str(work / "data"), "instance": "bench"},
+    spool_dir = shm / "spool"
+    config = rig_config(
+        work,
+        broker,
+        camera_service={
+            "spool_dir": str(spool_dir),
+            "cameras": camera_tables([c.host for c in cams], FORMATS, SIDE, SIDE),
+        },
+        encoder_worker={"spool_dir": str(spool_dir), "effort": 3, "lossless": True, "threads": 2},
+        motor_sim={"telemetry_hz": 100, "yaw": {"standstill_ms": 0}, "pitch": {"standstill_ms": 0}},
+        scheduler={
+            "interval_s": 0.01,
+            "settle_ms": 0,
+            "restore_state": False,
+            "restore_wait_s": 0.0,
+            "trigger_timeout_s": 20.0,
+            "grid": {"yaw_deg": [0.0], "pitch_deg": [0.0]},
         },
     )
-    config = work / "bench.toml"
-    config.write_text(dump_toml(cfg))
     stack = Stack(config, work / "logs")
-    probe = None
+    env2 = dict(os.environ, FGC_ENCODER_WORKER__INSTANCE="bench2")
+    second = Stack(config, work / "logs2", env=env2)
+    bus = BenchClient(broker.host, broker.port, client_id="bench-pipeline")
+    results: dict = {}
     try:
-        probe = Probe(broker.host, broker.port, client_id="fgc-bench-pipeline")
-        stack.start("encoder_worker")
-        stack.start("camera_service")
-        probe.wait_for(
-            lambda msgs: (
-                {m.data["label"] for m in msgs if m.type == "fgc.camera.status.v1" and m.data["online"]}
-                >= {c["label"] for c in cameras}
+        cam_proc = stack.start("camera_service")
+        time.sleep(0.3)
+        results["camera_rss_at_start"] = memory_mib(cam_proc.pid)  # before it opened any camera
+        bus.wait(
+            lambda: (
+                {m.data["label"] for m in bus.by_type.get("fgc.camera.status.v1", []) if m.data["online"]}
+                >= set(LABELS)
             ),
-            30,
+            60,
             "4 cameras online",
         )
-        probe.wait_type("fgc.service.status.v1", where=lambda m: "encoder_worker" in m.topic, timeout=30)
-        latency: dict[str, list[float]] = {c["label"]: [] for c in cameras}
-        failed = 0
-        for i in range(args.triggers):
-            cid = f"bench-{i}"
-            sent = time.monotonic()
-            probe.send(
-                "fgc/rig1/camera/cmd/trigger",
-                "fgc.camera.trigger.v1",
-                {"capture_id": cid, "unix_ms": int(time.time() * 1000) + i, "yaw_deg": 0.0, "pitch_deg": 0.0},
+        results["camera_rss_online"] = memory_mib(cam_proc.pid)
+        results["camera"] = camera_phase(bus, cam_proc.pid, scaled(20, args.scale, 3), 8 * args.scale)
+        for workers in (1, 2):
+            stack.start("encoder_worker")
+            if workers == 2:
+                second.start("encoder_worker")
+            bus.wait(
+                lambda: (
+                    sum(
+                        1
+                        for m in bus.by_type.get("fgc.service.status.v1", [])
+                        if m.data.get("service", "").startswith("encoder_worker") and m.data["state"] == "online"
+                    )
+                    >= workers
+                ),
+                30,
+                f"{workers} encoder-workers online",
             )
-            try:
-                got = probe.wait_type(
-                    "fgc.image.stored.v1", count=4, timeout=20, where=lambda m: m.data["capture_id"] == cid
-                )
-            except AssertionError:
-                failed += 1
-                continue
-            for m in got:
-                latency[m.data["label"]].append((m.at - sent) * 1000)
-        everything = [v for vs in latency.values() for v in vs]
-        print(
-            f"pipeline: trigger -> CamEvent, {args.triggers} triggers, 4 cameras {args.width}x{args.height} "
-            f"({', '.join(FORMATS)}), lossless effort {cfg['encoder_worker']['effort']}, one encoder-worker"
-        )
-        for label, vs in latency.items():
-            print(
-                f"  {label} ({cameras[int(label[3:])]['pixel_format']}): p50 {percentile(vs, 50):.0f} ms  "
-                f"p99 {percentile(vs, 99):.0f} ms  (n={len(vs)})"
-            )
-        print(
-            f"  all cameras: p50 {percentile(everything, 50):.0f} ms  p99 {percentile(everything, 99):.0f} ms; "
-            f"captures incomplete after 20 s: {failed}"
-        )
+            res = capture_phase(bus, workers, scaled(args.captures, args.scale, 3))
+            res["ceiling"] = ceiling_phase(bus, stack, args.ceiling_s * args.scale)
+            results[f"workers_{workers}"] = res
+            second.stop_all()
+            stack.stop("encoder_worker")
+            for p in spool_dir.glob("*.frame"):  # the ceiling's backlog: not part of the next phase
+                p.unlink()
+        results["camera"]["rss_end"] = memory_mib(cam_proc.pid)
     finally:
-        if probe is not None:
-            probe.close()
+        bus.close()
+        second.stop_all()
         stack.stop_all()
         cams.stop_all()
         broker.stop()
-    return 0
+        remove(work)
+        remove(shm)
+    report(rep, results)
+    rep.write(args.json)
+
+
+def report(rep: Report, r: dict) -> None:
+    c = r["camera"]
+    payload = sum(BYTES_PER_PIXEL[f] * SIDE * SIDE for f in FORMATS) / 2**20
+    print(f"camera-service alone, 4 x {SIDE}x{SIDE} ({', '.join(FORMATS)}):")
+    print(f"  trigger -> frame event, all cameras: {fmt_summary(c['all'])}")
+    for lb, s in c["latency"].items():
+        print(f"    {lb}: {fmt_summary(s)}")
+    print(f"  {c['frames_per_s']} frames/s with two captures in flight ({c['mb_per_s']} MB/s)")
+    buffers = STREAM_BUFFERS * payload
+    m0, m1, end = r["camera_rss_at_start"], r["camera_rss_online"], c["rss_end"]
+    print(
+        f"  RSS {m0['rss']} MiB at start, {m1['rss']} MiB with 4 cameras streaming, {c['rss_idle']['rss']} before "
+        f"the first frame, {end['rss']} MiB at the end (anon {end['anon']}, file {end['file']}, shmem "
+        f"{end['shmem']}; peak {end['peak']}); stream buffers {STREAM_BUFFERS} x {payload:.0f} MiB a set of "
+        f"frames = {buffers:.0f} MiB"
+    )
+    rep.add(
+        "pipeline.camera.trigger_frame.p99",
+        "trigger -> frame in spool p99 (camera alone)",
+        c["all"]["p99"],
+        "ms",
+        3,
+        note=f"p50 {c['all']['p50']:.0f} ms",
+    )
+    rep.add(
+        "pipeline.camera.fps",
+        "  camera-service frames/s, 2 captures in flight",
+        c["frames_per_s"],
+        "/s",
+        3,
+        note=f"{c['mb_per_s']} MB/s",
+    )
+    rep.add(
+        "memory.camera_service.rss",
+        "camera-service RSS at full resolution",
+        c["rss_end"]["rss"],
+        "MiB",
+        5,
+        f"{m0['rss']:.0f} at start + buffers {buffers:.0f} MiB",
+        c["rss_end"]["rss"] / (m0["rss"] + buffers),
+        note=f"{STREAM_BUFFERS} buffers x 4 cameras; {m1['rss']:.0f} MiB once streaming",
+    )
+    for w in (1, 2):
+        x = r[f"workers_{w}"]
+        e, b, q = x["e2e"], x["bound"], x["ratio"]
+        print(f"{w} encoder-worker(s), lossless effort 3, {e['n']} captures one at a time:")
+        print(f"  trigger -> last CamEvent: {fmt_summary(e)}")
+        print(f"  bound (slowest delivery + encode time / {w}): {fmt_summary(b)}; ratio {fmt_summary(q, '')}")
+        for k, s in x["stages"].items():
+            print(f"    {k:13} {fmt_summary(s)}")
+        print(f"    encode+write by format: { {k: v['p50'] for k, v in x['encode_write_by_format'].items()} }")
+        cl = x["ceiling"]
+        print(
+            f"  ceiling, zero-length moves: {cl['triggers_per_min']} triggers/min, {cl['stored_captures_per_min']} "
+            f"captures stored/min over {cl['seconds']} s"
+        )
+        rep.add(
+            f"pipeline.w{w}.e2e.p99",
+            f"trigger -> last CamEvent p99, {w} worker(s)",
+            e["p99"],
+            "ms",
+            3,
+            f"1.2 x bound p99 {1.2 * b['p99']:.0f} ms",
+            q["p99"] / 1.2 if q["p99"] == q["p99"] else None,
+            "<= 1.2 x bound",
+            q["p99"] <= 1.2,
+            f"p50 {e['p50']:.0f} ms; per-capture ratio p50 {q['p50']:.2f} p99 {q['p99']:.2f}",
+        )
+        for k in ("delivery", "queue", "encode_write", "announce"):
+            s = x["stages"][k]
+            rep.add(
+                f"pipeline.w{w}.stage.{k}",
+                f"  stage {k}, p50 (p99 in note)",
+                s["p50"],
+                "ms",
+                3,
+                note=f"p99 {s['p99']:.0f} ms",
+            )
+        rep.add(
+            f"pipeline.w{w}.ceiling",
+            f"  ceiling, captures stored/min, {w} worker(s)",
+            cl["stored_captures_per_min"],
+            "/min",
+            3,
+            f"{cl['triggers_per_min']:.0f} triggered/min",
+            note="zero-length moves",
+        )
+    rep.detail("pipeline", r)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
