@@ -55,8 +55,9 @@ lint: setup
 test: lint build test-cpp
 	.venv/bin/pytest -q tests
 
+# every benchmark suite, one table, bench/results.json (ARGS='--only settle' or '--scale 0.3' for a quick look)
 bench: build
-	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	$(PY) benchmarks/run.py $(ARGS)
 
 clean:
 	rm -rf build run .pytest_cache

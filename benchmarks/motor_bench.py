@@ -1,37 +1,31 @@
-"""Benchmark (figures, not pass/fail): motor cmd -> accepted latency over the bus, telemetry rate,
-gateway CPU, and a 30/20 deg move from accepted to settled, over pty and TCP.
+"""Benchmark (figures, not pass/fail): motor cmd -> accepted latency over the bus, the telemetry rate,
+and a 30/20 deg move from accepted to settled, over pty and TCP (motor-sim and motor-gateway as real
+processes). The CPU the telemetry path costs is in telemetry_bench.py.
 
-    .venv/bin/python benchmarks/motor_bench.py
+    .venv/bin/python benchmarks/motor_bench.py [--commands 30]
 
 The broker config (deploy/mosquitto/test.conf) sets `set_tcp_nodelay true`; see docs/motor.md.
 """
 
 from __future__ import annotations
 
-import os
-import statistics
-import sys
 import tempfile
 import time
 import tomllib
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _report import Report, scaled, suite_args
+from _rig import SIM_CONFIG, _deep_merge, dump_toml
+from _stats import summary
 
 import tests.fixtures.broker as fb
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.stack import Stack
 
 CMD = "fgc/rig1/motor/cmd"
 
 
-def cpu_s(pid: int) -> float:
-    f = open(f"/proc/{pid}/stat").read().split(")")[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def run(transport: str, tmp: Path) -> str:
+def run(transport: str, tmp: Path, commands: int) -> dict:
     b = fb.Broker(tmp / "mq").start()
     probe = Probe(b.host, b.port, client_id="bench-probe")
     over: dict = {
@@ -51,17 +45,16 @@ def run(transport: str, tmp: Path) -> str:
         st.start("motor_gateway")
         probe.wait_type("fgc.motor.telemetry.v1", timeout=20)
         lat = []
-        for i in range(50):
+        for i in range(commands):
             cid = f"b{i}"
             t0 = time.monotonic()
             probe.send(CMD, "fgc.motor.cmd.v1", {"command_id": cid, "action": "stop"})
             m = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data.get("command_id") == cid)[0]
             lat.append((m.at - t0) * 1000)
             time.sleep(0.1)  # the probe has no TCP_NODELAY: back-to-back sends would measure its Nagle
-        pid = st.procs["motor_gateway"].pid
-        c0, n0, w0 = cpu_s(pid), len(probe.of_type("fgc.motor.telemetry.v1")), time.monotonic()
-        time.sleep(5)
-        c1, n1, w1 = cpu_s(pid), len(probe.of_type("fgc.motor.telemetry.v1")), time.monotonic()
+        n0, w0 = len(probe.of_type("fgc.motor.telemetry.v1")), time.monotonic()
+        time.sleep(2)
+        n1, w1 = len(probe.of_type("fgc.motor.telemetry.v1")), time.monotonic()
         probe.send(CMD, "fgc.motor.cmd.v1", {"command_id": "mv", "action": "move", "yaw_deg": 30.0, "pitch_deg": 20.0})
         acc = probe.wait_type("fgc.motor.event.v1", where=lambda m: m.data.get("command_id") == "mv")[0]
 
@@ -76,12 +69,11 @@ def run(transport: str, tmp: Path) -> str:
             )
 
         done = probe.wait_type("fgc.motor.telemetry.v1", timeout=20, where=settled)[0]
-        lat.sort()
-        return (
-            f"{transport}: cmd->accepted ms median {statistics.median(lat):.1f} p95 {lat[int(0.95 * len(lat)) - 1]:.1f} "
-            f"max {lat[-1]:.1f}; telemetry {(n1 - n0) / (w1 - w0):.1f}/s; gateway cpu {100 * (c1 - c0) / (w1 - w0):.1f}%; "
-            f"30/20 deg move accepted->settled {done.at - acc.at:.2f} s"
-        )
+        return {
+            "accepted": summary(lat),
+            "telemetry_hz": round((n1 - n0) / (w1 - w0), 1),
+            "move_s": round(done.at - acc.at, 2),
+        }
     finally:
         st.stop_all()
         probe.close()
@@ -89,11 +81,33 @@ def run(transport: str, tmp: Path) -> str:
 
 
 def main() -> None:
+    ap = suite_args(__doc__.splitlines()[0])
+    ap.add_argument("--commands", type=int, default=30)
+    args = ap.parse_args()
+    rep = Report("motor")
     with tempfile.TemporaryDirectory() as d:
         for transport in ("pty", "tcp"):
             sub = Path(d) / transport
             sub.mkdir()
-            print(run(transport, sub), flush=True)
+            r = run(transport, sub, scaled(args.commands, args.scale, 5))
+            a = r["accepted"]
+            print(
+                f"{transport}: cmd -> accepted p50 {a['p50']:.1f} ms p99 {a['p99']:.1f} ms (n={a['n']}); telemetry "
+                f"{r['telemetry_hz']}/s; 30/20 deg move accepted -> settled {r['move_s']:.2f} s",
+                flush=True,
+            )
+            rep.add(
+                f"motor.{transport}.accepted.p99",
+                f"motor cmd -> accepted p99 ({transport})",
+                a["p99"],
+                "ms",
+                note=f"p50 {a['p50']:.1f} ms",
+            )
+            rep.add(
+                f"motor.{transport}.move_s", f"  30/20 deg move, accepted -> settled ({transport})", r["move_s"], "s"
+            )
+            rep.detail(transport, r)
+    rep.write(args.json)
 
 
 if __name__ == "__main__":

@@ -1,21 +1,26 @@
-"""Benchmark: events/s the recorder stores from a real Mosquitto (prints figures, asserts nothing).
+"""Benchmark, target 4: the event store. Sustained ingest of telemetry-sized events through Mosquitto into
+the recorder with nothing lost (sent vs stored), beside Mosquitto's own throughput for the same messages;
+catalog and trace queries at 1 million stored events; replay speed.
 
-  live     the recorder runs while N QoS 1 events are published as fast as possible; rate = N / (time
-           from the first publish until the database holds all N)
-  backlog  the recorder is stopped, N events are queued by the broker for its persistent session, then
-           it starts; rate = N / (time from its start until all N are stored)
-The recorder runs as its own process (python -m recorder), like in `make run`.
-By default the broker saves its persistence file every 60 s, so the figures are the recorder's; with
---broker-conf test it uses deploy/mosquitto/test.conf, whose autosave_on_changes + autosave_interval 1
-rewrites the whole persistence file after every queued message (the broker then dominates).
-Run: .venv/bin/python benchmarks/recorder_bench.py [--events N] [--synchronous FULL|NORMAL] [--broker-conf test]
+  ingest   the recorder runs as its own process (as in `make run`, broker config deploy/mosquitto/test.conf,
+           synchronous FULL); N telemetry envelopes are published at QoS 1 as fast as the broker takes
+           them; rate = N / (first publish -> the database holds all N); lost = N - stored
+  ceiling  mosquitto_sub -C N and mosquitto_pub -l (QoS 1, 1000 in flight) flooding the same N payloads
+           through the same broker: what the bus itself carries to one subscriber
+  queries  a 1,000,000-event database built with the recorder's own store code (EventStore.insert_events)
+           in big transactions, a rig's mix (telemetry at 20 Hz, a capture of 4 cameras every 2 s); then
+           the catalog (newest page, a 10-minute range, one capture) and traces (one capture's events,
+           a minute of telemetry) from recorder.query, each repeated, p99
+  replay   recorder.replay of 20,000 stored events as fast as possible (speed 0) to another rig name
+With --profile DIR the recorder's ingest is sampled with py-spy (collapsed stacks in DIR).
+
+usage: .venv/bin/python benchmarks/recorder_bench.py [--events 60000] [--db-events 1000000]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
+import random
 import sqlite3
 import subprocess
 import sys
@@ -24,154 +29,431 @@ import time
 from pathlib import Path
 
 import paho.mqtt.client as mqtt
+from _profile import Sampler, print_summary, summarise
+from _report import Report, scaled, suite_args
+from _rig import REPO, Broker, remove, workdir
+from _stats import percentile
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from fgc_common.config import BrokerSettings
+from fgc_common.envelope import make_envelope
+from recorder import query
+from recorder.classify import EventRow
+from recorder.replay import replay
+from recorder.store import EventStore
 
-from fgc_common.envelope import make_envelope  # noqa: E402
-from tests.fixtures.broker import BASE_CONF, Broker  # noqa: E402
-
-TIMED_SAVE = """allow_anonymous true
-persistence true
-autosave_interval 60
-max_queued_messages 1000000
-max_inflight_messages 100
-"""
-
-
-class BenchBroker(Broker):
-    """The test fixture's broker with a chosen base configuration."""
-
-    base_conf: str = TIMED_SAVE
-
-    def start(self) -> BenchBroker:
-        import tests.fixtures.broker as fx
-
-        saved = fx.BASE_CONF
-        tmp = self.workdir.parent / "base.conf"
-        self.workdir.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(self.base_conf)
-        fx.BASE_CONF = tmp
-        try:
-            super().start()
-        finally:
-            fx.BASE_CONF = saved
-        return self
+TOPIC = "fgc/rig1/motor/telemetry"
+SOURCE = "fgc/rig1/motor_gateway"
+GOAL_RATE, GOAL_QUERY_MS = 10_000, 50.0
 
 
-TOPIC = "fgc/rig1/motor/cmd"
+def telemetry(i: int, unix_ms: int) -> dict:
+    def axis(counts: int) -> dict:
+        return {
+            "state": "idle",
+            "counts": counts,
+            "degrees": counts / 100.0,
+            "flags": 17,
+            "standstill": True,
+            "fault": False,
+            "limit_low": False,
+            "limit_high": False,
+            "homed": True,
+        }
+
+    return {"yaw": axis(i % 3000), "pitch": axis(i % 900), "received_unix_ms": unix_ms, "malformed_lines": 0}
 
 
-def count(db: Path) -> int:
+def payloads(n: int, source: str = "fgc/rig1/bench", t0_ms: int | None = None) -> list[bytes]:
+    t0 = int(time.time() * 1000) if t0_ms is None else t0_ms
+    return [
+        json.dumps(
+            make_envelope(source, "fgc.motor.telemetry.v1", telemetry(i, t0 + i), i + 1, time_ms=t0 + i),
+            separators=(",", ":"),
+        ).encode()
+        for i in range(n)
+    ]
+
+
+def count(db: Path, source: str) -> int:
     try:
         conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         try:
-            return conn.execute("SELECT count(*) FROM events WHERE source='fgc/rig1/bench'").fetchone()[0]
+            return conn.execute("SELECT count(*) FROM events WHERE source = ?", (source,)).fetchone()[0]
         finally:
             conn.close()
     except sqlite3.Error:
         return 0
 
 
-def wait_count(db: Path, n: int, timeout: float = 600) -> float:
-    deadline = time.monotonic() + timeout
-    while count(db) < n:
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"only {count(db)} of {n} stored")
-        time.sleep(0.02)
-    return time.monotonic()
-
-
-def publish(client: mqtt.Client, n: int, start_seq: int) -> float:
-    """Publishes n events; returns seconds until the broker acknowledged all of them."""
-    t0 = time.monotonic()
-    infos = []
-    for i in range(n):
-        env = make_envelope(
-            "fgc/rig1/bench",
-            "fgc.motor.cmd.v1",
-            {"command_id": f"b{i}", "action": "move", "yaw_deg": 1.0, "pitch_deg": 2.0},
-            start_seq + i,
-        )
-        infos.append(client.publish(TOPIC, json.dumps(env), qos=1))
-    for info in infos:
-        info.wait_for_publish(120)
-    return time.monotonic() - t0
-
-
-def start_recorder(cfg: Path, log: Path) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "recorder", "--config", str(cfg)],
-        cwd=REPO,
-        stdout=open(log, "ab"),
-        stderr=subprocess.STDOUT,
+# ---- ingest -----------------------------------------------------------------------------------------
+def ingest(work: Path, broker: Broker, msgs: list[bytes], profile: Path | None) -> dict:
+    work = Path(tempfile.mkdtemp(prefix="ingest-", dir=work))
+    db = work / "ingest.sqlite"
+    cfg = work / "recorder.toml"
+    cfg.write_text(
+        f'[rig]\nname = "rig1"\n[broker]\nhost = "{broker.host}"\nport = {broker.port}\n'
+        f'[logging]\nlevel = "WARNING"\n[recorder]\ndb_path = "{db}"\n'
     )
+    status: list[bytes] = []
+    client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-ingest", protocol=mqtt.MQTTv5)
+    client.max_inflight_messages_set(1000)
+    client.max_queued_messages_set(0)
+    client.on_message = lambda c, u, m: status.append(m.payload)
+    client.connect(broker.host, broker.port)
+    client.subscribe("fgc/rig1/recorder/status", qos=1)
+    client.loop_start()
+    log = open(work / "recorder.log", "ab")
+    rec = subprocess.Popen(
+        [sys.executable, "-m", "recorder", "--config", str(cfg)], cwd=REPO, stdout=log, stderr=subprocess.STDOUT
+    )
+    spy = None
+    try:
+        deadline = time.monotonic() + 30
+        while not any(b'"online"' in s for s in status):
+            if time.monotonic() > deadline or rec.poll() is not None:
+                raise RuntimeError(f"recorder did not come online; see {work / 'recorder.log'}")
+            time.sleep(0.05)
+        if profile is not None:
+            spy = Sampler(rec.pid, profile / "recorder-ingest.txt", rate=200).start()
+        n = len(msgs)
+        t0 = time.monotonic()
+        infos = [client.publish(TOPIC, p, qos=1) for p in msgs]
+        for info in infos:
+            info.wait_for_publish(120)
+        published = time.monotonic() - t0
+        deadline = time.monotonic() + max(60.0, n / 500)
+        stored = 0
+        while time.monotonic() < deadline:
+            stored = count(db, "fgc/rig1/bench")
+            if stored >= n:
+                break
+            time.sleep(0.02)
+        elapsed = time.monotonic() - t0
+        time.sleep(0.5)
+        stored = count(db, "fgc/rig1/bench")
+    finally:
+        if spy is not None and (out := spy.stop()) is not None:
+            print_summary("recorder ingest", summarise(out))
+        client.loop_stop()
+        client.disconnect()
+        rec.terminate()
+        rec.wait(30)
+    return {
+        "events": n,
+        "stored": stored,
+        "lost": n - stored,
+        "rate": round(stored / elapsed, 1),
+        "offered_rate": round(n / published, 1),
+        "seconds": round(elapsed, 2),
+    }
 
 
-def wait_online(client_msgs: list, timeout: float = 20) -> None:
-    deadline = time.monotonic() + timeout
-    while not any(b'"online"' in m for m in client_msgs):
-        if time.monotonic() > deadline:
-            raise TimeoutError("recorder did not come online")
-        time.sleep(0.05)
-    client_msgs.clear()
+def mosquitto_ceiling(broker: Broker, msgs: list[bytes]) -> dict:
+    """mosquitto_sub -C n subscribed; mosquitto_pub -l floods the n lines; rate = n / (pub start -> sub exit)."""
+    n = len(msgs)
+    topic = "fgc/rig1/bench/flood"
+    sub = subprocess.Popen(
+        [
+            "mosquitto_sub",
+            "-h",
+            broker.host,
+            "-p",
+            str(broker.port),
+            "-t",
+            topic,
+            "-q",
+            "1",
+            "-C",
+            str(n),
+            "-i",
+            "bench-flood-sub",
+        ],
+        stdout=subprocess.DEVNULL,
+    )
+    time.sleep(0.5)  # subscribed
+    t0 = time.monotonic()
+    pub = subprocess.Popen(
+        [
+            "mosquitto_pub",
+            "-h",
+            broker.host,
+            "-p",
+            str(broker.port),
+            "-t",
+            topic,
+            "-q",
+            "1",
+            "-l",
+            "-M",
+            "1000",
+            "-i",
+            "bench-flood-pub",
+        ],
+        stdin=subprocess.PIPE,
+    )
+    pub.communicate(b"\n".join(msgs) + b"\n", timeout=300)
+    try:
+        sub.wait(120)
+    except subprocess.TimeoutExpired:
+        sub.kill()
+        return {"rate": None, "note": "mosquitto_sub did not get every message"}
+    return {"rate": round(n / (time.monotonic() - t0), 1), "payload_bytes": round(sum(map(len, msgs)) / n)}
+
+
+# ---- a million events ----------------------------------------------------------------------------------
+def build_db(path: Path, total: int) -> dict:
+    """A rig's event mix written with the recorder's own EventStore, in transactions of 20,000 rows."""
+    store = EventStore(path, "NORMAL")
+    store.open()
+    t0 = time.monotonic()
+    start_ms = 1_790_000_000_000
+    rows: list[EventRow] = []
+    n = seq_gw = seq_sched = seq_cam = seq_enc = 0
+    captures: list[str] = []
+    tick = 0
+
+    def add(source: str, etype: str, topic: str, data: dict, seq: int, ms: int, cid: str | None = None) -> None:
+        nonlocal n
+        env = make_envelope(source, etype, data, seq, time_ms=ms)
+        rows.append(
+            EventRow(
+                env["id"],
+                etype,
+                source,
+                seq,
+                env["time"],
+                ms,
+                ms + 2,
+                topic,
+                False,
+                cid,
+                json.dumps(env, separators=(",", ":")).encode(),
+            )
+        )
+        n += 1
+
+    while n < total:
+        ms = start_ms + tick * 50  # 20 Hz telemetry
+        seq_gw += 1
+        add(SOURCE, "fgc.motor.telemetry.v1", TOPIC, telemetry(tick, ms), seq_gw, ms)
+        if tick % 40 == 0:  # a capture every 2 s: trigger, 4 frames, 4 stored
+            cid = f"cap-{tick // 40:08d}"
+            captures.append(cid)
+            seq_sched += 1
+            trig = {"capture_id": cid, "unix_ms": ms, "yaw_deg": 1.0, "pitch_deg": 2.0, "yaw_counts": 100}
+            add("fgc/rig1/scheduler", "fgc.camera.trigger.v1", "fgc/rig1/camera/cmd/trigger", trig, seq_sched, ms, cid)
+            for c in range(4):
+                seq_cam += 1
+                frame = {
+                    "capture_id": cid,
+                    "label": f"cam{c}",
+                    "spool_path": f"/run/spool/{cid}.cam{c}.frame",
+                    "width": 2448,
+                    "height": 2048,
+                    "pixel_format": "Mono8",
+                    "unix_ms": ms,
+                    "yaw_deg": 1.0,
+                    "pitch_deg": 2.0,
+                    "frame_id": tick,
+                }
+                add(
+                    "fgc/rig1/camera_service",
+                    "fgc.camera.frame.v1",
+                    f"fgc/rig1/camera/cam{c}/frame",
+                    frame,
+                    seq_cam,
+                    ms + 90,
+                    cid,
+                )
+                seq_enc += 1
+                stored = {
+                    "capture_id": cid,
+                    "label": f"cam{c}",
+                    "path": f"/data/cam{c}/{ms}.jxl",
+                    "unix_ms": ms,
+                    "yaw_deg": 1.0,
+                    "pitch_deg": 2.0,
+                    "width": 2048,
+                    "height": 2448,
+                    "bytes": 2_500_000,
+                    "encode_ms": 240.0,
+                    "thumbnail_path": f"/data/cam{c}/{ms}.thumb.jpg",
+                    "frame_id": tick,
+                }
+                add(
+                    "fgc/rig1/encoder_worker_bench",
+                    "fgc.image.stored.v1",
+                    f"fgc/rig1/image/cam{c}/stored",
+                    stored,
+                    seq_enc,
+                    ms + 400 + 250 * c,
+                    cid,
+                )
+        tick += 1
+        if len(rows) >= 20_000 or n >= total:
+            with store.transaction():
+                store.insert_events(rows)
+            rows = []
+    store.close()
+    return {
+        "events": n,
+        "captures": captures,
+        "seconds": round(time.monotonic() - t0, 1),
+        "start_ms": start_ms,
+        "end_ms": start_ms + tick * 50,
+        "bytes": path.stat().st_size,
+    }
+
+
+def timed_queries(path: Path, info: dict, reps: int) -> dict[str, dict]:
+    conn = query.connect(path)
+    rnd = random.Random(1)
+    t_lo, t_hi = info["start_ms"], info["end_ms"]
+    caps = info["captures"]
+
+    def window(length_ms: int) -> tuple[int, int]:
+        a = rnd.randrange(t_lo, t_hi - length_ms)
+        return a, a + length_ms
+
+    cases = {
+        "catalog newest 50": lambda: query.captures(conn, limit=50),
+        "catalog 10 min range": lambda: query.captures(conn, since_ms=(w := window(600_000))[0], until_ms=w[1]),
+        "catalog one capture": lambda: query.captures(conn, capture_id=rnd.choice(caps)),
+        "trace one capture": lambda: query.events(conn, capture_id=rnd.choice(caps)),
+        "trace 1 min telemetry": lambda: query.events(
+            conn, types=["fgc.motor.telemetry.v1"], since_ms=(w := window(60_000))[0], until_ms=w[1]
+        ),
+        "newest 100 events": lambda: query.events(conn, limit=100, newest_first=True),
+    }
+    out = {}
+    for name, fn in cases.items():
+        times, rows = [], 0
+        fn()  # warm the page cache, as a dashboard that keeps running would
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            rows = len(fn())
+            times.append((time.perf_counter() - t0) * 1000)
+        out[name] = {"p50": round(percentile(times, 50), 2), "p99": round(percentile(times, 99), 2), "rows": rows}
+    conn.close()
+    return out
+
+
+def replay_rate(path: Path, broker: Broker, info: dict, n: int) -> dict:
+    conn = query.connect(path)
+    first_ms = info["start_ms"] + (info["end_ms"] - info["start_ms"]) // 3
+    rows = conn.execute(
+        "SELECT time_ms FROM events WHERE time_ms >= ? ORDER BY time_ms LIMIT 1 OFFSET ?", (first_ms, n - 1)
+    ).fetchone()
+    until = rows[0] + 1 if rows else None
+    t0 = time.monotonic()
+    res = replay(
+        conn,
+        BrokerSettings(host=broker.host, port=broker.port),
+        from_rig="rig1",
+        to_rig="replaybench",
+        speed=0,
+        since_ms=first_ms,
+        until_ms=until,
+    )
+    elapsed = time.monotonic() - t0
+    conn.close()
+    return {"published": res.published, "acknowledged": res.acknowledged, "rate": round(res.published / elapsed, 1)}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--events", type=int, default=20000)
-    ap.add_argument("--synchronous", choices=["FULL", "NORMAL"], default="FULL")
-    ap.add_argument("--broker-conf", choices=["timed", "test"], default="timed")
+    ap = suite_args(__doc__.splitlines()[0])
+    ap.add_argument("--events", type=int, default=60_000)
+    ap.add_argument("--db-events", type=int, default=1_000_000)
+    ap.add_argument("--profile", type=Path, help="sample the recorder's ingest with py-spy into this directory")
     args = ap.parse_args()
-    n = args.events
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        broker = BenchBroker(tmp / "mosquitto")
-        broker.base_conf = TIMED_SAVE if args.broker_conf == "timed" else BASE_CONF.read_text()
-        broker.start()
-        db = tmp / "events.sqlite"
-        cfg = tmp / "rig.toml"
-        cfg.write_text(
-            f'[rig]\nname = "rig1"\n[broker]\nhost = "{broker.host}"\nport = {broker.port}\n'
-            f'[logging]\nlevel = "WARNING"\n'
-            f'[recorder]\ndb_path = "{db}"\nsynchronous = "{args.synchronous}"\n'
+    rep = Report("store")
+    work = workdir("store")
+    broker = Broker(work / "mosquitto").start()
+    n = scaled(args.events, args.scale, 1000)
+    msgs = payloads(n)
+    try:
+        ing = ingest(work, broker, msgs, args.profile)
+        ceil = mosquitto_ceiling(broker, payloads(n, "fgc/rig1/flood"))
+        db = work / "million.sqlite"
+        info = build_db(db, scaled(args.db_events, args.scale, 10_000))
+        queries = timed_queries(db, info, scaled(50, args.scale, 10))
+        rp = replay_rate(db, broker, info, scaled(20_000, args.scale, 1000))
+    finally:
+        broker.stop()
+        remove(work)
+    size = round(sum(map(len, msgs)) / n)
+    print(
+        f"ingest: {ing['stored']} of {ing['events']} telemetry events ({size} B) stored at {ing['rate']:.0f}/s "
+        f"(published at {ing['offered_rate']:.0f}/s), lost {ing['lost']}"
+    )
+    print(f"mosquitto_pub -> mosquitto_sub, same payloads, QoS 1: {ceil.get('rate')} msg/s")
+    print(
+        f"database: {info['events']} events in {info['seconds']} s with EventStore "
+        f"({info['events'] / info['seconds']:.0f}/s), {info['bytes'] / 2**20:.0f} MiB"
+    )
+    for name, q in queries.items():
+        print(f"  {name:22} p50 {q['p50']:7.2f} ms  p99 {q['p99']:7.2f} ms  ({q['rows']} rows)")
+    print(f"replay: {rp['published']} events at {rp['rate']:.0f}/s ({rp['acknowledged']} acknowledged)")
+    rate = ing["rate"]
+    rep.add(
+        "store.ingest.rate",
+        "recorder ingest, events/s, 0 lost",
+        rate,
+        "/s",
+        4,
+        f"{GOAL_RATE:,}/s",
+        rate / GOAL_RATE,
+        ">= 10,000/s, 0 lost",
+        rate >= GOAL_RATE and ing["lost"] == 0,
+        f"lost {ing['lost']} of {ing['events']}",
+    )
+    if ceil.get("rate"):
+        rep.add(
+            "store.mosquitto.rate",
+            "  Mosquitto alone, pub -> sub, msg/s",
+            ceil["rate"],
+            "/s",
+            4,
+            "ceiling",
+            rate / ceil["rate"],
+            note="ratio: recorder / Mosquitto",
         )
-        status: list[bytes] = []
-        client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-pub", protocol=mqtt.MQTTv5)
-        client.max_inflight_messages_set(1000)
-        client.max_queued_messages_set(0)
-        client.on_message = lambda c, u, m: status.append(m.payload)
-        client.connect(broker.host, broker.port)
-        client.subscribe("fgc/rig1/recorder/status", qos=1)
-        client.loop_start()
-        try:
-            rec = start_recorder(cfg, tmp / "recorder.log")
-            wait_online(status)
-            t0 = time.monotonic()
-            pub_s = publish(client, n, 1)
-            live_s = wait_count(db, n) - t0
-            rec.terminate()
-            rec.wait(30)
-            backlog_pub_s = publish(client, n, n + 1)
-            t1 = time.monotonic()
-            rec = start_recorder(cfg, tmp / "recorder.log")
-            backlog_s = wait_count(db, 2 * n) - t1
-            rec.terminate()
-            rec.wait(30)
-        finally:
-            client.loop_stop()
-            client.disconnect()
-            broker.stop()
-        print(
-            f"recorder benchmark ({platform.machine()}, {platform.python_version()}, "
-            f"SQLite {sqlite3.sqlite_version}, synchronous={args.synchronous}, broker conf {args.broker_conf}, "
-            f"{n} events each)"
+    rep.add(
+        "store.build.rate",
+        "  EventStore inserts (no MQTT), events/s",
+        info["events"] / info["seconds"],
+        "/s",
+        4,
+        note=f"{info['events']:,} events, {info['bytes'] / 2**20:.0f} MiB",
+    )
+    for name, q in queries.items():
+        key = name.replace(" ", "_")
+        rep.add(
+            f"store.query.{key}.p99",
+            f"query at {info['events'] / 1e6:.1f}M events: {name} p99",
+            q["p99"],
+            "ms",
+            4,
+            f"{GOAL_QUERY_MS:.0f} ms",
+            q["p99"] / GOAL_QUERY_MS,
+            "p99 <= 50 ms",
+            q["p99"] <= GOAL_QUERY_MS,
+            f"{q['rows']} rows",
         )
-        print(f"  live:    {n / live_s:8.0f} events/s stored  (publisher got all PUBACKs in {pub_s:.2f} s)")
-        print(
-            f"  backlog: {n / backlog_s:8.0f} events/s stored  (incl. process start; queued by the broker "
-            f"in {backlog_pub_s:.2f} s)"
-        )
+    rep.add(
+        "store.replay.rate",
+        "replay as fast as possible, events/s",
+        rp["rate"],
+        "/s",
+        4,
+        note=f"{rp['published']} events, {rp['acknowledged']} acknowledged",
+    )
+    rep.detail("ingest", ing)
+    rep.detail("mosquitto", ceil)
+    rep.detail("database", {k: v for k, v in info.items() if k != "captures"})
+    rep.detail("queries", queries)
+    rep.detail("replay", rp)
+    rep.write(args.json)
 
 
 if __name__ == "__main__":
