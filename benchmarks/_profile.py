@@ -88,3 +88,39 @@ def print_summary(title: str, s: dict, top: int = 12) -> None:
     print(f"profile {title}: {s['samples']} samples")
     print("  inclusive: " + "; ".join(f"{p}% {f}" for p, f in s["inclusive"][:top]))
     print("  self:      " + "; ".join(f"{p}% {f}" for p, f in s["self"][:top]))
+
+
+class PerfSampler:
+    """`perf record -g` on one process (C++: the camera-service) from start() until stop(); the report is
+    summarised to the symbols that take the time. Does nothing without perf (apt-get install linux-perf)."""
+
+    def __init__(self, pid: int, path: Path, freq: int = 499):
+        self.pid, self.path, self.freq = pid, Path(path), freq
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> PerfSampler:
+        binary = shutil.which("perf")
+        if binary is None:
+            print("perf not installed: no profile of the camera-service")
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        cmd = [binary, "record", "-F", str(self.freq), "-g", "-p", str(self.pid), "-o", str(self.path)]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return self
+
+    def stop(self, top: int = 15) -> list[str]:
+        if self.proc is None:
+            return []
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        r = subprocess.run(
+            ["perf", "report", "-i", str(self.path), "--stdio", "--no-children", "--sort", "dso,sym", "-g", "none"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        lines = [ln.strip() for ln in r.stdout.splitlines() if ln.strip() and not ln.startswith("#")]
+        return [ln for ln in lines if "%" in ln][:top]

@@ -21,7 +21,9 @@ from __future__ import annotations
 import os
 import time
 from datetime import datetime
+from pathlib import Path
 
+from _profile import PerfSampler, Sampler, print_summary, summarise
 from _report import Report, scaled, suite_args
 from _rig import (
     CAMERA_BINARY,
@@ -190,6 +192,9 @@ def main() -> None:
     ap = suite_args(__doc__.splitlines()[0])
     ap.add_argument("--captures", type=int, default=8)
     ap.add_argument("--ceiling-s", type=float, default=20.0)
+    ap.add_argument(
+        "--profile", type=Path, help="perf the camera-service, py-spy the encoder-worker, into this directory"
+    )
     args = ap.parse_args()
     rep = Report("pipeline")
     reason = skip_reason() or (None if CAMERA_BINARY.exists() else f"{CAMERA_BINARY} not built")
@@ -237,7 +242,12 @@ def main() -> None:
             "4 cameras online",
         )
         results["camera_rss_online"] = memory_mib(cam_proc.pid)
+        perf = PerfSampler(cam_proc.pid, args.profile / "camera-service.perf").start() if args.profile else None
         results["camera"] = camera_phase(bus, cam_proc.pid, scaled(20, args.scale, 3), 8 * args.scale)
+        if perf is not None:
+            results["camera_profile"] = perf.stop()
+            print("profile camera-service (perf, self time by library and symbol):")
+            print("\n".join("  " + ln for ln in results["camera_profile"]))
         for workers in (1, 2):
             stack.start("encoder_worker")
             if workers == 2:
@@ -254,7 +264,13 @@ def main() -> None:
                 30,
                 f"{workers} encoder-workers online",
             )
+            spy = None
+            if args.profile and workers == 1:
+                spy = Sampler(stack.procs["encoder_worker"].pid, args.profile / "encoder-worker.txt").start()
             res = capture_phase(bus, workers, scaled(args.captures, args.scale, 3))
+            if spy is not None and (out := spy.stop()) is not None:
+                res["profile"] = summarise(out)
+                print_summary("encoder-worker (captures at 2048x2048, lossless e3)", res["profile"])
             res["ceiling"] = ceiling_phase(bus, stack, args.ceiling_s * args.scale)
             results[f"workers_{workers}"] = res
             second.stop_all()

@@ -201,12 +201,44 @@ def mosquitto_ceiling(broker: Broker, msgs: list[bytes]) -> dict:
 
 
 # ---- a million events ----------------------------------------------------------------------------------
+_AXIS = (
+    '{{"state":"idle","counts":{c},"degrees":{d},"flags":17,"standstill":true,"fault":false,'
+    '"limit_low":false,"limit_high":false,"homed":true}}'
+)
+_TELEMETRY = (
+    '{{"specversion":"1.0","id":"{id}","source":"' + SOURCE + '","type":"fgc.motor.telemetry.v1","time":"{time}",'
+    '"datacontenttype":"application/json","dataschema":"urn:fgc:schema:fgc.motor.telemetry.v1","sequence":{seq},'
+    '"data":{{"yaw":'
+    + _AXIS.replace("{c}", "{yc}").replace("{d}", "{yd}")
+    + ',"pitch":'
+    + _AXIS.replace("{c}", "{pc}").replace("{d}", "{pd}")
+    + ',"received_unix_ms":{ms},"malformed_lines":0}}}}'
+)
+
+
+class _Clock:
+    """RFC 3339 ms strings without a datetime per event (the database build makes a million)."""
+
+    def __init__(self) -> None:
+        self._sec, self._base = -1, ""
+
+    def iso(self, ms: int) -> str:
+        sec, rest = divmod(ms, 1000)
+        if sec != self._sec:
+            self._sec, self._base = sec, time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec))
+        return f"{self._base}.{rest:03d}Z"
+
+
 def build_db(path: Path, total: int) -> dict:
-    """A rig's event mix written with the recorder's own EventStore, in transactions of 20,000 rows."""
+    """A rig's event mix written with the recorder's own EventStore, in transactions of 20,000 rows.
+
+    Telemetry (four fifths of it) is written from a template, the capture events with make_envelope: the
+    payloads are what the services publish, made fast enough for a million in seconds."""
     store = EventStore(path, "NORMAL")
     store.open()
     t0 = time.monotonic()
     start_ms = 1_790_000_000_000
+    clock = _Clock()
     rows: list[EventRow] = []
     n = seq_gw = seq_sched = seq_cam = seq_enc = 0
     captures: list[str] = []
@@ -214,7 +246,7 @@ def build_db(path: Path, total: int) -> dict:
 
     def add(source: str, etype: str, topic: str, data: dict, seq: int, ms: int, cid: str | None = None) -> None:
         nonlocal n
-        env = make_envelope(source, etype, data, seq, time_ms=ms)
+        env = make_envelope(source, etype, data, seq, time_ms=ms, event_id=f"{n:08x}-0000-7000-8000-{ms:012x}")
         rows.append(
             EventRow(
                 env["id"],
@@ -235,7 +267,15 @@ def build_db(path: Path, total: int) -> dict:
     while n < total:
         ms = start_ms + tick * 50  # 20 Hz telemetry
         seq_gw += 1
-        add(SOURCE, "fgc.motor.telemetry.v1", TOPIC, telemetry(tick, ms), seq_gw, ms)
+        eid, iso = f"{n:08x}-0000-7000-8000-{ms:012x}", clock.iso(ms)
+        yc, pc = tick % 3000, tick % 900
+        payload = _TELEMETRY.format(id=eid, time=iso, seq=seq_gw, yc=yc, yd=yc / 100, pc=pc, pd=pc / 100, ms=ms)
+        rows.append(
+            EventRow(
+                eid, "fgc.motor.telemetry.v1", SOURCE, seq_gw, iso, ms, ms + 2, TOPIC, False, None, payload.encode()
+            )
+        )
+        n += 1
         if tick % 40 == 0:  # a capture every 2 s: trigger, 4 frames, 4 stored
             cid = f"cap-{tick // 40:08d}"
             captures.append(cid)

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
+from _profile import Sampler, print_summary, summarise
 from _report import Report, scaled, suite_args
 from _rig import (
     BenchClient,
@@ -102,6 +104,7 @@ def main() -> None:
     ap.add_argument("--settles", type=int, default=500)
     ap.add_argument("--settle-ms", type=int, default=50)
     ap.add_argument("--telemetry-hz", type=int, default=20)
+    ap.add_argument("--profile", type=Path, help="py-spy the scheduler and the gateway into this directory")
     args = ap.parse_args()
     want = scaled(args.settles, args.scale, 20)
     period_ms = 1000.0 / args.telemetry_hz
@@ -132,6 +135,9 @@ def main() -> None:
         pids = service_pids(stack, broker)
         rss0 = {n: memory_mib(p) for n, p in pids.items()}
         cpu = CpuMeter(pids)
+        spies = {n: Sampler(pids[n], args.profile / f"{n}-settle.txt").start() for n in ("scheduler", "motor_gateway")}
+        if not args.profile:
+            spies = {}
         t0 = time.monotonic()
         n0 = len(bus.of("fgc.camera.trigger.v1"))
         timeout = 30 + want * 0.6
@@ -140,6 +146,10 @@ def main() -> None:
         n1 = len(bus.of("fgc.camera.trigger.v1"))
         cpu_pct = cpu.percent()
         rss1 = {n: memory_mib(p) for n, p in pids.items()}
+        for name, spy in spies.items():
+            if (out := spy.stop()) is not None:
+                rep.detail(f"profile_{name}", summarise(out))
+                print_summary(f"{name} (capture loop)", summarise(out))
     finally:
         bus.close()
         stack.stop_all()

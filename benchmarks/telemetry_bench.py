@@ -16,7 +16,9 @@ import os
 import threading
 import time
 import tty
+from pathlib import Path
 
+from _profile import Sampler, print_summary, summarise
 from _report import Report, suite_args
 from _rig import BenchClient, Broker, CpuMeter, Stack, remove, rig_config, service_pids, wait_online, workdir
 from _stats import fmt_summary, summary
@@ -65,6 +67,7 @@ def main() -> None:
     ap = suite_args(__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--rates", default="20,100")
+    ap.add_argument("--profile", type=Path, help="py-spy every service at the highest rate into this directory")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     rep = Report("telemetry")
@@ -103,9 +106,16 @@ def main() -> None:
             time.sleep(2.0)  # the new rate settles in every queue
             current.clear()
             cpu = CpuMeter(pids)
+            spies = {}
+            if args.profile and rate == max(rates):
+                spies = {n: Sampler(pids[n], args.profile / f"{n}-{rate:.0f}hz.txt").start() for n in SERVICES}
             n0 = firmware.n
             time.sleep(max(4.0, args.seconds * args.scale))
             results[rate] = {"cpu": cpu.percent(), "lines": firmware.n - n0}
+            for name, spy in spies.items():
+                if (out := spy.stop()) is not None:
+                    rep.detail(f"profile_{name}", summarise(out))
+                    print_summary(f"{name} at {rate:.0f} Hz telemetry", summarise(out))
             latency[rate] = list(current)
     finally:
         firmware.stop()
