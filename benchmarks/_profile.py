@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 
@@ -31,7 +32,8 @@ class Sampler:
             return self
         self.path.parent.mkdir(parents=True, exist_ok=True)
         cmd = [binary, "record", "--pid", str(self.pid), "--format", "raw", "--rate", str(self.rate)]
-        cmd += ["--threads", "--output", str(self.path), "--nonblocking"]
+        # --gil: only the thread holding the GIL, i.e. Python doing work, not threads waiting in select()
+        cmd += ["--gil", "--threads", "--output", str(self.path), "--nonblocking"]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         return self
 
@@ -116,11 +118,12 @@ class PerfSampler:
             self.proc.wait(30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-        r = subprocess.run(
-            ["perf", "report", "-i", str(self.path), "--stdio", "--no-children", "--sort", "dso,sym", "-g", "none"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        lines = [ln.strip() for ln in r.stdout.splitlines() if ln.strip() and not ln.startswith("#")]
-        return [ln for ln in lines if "%" in ln][:top]
+        cmd = ["perf", "report", "-i", str(self.path), "--stdio", "--no-children", "--sort", "dso,sym", "-g", "none"]
+        for _ in range(3):  # perf record may still be writing its header right after it exited
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+            lines = [" ".join(ln.split()) for ln in r.stdout.splitlines() if ln.strip() and not ln.startswith("#")]
+            lines = [ln for ln in lines if "%" in ln]
+            if lines:
+                return lines[:top]
+            time.sleep(1.0)
+        return []

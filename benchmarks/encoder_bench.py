@@ -271,7 +271,7 @@ def main() -> None:
             frames = max(3, round((30 if effort == 1 else 8) * args.scale))
             fps = service_throughput(work, broker, img, fmt, lossless, effort, args.threads, frames)
             direct_ms = results[key]["direct_ms"]
-            ratio = 1000.0 / direct_ms / fps
+            ratio = fps / (1000.0 / direct_ms)  # frames/s of the process over frames/s of libjxl alone
             results[key]["service_fps"] = round(fps, 2)
             print(f"  service {fmt} lossless e{effort}: {fps:.1f} frames/s = ratio {ratio:.2f} ({frames} frames)")
             rep.add(

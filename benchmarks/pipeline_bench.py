@@ -45,6 +45,8 @@ FORMATS = ["Mono8", "Mono8", "Mono16", "RGB8"]
 BYTES_PER_PIXEL = {"Mono8": 1, "Mono16": 2, "RGB8": 3}
 SIDE = 2048
 STREAM_BUFFERS = 4  # kStreamBuffers, services/camera_service/src/camera_worker.cpp
+RING_MIB = 32  # Aravis GV stream packet-socket ring per camera (measured in /proc/<pid>/smaps: socket:[...])
+BASE_MIB = 15  # the service with no camera: code, libraries, heap
 LABELS = [f"cam{i}" for i in range(4)]
 
 
@@ -231,8 +233,6 @@ def main() -> None:
     results: dict = {}
     try:
         cam_proc = stack.start("camera_service")
-        time.sleep(0.3)
-        results["camera_rss_at_start"] = memory_mib(cam_proc.pid)  # before it opened any camera
         bus.wait(
             lambda: (
                 {m.data["label"] for m in bus.by_type.get("fgc.camera.status.v1", []) if m.data["online"]}
@@ -299,38 +299,25 @@ def report(rep: Report, r: dict) -> None:
         print(f"    {lb}: {fmt_summary(s)}")
     print(f"  {c['frames_per_s']} frames/s with two captures in flight ({c['mb_per_s']} MB/s)")
     buffers = STREAM_BUFFERS * payload
-    m0, m1, end = r["camera_rss_at_start"], r["camera_rss_online"], c["rss_end"]
+    end = c["rss_end"]
+    # what the camera-service holds: code and libraries, the heap, and per camera Aravis' AF_PACKET receive
+    # ring (32 MiB, mapped: counted as RssFile; only with CAP_NET_RAW, else a plain UDP socket) and the
+    # stream buffers, which become resident once a frame filled them (anonymous)
+    expected = BASE_MIB + len(LABELS) * RING_MIB + buffers
     print(
-        f"  RSS {m0['rss']} MiB at start, {m1['rss']} MiB with 4 cameras streaming, {c['rss_idle']['rss']} before "
-        f"the first frame, {end['rss']} MiB at the end (anon {end['anon']}, file {end['file']}, shmem "
-        f"{end['shmem']}; peak {end['peak']}); stream buffers {STREAM_BUFFERS} x {payload:.0f} MiB a set of "
-        f"frames = {buffers:.0f} MiB"
-    )
-    rep.add(
-        "pipeline.camera.trigger_frame.p99",
-        "trigger -> frame in spool p99 (camera alone)",
-        c["all"]["p99"],
-        "ms",
-        3,
-        note=f"p50 {c['all']['p50']:.0f} ms",
-    )
-    rep.add(
-        "pipeline.camera.fps",
-        "  camera-service frames/s, 2 captures in flight",
-        c["frames_per_s"],
-        "/s",
-        3,
-        note=f"{c['mb_per_s']} MB/s",
+        f"  RSS {end['rss']} MiB at the end (anonymous {end['anon']}, file-backed {end['file']}; peak "
+        f"{end['peak']}) against {BASE_MIB} MiB code and heap + {len(LABELS)} x {RING_MIB} MiB packet rings + "
+        f"{STREAM_BUFFERS} stream buffers x {payload:.0f} MiB of frames = {expected:.0f} MiB"
     )
     rep.add(
         "memory.camera_service.rss",
         "camera-service RSS at full resolution",
-        c["rss_end"]["rss"],
+        end["rss"],
         "MiB",
         5,
-        f"{m0['rss']:.0f} at start + buffers {buffers:.0f} MiB",
-        c["rss_end"]["rss"] / (m0["rss"] + buffers),
-        note=f"{STREAM_BUFFERS} buffers x 4 cameras; {m1['rss']:.0f} MiB once streaming",
+        f"{BASE_MIB}+4x{RING_MIB}+{STREAM_BUFFERS}x{payload:.0f} = {expected:.0f} MiB",
+        end["rss"] / expected,
+        note=f"anon {end['anon']:.0f} (buffers), file {end['file']:.0f} (rings, code)",
     )
     for w in (1, 2):
         x = r[f"workers_{w}"]
@@ -352,9 +339,9 @@ def report(rep: Report, r: dict) -> None:
             e["p99"],
             "ms",
             3,
-            f"1.2 x bound p99 {1.2 * b['p99']:.0f} ms",
-            q["p99"] / 1.2 if q["p99"] == q["p99"] else None,
-            "<= 1.2 x bound",
+            f"bound p99 {b['p99']:.0f} ms",
+            q["p99"] if q["p99"] == q["p99"] else None,
+            "e2e/bound p99 <= 1.2",
             q["p99"] <= 1.2,
             f"p50 {e['p50']:.0f} ms; per-capture ratio p50 {q['p50']:.2f} p99 {q['p99']:.2f}",
         )

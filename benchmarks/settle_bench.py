@@ -135,9 +135,11 @@ def main() -> None:
         pids = service_pids(stack, broker)
         rss0 = {n: memory_mib(p) for n, p in pids.items()}
         cpu = CpuMeter(pids)
-        spies = {n: Sampler(pids[n], args.profile / f"{n}-settle.txt").start() for n in ("scheduler", "motor_gateway")}
-        if not args.profile:
-            spies = {}
+        spies = {}
+        if args.profile:
+            spies = {
+                n: Sampler(pids[n], args.profile / f"{n}-settle.txt").start() for n in ("scheduler", "motor_gateway")
+            }
         t0 = time.monotonic()
         n0 = len(bus.of("fgc.camera.trigger.v1"))
         timeout = 30 + want * 0.6
