@@ -103,49 +103,24 @@ class WorkerPath:
 def service_throughput(
     work: Path, broker: Broker, img: np.ndarray, fmt: str, lossless: bool, effort: int, threads: int, frames: int
 ) -> float:
-    """Frames/s of the real encoder-worker process: every frame in the spool and announced at once."""
+    """Frames/s of the real encoder-worker process. The frames are in the spool before it starts (it
+    encodes whatever the spool holds at start), so nothing else competes for the cores meanwhile; the rate
+    is taken from its first stored event to its last, the steady state without the process's start."""
     sub = work / f"svc-{fmt}-{effort}"
     config = rig_config(sub, broker, encoder_worker={"lossless": lossless, "effort": effort, "threads": threads})
     spool_dir = sub / "run" / "spool"
-    spool_dir.mkdir(parents=True, exist_ok=True)
+    pixels = spool.pixel_bytes(img, fmt)
+    for i in range(frames):
+        spool.write(
+            spool_dir, spool.make_header(f"svc-{effort}-{i}", "cam0", img, fmt, unix_ms=1_800_000_100_000 + i), pixels
+        )
     stack = Stack(config, sub / "logs")
     bus = BenchClient(broker.host, broker.port, client_id=f"bench-enc-{effort}")
-    pixels = spool.pixel_bytes(img, fmt)
     try:
         stack.start("encoder_worker")
-        bus.wait(
-            lambda: any(
-                m.data.get("state") == "online" and "encoder" in m.data.get("service", "")
-                for m in bus.by_type.get("fgc.service.status.v1", [])
-            ),
-            30,
-            "encoder online",
-        )
-        t0 = time.monotonic()
-        for i in range(frames):
-            header = spool.make_header(f"svc-{effort}-{i}", "cam0", img, fmt, unix_ms=1_800_000_100_000 + i)
-            path = spool.write(spool_dir, header, pixels)
-            keys = (
-                "capture_id",
-                "label",
-                "width",
-                "height",
-                "pixel_format",
-                "unix_ms",
-                "yaw_deg",
-                "pitch_deg",
-                "frame_id",
-            )
-            bus.send(
-                "fgc/rig1/camera/cam0/frame",
-                "fgc.camera.frame.v1",
-                {"spool_path": str(path), **{k: header[k] for k in keys}},
-            )
         bus.wait(lambda: len(bus.by_type.get("fgc.image.stored.v1", [])) >= frames, 60 + frames * 10, "stored")
-        first_done = bus.of("fgc.image.stored.v1")[0].at
-        last = bus.of("fgc.image.stored.v1")[-1].at
-        # from the first stored to the last: the steady per-frame rate, not the process's warm-up
-        return (frames - 1) / (last - first_done) if frames > 1 else 1 / (last - t0)
+        stored = bus.of("fgc.image.stored.v1")
+        return (frames - 1) / (stored[-1].at - stored[0].at)
     finally:
         bus.close()
         stack.stop_all()

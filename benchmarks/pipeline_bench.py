@@ -272,6 +272,7 @@ def main() -> None:
                 res["profile"] = summarise(out)
                 print_summary("encoder-worker (captures at 2048x2048, lossless e3)", res["profile"])
             res["ceiling"] = ceiling_phase(bus, stack, args.ceiling_s * args.scale)
+            res["encoder_rss"] = memory_mib(stack.procs["encoder_worker"].pid)  # peak = full-size frames
             results[f"workers_{workers}"] = res
             second.stop_all()
             stack.stop("encoder_worker")
@@ -354,6 +355,21 @@ def report(rep: Report, r: dict) -> None:
                 "ms",
                 3,
                 note=f"p99 {s['p99']:.0f} ms",
+            )
+        if w == 1:
+            er = x["encoder_rss"]
+            print(f"  encoder-worker RSS after the full-resolution captures: {er['rss']} MiB (peak {er['peak']})")
+            rep.add(
+                "memory.encoder_worker.full_res_peak",
+                "encoder-worker peak RSS, 2048x2048 frames",
+                er["peak"],
+                "MiB",
+                5,
+                "80 MiB",
+                er["peak"] / 80.0,
+                "<= 80 MiB",
+                er["peak"] <= 80.0,
+                f"RSS now {er['rss']:.0f} MiB; RGB8 frame 12 MiB",
             )
         rep.add(
             f"pipeline.w{w}.ceiling",
