@@ -8,7 +8,9 @@ catalog and trace queries at 1 million stored events; replay speed.
            (deploy/mosquitto/test.conf, persistence saved every second) and with the broker saving every
            60 s, which leaves the recorder itself as the limit
   ceiling  mosquitto_sub -C N and mosquitto_pub -l (QoS 1, 1000 in flight) flooding the same N payloads
-           through the same broker: what the bus itself carries to one subscriber
+           through the same broker: what the bus itself carries to one subscriber; and a bare paho
+           subscriber (MQTT v5, manual ack, as the recorder) that only acks, then also validates each
+           message with SchemaStore.parse: where the Python side's own ceiling is
   queries  a 1,000,000-event database built with the recorder's own store code (EventStore.insert_events)
            in big transactions, a rig's mix (telemetry at 20 Hz, a capture of 4 cameras every 2 s); then
            the catalog (newest page, a 10-minute range, one capture) and traces (one capture's events,
@@ -28,6 +30,7 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -165,6 +168,43 @@ def ingest(work: Path, broker: Broker, msgs: list[bytes], profile: Path | None) 
         "offered_rate": round(n / published, 1),
         "seconds": round(elapsed, 2),
     }
+
+
+def paho_ceiling(broker: Broker, msgs: list[bytes], parse: bool) -> float:
+    """Msg/s into a bare paho subscriber (MQTT v5, manual ack like the recorder) that only acks, or also
+    parses and validates each message as the recorder's classify does: the Python client's own ceiling."""
+    from fgc_common.schemas import store
+
+    schemas = store()
+    n, got, done = len(msgs), [0], threading.Event()
+    topic = "fgc/rig1/bench/paho"
+    c = mqtt.Client(
+        mqtt.CallbackAPIVersion.VERSION2, client_id=f"bench-paho-{parse}", protocol=mqtt.MQTTv5, manual_ack=True
+    )
+
+    def on_message(client, userdata, m) -> None:
+        if parse:
+            schemas.parse(m.payload)
+        client.ack(m.mid, m.qos)
+        got[0] += 1
+        if got[0] >= n:
+            done.set()
+
+    subscribed = threading.Event()
+    c.on_message = on_message
+    c.on_subscribe = lambda *a: subscribed.set()
+    c.connect(broker.host, broker.port)
+    c.subscribe(topic, qos=1)
+    c.loop_start()
+    subscribed.wait(10)
+    t0 = time.monotonic()
+    cmd = ["mosquitto_pub", "-h", broker.host, "-p", str(broker.port), "-t", topic, "-q", "1", "-l", "-M", "1000"]
+    subprocess.Popen(cmd, stdin=subprocess.PIPE).communicate(b"\n".join(msgs) + b"\n", timeout=300)
+    done.wait(300)
+    rate = got[0] / (time.monotonic() - t0)
+    c.loop_stop()
+    c.disconnect()
+    return round(rate, 1)
 
 
 def mosquitto_ceiling(broker: Broker, msgs: list[bytes]) -> dict:
@@ -435,6 +475,8 @@ def main() -> None:
         ing = ingest(work, timed, msgs, args.profile)
         ing_rig = ingest(work, broker, payloads(n // 2), None)
         ceil = mosquitto_ceiling(broker, payloads(n, "fgc/rig1/flood"))
+        ceil["paho_ack_only"] = paho_ceiling(broker, msgs, parse=False)
+        ceil["paho_validate"] = paho_ceiling(broker, msgs, parse=True)
         timed.stop()
         db = work / "million.sqlite"
         info = build_db(db, scaled(args.db_events, args.scale, 10_000))
@@ -454,6 +496,10 @@ def main() -> None:
         f"{ing_rig['lost']} of {ing_rig['events']}"
     )
     print(f"mosquitto_pub -> mosquitto_sub, same payloads, QoS 1: {ceil.get('rate')} msg/s")
+    print(
+        f"a bare paho subscriber: {ceil['paho_ack_only']:.0f} msg/s acking only, {ceil['paho_validate']:.0f} msg/s "
+        f"with SchemaStore.parse per message"
+    )
     print(
         f"database: {info['events']} events in {info['seconds']} s with EventStore "
         f"({info['events'] / info['seconds']:.0f}/s), {info['bytes'] / 2**20:.0f} MiB"
@@ -495,6 +541,24 @@ def main() -> None:
             rate / ceil["rate"],
             note="ratio: recorder / Mosquitto",
         )
+    rep.add(
+        "store.paho.rate",
+        "  a bare paho subscriber (v5, manual ack), msg/s",
+        ceil["paho_ack_only"],
+        "/s",
+        4,
+        "Python's ceiling",
+        rate / ceil["paho_ack_only"],
+        note="ratio: recorder / it",
+    )
+    rep.add(
+        "store.paho_validate.rate",
+        "  the same + SchemaStore.parse per message",
+        ceil["paho_validate"],
+        "/s",
+        4,
+        note="jsonschema, as the recorder validates",
+    )
     rep.add(
         "store.build.rate",
         "  EventStore inserts (no MQTT), events/s",
