@@ -1,0 +1,234 @@
+# fgc in containers (Compose Specification): the whole rig in simulation or on the real rig.
+#   docker compose -f deploy/compose.yaml --profile sim up     # or: make compose-sim
+#   docker compose -f deploy/compose.yaml --profile rig up -d  # or: make compose-rig (deploy/.env: FGC_SERIAL_DEVICE, FGC_CONFIG_FILE)
+# Images are built locally (make images; no registry is reachable): docs/deploy.md "## Docker compose".
+#
+# Every service uses host networking: GigE Vision on a rig needs it (discovery broadcasts, jumbo
+# frames, socket buffers) and in the simulation every packet stays on the host's loopback.
+# Variables (environment or deploy/.env), with their defaults:
+#   FGC_IMAGE_TAG=dev             tag of the fgc/* images (make images TAG=...; docs: upgrade and roll back)
+#   FGC_CONFIG_FILE=../config/sim.toml   the rig TOML, mounted read-only (relative to this file)
+#   FGC_BROKER_PORT=1883          broker port on the host (every service is told through FGC_BROKER__PORT)
+#   FGC_BROKER_BIND=127.0.0.1     broker listen address (0.0.0.0 exposes the plain listener: see docs)
+#   FGC_SIM_CAMERA_NET=127.0.0    sim: fake cameras on <net>.1 .. <net>.4 (the camera-service follows)
+#   FGC_MOTOR_SIM_PORT=7001       sim: the motor simulator's TCP port (the gateway opens socket://127.0.0.1:<port>)
+#   FGC_SERIAL_DEVICE             rig: the motor controller as /dev/serial/by-id/<name> (docs: udev naming)
+#   FGC_DASHBOARD_PORT=8080       the dashboard's HTTP port on 127.0.0.1
+name: fgc
+
+x-build: &build
+  context: ..
+  dockerfile: deploy/docker/Dockerfile
+  network: host # apt inside the build; the daemon's bridge is not needed
+  args:
+    BASE_IMAGE: ${FGC_BASE_IMAGE:-fgc/debian:bookworm}
+
+x-service: &service
+  network_mode: host
+  restart: unless-stopped
+  init: true # a real PID 1: signals forwarded, children reaped
+  stop_grace_period: 20s
+  logging:
+    driver: json-file
+    options: { max-size: 10m, max-file: "5" }
+
+# what every fgc service reads: the mounted rig TOML plus environment overrides (FGC_<TABLE>__<KEY>)
+x-fgc-env: &fgc-env
+  FGC_CONFIG: /etc/fgc/fgc.toml
+  FGC_BROKER__HOST: "127.0.0.1"
+  FGC_BROKER__PORT: ${FGC_BROKER_PORT:-1883}
+  FGC_CAMERA_SERVICE__SPOOL_DIR: /var/spool/fgc
+  FGC_CAMERA_SERVICE__SCHEMA_DIR: /opt/fgc/schemas
+  FGC_ENCODER_WORKER__SPOOL_DIR: /var/spool/fgc
+  FGC_ENCODER_WORKER__OUTPUT_DIR: /var/lib/fgc/images
+  FGC_RECORDER__DB_PATH: /var/lib/fgc/db/events.sqlite
+  FGC_DASHBOARD__HOST: "127.0.0.1"
+  FGC_DASHBOARD__PORT: ${FGC_DASHBOARD_PORT:-8080}
+
+x-config-mount: &config-mount
+  type: bind
+  source: ${FGC_CONFIG_FILE:-../config/sim.toml}
+  target: /etc/fgc/fgc.toml
+  read_only: true
+
+# One image for every Python service: the same dependencies and code, a different command each (one build,
+# one set of layers on disk). The recorder's entry builds it; the others use it as built (pull_policy never:
+# there is no registry to pull from).
+x-python: &python
+  <<: *service
+  image: fgc/python:${FGC_IMAGE_TAG:-dev}
+  pull_policy: never
+  environment: *fgc-env
+  volumes:
+    - *config-mount
+
+x-broker-healthy: &broker-healthy
+  broker: { condition: service_healthy }
+
+x-motor-gateway: &motor-gateway
+  <<: *python
+  command: ["python", "-m", "motor_gateway"]
+
+x-fake-camera: &fake-camera
+  <<: *service
+  profiles: [sim]
+  image: fgc/fake-camera:${FGC_IMAGE_TAG:-dev}
+  pull_policy: never # built by loopback-addresses
+  depends_on:
+    loopback-addresses: { condition: service_completed_successfully }
+
+services:
+  broker:
+    <<: *service
+    image: fgc/broker:${FGC_IMAGE_TAG:-dev}
+    build: { <<: *build, target: broker }
+    environment:
+      FGC_BROKER__PORT: ${FGC_BROKER_PORT:-1883}
+      FGC_BROKER_BIND: ${FGC_BROKER_BIND:-127.0.0.1}
+    volumes:
+      - broker-data:/var/lib/mosquitto # persistence: sessions and retained state survive a restart
+
+  recorder:
+    <<: *python
+    build: { <<: *build, target: python }
+    command: ["python", "-m", "recorder"]
+    depends_on: *broker-healthy
+    volumes:
+      - *config-mount
+      - data:/var/lib/fgc
+
+  scheduler:
+    <<: *python
+    command: ["python", "-m", "scheduler"]
+    depends_on:
+      <<: *broker-healthy
+      # the event store records from the first move on (its persistent session exists once it has run)
+      recorder: { condition: service_healthy }
+
+  encoder-worker:
+    <<: *python
+    command: ["python", "-m", "encoder_worker"]
+    depends_on: *broker-healthy
+    environment:
+      <<: *fgc-env
+      # an instance id a replica (--scale encoder-worker=N): see deploy/docker/entrypoint.sh
+      FGC_INSTANCE_SLOTS: /var/lib/fgc-slots
+    volumes:
+      - *config-mount
+      - spool:/var/spool/fgc
+      - data:/var/lib/fgc
+      - encoder-slots:/var/lib/fgc-slots
+
+  camera-service:
+    <<: *service
+    image: fgc/camera-service:${FGC_IMAGE_TAG:-dev}
+    build: { <<: *build, target: camera-service }
+    depends_on:
+      <<: *broker-healthy
+      # sim only (required: false): the rig's cameras are not containers
+      fake-camera-0: { condition: service_healthy, required: false }
+      fake-camera-1: { condition: service_healthy, required: false }
+      fake-camera-2: { condition: service_healthy, required: false }
+      fake-camera-3: { condition: service_healthy, required: false }
+    environment:
+      <<: *fgc-env
+      FGC_SIM_CAMERA_NET: ${FGC_SIM_CAMERA_NET:-}
+    volumes:
+      - *config-mount
+      - spool:/var/spool/fgc
+
+  dashboard:
+    <<: *python
+    command: ["python", "-m", "dashboard"]
+    depends_on:
+      <<: *broker-healthy
+      recorder: { condition: service_healthy }
+    healthcheck:
+      test: ["CMD", "fgc-http-ok", "http://127.0.0.1:${FGC_DASHBOARD_PORT:-8080}/healthz"]
+      interval: 10s
+      timeout: 5s
+      start_period: 60s
+      retries: 3
+    volumes:
+      - *config-mount
+      - type: volume # a reader: images and the recorder's database, never written
+        source: data
+        target: /var/lib/fgc
+        read_only: true
+      - type: volume
+        source: spool
+        target: /var/spool/fgc
+        read_only: true
+
+  # ---- profile sim: the motor firmware simulator and four Aravis fake cameras -------------------------
+  motor-sim:
+    <<: *python
+    profiles: [sim]
+    command: ["python", "-m", "motor_sim"]
+    environment:
+      <<: *fgc-env
+      FGC_MOTOR_SIM__PTY_LINK: ""
+      FGC_MOTOR_SIM__TCP_HOST: "127.0.0.1"
+      FGC_MOTOR_SIM__TCP_PORT: ${FGC_MOTOR_SIM_PORT:-7001}
+    healthcheck: # no broker here: healthy = its TCP listener is up (a connect would replace the gateway)
+      test: ["CMD", "fgc-listening", "${FGC_MOTOR_SIM_PORT:-7001}"]
+      interval: 3s
+      timeout: 3s
+      start_period: 20s
+      retries: 3
+
+  motor-gateway:
+    <<: *motor-gateway
+    profiles: [sim]
+    depends_on:
+      <<: *broker-healthy
+      motor-sim: { condition: service_healthy }
+    environment:
+      <<: *fgc-env
+      FGC_MOTOR_GATEWAY__PORT: socket://127.0.0.1:${FGC_MOTOR_SIM_PORT:-7001}
+
+  # One-shot init: the fake cameras bind only to addresses that exist on lo (aravis #465); adding them to
+  # the host's lo needs CAP_NET_ADMIN. Done here rather than by a host script so that `docker compose up`
+  # alone works, and only this short-lived container (not a camera, not a service) holds the capability.
+  loopback-addresses:
+    <<: *service
+    profiles: [sim]
+    image: fgc/fake-camera:${FGC_IMAGE_TAG:-dev}
+    build: { <<: *build, target: fake-camera }
+    restart: "no"
+    user: root
+    cap_add: [NET_ADMIN]
+    entrypoint: ["fgc-loopback-addresses", "${FGC_SIM_CAMERA_NET:-127.0.0}", "4"]
+    healthcheck: { disable: true }
+
+  fake-camera-0:
+    <<: *fake-camera
+    environment: { FGC_CAMERA_ADDRESS: "${FGC_SIM_CAMERA_NET:-127.0.0}.1", FGC_CAMERA_SERIAL: FGC-SIM-0 }
+  fake-camera-1:
+    <<: *fake-camera
+    environment: { FGC_CAMERA_ADDRESS: "${FGC_SIM_CAMERA_NET:-127.0.0}.2", FGC_CAMERA_SERIAL: FGC-SIM-1 }
+  fake-camera-2:
+    <<: *fake-camera
+    environment: { FGC_CAMERA_ADDRESS: "${FGC_SIM_CAMERA_NET:-127.0.0}.3", FGC_CAMERA_SERIAL: FGC-SIM-2 }
+  fake-camera-3:
+    <<: *fake-camera
+    environment: { FGC_CAMERA_ADDRESS: "${FGC_SIM_CAMERA_NET:-127.0.0}.4", FGC_CAMERA_SERIAL: FGC-SIM-3 }
+
+  # ---- profile rig: the real serial link; the cameras are reached over the host's camera network -------
+  motor-gateway-rig:
+    <<: *motor-gateway
+    profiles: [rig]
+    depends_on: *broker-healthy
+    environment:
+      <<: *fgc-env
+      FGC_MOTOR_GATEWAY__PORT: /dev/fgc-motor
+    devices:
+      # a stable name that survives re-plugging into another USB port (docs/deploy.md: serial device)
+      - ${FGC_SERIAL_DEVICE:-/dev/serial/by-id/set-FGC_SERIAL_DEVICE-in-deploy-.env}:/dev/fgc-motor
+    group_add: ["${FGC_SERIAL_GROUP:-dialout}"]
+
+volumes:
+  broker-data: {} # Mosquitto persistence (sessions, retained state)
+  spool: {} # frames between the camera-service and the encoder-workers (same path in both)
+  data: {} # /var/lib/fgc: images/<label>/<unix_ms>.jxl and db/events.sqlite
+  encoder-slots: {} # the encoder-workers' instance-id locks

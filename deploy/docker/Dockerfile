@@ -1,0 +1,116 @@
+# Purpose: every fgc image, as targets of one multi-stage build on the debootstrapped Debian 12 base
+# (no registry is reachable: `make base-image` builds FROM's image, `make wheelhouse` the Python wheels).
+#   broker          Mosquitto + mosquitto-clients (its health check is an MQTT round trip)
+#   python          one image for every Python service (same dependencies, same code; compose sets the command)
+#   camera-service  the C++ service, built in `camera-build` (the -dev packages) and copied into a slim runtime
+#   fake-camera     Aravis' arv-fake-gv-camera-0.8 for the sim profile (and the loopback-address init)
+# Layer order is apt, then wheels, then code, so a code change rebuilds only the last layers (seconds);
+# the C++ build has its own stage, so a Python change never recompiles it. Build context: the repository.
+ARG BASE_IMAGE=fgc/debian:bookworm
+
+# ---- common: the non-root user (fixed uid so that every image agrees on volume ownership) ------------
+FROM ${BASE_IMAGE} AS base
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+# dialout: the group of serial devices, for the motor gateway on a rig
+RUN groupadd --system --gid 10001 fgc \
+ && useradd --system --uid 10001 --gid fgc --groups dialout --home-dir /opt/fgc --no-create-home \
+      --shell /usr/sbin/nologin fgc \
+ && install -d -o fgc -g fgc -m 0755 /opt/fgc /run/fgc /var/spool/fgc /var/lib/fgc /var/lib/fgc/images \
+      /var/lib/fgc/db /var/lib/fgc-slots
+ENV FGC_CONFIG=/etc/fgc/fgc.toml \
+    FGC_HEARTBEAT_FILE=/run/fgc/heartbeat
+WORKDIR /opt/fgc
+
+# ---- broker ----------------------------------------------------------------------------------------
+FROM base AS broker
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends mosquitto mosquitto-clients \
+ && rm -rf /var/lib/apt/lists/* \
+ && install -d -o mosquitto -g mosquitto -m 0750 /var/lib/mosquitto \
+ && chown mosquitto:mosquitto /run/fgc
+COPY deploy/mosquitto/test.conf /etc/fgc/mosquitto-base.conf
+COPY deploy/docker/broker-entrypoint.sh /usr/local/bin/fgc-broker
+COPY deploy/docker/broker-health.sh /usr/local/bin/fgc-broker-health
+USER mosquitto
+EXPOSE 1883
+HEALTHCHECK --interval=3s --timeout=5s --start-period=20s --retries=3 CMD ["fgc-broker-health"]
+ENTRYPOINT ["fgc-broker"]
+
+# ---- Python services -------------------------------------------------------------------------------
+FROM base AS python-base
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends python3 python3-venv \
+ && rm -rf /var/lib/apt/lists/*
+
+# the wheels are installed here and only the venv is copied on: the .whl files stay out of the image
+FROM python-base AS python-deps
+COPY build/wheelhouse /wheels
+RUN python3 -m venv /opt/venv \
+ && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links /wheels -r /wheels/requirements.txt \
+ && /opt/venv/bin/pip uninstall -y -q pip
+
+FROM python-base AS python
+COPY --from=python-deps /opt/venv /opt/venv
+COPY deploy/docker/entrypoint.sh /usr/local/bin/fgc-entrypoint
+COPY deploy/docker/listening.py /usr/local/bin/fgc-listening
+COPY deploy/docker/http-ok.py /usr/local/bin/fgc-http-ok
+COPY schemas /opt/fgc/schemas
+COPY services /opt/fgc/services
+# bytecode at build time: the non-root user cannot write __pycache__ under /opt/fgc
+RUN /opt/venv/bin/python -m compileall -q /opt/fgc/services
+ENV PATH=/opt/venv/bin:$PATH \
+    PYTHONPATH=/opt/fgc/services \
+    PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1
+USER fgc
+# the liveness contract: the service touches $FGC_HEARTBEAT_FILE while its broker connection is up and its
+# loop runs; stale for 15 s = unhealthy
+HEALTHCHECK --interval=5s --timeout=5s --start-period=60s --retries=3 \
+  CMD python -m fgc_common.health "$FGC_HEARTBEAT_FILE" --max-age 15
+ENTRYPOINT ["fgc-entrypoint"]
+CMD ["python", "-m", "fgc_cli", "--help"]
+
+# ---- camera-service: build stage -------------------------------------------------------------------
+FROM base AS camera-build
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends cmake ninja-build pkg-config g++ libaravis-dev \
+      libmosquitto-dev nlohmann-json3-dev libtoml11-dev libvalijson-dev libgtest-dev \
+ && rm -rf /var/lib/apt/lists/*
+COPY services/camera_service /src/camera_service
+RUN cmake -S /src/camera_service -B /build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null \
+ && cmake --build /build --target fgc-camera-service \
+ && strip --strip-debug -o /fgc-camera-service /build/fgc-camera-service
+
+# only the fake camera binary out of aravis-tools (the package also holds arv-viewer and its GTK stack)
+FROM base AS fake-camera-extract
+WORKDIR /tmp/aravis
+RUN apt-get update \
+ && apt-get download aravis-tools \
+ && dpkg-deb -x aravis-tools_*.deb /tmp/aravis/root \
+ && rm -rf /var/lib/apt/lists/*
+
+# ---- camera runtime: the shared libraries only ------------------------------------------------------
+FROM base AS camera-runtime
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libaravis-0.8-0 libmosquitto1 \
+ && rm -rf /var/lib/apt/lists/*
+
+FROM camera-runtime AS camera-service
+COPY deploy/docker/heartbeat-fresh.sh /usr/local/bin/fgc-heartbeat-fresh
+COPY deploy/docker/camera-entrypoint.sh /usr/local/bin/fgc-camera-entrypoint
+COPY schemas /opt/fgc/schemas
+COPY --from=camera-build /fgc-camera-service /usr/local/bin/fgc-camera-service
+USER fgc
+HEALTHCHECK --interval=5s --timeout=5s --start-period=60s --retries=3 CMD ["fgc-heartbeat-fresh", "15"]
+ENTRYPOINT ["fgc-camera-entrypoint"]
+
+FROM camera-runtime AS fake-camera
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends iproute2 \
+ && rm -rf /var/lib/apt/lists/*
+COPY --from=fake-camera-extract /tmp/aravis/root/usr/bin/arv-fake-gv-camera-0.8 /usr/local/bin/
+COPY deploy/docker/gvcp-ping.sh /usr/local/bin/fgc-gvcp-ping
+COPY deploy/docker/loopback-addresses.sh /usr/local/bin/fgc-loopback-addresses
+USER fgc
+HEALTHCHECK --interval=3s --timeout=3s --start-period=10s --retries=3 CMD ["fgc-gvcp-ping"]
+ENTRYPOINT ["/bin/bash", "-c", "exec arv-fake-gv-camera-0.8 -i \"$FGC_CAMERA_ADDRESS\" -s \"$FGC_CAMERA_SERIAL\""]
