@@ -23,7 +23,11 @@ WORKDIR /opt/fgc
 
 # ---- broker ----------------------------------------------------------------------------------------
 FROM base AS broker
-RUN apt-get update \
+# the package's mosquitto user, created first with a fixed uid so the broker volume's owner is stable
+RUN groupadd --system --gid 10002 mosquitto \
+ && useradd --system --uid 10002 --gid mosquitto --home-dir /var/lib/mosquitto --no-create-home \
+      --shell /usr/sbin/nologin mosquitto \
+ && apt-get update \
  && apt-get install -y --no-install-recommends mosquitto mosquitto-clients \
  && rm -rf /var/lib/apt/lists/* \
  && install -d -o mosquitto -g mosquitto -m 0750 /var/lib/mosquitto \
@@ -31,7 +35,7 @@ RUN apt-get update \
 COPY deploy/mosquitto/test.conf /etc/fgc/mosquitto-base.conf
 COPY deploy/docker/broker-entrypoint.sh /usr/local/bin/fgc-broker
 COPY deploy/docker/broker-health.sh /usr/local/bin/fgc-broker-health
-USER mosquitto
+USER 10002:10002
 EXPOSE 1883
 HEALTHCHECK --interval=3s --timeout=5s --start-period=20s --retries=3 CMD ["fgc-broker-health"]
 ENTRYPOINT ["fgc-broker"]
@@ -52,6 +56,7 @@ RUN python3 -m venv /opt/venv \
 FROM python-base AS python
 COPY --from=python-deps /opt/venv /opt/venv
 COPY deploy/docker/entrypoint.sh /usr/local/bin/fgc-entrypoint
+COPY deploy/docker/python-health.sh /usr/local/bin/fgc-health
 COPY deploy/docker/listening.py /usr/local/bin/fgc-listening
 COPY deploy/docker/http-ok.py /usr/local/bin/fgc-http-ok
 COPY schemas /opt/fgc/schemas
@@ -62,11 +67,10 @@ ENV PATH=/opt/venv/bin:$PATH \
     PYTHONPATH=/opt/fgc/services \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1
-USER fgc
+USER 10001:10001
 # the liveness contract: the service touches $FGC_HEARTBEAT_FILE while its broker connection is up and its
 # loop runs; stale for 15 s = unhealthy
-HEALTHCHECK --interval=5s --timeout=5s --start-period=60s --retries=3 \
-  CMD python -m fgc_common.health "$FGC_HEARTBEAT_FILE" --max-age 15
+HEALTHCHECK --interval=5s --timeout=5s --start-period=60s --retries=3 CMD ["fgc-health", "15"]
 ENTRYPOINT ["fgc-entrypoint"]
 CMD ["python", "-m", "fgc_cli", "--help"]
 
@@ -100,7 +104,7 @@ COPY deploy/docker/heartbeat-fresh.sh /usr/local/bin/fgc-heartbeat-fresh
 COPY deploy/docker/camera-entrypoint.sh /usr/local/bin/fgc-camera-entrypoint
 COPY schemas /opt/fgc/schemas
 COPY --from=camera-build /fgc-camera-service /usr/local/bin/fgc-camera-service
-USER fgc
+USER 10001:10001
 HEALTHCHECK --interval=5s --timeout=5s --start-period=60s --retries=3 CMD ["fgc-heartbeat-fresh", "15"]
 ENTRYPOINT ["fgc-camera-entrypoint"]
 
@@ -111,6 +115,6 @@ RUN apt-get update \
 COPY --from=fake-camera-extract /tmp/aravis/root/usr/bin/arv-fake-gv-camera-0.8 /usr/local/bin/
 COPY deploy/docker/gvcp-ping.sh /usr/local/bin/fgc-gvcp-ping
 COPY deploy/docker/loopback-addresses.sh /usr/local/bin/fgc-loopback-addresses
-USER fgc
+USER 10001:10001
 HEALTHCHECK --interval=3s --timeout=3s --start-period=10s --retries=3 CMD ["fgc-gvcp-ping"]
 ENTRYPOINT ["/bin/bash", "-c", "exec arv-fake-gv-camera-0.8 -i \"$FGC_CAMERA_ADDRESS\" -s \"$FGC_CAMERA_SERIAL\""]

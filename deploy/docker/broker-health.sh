@@ -10,4 +10,5 @@ auth=()
 if [[ -n ${FGC_BROKER_HEALTH_USER:-} ]]; then
   auth=(-u "$FGC_BROKER_HEALTH_USER" -P "$(cat "${FGC_BROKER_HEALTH_PASSWORD_FILE:?}")")
 fi
+# shellcheck disable=SC2016  # $SYS is the topic's literal name
 exec mosquitto_sub -h "$host" -p "$port" "${auth[@]}" -i "fgc-broker-health-$$" -t '$SYS/broker/version' -C 1 -W 4

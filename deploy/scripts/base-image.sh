@@ -17,7 +17,8 @@ if [[ $(id -u) -ne 0 ]]; then
   exit 1
 fi
 command -v debootstrap >/dev/null || {
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends debootstrap >/dev/null
+  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -qq --no-install-recommends \
+    debootstrap >/dev/null
 }
 
 # The mirror apt takes bookworm's main suite from (one-line or deb822 format), so the image installs

@@ -4,7 +4,8 @@
 #   1. the engine: Debian's docker.io (apt, as root) when dockerd is missing;
 #   2. Compose v2: `go install github.com/docker/compose/v2/cmd@$COMPOSE_VERSION` (about two minutes),
 #      installed as ~/.docker/cli-plugins/docker-compose and reused while that file exists; Debian's
-#      docker-compose 1.29 only when Go cannot build it;
+#      docker-compose 1.29 only when Go cannot build it (it cannot read deploy/compose.yaml, which needs
+#      Compose v2.20+: this script then says so and fails);
 #   3. with --start: dockerd in the background (log in $DOCKERD_LOG) unless `docker info` answers, then
 #      wait for `docker info`. Exit status 3 when the engine cannot be started here (the reason is printed).
 #
@@ -26,8 +27,9 @@ apt_install() {
   fi
   say "installing $*"
   export DEBIAN_FRONTEND=noninteractive
-  apt-get update -qq
-  apt-get install -y -qq --no-install-recommends "$@" >/dev/null
+  # wait for another apt run instead of failing on its lock
+  apt-get -o DPkg::Lock::Timeout=600 update -qq
+  apt-get -o DPkg::Lock::Timeout=600 install -y -qq --no-install-recommends "$@" >/dev/null
 }
 
 # 1. engine and CLI (a docker CLI elsewhere on PATH is fine: it talks to whatever dockerd runs)
@@ -61,6 +63,11 @@ if compose_ok; then
   say "compose: $(docker compose version --short 2>/dev/null || docker compose version)"
 elif command -v docker-compose >/dev/null; then
   say "compose: $(docker-compose version --short) (fallback)"
+  # deploy/compose.yaml uses Compose v2.20+ (top-level name, depends_on.required): say so rather than fail later
+  if ! docker-compose -f "$(dirname "$0")/../compose.yaml" --profile sim config -q 2>/dev/null; then
+    say "docker-compose $(docker-compose version --short) cannot read deploy/compose.yaml (it needs Compose v2.20 or later)"
+    exit 1
+  fi
 else
   say "no Compose CLI available"
   exit 1

@@ -29,7 +29,7 @@ PY
 .venv/bin/pip freeze --exclude-editable >"$dir/constraints.txt"
 want=$(cat "$dir/requirements.in" "$dir/constraints.txt" | sha256sum | cut -d' ' -f1)
 if [[ -f $dir/.inputs && $(cat "$dir/.inputs") == "$want" && -f $dir/requirements.txt ]]; then
-  echo "wheelhouse: $dir up to date ($(ls "$dir"/*.whl | wc -l) wheels), reused"
+  echo "wheelhouse: $dir up to date ($(find "$dir" -maxdepth 1 -name '*.whl' | wc -l) wheels), reused"
   exit 0
 fi
 
@@ -44,4 +44,4 @@ for whl in sorted(pathlib.Path(sys.argv[1]).glob("*.whl")):
     print(f"{name}=={version}")
 PY
 echo "$want" >"$dir/.inputs"
-echo "wheelhouse: $(ls "$dir"/*.whl | wc -l) wheels, $(du -sh "$dir" | cut -f1)"
+echo "wheelhouse: $(find "$dir" -maxdepth 1 -name '*.whl' | wc -l) wheels, $(du -sh "$dir" | cut -f1)"
