@@ -28,6 +28,7 @@ help:
 	@echo "make compose-sim   the simulation in Docker (docker compose -f deploy/compose.yaml --profile sim up)"
 	@echo "make compose-rig   the real rig in Docker, detached (deploy/.env: FGC_SERIAL_DEVICE, FGC_CONFIG_FILE)"
 	@echo "make images [TAG=dev]   build every image offline (base-image + wheelhouse first)"
+	@echo "make compose-secrets    (root) stage the bus credentials for the containers (part of compose-sim/-rig)"
 	@echo "make test-compose  build every image cold and warm, run the sim profile and check it (docs/deploy.md)"
 
 setup:
@@ -102,8 +103,7 @@ bench: build
 
 # ---- Docker compose (docs/deploy.md "Docker compose") ----------------------------------------------------
 TAG ?= dev
-# broker access control: with `make credentials`' files present, the secrets override joins in by itself
-COMPOSE = docker compose -f deploy/compose.yaml $(if $(wildcard run/credentials/*.password),-f deploy/compose.credentials.yaml)
+COMPOSE = docker compose -f deploy/compose.yaml
 # `make compose-rig CONFIG=config/my-rig.toml` mounts that TOML (else FGC_CONFIG_FILE or config/sim.toml)
 COMPOSE_ENV = FGC_IMAGE_TAG=$(TAG) $(if $(filter command line,$(origin CONFIG)),FGC_CONFIG_FILE=$(abspath $(CONFIG)))
 
@@ -119,8 +119,9 @@ wheelhouse: setup
 images: base-image wheelhouse
 	$(COMPOSE_ENV) $(COMPOSE) --profile sim --profile rig build
 
-compose-secrets:
-	@if [ -d run/credentials ]; then bash deploy/scripts/compose-secrets.sh; fi
+# the credentials of make credentials, the broker's config, password file and ACL, staged for the containers
+compose-secrets: setup
+	@bash deploy/scripts/compose-secrets.sh
 
 compose-sim: images compose-secrets
 	$(COMPOSE_ENV) $(COMPOSE) --profile sim up

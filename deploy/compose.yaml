@@ -2,6 +2,8 @@
 #   docker compose -f deploy/compose.yaml --profile sim up     # or: make compose-sim
 #   docker compose -f deploy/compose.yaml --profile rig up -d  # or: make compose-rig (deploy/.env: FGC_SERIAL_DEVICE, FGC_CONFIG_FILE)
 # Images are built locally (make images; no registry is reachable): docs/deploy.md "## Docker compose".
+# The bus admits no anonymous client: `make compose-secrets` (part of make compose-sim/compose-rig) stages
+# the credentials of `make credentials` and the broker's config, password file and ACL for the containers.
 #
 # Every service uses host networking: GigE Vision on a rig needs it (discovery broadcasts, jumbo
 # frames, socket buffers) and in the simulation every packet stays on the host's loopback.
@@ -14,6 +16,7 @@
 #   FGC_MOTOR_SIM_PORT=7001       sim: the motor simulator's TCP port (the gateway opens socket://127.0.0.1:<port>)
 #   FGC_SERIAL_DEVICE             rig: the motor controller as /dev/serial/by-id/<name> (docs: udev naming)
 #   FGC_DASHBOARD_PORT=8080       the dashboard's HTTP port on 127.0.0.1
+#   FGC_COMPOSE_SECRETS=../run/compose-secrets   the staged credentials (deploy/scripts/compose-secrets.sh)
 name: fgc
 
 x-build: &build
@@ -44,6 +47,8 @@ x-fgc-env: &fgc-env
   FGC_RECORDER__DB_PATH: /var/lib/fgc/db/events.sqlite
   FGC_DASHBOARD__HOST: "127.0.0.1"
   FGC_DASHBOARD__PORT: ${FGC_DASHBOARD_PORT:-8080}
+  # each container gets only its own password file(s), as compose secrets (docs/security.md)
+  FGC_BROKER__CREDENTIALS_DIR: /run/fgc/credentials
 
 x-config-mount: &config-mount
   type: bind
@@ -68,6 +73,7 @@ x-broker-healthy: &broker-healthy
 x-motor-gateway: &motor-gateway
   <<: *python
   command: ["python", "-m", "motor_gateway"]
+  secrets: [{ source: motor_gateway.password, target: /run/fgc/credentials/motor_gateway.password }]
 
 x-fake-camera: &fake-camera
   <<: *service
@@ -84,7 +90,14 @@ services:
     build: { <<: *build, target: broker }
     environment:
       FGC_BROKER__PORT: ${FGC_BROKER_PORT:-1883}
-      FGC_BROKER_BIND: ${FGC_BROKER_BIND:-127.0.0.1}
+      FGC_BROKER_HEALTH_USER: broker_health
+    # container.conf of fgc_common.provision: test.conf + the password listener on 127.0.0.1:<port>,
+    # password file, ACL, client id = user; no anonymous clients
+    secrets:
+      - { source: broker-conf, target: /etc/fgc/mosquitto/mosquitto.conf }
+      - { source: broker-passwd, target: /etc/fgc/mosquitto/passwd }
+      - { source: broker-acl, target: /etc/fgc/mosquitto/acl }
+      - { source: broker_health.password, target: /run/fgc/credentials/broker_health.password }
     volumes:
       - broker-data:/var/lib/mosquitto # persistence: sessions and retained state survive a restart
 
@@ -93,6 +106,7 @@ services:
     build: { <<: *build, target: python }
     command: ["python", "-m", "recorder"]
     depends_on: *broker-healthy
+    secrets: [{ source: recorder.password, target: /run/fgc/credentials/recorder.password }]
     volumes:
       - *config-mount
       - data:/var/lib/fgc
@@ -100,6 +114,7 @@ services:
   scheduler:
     <<: *python
     command: ["python", "-m", "scheduler"]
+    secrets: [{ source: scheduler.password, target: /run/fgc/credentials/scheduler.password }]
     depends_on:
       <<: *broker-healthy
       # the event store records from the first move on (its persistent session exists once it has run)
@@ -109,15 +124,17 @@ services:
     <<: *python
     command: ["python", "-m", "encoder_worker"]
     depends_on: *broker-healthy
-    environment:
-      <<: *fgc-env
-      # an instance id a replica (--scale encoder-worker=N): see deploy/docker/entrypoint.sh
-      FGC_INSTANCE_SLOTS: /var/lib/fgc-slots
+    # every replica (--scale encoder-worker=N) mounts the whole pool: each claims the first identity
+    # encoder_worker_<n> nobody holds (an flock on its password file) and keeps it across a restart
+    secrets:
+      - { source: encoder_worker_0.password, target: /run/fgc/credentials/encoder_worker_0.password }
+      - { source: encoder_worker_1.password, target: /run/fgc/credentials/encoder_worker_1.password }
+      - { source: encoder_worker_2.password, target: /run/fgc/credentials/encoder_worker_2.password }
+      - { source: encoder_worker_3.password, target: /run/fgc/credentials/encoder_worker_3.password }
     volumes:
       - *config-mount
       - spool:/var/spool/fgc
       - data:/var/lib/fgc
-      - encoder-slots:/var/lib/fgc-slots
 
   camera-service:
     <<: *service
@@ -133,6 +150,7 @@ services:
     environment:
       <<: *fgc-env
       FGC_SIM_CAMERA_NET: ${FGC_SIM_CAMERA_NET:-}
+    secrets: [{ source: camera_service.password, target: /run/fgc/credentials/camera_service.password }]
     volumes:
       - *config-mount
       - spool:/var/spool/fgc
@@ -140,6 +158,14 @@ services:
   dashboard:
     <<: *python
     command: ["python", "-m", "dashboard"]
+    environment:
+      <<: *fgc-env
+      FGC_DASHBOARD__LOGIN_PASSWORD_FILE: /run/fgc/credentials/dashboard_login.password
+    # the reading connection (dashboard), the control connection (dashboard_control), the operator login
+    secrets:
+      - { source: dashboard.password, target: /run/fgc/credentials/dashboard.password }
+      - { source: dashboard_control.password, target: /run/fgc/credentials/dashboard_control.password }
+      - { source: dashboard_login.password, target: /run/fgc/credentials/dashboard_login.password }
     depends_on:
       <<: *broker-healthy
       recorder: { condition: service_healthy }
@@ -231,4 +257,21 @@ volumes:
   broker-data: {} # Mosquitto persistence (sessions, retained state)
   spool: {} # frames between the camera-service and the encoder-workers (same path in both)
   data: {} # /var/lib/fgc: images/<label>/<unix_ms>.jxl and db/events.sqlite
-  encoder-slots: {} # the encoder-workers' instance-id locks
+
+# staged by deploy/scripts/compose-secrets.sh from `make credentials` (owned by the containers' users, 0400)
+secrets:
+  broker-conf: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/broker/mosquitto.conf" }
+  broker-passwd: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/broker/passwd" }
+  broker-acl: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/broker/acl" }
+  broker_health.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/broker/broker_health.password" }
+  recorder.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/recorder.password" }
+  scheduler.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/scheduler.password" }
+  motor_gateway.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/motor_gateway.password" }
+  camera_service.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/camera_service.password" }
+  encoder_worker_0.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/encoder_worker_0.password" }
+  encoder_worker_1.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/encoder_worker_1.password" }
+  encoder_worker_2.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/encoder_worker_2.password" }
+  encoder_worker_3.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/encoder_worker_3.password" }
+  dashboard.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/dashboard.password" }
+  dashboard_control.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/dashboard_control.password" }
+  dashboard_login.password: { file: "${FGC_COMPOSE_SECRETS:-../run/compose-secrets}/services/dashboard_login.password" }

@@ -1,6 +1,7 @@
 # Purpose: every fgc image, as targets of one multi-stage build on the debootstrapped Debian 12 base
 # (no registry is reachable: `make base-image` builds FROM's image, `make wheelhouse` the Python wheels).
-#   broker          Mosquitto + mosquitto-clients (its health check is an MQTT round trip)
+#   broker          Mosquitto + mosquitto-clients (its health check is an MQTT round trip); its config, password
+#                   file and ACL are mounted (fgc_common.provision's container.conf), never built in
 #   python          one image for every Python service (same dependencies, same code; compose sets the command)
 #   camera-service  the C++ service, built in `camera-build` (the -dev packages) and copied into a slim runtime
 #   fake-camera     Aravis' arv-fake-gv-camera-0.8 for the sim profile (and the loopback-address init)
@@ -16,7 +17,7 @@ RUN groupadd --system --gid 10001 fgc \
  && useradd --system --uid 10001 --gid fgc --groups dialout --home-dir /opt/fgc --no-create-home \
       --shell /usr/sbin/nologin fgc \
  && install -d -o fgc -g fgc -m 0755 /opt/fgc /run/fgc /var/spool/fgc /var/lib/fgc /var/lib/fgc/images \
-      /var/lib/fgc/db /var/lib/fgc-slots
+      /var/lib/fgc/db
 ENV FGC_CONFIG=/etc/fgc/fgc.toml \
     FGC_HEARTBEAT_FILE=/run/fgc/heartbeat
 WORKDIR /opt/fgc
@@ -32,7 +33,6 @@ RUN groupadd --system --gid 10002 mosquitto \
  && rm -rf /var/lib/apt/lists/* \
  && install -d -o mosquitto -g mosquitto -m 0750 /var/lib/mosquitto \
  && chown mosquitto:mosquitto /run/fgc
-COPY deploy/mosquitto/test.conf /etc/fgc/mosquitto-base.conf
 COPY deploy/docker/broker-entrypoint.sh /usr/local/bin/fgc-broker
 COPY deploy/docker/broker-health.sh /usr/local/bin/fgc-broker-health
 USER 10002:10002
@@ -55,7 +55,6 @@ RUN python3 -m venv /opt/venv \
 
 FROM python-base AS python
 COPY --from=python-deps /opt/venv /opt/venv
-COPY deploy/docker/entrypoint.sh /usr/local/bin/fgc-entrypoint
 COPY deploy/docker/python-health.sh /usr/local/bin/fgc-health
 COPY deploy/docker/listening.py /usr/local/bin/fgc-listening
 COPY deploy/docker/http-ok.py /usr/local/bin/fgc-http-ok
@@ -71,7 +70,6 @@ USER 10001:10001
 # the liveness contract: the service touches $FGC_HEARTBEAT_FILE while its broker connection is up and its
 # loop runs; stale for 15 s = unhealthy
 HEALTHCHECK --interval=5s --timeout=5s --start-period=60s --retries=3 CMD ["fgc-health", "15"]
-ENTRYPOINT ["fgc-entrypoint"]
 CMD ["python", "-m", "fgc_cli", "--help"]
 
 # ---- camera-service: build stage -------------------------------------------------------------------

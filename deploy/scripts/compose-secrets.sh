@@ -1,30 +1,53 @@
 #!/usr/bin/env bash
-# Purpose: stage the broker credentials of `make credentials` for deploy/compose.credentials.yaml. Compose
-# mounts a secret file as it is on the host, and those files are 0600 for their creator, so each is
-# copied to run/compose-secrets/ owned by the user that reads it in its container (10001: the fgc
-# services, 10002: the broker), mode 0400. Re-run after rotating a password. Needs root (chown).
+# Purpose: stage the bus credentials for deploy/compose.yaml (`make compose-secrets`). Runs `make
+# credentials`' provisioning for the compose broker: every missing password in [broker] credentials_dir
+# (kept afterwards, shared with `make run`, so `make trace` and `make control` work against either),
+# plus the read-only user broker_health for the broker's own health check; then the broker's
+# container.conf (password listener on 127.0.0.1:$FGC_BROKER_PORT, no TLS listener: docs/deploy.md),
+# password file and ACL. Compose mounts a secret file as it is on the host, and those files are 0600 for
+# their creator, so each is copied into $FGC_COMPOSE_SECRETS owned by the container user that reads it
+# (10001: the fgc services, 10002: the broker), mode 0400. Re-run after a password rotation or a change
+# of FGC_BROKER_PORT. Needs root (chown).
 #
-# usage: compose-secrets.sh   (sources: $FGC_CREDENTIALS_SRC or run/credentials, run/mosquitto/{passwd,acl})
+# usage: compose-secrets.sh   (env: FGC_BROKER_PORT=1883, FGC_COMPOSE_SECRETS=run/compose-secrets,
+#                              FGC_COMPOSE_EXTRA_VIEWERS=a,b: more read-only users, e.g. for a test)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-src="${FGC_CREDENTIALS_SRC:-run/credentials}"
-passwd="${FGC_BROKER_PASSWD_SRC:-run/mosquitto/passwd}"
-acl="${FGC_BROKER_ACL_SRC:-run/mosquitto/acl}"
-out=run/compose-secrets
-users=(recorder scheduler encoder_worker camera_service motor_gateway viewer operator)
-
-missing=()
-for u in "${users[@]}"; do [[ -r $src/$u.password ]] || missing+=("$src/$u.password"); done
-for f in "$passwd" "$acl"; do [[ -r $f ]] || missing+=("$f"); done
-if ((${#missing[@]})); then
-  echo "compose-secrets: missing ${missing[*]} (make credentials)" >&2
+if [[ $(id -u) -ne 0 ]]; then
+  echo "compose-secrets: needs root (the staged files are chowned to the containers' users)" >&2
   exit 1
 fi
-install -d -m 0755 "$out"
-stage() { install -m 0400 -o "$3" -g "$3" "$1" "$out/$2"; }
-for u in "${users[@]}"; do stage "$src/$u.password" "$u.password" 10001; done
-stage "$passwd" mosquitto.passwd 10002
-stage "$acl" mosquitto.acl 10002
-# the broker's health check logs in as the viewer: its own copy, readable by the broker's user
-stage "$src/viewer.password" broker-health.password 10002
-echo "compose-secrets: ${#users[@]} passwords, the broker's password file and ACL staged in $out"
+py=.venv/bin/python
+[[ -x $py ]] || bash deploy/scripts/setup.sh
+out=$(realpath -m "${FGC_COMPOSE_SECRETS:-run/compose-secrets}")
+port="${FGC_BROKER_PORT:-1883}"
+
+# the rig's viewers + broker_health (+ extra): read-only users, provisioned like every other
+viewers=$($py - "${FGC_COMPOSE_EXTRA_VIEWERS:-}" <<'PY'
+import json, sys
+from fgc_common.config import load_config
+from fgc_common.provision import MosquittoSettings
+viewers = list(load_config("mosquitto", MosquittoSettings).service.viewers)
+extra = [v for v in sys.argv[1].split(",") if v]
+print(json.dumps(list(dict.fromkeys([*viewers, "broker_health", *extra]))))
+PY
+)
+export FGC_BROKER__PORT="$port" FGC_MOSQUITTO__DIR="$out/mosquitto" FGC_MOSQUITTO__TLS_PORT=0 \
+  FGC_MOSQUITTO__VIEWERS="$viewers"
+$py -m fgc_common.provision credentials >&2
+$py -m fgc_common.provision conf >/dev/null
+creds=$($py -c 'from fgc_common.config import load_common; print(load_common().broker.credentials_dir)')
+# the dashboard's operator login: made here once (0600), as the dashboard itself would on first start
+$py -c 'import sys; from dashboard.auth import load_or_create_password; load_or_create_password(sys.argv[1])' \
+  "$creds/dashboard_login.password" 2>/dev/null
+
+install -d -m 0755 "$out/broker" "$out/services"
+stage() { install -m "$4" -o "$3" -g "$3" "$1" "$2"; }
+stage "$out/mosquitto/container.conf" "$out/broker/mosquitto.conf" 10002 0444
+stage "$out/mosquitto/passwd" "$out/broker/passwd" 10002 0400
+stage "$out/mosquitto/acl" "$out/broker/acl" 10002 0400
+stage "$creds/broker_health.password" "$out/broker/broker_health.password" 10002 0400
+users=(recorder scheduler motor_gateway camera_service dashboard dashboard_control dashboard_login)
+users+=(encoder_worker_0 encoder_worker_1 encoder_worker_2 encoder_worker_3)
+for u in "${users[@]}"; do stage "$creds/$u.password" "$out/services/$u.password" 10001 0400; done
+echo "compose-secrets: broker config (port $port), password file, ACL and ${#users[@]} service passwords in $out" >&2

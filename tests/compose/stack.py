@@ -20,8 +20,6 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE_FILE = REPO / "deploy" / "compose.yaml"
-CREDENTIALS_FILE = REPO / "deploy" / "compose.credentials.yaml"
-PRE_LIVENESS = REPO / "tests" / "compose" / "pre-liveness.override.yaml"
 IMAGES = ("broker", "python", "camera-service", "fake-camera")
 
 
@@ -190,12 +188,18 @@ def retained(port: int, topic: str, auth: list[str], timeout: float = 5) -> dict
     return None if text is None else json.loads(text)
 
 
-def broker_auth() -> list[str]:
-    """mosquitto_sub arguments for the read-only role once the bus has access control (else none)."""
-    viewer = REPO / "run" / "credentials" / "viewer.password"
-    if viewer.is_file():
-        return ["-u", "viewer", "-P", viewer.read_text().strip()]
-    return []
+def login(credentials: Path, user: str) -> list[str]:
+    """mosquitto_sub arguments to log in as `user` (its password file in `credentials`)."""
+    return ["-u", user, "-P", (credentials / f"{user}.password").read_text().strip()]
+
+
+def broker_answers(port: int, auth: list[str]) -> bool:
+    """An MQTT round trip as `auth`'s user: connect, subscribe, the broker's SUBACK (mosquitto_sub -E)."""
+    done = subprocess.run(
+        ["mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), *auth, "-t", "fgc/health/check", "-E", "-W", "2"],
+        capture_output=True,
+    )
+    return done.returncode == 0
 
 
 def image_size(ref: str) -> int:

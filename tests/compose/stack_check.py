@@ -1,13 +1,14 @@
 """`make test-compose`: the sim profile of deploy/compose.yaml built and run in Docker, checked from outside.
 
 Builds every image with no cache (the debootstrapped base image reused) and again after a Python source
-change (warm), starts the sim profile on a free broker port with the fake cameras on 127.0.<FGC_TEST_NET>.x,
-then checks: .jxl files of all four cameras in the data volume and their CamEvents seen with mosquitto_sub;
-a control request from the CLI changes the scheduler's retained state; the encoder-worker killed is
+change (warm), provisions the bus credentials in a directory of its own, starts the sim profile on a free
+broker port with the fake cameras on 127.0.<FGC_TEST_NET>.x, then checks: .jxl files of all four cameras in
+the data volume and their CamEvents seen with mosquitto_sub (as a read-only user); a control request from
+the CLI (as the operator) changes the scheduler's retained state; the encoder-worker killed is
 restarted and every frame event gets its stored image; the dashboard's /healthz; the recorder's database
 readable through a read-only mount (as the dashboard mounts it); `--scale encoder-worker=2` shares the
-frames with none lost or doubled; the health checks. Tears everything down (volumes and test images) and
-prints image sizes, build times and seconds from `up` to the first capture.
+frames with none lost or doubled; every health check. Tears everything down (volumes, test images,
+credentials) and prints image sizes, build times and seconds from `up` to the first capture.
 
 usage: .venv/bin/python -m tests.compose.stack_check   (make test-compose; needs root and a Docker engine)
 """
@@ -26,20 +27,18 @@ from pathlib import Path
 
 from tests.compose.stack import (
     COMPOSE_FILE,
-    CREDENTIALS_FILE,
     IMAGES,
-    PRE_LIVENESS,
     REPO,
     CheckFailed,
     Project,
     Watcher,
-    broker_auth,
+    broker_answers,
     camera_net,
     docker,
     free_port,
     image_size,
+    login,
     retained,
-    retained_text,
     wait_for,
 )
 
@@ -52,12 +51,19 @@ def log(msg: str) -> None:
     print(f"[test-compose {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def liveness_landed() -> bool:
-    return (REPO / "services" / "fgc_common" / "health.py").is_file()
+WATCH_USER, PROBE_USER = "compose_watch", "compose_probe"  # read-only users of this test (one connection each)
 
 
-def dashboard_present() -> bool:
-    return (REPO / "services" / "dashboard").is_dir()
+def camera_service_heartbeats() -> bool:
+    """The C++ service implements the liveness contract (touches $FGC_HEARTBEAT_FILE) in this checkout."""
+    src = REPO / "services" / "camera_service" / "src"
+    return any("FGC_HEARTBEAT_FILE" in f.read_text(errors="replace") for f in src.glob("*.cpp"))
+
+
+def camera_service_logs_in() -> bool:
+    """The C++ service reads broker credentials ([broker] credentials_dir) in this checkout."""
+    src = REPO / "services" / "camera_service" / "src"
+    return any("CREDENTIALS_DIR" in f.read_text(errors="replace") for f in src.glob("*.cpp"))
 
 
 # ---- building ------------------------------------------------------------------------------------------
@@ -142,7 +148,13 @@ def check_first_captures(project: Project, watcher: Watcher, up_started: float, 
 
 
 def fgc_control(port: int, *args: str) -> None:
-    env = {**os.environ, "FGC_CONFIG": str(REPO / "config" / "sim.toml"), "FGC_BROKER__PORT": str(port)}
+    """The operator's CLI, logging in as `operator` with this test's credentials."""
+    env = {
+        **os.environ,
+        "FGC_CONFIG": str(REPO / "config" / "sim.toml"),
+        "FGC_BROKER__PORT": str(port),
+        "FGC_BROKER__CREDENTIALS_DIR": os.environ["FGC_TEST_COMPOSE_CREDENTIALS"],
+    }
     done = subprocess.run(
         [str(REPO / ".venv" / "bin" / "fgc"), "control", *args], env=env, capture_output=True, text=True, timeout=30
     )
@@ -239,10 +251,6 @@ def check_encoder_kill(project: Project, watcher: Watcher, data_volume: Path) ->
 
 
 def check_dashboard(port: int) -> str:
-    if not dashboard_present():
-        reason = "services/dashboard is not in this checkout: /healthz not checked (unconditional once it is)"
-        log(f"dashboard: SKIPPED, {reason}")
-        return f"skipped ({reason})"
     url = f"http://127.0.0.1:{port}/healthz"
 
     def healthz():
@@ -304,13 +312,13 @@ def check_scale(project: Project, watcher: Watcher, data_volume: Path, port: int
 
 
 def check_health(project: Project) -> dict[str, str]:
-    """Broker, fake cameras and motor-sim must be healthy; the fgc services too once liveness is in."""
-    must = {"broker-1", "motor-sim-1"} | {f"fake-camera-{i}-1" for i in range(4)}
-    services = {"recorder-1", "scheduler-1", "motor-gateway-1", "camera-service-1", "encoder-worker-1"}
-    if liveness_landed():
-        must |= services
-    if liveness_landed() and dashboard_present():
-        must.add("dashboard-1")
+    """Every service's health check passes (the camera-service's once its source touches the heartbeat)."""
+    must = {"broker-1", "motor-sim-1", "recorder-1", "scheduler-1", "motor-gateway-1", "dashboard-1"}
+    must |= {f"fake-camera-{i}-1" for i in range(4)} | {"encoder-worker-1", "encoder-worker-2"}
+    if camera_service_heartbeats():
+        must.add("camera-service-1")
+    else:
+        log("health: the camera-service's source does not touch $FGC_HEARTBEAT_FILE yet: its check is not required")
 
     def all_healthy():
         status = project.health()
@@ -321,30 +329,32 @@ def check_health(project: Project) -> dict[str, str]:
     except CheckFailed:
         status = project.health()
         raise CheckFailed(f"not healthy: { {s: status.get(s) for s in must if status.get(s) != 'healthy'} }") from None
-    if not liveness_landed():
-        log(
-            "health: fgc_common.health (the liveness contract) is not in this checkout: the fgc services' "
-            "checks cannot pass yet; checked: broker, motor-sim, fake cameras"
-        )
     log("health: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())))
     return status
 
 
 # ---- the run -------------------------------------------------------------------------------------------
-def prepare_credentials(files: list[Path]) -> None:
-    """Once the bus has access control: make credentials, stage them for compose, use the override."""
-    makefile = (REPO / "Makefile").read_text()
-    if "\ncredentials:" not in makefile:
-        return
-    subprocess.run(["make", "-C", str(REPO), "credentials"], check=True)
-    subprocess.run(["bash", str(REPO / "deploy" / "scripts" / "compose-secrets.sh")], check=True)
-    files.append(CREDENTIALS_FILE)
+def provision(workdir: Path, broker_port: int) -> dict[str, str]:
+    """This run's own bus credentials (never run/credentials), staged for compose; the env to use them."""
+    env = {
+        **os.environ,
+        "FGC_BROKER__CREDENTIALS_DIR": str(workdir / "credentials"),
+        "FGC_COMPOSE_SECRETS": str(workdir / "secrets"),
+        "FGC_BROKER_PORT": str(broker_port),
+        "FGC_COMPOSE_EXTRA_VIEWERS": f"{WATCH_USER},{PROBE_USER}",
+    }
+    done = subprocess.run(["bash", str(REPO / "deploy" / "scripts" / "compose-secrets.sh")], env=env, text=True)
+    if done.returncode != 0:
+        raise CheckFailed("deploy/scripts/compose-secrets.sh failed")
+    os.environ["FGC_TEST_COMPOSE_CREDENTIALS"] = env["FGC_BROKER__CREDENTIALS_DIR"]
+    return {"FGC_COMPOSE_SECRETS": env["FGC_COMPOSE_SECRETS"]}
 
 
 def main() -> int:
     net = camera_net()
     suffix = net.rsplit(".", 1)[1]
     ports = {"broker": free_port(), "motor": free_port(), "dashboard": free_port()}
+    workdir = Path(tempfile.mkdtemp(prefix="fgc-test-compose-"))
     env = {
         "FGC_IMAGE_TAG": f"test-{suffix}",
         "FGC_BROKER_PORT": str(ports["broker"]),
@@ -352,43 +362,45 @@ def main() -> int:
         "FGC_MOTOR_SIM_PORT": str(ports["motor"]),
         "FGC_DASHBOARD_PORT": str(ports["dashboard"]),
     }
-    files = [COMPOSE_FILE]
-    prepare_credentials(files)
-    if not liveness_landed():
-        files.append(PRE_LIVENESS)
-        log("services/fgc_common/health.py missing: using tests/compose/pre-liveness.override.yaml")
-    project = Project(f"fgc-test{suffix}", env, files)
+    project = Project(f"fgc-test{suffix}", env, [COMPOSE_FILE])
     log(f"project {project.name}: broker port {ports['broker']}, fake cameras {net}.1-4, tag {env['FGC_IMAGE_TAG']}")
     figures: dict[str, str] = {}
     watcher: Watcher | None = None
-    auth = broker_auth()
     started = time.monotonic()
     ok = False
     try:
+        env.update(provision(workdir, ports["broker"]))
+        credentials = workdir / "credentials"
+        probe = login(credentials, PROBE_USER)
+        if not camera_service_logs_in():
+            log("the camera-service's source reads no broker credentials yet: it cannot log in, no frame will come")
         project.run("down", "-v", "--remove-orphans", timeout=120)  # leftovers of an interrupted run
         build_images(project, figures)
         log("up -d (sim profile) ...")
         up_started = time.monotonic()
         project.run("up", "-d", timeout=300)
-        wait_for("the broker", lambda: retained_text(ports["broker"], "$SYS/broker/version", auth, 1), 60)
-        watcher = Watcher(ports["broker"], [f"fgc/{RIG}/camera/+/frame", f"fgc/{RIG}/image/+/stored"], auth)
+        wait_for(
+            "the broker (an MQTT round trip as a read-only user)", lambda: broker_answers(ports["broker"], probe), 60
+        )
+        topics = [f"fgc/{RIG}/camera/+/frame", f"fgc/{RIG}/image/+/stored"]
+        watcher = Watcher(ports["broker"], topics, login(credentials, WATCH_USER))
         data_volume = project.volume_path("data")
         check_first_captures(project, watcher, up_started, figures)
-        check_control(ports["broker"], auth)
+        check_control(ports["broker"], probe)
         check_encoder_kill(project, watcher, data_volume)
         figures["dashboard /healthz"] = check_dashboard(ports["dashboard"])
         figures["recorder events (read-only mount)"] = str(check_readonly_store(project))
-        figures["scale 2 (stored per worker)"] = check_scale(project, watcher, data_volume, ports["broker"], auth)
+        figures["scale 2 (stored per worker)"] = check_scale(project, watcher, data_volume, ports["broker"], probe)
         check_health(project)
         ok = True
     except CheckFailed as exc:
         log(f"FAILED: {exc}")
-        for service in ("camera-service", "encoder-worker", "scheduler", "recorder", "motor-gateway"):
+        for service in ("camera-service", "encoder-worker", "scheduler", "recorder", "motor-gateway", "dashboard"):
             print(project.logs(service, 25))
     finally:
         if watcher is not None:
             watcher.stop()
-        log("down -v: containers, network and volumes removed; test images removed")
+        log("down -v: containers, network and volumes removed; test images and credentials removed")
         try:
             project.run("down", "-v", "--remove-orphans", "--timeout", "20", timeout=180)
         except CheckFailed as exc:
@@ -396,6 +408,7 @@ def main() -> int:
             ok = False
         for name in IMAGES:
             docker("image", "rm", ref(project, name), check=False)
+        shutil.rmtree(workdir, ignore_errors=True)
     figures["test-compose total"] = f"{time.monotonic() - started:.0f} s"
     print("\ntest-compose figures")
     for key, value in figures.items():

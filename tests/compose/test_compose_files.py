@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from dashboard.config import DashboardSettings
 from encoder_worker.config import EncoderWorkerSettings
 from fgc_common.config import load_config
 from motor_gateway.config import MotorGatewaySettings
@@ -25,7 +26,6 @@ from scheduler.config import SchedulerSettings
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "deploy" / "compose.yaml"
-CREDENTIALS = REPO / "deploy" / "compose.credentials.yaml"
 DOCKERFILE = REPO / "deploy" / "docker" / "Dockerfile"
 
 FGC_SERVICES = {"recorder", "scheduler", "encoder-worker", "camera-service", "dashboard"}
@@ -41,6 +41,7 @@ PYTHON_TABLES = {
     "encoder-worker": ("encoder_worker", EncoderWorkerSettings),
     "motor-gateway": ("motor_gateway", MotorGatewaySettings),
     "motor-sim": ("motor_sim", MotorSimSettings),
+    "dashboard": ("dashboard", DashboardSettings),
 }
 
 
@@ -193,25 +194,39 @@ def test_environment_overrides_load_through_the_settings_models(sim, monkeypatch
         assert str(settings[key]) == value or settings[key] == int(value or 0), (key, settings[key], value)
 
 
-def test_credentials_override_gives_each_service_only_its_own_secret(cli):
-    services = config(cli, "sim", files=(COMPOSE, CREDENTIALS))["services"]
+def test_each_container_gets_only_its_own_credentials(sim):
+    services = sim["services"]
     own = {
         "recorder": {"recorder.password"},
         "scheduler": {"scheduler.password"},
-        "encoder-worker": {"encoder_worker.password"},
+        "encoder-worker": {f"encoder_worker_{i}.password" for i in range(4)},  # the pool the replicas lock
         "camera-service": {"camera_service.password"},
         "motor-gateway": {"motor_gateway.password"},
-        "dashboard": {"viewer.password", "operator.password"},
-        "broker": {"mosquitto.passwd", "mosquitto.acl", "broker-health.password"},
+        "dashboard": {"dashboard.password", "dashboard_control.password", "dashboard_login.password"},
+        "broker": {"broker-conf", "broker-passwd", "broker-acl", "broker_health.password"},
     }
     for name, wanted in own.items():
         svc = services[name]
         assert {s["source"] for s in svc["secrets"]} == wanted, name
         assert not any("PASSWORD" in k and not k.endswith("_FILE") for k in svc["environment"]), name
         if name != "broker":
-            assert svc["environment"]["FGC_BROKER__CREDENTIALS_DIR"] == "/run/secrets", name
+            assert svc["environment"]["FGC_BROKER__CREDENTIALS_DIR"] == "/run/fgc/credentials", name
+            assert all(s["target"] == f"/run/fgc/credentials/{s['source']}" for s in svc["secrets"]), name
+    targets = {s["source"]: s["target"] for s in services["broker"]["secrets"]}
+    assert targets["broker-conf"] == "/etc/fgc/mosquitto/mosquitto.conf"  # where container.conf expects it
+    assert targets["broker-passwd"] == "/etc/fgc/mosquitto/passwd" and targets["broker-acl"] == "/etc/fgc/mosquitto/acl"
+    assert services["dashboard"]["environment"]["FGC_DASHBOARD__LOGIN_PASSWORD_FILE"] == (
+        "/run/fgc/credentials/dashboard_login.password"
+    )
     for name in ("motor-sim", "fake-camera-0", "loopback-addresses"):
         assert not services[name].get("secrets"), name
+    for secret in sim["secrets"].values():
+        assert Path(secret["file"]).is_relative_to(REPO / "run" / "compose-secrets"), secret
+
+
+def test_the_secrets_directory_is_a_variable(cli, tmp_path):
+    secrets = config(cli, "sim", {"FGC_COMPOSE_SECRETS": str(tmp_path)})["secrets"]
+    assert all(Path(s["file"]).is_relative_to(tmp_path) for s in secrets.values())
 
 
 def test_no_credentials_or_config_in_the_build_context():

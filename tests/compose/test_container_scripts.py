@@ -1,6 +1,6 @@
-"""The scripts the images run (deploy/docker/), exercised on the host with real processes, files and sockets:
-the encoder replicas' instance slots (real flock), the camera-service's sim address move, the health checks
-(heartbeat age, a listening socket of this process tree, GVCP discovery against a real fake camera).
+"""The scripts of the containers, exercised on the host with real processes, files and sockets: the staged
+bus credentials (owners, modes, the broker's config), the camera-service's sim address move, the health
+checks (heartbeat age, a listening socket of this process tree, GVCP discovery against a real fake camera).
 """
 
 from __future__ import annotations
@@ -30,62 +30,35 @@ def run(script: str, *args: str, env: dict[str, str] | None = None, timeout: flo
     )
 
 
-# ---- entrypoint.sh: one instance id a replica ------------------------------------------------------------
-def start_worker(slots: Path, marker: Path) -> subprocess.Popen:
-    """The entrypoint running a stand-in service that reports its instance id and keeps running."""
-    cmd = f'echo "$FGC_ENCODER_WORKER__INSTANCE" > {marker}; exec sleep 60'
-    env = {**os.environ, "FGC_INSTANCE_SLOTS": str(slots)}
-    env.pop("FGC_ENCODER_WORKER__INSTANCE", None)
-    return subprocess.Popen(["bash", str(DOCKER / "entrypoint.sh"), "bash", "-c", cmd], env=env)
-
-
-def instance_of(marker: Path) -> str:
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        if marker.is_file() and marker.read_text().strip():
-            return marker.read_text().strip()
-        time.sleep(0.05)
-    raise AssertionError(f"{marker} never written")
-
-
-def test_replicas_get_distinct_slots_and_a_restart_gets_its_own_back(tmp_path):
-    slots = tmp_path / "slots"
-    a = start_worker(slots, tmp_path / "a")
-    b = start_worker(slots, tmp_path / "b")
-    procs = [a, b]
-    try:
-        ids = {instance_of(tmp_path / "a"), instance_of(tmp_path / "b")}
-        assert ids == {"w1", "w2"}
-        died = instance_of(tmp_path / "a")
-        a.kill()  # a crash: the kernel drops the lock with the process
-        a.wait()
-        c = start_worker(slots, tmp_path / "c")
-        procs.append(c)
-        assert instance_of(tmp_path / "c") == died
-    finally:
-        for p in procs:
-            p.kill()
-            p.wait()
-
-
-def test_an_explicit_instance_is_kept_and_no_slot_is_taken(tmp_path):
-    env = {"FGC_INSTANCE_SLOTS": str(tmp_path / "slots"), "FGC_ENCODER_WORKER__INSTANCE": "fixed"}
-    done = run("entrypoint.sh", "bash", "-c", 'echo "$FGC_ENCODER_WORKER__INSTANCE"', env=env)
-    assert done.returncode == 0 and done.stdout.strip() == "fixed"
-    assert not (tmp_path / "slots").exists()
-
-
-def test_every_slot_taken_is_a_clear_error(tmp_path):
-    slots = tmp_path / "slots"
-    holder = start_worker(slots, tmp_path / "a")
-    try:
-        instance_of(tmp_path / "a")
-        env = {"FGC_INSTANCE_SLOTS": str(slots), "FGC_INSTANCE_SLOTS_MAX": "1"}
-        done = run("entrypoint.sh", "true", env=env)
-        assert done.returncode == 2 and "every instance slot" in done.stderr
-    finally:
-        holder.kill()
-        holder.wait()
+# ---- compose-secrets.sh: the bus credentials staged for the containers ------------------------------------
+def test_compose_secrets_stage_every_file_for_its_container_user(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("staging chowns to the containers' users: needs root")
+    script = DOCKER.parent / "scripts" / "compose-secrets.sh"
+    env = {
+        **os.environ,
+        "FGC_BROKER__CREDENTIALS_DIR": str(tmp_path / "credentials"),
+        "FGC_COMPOSE_SECRETS": str(tmp_path / "secrets"),
+        "FGC_BROKER_PORT": "19883",
+    }
+    done = subprocess.run(["bash", str(script)], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    broker, services = tmp_path / "secrets" / "broker", tmp_path / "secrets" / "services"
+    conf = (broker / "mosquitto.conf").read_text()
+    assert "listener 19883 127.0.0.1" in conf and "allow_anonymous false" in conf
+    assert "password_file /etc/fgc/mosquitto/passwd" in conf and "acl_file /etc/fgc/mosquitto/acl" in conf
+    assert "listener 8883" not in conf  # no TLS listener in compose unless asked for (docs/deploy.md)
+    for f in ("passwd", "acl", "broker_health.password"):
+        st = (broker / f).stat()
+        assert (st.st_uid, st.st_gid, stat.S_IMODE(st.st_mode)) == (10002, 10002, 0o400), f
+    assert "user broker_health" in (tmp_path / "secrets" / "mosquitto" / "acl").read_text()
+    wanted = {"recorder", "scheduler", "motor_gateway", "camera_service", "dashboard", "dashboard_control"}
+    wanted |= {"dashboard_login"} | {f"encoder_worker_{i}" for i in range(4)}
+    assert {p.name.removesuffix(".password") for p in services.iterdir()} == wanted
+    for p in services.iterdir():
+        st = p.stat()
+        assert (st.st_uid, stat.S_IMODE(st.st_mode)) == (10001, 0o400), p
+        assert p.read_text() == (tmp_path / "credentials" / p.name).read_text()  # the same password
 
 
 # ---- camera-entrypoint.sh: the sim profile's camera addresses ----------------------------------------------
