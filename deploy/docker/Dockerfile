@@ -74,9 +74,10 @@ CMD ["python", "-m", "fgc_cli", "--help"]
 
 # ---- camera-service: build stage -------------------------------------------------------------------
 FROM base AS camera-build
+# the -dev packages of deploy/scripts/setup.sh that the service links (tests/compose checks the list)
 RUN apt-get update \
  && apt-get install -y --no-install-recommends cmake ninja-build pkg-config g++ libaravis-dev \
-      libmosquitto-dev nlohmann-json3-dev libtoml11-dev libvalijson-dev libgtest-dev \
+      libmosquitto-dev nlohmann-json3-dev libtoml11-dev libvalijson-dev libgtest-dev libsystemd-dev \
  && rm -rf /var/lib/apt/lists/*
 COPY services/camera_service /src/camera_service
 RUN cmake -S /src/camera_service -B /build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null \
@@ -94,7 +95,7 @@ RUN apt-get update \
 # ---- camera runtime: the shared libraries only ------------------------------------------------------
 FROM base AS camera-runtime
 RUN apt-get update \
- && apt-get install -y --no-install-recommends libaravis-0.8-0 libmosquitto1 \
+ && apt-get install -y --no-install-recommends libaravis-0.8-0 libmosquitto1 libsystemd0 \
  && rm -rf /var/lib/apt/lists/*
 
 FROM camera-runtime AS camera-service

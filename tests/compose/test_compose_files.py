@@ -249,6 +249,20 @@ def test_every_image_has_a_health_check_and_a_non_root_user():
     assert "fgc-health" in final["python"] and "fgc-heartbeat-fresh" in final["camera-service"]
 
 
+# -dev packages deploy/scripts/setup.sh installs for the tests only, not for building the service
+TEST_ONLY_DEV = {"libclang-rt-14-dev"}
+
+
+def test_the_camera_build_stage_has_every_dev_package_setup_installs():
+    """A library the camera-service starts to link is added to setup.sh; the image's build stage must follow."""
+    setup = (REPO / "deploy" / "scripts" / "setup.sh").read_text()
+    listed = setup[setup.index("APT_PACKAGES=(") : setup.index(")", setup.index("APT_PACKAGES=("))]
+    dev = {w for line in listed.splitlines() for w in line.split("#")[0].split() if w.endswith("-dev")}
+    build_stage = DOCKERFILE.read_text().split("AS camera-build", 1)[1].split("\nFROM ", 1)[0]
+    missing = dev - TEST_ONLY_DEV - set(build_stage.split())
+    assert not missing, f"add to the camera-build stage of {DOCKERFILE.name} (or to TEST_ONLY_DEV): {sorted(missing)}"
+
+
 def linter(name: str) -> str | None:
     venv = REPO / ".venv" / "bin" / name
     return str(venv) if venv.exists() else shutil.which(name)
