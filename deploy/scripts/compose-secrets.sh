@@ -9,8 +9,9 @@
 # (10001: the fgc services, 10002: the broker), mode 0400. Re-run after a password rotation or a change
 # of FGC_BROKER_PORT. Needs root (chown).
 #
-# usage: compose-secrets.sh   (env: FGC_BROKER_PORT=1883, FGC_COMPOSE_SECRETS=run/compose-secrets,
-#                              FGC_COMPOSE_EXTRA_VIEWERS=a,b: more read-only users, e.g. for a test)
+# usage: compose-secrets.sh   (env or deploy/.env: FGC_BROKER_PORT=1883, FGC_CONFIG_FILE (the rig TOML),
+#                              FGC_COMPOSE_SECRETS=../run/compose-secrets, both relative to deploy/ as in
+#                              compose.yaml; env only: FGC_COMPOSE_EXTRA_VIEWERS=a,b)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 if [[ $(id -u) -ne 0 ]]; then
@@ -19,7 +20,18 @@ if [[ $(id -u) -ne 0 ]]; then
 fi
 py=.venv/bin/python
 [[ -x $py ]] || bash deploy/scripts/setup.sh
-out=$(realpath -m "${FGC_COMPOSE_SECRETS:-run/compose-secrets}")
+# what compose itself will read from deploy/.env (unless the environment says otherwise)
+from_env_file() { [[ -f deploy/.env ]] && sed -n "s/^$1=//p" deploy/.env | tail -1 | tr -d "\"'" || true; }
+: "${FGC_BROKER_PORT:=$(from_env_file FGC_BROKER_PORT)}"
+: "${FGC_COMPOSE_SECRETS:=$(from_env_file FGC_COMPOSE_SECRETS)}"
+config_file="${FGC_CONFIG_FILE:-$(from_env_file FGC_CONFIG_FILE)}"
+if [[ -n $config_file ]]; then # relative to deploy/, as in compose.yaml
+  [[ $config_file == /* ]] || config_file="deploy/$config_file"
+  export FGC_CONFIG="$config_file"
+fi
+secrets_dir="${FGC_COMPOSE_SECRETS:-../run/compose-secrets}" # relative to deploy/, as in compose.yaml
+[[ $secrets_dir == /* ]] || secrets_dir="deploy/$secrets_dir"
+out=$(realpath -m "$secrets_dir")
 port="${FGC_BROKER_PORT:-1883}"
 
 # the rig's viewers + broker_health (+ extra): read-only users, provisioned like every other
