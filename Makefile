@@ -14,7 +14,8 @@ CAMERA_SRC := services/camera_service
 SANITIZERS := address thread
 CAMERA_CXX := $(shell find $(CAMERA_SRC)/src $(CAMERA_SRC)/tests \( -name '*.cpp' -o -name '*.hpp' \) -not -path '*/generated/*' | sort)
 
-.PHONY: help setup build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-cpp test test-cpp contracts bench generate asyncapi clean
+.PHONY: help setup build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-cpp test test-cpp contracts bench generate asyncapi clean \
+        docker-engine base-image wheelhouse images compose-secrets compose-sim compose-rig test-compose
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras), supervised"
@@ -30,6 +31,11 @@ help:
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
 	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
+	@echo "make compose-sim   the simulation in Docker (docker compose -f deploy/compose.yaml --profile sim up)"
+	@echo "make compose-rig   the real rig in Docker, detached (deploy/.env: FGC_SERIAL_DEVICE, FGC_CONFIG_FILE)"
+	@echo "make images [TAG=dev]   build every image offline (base-image + wheelhouse first)"
+	@echo "make compose-secrets    (root) stage the bus credentials for the containers (part of compose-sim/-rig)"
+	@echo "make test-compose  build every image cold and warm, run the sim profile and check it (docs/deploy.md)"
 
 setup:
 	@bash deploy/scripts/setup.sh
@@ -123,6 +129,37 @@ contracts: build
 # every benchmark suite, one table, bench/results.json (ARGS='--only settle' or '--scale 0.3' for a quick look)
 bench: build
 	$(PY) benchmarks/run.py $(ARGS)
+
+# ---- Docker compose (docs/deploy.md "Docker compose") ----------------------------------------------------
+TAG ?= dev
+COMPOSE = docker compose -f deploy/compose.yaml
+# `make compose-rig CONFIG=config/my-rig.toml` mounts that TOML (else FGC_CONFIG_FILE or config/sim.toml)
+COMPOSE_ENV = FGC_IMAGE_TAG=$(TAG) $(if $(filter command line,$(origin CONFIG)),FGC_CONFIG_FILE=$(abspath $(CONFIG)))
+
+docker-engine:
+	@bash deploy/scripts/docker-engine.sh --start
+
+base-image: docker-engine
+	@bash deploy/scripts/base-image.sh
+
+wheelhouse: setup
+	@bash deploy/scripts/wheelhouse.sh
+
+images: base-image wheelhouse
+	$(COMPOSE_ENV) $(COMPOSE) --profile sim --profile rig build
+
+# the credentials of make credentials, the broker's config, password file and ACL, staged for the containers
+compose-secrets: setup
+	@bash deploy/scripts/compose-secrets.sh
+
+compose-sim: images compose-secrets
+	$(COMPOSE_ENV) $(COMPOSE) --profile sim up
+
+compose-rig: images compose-secrets
+	$(COMPOSE_ENV) $(COMPOSE) --profile rig up -d
+
+test-compose: setup docker-engine base-image wheelhouse
+	.venv/bin/python -m tests.compose.stack_check
 
 clean:
 	rm -rf build run .pytest_cache

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Purpose: broker health check that means it: a real MQTT round trip on the broker's own listener as the
+# read-only user broker_health: connect (the password is checked), subscribe, and exit on the broker's
+# SUBACK (-E). A broker that accepts TCP but does not serve MQTT, or that refuses its users, fails.
+set -euo pipefail
+port="${FGC_BROKER__PORT:-1883}"
+user="${FGC_BROKER_HEALTH_USER:-broker_health}"
+password_file="${FGC_BROKER_HEALTH_PASSWORD_FILE:-/run/fgc/credentials/$user.password}"
+exec mosquitto_sub -h 127.0.0.1 -p "$port" -u "$user" -P "$(cat "$password_file")" -t "fgc/health/$user" -E -W 4
