@@ -9,7 +9,14 @@ BROKER_PORT = $(shell $(PY) -c "from fgc_common.config import load_common; print
 CREDENTIALS = $(shell $(PY) -c "from fgc_common.config import load_common; print(load_common().broker.credentials_dir)")
 PROVISION := $(PY) -m fgc_common.provision
 
-.PHONY: help setup build run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint test test-cpp bench generate asyncapi clean fuzz faults soak
+CAMERA_SRC := services/camera_service
+# the sanitizer builds of the camera-service's unit tests: ASan+UBSan, and TSan for its threads
+SANITIZERS := address thread
+CAMERA_CXX := $(shell find $(CAMERA_SRC)/src $(CAMERA_SRC)/tests \( -name '*.cpp' -o -name '*.hpp' \) -not -path '*/generated/*' | sort)
+
+.PHONY: help setup build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-cpp test test-cpp contracts bench generate asyncapi clean \
+        docker-engine base-image wheelhouse images compose-secrets compose-sim compose-rig test-compose \
+        fuzz faults soak
 
 help:
 	@echo "make run       the whole rig in simulation (broker, motor-sim, services, fake cameras), supervised"
@@ -21,12 +28,18 @@ help:
 	@echo "make client-cert NAME=alice   a client certificate signed by that CA"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
-	@echo "make lint      ruff (lint + format check); part of make test"
+	@echo "make lint      ruff, mypy (strict for fgc_common and the pure cores), clang-format, clang-tidy; part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
+	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 	@echo "make fuzz      property-based fuzzing of every consumer's handler, >= 10 000 cases each"
 	@echo "make faults    the fault scenarios on the full simulated rig, full size, with their table"
 	@echo "make soak      a long run (30 min; SOAK_MINUTES=N) printing captures, events, database size, RSS"
+	@echo "make compose-sim   the simulation in Docker (docker compose -f deploy/compose.yaml --profile sim up)"
+	@echo "make compose-rig   the real rig in Docker, detached (deploy/.env: FGC_SERIAL_DEVICE, FGC_CONFIG_FILE)"
+	@echo "make images [TAG=dev]   build every image offline (base-image + wheelhouse first)"
+	@echo "make compose-secrets    (root) stage the bus credentials for the containers (part of compose-sim/-rig)"
+	@echo "make test-compose  build every image cold and warm, run the sim profile and check it (docs/deploy.md)"
 
 setup:
 	@bash deploy/scripts/setup.sh
@@ -79,18 +92,36 @@ control: setup
 captures: setup
 	.venv/bin/fgc recorder captures
 
-# every file derived from the registry: asyncapi.yaml, the camera-service's C++ header, the error schema's codes
+# every file derived from the code: asyncapi.yaml, the C++ header, the error schema's codes, the docs' tables
 generate: setup
 	$(PY) -m fgc_common.codegen
 
 asyncapi: generate
 
-test-cpp: build
-	@if [ -d $(CAMERA_BUILD) ]; then ctest --test-dir $(CAMERA_BUILD) --output-on-failure; fi
+# build/camera_service-address, build/camera_service-thread: clang (its sanitizers; GCC 12 -O1 + ASan warns
+# falsely inside std::regex), -O1 so the sanitizers see the code as written
+build-sanitizers: setup
+	@for s in $(SANITIZERS); do \
+	  cmake -S $(CAMERA_SRC) -B $(CAMERA_BUILD)-$$s -G Ninja -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_COMPILER=clang++ \
+	    -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g" -DFGC_SANITIZE=$$s >/dev/null && \
+	  cmake --build $(CAMERA_BUILD)-$$s --target fgc-camera-service-tests || exit 1; done
 
-lint: setup
+test-cpp: build build-sanitizers
+	ctest --test-dir $(CAMERA_BUILD) --output-on-failure
+	@for s in $(SANITIZERS); do echo "== unit tests under -fsanitize=$$s"; \
+	  ctest --test-dir $(CAMERA_BUILD)-$$s --output-on-failure || exit 1; done
+
+lint: setup lint-cpp
 	.venv/bin/ruff check services tests benchmarks deploy
 	.venv/bin/ruff format --check services tests benchmarks deploy
+	.venv/bin/mypy
+
+# clang-tidy needs the compile commands of a configured build (the header it checks is generated too)
+lint-cpp: setup
+	@clang-format --dry-run --Werror $(CAMERA_CXX)
+	@cmake -S $(CAMERA_SRC) -B $(CAMERA_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
+	run-clang-tidy -quiet -p $(CAMERA_BUILD) '$(CURDIR)/$(CAMERA_SRC)/src/.*\.cpp$$' >$(CAMERA_BUILD)/clang-tidy.log 2>&1 \
+	  || { sed 's/\x1b\[[0-9;]*m//g' $(CAMERA_BUILD)/clang-tidy.log | grep -E -A3 'error:|warning:'; exit 1; }
 
 test: lint build test-cpp
 	.venv/bin/pytest -q tests
@@ -105,8 +136,44 @@ faults: build
 soak: build
 	.venv/bin/python -m tests.faults.soak --minutes $${SOAK_MINUTES:-30}
 
+# every consumer against every schema example, every publisher's topics/QoS/retain, on a real broker
+contracts: build
+	.venv/bin/pytest -q tests/contracts
+
+# every benchmark suite, one table, bench/results.json (ARGS='--only settle' or '--scale 0.3' for a quick look)
 bench: build
-	@for b in benchmarks/[!_]*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	$(PY) benchmarks/run.py $(ARGS)
+
+# ---- Docker compose (docs/deploy.md "Docker compose") ----------------------------------------------------
+TAG ?= dev
+COMPOSE = docker compose -f deploy/compose.yaml
+# `make compose-rig CONFIG=config/my-rig.toml` mounts that TOML (else FGC_CONFIG_FILE or config/sim.toml)
+COMPOSE_ENV = FGC_IMAGE_TAG=$(TAG) $(if $(filter command line,$(origin CONFIG)),FGC_CONFIG_FILE=$(abspath $(CONFIG)))
+
+docker-engine:
+	@bash deploy/scripts/docker-engine.sh --start
+
+base-image: docker-engine
+	@bash deploy/scripts/base-image.sh
+
+wheelhouse: setup
+	@bash deploy/scripts/wheelhouse.sh
+
+images: base-image wheelhouse
+	$(COMPOSE_ENV) $(COMPOSE) --profile sim --profile rig build
+
+# the credentials of make credentials, the broker's config, password file and ACL, staged for the containers
+compose-secrets: setup
+	@bash deploy/scripts/compose-secrets.sh
+
+compose-sim: images compose-secrets
+	$(COMPOSE_ENV) $(COMPOSE) --profile sim up
+
+compose-rig: images compose-secrets
+	$(COMPOSE_ENV) $(COMPOSE) --profile rig up -d
+
+test-compose: setup docker-engine base-image wheelhouse
+	.venv/bin/python -m tests.compose.stack_check
 
 clean:
 	rm -rf build run .pytest_cache

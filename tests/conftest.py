@@ -9,7 +9,6 @@ from typing import Any
 
 import pytest
 
-from fgc_common import access
 from tests.fixtures.broker import REPO, Broker
 from tests.fixtures.bus_probe import Probe
 
@@ -42,10 +41,14 @@ def broker(tmp_path: Path):
 
 @pytest.fixture
 def probe(broker: Broker):
-    """Records every message under fgc/#; see tests/fixtures/bus_probe.py."""
+    """Records every message under fgc/#; see tests/fixtures/bus_probe.py. At teardown everything it
+    saw, except what the test sent through it, must keep the contract (validate, registry topic,
+    publisher and QoS)."""
     p = Probe(broker.host, broker.port)
     yield p
     p.close()
+    bad = p.check()
+    assert not bad, "messages seen on the bus that break the contract:\n" + "\n".join(bad[:20])
 
 
 def _deep_merge(base: dict, override: dict) -> dict:
@@ -124,9 +127,7 @@ def rig_config(tmp_path: Path, broker: Broker):
         }
         cfg = _deep_merge(cfg, base)
         cfg = _deep_merge(cfg, overrides)
-        instance = cfg.get("encoder_worker", {}).get("instance")
-        if instance:
-            broker.ensure_users({f"encoder_worker_{instance}": access.ROLES["encoder_worker"]})
+        broker.ensure_config_users(cfg)
         path = tmp_path / name
         path.write_text(dump_toml(cfg))
         return path
@@ -159,3 +160,17 @@ def stack(tmp_path: Path, service_env):
     yield make
     for s in stacks:
         s.stop_all()
+
+
+@pytest.fixture
+def fake_broker():
+    """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
+    message a client published must validate, sit on its registry topic and carry the registry's
+    QoS and retain flag (tests/fixtures/contract_check.py); input a test injected is exempt."""
+    from fgc_common.fakebus import FakeBroker
+    from tests.fixtures.fakes import check_everything_carried
+
+    broker = FakeBroker()
+    yield broker
+    bad = check_everything_carried(broker)
+    assert not bad, "messages that break the contract:\n" + "\n".join(bad)

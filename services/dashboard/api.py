@@ -21,9 +21,11 @@ router = APIRouter()
 
 CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="a capture id (UUIDv7 or similar)")]
 Label = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="a camera label")]
-NOT_FOUND = {404: {"description": "no such capture, camera or file"}}
-NEEDS_LOGIN = {401: {"description": "login required"}}
-STORE_DOWN = {503: {"description": "the recorder's database cannot be read"}}
+Responses = dict[int | str, dict[str, Any]]  # FastAPI's `responses=` (OpenAPI documentation)
+
+NOT_FOUND: Responses = {404: {"description": "no such capture, camera or file"}}
+NEEDS_LOGIN: Responses = {401: {"description": "login required"}}
+STORE_DOWN: Responses = {503: {"description": "the recorder's database cannot be read"}}
 
 
 def _store_down(exc: StoreUnavailable) -> HTTPException:
@@ -163,7 +165,7 @@ def _file(request: Request, capture_id: str, label: str, key: str, suffix: str):
     return data, path
 
 
-IMAGE = {200: {"content": {"image/jpeg": {}, "image/png": {}}}}
+IMAGE: Responses = {200: {"content": {"image/jpeg": {}, "image/png": {}}}}
 
 
 @router.get(
@@ -307,7 +309,7 @@ class ControlAnswer(BaseModel):
     applied: dict[str, Any] | None = None
 
 
-CONTROL = {
+CONTROL: Responses = {
     401: {"description": "not logged in"},
     403: {"description": "Origin or CSRF token check failed"},
     504: {"description": "the scheduler did not answer"},

@@ -88,8 +88,8 @@ def resolve_paths(cfg: ServiceConfig[DashboardSettings]) -> Paths:
     s = cfg.service
     db = s.db_path or _other_table(cfg, "recorder", RecorderSettings).db_path
     enc = None if (s.output_dir and s.spool_dir) else _other_table(cfg, "encoder_worker", EncoderWorkerSettings)
-    out = s.output_dir or enc.output_dir
-    spool = s.spool_dir or enc.spool_dir
+    out = s.output_dir or (enc.output_dir if enc is not None else "")
+    spool = s.spool_dir or (enc.spool_dir if enc is not None else "")
     sched = _other_table(cfg, "scheduler", SchedulerSettings)
     grid = Grid(tuple((wp.yaw_deg, wp.pitch_deg) for wp in sched.build_grid().points))
     return Paths(Path(db), Path(out).absolute(), Path(spool).absolute(), grid)

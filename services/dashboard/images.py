@@ -44,8 +44,8 @@ def render(jxl: bytes, pixel_format: str | None, fmt: str) -> bytes:
         img = debayer_superpixel(to_8bit(img), pixel_format)
     img = np.ascontiguousarray(to_8bit(img))
     if fmt == "png":
-        return imagecodecs.png_encode(img)
-    return imagecodecs.jpeg8_encode(img, level=90)
+        return bytes(imagecodecs.png_encode(img))
+    return bytes(imagecodecs.jpeg8_encode(img, level=90))
 
 
 class ImageCache:

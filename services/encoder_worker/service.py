@@ -17,7 +17,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from fgc_common.bus import Bus, BusOptions, Event, acknowledged
+from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common.bus_base import BusBase, acknowledged
 from fgc_common.config import ServiceConfig
 from fgc_common.credentials import Slot, claim_slot
 from fgc_common.liveness import Pulse
@@ -63,11 +64,27 @@ def spool_file_for(data: dict, spool_dir: Path) -> Path:
     return given
 
 
+def service_name(instance: str) -> str:
+    """The bus name of one worker instance: its status topic, its envelope source."""
+    return f"{SERVICE}_{re.sub(r'[^a-z0-9_]', '_', instance.lower())}"
+
+
+def bus_options(cfg: ServiceConfig[EncoderWorkerSettings], instance: str) -> BusOptions:
+    """A persistent session under a client id of its own per instance (see EncoderWorker)."""
+    return BusOptions(
+        persistent=True,
+        session_expiry_s=cfg.service.session_expiry_s,
+        client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{instance}",
+        status_extra={"instance": instance},
+    )
+
+
 class EncoderWorker:
     def __init__(
         self,
         cfg: ServiceConfig[EncoderWorkerSettings],
         *,
+        bus: BusBase | None = None,
         clock: Callable[[], float] = time.monotonic,
         slot: Slot | None = None,
     ):
@@ -84,18 +101,13 @@ class EncoderWorker:
         # one client id per instance: the same instance resumes its persistent session after a restart.
         # One source and status topic per instance too: scaled workers must not share a sequence counter
         # (the recorder would see false gaps) nor overwrite each other's retained status / last will.
-        self.service_name = f"{SERVICE}_{re.sub(r'[^a-z0-9_]', '_', self.instance.lower())}"
-        self.bus = Bus(
+        self.service_name = service_name(self.instance)
+        self.bus = bus or Bus(
             cfg.broker,
             cfg.rig.name,
             self.service_name,
             config_digest=cfg.digest,
-            options=BusOptions(
-                persistent=True,
-                session_expiry_s=s.session_expiry_s,
-                client_id=f"fgc-{cfg.rig.name}-{SERVICE}-{self.instance}",
-                status_extra={"instance": self.instance},
-            ),
+            options=bus_options(cfg, self.instance),
         )
         self.backlog = Backlog(s.retry_initial_s, s.retry_max_s)
         self._cond = threading.Condition()
@@ -355,8 +367,9 @@ class EncoderWorker:
             self.bus.error(ErrorCode.SPOOL_REJECTED_DROPPED, message)
 
 
-def build(cfg: ServiceConfig[EncoderWorkerSettings]) -> EncoderWorker:
+def build(cfg: ServiceConfig[EncoderWorkerSettings], bus: BusBase | None = None) -> EncoderWorker:
     # each replica locks one broker user's password file (or, without one, a lock in the spool the
     # replicas share): a distinct, stable identity each (docs/security.md)
     slot_dir = Path(cfg.service.spool_dir).absolute() / SLOT_DIR
-    return EncoderWorker(cfg, slot=claim_slot(cfg.broker, SERVICE, slot_dir, instance=cfg.service.instance))
+    slot = claim_slot(cfg.broker, SERVICE, slot_dir, instance=cfg.service.instance)
+    return EncoderWorker(cfg, bus=bus, slot=slot)

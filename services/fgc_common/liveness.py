@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-log = logging.getLogger("fgc.liveness")
+log = logging.getLogger("fgc.common.liveness")
 
 INTERVAL_S = 2.0  # how often the timer checks; WATCHDOG=1 goes out at least every 5 s (the contract)
 FRESH_S = 10.0  # a loop that has not beaten for this long is not alive: no more watchdog pings

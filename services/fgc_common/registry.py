@@ -56,8 +56,9 @@ class EventKind:
     # services that consume it (the ones that validate it and act on it); the recorder and the
     # read-all roles (operator, viewer, dashboard) read every channel and are not listed
     subscribers: tuple[str, ...] = ()
-    # commands only: the MQTT v5 message expiry the publisher sets, and the age (by envelope time)
-    # beyond which a consumer refuses one, so a move queued while its consumer was away is not run later
+    # commands only: the MQTT v5 message expiry the publisher sets, and the default for how far (either
+    # way) the envelope time may be from the consumer's clock before it refuses one (docs/events.md,
+    # "Commands expire"), so a move queued while its consumer was away is not run later
     expiry_s: int | None = None
 
     def __post_init__(self) -> None:
@@ -138,7 +139,7 @@ class ErrorCode(StrEnum):
     # input: what every consumer reports about a message it would not act on
     INPUT_TOO_LARGE = "input.too_large", "payload over the size limit (64 KiB)", ("*",)
     INPUT_MALFORMED_JSON = ("input.malformed_json",
-                            "not JSON, or NaN / Infinity / overflowing numbers (Python's json accepts them by default)", ("*",))
+                            "not JSON, or NaN / Infinity (Python's json accepts them by default)", ("*",))
     INPUT_INVALID_ENVELOPE = "input.invalid_envelope", "envelope schema, or `dataschema` not matching `type`", ("*",)
     INPUT_UNKNOWN_TYPE = "input.unknown_type", "a `type` with no schema", ("*",)
     INPUT_UNEXPECTED_TYPE = "input.unexpected_type", "a type the subscription does not take", ("*",)
@@ -146,15 +147,17 @@ class ErrorCode(StrEnum):
     INPUT_TOPIC_MISMATCH = ("input.topic_mismatch",
                             "a valid event on a topic its type does not belong on, or whose data contradicts the topic", ("*",))
     INPUT_NOT_UTF8 = "input.not_utf8", "payload not UTF-8, or a \\u escape of a lone surrogate", ("*",)
-    INPUT_TOO_DEEP = "input.too_deep", "arrays/objects nested deeper than 32 levels (refused before parsing)", ("*",)
+    INPUT_TOO_DEEP = "input.too_deep", "arrays/objects nested deeper than 32 levels (refused before a deep value is built)", ("*",)
     INPUT_DUPLICATE_KEY = "input.duplicate_key", "a JSON object with the same key twice", ("*",)
-    INPUT_OUT_OF_RANGE = ("input.out_of_range",
-                          "an integer outside int64 (what SQLite and C++ hold) or a number that overflows a double", ("*",))
-    INPUT_INVALID_TIME = "input.invalid_time", "an envelope time of the right shape that is no instant (month 13, year 0)", ("*",)
-    INPUT_RETAINED_COPY = ("input.retained_copy",
-                           "a retained copy of a type that is never retained (a stale command or request)", ("*",))
+    INPUT_NUMBER_OUT_OF_RANGE = ("input.number_out_of_range",
+                                 "an integer outside int64 (what SQLite and C++ hold), a number that overflows a double, "
+                                 "or a value beyond what the consumer holds (a unix_ms past 9999)", ("*",))
+    INPUT_INVALID_TIME = ("input.invalid_time",
+                          "a timestamp that matches the pattern but is no real instant (month 13, year 0000)", ("*",))
+    INPUT_RETAINED = ("input.retained",
+                      "a retained copy of a type that is never retained (a stale command or request); never acted on", ("*",))
     INPUT_EXPIRED = ("input.expired",
-                     "a command older than its expiry by its envelope time (or dated in the future beyond the skew)",
+                     "a command whose envelope time is further from now than its expiry, either way; not acted on",
                      ("motor_gateway", "camera_service"))
     HANDLER_EXCEPTION = "handler.exception", "the handler raised (a bug); the message was dropped, the service goes on", ("*",)
     # recorder
@@ -195,16 +198,20 @@ class ErrorCode(StrEnum):
                                "the frame's buffer was not whole (missing or resent packets)", ("camera_service",))
     CAMERA_FRAME_MISMATCH = ("camera.frame_mismatch",
                              "the frame's size or pixel format differs from the configured one", ("camera_service",))
+    CAMERA_DUPLICATE_CAPTURE = ("camera.duplicate_capture",
+                                "a capture id already taken (remembered across restarts); refused, no image overwritten", ("camera_service",))
     # spool (camera-service writes, encoder-worker reads)
     SPOOL_DIR_FAILED = "spool.dir_failed", "the spool directory cannot be created or is not a directory", ("camera_service",)
     SPOOL_WRITE_FAILED = "spool.write_failed", "a spool file could not be written", ("camera_service",)
+    SPOOL_FULL = ("spool.full",
+                  "the spool is at its byte quota (spool_max_bytes): the frame was not written; capture is held until space returns",
+                  ("camera_service",))
     SPOOL_EXISTS = "spool.exists", "a spool file of that capture and camera exists already (never overwritten)", ("camera_service",)
     SPOOL_READ_FAILED = "spool.read_failed", "a spool file could not be read", ("camera_service", "encoder_worker")
     SPOOL_BAD_MAGIC = "spool.bad_magic", "a spool file does not start with FGCSPL01", ("camera_service", "encoder_worker")
     SPOOL_TRUNCATED = "spool.truncated", "a spool file is shorter than its header says", ("camera_service", "encoder_worker")
     SPOOL_BAD_HEADER = "spool.bad_header", "a spool file's header is not valid", ("camera_service", "encoder_worker")
     SPOOL_BAD_PAYLOAD = "spool.bad_payload", "a spool file holds more pixel bytes than its header says", ("encoder_worker",)
-    SPOOL_FULL = "spool.full", "the spool reached its byte quota; frames are refused until space returns", ("camera_service",)
     SPOOL_REJECTED_DROPPED = ("spool.rejected_dropped",
                               "rejected/ in the spool was over its bound; the oldest file was deleted", ("encoder_worker",))
     # encoder-worker

@@ -14,6 +14,7 @@ import json
 import math
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -30,6 +31,8 @@ MAX_DEPTH = 32  # nesting of arrays/objects; the deepest legitimate event is und
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # what SQLite INTEGER and C++ int64_t hold
 _MAX_INT_DIGITS = 20  # a longer literal cannot be an int64 (and int() of a huge one is slow)
 
+Schema = dict[str, Any]  # a JSON Schema document as loaded
+
 
 def default_schema_dir() -> Path:
     env = os.environ.get("FGC_SCHEMA_DIR")
@@ -41,9 +44,10 @@ def default_schema_dir() -> Path:
 class InvalidMessage(ValueError):
     """A message that must be rejected; `code` is the fgc.error code to report."""
 
-    def __init__(self, code: str, message: str):
+    def __init__(self, code: str, message: str, document: Any = None):
         super().__init__(message)
         self.code = str(code)  # a plain str also when given an ErrorCode member
+        self.document = document  # the decoded payload, when it got that far (None otherwise)
 
 
 # ---- JSON that every consumer can hold ---------------------------------------------------------
@@ -88,7 +92,7 @@ def _reject_constant(name: str) -> float:
 def _finite_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value):
-        raise InvalidMessage(ErrorCode.INPUT_OUT_OF_RANGE, f"number {text[:40]} is out of range")
+        raise InvalidMessage(ErrorCode.INPUT_NUMBER_OUT_OF_RANGE, f"number {text[:40]} is out of range")
     return value
 
 
@@ -96,7 +100,7 @@ def _int64(text: str) -> int:
     digits = len(text) - (text[0] == "-")
     value = int(text) if digits <= _MAX_INT_DIGITS else None
     if value is None or not INT64_MIN <= value <= INT64_MAX:
-        raise InvalidMessage(ErrorCode.INPUT_OUT_OF_RANGE, f"integer {text[:40]} does not fit in 64 bits")
+        raise InvalidMessage(ErrorCode.INPUT_NUMBER_OUT_OF_RANGE, f"integer {text[:40]} does not fit in 64 bits")
     return value
 
 
@@ -114,7 +118,7 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 _SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")
 
 
-def loads_strict(payload: bytes | str, max_depth: int = MAX_DEPTH) -> Any:
+def loads_strict(payload: bytes | bytearray | str, max_depth: int = MAX_DEPTH) -> Any:
     """json.loads for untrusted input: InvalidMessage (a ValueError) for anything a consumer must not take.
 
     Refused: non-UTF-8 bytes (json.loads would guess UTF-16/32), nesting over max_depth, NaN and
@@ -182,12 +186,13 @@ def ecma_pattern(pattern: str) -> re.Pattern[str]:
 _compiled = lru_cache(maxsize=512)(ecma_pattern)
 
 
-def _pattern_keyword(validator, pattern, instance, schema):
+def _pattern_keyword(validator: Any, pattern: str, instance: Any, schema: Schema) -> Iterator[ValidationError]:
     if validator.is_type(instance, "string") and not _compiled(pattern).search(instance):
         yield ValidationError(f"{instance!r} does not match {pattern!r}")
 
 
-Validator = validators.extend(Draft202012Validator, {"pattern": _pattern_keyword})
+# Draft 2020-12 with the ECMAScript `pattern` (the stubs leave extend() untyped: the class is named here)
+Validator: type[Draft202012Validator] = validators.extend(Draft202012Validator, {"pattern": _pattern_keyword})
 
 
 def instant_ms(rfc3339: str) -> int:
@@ -210,20 +215,22 @@ class SchemaStore:
         self.schema_dir = Path(self.schema_dir)
         self.envelope_schema = self._load(self.schema_dir / "envelope.json")
         self._envelope = Validator(self.envelope_schema)
+        self._schemas: dict[str, Schema] = {}
         self._data: dict[str, Any] = {}
         for kind in registry.EVENTS:
             schema = self._load(self.schema_dir / kind.schema_file)
+            self._schemas[kind.type] = schema
             self._data[kind.type] = Validator(schema)
 
     @staticmethod
-    def _load(path: Path) -> dict:
+    def _load(path: Path) -> Schema:
         with open(path, encoding="utf-8") as f:
-            schema = json.load(f)
+            schema: Schema = json.load(f)
         Draft202012Validator.check_schema(schema)
         return schema
 
-    def data_schema(self, event_type: str) -> dict:
-        return self._data[event_type].schema
+    def data_schema(self, event_type: str) -> Schema:
+        return self._schemas[event_type]
 
     def validate_envelope(self, envelope: Any) -> None:
         errors = sorted(self._envelope.iter_errors(envelope), key=lambda e: list(e.path))
@@ -239,10 +246,19 @@ class SchemaStore:
             )
         instant_ms(envelope["time"])
 
-    def validate_data(self, event_type: str, data: Any) -> None:
+    def validate_data(self, event_type: str, data: Any, *, strict: bool = False) -> None:
+        """InvalidMessage naming the first problem. strict: also refuse top-level fields the schema
+        does not name (for a sender, which must not invent fields; receivers ignore unknown ones)."""
         validator = self._data.get(event_type)
         if validator is None:
             raise InvalidMessage(ErrorCode.INPUT_UNKNOWN_TYPE, f"unknown event type {event_type!r}")
+        where = _non_finite(data)
+        if where is not None:  # jsonschema's number checks let NaN through; JSON has no such number
+            raise InvalidMessage(
+                ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: {where[0]}: {where[1]!r} is not a finite number"
+            )
+        if strict:
+            validator = Validator({**self._schemas[event_type], "additionalProperties": False})
         errors = sorted(validator.iter_errors(data), key=lambda e: list(e.path))
         if errors:
             raise InvalidMessage(ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: " + _describe(errors[0]))
@@ -251,18 +267,22 @@ class SchemaStore:
         self.validate_envelope(envelope)
         self.validate_data(envelope["type"], envelope["data"])
 
-    def parse(self, payload: bytes, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict:
+    def parse(self, payload: bytes | bytearray, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict[str, Any]:
         """Bytes off the wire -> a validated envelope, or InvalidMessage naming the problem."""
         if len(payload) > max_bytes:
             raise InvalidMessage(ErrorCode.INPUT_TOO_LARGE, f"payload of {len(payload)} bytes exceeds {max_bytes}")
         envelope = loads_strict(payload)
         if not isinstance(envelope, dict):
-            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object")
-        self.validate_event(envelope)
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object", document=envelope)
+        try:
+            self.validate_event(envelope)
+        except InvalidMessage as exc:
+            exc.document = envelope
+            raise
         return envelope
 
 
-def check_channel(envelope: dict, topic: str, retained: bool, rig: str) -> None:
+def check_channel(envelope: dict[str, Any], topic: str, retained: bool, rig: str) -> None:
     """A valid event must also belong on the topic it came on, and a retained copy only of a retained type.
 
     The topic must match the type's channel (a motor command on the trigger topic is acted on by
@@ -287,7 +307,7 @@ def check_channel(envelope: dict, topic: str, retained: bool, rig: str) -> None:
             )
     if retained and not kind.retain:
         raise InvalidMessage(
-            ErrorCode.INPUT_RETAINED_COPY,
+            ErrorCode.INPUT_RETAINED,
             f"retained copy of {kind.type!r}, a type that is never retained: a stale message, not acted on",
         )
 
@@ -306,7 +326,24 @@ def _channel_regex(template: str, rig: str) -> re.Pattern[str]:
     return re.compile("".join(out))
 
 
-def _describe(error) -> str:
+def _non_finite(value: Any, path: str = "(root)") -> tuple[str, float] | None:
+    """(where, value) of the first NaN or infinity in a decoded document, or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return path, value
+    if isinstance(value, dict):
+        items: Any = value.items()
+    elif isinstance(value, list):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        hit = _non_finite(item, str(key) if path == "(root)" else f"{path}/{key}")
+        if hit is not None:
+            return hit
+    return None
+
+
+def _describe(error: ValidationError) -> str:
     where = "/".join(str(p) for p in error.absolute_path) or "(root)"
     return f"{where}: {error.message}"[:1000]
 

@@ -13,12 +13,12 @@ from collections.abc import Callable
 
 import serial
 
-from fgc_common.bus import Bus, Event, RawMessage
+from fgc_common.bus import Bus, Event
+from fgc_common.bus_base import BusBase, RawMessage, Rejection
 from fgc_common.config import ServiceConfig
 from fgc_common.envelope import expired_reason
 from fgc_common.liveness import Pulse
 from fgc_common.registry import ErrorCode, EventType, kind
-from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel
 from firmware_protocol import LineBuffer
 
 from . import link
@@ -28,6 +28,7 @@ from .core import GatewayCore, Out, salvage_command
 log = logging.getLogger("fgc.motor_gateway.service")
 
 SERVICE = "motor_gateway"
+MAX_AGE_MS = (kind(EventType.MOTOR_CMD).expiry_s or 0) * 1000  # 0: never (a kind without expiry)
 
 
 class MotorGateway:
@@ -35,7 +36,7 @@ class MotorGateway:
         self,
         cfg: ServiceConfig[MotorGatewaySettings],
         *,
-        bus: Bus | None = None,
+        bus: BusBase | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_ms: Callable[[], int] = lambda: time.time_ns() // 1_000_000,
     ):
@@ -51,15 +52,15 @@ class MotorGateway:
         self.clock, self.wall_ms = clock, wall_ms
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()
-        self._port: serial.SerialBase | None = None
+        self._port: serial.Serial | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.pulse = Pulse()  # beaten by the link thread, whether the link is up or not
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
-        # raw, so that a command the bus checks refuse is still answered with `rejected` at once
-        self.bus.subscribe_raw(self.bus.topic(EventType.MOTOR_CMD), self._on_command_raw, qos=1)
+        # a command the bus refuses (invalid, overflowing, retained) is still answered with `rejected`
+        self.bus.subscribe_event(EventType.MOTOR_CMD, self._on_command, on_invalid=self._on_invalid)
         self.bus.start(wait_s=5)
         self._thread = threading.Thread(target=self._run, name="motor-link", daemon=True)
         self._thread.start()
@@ -86,29 +87,23 @@ class MotorGateway:
         return result
 
     # ---- bus -> firmware --------------------------------------------------------------------
-    def _on_command_raw(self, msg: RawMessage) -> None:
-        """Validate like the bus does; refuse stale commands by envelope time; answer every refusal."""
-        retained = bool(msg.retain)
-        try:
-            env = self.bus.schemas.parse(msg.payload, MAX_PAYLOAD_BYTES)
-            if env["type"] != EventType.MOTOR_CMD:
-                raise InvalidMessage(
-                    ErrorCode.INPUT_UNEXPECTED_TYPE, f"type {env['type']!r} not accepted on {msg.topic}"
-                )
-            check_channel(env, msg.topic, retained, self.bus.rig)
-            reason = expired_reason(env, kind(EventType.MOTOR_CMD).expiry_s, self.wall_ms())
-            if reason is not None:
-                raise InvalidMessage(ErrorCode.INPUT_EXPIRED, f"command {env['data']['command_id']!r} {reason}")
-        except InvalidMessage as exc:
-            log.warning("refused command on %s: %s", msg.topic, exc)
-            self.bus.error(exc.code, str(exc), topic=msg.topic, input=msg.payload)
-            ids = salvage_command(msg.payload)
-            if ids is not None:
-                self._publish(self._call(self.core.on_refused, ids[0], ids[1], f"{exc.code}: {exc}"))
-            return
-        self._on_command(Event(msg.topic, env, retained, msg.payload))
+    def _on_invalid(self, rejection: Rejection, msg: RawMessage) -> None:
+        """The bus refused a command (and published the fgc.error): answer it with `rejected` at once
+        when its command_id and action can still be read, so the sender need not wait for a timeout."""
+        ids = salvage_command(bytes(msg.payload))
+        if ids is not None:
+            self._publish(self._call(self.core.on_refused, ids[0], ids[1], f"{rejection.code}: {rejection.reason}"))
 
     def _on_command(self, ev: Event) -> None:
+        # commands expire (docs/events.md): one whose envelope time is too far from now is not run
+        reason = expired_reason(ev.envelope, MAX_AGE_MS, self.wall_ms())
+        if reason is not None:
+            message = f"command {ev.data['command_id']!r} {reason}"
+            log.warning("refused command on %s: %s", ev.topic, message)
+            self.bus.error(ErrorCode.INPUT_EXPIRED, message, topic=ev.topic, input=ev.payload)
+            answer = f"{ErrorCode.INPUT_EXPIRED}: {message}"
+            self._publish(self._call(self.core.on_refused, ev.data["command_id"], ev.data["action"], answer))
+            return
         outs, line = self._call(self.core.on_command, ev.data, self.clock(), retained=ev.retained)
         self._publish(outs)
         if line is None:
@@ -154,7 +149,7 @@ class MotorGateway:
             self._publish(self._call(self.core.on_link_down, reason, self.clock()))
             self._idle(s.reconnect_s)
 
-    def _pump(self, port: serial.SerialBase) -> str | None:
+    def _pump(self, port: serial.Serial) -> str | None:
         """Read lines until the link is lost (returns the reason) or the service stops (None)."""
         lines = LineBuffer()
         last_rx = self.clock()
@@ -185,5 +180,5 @@ class MotorGateway:
             self._publish(self._call(self.core.tick, self.clock()))
 
 
-def build(cfg: ServiceConfig[MotorGatewaySettings]) -> MotorGateway:
-    return MotorGateway(cfg)
+def build(cfg: ServiceConfig[MotorGatewaySettings], bus: BusBase | None = None) -> MotorGateway:
+    return MotorGateway(cfg, bus=bus)

@@ -81,6 +81,12 @@ class Candidate:
     reason: str
 
 
+def _candidate(row: tuple[Any, ...], reason: str) -> Candidate:
+    """A row of the `cols` selected in candidates() (path ... event_id) and why it is deleted."""
+    path, label, capture_id, unix_ms, size, sha256, event_id = row
+    return Candidate(path, label, capture_id, unix_ms, size, sha256, event_id, reason)
+
+
 def _companions(jxl: Path) -> list[Path]:
     stem = jxl.name.removesuffix(".jxl")
     return [jxl, jxl.with_name(f"{stem}.thumb.jpg"), jxl.with_name(f"{stem}.json")]
@@ -121,7 +127,7 @@ class Retention:
                 f"SELECT {cols} FROM files WHERE state = 'present' AND unix_ms < ? ORDER BY unix_ms, path LIMIT ?",
                 (cutoff, s.files_per_step),
             ).fetchall()
-            out += [Candidate(*r, reason="max_age") for r in rows]
+            out += [_candidate(r, "max_age") for r in rows]
         if s.min_free_bytes > 0 and len(out) < s.files_per_step:
             missing = s.min_free_bytes - self.free(self.output_dir) - sum(c.bytes for c in out)
             if missing > 0:
@@ -134,7 +140,7 @@ class Retention:
                         break
                     if r[0] in taken:
                         continue
-                    out.append(Candidate(*r, reason="min_free"))
+                    out.append(_candidate(r, "min_free"))
                     missing -= max(r[4], 1)
         return out
 

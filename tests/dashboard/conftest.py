@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ from tests.dashboard.events import Sequence
 from tests.fixtures.broker import REPO, Broker
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.stack import Stack
+from tests.fixtures.wait import wait_until
 
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
 N_CAPTURES = 45
@@ -37,7 +37,7 @@ def write_config(tmp: Path, broker: Broker, **overrides: Any) -> Path:
     run = tmp / "run"
     run.mkdir(parents=True, exist_ok=True)
     base = {
-        "broker": {"host": broker.host, "port": broker.port},
+        "broker": broker.client_config(),
         "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
         "motor_gateway": {"port": str(run / "motor-sim.pty")},
         "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas")},
@@ -46,6 +46,7 @@ def write_config(tmp: Path, broker: Broker, **overrides: Any) -> Path:
         "dashboard": {"port": 0, "login_password_file": str(run / "credentials" / "dashboard_login.password")},
     }
     cfg = _deep_merge(_deep_merge(cfg, base), overrides)
+    broker.ensure_config_users(cfg)
     path = tmp / "rig.toml"
     path.write_text(dump_toml(cfg))
     return path
@@ -121,16 +122,6 @@ class Running:
         r = client.post("/api/login", json={"password": self.password}, headers={"Origin": self.url})
         assert r.status_code == 200, r.text
         return r.json()["csrf"]
-
-
-def wait_until(predicate, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
 
 
 @pytest.fixture(scope="module")

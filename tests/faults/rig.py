@@ -26,6 +26,7 @@ from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.broker import Broker
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.stack import Stack
+from tests.fixtures.wait import wait_until
 
 FULL = os.environ.get("FGC_FAULTS", "") == "full"
 RIG = "rig1"
@@ -213,26 +214,30 @@ class FaultRig:
     def wait_captures(self, n: int, since_ms: int = 0, timeout: float = 120.0) -> float:
         """Wait for n complete captures triggered after since_ms; returns the seconds it took."""
         t0 = time.monotonic()
-        deadline = t0 + timeout
-        while time.monotonic() < deadline:
-            if len(self.complete_in_catalog(since_ms)) >= n:
-                return time.monotonic() - t0
-            time.sleep(0.3)
-        raise AssertionError(f"no {n} complete captures after {since_ms} within {timeout}s; logs in {self.workdir}")
+        wait_until(
+            lambda: len(self.complete_in_catalog(since_ms)) >= n,
+            timeout,
+            f"{n} complete captures after {since_ms} (logs in {self.workdir})",
+            interval=0.3,
+        )
+        return time.monotonic() - t0
 
     def drain(self, timeout: float = 90.0) -> None:
         """Stop new captures, then wait until every frame is encoded and every sidecar catalogued."""
         for st in (self.stack, self.side):
             if st is not None:
                 st.stop("scheduler")
-        deadline = time.monotonic() + timeout
-        time.sleep(2.0)  # frames of the last trigger still on their way
-        while time.monotonic() < deadline:
-            spool = list((self.run / "spool").glob("*.frame"))
-            if not spool and self._uncatalogued_sidecars() == 0:
-                break
-            time.sleep(0.5)
-        time.sleep(3.0)  # the last statuses and errors land in the store
+        time.sleep(2.0)  # part of the tally's definition: frames of the last trigger are still on their way
+        try:
+            wait_until(
+                lambda: not list((self.run / "spool").glob("*.frame")) and self._uncatalogued_sidecars() == 0,
+                timeout,
+                "an empty spool and every sidecar catalogued",
+                interval=0.5,
+            )
+        except AssertionError:
+            pass  # the tally then counts what is missing, which is the finding
+        time.sleep(3.0)  # part of the tally's definition: the last statuses and errors land in the store
 
     def _uncatalogued_sidecars(self) -> int:
         ids = self._stored_ids()

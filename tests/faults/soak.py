@@ -8,6 +8,7 @@ and at the end, so a leak or a growing store shows. Not part of `make test`.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import shutil
 import sqlite3
@@ -110,8 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         print("start:", snapshot(rig, t0), flush=True)
         end = t0 + args.minutes * 60
         next_line = time.monotonic() + args.every
-        while time.monotonic() < end:
-            time.sleep(min(5.0, max(0.0, end - time.monotonic())))
+        for _tick in itertools.count():
+            if time.monotonic() >= end:
+                break
+            time.sleep(min(5.0, max(0.0, end - time.monotonic())))  # the soak's pace: look every 5 s
             dead = [n for n in rig.stack.procs if not rig.stack.alive(n)]
             if dead:
                 print(f"soak: {', '.join(dead)} exited; logs in {work}", file=sys.stderr)

@@ -10,6 +10,7 @@ import time
 import pytest
 
 from fgc_common.clock import unix_ms
+from tests.fixtures.wait import wait_stable
 
 from .conftest import ROWS
 from .netproxy import NetProxy
@@ -48,7 +49,7 @@ def test_1_broker_sigkill_and_restart(rig):
     r = rig().start()
     r.wait_captures(SIZE.warmup)
     r.broker.kill()
-    time.sleep(1.0)
+    time.sleep(1.0)  # the fault under test: the broker stays dead for a second
     r.broker.start()  # same port, same persistence directory
     back = unix_ms()
     rec = recover(r, back)
@@ -63,7 +64,7 @@ def test_2_each_service_sigkill_and_restart(rig):
     worst, notes = 0.0, []
     for name in ("camera_service", "encoder_worker", "recorder", "scheduler", "motor_gateway"):
         r.stack.kill(name)
-        time.sleep(SIZE.outage_s / 2)
+        time.sleep(SIZE.outage_s / 2)  # the fault under test: the service stays dead
         r.stack.start(name)
         back = unix_ms()
         took = recover(r, back)
@@ -79,9 +80,8 @@ def test_3_recorder_down_past_the_broker_queue(rig):
     r.wait_captures(SIZE.warmup)
     r.stack.kill("recorder")
     before = len(list(r.data.glob("*/*.json")))
-    deadline = time.monotonic() + 120
-    while len(list(r.data.glob("*/*.json"))) < before + 8 * len(r.labels) and time.monotonic() < deadline:
-        time.sleep(0.5)  # far more than 40 events happen meanwhile: the broker drops the rest for it
+    # far more than 40 events happen meanwhile: the broker drops the rest for it
+    wait_stable(lambda: len(list(r.data.glob("*/*.json"))), before + 8 * len(r.labels), quiet_s=120, timeout=120)
     r.stack.start("recorder")
     back = unix_ms()
     rec = recover(r, back)
@@ -107,7 +107,7 @@ def test_4a_serial_link_cut_pty_closed(rig):
     cut = time.monotonic()
     r.stack.kill("motor_sim")  # the pty closes under the gateway
     r.probe.wait_for(lambda _: _held(r, cut), timeout=20, what="scheduler held: motor link down")
-    time.sleep(SIZE.outage_s)
+    time.sleep(SIZE.outage_s)  # the fault under test: the link stays cut
     r.stack.start("motor_sim")
     back = unix_ms()
     rec = recover(r, back)
@@ -128,7 +128,7 @@ def test_4b_serial_link_cut_tcp_dropped(rig):
         proxy.refuse = True
         proxy.cut()
         r.probe.wait_for(lambda _: _held(r, cut), timeout=20, what="scheduler held: motor link down")
-        time.sleep(SIZE.outage_s)
+        time.sleep(SIZE.outage_s)  # the fault under test: the link stays cut
         proxy.refuse = False
         back = unix_ms()
         rec = recover(r, back)
@@ -143,7 +143,7 @@ def test_5_one_camera_gone_and_back(rig, cameras):
     r.wait_captures(SIZE.warmup)
     gone = unix_ms()
     cameras[1].kill()
-    time.sleep(SIZE.camera_gone_s)
+    time.sleep(SIZE.camera_gone_s)  # the fault under test: the camera stays away
     during = r.complete_in_catalog(gone)
     cameras[1].start()
     back = unix_ms()

@@ -12,6 +12,7 @@ import pytest
 
 from fgc_common import health
 from fgc_common.liveness import Liveness, Pulse, notify
+from tests.fixtures.wait import wait_until
 
 
 class FakeClock:
@@ -113,12 +114,14 @@ def test_timer_thread_beats_and_stop_says_stopping(notify_socket):
     first = sock.recv(4096).decode()
     sock.settimeout(0.0)
     pulse.beat()
-    deadline = time.monotonic() + 5
     got: list[str] = [first]
-    while got.count("WATCHDOG=1") < 2 and time.monotonic() < deadline:
+
+    def two_watchdogs() -> bool:  # the loop keeps beating while we read what arrived
         pulse.beat()
-        got += received(sock)
-        time.sleep(0.02)
+        got.extend(received(sock))
+        return got.count("WATCHDOG=1") >= 2
+
+    wait_until(two_watchdogs, 5, "two WATCHDOG=1 datagrams", interval=0.02)
     live.stop()
     got += received(sock)
     assert got[0] == "READY=1" and got.count("READY=1") == 1

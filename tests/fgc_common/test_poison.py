@@ -101,13 +101,13 @@ def test_a_trailing_newline_fails_the_pattern_as_in_ecmascript():
 )
 def test_integers_beyond_64_bits(field, value):
     text = raw(envelope()).decode().replace('"sequence": 1', f'"{field}": {value}')
-    assert code_of(text.encode()) == ErrorCode.INPUT_OUT_OF_RANGE
+    assert code_of(text.encode()) == ErrorCode.INPUT_NUMBER_OUT_OF_RANGE
 
 
 def test_huge_numbers_in_data():
     cmd = raw(envelope("fgc.motor.cmd.v1", {"command_id": "m1", "action": "move", "yaw_deg": 1, "pitch_deg": 0}))
-    assert code_of(cmd.replace(b'"yaw_deg": 1', b'"yaw_deg": ' + b"9" * 30)) == ErrorCode.INPUT_OUT_OF_RANGE
-    assert code_of(cmd.replace(b'"yaw_deg": 1', b'"yaw_deg": 1e999')) == ErrorCode.INPUT_OUT_OF_RANGE
+    assert code_of(cmd.replace(b'"yaw_deg": 1', b'"yaw_deg": ' + b"9" * 30)) == ErrorCode.INPUT_NUMBER_OUT_OF_RANGE
+    assert code_of(cmd.replace(b'"yaw_deg": 1', b'"yaw_deg": 1e999')) == ErrorCode.INPUT_NUMBER_OUT_OF_RANGE
     # inside int64 it parses; the consumer's own range check answers it (tests/motor_gateway)
     assert S.parse(cmd.replace(b'"yaw_deg": 1', b'"yaw_deg": 9223372036854775807'))
 
@@ -135,7 +135,7 @@ def test_wrong_topic_contradicting_topic_and_retained_copy():
     assert info.value.code == ErrorCode.INPUT_TOPIC_MISMATCH
     with pytest.raises(InvalidMessage) as info:
         check_channel(cmd, "fgc/rig1/motor/cmd", True, "rig1")
-    assert info.value.code == ErrorCode.INPUT_RETAINED_COPY
+    assert info.value.code == ErrorCode.INPUT_RETAINED
     check_channel(cmd, "fgc/rig1/motor/cmd", False, "rig1")
     status = envelope("fgc.camera.status.v1", {"label": "cam0", "online": True})
     check_channel(status, "fgc/rig1/camera/cam0/status", True, "rig1")  # a retained type may be retained

@@ -8,12 +8,11 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import paho.mqtt.client as mqtt
 from hypothesis import strategies as st
 
 from fgc_common import registry
-from fgc_common.bus import Bus
-from fgc_common.config import BrokerSettings
+from fgc_common.bus_base import BusBase
+from fgc_common.fakebus import FakePublishInfo, Message
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, store
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "schemas" / "examples"
@@ -114,13 +113,9 @@ def messages(draw, types=None, topics: list[str] | None = None) -> tuple[str, by
     return topic, payload, draw(st.integers(0, 5)) == 0
 
 
-def raw_message(topic: str, payload: bytes, retained: bool, mid: int = 1) -> mqtt.MQTTMessage:
-    """A real paho message object, as the network thread hands it to the bus."""
-    msg = mqtt.MQTTMessage(mid=mid, topic=topic.encode())
-    msg.payload = payload
-    msg.retain = retained
-    msg.qos = 1
-    return msg
+def raw_message(topic: str, payload: bytes, retained: bool, mid: int = 1) -> Message:
+    """A delivered message, with the attributes of paho's MQTTMessage that the bus reads."""
+    return Message(topic, payload, qos=1, retain=retained, mid=mid)
 
 
 @dataclass
@@ -129,11 +124,12 @@ class Sent:
     envelope: dict
 
 
-class RecordingBus(Bus):
-    """The real Bus (validation, envelopes, error events) with the broker replaced by a list."""
+class RecordingBus(BusBase):
+    """The shared bus logic of every transport (validation, envelopes, error events) with the broker
+    replaced by a list: each fed message goes through the same dispatch as one paho delivers."""
 
     def __init__(self, service: str, **kwargs):
-        super().__init__(BrokerSettings(), RIG, service, **kwargs)
+        super().__init__(RIG, service, **kwargs)
         self.sent: list[Sent] = []
         self.acked: list[int] = []
 
@@ -141,13 +137,13 @@ class RecordingBus(Bus):
         env = json.loads(payload)
         store().validate_event(env)  # everything a service publishes must be valid, errors included
         self.sent.append(Sent(topic, env))
-        return mqtt.MQTTMessageInfo(0)
+        return FakePublishInfo(0)
 
     def ack(self, msg) -> None:
         self.acked.append(msg.mid)
 
     def feed(self, topic: str, payload: bytes, retained: bool, mid: int = 1) -> None:
-        self._on_message(None, None, raw_message(topic, payload, retained, mid))
+        self._dispatch(raw_message(topic, payload, retained, mid))
 
     def errors(self) -> list[dict]:
         return [s.envelope["data"] for s in self.sent if s.envelope["type"] == registry.EventType.ERROR]
@@ -157,7 +153,7 @@ class RecordingBus(Bus):
 
 
 def service_config(table: str, settings):
-    from fgc_common.config import LoggingSettings, RigSettings, ServiceConfig
+    from fgc_common.config import BrokerSettings, LoggingSettings, RigSettings, ServiceConfig
 
     return ServiceConfig(
         Path(f"{table}.toml"), RigSettings(name=RIG), BrokerSettings(), LoggingSettings(), settings, table

@@ -26,7 +26,7 @@ def test_valid_event_keeps_raw_bytes_and_indexed_columns():
 
 def test_a_retained_copy_of_a_command_is_rejected_and_a_retained_status_kept():
     row = c(TRIGGER_TOPIC, raw(envelope("fgc.camera.trigger.v1", trigger("cap8"), 1)), retained=True)
-    assert isinstance(row, RejectedRow) and row.code == "input.retained_copy"
+    assert isinstance(row, RejectedRow) and row.code == "input.retained"
     status = envelope("fgc.camera.status.v1", {"label": "cam0", "online": True}, 2)
     row = c("fgc/rig1/camera/cam0/status", raw(status), retained=True)
     assert isinstance(row, EventRow) and row.retained

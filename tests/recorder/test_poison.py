@@ -12,8 +12,9 @@ from recorder import service as recorder_service
 from recorder.classify import EventRow, Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.fixtures.wait import wait_until
 
-from .helpers import CMD_TOPIC, cmd, envelope, raw, stored_ids, wait_until
+from .helpers import CMD_TOPIC, cmd, envelope, raw, stored_ids
 
 pytestmark = pytest.mark.integration
 

@@ -16,8 +16,9 @@ from recorder import query
 from recorder.cli import app
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.fixtures.wait import wait_until
 
-from .helpers import raw, stored, wait_until
+from .helpers import raw, stored
 
 pytestmark = pytest.mark.integration
 SRC = "fgc/rig1/encoder_worker_t"

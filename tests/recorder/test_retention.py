@@ -15,8 +15,9 @@ from recorder import query
 from recorder.classify import Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.fixtures.wait import wait_until
 
-from .helpers import raw, wait_until
+from .helpers import raw
 from .test_reconcile import sidecar
 
 pytestmark = pytest.mark.integration
@@ -82,14 +83,14 @@ def test_a_free_space_floor_deletes_oldest_first_until_it_is_met_then_reports_wh
         disk["free"] = 999  # one byte short of the floor: the oldest image goes, and that is enough
         first = probe.wait_type("fgc.retention.deleted.v1", timeout=20)[0]
         assert first.data["capture_id"] == "c0" and first.data["reason"] == "min_free"
-        time.sleep(0.6)
+        time.sleep(0.6)  # under test: nothing more is deleted in the next retention passes
         assert len(probe.of_type("fgc.retention.deleted.v1")) == 1
         disk["free"] = -10_000  # a disk that stays full: everything goes, then an error, once
         err = probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "output.disk_full", timeout=20)
         assert "no catalogued image is left" in err[0].data["message"]
         order = [m.data["capture_id"] for m in probe.wait_type("fgc.retention.deleted.v1", count=4)]
         assert order == ["c0", "c1", "c2", "c3"]  # oldest first (one topic: MQTT keeps its order)
-        time.sleep(0.6)
+        time.sleep(0.6)  # under test: the disk-full error is not repeated in the next passes
         assert len([m for m in probe.of_type("fgc.error.v1") if m.data["code"] == "output.disk_full"]) == 1
     finally:
         r.stop()

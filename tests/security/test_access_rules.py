@@ -47,7 +47,8 @@ def test_only_the_owner_publishes_each_channel(event_type, only):
 
 
 def test_status_and_errors_every_service_on_its_own_topic_only():
-    assert publishers(T.SERVICE_STATUS) == set(SERVICES) == publishers(T.ERROR)
+    assert publishers(T.SERVICE_STATUS) == set(SERVICES)
+    assert publishers(T.ERROR) == set(SERVICES) | {"operator"}  # operators report bad answers, like services
     acl = access.render_acl(access.users())
     for user in ("motor_gateway", "scheduler", "camera_service", "recorder", "dashboard", "encoder_worker_2"):
         block = _block(acl, user)
@@ -63,7 +64,7 @@ def test_people_and_read_only_roles():
         k = registry.kind(t)
         assert not ROLES["viewer"].publishes(k), t
         assert ROLES["viewer"].reads(k) and ROLES["operator"].reads(k) and ROLES["recorder"].reads(k)
-        assert ROLES["operator"].publishes(k) == (t == T.CONTROL_SET)
+        assert ROLES["operator"].publishes(k) == (t in (T.CONTROL_SET, T.ERROR))  # its requests, bad answers
         assert ROLES["dashboard"].publishes(k) == (t in (T.SERVICE_STATUS, T.ERROR))  # its own status
         assert not ROLES["replay"].reads(k)
     assert readers(T.CONTROL_RESULT) == READ_ALL | {"operator"}

@@ -134,7 +134,10 @@ def test_make_credentials_writes_private_files_once_and_rotate_changes_one(tmp_p
     passwd = dict(ln.split(":", 1) for ln in (tmp_path / "mq" / "passwd").read_text().splitlines())
     assert set(passwd) == set(users)
     assert all(provision.verify_password(passwd[u], (cred / f"{u}.password").read_text().strip()) for u in users)
-    assert "user alice\ntopic write fgc/+/control/set\ntopic read fgc/+/#" in (tmp_path / "mq" / "acl").read_text()
+    assert (
+        "user alice\ntopic write fgc/+/control/set\ntopic write fgc/+/error\ntopic read fgc/+/#"
+        in (tmp_path / "mq" / "acl").read_text()
+    )
     before = {u: (cred / f"{u}.password").read_text() for u in users}
     assert run("credentials").returncode == 0  # idempotent: nobody's password changes
     assert before == {u: (cred / f"{u}.password").read_text() for u in users}

@@ -17,7 +17,7 @@ import pytest
 
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.provision import CERTS_SCRIPT
-from tests.fixtures.broker import Broker, free_port
+from tests.fixtures.broker import REPO, Broker, free_port
 from tests.fixtures.bus_probe import Probe
 
 from .helpers import Client, tls_args
@@ -142,9 +142,11 @@ def netns():
         subprocess.run(["ip", "netns", "del", NS], capture_output=True)
 
 
+# run inside the test's network namespace: is the plain listener reachable, does TLS let us in
 REMOTE = """
 import json, ssl, sys, socket
-import paho.mqtt.client as mqtt
+sys.path.insert(0, sys.argv[6])
+from tests.fixtures.bus_probe import RawClient
 host, plain, tls_port, ca, password = sys.argv[1:6]
 out = {}
 try:
@@ -152,17 +154,10 @@ try:
     out["plain"] = "connected"
 except OSError as exc:
     out["plain"] = type(exc).__name__
-c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, protocol=mqtt.MQTTv5)
-c.username_pw_set("operator", password)
-c.tls_set(ca_certs=ca, cert_reqs=ssl.CERT_REQUIRED)
-codes = []
-c.on_connect = lambda cl, u, f, rc, p: codes.append(rc.value)
-c.connect(host, int(tls_port), keepalive=10)
-for _ in range(50):
-    c.loop(0.1)
-    if codes:
-        break
-out["tls_connack"] = codes
+c = RawClient(host, int(tls_port), "operator", password, tls={"ca_certs": ca, "cert_reqs": ssl.CERT_REQUIRED})
+c.connect(5)
+out["tls_connack"] = [c.connack.value] if c.connack is not None else []
+c.close()
 print(json.dumps(out))
 """
 
@@ -187,6 +182,7 @@ def test_the_password_listener_is_not_reachable_from_the_network_but_tls_is(netn
                 str(b.tls_port),
                 str(tls / "ca.crt"),
                 b.password("operator"),
+                str(REPO),
             ],
             capture_output=True,
             text=True,

@@ -17,13 +17,20 @@ constexpr std::size_t kMaxQueuedJobs = 16;
 }  // namespace
 
 CameraWorker::CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink,
-                           Backoff backoff)
-    : cfg_(std::move(cfg)), factory_(factory), spool_dir_(std::move(spool_dir)), sink_(sink), backoff_(backoff) {
+                           Backoff backoff, SpoolQuota* quota)
+    : cfg_(std::move(cfg)),
+      factory_(factory),
+      spool_dir_(std::move(spool_dir)),
+      sink_(sink),
+      backoff_(backoff),
+      quota_(quota) {
   pixel_format_bytes(cfg_.pixel_format, bytes_per_pixel_);
   reason_ = "not connected yet";
 }
 
-CameraWorker::~CameraWorker() { stop(); }
+CameraWorker::~CameraWorker() {
+  if (!abandoned_) stop();
+}
 
 void CameraWorker::start() {
   stopping_ = false;
@@ -41,6 +48,38 @@ void CameraWorker::request_stop() {
 void CameraWorker::stop() {
   request_stop();
   if (thread_.joinable()) thread_.join();
+}
+
+bool CameraWorker::stop_within(std::chrono::steady_clock::time_point deadline) {
+  request_stop();
+  if (!thread_.joinable()) return true;
+  bool finished = false;
+  {
+    std::unique_lock<std::mutex> lock(mutex_);
+    finished = cv_.wait_until(lock, deadline, [&] { return finished_; });
+  }
+  if (finished) {
+    thread_.join();
+    return true;
+  }
+  log::error(kLog, cfg_.label + ": the camera thread did not finish in time (an Aravis call on a dead camera?); " +
+                       "leaving it behind");
+  abandoned_ = true;
+  thread_.detach();
+  return false;
+}
+
+FrameStatus CameraWorker::wait_frame_interruptible(CameraDevice& dev, std::int64_t timeout_ms,
+                                                   const std::function<void(const FrameView&)>& use) {
+  constexpr std::int64_t kSliceMs = 200;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  while (true) {
+    const auto left =
+        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()).count();
+    if (left <= 0 || stopping_) return FrameStatus::timeout;
+    const FrameStatus st = dev.wait_frame(std::min(left, kSliceMs), use);
+    if (st != FrameStatus::timeout) return st;
+  }
 }
 
 bool CameraWorker::submit(const Trigger& t, std::string* why) {
@@ -70,6 +109,7 @@ nlohmann::ordered_json CameraWorker::status_data() const {
   if (!info_.address.empty()) d["address"] = info_.address;
   if (!online_) d["reason"] = truncate_utf8(reason_, 512);
   if (ever_online_) d["settings"] = applied_.to_json();
+  if (quota_ != nullptr) d["spool_full"] = quota_->full();
   d["stats"] = {{"frames", stats_.frames},
                 {"incomplete", stats_.incomplete},
                 {"timeouts", stats_.timeouts},
@@ -84,8 +124,8 @@ void CameraWorker::publish_status() {
   sink_.camera_status(cfg_.label, status_data());
 }
 
-void CameraWorker::report(const std::string& code, const std::string& message, const std::string& capture_id) {
-  log::warning(kLog, cfg_.label + ": " + code + ": " + message);
+void CameraWorker::report(const char* code, const std::string& message, const std::string& capture_id) {
+  log::warning(kLog, cfg_.label + ": " + code + ": " + message, {{"capture_id", capture_id}});
   sink_.error(error_data(code, cfg_.label + ": " + message, "", "", -1, capture_id));
 }
 
@@ -105,9 +145,9 @@ bool CameraWorker::connect() {
     // Online means frames arrive, not only that the control channel answers: one test frame proves the
     // stream (a camera whose GVSP never reaches us would otherwise time out every capture).
     dev->software_trigger();
-    if (dev->wait_frame(cfg_.frame_timeout_ms, [](const FrameView&) {}) == FrameStatus::timeout)
-      throw DeviceError("settings applied, but no test frame arrived within " +
-                        std::to_string(cfg_.frame_timeout_ms) + " ms (stream silent)");
+    if (wait_frame_interruptible(*dev, cfg_.frame_timeout_ms, [](const FrameView&) {}) == FrameStatus::timeout)
+      throw DeviceError("settings applied, but no test frame arrived within " + std::to_string(cfg_.frame_timeout_ms) +
+                        " ms (stream silent)");
     {
       std::lock_guard<std::mutex> lock(mutex_);
       info_ = info;
@@ -156,7 +196,8 @@ void CameraWorker::go_offline(const std::string& reason, bool abandon) {
     dropped.swap(jobs_);
   }
   log::warning(kLog, cfg_.label + ": offline: " + reason);
-  for (const auto& t : dropped) report("camera.offline", "camera went offline before this capture: " + reason, t.capture_id);
+  for (const auto& t : dropped)
+    report(error_code::kCameraOffline, "camera went offline before this capture: " + reason, t.capture_id);
   publish_status();
 }
 
@@ -204,9 +245,14 @@ void CameraWorker::run() {
     update_stream_stats();
     dev_.reset();
   }
-  std::lock_guard<std::mutex> lock(mutex_);
-  online_ = false;
-  reason_ = "service stopped";
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    online_ = false;
+    reason_ = "service stopped";
+    finished_ = true;
+    // Under the lock: once stop_within (or anyone) sees finished_, this thread touches the object no more.
+    cv_.notify_all();
+  }
 }
 
 void CameraWorker::update_stream_stats() {
@@ -228,37 +274,44 @@ void CameraWorker::capture(const Trigger& t) {
     if (stale > 0) log::debug(kLog, cfg_.label + ": dropped " + std::to_string(stale) + " stale buffer(s)");
     dev_->software_trigger();
   } catch (const DeviceError& e) {
-    report("camera.trigger_failed", e.what(), t.capture_id);
+    report(error_code::kCameraTriggerFailed, e.what(), t.capture_id);
     go_offline(std::string("trigger failed: ") + e.what(), true);
     return;
   }
   FrameStatus st = FrameStatus::timeout;
   try {
-    st = dev_->wait_frame(cfg_.frame_timeout_ms, [&](const FrameView& v) {
-      if (v.status == FrameStatus::success) handle_frame(t, v);
+    st = wait_frame_interruptible(*dev_, cfg_.frame_timeout_ms, [&](const FrameView& v) {
+      if (v.status == FrameStatus::success)
+        handle_frame(t, v);
       else {
         {
           std::lock_guard<std::mutex> lock(mutex_);
           ++stats_.incomplete;
         }
-        report("camera.frame_incomplete", "frame " + std::to_string(v.frame_id) + " not whole (buffer status " +
-                                              v.status_name + "); not spooled", t.capture_id);
+        report(error_code::kCameraFrameIncomplete,
+               "frame " + std::to_string(v.frame_id) + " not whole (buffer status " + v.status_name + "); not spooled",
+               t.capture_id);
       }
     });
   } catch (const DeviceError& e) {
-    report("camera.stream_failed", e.what(), t.capture_id);
+    report(error_code::kCameraStreamFailed, e.what(), t.capture_id);
     go_offline(std::string("stream failed: ") + e.what(), true);
     return;
   }
   update_stream_stats();
   dirty_ = true;
   const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(clock::now() - t0).count();
+  if (st == FrameStatus::timeout && stopping_) {  // interrupted by a stop: no probe of a camera that may be gone
+    report(error_code::kCameraOffline, "the service stopped before the frame arrived", t.capture_id);
+    return;
+  }
   if (st == FrameStatus::timeout) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       ++stats_.timeouts;
     }
-    report("camera.timeout", "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms", t.capture_id);
+    report(error_code::kCameraTimeout, "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms",
+           t.capture_id);
     // A timeout may mean the camera is gone: probe the control channel before the next capture.
     try {
       dev_->probe();
@@ -283,7 +336,7 @@ void CameraWorker::capture(const Trigger& t) {
 void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   const std::size_t row = static_cast<std::size_t>(cfg_.width) * bytes_per_pixel_;
   const std::size_t expected = row * static_cast<std::size_t>(cfg_.height);
-  auto reject = [&](const std::string& code, const std::string& why) {
+  auto reject = [&](const char* code, const std::string& why) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
       ++stats_.incomplete;
@@ -291,17 +344,17 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
     report(code, "frame " + std::to_string(v.frame_id) + ": " + why + "; not spooled", t.capture_id);
   };
   if (v.width != cfg_.width || v.height != cfg_.height || v.pixel_format != cfg_.pixel_format) {
-    reject("camera.frame_mismatch", "got " + std::to_string(v.width) + "x" + std::to_string(v.height) + " " +
-                                        (v.pixel_format.empty() ? "unknown format" : v.pixel_format) + ", configured " +
-                                        std::to_string(cfg_.width) + "x" + std::to_string(cfg_.height) + " " +
-                                        cfg_.pixel_format);
+    reject(error_code::kCameraFrameMismatch, "got " + std::to_string(v.width) + "x" + std::to_string(v.height) + " " +
+                                                 (v.pixel_format.empty() ? "unknown format" : v.pixel_format) +
+                                                 ", configured " + std::to_string(cfg_.width) + "x" +
+                                                 std::to_string(cfg_.height) + " " + cfg_.pixel_format);
     return;
   }
   const std::size_t stride = row + static_cast<std::size_t>(v.x_padding);
   const std::size_t needed = stride * (static_cast<std::size_t>(cfg_.height) - 1) + row;
   if (v.data == nullptr || v.size < needed) {
-    reject("camera.frame_incomplete", "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) +
-                                          " expected");
+    reject(error_code::kCameraFrameIncomplete,
+           "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) + " expected");
     return;
   }
   const void* pixels = v.data;
@@ -338,13 +391,25 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   h["payload_bytes"] = expected;
   h["serial"] = truncate_utf8(serial, 64);
 
+  // The file's size, within a few bytes: magic, length, the header text (dumped again when written).
+  const std::uint64_t file_bytes = 12 + h.dump().size() + expected;
+  if (quota_ != nullptr && !quota_->reserve(file_bytes)) {
+    report(error_code::kSpoolFull,
+           "spool at its quota of " + std::to_string(quota_->max_bytes()) + " bytes: frame " +
+               std::to_string(v.frame_id) + " of capture " + t.capture_id + " (" + std::to_string(file_bytes) +
+               " bytes) not written",
+           t.capture_id);
+    return;
+  }
   std::string path;
   try {
     path = write_spool_file(spool_dir_, t.capture_id, cfg_.label, h, pixels, expected);
   } catch (const SpoolError& e) {
+    if (quota_ != nullptr) quota_->release(file_bytes);
     report(e.code(), e.what(), t.capture_id);
     return;
   }
+  if (quota_ != nullptr) quota_->release(file_bytes);
   {
     std::lock_guard<std::mutex> lock(mutex_);
     ++stats_.frames;

@@ -4,11 +4,13 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <sstream>
 
 #include <toml.hpp>
 
+#include "events.hpp"
 #include "labels.hpp"
 
 extern char** environ;
@@ -16,26 +18,49 @@ extern char** environ;
 namespace fgc {
 namespace {
 
-const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "cameras"};
-const std::set<std::string> kCameraKeys = {"label",       "device_id",   "pixel_format", "width",
-                                           "height",      "offset_x",    "offset_y",     "exposure_us",
-                                           "gain_db",     "packet_size", "inter_packet_delay",
-                                           "frame_timeout_ms"};
-const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME", "FGC_BROKER__HOST", "FGC_BROKER__PORT",
-                                        "FGC_BROKER__KEEPALIVE_S", "FGC_LOGGING__LEVEL", "FGC_LOGGING__FORMAT",
-                                        "FGC_CAMERA_SERVICE__SPOOL_DIR", "FGC_CAMERA_SERVICE__SCHEMA_DIR"};
+const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "spool_max_bytes", "trigger_max_age_ms",
+                                            "cameras"};
+const std::set<std::string> kCameraKeys = {"label",   "device_id",   "pixel_format",       "width",
+                                           "height",  "offset_x",    "offset_y",           "exposure_us",
+                                           "gain_db", "packet_size", "inter_packet_delay", "frame_timeout_ms"};
+const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME",
+                                        "FGC_BROKER__HOST",
+                                        "FGC_BROKER__PORT",
+                                        "FGC_BROKER__KEEPALIVE_S",
+                                        "FGC_BROKER__USERNAME",
+                                        "FGC_BROKER__PASSWORD",
+                                        "FGC_BROKER__PASSWORD_FILE",
+                                        "FGC_BROKER__CREDENTIALS_DIR",
+                                        "FGC_BROKER__TLS_CA",
+                                        "FGC_BROKER__TLS_CERT",
+                                        "FGC_BROKER__TLS_KEY",
+                                        "FGC_LOGGING__LEVEL",
+                                        "FGC_LOGGING__FORMAT",
+                                        "FGC_CAMERA_SERVICE__SPOOL_DIR",
+                                        "FGC_CAMERA_SERVICE__SCHEMA_DIR",
+                                        "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES",
+                                        "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"};
 
 std::string show(const toml::value& v) {
   std::ostringstream os;
-  if (v.is_string()) os << '"' << v.as_string().str << '"';
-  else if (v.is_integer()) os << v.as_integer();
-  else if (v.is_floating()) os << v.as_floating();
-  else if (v.is_boolean()) os << (v.as_boolean() ? "true" : "false");
-  else if (v.is_array()) os << "<array>";
-  else if (v.is_table()) os << "<table>";
-  else os << "<value>";
+  if (v.is_string())
+    os << '"' << v.as_string().str << '"';
+  else if (v.is_integer())
+    os << v.as_integer();
+  else if (v.is_floating())
+    os << v.as_floating();
+  else if (v.is_boolean())
+    os << (v.as_boolean() ? "true" : "false");
+  else if (v.is_array())
+    os << "<array>";
+  else if (v.is_table())
+    os << "<table>";
+  else
+    os << "<value>";
   return os.str();
 }
+
+constexpr std::int64_t kMaxSpoolBytes = std::int64_t{1} << 50;  // 1 PiB: more is a typo
 
 [[noreturn]] void bad(const std::string& key, const std::string& value, const std::string& why) {
   throw ConfigError("config: " + key + " = " + value + ": " + why);
@@ -72,9 +97,12 @@ std::int64_t as_int(const toml::value& v, const std::string& key, std::int64_t l
 
 double as_number(const toml::value& v, const std::string& key, double lo, double hi) {
   double x = 0;
-  if (v.is_floating()) x = v.as_floating();
-  else if (v.is_integer()) x = static_cast<double>(v.as_integer());
-  else bad(key, show(v), "must be a number");
+  if (v.is_floating())
+    x = v.as_floating();
+  else if (v.is_integer())
+    x = static_cast<double>(v.as_integer());
+  else
+    bad(key, show(v), "must be a number");
   if (!std::isfinite(x) || x < lo || x > hi) {
     std::ostringstream os;
     os << "must be a finite number in [" << lo << ", " << hi << "]";
@@ -95,6 +123,68 @@ std::int64_t env_int(const Env& env, const std::string& name, std::int64_t lo, s
 
 std::string absolute_path(const std::string& p) {
   return std::filesystem::absolute(std::filesystem::path(p)).lexically_normal().string();
+}
+
+// A [broker] string that may be empty ("" = the default behaviour), the environment winning.
+std::string broker_string(const toml::table* broker, const Env& env, const std::string& key, std::string value) {
+  if (const auto* x = get(broker, key)) {
+    if (!x->is_string()) bad("broker." + key, show(*x), "must be a string");
+    value = x->as_string().str;
+  }
+  std::string env_key = "FGC_BROKER__" + key;
+  for (auto& ch : env_key) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  if (env.count(env_key)) value = env.at(env_key);
+  return value;
+}
+
+std::string read_secret_file(const std::string& key, const std::string& path) {
+  std::ifstream in(path);
+  if (!in) bad(key, '"' + path + '"', "cannot read the password file");
+  std::string line;
+  std::getline(in, line);
+  while (!line.empty() && (line.back() == '\r' || line.back() == '\n' || line.back() == ' ')) line.pop_back();
+  if (line.empty()) bad(key, '"' + path + '"', "the password file is empty");
+  return line;
+}
+
+// Broker client settings (the brief's contract, as fgc_common.config.BrokerSettings): username ""
+// = the service's own name; password (discouraged) wins over password_file; password_file "" =
+// <credentials_dir>/<username>.password when that file exists; tls_ca non-empty = TLS.
+void read_credentials(const toml::table* broker, const Env& env, Config& cfg) {
+  cfg.broker_username = broker_string(broker, env, "username", "");
+  if (cfg.broker_username.empty()) cfg.broker_username = kServiceName;
+  cfg.broker_credentials_dir = absolute_path(broker_string(broker, env, "credentials_dir", "run/credentials"));
+  const std::string password = broker_string(broker, env, "password", "");
+  const std::string password_file = broker_string(broker, env, "password_file", "");
+  if (!password.empty()) {
+    cfg.broker_password = password;
+    cfg.broker_password_source = "broker.password";
+  } else if (!password_file.empty()) {
+    cfg.broker_password = read_secret_file("broker.password_file", absolute_path(password_file));
+    cfg.broker_password_source = absolute_path(password_file);
+  } else {
+    const std::string implied = cfg.broker_credentials_dir + "/" + cfg.broker_username + ".password";
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(implied, ec)) {
+      cfg.broker_password = read_secret_file("broker.credentials_dir", implied);
+      cfg.broker_password_source = implied;
+    }
+  }
+  const auto tls_file = [&](const char* key) -> std::string {
+    std::string v = broker_string(broker, env, key, "");
+    if (v.empty()) return v;
+    std::string p = absolute_path(v);
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(p, ec)) bad(std::string("broker.") + key, '"' + v + '"', "no such file");
+    return p;
+  };
+  cfg.broker_tls_ca = tls_file("tls_ca");
+  cfg.broker_tls_cert = tls_file("tls_cert");
+  cfg.broker_tls_key = tls_file("tls_key");
+  if (cfg.broker_tls_cert.empty() != cfg.broker_tls_key.empty())
+    bad("broker.tls_cert", '"' + cfg.broker_tls_cert + '"', "tls_cert and tls_key go together");
+  if (!cfg.broker_tls_cert.empty() && cfg.broker_tls_ca.empty())
+    bad("broker.tls_cert", '"' + cfg.broker_tls_cert + '"', "a client certificate needs tls_ca (TLS)");
 }
 
 CameraConfig parse_camera(const toml::value& v, std::size_t index) {
@@ -131,8 +221,7 @@ CameraConfig parse_camera(const toml::value& v, std::size_t index) {
   if (const auto* x = get(&t, "packet_size")) c.packet_size = as_int(*x, key("packet_size"), 576, 9000);
   if (const auto* x = get(&t, "inter_packet_delay"))
     c.inter_packet_delay = as_int(*x, key("inter_packet_delay"), 0, 1000000000);
-  if (const auto* x = get(&t, "frame_timeout_ms"))
-    c.frame_timeout_ms = as_int(*x, key("frame_timeout_ms"), 10, 600000);
+  if (const auto* x = get(&t, "frame_timeout_ms")) c.frame_timeout_ms = as_int(*x, key("frame_timeout_ms"), 10, 600000);
   return c;
 }
 
@@ -161,6 +250,7 @@ Config build(const toml::value& root, const Env& env) {
   if (env.count("FGC_BROKER__PORT")) cfg.broker_port = static_cast<int>(env_int(env, "FGC_BROKER__PORT", 1, 65535));
   if (env.count("FGC_BROKER__KEEPALIVE_S"))
     cfg.keepalive_s = static_cast<int>(env_int(env, "FGC_BROKER__KEEPALIVE_S", 5, 3600));
+  read_credentials(broker, env, cfg);
 
   const toml::table* logging = table_or_null(root, "logging");
   if (const auto* x = get(logging, "level")) cfg.log_level = as_string(*x, "logging.level", 16);
@@ -187,9 +277,18 @@ Config build(const toml::value& root, const Env& env) {
   if (schemas.empty()) bad("camera_service.schema_dir", "\"\"", "must not be empty");
   cfg.spool_dir = absolute_path(spool);
   cfg.schema_dir = absolute_path(schemas);
+  if (const auto* x = get(svc, "spool_max_bytes"))
+    cfg.spool_max_bytes = as_int(*x, "camera_service.spool_max_bytes", 1, kMaxSpoolBytes);
+  if (env.count("FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES"))
+    cfg.spool_max_bytes = env_int(env, "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES", 1, kMaxSpoolBytes);
+  if (const auto* x = get(svc, "trigger_max_age_ms"))
+    cfg.trigger_max_age_ms = as_int(*x, "camera_service.trigger_max_age_ms", 100, 3600000);
+  if (env.count("FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"))
+    cfg.trigger_max_age_ms = env_int(env, "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS", 100, 3600000);
 
   const toml::value* cams = get(svc, "cameras");
-  if (cams == nullptr) throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
+  if (cams == nullptr)
+    throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
   if (!cams->is_array()) bad("camera_service.cameras", show(*cams), "must be an array of tables");
   const auto& arr = cams->as_array();
   if (arr.empty() || arr.size() > 4)
@@ -210,8 +309,8 @@ Config build(const toml::value& root, const Env& env) {
 }  // namespace
 
 bool pixel_format_bytes(const std::string& name, int& bytes_per_pixel) {
-  static const std::map<std::string, int> kFormats = {{"Mono8", 1},    {"Mono16", 2},   {"BayerGR8", 1}, {"BayerRG8", 1},
-                                                      {"BayerGB8", 1}, {"BayerBG8", 1}, {"RGB8", 3}};
+  static const std::map<std::string, int> kFormats = {
+      {"Mono8", 1}, {"Mono16", 2}, {"BayerGR8", 1}, {"BayerRG8", 1}, {"BayerGB8", 1}, {"BayerBG8", 1}, {"RGB8", 3}};
   const auto it = kFormats.find(name);
   if (it == kFormats.end()) return false;
   bytes_per_pixel = it->second;
@@ -221,7 +320,8 @@ bool pixel_format_bytes(const std::string& name, int& bytes_per_pixel) {
 Env environment_overrides() {
   Env env;
   for (const std::string& key : kEnvKeys) {
-    const char* v = std::getenv(key.c_str());
+    // Read once at start, before any thread exists (getenv is unsafe only against a concurrent setenv).
+    const char* v = std::getenv(key.c_str());  // NOLINT(concurrency-mt-unsafe)
     if (v != nullptr) env[key] = v;
   }
   return env;
@@ -271,9 +371,20 @@ nlohmann::json config_to_json(const Config& cfg) {
                     {"frame_timeout_ms", c.frame_timeout_ms}});
   }
   return {{"rig", {{"name", cfg.rig_name}}},
-          {"broker", {{"host", cfg.broker_host}, {"port", cfg.broker_port}, {"keepalive_s", cfg.keepalive_s}}},
+          {"broker",
+           {{"host", cfg.broker_host},
+            {"port", cfg.broker_port},
+            {"keepalive_s", cfg.keepalive_s},
+            {"username", cfg.broker_username},  // never the password
+            {"tls_ca", cfg.broker_tls_ca},
+            {"tls_cert", cfg.broker_tls_cert}}},
           {"logging", {{"level", cfg.log_level}, {"format", cfg.log_format}}},
-          {"camera_service", {{"spool_dir", cfg.spool_dir}, {"schema_dir", cfg.schema_dir}, {"cameras", cams}}}};
+          {"camera_service",
+           {{"spool_dir", cfg.spool_dir},
+            {"schema_dir", cfg.schema_dir},
+            {"spool_max_bytes", cfg.spool_max_bytes},
+            {"trigger_max_age_ms", cfg.trigger_max_age_ms},
+            {"cameras", cams}}}};
 }
 
 }  // namespace fgc

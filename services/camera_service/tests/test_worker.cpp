@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <thread>
@@ -37,7 +38,7 @@ class FakeFactory : public fgc::DeviceFactory {
     return d;
   }
   std::mutex m;
-  int opens = 0;
+  std::atomic<int> opens{0};  // read by the test thread while the worker opens
   int fail_opens = 0;
   int silent_opens = 0;  // devices whose stream never delivers the test frame
   std::deque<ScriptedFrame> next_frames;
@@ -94,7 +95,10 @@ TEST_F(WorkerTest, WholeFrameIsSpooledThenAnnounced) {
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   std::string why;
   ASSERT_TRUE(w.submit(trig("c1"), &why)) << why;
-  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return !sink_.frames.empty(); }));
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return !sink_.frames.empty();
+  }));
   w.stop();
   const auto& ev = sink_.frames[0].second;
   EXPECT_EQ(ev["spool_path"], (dir_ / "c1.cam0.frame").string());
@@ -122,7 +126,10 @@ TEST_F(WorkerTest, IncompleteTimeoutAndMismatchAreErrorsWithoutSpool) {
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   std::string why;
   for (const char* id : {"a", "b", "c", "d"}) ASSERT_TRUE(w.submit(trig(id), &why));
-  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return sink_.errors.size() >= 4; }));
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return sink_.errors.size() >= 4;
+  }));
   w.stop();
   EXPECT_EQ(sink_.errors[0]["code"], "camera.frame_incomplete");
   EXPECT_EQ(sink_.errors[0]["capture_id"], "a");
@@ -175,7 +182,10 @@ TEST_F(WorkerTest, SilentStreamIsReopenedAfterThreeTimeouts) {
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   std::string why;
   for (const char* id : {"s1", "s2"}) ASSERT_TRUE(w.submit(trig(id), &why)) << why;
-  ASSERT_TRUE(eventually([&] { std::lock_guard<std::mutex> l(sink_.m); return sink_.errors.size() >= 2; }));
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return sink_.errors.size() >= 2;
+  }));
   EXPECT_EQ(factory_.opens, 1);  // two timeouts: still the first connection
   ASSERT_TRUE(w.submit(trig("s3"), &why)) << why;
   ASSERT_TRUE(eventually([&] { return factory_.opens >= 2 && w.online(); }));
@@ -195,12 +205,12 @@ TEST_F(WorkerTest, CameraWithSilentStreamIsNotOnlineUntilAFrameArrives) {
   w.start();
   ASSERT_TRUE(eventually([&] { return w.online(); }));
   EXPECT_EQ(factory_.opens, 3);
+  w.stop();  // the worker thread is done with the sink: read it without a race
   bool reported = false;
   for (const auto& s : sink_.statuses)
     reported |= !s.second["online"].get<bool>() &&
                 s.second.value("reason", std::string()).find("no test frame") != std::string::npos;
   EXPECT_TRUE(reported);
-  w.stop();
 }
 
 TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
@@ -216,6 +226,42 @@ TEST_F(WorkerTest, IdleCameraThatVanishesIsMarkedOffline) {
   w.stop();
   bool idle_reason = false;
   for (const auto& st : sink_.statuses)
-    if (st.second.contains("reason")) idle_reason |= st.second["reason"].get<std::string>().find("idle") != std::string::npos;
+    if (st.second.contains("reason"))
+      idle_reason |= st.second["reason"].get<std::string>().find("idle") != std::string::npos;
   EXPECT_TRUE(idle_reason);
+}
+
+TEST_F(WorkerTest, StopInterruptsALongFrameWait) {
+  cfg_.frame_timeout_ms = 60000;  // no frame will come; a stop must not wait for this
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100000});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("long"), &why)) << why;
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(factory_.m);
+    return factory_.last->triggers >= 2;  // the test frame's trigger, then this capture's
+  }));
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_TRUE(w.stop_within(t0 + std::chrono::seconds(10)));
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));  // a hang check, not a timing
+  ASSERT_FALSE(sink_.errors.empty());
+  EXPECT_EQ(sink_.errors.back()["code"], "camera.offline");
+  EXPECT_EQ(sink_.errors.back()["capture_id"], "long");
+}
+
+TEST_F(WorkerTest, StopWithinLeavesAThreadStuckInTheDeviceBehind) {
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100000});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    factory_.last->trigger_hang_ms = 1500;  // the next trigger blocks like GVCP against a dead camera
+  }
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("stuck"), &why)) << why;
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));  // let the worker enter the call
+  EXPECT_FALSE(w.stop_within(std::chrono::steady_clock::now() + std::chrono::milliseconds(200)));
+  // the detached thread still uses the worker: keep it alive until the call returns and the thread ends
+  EXPECT_TRUE(eventually([&] { return w.status_data()["reason"] == "service stopped"; }, 5000));
 }

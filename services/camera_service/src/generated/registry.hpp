@@ -50,19 +50,19 @@ inline constexpr EventKind kAllEvents[] = {
 
 namespace error_code {
 inline constexpr const char* kInputTooLarge = "input.too_large";  // payload over the size limit (64 KiB)
-inline constexpr const char* kInputMalformedJson = "input.malformed_json";  // not JSON, or NaN / Infinity / overflowing numbers (Python's json accepts them by default)
+inline constexpr const char* kInputMalformedJson = "input.malformed_json";  // not JSON, or NaN / Infinity (Python's json accepts them by default)
 inline constexpr const char* kInputInvalidEnvelope = "input.invalid_envelope";  // envelope schema, or `dataschema` not matching `type`
 inline constexpr const char* kInputUnknownType = "input.unknown_type";  // a `type` with no schema
 inline constexpr const char* kInputUnexpectedType = "input.unexpected_type";  // a type the subscription does not take
 inline constexpr const char* kInputInvalidData = "input.invalid_data";  // data schema
 inline constexpr const char* kInputTopicMismatch = "input.topic_mismatch";  // a valid event on a topic its type does not belong on, or whose data contradicts the topic
 inline constexpr const char* kInputNotUtf8 = "input.not_utf8";  // payload not UTF-8, or a \u escape of a lone surrogate
-inline constexpr const char* kInputTooDeep = "input.too_deep";  // arrays/objects nested deeper than 32 levels (refused before parsing)
+inline constexpr const char* kInputTooDeep = "input.too_deep";  // arrays/objects nested deeper than 32 levels (refused before a deep value is built)
 inline constexpr const char* kInputDuplicateKey = "input.duplicate_key";  // a JSON object with the same key twice
-inline constexpr const char* kInputOutOfRange = "input.out_of_range";  // an integer outside int64 (what SQLite and C++ hold) or a number that overflows a double
-inline constexpr const char* kInputInvalidTime = "input.invalid_time";  // an envelope time of the right shape that is no instant (month 13, year 0)
-inline constexpr const char* kInputRetainedCopy = "input.retained_copy";  // a retained copy of a type that is never retained (a stale command or request)
-inline constexpr const char* kInputExpired = "input.expired";  // a command older than its expiry by its envelope time (or dated in the future beyond the skew)
+inline constexpr const char* kInputNumberOutOfRange = "input.number_out_of_range";  // an integer outside int64 (what SQLite and C++ hold), a number that overflows a double, or a value beyond what the consumer holds (a unix_ms past 9999)
+inline constexpr const char* kInputInvalidTime = "input.invalid_time";  // a timestamp that matches the pattern but is no real instant (month 13, year 0000)
+inline constexpr const char* kInputRetained = "input.retained";  // a retained copy of a type that is never retained (a stale command or request); never acted on
+inline constexpr const char* kInputExpired = "input.expired";  // a command whose envelope time is further from now than its expiry, either way; not acted on
 inline constexpr const char* kHandlerException = "handler.exception";  // the handler raised (a bug); the message was dropped, the service goes on
 inline constexpr const char* kStorageWriteFailed = "storage.write_failed";  // the event database could not commit (disk full, locked, I/O error); retried, nothing acked
 inline constexpr const char* kRecorderUnstorable = "recorder.unstorable";  // a message the database refused on its own (not the storage); kept in `rejected`, acked
@@ -88,15 +88,16 @@ inline constexpr const char* kCameraStreamFailed = "camera.stream_failed";  // t
 inline constexpr const char* kCameraTimeout = "camera.timeout";  // no frame arrived within frame_timeout_ms
 inline constexpr const char* kCameraFrameIncomplete = "camera.frame_incomplete";  // the frame's buffer was not whole (missing or resent packets)
 inline constexpr const char* kCameraFrameMismatch = "camera.frame_mismatch";  // the frame's size or pixel format differs from the configured one
+inline constexpr const char* kCameraDuplicateCapture = "camera.duplicate_capture";  // a capture id already taken (remembered across restarts); refused, no image overwritten
 inline constexpr const char* kSpoolDirFailed = "spool.dir_failed";  // the spool directory cannot be created or is not a directory
 inline constexpr const char* kSpoolWriteFailed = "spool.write_failed";  // a spool file could not be written
+inline constexpr const char* kSpoolFull = "spool.full";  // the spool is at its byte quota (spool_max_bytes): the frame was not written; capture is held until space returns
 inline constexpr const char* kSpoolExists = "spool.exists";  // a spool file of that capture and camera exists already (never overwritten)
 inline constexpr const char* kSpoolReadFailed = "spool.read_failed";  // a spool file could not be read
 inline constexpr const char* kSpoolBadMagic = "spool.bad_magic";  // a spool file does not start with FGCSPL01
 inline constexpr const char* kSpoolTruncated = "spool.truncated";  // a spool file is shorter than its header says
 inline constexpr const char* kSpoolBadHeader = "spool.bad_header";  // a spool file's header is not valid
 inline constexpr const char* kSpoolBadPayload = "spool.bad_payload";  // a spool file holds more pixel bytes than its header says
-inline constexpr const char* kSpoolFull = "spool.full";  // the spool reached its byte quota; frames are refused until space returns
 inline constexpr const char* kSpoolRejectedDropped = "spool.rejected_dropped";  // rejected/ in the spool was over its bound; the oldest file was deleted
 inline constexpr const char* kEncoderBadSpoolPath = "encoder.bad_spool_path";  // a frame event names a file outside the spool, or not the file of its capture
 inline constexpr const char* kEncoderReadFailed = "encoder.read_failed";  // a spool file could not be read (retried)
@@ -116,9 +117,9 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kInputNotUtf8,
     error_code::kInputTooDeep,
     error_code::kInputDuplicateKey,
-    error_code::kInputOutOfRange,
+    error_code::kInputNumberOutOfRange,
     error_code::kInputInvalidTime,
-    error_code::kInputRetainedCopy,
+    error_code::kInputRetained,
     error_code::kInputExpired,
     error_code::kHandlerException,
     error_code::kStorageWriteFailed,
@@ -145,15 +146,16 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kCameraTimeout,
     error_code::kCameraFrameIncomplete,
     error_code::kCameraFrameMismatch,
+    error_code::kCameraDuplicateCapture,
     error_code::kSpoolDirFailed,
     error_code::kSpoolWriteFailed,
+    error_code::kSpoolFull,
     error_code::kSpoolExists,
     error_code::kSpoolReadFailed,
     error_code::kSpoolBadMagic,
     error_code::kSpoolTruncated,
     error_code::kSpoolBadHeader,
     error_code::kSpoolBadPayload,
-    error_code::kSpoolFull,
     error_code::kSpoolRejectedDropped,
     error_code::kEncoderBadSpoolPath,
     error_code::kEncoderReadFailed,
