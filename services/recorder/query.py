@@ -20,7 +20,7 @@ from urllib.parse import quote
 from fgc_common.clock import unix_ms
 from fgc_common.registry import EventType
 
-from .catalog import CAPTURE_TYPES, Capture, project
+from .catalog import CAPTURE_TYPES, FRAME, STORED, TRIGGER, Capture, project
 from .classify import EventRow
 
 log = logging.getLogger("fgc.recorder.query")
@@ -273,7 +273,7 @@ def capture_page(
     where += " AND capture_id IS NOT NULL"
     having: list[str] = []
     hargs: list[Any] = []
-    trigger, frame, stored = (str(t) for t in CAPTURE_TYPES)
+    trigger, frame, stored = str(TRIGGER), str(FRAME), str(STORED)  # a capture's events also hold its deletions
     if label is not None:
         having.append(f"max(type IN (?, ?) AND {_DATA.format('label')} = ?)")
         hargs += [frame, stored, label]
