@@ -194,7 +194,7 @@ def test_invalid_input_is_an_error_event_and_the_service_keeps_serving(camera_ri
         (json.dumps({**env(good), "time": "yesterday"}).encode(), "input.invalid_envelope"),
         (json.dumps(env(good, "fgc.motor.cmd.v1")).encode(), "input.unexpected_type"),
         (json.dumps(env({**good, "pad": "x" * 70000})).encode(), "input.too_large"),
-        ("\u00e9\xff".encode("latin-1") + b"\x00", "input.malformed_json"),
+        ("\u00e9\xff".encode("latin-1") + b"\x00", "input.not_utf8"),  # as in every Python consumer
     ]
     for payload, _ in cases:
         p.send_raw(TRIGGER_TOPIC, payload)

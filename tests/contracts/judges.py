@@ -48,7 +48,7 @@ def by_errors(probe: Probe, source: str, rows: list[ConsumeRow], **topic_params:
     for i, row in enumerate(rows):
         topic = topic_for(row.event_type, row.payload, **topic_params)
         before = len(probe.messages)
-        probe.send_raw(topic, sendable(row.event_type, row.payload, **topic_params))
+        probe.send_raw(topic, sendable(row.event_type, row.payload, row.expect is None, **topic_params))
         sentinel = f'{{"contract sentinel {i}"'
         probe.send_raw(topic, sentinel)
 
@@ -73,7 +73,7 @@ def by_retained_restore(
     verdicts = {}
     for row in rows:
         topic = topic_for(row.event_type, row.payload, **topic_params)
-        payload = sendable(row.event_type, row.payload, **topic_params)
+        payload = sendable(row.event_type, row.payload, row.expect is None, **topic_params)
         probe.send_raw(topic, payload, retain=True)
         before = len(probe.messages)
         with start():

@@ -160,13 +160,14 @@ def topic_for(event_type: str, payload: bytes, **params: str) -> str:
     return kind.topic_for(RIG, **values)
 
 
-def sendable(event_type: str, payload: bytes, **params: str) -> bytes:
+def sendable(event_type: str, payload: bytes, valid: bool, **params: str) -> bytes:
     """The row's payload as a live publisher would send it now on the topic the consumer takes:
 
     - a command's envelope `time` set to now (commands expire after the registry's expiry_s; the
       examples are dated once), unless the time is itself what the example is about (no real instant);
-    - a data field that names a topic parameter the subscription fixes (the scheduler follows only
-      `camera_service/status` and `camera/cam0/...`) set to that value, so the data agrees with the topic.
+    - in a valid example, a data field that names a topic parameter the subscription fixes (the
+      scheduler follows only `camera_service/status` and `camera/cam0/...`) set to that value, so the
+      data agrees with the topic (an invalid one keeps its bad value: that is what it is about).
 
     Changed as text, one field each, so the rest of the bytes (a duplicate key, a huge integer) stays.
     """
@@ -189,7 +190,7 @@ def sendable(event_type: str, payload: bytes, **params: str) -> bytes:
             pass
         else:
             out = _replace_string(out, "time", when, rfc3339_ms())
-    data = doc.get("data")
+    data = doc.get("data") if valid else None
     for name, value in params.items():
         given = data.get(name) if isinstance(data, dict) else None
         if isinstance(given, str) and given != value:
