@@ -59,8 +59,7 @@ class MotorGateway:
 
     # ---- life -------------------------------------------------------------------------------
     def start(self) -> None:
-        # a command the bus refuses (invalid, overflowing, retained) is still answered with `rejected`
-        self.bus.subscribe_event(EventType.MOTOR_CMD, self._on_command, on_invalid=self._on_invalid)
+        self.subscribe()
         self.bus.start(wait_s=5)
         self._thread = threading.Thread(target=self._run, name="motor-link", daemon=True)
         self._thread.start()
@@ -87,6 +86,11 @@ class MotorGateway:
         return result
 
     # ---- bus -> firmware --------------------------------------------------------------------
+    def subscribe(self) -> None:
+        """Wire the bus handler (start() calls it; the fuzz tests drive it without a broker)."""
+        # a command the bus refuses (invalid, overflowing, retained) is still answered with `rejected`
+        self.bus.subscribe_event(EventType.MOTOR_CMD, self._on_command, on_invalid=self._on_invalid)
+
     def _on_invalid(self, rejection: Rejection, msg: RawMessage) -> None:
         """The bus refused a command (and published the fgc.error): answer it with `rejected` at once
         when its command_id and action can still be read, so the sender need not wait for a timeout."""

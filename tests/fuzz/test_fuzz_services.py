@@ -73,7 +73,7 @@ def _gateway() -> MotorGateway:
     axis = AxisCalibration(counts_per_degree=100.0, min_deg=-180.0, max_deg=180.0)
     settings = MotorGatewaySettings(yaw=axis, pitch=AxisCalibration(counts_per_degree=100.0, min_deg=-45, max_deg=90))
     gw = MotorGateway(service_config("motor_gateway", settings), bus=RecordingBus("motor_gateway"))
-    gw.bus.subscribe_raw(gw.bus.topic(EventType.MOTOR_CMD), gw._on_command_raw, qos=1)
+    gw.subscribe()
     gw.core.on_link_up("fuzz", 0.0)
     return gw
 
