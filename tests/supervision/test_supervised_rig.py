@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from fgc_common import registry
 from tests.camera_service.conftest import BINARY
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.fake_cameras import gvcp_discover, skip_reason
@@ -139,7 +140,13 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
             assert re.search(rf"^{program}\s+\| ", terminal, re.M), f"no '{program} |' line in the terminal"
 
         time.sleep(1.0)  # the recorder commits within batch_ms; let the last events land
-        seen = {m.json["id"]: m for m in list(probe.messages) if m.at >= window_from and not m.retained}
+        # QoS 1 events only: the broker does not queue QoS 0 telemetry for the recorder while it is away
+        # (deploy/mosquitto/test.conf, queue_qos0_messages false), so that telemetry is not stored by design
+        seen = {
+            m.json["id"]: m
+            for m in list(probe.messages)
+            if m.at >= window_from and not m.retained and registry.kind(m.json["type"]).qos > 0
+        }
         stop_and_check(r, signal.SIGINT)  # Ctrl-C
     finally:
         probe.close()
