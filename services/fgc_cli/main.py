@@ -80,7 +80,11 @@ def send_control(config: str | None, request: dict[str, Any], timeout: float) ->
     bus.start(wait_s=timeout)
     if not bus.connected.is_set():
         who = bus.identity.username if bus.identity else "?"
-        typer.echo(f"cannot connect to the broker at {bus.broker.host}:{bus.broker.port} as {who}", err=True)
+        typer.echo(
+            f"cannot reach the broker at {bus.broker.host}:{bus.broker.port} as {who}"
+            " (is it running, and are the credentials in [broker] credentials_dir current?)",
+            err=True,
+        )
         bus.stop()
         raise typer.Exit(EXIT_REFUSED)
     try:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import getpass
 import shutil
 import subprocess
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import pytest
 from tests.fixtures.broker import free_port, wait_port
 from tests.fixtures.fake_cameras import camera_address
 from tests.fixtures.procs import stop_process
+from tests.fixtures.wait import wait_until
 
 from .conftest import BINARY, RIG, camera_entry
 
@@ -170,13 +170,10 @@ def start_camera_service(rig_config, stack, tmp_path):
 
 
 def wait_log(s, needle: str, timeout: float = 20.0) -> str:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        text = s.log("camera_service")
-        if needle in text:
-            return text
-        time.sleep(0.2)
-    raise AssertionError(f"{needle!r} not in the camera-service log:\n{s.log('camera_service')[-3000:]}")
+    try:
+        return wait_until(lambda: needle in s.log("camera_service") and s.log("camera_service"), timeout, needle)
+    except AssertionError:
+        raise AssertionError(f"{needle!r} not in the camera-service log:\n{s.log('camera_service')[-3000:]}") from None
 
 
 @pytest.mark.timeout(60)

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.fixtures.fake_cameras import camera_address
+from tests.fixtures.wait import wait_until
 
 from .conftest import BINARY, camera_entry
 
@@ -33,7 +34,7 @@ def test_stop_with_the_cameras_killed_exits_0_in_bounded_time(camera_rig, sig):
     for cam in rig.cams:
         cam.kill()  # gone without a goodbye: every Aravis call to them now waits for GVCP timeouts
     rig.trigger("into-the-void")  # workers now wait for frames (20 s timeout) from dead cameras
-    time.sleep(0.5)
+    time.sleep(0.5)  # the stop must land while the workers wait on dead cameras; no event says they do
     proc = rig.stack.procs["camera_service"]
     proc.send_signal(sig)
     rc, took = wait_exit(proc, timeout=60)
@@ -59,26 +60,27 @@ def test_ready_watchdog_stopping_and_heartbeat(rig_config, stack, tmp_path):
     proc = s.start("camera_service", command=[str(BINARY), "--config", str(config)])
     seen: list[str] = []
 
+    def receive(state: str) -> bool:
+        try:
+            seen.extend(sock.recv(4096).decode().split("\n"))
+        except TimeoutError:
+            pass
+        return state in seen
+
     def receive_until(state: str, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                seen.extend(sock.recv(4096).decode().split("\n"))
-            except TimeoutError:
-                pass
-            if state in seen:
-                return
-        raise AssertionError(f"no {state} on NOTIFY_SOCKET within {timeout} s; got {seen}\n{s.log('camera_service')}")
+        try:
+            wait_until(lambda: receive(state), timeout, state, interval=0)
+        except AssertionError:
+            raise AssertionError(
+                f"no {state} on NOTIFY_SOCKET within {timeout} s; got {seen}\n{s.log('camera_service')}"
+            ) from None
 
     try:
         receive_until("READY=1", 20)
         assert heartbeat.exists()
         first = heartbeat.stat().st_mtime_ns
         receive_until("WATCHDOG=1", 10)
-        deadline = time.monotonic() + 10
-        while heartbeat.stat().st_mtime_ns == first and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert heartbeat.stat().st_mtime_ns > first, "heartbeat file not refreshed"
+        wait_until(lambda: heartbeat.stat().st_mtime_ns > first, 10, "the heartbeat file refreshed", interval=0.2)
         assert seen.index("READY=1") < seen.index("WATCHDOG=1")
         proc.send_signal(signal.SIGTERM)
         receive_until("STOPPING=1", 10)

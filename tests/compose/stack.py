@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tests.fixtures.wait import wait_until
+
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE_FILE = REPO / "deploy" / "compose.yaml"
 IMAGES = ("broker", "python", "camera-service", "fake-camera")
@@ -51,14 +53,10 @@ def camera_net() -> str:
 
 
 def wait_for(what: str, predicate: Callable[[], Any], timeout: float, every: float = 0.5) -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise CheckFailed(f"timed out after {timeout:.0f} s waiting for {what}")
-        time.sleep(every)
+    try:
+        return wait_until(predicate, timeout, what, interval=every)
+    except AssertionError:
+        raise CheckFailed(f"timed out after {timeout:.0f} s waiting for {what}") from None
 
 
 def docker(*args: str, check: bool = True, timeout: float = 120) -> str:

@@ -249,14 +249,16 @@ def test_restore_takes_only_our_own_retained_state(fake_broker):
     assert rig.new() == []
 
 
-def test_a_retained_state_from_elsewhere_is_ignored_and_a_corrupt_one_is_an_error(fake_broker):
+def test_the_topic_not_the_source_string_proves_a_retained_state_and_a_corrupt_one_is_an_error(fake_broker):
+    # only the scheduler's user may write the state topic (the ACL), so the envelope's `source`, which anyone
+    # could have written, is not what the restore trusts: a state whose source says otherwise is restored
     other = make_envelope("fgc/rig1/intruder", T.SCHEDULER_STATE, state(grid_index=2), 3)
     fake_broker.inject("fgc/rig1/scheduler/state", json.dumps(other), retain=True)
     rig = Rig(fake_broker)
     rig.start()
-    assert types(rig.new()) == [T.SERVICE_STATUS]
-    rig.advance(0.5)
-    assert [m.data["grid_index"] for m in rig.new()] == [0]  # from the config
+    status, st = rig.new()
+    assert status.type == T.SERVICE_STATUS
+    assert st.data["grid_index"] == 2
     rig.svc.stop()
 
     corrupt = make_envelope(SRC, T.SCHEDULER_STATE, {"phase": "nonsense"}, 1)
