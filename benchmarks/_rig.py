@@ -1,5 +1,11 @@
 """Shared by the benchmarks: a rig config from config/sim.toml, the test fixtures' broker, services and
-fake cameras as real processes, a lean recording MQTT client, and CPU/RSS of a process from /proc."""
+fake cameras as real processes, a lean recording MQTT client, and CPU/RSS of a process from /proc.
+
+Every bench broker runs the rig's access control (tests/fixtures/broker.py: no anonymous clients), so
+the logins are made here and nowhere else: `broker_config` points a config at a broker (each service
+then logs in as its own user), `bus_settings` does the same for a service's client run in-process, and
+`raw_client` / `cli_login` log a bench client or mosquitto_pub/mosquitto_sub in as the broker's
+test-only user for its client id."""
 
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ for p in (REPO, REPO / "services", REPO / "benchmarks"):
 
 import paho.mqtt.client as mqtt  # noqa: E402
 
+from fgc_common.config import BrokerSettings  # noqa: E402
 from fgc_common.envelope import make_envelope  # noqa: E402
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml  # noqa: E402
 from tests.fixtures.broker import Broker  # noqa: E402  (re-exported for the suites)
@@ -32,6 +39,7 @@ from tests.fixtures.stack import COMMANDS, Stack  # noqa: E402
 
 RIG = "rig1"
 CAMERA_BINARY = Path(COMMANDS["camera_service"][0])
+INSTANCE = "bench"  # the encoder-worker instance of every bench config (its broker user: encoder_worker_bench)
 
 
 def workdir(prefix: str, shm: bool = False) -> Path:
@@ -53,18 +61,59 @@ def rig_config(work: Path, broker: Broker, **tables: Any) -> Path:
     run = work / "run"
     run.mkdir(parents=True, exist_ok=True)
     base = {
-        "broker": {"host": broker.host, "port": broker.port},
         "logging": {"level": "WARNING"},
         "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
         "motor_gateway": {"port": str(run / "motor-sim.pty")},
         "camera_service": {"spool_dir": str(run / "spool"), "schema_dir": str(REPO / "schemas")},
-        "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(work / "data"), "instance": "bench"},
+        "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(work / "data"), "instance": INSTANCE},
         "recorder": {"db_path": str(run / "events.sqlite")},
     }
-    cfg = _deep_merge(_deep_merge(cfg, base), tables)
+    cfg = broker_config(broker, _deep_merge(_deep_merge(cfg, base), tables))
     path = work / "rig.toml"
     path.write_text(dump_toml(cfg))
     return path
+
+
+# ---- logins (the broker refuses anonymous clients) ---------------------------------------------------
+def broker_config(broker: Broker, cfg: dict[str, Any]) -> dict[str, Any]:
+    """`cfg` pointed at this broker: its [broker] table (host, port, the test credentials_dir), so each
+    service logs in as its own user, and the users the config implies (a configured encoder-worker
+    instance: encoder_worker_<instance>) made on the broker."""
+    cfg = _deep_merge(cfg, {"broker": broker.client_config()})
+    broker.ensure_config_users(cfg)
+    return cfg
+
+
+def encoder_user(broker: Broker, instance: str = INSTANCE) -> str:
+    """The broker user of an encoder-worker instance that no config names (a second worker started with
+    FGC_ENCODER_WORKER__INSTANCE, the worker's path run in-process), made on the broker with its role."""
+    broker.ensure_config_users({"encoder_worker": {"instance": instance}})
+    return f"encoder_worker_{instance}"
+
+
+def bus_settings(broker: Broker) -> BrokerSettings:
+    """[broker] settings for a service's client run in-process (fgc_common.bus, recorder.replay): it logs
+    in as the service it names, with that user's password from the test credentials."""
+    return broker.client_settings()
+
+
+def login(broker: Broker, client_id: str) -> tuple[str, str]:
+    """(user, password) of a raw bench client: the broker's test-only user for its client id, made on
+    demand (the broker makes the user name the client id: use_username_as_clientid)."""
+    return broker.login(client_id)
+
+
+def raw_client(broker: Broker, client_id: str, **options: Any) -> mqtt.Client:
+    """A paho client (MQTT v5) with its login set (`login`); not connected yet."""
+    client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5, **options)
+    client.username_pw_set(*login(broker, client_id))
+    return client
+
+
+def cli_login(broker: Broker, client_id: str) -> list[str]:
+    """mosquitto_pub/mosquitto_sub arguments: the broker's address, the client id and its login (-u/-P)."""
+    user, password = login(broker, client_id)
+    return ["-h", broker.host, "-p", str(broker.port), "-i", client_id, "-u", user, "-P", password]
 
 
 def camera_tables(hosts: list[str], formats: list[str], width: int, height: int, **extra: Any) -> list[dict]:
@@ -111,17 +160,22 @@ class BenchClient:
     Unlike the tests' probe it keeps parsed messages per type and sets TCP_NODELAY, so it can take
     thousands of events per second and send without Nagle's delay."""
 
-    def __init__(self, host: str, port: int, filters: tuple[str, ...] = (f"fgc/{RIG}/#",), client_id: str = "bench"):
+    def __init__(self, broker: Broker, filters: tuple[str, ...] = (f"fgc/{RIG}/#",), client_id: str = "bench"):
         self.by_type: dict[str, list[Msg]] = {}
         self.count = 0
         self.cond = threading.Condition()
         self.hooks: list[Callable[[Msg], None]] = []
         self._seq = 0
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5)
+        self.client = raw_client(broker, client_id)
         self.client.max_inflight_messages_set(1000)
         subscribed = threading.Event()
+        refused: list[str] = []
 
         def on_connect(c, u, f, rc, p):
+            if rc.is_failure:  # refused (e.g. not authorised): say so instead of waiting for a SUBACK
+                refused.append(str(rc))
+                subscribed.set()
+                return
             sock = c.socket()
             if sock is not None:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -130,10 +184,11 @@ class BenchClient:
         self.client.on_connect = on_connect
         self.client.on_subscribe = lambda *a: subscribed.set()
         self.client.on_message = self._on_message
-        self.client.connect(host, port)
+        self.client.connect(broker.host, broker.port)
         self.client.loop_start()
-        if not subscribed.wait(10):
-            raise TimeoutError("bench client could not subscribe")
+        if not subscribed.wait(10) or refused:
+            self.close()
+            raise ConnectionError(f"bench client {client_id} could not subscribe; CONNACK: {refused or 'none'}")
 
     def _on_message(self, client, userdata, msg) -> None:
         at, wall = time.monotonic(), time.time() * 1000.0

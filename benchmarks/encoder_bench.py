@@ -23,7 +23,7 @@ from pathlib import Path
 import imagecodecs
 import numpy as np
 from _report import Report, suite_args
-from _rig import BenchClient, Broker, Stack, remove, rig_config, workdir
+from _rig import BenchClient, Broker, Stack, bus_settings, encoder_user, remove, rig_config, workdir
 from _stats import best_of
 
 from encoder_worker import spool
@@ -31,7 +31,6 @@ from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
 from encoder_worker.files import Claim, atomic_write, fsync_dir, output_paths
 from encoder_worker.imaging import rotate_ccw, thumbnail
 from fgc_common.bus import Bus
-from fgc_common.config import BrokerSettings
 from fgc_common.registry import EventType
 
 W, H = 2448, 2048
@@ -115,7 +114,7 @@ def service_throughput(
             spool_dir, spool.make_header(f"svc-{effort}-{i}", "cam0", img, fmt, unix_ms=1_800_000_100_000 + i), pixels
         )
     stack = Stack(config, sub / "logs")
-    bus = BenchClient(broker.host, broker.port, client_id=f"bench-enc-{effort}")
+    bus = BenchClient(broker, client_id=f"bench-enc-{effort}")
     try:
         stack.start("encoder_worker")
         bus.wait(lambda: len(bus.by_type.get("fgc.image.stored.v1", [])) >= frames, 60 + frames * 10, "stored")
@@ -168,7 +167,9 @@ def main() -> None:
     work = workdir("encoder")  # on disk: the durable writes go where data/ would be
     spool_dir = workdir("encoder-spool", shm=True)
     broker = Broker(work / "mosquitto").start()
-    bus = Bus(BrokerSettings(host=broker.host, port=broker.port), "rig1", "encoder_worker_bench")
+    # the worker's role under an instance of its own: the broker makes the user the client id, so a
+    # connection as encoder_worker_bench would take over (and lose) the real worker's session below
+    bus = Bus(bus_settings(broker), "rig1", encoder_user(broker, "path"))
     bus.start(wait_s=10)
     print(
         f"{imagecodecs.jpegxl_version()}, imagecodecs {imagecodecs.__version__}, threads={args.threads}, "

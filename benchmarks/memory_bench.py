@@ -69,7 +69,7 @@ def main() -> None:
         }
     config = rig_config(work, broker, **tables)
     stack = Stack(config, work / "logs")
-    bus = BenchClient(broker.host, broker.port, ("fgc/rig1/camera/cmd/trigger", "fgc/rig1/+/status"), "bench-mem")
+    bus = BenchClient(broker, ("fgc/rig1/camera/cmd/trigger", "fgc/rig1/+/status"), "bench-mem")
     names = PYTHON_SERVICES + (["camera_service"] if cams is not None else [])
     samples: list[tuple[float, int, dict]] = []
     try:

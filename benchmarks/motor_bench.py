@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import tempfile
 import time
-import tomllib
 from pathlib import Path
 
 from _report import Report, scaled, suite_args
-from _rig import SIM_CONFIG, _deep_merge, dump_toml
+from _rig import login, rig_config
 from _stats import summary
 
 import tests.fixtures.broker as fb
@@ -27,19 +26,14 @@ CMD = "fgc/rig1/motor/cmd"
 
 def run(transport: str, tmp: Path, commands: int) -> dict:
     b = fb.Broker(tmp / "mq").start()
-    probe = Probe(b.host, b.port, client_id="bench-probe")
-    over: dict = {
-        "broker": b.client_config(),  # each service logs in with the test credentials
-        "motor_sim": {"pty_link": str(tmp / "sim.pty")},
-        "motor_gateway": {"port": str(tmp / "sim.pty")},
-    }
+    user, password = login(b, "bench-probe")
+    probe = Probe(b.host, b.port, client_id="bench-probe", username=user, password=password)
+    over: dict = {"logging": {"level": "INFO"}}  # config/sim.toml's level, as this suite has always run
     if transport == "tcp":
         port = fb.free_port()
-        over["motor_sim"]["tcp_port"] = port
-        over["motor_gateway"]["port"] = f"socket://127.0.0.1:{port}"
-    with open(SIM_CONFIG, "rb") as f:
-        (tmp / "rig.toml").write_text(dump_toml(_deep_merge(tomllib.load(f), over)))
-    st = Stack(tmp / "rig.toml", tmp / "logs")
+        over["motor_sim"] = {"tcp_port": port}
+        over["motor_gateway"] = {"port": f"socket://127.0.0.1:{port}"}
+    st = Stack(rig_config(tmp, b, **over), tmp / "logs")
     try:
         st.start("motor_sim")
         st.start("motor_gateway")

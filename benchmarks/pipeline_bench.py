@@ -32,6 +32,7 @@ from _rig import (
     Msg,
     Stack,
     camera_tables,
+    encoder_user,
     memory_mib,
     remove,
     rig_config,
@@ -228,8 +229,9 @@ def main() -> None:
     )
     stack = Stack(config, work / "logs")
     env2 = dict(os.environ, FGC_ENCODER_WORKER__INSTANCE="bench2")
+    encoder_user(broker, "bench2")  # the second worker logs in as encoder_worker_bench2
     second = Stack(config, work / "logs2", env=env2)
-    bus = BenchClient(broker.host, broker.port, client_id="bench-pipeline")
+    bus = BenchClient(broker, client_id="bench-pipeline")
     results: dict = {}
     try:
         cam_proc = stack.start("camera_service")

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import random
-import shutil
 import sqlite3
 import subprocess
 import sys
@@ -34,19 +33,16 @@ import threading
 import time
 from pathlib import Path
 
-import paho.mqtt.client as mqtt
 from _profile import Sampler, print_summary, summarise
 from _report import Report, scaled, suite_args
-from _rig import REPO, Broker, remove, workdir
+from _rig import REPO, Broker, broker_config, bus_settings, cli_login, dump_toml, raw_client, remove, workdir
 from _stats import percentile
 
-from fgc_common.config import BrokerSettings
 from fgc_common.envelope import make_envelope
 from recorder import query
 from recorder.classify import EventRow
 from recorder.replay import replay
 from recorder.store import EventStore
-from tests.fixtures.broker import wait_port
 
 TOPIC = "fgc/rig1/motor/telemetry"
 SOURCE = "fgc/rig1/motor_gateway"
@@ -81,19 +77,17 @@ def payloads(n: int, source: str = "fgc/rig1/bench", t0_ms: int | None = None) -
     ]
 
 
-class TimedSaveBroker(Broker):
-    """The fixture's broker with its persistence saved every 60 s instead of every second."""
+def _autosave_60_s(conf: str) -> str:
+    assert "autosave_interval 1\n" in conf, "the rig's broker config no longer saves every second"
+    return conf.replace("autosave_interval 1\n", "autosave_interval 60\n")
 
-    def start(self) -> TimedSaveBroker:
-        super().start()
-        self.stop()
-        conf = self.conf.read_text().replace("autosave_interval 1\n", "autosave_interval 60\n")
-        assert "autosave_interval 60" in conf
-        self.conf.write_text(conf)
-        binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
-        self.proc = subprocess.Popen([binary, "-c", str(self.conf)], stdout=self.log, stderr=subprocess.STDOUT)
-        wait_port(self.host, self.port)
-        return self
+
+class TimedSaveBroker(Broker):
+    """The fixture's broker (its access control too) with its persistence saved every 60 s, not every second."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.conf_edit = _autosave_60_s
 
 
 def count(db: Path, source: str) -> int:
@@ -112,12 +106,10 @@ def ingest(work: Path, broker: Broker, msgs: list[bytes], profile: Path | None) 
     work = Path(tempfile.mkdtemp(prefix="ingest-", dir=work))
     db = work / "ingest.sqlite"
     cfg = work / "recorder.toml"
-    cfg.write_text(
-        f'[rig]\nname = "rig1"\n[broker]\nhost = "{broker.host}"\nport = {broker.port}\n'
-        f'[logging]\nlevel = "WARNING"\n[recorder]\ndb_path = "{db}"\n'
-    )
+    tables = {"rig": {"name": "rig1"}, "logging": {"level": "WARNING"}, "recorder": {"db_path": str(db)}}
+    cfg.write_text(dump_toml(broker_config(broker, tables)))
     status: list[bytes] = []
-    client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-ingest", protocol=mqtt.MQTTv5)
+    client = raw_client(broker, "bench-ingest")
     client.max_inflight_messages_set(1000)
     client.max_queued_messages_set(0)
     client.on_message = lambda c, u, m: status.append(m.payload)
@@ -178,9 +170,7 @@ def paho_ceiling(broker: Broker, msgs: list[bytes], parse: bool) -> float:
     schemas = store()
     n, got, done = len(msgs), [0], threading.Event()
     topic = "fgc/rig1/bench/paho"
-    c = mqtt.Client(
-        mqtt.CallbackAPIVersion.VERSION2, client_id=f"bench-paho-{parse}", protocol=mqtt.MQTTv5, manual_ack=True
-    )
+    c = raw_client(broker, f"bench-paho-{parse}", manual_ack=True)
 
     def on_message(client, userdata, m) -> None:
         if parse:
@@ -198,7 +188,7 @@ def paho_ceiling(broker: Broker, msgs: list[bytes], parse: bool) -> float:
     c.loop_start()
     subscribed.wait(10)
     t0 = time.monotonic()
-    cmd = ["mosquitto_pub", "-h", broker.host, "-p", str(broker.port), "-t", topic, "-q", "1", "-l", "-M", "1000"]
+    cmd = ["mosquitto_pub", *cli_login(broker, "bench-paho-pub"), "-t", topic, "-q", "1", "-l", "-M", "1000"]
     subprocess.Popen(cmd, stdin=subprocess.PIPE).communicate(b"\n".join(msgs) + b"\n", timeout=300)
     done.wait(300)
     rate = got[0] / (time.monotonic() - t0)
@@ -212,42 +202,13 @@ def mosquitto_ceiling(broker: Broker, msgs: list[bytes]) -> dict:
     n = len(msgs)
     topic = "fgc/rig1/bench/flood"
     sub = subprocess.Popen(
-        [
-            "mosquitto_sub",
-            "-h",
-            broker.host,
-            "-p",
-            str(broker.port),
-            "-t",
-            topic,
-            "-q",
-            "1",
-            "-C",
-            str(n),
-            "-i",
-            "bench-flood-sub",
-        ],
+        ["mosquitto_sub", *cli_login(broker, "bench-flood-sub"), "-t", topic, "-q", "1", "-C", str(n)],
         stdout=subprocess.DEVNULL,
     )
     time.sleep(0.5)  # subscribed
     t0 = time.monotonic()
     pub = subprocess.Popen(
-        [
-            "mosquitto_pub",
-            "-h",
-            broker.host,
-            "-p",
-            str(broker.port),
-            "-t",
-            topic,
-            "-q",
-            "1",
-            "-l",
-            "-M",
-            "1000",
-            "-i",
-            "bench-flood-pub",
-        ],
+        ["mosquitto_pub", *cli_login(broker, "bench-flood-pub"), "-t", topic, "-q", "1", "-l", "-M", "1000"],
         stdin=subprocess.PIPE,
     )
     pub.communicate(b"\n".join(msgs) + b"\n", timeout=300)
@@ -447,7 +408,7 @@ def replay_rate(path: Path, broker: Broker, info: dict, n: int) -> dict:
     t0 = time.monotonic()
     res = replay(
         conn,
-        BrokerSettings(host=broker.host, port=broker.port),
+        bus_settings(broker),  # as the broker user `replay`
         from_rig="rig1",
         to_rig="replaybench",
         speed=0,

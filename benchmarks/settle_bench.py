@@ -126,7 +126,7 @@ def main() -> None:
         },
     )
     stack = Stack(config, work / "logs")
-    bus = BenchClient(broker.host, broker.port, client_id="bench-settle")
+    bus = BenchClient(broker, client_id="bench-settle")
     try:
         for name in SERVICES:
             stack.start(name)

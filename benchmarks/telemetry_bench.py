@@ -82,7 +82,7 @@ def main() -> None:
         scheduler={"active": False, "restore_state": False, "restore_wait_s": 0.0},
     )
     stack = Stack(config, work / "logs")
-    bus = BenchClient(broker.host, broker.port, ("fgc/rig1/motor/telemetry", "fgc/rig1/+/status"), "bench-telemetry")
+    bus = BenchClient(broker, ("fgc/rig1/motor/telemetry", "fgc/rig1/+/status"), "bench-telemetry")
     firmware = Firmware(master)
     latency: dict[float, list[float]] = {r: [] for r in rates}
     current: list[float] = []
