@@ -34,10 +34,13 @@ def main() -> int:
     for _ in range(2):
         stream.push_buffer(Aravis.Buffer.new_allocate(cam.get_payload()))
     cam.start_acquisition()
+    attempts = 10
+    seen: list[str] = []  # what each failed attempt got, for the error message
     try:
-        for _ in range(5):
+        for _ in range(attempts):
             cam.software_trigger()
             buf = stream.timeout_pop_buffer(3_000_000)
+            seen.append("timeout" if buf is None else buf.get_status().value_nick)
             if buf is not None and buf.get_status() == Aravis.BufferStatus.SUCCESS:
                 data = bytes(buf.get_data())
                 with open(out, "wb") as f:
@@ -56,7 +59,7 @@ def main() -> int:
                 return 0
             if buf is not None:
                 stream.push_buffer(buf)
-        print("no whole frame in 5 attempts", file=sys.stderr)
+        print(f"no whole frame from {host} in {attempts} attempts: {', '.join(seen)}", file=sys.stderr)
         return 1
     finally:
         cam.stop_acquisition()
