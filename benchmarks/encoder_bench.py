@@ -28,8 +28,9 @@ from _stats import best_of
 
 from encoder_worker import spool
 from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
-from encoder_worker.files import Claim, atomic_write, fsync_dir, output_paths
+from encoder_worker.files import Claim, fsync_dir
 from encoder_worker.imaging import rotate_ccw, thumbnail
+from encoder_worker.outbox import Slot, sha256, store_frame, write_new
 from fgc_common.bus import Bus
 from fgc_common.registry import EventType
 
@@ -38,7 +39,7 @@ MONO8 = [(True, 1), (True, 3), (True, 7), (False, 1), (False, 3), (False, 7)]
 OTHERS = [(True, 1), (True, 3), (False, 3)]
 MODES = [("Mono8", ll, e) for ll, e in MONO8] + [(f, ll, e) for f in ("Mono16", "RGB8") for ll, e in OTHERS]
 SERVICE_MODES = [("Mono8", True, 1), ("Mono8", True, 3)]
-STAGES = ("read", "parse", "encode_frame", "write_jxl", "write_thumb", "announce", "delete")
+STAGES = ("read", "parse", "encode_frame", "store", "announce", "delete")
 
 
 def scene(fmt: str, seed: int = 0) -> np.ndarray:
@@ -80,14 +81,20 @@ class WorkerPath:
         t.append(time.perf_counter())
         enc = encode_frame(frame, self.settings)
         t.append(time.perf_counter())
-        jxl, thumb = output_paths(self.out, frame.label, frame.header["unix_ms"])
-        atomic_write(jxl, enc.jxl)
+        # the worker's outbox, as in EncoderWorker: .jxl, thumbnail and the sidecar linked into place
+        # (never replacing a file), one directory sync for the three
+        source_sha = sha256(frame.pixels)
+
+        def build(slot: Slot, jxl_sha: str) -> dict:
+            data = stored_event(frame, enc, str(slot.jxl), str(slot.thumb) if enc.thumbnail is not None else None)
+            data.update(sha256=jxl_sha, source_sha256=source_sha, sidecar=str(slot.sidecar))
+            return self.bus.envelope(EventType.IMAGE_STORED, data)
+
+        label, unix_ms = frame.label, frame.header["unix_ms"]
+        stored = store_frame(self.out, label, unix_ms, frame.capture_id, source_sha, enc.jxl, enc.thumbnail, build)
         t.append(time.perf_counter())
-        atomic_write(thumb, enc.thumbnail)
-        t.append(time.perf_counter())
-        info = self.bus.publish(
-            EventType.IMAGE_STORED, stored_event(frame, enc, str(jxl), str(thumb)), wait_s=10, label="cam0"
-        )
+        topic = self.bus.topic(EventType.IMAGE_STORED, label=label)
+        info = self.bus.publish_raw(topic, stored.payload, qos=1, wait_s=10)
         assert info.is_published()
         t.append(time.perf_counter())
         claim.delete()
@@ -95,8 +102,8 @@ class WorkerPath:
         t.append(time.perf_counter())
         for name, a, b in zip(STAGES, t, t[1:]):
             self.stages[name].append(b - a)
-        jxl.unlink()
-        thumb.unlink()
+        for path_ in (stored.slot.jxl, stored.slot.thumb, stored.slot.sidecar):
+            path_.unlink(missing_ok=True)
 
 
 def service_throughput(
@@ -125,8 +132,8 @@ def service_throughput(
         stack.stop_all()
 
 
-def _write_synced(path: Path, data: bytes) -> None:
-    """atomic_write without its directory sync (the proposal measured: one sync for all files of a frame)."""
+def _write_each_synced(path: Path, data: bytes) -> None:
+    """The write as it was before the outbox: temp, fsync, rename, and a directory sync per file."""
     tmp = path.with_name(f".{path.name}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     try:
@@ -135,24 +142,28 @@ def _write_synced(path: Path, data: bytes) -> None:
     finally:
         os.close(fd)
     os.replace(tmp, path)
+    fsync_dir(path.parent)
 
 
 def write_policies(out: Path, jxl_bytes: int, scale: float) -> dict[str, float]:
-    """The worker's two durable writes of one frame as now (each file: fsync, rename, directory fsync)
-    against one directory fsync for both, on the same disk."""
+    """The outbox's durable writes of one frame (.jxl, thumbnail, sidecar: fsync and link each, one
+    directory sync for the three) against the earlier two writes with a directory sync each."""
     out.mkdir(parents=True, exist_ok=True)
-    jxl, thumb = os.urandom(jxl_bytes), os.urandom(20_000)
+    jxl, thumb, sidecar = os.urandom(jxl_bytes), os.urandom(20_000), os.urandom(1_500)
+
+    def before() -> None:
+        _write_each_synced(out / "a.jxl", jxl)
+        _write_each_synced(out / "a.thumb.jpg", thumb)
 
     def as_now() -> None:
-        atomic_write(out / "a.jxl", jxl)
-        atomic_write(out / "a.thumb.jpg", thumb)
-
-    def one_dirsync() -> None:
-        _write_synced(out / "b.jxl", jxl)
-        _write_synced(out / "b.thumb.jpg", thumb)
+        names = (out / "b.jxl", out / "b.thumb.jpg", out / "b.json")
+        for name in names:
+            name.unlink(missing_ok=True)  # the outbox never replaces a file
+        for name, data in zip(names, (jxl, thumb, sidecar)):
+            write_new(name, data)
         fsync_dir(out)
 
-    t = best_of({"as_now": as_now, "one_dirsync": one_dirsync}, 1.0 * scale, 10)
+    t = best_of({"before": before, "as_now": as_now}, 1.0 * scale, 10)
     return {f"{k}_ms": round(min(v["wall"]) * 1000, 2) for k, v in t.items()} | {
         f"{k}_p50_ms": round(sorted(v["wall"])[len(v["wall"]) // 2] * 1000, 2) for k, v in t.items()
     }
@@ -231,15 +242,15 @@ def main() -> None:
             )
         writes = write_policies(work / "data", results["encode.mono8.lossless.e1"]["bytes"], args.scale)
         results["writes"] = writes
-        print(f"  the two durable writes of one frame: {writes}")
+        print(f"  the durable writes of one frame: {writes}")
         rep.add(
-            "encode.writes.one_dirsync",
-            "  writes with one directory sync / as now",
-            writes["one_dirsync_ms"],
+            "encode.writes.outbox",
+            "  outbox writes (3 files, one dir sync) / before (2, each)",
+            writes["as_now_ms"],
             "ms",
             None,
-            f"as now {writes['as_now_ms']:.1f} ms",
-            writes["one_dirsync_ms"] / writes["as_now_ms"],
+            f"before {writes['before_ms']:.1f} ms",
+            writes["as_now_ms"] / writes["before_ms"],
         )
         for fmt, lossless, effort in SERVICE_MODES:
             img = scene(fmt)

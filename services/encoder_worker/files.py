@@ -28,34 +28,6 @@ def fsync_dir(path: str | os.PathLike[str]) -> None:
         os.close(fd)
 
 
-def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write data to path so a reader sees the old file or the whole new one, never a part.
-
-    A temporary name in the same directory, fsync, rename over the target, fsync the directory: after
-    return the bytes survive a power cut. Raises OSError (the temp file is removed) on any failure.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view) :]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    fsync_dir(path.parent)
-
-
 _TEMP_RE = re.compile(r"^\..+\.\d+\.tmp$")
 
 
@@ -87,12 +59,6 @@ def remove_stale_temps(output_dir: str | os.PathLike[str], older_than_s: float, 
     if removed:
         log.info("removed %d stale temp file(s) under %s", removed, output_dir)
     return removed
-
-
-def output_paths(output_dir: str | os.PathLike[str], label: str, unix_ms: int) -> tuple[Path, Path]:
-    """(<output_dir>/<label>/<unix_ms>.jxl, ...thumb.jpg): a capture encoded twice gets the same names."""
-    base = Path(output_dir).absolute() / label
-    return base / f"{unix_ms}.jxl", base / f"{unix_ms}.thumb.jpg"
 
 
 @dataclass(frozen=True)

@@ -6,40 +6,7 @@ import os
 import subprocess
 import sys
 
-import pytest
-
-from encoder_worker.files import Claim, atomic_write, list_spool, output_paths, remove_stale_temps
-
-
-def test_atomic_write_replaces_whole_and_leaves_no_temp(tmp_path):
-    target = tmp_path / "cam0" / "1.jxl"
-    atomic_write(target, b"first")
-    atomic_write(target, b"second version")
-    assert target.read_bytes() == b"second version"
-    assert [p.name for p in target.parent.iterdir()] == ["1.jxl"]
-
-
-def test_atomic_write_failure_keeps_the_old_file_and_cleans_up(tmp_path):
-    target = tmp_path / "1.jxl"
-    atomic_write(target, b"old")
-
-    with pytest.raises((OSError, TypeError)):
-        atomic_write(target, object())  # not bytes: the write raises mid-way
-    assert target.read_bytes() == b"old"
-    assert [p.name for p in tmp_path.iterdir()] == ["1.jxl"]
-
-
-def test_atomic_write_under_a_regular_file_raises(tmp_path):
-    (tmp_path / "blocker").write_text("a file, not a directory")
-    with pytest.raises(OSError):
-        atomic_write(tmp_path / "blocker" / "cam0" / "1.jxl", b"x")
-
-
-def test_output_paths_are_deterministic(tmp_path):
-    a = output_paths(tmp_path, "cam0", 1797130000123)
-    assert a == output_paths(tmp_path, "cam0", 1797130000123)
-    assert a[0] == tmp_path / "cam0" / "1797130000123.jxl"
-    assert a[1] == tmp_path / "cam0" / "1797130000123.thumb.jpg"
+from encoder_worker.files import Claim, list_spool, remove_stale_temps
 
 
 def test_list_spool_oldest_first_and_skips_others(tmp_path):

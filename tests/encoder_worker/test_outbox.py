@@ -30,6 +30,15 @@ def test_write_new_never_replaces_other_bytes(tmp_path):
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.jxl"]  # no temp left behind
 
 
+def test_write_new_failure_leaves_neither_the_file_nor_a_temp(tmp_path):
+    with pytest.raises((OSError, TypeError)):
+        write_new(tmp_path / "a.jxl", object())  # not bytes: the write raises mid-way
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "blocker").write_text("a file, not a directory")
+    with pytest.raises(OSError):
+        write_new(tmp_path / "blocker" / "1.jxl", b"x")
+
+
 def test_a_frame_is_stored_with_its_sidecar_and_found_again(tmp_path):
     src = sha256(b"pixels")
     st = store_frame(tmp_path, "cam0", 1000, "cap1", src, b"JXL", b"JPG", builder("cap1", src))
