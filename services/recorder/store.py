@@ -8,8 +8,9 @@ import posixpath
 import sqlite3
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from pathlib import Path
+from typing import Any
 
 from fgc_common.registry import EventType
 
@@ -98,11 +99,22 @@ class FileRow:
     event_id: str
 
 
+# a FileRow's fields in order, then when it was stored
+_INSERT_FILE = (
+    "INSERT OR IGNORE INTO files (path, label, capture_id, unix_ms, bytes, sha256, event_id, stored_ms) "
+    "VALUES (?,?,?,?,?,?,?,?)"
+)
+
+
 def file_row(ev: EventRow) -> FileRow | None:
     """The catalog's file entry for a stored-image event (None for every other type)."""
     if ev.type != EventType.IMAGE_STORED:
         return None
-    data = json.loads(ev.payload)["data"]
+    return file_row_of(json.loads(ev.payload)["data"], ev.id)
+
+
+def file_row_of(data: dict[str, Any], event_id: str) -> FileRow:
+    """The file entry of a stored-image event's data: `<label>/<file name>` under the output directory."""
     name = posixpath.basename(str(data["path"]).replace("\\", "/"))
     return FileRow(
         f"{data['label']}/{name}",
@@ -111,7 +123,7 @@ def file_row(ev: EventRow) -> FileRow | None:
         data["unix_ms"],
         data["bytes"],
         data.get("sha256"),
-        ev.id,
+        event_id,
     )
 
 
@@ -177,22 +189,8 @@ class EventStore:
             "SELECT id, payload, received_ms FROM events WHERE type = ?", (str(EventType.IMAGE_STORED),)
         ).fetchall()
         for event_id, payload, received_ms in rows:
-            data = json.loads(payload)["data"]
-            name = posixpath.basename(str(data["path"]))
-            conn.execute(
-                "INSERT OR IGNORE INTO files (path, label, capture_id, unix_ms, bytes, sha256, event_id, stored_ms) "
-                "VALUES (?,?,?,?,?,?,?,?)",
-                (
-                    f"{data['label']}/{name}",
-                    data["label"],
-                    data["capture_id"],
-                    data["unix_ms"],
-                    data["bytes"],
-                    data.get("sha256"),
-                    event_id,
-                    received_ms,
-                ),
-            )
+            row = file_row_of(json.loads(payload)["data"], event_id)
+            conn.execute(_INSERT_FILE, (*astuple(row), received_ms))
         conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (SCHEMA_VERSION,))
         conn.execute("COMMIT")
 
@@ -246,11 +244,7 @@ class EventStore:
                 new.append(r)
                 f = file_row(r)
                 if f is not None:
-                    conn.execute(
-                        "INSERT OR IGNORE INTO files (path, label, capture_id, unix_ms, bytes, sha256, event_id, "
-                        "stored_ms) VALUES (?,?,?,?,?,?,?,?)",
-                        (f.path, f.label, f.capture_id, f.unix_ms, f.bytes, f.sha256, f.event_id, r.received_ms),
-                    )
+                    conn.execute(_INSERT_FILE, (*astuple(f), r.received_ms))
         return new
 
     def insert_rejected(self, rows: Iterable[RejectedRow]) -> list[RejectedRow]:
