@@ -86,10 +86,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     work = Path(tempfile.mkdtemp(prefix="fgc-soak-"))
     cams = start_fake_cameras(args.cameras, first=FIRST_ADDR, logdir=work / "logs")
-    # retention tight enough to reach its balance within the run: images and the events of a capture
-    # a few minutes, telemetry one minute; errors, gaps and retention's own events are kept
+    # retention tight enough to reach its balance within the run: images, the events of a capture and
+    # retention's own deletion events (with the catalog's rows of deleted files) a few minutes, telemetry
+    # one minute; errors and gaps are kept. A kept deletion event per deleted image grows the store.
     minutes = 180 / 86400
-    keep = dict.fromkeys(ROUTINE, minutes)
+    keep = dict.fromkeys((*ROUTINE, "fgc.retention.deleted.v1"), minutes)
     keep["fgc.motor.telemetry.v1"] = 60 / 86400
     rig = FaultRig(
         work / "rig",
