@@ -6,6 +6,13 @@ numbers JSON or SQLite/C++ cannot hold, the envelope and data schemas (patterns 
 ECMAScript/valijson match them), and a `time` that is a real instant. `check_channel` adds what only
 the delivery knows: the topic the event came on and whether it came from the broker's retained store.
 Every refusal is an InvalidMessage whose `code` is the fgc.error code to report.
+
+Two validators read the same schemas: a compiled one (jsonschema-rs, ~1 µs for a telemetry event)
+decides, and the pure-Python `jsonschema` words the refusal, so it runs only for a message that
+failed (~150 µs per event if it ran for every one: three hops of every telemetry event, the
+recorder's whole ingest budget). Both follow draft 2020-12 and match patterns as ECMAScript does
+(Rust's regex `$` is end of input, like Python's `\\Z`); tests/schemas/test_validators_agree.py holds them to
+the same verdict on every example and on generated documents.
 """
 
 from __future__ import annotations
@@ -16,11 +23,12 @@ import os
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import jsonschema_rs
 from jsonschema import Draft202012Validator, ValidationError, validators
 
 from . import registry
@@ -195,11 +203,18 @@ def _pattern_keyword(validator: Any, pattern: str, instance: Any, schema: Schema
 Validator: type[Draft202012Validator] = validators.extend(Draft202012Validator, {"pattern": _pattern_keyword})
 
 
+_INSTANT = re.compile(r"[0-9]{4}-[0-9]{2}-[0-9]{2}T[0-9]{2}:[0-9]{2}:[0-9]{2}\.[0-9]{1,6}Z")
+
+
 def instant_ms(rfc3339: str) -> int:
     """'2026-01-02T03:04:05.678Z' -> unix ms; InvalidMessage if it is not a real instant (month 13, year 0)."""
+    # the shape first (fromisoformat alone takes many other ISO forms), then the calendar: ~1 µs, where
+    # strptime took ~10 µs on every event of every hop
     try:
-        dt = datetime.strptime(rfc3339, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=UTC)
-    except (ValueError, TypeError) as exc:
+        if not isinstance(rfc3339, str) or _INSTANT.fullmatch(rfc3339) is None:
+            raise ValueError("not YYYY-MM-DDTHH:MM:SS.fffZ")
+        dt = datetime.fromisoformat(rfc3339)
+    except ValueError as exc:
         reason = f"time {str(rfc3339)[:40]!r} is not an instant: {exc}"
         raise InvalidMessage(ErrorCode.INPUT_INVALID_TIME, reason) from None
     return (int(dt.timestamp()) * 1000) + dt.microsecond // 1000
@@ -214,13 +229,14 @@ class SchemaStore:
     def __post_init__(self) -> None:
         self.schema_dir = Path(self.schema_dir)
         self.envelope_schema = self._load(self.schema_dir / "envelope.json")
-        self._envelope = Validator(self.envelope_schema)
+        self._envelope = CompiledSchema(self.envelope_schema)
         self._schemas: dict[str, Schema] = {}
-        self._data: dict[str, Any] = {}
+        self._data: dict[str, CompiledSchema] = {}
+        self._strict: dict[str, CompiledSchema] = {}  # built on first use: only senders ask for strict
         for kind in registry.EVENTS:
             schema = self._load(self.schema_dir / kind.schema_file)
             self._schemas[kind.type] = schema
-            self._data[kind.type] = Validator(schema)
+            self._data[kind.type] = CompiledSchema(schema)
 
     @staticmethod
     def _load(path: Path) -> Schema:
@@ -232,10 +248,14 @@ class SchemaStore:
     def data_schema(self, event_type: str) -> Schema:
         return self._schemas[event_type]
 
+    def compiled(self, event_type: str | None = None) -> CompiledSchema:
+        """The envelope's validators (None) or an event type's."""
+        return self._envelope if event_type is None else self._data[event_type]
+
     def validate_envelope(self, envelope: Any) -> None:
-        errors = sorted(self._envelope.iter_errors(envelope), key=lambda e: list(e.path))
-        if errors:
-            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: " + _describe(errors[0]))
+        problem = self._envelope.problem(envelope)
+        if problem is not None:
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: " + problem)
         event_type = envelope["type"]
         if event_type not in self._data:
             raise InvalidMessage(ErrorCode.INPUT_UNKNOWN_TYPE, f"unknown event type {event_type!r}")
@@ -246,26 +266,29 @@ class SchemaStore:
             )
         instant_ms(envelope["time"])
 
-    def validate_data(self, event_type: str, data: Any, *, strict: bool = False) -> None:
+    def validate_data(self, event_type: str, data: Any, *, strict: bool = False, finite: bool = False) -> None:
         """InvalidMessage naming the first problem. strict: also refuse top-level fields the schema
-        does not name (for a sender, which must not invent fields; receivers ignore unknown ones)."""
-        validator = self._data.get(event_type)
-        if validator is None:
+        does not name (for a sender, which must not invent fields; receivers ignore unknown ones).
+        finite: the caller knows the document holds no NaN or infinity (loads_strict refuses them)."""
+        pair = self._data.get(event_type)
+        if pair is None:
             raise InvalidMessage(ErrorCode.INPUT_UNKNOWN_TYPE, f"unknown event type {event_type!r}")
-        where = _non_finite(data)
-        if where is not None:  # jsonschema's number checks let NaN through; JSON has no such number
+        where = None if finite else _non_finite(data)
+        if where is not None:  # a schema's number checks need not see a NaN in a field they leave open
             raise InvalidMessage(
                 ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: {where[0]}: {where[1]!r} is not a finite number"
             )
         if strict:
-            validator = Validator({**self._schemas[event_type], "additionalProperties": False})
-        errors = sorted(validator.iter_errors(data), key=lambda e: list(e.path))
-        if errors:
-            raise InvalidMessage(ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: " + _describe(errors[0]))
+            pair = self._strict.get(event_type) or self._strict.setdefault(
+                event_type, CompiledSchema({**self._schemas[event_type], "additionalProperties": False})
+            )
+        problem = pair.problem(data)
+        if problem is not None:
+            raise InvalidMessage(ErrorCode.INPUT_INVALID_DATA, f"{event_type} data: " + problem)
 
-    def validate_event(self, envelope: Any) -> None:
+    def validate_event(self, envelope: Any, *, finite: bool = False) -> None:
         self.validate_envelope(envelope)
-        self.validate_data(envelope["type"], envelope["data"])
+        self.validate_data(envelope["type"], envelope["data"], finite=finite)
 
     def parse(self, payload: bytes | bytearray, max_bytes: int = MAX_PAYLOAD_BYTES) -> dict[str, Any]:
         """Bytes off the wire -> a validated envelope, or InvalidMessage naming the problem."""
@@ -275,7 +298,7 @@ class SchemaStore:
         if not isinstance(envelope, dict):
             raise InvalidMessage(ErrorCode.INPUT_INVALID_ENVELOPE, "envelope: not a JSON object", document=envelope)
         try:
-            self.validate_event(envelope)
+            self.validate_event(envelope, finite=True)
         except InvalidMessage as exc:
             exc.document = envelope
             raise
@@ -341,6 +364,23 @@ def _non_finite(value: Any, path: str = "(root)") -> tuple[str, float] | None:
         if hit is not None:
             return hit
     return None
+
+
+class CompiledSchema:
+    """One schema, compiled twice: jsonschema-rs says whether a document is valid, jsonschema why not."""
+
+    def __init__(self, schema: Schema):
+        self.fast = jsonschema_rs.validator_for(schema)
+        self.wording = Validator(schema)
+
+    def problem(self, document: Any) -> str | None:
+        """None if valid, else the first problem (by path) in jsonschema's words."""
+        if self.fast.is_valid(document):
+            return None
+        errors = sorted(self.wording.iter_errors(document), key=lambda e: list(e.path))
+        if not errors:  # the two disagree: refuse (the safe side) and say so; a test keeps this unreachable
+            return "(root): refused by the compiled validator, accepted by jsonschema"
+        return _describe(errors[0])
 
 
 def _describe(error: ValidationError) -> str:
