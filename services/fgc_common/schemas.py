@@ -124,14 +124,27 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 
 _SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")
+# Where a number could leave int64 or a double, or is not JSON at all: 19 digits in a row (int64 holds
+# 18 of any value), an exponent of 3 digits, NaN/Infinity. Without any of them every number is safe and
+# the per-number Python hooks of loads_strict can be skipped; with one (or a string that merely looks
+# so) they run. Found with translate + find (~1 µs for a telemetry event; a regex takes ~15).
+_DIGITS_AS_9 = bytes.maketrans(b"0123456789E+", b"9999999999e-")
 
 
-def loads_strict(payload: bytes | bytearray | str, max_depth: int = MAX_DEPTH) -> Any:
+def _number_risk(raw: bytes) -> bool:
+    if b"NaN" in raw or b"Infinity" in raw:
+        return True
+    shape = raw.translate(_DIGITS_AS_9)
+    return b"9" * 19 in shape or b"e999" in shape or b"e-999" in shape
+
+
+def loads_strict(payload: bytes | bytearray | str, max_depth: int = MAX_DEPTH, *, checked_numbers: bool = False) -> Any:
     """json.loads for untrusted input: InvalidMessage (a ValueError) for anything a consumer must not take.
 
     Refused: non-UTF-8 bytes (json.loads would guess UTF-16/32), nesting over max_depth, NaN and
     Infinity, numbers that overflow a double, integers outside int64, duplicate keys (which of the
     two would a reader take?) and \\u escapes of lone surrogates (not encodable as UTF-8).
+    checked_numbers: check every number even where none can overflow (tests compare the two paths).
     """
     if isinstance(payload, (bytes, bytearray, memoryview)):
         raw = bytes(payload)
@@ -145,13 +158,16 @@ def loads_strict(payload: bytes | bytearray | str, max_depth: int = MAX_DEPTH) -
     if too_deep(raw, max_depth):
         raise InvalidMessage(ErrorCode.INPUT_TOO_DEEP, f"arrays/objects nested deeper than {max_depth} levels")
     try:
-        value = json.loads(
-            text,
-            parse_constant=_reject_constant,
-            parse_float=_finite_float,
-            parse_int=_int64,
-            object_pairs_hook=_unique_keys,
-        )
+        if not checked_numbers and not _number_risk(raw):  # no number can overflow: C parses them (~3x faster)
+            value = json.loads(text, object_pairs_hook=_unique_keys)
+        else:
+            value = json.loads(
+                text,
+                parse_constant=_reject_constant,
+                parse_float=_finite_float,
+                parse_int=_int64,
+                object_pairs_hook=_unique_keys,
+            )
     except InvalidMessage:
         raise
     except (ValueError, RecursionError) as exc:

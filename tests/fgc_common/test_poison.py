@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from fgc_common import schemas
 from fgc_common.envelope import make_envelope
 from fgc_common.registry import ErrorCode
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel, ecma_pattern, loads_strict, store
@@ -147,3 +150,32 @@ def test_wrong_topic_contradicting_topic_and_retained_copy():
 def test_loads_strict_is_a_value_error_for_old_callers():
     with pytest.raises(ValueError):
         loads_strict(b"[" * 50_000)
+
+
+number_literals = st.one_of(
+    st.integers(min_value=-(10**25), max_value=10**25).map(str),
+    st.sampled_from(["9223372036854775807", "-9223372036854775808", "9223372036854775808", "1e308", "1.8e308"]),
+    st.sampled_from(["1e999", "-1E400", "1e+400", "1e-400", "4.9e-324", "123456789012345678.5e99", "0.0", "-0"]),
+    st.builds(
+        lambda m, f, e: f"{m}.{f}e{e}",
+        st.integers(-(10**20), 10**20),
+        st.integers(0, 10**6),
+        st.integers(-400, 400),
+    ),
+)
+
+
+@settings(max_examples=500, deadline=None)
+@given(literals=st.lists(number_literals, min_size=1, max_size=6))
+def test_the_fast_number_path_refuses_and_accepts_what_the_checked_path_does(literals):
+    """loads_strict skips its per-number hooks when no literal can overflow: the verdict must not change."""
+    text = '{"n": [' + ", ".join(literals) + '], "s": "' + "".join(literals)[:40] + '"}'
+    try:
+        checked = ("ok", schemas.loads_strict(text.encode(), checked_numbers=True))
+    except InvalidMessage as exc:
+        checked = ("refused", exc.code)
+    try:
+        fast = ("ok", loads_strict(text.encode()))
+    except InvalidMessage as exc:
+        fast = ("refused", exc.code)
+    assert fast == checked
