@@ -13,12 +13,20 @@ simulations run on the same stream of lines and arrival times: the original 10 m
 scheduler, woken by the next tick after the completing line), and the strict `elapsed >= settle_ms` on
 receive times this scheduler used before (which waits a line when the arrival jitter says 99.x ms).
 
+Then the same loop while two libjxl encodes run without pause (as two encoder-workers would, effort 3,
+two threads each, on 2048x2048 frames): once at the encoder-worker's configured niceness
+([encoder_worker] nice) and once at nice 0, --load-settles each. The rig's two cores are shared with
+encoding: this is the figure the control path has to hold there.
+
 usage: .venv/bin/python benchmarks/settle_bench.py [--settles 500] [--settle-ms 50] [--telemetry-hz 20]
+       [--load-settles 250]
 """
 
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -38,12 +46,33 @@ from _rig import (
 )
 from _stats import fmt_summary, summary
 
+from encoder_worker.config import EncoderWorkerSettings
 from scheduler.settle import periods_needed
 
 SERVICES = ["motor_sim", "motor_gateway", "scheduler", "recorder"]
 TOL = 0.05
 TICK_MS = 10.0
 GOLDEN = (5**0.5 - 1) / 2  # an even spread of tick phases, settle after settle
+ENCODER_NICE = EncoderWorkerSettings.model_fields["nice"].default
+ENCODE_LOOP = """
+import os, sys, numpy as np, imagecodecs
+os.setpriority(os.PRIO_PROCESS, 0, int(sys.argv[1]))
+img = (np.random.default_rng(1).integers(0, 48, (2048, 2048)) + np.arange(2048) // 16).astype(np.uint8)
+while True:
+    imagecodecs.jpegxl_encode(img, lossless=True, effort=3, numthreads=2)
+"""
+
+
+def encode_load(nice: int, count: int = 2) -> list[subprocess.Popen]:
+    """count processes that encode without pause at this niceness (stand-ins for busy encoder-workers)."""
+    return [subprocess.Popen([sys.executable, "-c", ENCODE_LOOP, str(nice)]) for _ in range(count)]
+
+
+def stop_load(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        p.kill()
+    for p in procs:
+        p.wait(10)
 
 
 def still_at(data: dict, yaw: float, pitch: float) -> bool:
@@ -104,9 +133,12 @@ def main() -> None:
     ap.add_argument("--settles", type=int, default=500)
     ap.add_argument("--settle-ms", type=int, default=50)
     ap.add_argument("--telemetry-hz", type=int, default=20)
+    ap.add_argument("--load-settles", type=int, default=250, help="settles per encode-load phase")
     ap.add_argument("--profile", type=Path, help="py-spy the scheduler and the gateway into this directory")
     args = ap.parse_args()
     want = scaled(args.settles, args.scale, 20)
+    load_want = scaled(args.load_settles, args.scale, 20)
+    windows: dict[int, tuple[float, float]] = {}  # niceness of the encode load -> (start, end) monotonic
     period_ms = 1000.0 / args.telemetry_hz
     rep = Report("settle")
     work = workdir("settle")
@@ -152,6 +184,19 @@ def main() -> None:
             if (out := spy.stop()) is not None:
                 rep.detail(f"profile_{name}", summarise(out))
                 print_summary(f"{name} (capture loop)", summarise(out))
+        for nice in (ENCODER_NICE, 0):
+            load = encode_load(nice)
+            try:
+                time.sleep(2.0)  # the encodes under way before the window opens
+                start, k0 = time.monotonic(), len(bus.of("fgc.camera.trigger.v1"))
+                bus.wait(
+                    lambda k0=k0: len(bus.by_type.get("fgc.camera.trigger.v1", [])) >= k0 + load_want + 1,
+                    30 + load_want * 1.5,
+                    f"{load_want} settles under encode load (nice {nice})",
+                )
+                windows[nice] = (start, time.monotonic())
+            finally:
+                stop_load(load)
     finally:
         bus.close()
         stack.stop_all()
@@ -159,7 +204,9 @@ def main() -> None:
         remove(work)
     with bus.cond:
         msgs = sorted((m for ms in bus.by_type.values() for m in ms), key=lambda m: m.at)
-    msgs = [m for m in msgs if m.at >= t0 - 1.0]
+    loaded = {nice: [m for m in msgs if a - 1.0 <= m.at <= b] for nice, (a, b) in windows.items()}
+    loaded_r = {nice: analyse(ms, args.settle_ms, period_ms, windows[nice][0]) for nice, ms in loaded.items()}
+    msgs = [m for m in msgs if t0 - 1.0 <= m.at <= t0 + elapsed]
     r = analyse(msgs, args.settle_ms, period_ms, t0)
     ev, tick, strict, stamp = (summary(r[k]) for k in ("event", "tick", "strict", "from_stamp"))
     late = sum(1 for x in r["late_lines"] if x >= 1)
@@ -220,6 +267,23 @@ def main() -> None:
     rep.add("settle.cycles_per_min", "motion loop, captures/min (no cameras)", cpm, "/min", None, note="0.2 deg moves")
     for name in SERVICES:
         rep.add(f"settle.cpu.{name}", f"  CPU {name} (capture loop, {args.telemetry_hz} Hz)", cpu_pct.get(name), "%")
+    for nice, lr in loaded_r.items():
+        lev, ltick = summary(lr["event"]), summary(lr["tick"])
+        print(
+            f"  under two encodes at nice {nice}: {fmt_summary(lev)}; 10 ms tick on the same lines {fmt_summary(ltick)}"
+        )
+        rep.add(
+            f"settle.loaded_nice{nice}.p99",
+            f"  settle -> trigger p99, 2 encodes at nice {nice}",
+            lev["p99"],
+            "ms",
+            2,
+            f"tick p99 {ltick['p99']:.1f} ms",
+            lev["p99"] / ltick["p99"] if ltick["p99"] else None,
+            note=f"n={lev['n']}, p50 {lev['p50']:.1f} ms; ratio: event-driven / 10 ms tick"
+            + ("; the encoder-worker's default" if nice == ENCODER_NICE else ""),
+        )
+        rep.detail(f"settle_loaded_nice{nice}", {"event": lev, "tick": ltick, "early": lr["early"]})
     rep.detail("settle", {"event": ev, "from_stamp": stamp, "tick": tick, "strict": strict, "early": r["early"]})
     rep.detail("late_lines_histogram", {str(k): r["late_lines"].count(k) for k in sorted(set(r["late_lines"]))})
     rep.detail("cpu_percent", cpu_pct)

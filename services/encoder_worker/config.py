@@ -29,6 +29,13 @@ class EncoderWorkerSettings(Section):
     effort: int = Field(3, ge=1, le=10, description="libjxl effort 1 (fast) .. 10 (slow, small)")
     distance: float = Field(1.0, gt=0.0, le=25.0, description="butteraugli distance when lossless = false")
     threads: int = Field(2, ge=0, le=64, description="libjxl worker threads (0 = libjxl's own choice)")
+    nice: int = Field(
+        10,
+        ge=0,
+        le=19,
+        description="CPU niceness of the worker and its libjxl threads: encoding yields the rig's cores to the "
+        "control path (settle -> trigger, camera delivery) whenever both want one (docs/performance.md)",
+    )
     thumbnail_px: int = Field(256, ge=0, le=4096, description="longest side of the JPEG thumbnail; 0 = none")
     thumbnail_quality: int = Field(80, ge=1, le=100, description="JPEG quality of the thumbnail")
     publish_timeout_s: float = Field(10.0, gt=0, le=300, description="wait this long for the stored event's PUBACK")

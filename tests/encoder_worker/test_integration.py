@@ -112,3 +112,25 @@ def test_spool_file_is_kept_until_the_stored_event_is_acknowledged(broker, probe
     check_stored(msg, header, img, tmp_path)
     assert jxl.stat().st_ino == inode, "the retry encoded and wrote the file again instead of only announcing"
     wait_until(lambda: not path.exists(), 5, "the spool file deleted after the PUBACK")
+
+
+def _thread_nice(pid: int) -> dict[str, int]:
+    """Niceness of every thread of a process (Linux keeps one per thread), by thread name."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        stat = (task / "stat").read_text()
+        fields = stat[stat.rindex(")") + 2 :].split()
+        out[f"{(task / 'comm').read_text().strip()}:{task.name}"] = int(fields[16])  # field 19: nice
+    return out
+
+
+def test_every_thread_of_the_worker_runs_at_the_configured_niceness(probe, rig_config, stack, tmp_path):
+    """libjxl's threads live for one encode; they are started by the niced threads, so they inherit it."""
+    cfg, spool_dir, _ = worker_config(rig_config, tmp_path, nice=7, threads=2)
+    s = start_worker(stack, cfg, probe)
+    img = asymmetric(512, 512)
+    write_frame(spool_dir, "cap-nice", "cam0", img, "Mono8")
+    stored(probe, 1)
+    nice = _thread_nice(s.procs["encoder_worker"].pid)
+    assert len(nice) >= 3, f"expected the main, the paho and the worker thread at least, saw {sorted(nice)}"
+    assert set(nice.values()) == {7}, f"threads not at nice 7: {nice}"
