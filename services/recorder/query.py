@@ -6,6 +6,7 @@ last committed batch and never blocks the writer. Used by the CLI, replay, MCAP 
 
 from __future__ import annotations
 
+import heapq
 import json
 import logging
 import re
@@ -212,14 +213,73 @@ def captures(
     capture_id: str | None = None,
     limit: int | None = None,
 ) -> list[Capture]:
-    """The capture catalog, newest first: captures with any trigger/frame/stored event in the range."""
+    """The capture catalog, newest first: captures with any trigger/frame/stored event in the range.
+
+    Newest = by the capture's first such event in the store (arrival order), so a capture whose
+    trigger was not recorded is listed too. A page without a lower time bound is read from the newest
+    capture events down (`_newest_ids`); with one, the range bounds the work and the plain grouping
+    is used."""
+    if limit is not None and since_ms is None and capture_id is None and _has_order_index(conn):
+        ids = _newest_ids(conn, int(limit), 0, until_ms)
+    else:
+        ids = _grouped_ids(conn, since_ms, until_ms, capture_id, limit)
+    return _load_captures(conn, ids)
+
+
+_TYPES_IN = f"type IN ({','.join('?' * len(CAPTURE_TYPES))})"
+_CAPTURE_TYPES = [str(t) for t in CAPTURE_TYPES]
+
+
+def _grouped_ids(
+    conn: sqlite3.Connection, since_ms: int | None, until_ms: int | None, capture_id: str | None, limit: int | None
+) -> list[str]:
+    """The catalog's definition: capture ids by their first capture event in the range, newest first."""
     where, args = _where(CAPTURE_TYPES, None, since_ms, until_ms, capture_id, None)
     where += " AND capture_id IS NOT NULL"
     sql = f"SELECT capture_id, min(pos) AS first FROM events{where} GROUP BY capture_id ORDER BY first DESC"
     if limit is not None:
         sql += " LIMIT ?"
         args.append(int(limit))
-    return _load_captures(conn, [r[0] for r in conn.execute(sql, args)])
+    return [r[0] for r in conn.execute(sql, args)]
+
+
+def _has_order_index(conn: sqlite3.Connection) -> bool:
+    """A database the recorder has not opened since the index came is read the plain way."""
+    sql = "SELECT 1 FROM sqlite_master WHERE type = 'index' AND name = 'events_capture_order'"
+    return conn.execute(sql).fetchone() is not None
+
+
+def _newest_ids(conn: sqlite3.Connection, limit: int, offset: int, until_ms: int | None) -> list[str]:
+    """The same ids as `_grouped_ids` (no lower time bound), reading only as far back as the page needs.
+
+    Walks the capture events newest first on events_capture_order and looks up each new capture's
+    first event (events_capture). Every capture not met yet lies wholly below the walk's position, so
+    once offset + limit captures met begin at or above it, the page is settled."""
+    need = offset + limit
+    if need <= 0:
+        return []
+    bound, bound_args = ("", []) if until_ms is None else (" AND time_ms < ?", [until_ms])
+    walk = (
+        "SELECT pos, capture_id FROM events INDEXED BY events_capture_order "
+        f"WHERE capture_id IS NOT NULL AND {_TYPES_IN}{bound} ORDER BY pos DESC"
+    )
+    first_of = (
+        "SELECT min(pos) FROM events INDEXED BY events_capture "
+        f"WHERE capture_id = ? AND capture_id IS NOT NULL AND {_TYPES_IN}{bound}"
+    )
+    first: dict[str, int] = {}
+    above: list[int] = []  # firsts of captures met, not yet passed by the walk (a max-heap, negated)
+    settled = 0
+    for pos, cid in conn.execute(walk, [*_CAPTURE_TYPES, *bound_args]):
+        if cid not in first:
+            first[cid] = conn.execute(first_of, [cid, *_CAPTURE_TYPES, *bound_args]).fetchone()[0]
+            heapq.heappush(above, -first[cid])
+        while above and -above[0] >= pos:
+            heapq.heappop(above)
+            settled += 1
+        if settled >= need:
+            break
+    return sorted(first, key=first.__getitem__, reverse=True)[offset:need]
 
 
 def _load_captures(conn: sqlite3.Connection, ids: list[str]) -> list[Capture]:
@@ -228,12 +288,16 @@ def _load_captures(conn: sqlite3.Connection, ids: list[str]) -> list[Capture]:
         return []
     rows: list[tuple[str, str, dict[str, Any]]] = []
     for chunk in (ids[i : i + 500] for i in range(0, len(ids), 500)):  # stay under SQLite's variable limit
+        # the partial events_capture index reads a few rows a capture, already in (capture, arrival) order;
+        # left to itself SQLite takes events_type_time for the type list and filters every capture event.
+        # Only `data` is decoded in Python (SQLite cuts it out of the validated payload faster).
         sql = (
-            f"SELECT type, id, payload FROM events WHERE capture_id IN ({','.join('?' * len(chunk))}) "
-            f"AND type IN ({','.join('?' * len(CAPTURE_TYPES))}) ORDER BY pos"
+            "SELECT type, id, json_extract(CAST(payload AS TEXT), '$.data') FROM events INDEXED BY events_capture "
+            f"WHERE capture_id IN ({','.join('?' * len(chunk))}) AND capture_id IS NOT NULL AND {_TYPES_IN} "
+            "ORDER BY capture_id, pos"
         )
-        rows += [(t, i, json.loads(p)["data"]) for t, i, p in conn.execute(sql, [*chunk, *CAPTURE_TYPES])]
-    catalog = project(rows)  # each capture lies in one chunk, so its own events stay in arrival order
+        rows += [(t, i, json.loads(d)) for t, i, d in conn.execute(sql, [*chunk, *_CAPTURE_TYPES])]
+    catalog = project(rows)  # each capture's own events in arrival order
     return [catalog[i] for i in ids if i in catalog]
 
 
@@ -287,6 +351,14 @@ def capture_page(
     if pitch_deg is not None:
         having.append(f"max(type IN (?, ?) AND abs({_DATA.format('pitch_deg')} - ?) <= ?)")
         hargs += [trigger, stored, pitch_deg, tolerance_deg]
+    if not having and since_ms is None and _has_order_index(conn):  # the dashboard's plain newest pages
+        bound, bound_args = ("", []) if until_ms is None else (" AND time_ms < ?", [until_ms])
+        count = (
+            "SELECT count(DISTINCT capture_id) FROM events INDEXED BY events_capture_order "
+            f"WHERE capture_id IS NOT NULL AND {_TYPES_IN}{bound}"
+        )
+        total = conn.execute(count, [*_CAPTURE_TYPES, *bound_args]).fetchone()[0]
+        return CapturePage(_load_captures(conn, _newest_ids(conn, limit, offset, until_ms)), total, offset, limit)
     sql = f"SELECT capture_id, min(pos) AS first FROM events{where} GROUP BY capture_id"
     if having:
         sql += " HAVING " + " AND ".join(having)

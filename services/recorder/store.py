@@ -42,6 +42,10 @@ CREATE INDEX IF NOT EXISTS events_type_time ON events (type, time_ms);
 CREATE INDEX IF NOT EXISTS events_source_sequence ON events (source, sequence);
 CREATE INDEX IF NOT EXISTS events_time ON events (time_ms);
 CREATE INDEX IF NOT EXISTS events_capture ON events (capture_id) WHERE capture_id IS NOT NULL;
+-- the catalog's newest page: capture events in arrival order, newest first, read from the index alone
+-- (created on open, so a database made before it gains it at the recorder's next start)
+CREATE INDEX IF NOT EXISTS events_capture_order ON events (pos, type, capture_id, time_ms)
+    WHERE capture_id IS NOT NULL;
 CREATE TABLE IF NOT EXISTS rejected (
     pos         INTEGER PRIMARY KEY,
     digest      TEXT NOT NULL UNIQUE,         -- sha256(topic NUL payload): the same bad message is one row
