@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from fgc_common import registry
@@ -40,6 +40,9 @@ class EventRow:
     capture_id: str | None
     payload: bytes
     reconciled: bool = False
+    # the envelope's data as validated, so that nothing parses the payload again (not stored; None when
+    # the row was made otherwise)
+    parsed_data: Any = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -111,4 +114,5 @@ def _classify(msg: Received, schemas: SchemaStore, rig: str) -> EventRow:
         capture_id=capture_id_of(env["data"]),
         payload=msg.payload,
         reconciled=msg.reconciled,
+        parsed_data=env["data"],
     )

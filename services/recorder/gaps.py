@@ -31,7 +31,7 @@ class Gap:
     detected_ms: int
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Hole:
     start: int  # first missing
     end: int  # last missing (inclusive)
@@ -72,8 +72,14 @@ class GapTracker:
         return out
 
     def clone(self) -> GapTracker:
-        """A copy to observe a batch on before its transaction commits."""
-        return copy.deepcopy(self)
+        """A copy to observe a batch on before its transaction commits (one per batch, so no deepcopy:
+        a _Hole is never changed once made, only replaced, so the copies share them)."""
+        out = GapTracker.__new__(GapTracker)
+        out.grace_ms, out.max_sources = self.grace_ms, self.max_sources
+        out._sources = OrderedDict((name, _Source(s.last, list(s.holes))) for name, s in self._sources.items())
+        out._evicted = set(self._evicted)
+        out.stats = copy.copy(self.stats)
+        return out
 
     def last(self, source: str) -> int | None:
         s = self._sources.get(source)

@@ -65,6 +65,11 @@ class Inbox:
             self._cond.notify_all()
 
     def get(self, timeout: float | None = None) -> Any:
+        return self.get_many(1, timeout)[0]
+
+    def get_many(self, max_items: int, timeout: float | None = None) -> list[Any]:
+        """Up to max_items (at least one) in FIFO order, waiting up to timeout for the first: one lock
+        and one wake-up of a waiting put() for everything taken, not one a message."""
         deadline = None if timeout is None else time.monotonic() + timeout
         with self._cond:
             while not self._items:
@@ -72,12 +77,15 @@ class Inbox:
                 if left is not None and left <= 0:
                     raise Empty
                 self._cond.wait(left)
-            item, size = self._items.popleft()
-            self._bytes -= size
+            out = []
+            for _ in range(min(max(1, max_items), len(self._items))):
+                item, size = self._items.popleft()
+                self._bytes -= size
+                out.append(item)
             if self._full and len(self._items) <= self.max_items // 2 and self._bytes <= self.max_bytes // 2:
                 self._full = False
             self._cond.notify_all()
-            return item
+            return out
 
     def get_nowait(self) -> Any:
         return self.get(timeout=0)

@@ -228,16 +228,17 @@ class Recorder:
         stopping = False
         while True:
             self.pulse.beat()
-            try:
-                item = self.queue.get(timeout=0.05 if batch else 0.5)
+            try:  # everything waiting, up to a full batch, in one take
+                items = self.queue.get_many(self.settings.batch_max - len(batch), timeout=0.05 if batch else 0.5)
             except Empty:
-                item = None
-            if item is _STOP:
-                stopping = True
-            elif item is not None:
-                batch.append(item)
-                batcher.add(self.clock())
+                items = []
             now = self.clock()
+            for item in items:
+                if item is _STOP:
+                    stopping = True
+                else:  # (a message that raced the stop is still taken: it was not acked yet)
+                    batch.append(item)
+                    batcher.add(now)
             if stopping:
                 while True:  # take whatever is still queued
                     try:

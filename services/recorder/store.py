@@ -103,6 +103,29 @@ class FileRow:
     event_id: str
 
 
+_INSERT_EVENT = (
+    "INSERT OR IGNORE INTO events (id, type, source, sequence, time, time_ms, received_ms, topic, retained, "
+    "capture_id, payload, reconciled) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)"
+)
+
+
+def _event_values(r: EventRow) -> tuple[Any, ...]:
+    return (
+        r.id,
+        r.type,
+        r.source,
+        r.sequence,
+        r.time,
+        r.time_ms,
+        r.received_ms,
+        r.topic,
+        int(r.retained),
+        r.capture_id,
+        r.payload,
+        int(r.reconciled),
+    )
+
+
 # a FileRow's fields in order, then when it was stored
 _INSERT_FILE = (
     "INSERT OR IGNORE INTO files (path, label, capture_id, unix_ms, bytes, sha256, event_id, stored_ms) "
@@ -114,7 +137,8 @@ def file_row(ev: EventRow) -> FileRow | None:
     """The catalog's file entry for a stored-image event (None for every other type)."""
     if ev.type != EventType.IMAGE_STORED:
         return None
-    return file_row_of(json.loads(ev.payload)["data"], ev.id)
+    data = ev.parsed_data if ev.parsed_data is not None else json.loads(ev.payload)["data"]
+    return file_row_of(data, ev.id)
 
 
 def file_row_of(data: dict[str, Any], event_id: str) -> FileRow:
@@ -222,33 +246,30 @@ class EventStore:
 
     # ---- inside a transaction ------------------------------------------------------------------
     def insert_events(self, rows: Iterable[EventRow]) -> list[EventRow]:
-        """INSERT OR IGNORE by id; returns the rows that were new."""
+        """INSERT OR IGNORE by id, the whole batch in one executemany; returns the rows that were new.
+
+        A new row gets a pos above every row stored before (rowid = max + 1), so when fewer rows went in
+        than were given (duplicates: a redelivery, a replay) the new ones are those above the old end."""
         conn = self._c()
-        new: list[EventRow] = []
-        for r in rows:
-            cur = conn.execute(
-                "INSERT OR IGNORE INTO events (id, type, source, sequence, time, time_ms, received_ms, topic, "
-                "retained, capture_id, payload, reconciled) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
-                (
-                    r.id,
-                    r.type,
-                    r.source,
-                    r.sequence,
-                    r.time,
-                    r.time_ms,
-                    r.received_ms,
-                    r.topic,
-                    int(r.retained),
-                    r.capture_id,
-                    r.payload,
-                    int(r.reconciled),
-                ),
-            )
-            if cur.rowcount == 1:
-                new.append(r)
-                f = file_row(r)
-                if f is not None:
-                    conn.execute(_INSERT_FILE, (*astuple(f), r.received_ms))
+        rows = list(rows)
+        if not rows:
+            return []
+        end = conn.execute("SELECT max(pos) FROM events").fetchone()[0] or 0
+        before = conn.total_changes
+        conn.executemany(_INSERT_EVENT, [_event_values(r) for r in rows])
+        inserted = conn.total_changes - before
+        if inserted == len(rows):
+            new = rows
+        else:
+            ids = {i for (i,) in conn.execute("SELECT id FROM events WHERE pos > ?", (end,))}
+            new = []
+            for r in rows:
+                if r.id in ids:  # the first of several copies in the batch is the one stored
+                    ids.discard(r.id)
+                    new.append(r)
+        files = [(*astuple(f), r.received_ms) for r in new if (f := file_row(r)) is not None]
+        if files:
+            conn.executemany(_INSERT_FILE, files)
         return new
 
     def insert_rejected(self, rows: Iterable[RejectedRow]) -> list[RejectedRow]:

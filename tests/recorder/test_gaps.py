@@ -77,6 +77,21 @@ def test_clone_is_independent():
     assert t.last(S) == 1 and t.pending() == 0 and c.pending() == 1
 
 
+def test_a_clone_changed_every_way_leaves_the_original_as_it_was():
+    t = GapTracker(grace_ms=1000, max_sources=16)
+    feed(t, [1, 2, 10, 20])  # holes 3-9 and 11-19
+    t.observe("fgc/rig1/other", 4, 0)
+    c = t.clone()
+    feed(c, [5, 15, 1, 2, 9])  # fill into both holes, a restart, a new hole
+    c.observe("fgc/rig1/other", 5, 0)
+    for i in range(20):
+        c.observe(f"fgc/rig1/fake{i}", 1, 0)  # evicts S and other from the clone
+    c.expire(10_000)
+    assert t.last(S) == 20 and t.last("fgc/rig1/other") == 4 and len(t) == 2 and t.take_evicted() == set()
+    assert t.stats.late == 0 and t.stats.restarts == 0
+    assert sorted(t.expire(1000), key=lambda g: g.expected) == [Gap(S, 3, 10, 7, 1000), Gap(S, 11, 20, 9, 1000)]
+
+
 def test_a_hole_split_by_a_late_number_reports_both_parts():
     t = GapTracker(grace_ms=100)
     feed(t, [1, 10, 5])
