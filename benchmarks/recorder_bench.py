@@ -3,8 +3,9 @@ the recorder with nothing lost (sent vs stored), beside Mosquitto's own throughp
 catalog and trace queries at 1 million stored events; replay speed.
 
   ingest   the recorder runs as its own process (synchronous FULL, as in `make run`); N telemetry
-           envelopes are published at QoS 1 as fast as the broker takes them; rate = N / (first publish ->
-           the database holds all N); lost = N - stored. Twice: with the rig's broker config
+           envelopes are published at QoS 1 as fast as the broker takes them (mosquitto_pub -l, 1000 in
+           flight: a Python publisher on the same two cores tops out at ~5,000/s, near the recorder's own
+           rate); rate = N / (first publish -> the database holds all N); lost = N - stored. Twice: with the rig's broker config
            (deploy/mosquitto/test.conf, persistence saved every second) and with the broker saving every
            60 s, which leaves the recorder itself as the limit
   ceiling  mosquitto_sub -C N and mosquitto_pub -l (QoS 1, 1000 in flight) flooding the same N payloads
@@ -110,8 +111,6 @@ def ingest(work: Path, broker: Broker, msgs: list[bytes], profile: Path | None) 
     cfg.write_text(dump_toml(broker_config(broker, tables)))
     status: list[bytes] = []
     client = raw_client(broker, "bench-ingest")
-    client.max_inflight_messages_set(1000)
-    client.max_queued_messages_set(0)
     client.on_message = lambda c, u, m: status.append(m.payload)
     client.connect(broker.host, broker.port)
     client.subscribe("fgc/rig1/recorder/status", qos=1)
@@ -130,10 +129,11 @@ def ingest(work: Path, broker: Broker, msgs: list[bytes], profile: Path | None) 
         if profile is not None:
             spy = Sampler(rec.pid, profile / "recorder-ingest.txt", rate=200).start()
         n = len(msgs)
+        assert not any(b"\n" in m for m in msgs), "mosquitto_pub -l sends one message a line"
+        # the C client publishes: a Python publisher on the same two cores tops out near the recorder's rate
+        cmd = ["mosquitto_pub", *cli_login(broker, "bench-ingest-pub"), "-t", TOPIC, "-q", "1", "-l", "-M", "1000"]
         t0 = time.monotonic()
-        infos = [client.publish(TOPIC, p, qos=1) for p in msgs]
-        for info in infos:
-            info.wait_for_publish(120)
+        subprocess.run(cmd, input=b"\n".join(msgs) + b"\n", timeout=300, check=True)
         published = time.monotonic() - t0
         deadline = time.monotonic() + max(60.0, n / 500)
         stored = 0
