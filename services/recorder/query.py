@@ -286,18 +286,21 @@ def _load_captures(conn: sqlite3.Connection, ids: list[str]) -> list[Capture]:
     """The catalog entries of these capture ids, in the order given."""
     if not ids:
         return []
-    rows: list[tuple[str, str, dict[str, Any]]] = []
+    found: list[list[Any]] = []
     for chunk in (ids[i : i + 500] for i in range(0, len(ids), 500)):  # stay under SQLite's variable limit
-        # the partial events_capture index reads a few rows a capture, already in (capture, arrival) order;
-        # left to itself SQLite takes events_type_time for the type list and filters every capture event.
-        # Only `data` is decoded in Python (SQLite cuts it out of the validated payload faster).
+        # The partial events_capture index reads a few rows a capture (left to itself SQLite takes
+        # events_type_time for the type list and filters every capture event in the store). SQLite cuts
+        # `data` out of each validated payload and returns the page as one JSON array: one decode for
+        # the page instead of one a row, the larger part of a page's time.
         sql = (
-            "SELECT type, id, json_extract(CAST(payload AS TEXT), '$.data') FROM events INDEXED BY events_capture "
-            f"WHERE capture_id IN ({','.join('?' * len(chunk))}) AND capture_id IS NOT NULL AND {_TYPES_IN} "
-            "ORDER BY capture_id, pos"
+            "SELECT json_group_array(json_array(pos, type, id, json_extract(CAST(payload AS TEXT), '$.data'))) "
+            f"FROM events INDEXED BY events_capture WHERE capture_id IN ({','.join('?' * len(chunk))}) "
+            f"AND capture_id IS NOT NULL AND {_TYPES_IN}"
         )
-        rows += [(t, i, json.loads(d)) for t, i, d in conn.execute(sql, [*chunk, *_CAPTURE_TYPES])]
-    catalog = project(rows)  # each capture's own events in arrival order
+        found += json.loads(conn.execute(sql, [*chunk, *_CAPTURE_TYPES]).fetchone()[0])
+    found.sort(key=lambda r: r[0])  # arrival order
+    rows = [(t, i, d) for _, t, i, d in found]
+    catalog = project(rows)
     return [catalog[i] for i in ids if i in catalog]
 
 
