@@ -42,6 +42,7 @@ def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
     allowed = {
         TESTS / "fixtures" / "bus_probe.py",  # the probe
         TESTS / "fgc_common" / "test_fakebus.py",  # compares the bus's topic matching with paho's
+        TESTS / "fgc_common" / "test_bus_properties.py",  # holds the bus's lean MQTT v5 properties to paho's
         REPO / "services" / "fgc_common" / "bus.py",
     }
     bad = [

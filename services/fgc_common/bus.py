@@ -14,6 +14,7 @@ import logging
 import socket
 from typing import Any
 
+import paho.mqtt._packet as paho_packet
 import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
@@ -54,6 +55,35 @@ __all__ = [
 log = logging.getLogger("fgc.common.bus")
 
 SESSION_TAKEN_OVER = 142  # MQTT v5 DISCONNECT reason code
+
+
+class LeanProperties(Properties):
+    """paho's Properties, built without rebuilding its tables and unpacked without clearing them when empty.
+
+    paho makes one for every PUBLISH it receives (MQTT v5): its __init__ rebuilds three constant tables
+    and unpack() first probes 27 attribute names, ~27 µs a message together, about a quarter of the
+    recorder's whole per-message cost and a share of every telemetry hop's. The tables here are the
+    same objects for every instance (paho only reads them); everything else is paho's own code.
+    tests/fgc_common/test_bus_properties.py holds it to paho's results and checks that it is in use.
+    """
+
+    _TABLES = Properties(PacketTypes.PUBLISH)
+
+    def __init__(self, packetType: int):  # paho's parameter name
+        self.packetType = packetType
+        self.types = self._TABLES.types
+        self.names = self._TABLES.names
+        self.properties = self._TABLES.properties
+
+    def unpack(self, buffer: bytes | bytearray) -> tuple[Properties, int]:
+        if buffer[:1] == b"\x00" and len(self.__dict__) == 4:  # no properties, none set: nothing to clear
+            return self, 1
+        result: tuple[Properties, int] = super().unpack(buffer)  # type: ignore[no-untyped-call]
+        return result
+
+
+if getattr(paho_packet, "Properties", None) is Properties:  # where decode_publish finds it (paho 2.1, 2.2)
+    paho_packet.Properties = LeanProperties  # type: ignore[misc]
 
 
 class Bus(BusBase):
