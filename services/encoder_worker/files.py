@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import logging
+import mmap
 import os
 import re
 import time
@@ -118,12 +119,16 @@ class Claim:
             return None
         return cls(path, fd)
 
-    def read(self) -> bytes:
-        chunks = []
-        os.lseek(self.fd, 0, os.SEEK_SET)
-        while chunk := os.read(self.fd, 1 << 20):
-            chunks.append(chunk)
-        return b"".join(chunks)
+    def mapped(self) -> Mapped:
+        """The file's bytes, mapped read-only instead of copied (`with claim.mapped() as data:`).
+
+        Close it (leave the `with`) before the file is deleted or moved, and let no view of it outlive
+        that: a numpy array or memoryview still holding the mapping makes the close fail loudly.
+        Spool files are renamed into place whole and never rewritten, so nothing shrinks them under
+        the mapping (a file cut shorter while mapped would fault on access: the process would die and
+        the file be read afresh, and rejected, on restart).
+        """
+        return Mapped(self.fd)
 
     def delete(self) -> None:
         """Remove the spool file (only after its .jxl is durable and the stored event acknowledged)."""
@@ -147,6 +152,31 @@ class Claim:
         if self.fd >= 0:
             os.close(self.fd)  # closing drops the flock
             self.fd = -1
+
+
+class Mapped:
+    """A read-only mapping of an open file as a memoryview; an empty file gives an empty view (mmap refuses it)."""
+
+    def __init__(self, fd: int):
+        size = os.fstat(fd).st_size
+        self._mm = mmap.mmap(fd, size, prot=mmap.PROT_READ) if size > 0 else None
+        self.view = memoryview(self._mm if self._mm is not None else b"")
+
+    def __enter__(self) -> memoryview:
+        return self.view
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        try:
+            self.close()
+        except BufferError:
+            if exc_type is None:
+                raise  # a view of the pixels outlived the encode: a bug to see, not to hide
+            # an exception's traceback still holds a view: the mapping goes when the traceback does
+
+    def close(self) -> None:
+        self.view.release()
+        if self._mm is not None:
+            self._mm.close()
 
 
 def prune_rejected(spool_dir: str | os.PathLike, max_files: int, max_bytes: int) -> list[tuple[str, int]]:

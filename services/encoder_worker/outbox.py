@@ -46,7 +46,7 @@ def slot(output_dir: Path, label: str, unix_ms: int, suffix: int) -> Slot:
     return Slot(base / f"{stem}.jxl", base / f"{stem}.thumb.jpg", base / f"{stem}.json", suffix)
 
 
-def sha256(data: bytes) -> str:
+def sha256(data: bytes | memoryview) -> str:
     return hashlib.sha256(data).hexdigest()
 
 

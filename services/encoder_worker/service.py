@@ -1,10 +1,12 @@
 """The encoder-worker shell: frame events and the spool in, durable .jxl files and stored events out.
 
-Handlers run on paho's network thread, so they only check the event and queue the spool path; one
-worker thread claims, encodes, writes and announces. The spool file is the durable copy of a frame: it
-is deleted only after the .jxl and its CamEvent sidecar are durable (outbox.py) and the stored event's
-PUBACK came back, so a crash anywhere means the frame is found stored (its sidecar) or encoded again,
-never lost; the same envelope (same id) is announced again, so nothing doubles.
+Handlers run on paho's network thread, so they only check the event and queue the spool path. The
+encoder thread claims a spool file, maps it, encodes it and closes the mapping; it hands the encoded
+frame to the writer stage (stage.py), which writes, announces and deletes it while the encoder thread
+goes on with the next frame, one frame at a time and in order. The spool file is the durable copy of a
+frame: it is deleted only after the .jxl and its CamEvent sidecar are durable (outbox.py) and the
+stored event's PUBACK came back, so a crash anywhere means the frame is found stored (its sidecar) or
+encoded again, never lost; the same envelope (same id) is announced again, so nothing doubles.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import re
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from fgc_common.bus import Bus, BusOptions, Event
 from fgc_common.bus_base import BusBase, acknowledged
@@ -27,9 +31,10 @@ from fgc_common.registry import ErrorCode, EventType
 from . import outbox, spool
 from .backlog import Backlog
 from .config import EncoderWorkerSettings
-from .encode import EncodeError, EncoderSettings, encode_frame, stored_event
+from .encode import Encoded, EncodeError, EncoderSettings, encode_frame, stored_event
 from .files import Claim, list_spool, prune_rejected, remove_stale_temps
 from .outbox import NameTaken, Stored, find_stored, sha256, store_frame
+from .stage import Stage
 
 log = logging.getLogger("fgc.encoder_worker.service")
 
@@ -38,6 +43,29 @@ SHARE_GROUP = "encoders"
 STOP_JOIN_S = 10.0  # the frame being encoded may finish; one cut short stays in the spool for next time
 SLOT_DIR = ".slots"  # in the spool (which every replica shares): locks of identities without a password file
 STALE_TEMP_S = 300.0  # a temp .jxl this old belongs to a dead worker, not a sibling mid-write
+
+
+@dataclass
+class WriteJob:
+    """One frame for the writer stage: encoded (store, announce, delete) or stored already (announce, delete).
+    It owns the claim from submit on; the spool mapping is closed by then (`frame` holds the header only)."""
+
+    claim: Claim
+    key: str
+    stored: Stored | None = None
+    frame: spool.SpoolFrame | None = None
+    enc: Encoded | None = None
+    source_sha: str = ""
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """A frame the encoder thread gives up on for now: rejected for good, or retried after a backoff."""
+
+    code: str
+    message: str
+    reject: bool
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class BadFrameEvent(ValueError):
@@ -117,7 +145,8 @@ class EncoderWorker:
         # spool key -> a frame whose files are durable but whose announcement failed: a retry only
         # announces again (spool files are never rewritten under the same name)
         self._written: dict[str, Stored] = {}
-        self.pulse = Pulse()  # beaten by the worker thread
+        self.pulse = Pulse()  # beaten by the encoder thread
+        self.writer: Stage[WriteJob] = Stage(self._write, name="writer")
 
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -128,6 +157,7 @@ class EncoderWorker:
         self.rescan(min_age_s=0.0)  # whatever a crash or a stopped rig left behind, oldest first
         self.bus.subscribe_event(EventType.CAMERA_FRAME, self._on_frame, share_group=SHARE_GROUP)
         self.bus.start(wait_s=5.0)
+        self.writer.start()
         self._thread = threading.Thread(target=self._run, name="encoder", daemon=True)
         self._thread.start()
         log.info(
@@ -144,6 +174,10 @@ class EncoderWorker:
             self._cond.notify_all()
         if self._thread is not None:
             self._thread.join(timeout=STOP_JOIN_S)
+        # the frame in the writer's hand is finished (its announcement waits publish_timeout_s at most);
+        # one still running after that stays in the spool and is found stored or encoded at the next start
+        if not self.writer.close(timeout=STOP_JOIN_S):
+            log.warning("the writer did not finish within %.0fs", STOP_JOIN_S)
         self.bus.stop()
         if self.slot is not None:
             self.slot.release()
@@ -176,7 +210,7 @@ class EncoderWorker:
             log.info("spool scan queued %d frame(s)", added)
         return added
 
-    # ---- the worker thread -----------------------------------------------------------------
+    # ---- the encoder thread ----------------------------------------------------------------
     def _run(self) -> None:
         next_scan = self.clock() + self.settings.rescan_s
         while not self._stop.is_set():
@@ -194,6 +228,7 @@ class EncoderWorker:
                 except Exception:  # a bug must not stop the worker: keep the file, try again later
                     log.exception("unexpected failure on %s", key)
                     with self._cond:
+                        self.stats["failed"] += 1
                         self.backlog.failed(key, self.clock())
             if self.clock() >= next_scan:
                 try:
@@ -202,15 +237,20 @@ class EncoderWorker:
                     log.warning("spool scan failed: %s", exc)
                 next_scan = self.clock() + self.settings.rescan_s
 
-    def _retry(self, key: str) -> float:
-        self.stats["failed"] += 1
+    # The claim is released before the backlog hears the outcome: a retry that comes due at once must
+    # find the file free (flock refuses a second claim in this process too), not take it for a sibling's.
+    def _retry(self, claim: Claim, key: str) -> float:
+        claim.release()
         with self._cond:
+            self.stats["failed"] += 1
             return self.backlog.failed(key, self.clock())
 
-    def _finish(self, key: str, outcome: str) -> None:
-        self.stats[outcome] += 1
+    def _finish(self, claim: Claim | None, key: str, outcome: str) -> None:
+        if claim is not None:
+            claim.release()
         self._written.pop(key, None)
         with self._cond:
+            self.stats[outcome] += 1
             self.backlog.done(key)
 
     def _process(self, path: Path) -> None:
@@ -218,50 +258,85 @@ class EncoderWorker:
         claim = Claim.take(path)
         if claim is None:  # encoded already (by us or a sibling), or a sibling is on it right now
             log.debug("%s gone or claimed by a sibling: nothing to do", path.name)
-            self._finish(key, "gone")
+            self._finish(None, key, "gone")
             return
+        handed = False
         try:
-            self._encode_claimed(claim, key)
+            job = self._prepare(claim, key)
+            if job is not None:
+                self.writer.submit(job)  # waits while the previous frame is being written
+                handed = True
         finally:
-            claim.release()
+            if not handed:
+                claim.release()
 
-    def _encode_claimed(self, claim: Claim, key: str) -> None:
+    def _prepare(self, claim: Claim, key: str) -> WriteJob | None:
+        """The job for the writer, or None when the frame was rejected or put back for a retry."""
         written = self._written.get(key)
         if written is not None and written.slot.jxl.exists():
-            self._announce_and_delete(claim, key, written)
-            return
+            return WriteJob(claim, key, stored=written)
         name = claim.path.name
         try:
-            frame = spool.parse(claim.read(), name)
-        except spool.SpoolError as exc:
-            self._reject(claim, key, exc.code, f"{name}: {exc}")
-            return
+            with claim.mapped() as data:  # closed on leaving: nothing of the pixels outlives the encode
+                outcome = self._encode_mapped(claim, key, data)
         except OSError as exc:
-            delay = self._retry(key)
+            delay = self._retry(claim, key)
             self.bus.error(ErrorCode.ENCODER_READ_FAILED, f"{name}: {exc}; retry in {delay:.0f}s")
-            return
+            return None
+        if isinstance(outcome, WriteJob):
+            return outcome
+        if outcome.reject:
+            self._reject(claim, key, outcome.code, outcome.message, **outcome.extra)
+        else:
+            delay = self._retry(claim, key)
+            self.bus.error(outcome.code, f"{outcome.message}; retry in {delay:.0f}s", **outcome.extra)
+        return None
+
+    def _encode_mapped(self, claim: Claim, key: str, data: memoryview) -> WriteJob | Refusal:
+        """Parse and encode the mapped spool file. Errors come back as values, not exceptions: a
+        traceback would keep a view of the mapping alive past its close."""
+        name = claim.path.name
+        try:
+            frame = spool.parse(data, name)
+        except spool.SpoolError as exc:
+            return Refusal(exc.code, f"{name}: {exc}", reject=True)
         cid, label, unix_ms = frame.capture_id, frame.label, frame.header["unix_ms"]
         source_sha = sha256(frame.pixels)
         try:
             before = find_stored(self.output_dir, label, unix_ms, cid, source_sha)
-        except OSError:  # an output directory that cannot be read: the write below reports it
+        except OSError:  # an output directory that cannot be read: the write reports it
             before = None
         if before is not None:  # stored before a crash or a lost PUBACK: announce the same envelope again
             log.info("%s %s already stored as %s: announcing it again", label, cid, before.slot.jxl.name)
             self._written[key] = before
-            self._announce_and_delete(claim, key, before)
-            return
+            return WriteJob(claim, key, stored=before)
         try:
             enc = encode_frame(frame, self.encoder)
         except EncodeError as exc:
-            self._reject(claim, key, ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: {exc}", capture_id=cid)
-            return
+            return Refusal(ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: {exc}", reject=True, extra={"capture_id": cid})
         except MemoryError as exc:
-            delay = self._retry(key)
-            self.bus.error(
-                ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: out of memory ({exc}); retry in {delay:.0f}s", capture_id=cid
-            )
-            return
+            message = f"{name}: out of memory ({exc})"
+            return Refusal(ErrorCode.ENCODER_ENCODE_FAILED, message, reject=False, extra={"capture_id": cid})
+        return WriteJob(claim, key, frame=frame.header_only(), enc=enc, source_sha=source_sha)
+
+    # ---- the writer stage ------------------------------------------------------------------
+    def _write(self, job: WriteJob) -> None:
+        try:
+            stored = job.stored if job.stored is not None else self._store(job)
+            if stored is not None:
+                self._announce_and_delete(job.claim, job.key, stored)
+        except Exception:  # a bug must not stop the writer: keep the file, try again later
+            log.exception("unexpected failure writing %s", job.key)
+            self._retry(job.claim, job.key)
+        finally:
+            job.claim.release()
+
+    def _store(self, job: WriteJob) -> Stored | None:
+        """Write the outbox of an encoded frame; None when it was rejected or put back for a retry."""
+        claim, key, frame, enc, source_sha = job.claim, job.key, job.frame, job.enc, job.source_sha
+        assert frame is not None and enc is not None
+        name = claim.path.name
+        cid, label, unix_ms = frame.capture_id, frame.label, frame.header["unix_ms"]
 
         def build(s: outbox.Slot, jxl_sha: str) -> dict:
             data = stored_event(
@@ -276,9 +351,9 @@ class EncoderWorker:
             stored = store_frame(self.output_dir, label, unix_ms, cid, source_sha, enc.jxl, enc.thumbnail, build)
         except NameTaken as exc:
             self._reject(claim, key, ErrorCode.ENCODER_NAME_TAKEN, f"{name}: {exc}", capture_id=cid)
-            return
+            return None
         except OSError as exc:
-            delay = self._retry(key)
+            delay = self._retry(claim, key)
             target = self.output_dir / label / f"{unix_ms}.jxl"
             log.error("cannot write %s: %s (frame kept, retry in %.1fs)", target, exc, delay)
             self.bus.error(
@@ -286,7 +361,7 @@ class EncoderWorker:
                 f"cannot write {target}: {exc}; frame kept in the spool, retry in {delay:.1f}s",
                 capture_id=cid,
             )
-            return
+            return None
         if stored.slot.suffix:
             taken = f"{label}/{unix_ms}.jxl"
             log.warning("%s is another capture's: %s %s stored as %s", taken, label, cid, stored.slot.jxl.name)
@@ -297,12 +372,12 @@ class EncoderWorker:
                 capture_id=cid,
             )
         self._written[key] = stored
-        self._announce_and_delete(claim, key, stored)
+        return stored
 
     def _announce_and_delete(self, claim: Claim, key: str, stored: Stored) -> None:
         data = stored.envelope.get("data", {})
         if not self._announce(stored):
-            delay = self._retry(key)
+            delay = self._retry(claim, key)
             log.warning(
                 "no PUBACK for %s within %.1fs: frame kept, retry in %.1fs",
                 data.get("capture_id"),
@@ -324,7 +399,7 @@ class EncoderWorker:
             data.get("bytes", 0),
             data.get("encode_ms", 0.0),
         )
-        self._finish(key, "stored")
+        self._finish(claim, key, "stored")
 
     def _announce(self, stored: Stored) -> bool:
         """Publish the sidecar's envelope, byte for byte, and wait for its PUBACK; False when it did not come."""
@@ -344,11 +419,11 @@ class EncoderWorker:
             message += f"; could not move it aside ({exc})"
             log.error("%s", message)
             self.bus.error(code, message, **extra)
-            self._retry(key)
+            self._retry(claim, key)
             return
         log.error("%s", message)
         self.bus.error(code, message, **extra)
-        self._finish(key, "rejected")
+        self._finish(claim, key, "rejected")
         self._bound_rejected()
 
     def _bound_rejected(self) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ class SpoolError(ValueError):
 @dataclass(frozen=True)
 class SpoolFrame:
     header: dict[str, Any]
-    pixels: bytes
+    pixels: bytes | memoryview  # a view into the spool file's bytes (parse copies nothing)
 
     @property
     def capture_id(self) -> str:
@@ -80,6 +80,10 @@ class SpoolFrame:
         arr = np.frombuffer(self.pixels, dtype=np.dtype(dtype))
         arr = arr.reshape((h, w, spp) if spp > 1 else (h, w))
         return arr.astype(arr.dtype.newbyteorder("="), copy=False)
+
+    def header_only(self) -> SpoolFrame:
+        """The same frame without its pixels: what the writer stage keeps once the mapping is closed."""
+        return replace(self, pixels=b"")
 
 
 def file_name(capture_id: str, label: str) -> str:
@@ -148,22 +152,24 @@ def validate_header(h: Any) -> dict[str, Any]:
     return h
 
 
-def parse(data: bytes, name: str | None = None) -> SpoolFrame:
-    """Bytes of a spool file -> SpoolFrame, or SpoolError naming what is wrong. Pure.
+def parse(buf: bytes | memoryview, name: str | None = None) -> SpoolFrame:
+    """Bytes of a spool file (bytes, or a memoryview of a mapping) -> SpoolFrame, or SpoolError naming
+    what is wrong. Pure. The frame's pixels are a view into `buf`, not a copy.
 
     With `name` (the file's base name), the header's capture_id/label must match it.
     """
+    data = memoryview(buf).cast("B")  # slices of a view copy nothing; bytes(...) only for the small prefix
     if len(data) < PREFIX_BYTES:
         raise SpoolError(ErrorCode.SPOOL_TRUNCATED, f"{len(data)} bytes is shorter than the {PREFIX_BYTES}-byte prefix")
     if data[:8] != MAGIC:
-        raise SpoolError(ErrorCode.SPOOL_BAD_MAGIC, f"magic {data[:8]!r} is not {MAGIC!r}")
+        raise SpoolError(ErrorCode.SPOOL_BAD_MAGIC, f"magic {bytes(data[:8])!r} is not {MAGIC!r}")
     n = int.from_bytes(data[8:12], "little")
     if n > MAX_HEADER_BYTES:
         raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"header length {n} exceeds {MAX_HEADER_BYTES}")
     if len(data) < PREFIX_BYTES + n:
         raise SpoolError(ErrorCode.SPOOL_TRUNCATED, f"header of {n} bytes cut off at {len(data) - PREFIX_BYTES}")
     try:
-        header = loads_strict(data[PREFIX_BYTES : PREFIX_BYTES + n].decode("utf-8"))
+        header = loads_strict(bytes(data[PREFIX_BYTES : PREFIX_BYTES + n]).decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"header is not valid UTF-8 JSON: {exc}") from None
     validate_header(header)

@@ -6,6 +6,9 @@ import os
 import subprocess
 import sys
 
+import numpy as np
+import pytest
+
 from encoder_worker.files import Claim, list_spool, remove_stale_temps
 
 
@@ -40,7 +43,9 @@ def test_claim_is_exclusive_across_processes_and_freed_by_death(tmp_path):
         holder.kill()
         holder.wait()
     claim = Claim.take(f)
-    assert claim is not None and claim.read() == b"data"
+    assert claim is not None
+    with claim.mapped() as data:
+        assert data == b"data"
     assert Claim.take(f) is None  # a second claim in this process too (flock is per open file)
     claim.delete()
     claim.release()
@@ -57,6 +62,46 @@ def test_claim_after_delete_by_a_sibling_is_refused(tmp_path):
     assert os.fstat(fd).st_nlink == 0
     os.close(fd)
     assert Claim.take(f) is None
+
+
+def test_the_mapping_gives_the_bytes_without_a_copy_and_is_closed_on_leaving(tmp_path):
+    f = tmp_path / "a.cam0.frame"
+    f.write_bytes(bytes(range(256)) * 40)
+    claim = Claim.take(f)
+    try:
+        with claim.mapped() as data:
+            assert data.readonly and bytes(data) == f.read_bytes()
+            arr = np.frombuffer(data[16:], dtype=np.uint8)
+            assert arr[0] == 16 and not arr.flags.writeable
+            del arr
+        with pytest.raises(ValueError):
+            data[0]  # released: the mapping is gone
+    finally:
+        claim.release()
+
+
+def test_an_empty_file_maps_to_no_bytes(tmp_path):
+    f = tmp_path / "a.cam0.frame"
+    f.write_bytes(b"")
+    claim = Claim.take(f)
+    try:
+        with claim.mapped() as data:
+            assert len(data) == 0
+    finally:
+        claim.release()
+
+
+def test_a_view_outliving_the_mapping_is_an_error_not_a_silent_leak(tmp_path):
+    f = tmp_path / "a.cam0.frame"
+    f.write_bytes(b"0123456789")
+    claim = Claim.take(f)
+    try:
+        kept = []
+        with pytest.raises(BufferError), claim.mapped() as data:
+            kept.append(np.frombuffer(data[2:], dtype=np.uint8))
+        assert bytes(kept[0]) == b"23456789"
+    finally:
+        claim.release()
 
 
 def test_reject_moves_aside_without_overwriting(tmp_path):

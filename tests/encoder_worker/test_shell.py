@@ -16,6 +16,7 @@ import pytest
 
 from encoder_worker import spool
 from encoder_worker.config import EncoderWorkerSettings
+from encoder_worker.files import Claim
 from encoder_worker.service import BadFrameEvent, EncoderWorker, build, bus_options, service_name, spool_file_for
 from fgc_common.envelope import make_envelope
 from fgc_common.fakebus import FakeBroker, FakeBus
@@ -280,6 +281,39 @@ def test_bad_frame_events_and_corrupt_files_get_exact_errors_and_the_worker_carr
     path, header = write_frame(w.spool_dir, "cap-ok", "cam0", img, "Mono8", unix_ms=1_797_000_000_999)
     w.announce(path, header)
     assert w.wait_out(1, "the good frame stored", T.IMAGE_STORED)[0].data["capture_id"] == "cap-ok"
+
+
+@needs_djxl
+def test_the_spool_mapping_is_closed_before_the_file_is_deleted_or_moved(worker, tmp_path, monkeypatch):
+    seen: dict[str, list[str]] = {}  # spool file -> this process's mappings of it when it was deleted/moved
+
+    def watched(original):
+        def call(claim: Claim):
+            seen[claim.path.name] = [
+                line for line in Path("/proc/self/maps").read_text().splitlines() if claim.path.name in line
+            ]
+            return original(claim)
+
+        return call
+
+    monkeypatch.setattr(Claim, "delete", watched(Claim.delete))
+    monkeypatch.setattr(Claim, "reject", watched(Claim.reject))
+    w = worker()
+    w.w.start()
+    img = asymmetric(64, 80)
+    for i in range(3):
+        path, header = write_frame(w.spool_dir, f"cap-m{i}", "cam0", img, "Mono8", unix_ms=1_797_000_000_100 + i)
+        w.announce(path, header)
+    cut = w.spool_dir / "cut.cam0.frame"
+    cut.write_bytes(spool.serialize(header, spool.pixel_bytes(img, "Mono8"))[:-10])
+    w.announce(cut, header, capture_id="cut", spool_path=str(cut))
+    w.wait_out(3, "three frames stored", T.IMAGE_STORED)
+    w.wait_out(1, "the cut file rejected", T.ERROR)
+    wait_until(lambda: len(seen) == 4, 5, "three deletes and a reject")
+    assert seen == {
+        name: [] for name in ("cap-m0.cam0.frame", "cap-m1.cam0.frame", "cap-m2.cam0.frame", "cut.cam0.frame")
+    }
+    assert [m.data["capture_id"] for m in w.out(T.IMAGE_STORED)] == ["cap-m0", "cap-m1", "cap-m2"]
 
 
 def test_the_spool_file_is_kept_until_the_puback_and_a_retry_only_announces(worker, fake_broker, tmp_path):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from encoder_worker import spool
+from encoder_worker.files import Claim
 
 from .helpers import asymmetric
 
@@ -86,6 +87,20 @@ def test_broken_files_are_rejected_with_a_code(name):
     assert exc.value.code == code, str(exc.value)
 
 
+@pytest.mark.parametrize("name", sorted(BROKEN))
+def test_broken_files_are_rejected_with_a_code_also_through_the_mapping(tmp_path, name):
+    data, code = BROKEN[name]
+    f = tmp_path / "cap-1.cam0.frame"
+    f.write_bytes(data)
+    claim = Claim.take(f)
+    try:
+        with pytest.raises(spool.SpoolError) as exc, claim.mapped() as view:
+            spool.parse(view)
+    finally:
+        claim.release()
+    assert exc.value.code == code, str(exc.value)
+
+
 def test_file_name_must_match_the_header():
     data = spool.serialize(*_good())
     spool.parse(data, "cap-1.cam0.frame")
@@ -99,3 +114,13 @@ def test_unknown_header_fields_are_ignored():
     frame = spool.parse(spool.serialize(header, pixels))
     assert frame.header["future_field"] == {"x": 1}
     json.dumps(frame.header)
+
+
+def test_the_pixels_are_a_view_of_the_given_bytes_not_a_copy():
+    header, pixels = _good()
+    buf = bytearray(spool.serialize(header, pixels))
+    frame = spool.parse(buf)
+    assert isinstance(frame.pixels, memoryview) and frame.pixels == pixels
+    buf[-1] ^= 0xFF  # the frame sees the buffer it was parsed from
+    assert frame.pixels[-1] == pixels[-1] ^ 0xFF
+    assert frame.header_only().header == frame.header and len(frame.header_only().pixels) == 0
