@@ -2,10 +2,12 @@
 
 Same 2448x2048 frame (the rig's sensor), same settings and threads on both sides:
   direct  imagecodecs.jpegxl_encode(frame)                        (libjxl alone, no rotation)
-  path    what the worker does for one frame, with the worker's own functions: claim and read the spool
-          file (tmpfs), parse, encode_frame (rotate 90 deg CCW, JPEG XL, thumbnail), two durable atomic
-          writes (disk), the stored event published to a real Mosquitto and its PUBACK awaited, the spool
-          file deleted
+  path    what the worker does per frame, with the worker's own functions and its two stages: claim and
+          map the spool file (tmpfs), parse, encode_frame (rotate 90 deg CCW, JPEG XL, thumbnail) with
+          the pixels hashed on another thread meanwhile (encode_hashing), close the mapping; then on the writer stage the outbox's durable writes (disk), the
+          stored event published to a real Mosquitto and its PUBACK awaited, the spool file deleted. The
+          writer stores frame n while frame n+1 is encoded, as in the worker, so one repetition is a
+          batch of frames (4 at effort-1 speeds, else 2) timed until the last one is deleted, per frame
   service the real encoder-worker process fed frames through the spool and frame events (a few modes)
 Ratio = direct time / path time (1.0 = the path costs nothing over libjxl). The two sides run
 interleaved and each keeps its best time, so a load change hits both alike. Lossless effort 1/3/7 and
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import imagecodecs
@@ -27,10 +30,11 @@ from _rig import BenchClient, Broker, Stack, bus_settings, encoder_user, remove,
 from _stats import best_of
 
 from encoder_worker import spool
-from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
+from encoder_worker.encode import EncoderSettings, encode_hashing, stored_event
 from encoder_worker.files import Claim, fsync_dir
 from encoder_worker.imaging import rotate_ccw, thumbnail
-from encoder_worker.outbox import Slot, sha256, store_frame, write_new
+from encoder_worker.outbox import Slot, nothing_stored_at, store_frame, write_new
+from encoder_worker.stage import Stage
 from fgc_common.bus import Bus
 from fgc_common.registry import EventType
 
@@ -39,7 +43,8 @@ MONO8 = [(True, 1), (True, 3), (True, 7), (False, 1), (False, 3), (False, 7)]
 OTHERS = [(True, 1), (True, 3), (False, 3)]
 MODES = [("Mono8", ll, e) for ll, e in MONO8] + [(f, ll, e) for f in ("Mono16", "RGB8") for ll, e in OTHERS]
 SERVICE_MODES = [("Mono8", True, 1), ("Mono8", True, 3)]
-STAGES = ("read", "parse", "encode_frame", "store", "announce", "delete")
+STAGES = ("map", "parse", "lookup", "encode_frame", "store", "announce", "delete")
+FAST_DIRECT_S = 0.1  # below this libjxl time a batch is 4 frames, above it 2 (the writes are then ~1-5 %)
 
 
 def scene(fmt: str, seed: int = 0) -> np.ndarray:
@@ -57,33 +62,62 @@ def scene(fmt: str, seed: int = 0) -> np.ndarray:
 
 
 class WorkerPath:
-    """One frame through the worker's steps, each timed; the spool file is written untimed beforehand."""
+    """Frames through the worker's two stages, each step timed; the spool files are written untimed beforehand."""
 
-    def __init__(self, img: np.ndarray, fmt: str, settings: EncoderSettings, spool_dir: Path, out: Path, bus: Bus):
+    def __init__(
+        self, img: np.ndarray, fmt: str, settings: EncoderSettings, spool_dir: Path, out: Path, bus: Bus, batch: int
+    ):
         self.img, self.fmt, self.settings = img, fmt, settings
-        self.spool_dir, self.out, self.bus = spool_dir, out, bus
+        self.spool_dir, self.out, self.bus, self.batch = spool_dir, out, bus, batch
         self.pixels = spool.pixel_bytes(img, fmt)
         self.n = 0
         self.stages: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.writer: Stage[tuple] = Stage(self._write, name="bench-writer")
+        self.writer.start()
+        self.hasher = ThreadPoolExecutor(max_workers=1)
 
-    def prepare(self) -> Path:
-        self.n += 1
-        header = spool.make_header(f"bench-{self.n}", "cam0", self.img, self.fmt, unix_ms=1_800_000_000_000 + self.n)
-        return spool.write(self.spool_dir, header, self.pixels)
+    def close(self) -> None:
+        self.writer.close(30)
+        self.hasher.shutdown()
 
-    def __call__(self, path: Path) -> None:
+    def prepare(self) -> list[Path]:
+        paths = []
+        for _ in range(self.batch):
+            self.n += 1
+            header = spool.make_header(
+                f"bench-{self.n}", "cam0", self.img, self.fmt, unix_ms=1_800_000_000_000 + self.n
+            )
+            paths.append(spool.write(self.spool_dir, header, self.pixels))
+        return paths
+
+    def __call__(self, paths: list[Path]) -> None:
+        for path in paths:
+            self._encode(path)
+        self.writer.wait_idle()
+
+    def _encode(self, path: Path) -> None:
         t = [time.perf_counter()]
         claim = Claim.take(path)
         assert claim is not None
-        blob = claim.read()
-        t.append(time.perf_counter())
-        frame = spool.parse(blob, path.name)
-        t.append(time.perf_counter())
-        enc = encode_frame(frame, self.settings)
-        t.append(time.perf_counter())
+        with claim.mapped() as data:
+            t.append(time.perf_counter())
+            frame = spool.parse(data, path.name)
+            t.append(time.perf_counter())
+            assert nothing_stored_at(self.out, frame.label, frame.header["unix_ms"])
+            t.append(time.perf_counter())
+            enc, source_sha = encode_hashing(frame, self.settings, self.hasher)  # as the worker: hash meanwhile
+            t.append(time.perf_counter())
+            header_only = frame.header_only()
+            del frame
+        for name, a, b in zip(STAGES, t, t[1:]):
+            self.stages[name].append(b - a)
+        self.writer.submit((claim, header_only, enc, source_sha))  # waits while the previous frame is written
+
+    def _write(self, job: tuple) -> None:
         # the worker's outbox, as in EncoderWorker: .jxl, thumbnail and the sidecar linked into place
         # (never replacing a file), one directory sync for the three
-        source_sha = sha256(frame.pixels)
+        claim, frame, enc, source_sha = job
+        t = [time.perf_counter()]
 
         def build(slot: Slot, jxl_sha: str) -> dict:
             data = stored_event(frame, enc, str(slot.jxl), str(slot.thumb) if enc.thumbnail is not None else None)
@@ -100,7 +134,7 @@ class WorkerPath:
         claim.delete()
         claim.release()
         t.append(time.perf_counter())
-        for name, a, b in zip(STAGES, t, t[1:]):
+        for name, a, b in zip(STAGES[4:], t, t[1:]):
             self.stages[name].append(b - a)
         for path_ in (stored.slot.jxl, stored.slot.thumb, stored.slot.sidecar):
             path_.unlink(missing_ok=True)
@@ -192,14 +226,25 @@ def main() -> None:
             img = scene(fmt)
             settings = EncoderSettings(lossless=lossless, effort=effort, distance=1.0, threads=args.threads)
             params = settings.jxl_params(fmt)
-            path = WorkerPath(img, fmt, settings, spool_dir, work / "data", bus)
+            t0 = time.perf_counter()
+            imagecodecs.jpegxl_encode(img, **params)
+            batch = 4 if time.perf_counter() - t0 < FAST_DIRECT_S else 2
+            path = WorkerPath(img, fmt, settings, spool_dir, work / "data", bus, batch)
+
+            def direct_batch() -> None:
+                for _ in range(batch):
+                    imagecodecs.jpegxl_encode(img, **params)
+
             slow = effort >= 7 or (effort >= 3 and fmt == "RGB8")
-            t = best_of(
-                {"direct": lambda: imagecodecs.jpegxl_encode(img, **params), "path": (path.prepare, path)},
-                min_seconds=args.min_seconds * args.scale,
-                min_reps=2 if slow else 3,
-            )
-            direct, whole = min(t["direct"]["wall"]), min(t["path"]["wall"])
+            try:
+                t = best_of(
+                    {"direct": direct_batch, "path": (path.prepare, path)},
+                    min_seconds=args.min_seconds * args.scale,
+                    min_reps=2 if slow else 3,
+                )
+            finally:
+                path.close()
+            direct, whole = min(t["direct"]["wall"]) / batch, min(t["path"]["wall"]) / batch
             cpu_ratio = min(t["direct"]["cpu"]) / min(t["path"]["cpu"])
             rot = min(best_of({"r": lambda: rotate_ccw(img)}, 0.2, 5)["r"]["wall"])
             rotated = rotate_ccw(img)
@@ -221,6 +266,7 @@ def main() -> None:
                 "stages_best_ms": stages,
                 "bytes": size,
                 "reps": len(t["direct"]["wall"]),
+                "frames_per_rep": batch,
             }
             print(
                 f"  {name:22} libjxl {direct * 1000:7.1f} ms  path {whole * 1000:7.1f} ms  ratio {direct / whole:.2f}"

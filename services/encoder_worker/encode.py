@@ -7,9 +7,11 @@ and the stored pixel format names the pattern after rotation.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,6 +128,23 @@ def encode_frame(
         encode_ms=max(0.0, encode_ms),
         started_unix_ms=started,
     )
+
+
+def encode_hashing(frame: SpoolFrame, settings: EncoderSettings, hasher: Executor) -> tuple[Encoded, str]:
+    """encode_frame, with the sha256 of the source pixels taken on `hasher` meanwhile: at effort 1
+    libjxl keeps about one core busy, and hashing 5-12 MB costs 3-10 ms that would otherwise come on
+    top. Returns (encoded, hex digest); waits for the hash also when the encode fails, so nothing
+    reads the pixels once this returns."""
+    hashing = hasher.submit(_sha256, frame.pixels)
+    try:
+        enc = encode_frame(frame, settings)
+    finally:
+        digest = hashing.result()
+    return enc, digest
+
+
+def _sha256(data: bytes | memoryview) -> str:
+    return hashlib.sha256(data).hexdigest()  # releases the GIL for large buffers
 
 
 def fmt_after(fmt: str, frame: SpoolFrame) -> str:

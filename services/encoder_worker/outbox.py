@@ -179,6 +179,13 @@ def store_frame(
     raise NameTaken(f"{label}/{unix_ms}: {MAX_SUFFIX} names taken by other captures")
 
 
+def nothing_stored_at(output_dir: Path, label: str, unix_ms: int) -> bool:
+    """True when no file holds <label>/<unix_ms> yet: then find_stored would find nothing, whatever the
+    pixel hash (names are taken in order), so the hash need not come first. Raises OSError like it."""
+    s = slot(output_dir, label, unix_ms, 0)
+    return not s.sidecar.exists() and not s.jxl.exists()
+
+
 def find_stored(output_dir: Path, label: str, unix_ms: int, capture_id: str, source_sha256: str) -> Stored | None:
     """The frame's own sidecar if it was stored before (checked before encoding it again)."""
     for n in range(MAX_SUFFIX):

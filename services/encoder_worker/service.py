@@ -17,6 +17,7 @@ import re
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,9 +32,9 @@ from fgc_common.registry import ErrorCode, EventType
 from . import outbox, spool
 from .backlog import Backlog
 from .config import EncoderWorkerSettings
-from .encode import Encoded, EncodeError, EncoderSettings, encode_frame, stored_event
+from .encode import Encoded, EncodeError, EncoderSettings, encode_frame, encode_hashing, stored_event
 from .files import Claim, list_spool, prune_rejected, remove_stale_temps
-from .outbox import NameTaken, Stored, find_stored, sha256, store_frame
+from .outbox import NameTaken, Stored, find_stored, nothing_stored_at, sha256, store_frame
 from .stage import Stage
 
 log = logging.getLogger("fgc.encoder_worker.service")
@@ -147,6 +148,7 @@ class EncoderWorker:
         self._written: dict[str, Stored] = {}
         self.pulse = Pulse()  # beaten by the encoder thread
         self.writer: Stage[WriteJob] = Stage(self._write, name="writer")
+        self._hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hash")  # see encode_hashing
 
     # ---- life ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -178,6 +180,7 @@ class EncoderWorker:
         # one still running after that stays in the spool and is found stored or encoded at the next start
         if not self.writer.close(timeout=STOP_JOIN_S):
             log.warning("the writer did not finish within %.0fs", STOP_JOIN_S)
+        self._hasher.shutdown(wait=False)
         self.bus.stop()
         if self.slot is not None:
             self.slot.release()
@@ -301,23 +304,33 @@ class EncoderWorker:
         except spool.SpoolError as exc:
             return Refusal(exc.code, f"{name}: {exc}", reject=True)
         cid, label, unix_ms = frame.capture_id, frame.label, frame.header["unix_ms"]
-        source_sha = sha256(frame.pixels)
         try:
-            before = find_stored(self.output_dir, label, unix_ms, cid, source_sha)
+            fresh = nothing_stored_at(self.output_dir, label, unix_ms)
         except OSError:  # an output directory that cannot be read: the write reports it
-            before = None
-        if before is not None:  # stored before a crash or a lost PUBACK: announce the same envelope again
-            log.info("%s %s already stored as %s: announcing it again", label, cid, before.slot.jxl.name)
-            self._written[key] = before
-            return WriteJob(claim, key, stored=before)
+            fresh = False
         try:
-            enc = encode_frame(frame, self.encoder)
+            if fresh:  # the usual case: nothing under this name yet, so hash while encoding
+                enc, source_sha = encode_hashing(frame, self.encoder, self._hasher)
+            else:  # maybe stored before a crash or a lost PUBACK: the pixel hash tells before encoding
+                source_sha = sha256(frame.pixels)
+                before = self._find_stored(label, unix_ms, cid, source_sha)
+                if before is not None:  # announce the same envelope again
+                    log.info("%s %s already stored as %s: announcing it again", label, cid, before.slot.jxl.name)
+                    self._written[key] = before
+                    return WriteJob(claim, key, stored=before)
+                enc = encode_frame(frame, self.encoder)
         except EncodeError as exc:
             return Refusal(ErrorCode.ENCODER_ENCODE_FAILED, f"{name}: {exc}", reject=True, extra={"capture_id": cid})
         except MemoryError as exc:
             message = f"{name}: out of memory ({exc})"
             return Refusal(ErrorCode.ENCODER_ENCODE_FAILED, message, reject=False, extra={"capture_id": cid})
         return WriteJob(claim, key, frame=frame.header_only(), enc=enc, source_sha=source_sha)
+
+    def _find_stored(self, label: str, unix_ms: int, capture_id: str, source_sha: str) -> Stored | None:
+        try:
+            return find_stored(self.output_dir, label, unix_ms, capture_id, source_sha)
+        except OSError:  # an output directory that cannot be read: the write reports it
+            return None
 
     # ---- the writer stage ------------------------------------------------------------------
     def _write(self, job: WriteJob) -> None:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import time
+from concurrent.futures import ThreadPoolExecutor
 
 import imagecodecs
 import numpy as np
 import pytest
 
 from encoder_worker import spool
-from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
+from encoder_worker.encode import EncodeError, EncoderSettings, encode_frame, encode_hashing, stored_event
 from fgc_common.schemas import store
 
 from .helpers import asymmetric, djxl_decode, needs_djxl
@@ -142,3 +145,37 @@ def test_the_encode_start_comes_from_the_injected_wall_clock_and_is_announced():
     data = stored_event(frame, enc, "/data/cam1/1797130000123.jxl", None)
     store().validate_data("fgc.image.stored.v1", data)
     assert data["encode_started_unix_ms"] == 1_797_130_000_500
+
+
+def test_encode_hashing_gives_the_same_file_and_the_hash_of_the_source_pixels():
+    img = asymmetric(40, 56, seed=4)
+    frame = spool.parse(spool.serialize(spool.make_header("c", "cam0", img, "Mono8"), spool.pixel_bytes(img, "Mono8")))
+    settings = EncoderSettings(effort=1, thumbnail_px=16)
+    with ThreadPoolExecutor(1) as hasher:
+        enc, digest = encode_hashing(frame, settings, hasher)
+    assert digest == hashlib.sha256(spool.pixel_bytes(img, "Mono8")).hexdigest()
+    assert enc.jxl == encode_frame(frame, settings).jxl
+
+
+def test_encode_hashing_waits_for_the_hash_also_when_the_encode_fails(monkeypatch):
+    img = asymmetric(4, 6)
+    frame = spool.parse(spool.serialize(spool.make_header("c", "cam0", img, "Mono8"), spool.pixel_bytes(img, "Mono8")))
+    finished = []
+
+    class Recording(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kwargs):
+            def slow(*a):
+                time.sleep(0.2)
+                finished.append(fn(*a))
+                return finished[-1]
+
+            return super().submit(slow, *args, **kwargs)
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("libjxl refused")
+
+    monkeypatch.setattr(imagecodecs, "jpegxl_encode", refuse)
+    with Recording(1) as hasher:
+        with pytest.raises(EncodeError):
+            encode_hashing(frame, EncoderSettings(effort=1), hasher)
+        assert len(finished) == 1  # the hash had ended when the error came out (the pool still runs)

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from encoder_worker.outbox import NameTaken, find_stored, sha256, slot, store_frame, write_new
+from encoder_worker.outbox import NameTaken, find_stored, nothing_stored_at, sha256, slot, store_frame, write_new
 
 
 def builder(capture_id: str, source: str):
@@ -95,3 +95,13 @@ def test_names_run_out_only_after_many_captures(tmp_path, monkeypatch):
         store_frame(tmp_path, "cam0", 1, f"c{i}", sha256(b"%d" % i), b"%d" % i, None, builder(f"c{i}", "x"))
     with pytest.raises(NameTaken):
         store_frame(tmp_path, "cam0", 1, "c9", sha256(b"9"), b"9", None, builder("c9", "y"))
+
+
+def test_nothing_stored_at_a_name_until_a_file_holds_it(tmp_path):
+    assert nothing_stored_at(tmp_path, "cam0", 1000)
+    (tmp_path / "cam0").mkdir()
+    (tmp_path / "cam0" / "1000.jxl").write_bytes(b"x")  # a crash between the .jxl and its sidecar
+    assert not nothing_stored_at(tmp_path, "cam0", 1000)
+    (tmp_path / "cam0" / "1001.json").write_bytes(b"{}")
+    assert not nothing_stored_at(tmp_path, "cam0", 1001)
+    assert nothing_stored_at(tmp_path, "cam0", 1002)
