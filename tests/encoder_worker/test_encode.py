@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import time
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import imagecodecs
@@ -160,22 +160,33 @@ def test_encode_hashing_gives_the_same_file_and_the_hash_of_the_source_pixels():
 def test_encode_hashing_waits_for_the_hash_also_when_the_encode_fails(monkeypatch):
     img = asymmetric(4, 6)
     frame = spool.parse(spool.serialize(spool.make_header("c", "cam0", img, "Mono8"), spool.pixel_bytes(img, "Mono8")))
-    finished = []
+    release = threading.Event()
 
-    class Recording(ThreadPoolExecutor):
+    class Held(ThreadPoolExecutor):  # the hash does not end until the test says so
         def submit(self, fn, *args, **kwargs):
-            def slow(*a):
-                time.sleep(0.2)
-                finished.append(fn(*a))
-                return finished[-1]
+            def held(*a):
+                release.wait(10)
+                return fn(*a)
 
-            return super().submit(slow, *args, **kwargs)
+            return super().submit(held, *args, **kwargs)
 
     def refuse(*args, **kwargs):
         raise RuntimeError("libjxl refused")
 
     monkeypatch.setattr(imagecodecs, "jpegxl_encode", refuse)
-    with Recording(1) as hasher:
-        with pytest.raises(EncodeError):
+    outcome: list[BaseException] = []
+
+    def run() -> None:
+        try:
             encode_hashing(frame, EncoderSettings(effort=1), hasher)
-        assert len(finished) == 1  # the hash had ended when the error came out (the pool still runs)
+        except BaseException as exc:
+            outcome.append(exc)
+
+    with Held(1) as hasher:
+        runner = threading.Thread(target=run)
+        runner.start()
+        runner.join(0.3)
+        assert runner.is_alive() and not outcome, "the encode error came out while the hash still read the pixels"
+        release.set()
+        runner.join(10)
+    assert len(outcome) == 1 and isinstance(outcome[0], EncodeError)
