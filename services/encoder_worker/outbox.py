@@ -46,7 +46,7 @@ def slot(output_dir: Path, label: str, unix_ms: int, suffix: int) -> Slot:
     return Slot(base / f"{stem}.jxl", base / f"{stem}.thumb.jpg", base / f"{stem}.json", suffix)
 
 
-def sha256(data: bytes) -> str:
+def sha256(data: bytes | memoryview) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
@@ -177,6 +177,13 @@ def store_frame(
         fsync_dir(s.jxl.parent)  # once per frame: the three links are durable together
         return Stored(env, payload, s, reused=False)
     raise NameTaken(f"{label}/{unix_ms}: {MAX_SUFFIX} names taken by other captures")
+
+
+def nothing_stored_at(output_dir: Path, label: str, unix_ms: int) -> bool:
+    """True when no file holds <label>/<unix_ms> yet: then find_stored would find nothing, whatever the
+    pixel hash (names are taken in order), so the hash need not come first. Raises OSError like it."""
+    s = slot(output_dir, label, unix_ms, 0)
+    return not s.sidecar.exists() and not s.jxl.exists()
 
 
 def find_stored(output_dir: Path, label: str, unix_ms: int, capture_id: str, source_sha256: str) -> Stored | None:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import imagecodecs
 import numpy as np
 import pytest
 
 from encoder_worker import spool
-from encoder_worker.encode import EncoderSettings, encode_frame, stored_event
+from encoder_worker.encode import EncodeError, EncoderSettings, encode_frame, encode_hashing, stored_event
 from fgc_common.schemas import store
 
 from .helpers import asymmetric, djxl_decode, needs_djxl
@@ -142,3 +145,48 @@ def test_the_encode_start_comes_from_the_injected_wall_clock_and_is_announced():
     data = stored_event(frame, enc, "/data/cam1/1797130000123.jxl", None)
     store().validate_data("fgc.image.stored.v1", data)
     assert data["encode_started_unix_ms"] == 1_797_130_000_500
+
+
+def test_encode_hashing_gives_the_same_file_and_the_hash_of_the_source_pixels():
+    img = asymmetric(40, 56, seed=4)
+    frame = spool.parse(spool.serialize(spool.make_header("c", "cam0", img, "Mono8"), spool.pixel_bytes(img, "Mono8")))
+    settings = EncoderSettings(effort=1, thumbnail_px=16)
+    with ThreadPoolExecutor(1) as hasher:
+        enc, digest = encode_hashing(frame, settings, hasher)
+    assert digest == hashlib.sha256(spool.pixel_bytes(img, "Mono8")).hexdigest()
+    assert enc.jxl == encode_frame(frame, settings).jxl
+
+
+def test_encode_hashing_waits_for_the_hash_also_when_the_encode_fails(monkeypatch):
+    img = asymmetric(4, 6)
+    frame = spool.parse(spool.serialize(spool.make_header("c", "cam0", img, "Mono8"), spool.pixel_bytes(img, "Mono8")))
+    release = threading.Event()
+
+    class Held(ThreadPoolExecutor):  # the hash does not end until the test says so
+        def submit(self, fn, *args, **kwargs):
+            def held(*a):
+                release.wait(10)
+                return fn(*a)
+
+            return super().submit(held, *args, **kwargs)
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("libjxl refused")
+
+    monkeypatch.setattr(imagecodecs, "jpegxl_encode", refuse)
+    outcome: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            encode_hashing(frame, EncoderSettings(effort=1), hasher)
+        except BaseException as exc:
+            outcome.append(exc)
+
+    with Held(1) as hasher:
+        runner = threading.Thread(target=run)
+        runner.start()
+        runner.join(0.3)
+        assert runner.is_alive() and not outcome, "the encode error came out while the hash still read the pixels"
+        release.set()
+        runner.join(10)
+    assert len(outcome) == 1 and isinstance(outcome[0], EncodeError)
