@@ -75,6 +75,8 @@ def test_the_camera_service_accepts_the_shipped_configs(name):
         ("bad_pixel_format.toml", ['cameras[0].pixel_format = "Mono12"']),
         ("bad_width_type.toml", ['cameras[0].width = "640"']),
         ("bad_packet_size.toml", ["cameras[0].packet_size = 65000"]),
+        ("bad_stream_buffers.toml", ["[camera_service] stream_buffers = 0"]),
+        ("bad_packet_socket.toml", ['[camera_service] packet_socket = "no"']),
         ("bad_label_cmd.toml", ['cameras[0].label = "cmd"']),
         ("bad_five_cameras.toml", ["[camera_service] cameras"]),
         ("bad_no_cameras.toml", ["[camera_service]", "cameras"]),
@@ -110,6 +112,29 @@ def test_the_python_camera_service_model_rejects_what_the_cpp_rejects():
         "bad_width_type.toml",
         "bad_duplicate_label.toml",
         "bad_label_cmd.toml",
+        "bad_stream_buffers.toml",
+        "bad_packet_socket.toml",
     ):
         with pytest.raises(ConfigError):
             load_config("camera_service", CameraServiceSettings, CAMERA_ASSETS / asset)
+
+
+def test_the_camera_service_stream_keys_default_to_four_buffers_and_the_packet_socket(tmp_path):
+    """[camera_service] stream_buffers / packet_socket: the Python model and the C++ agree on defaults and range."""
+    from fgc_common.config import ConfigError, load_config
+
+    base = (CAMERA_ASSETS / "bad_stream_buffers.toml").read_text().replace("stream_buffers = 0\n", "")
+    path = tmp_path / "rig.toml"
+    path.write_text(base)
+    cfg = load_config("camera_service", CameraServiceSettings, path)
+    assert (cfg.service.stream_buffers, cfg.service.packet_socket) == (4, True)
+    for good in ("stream_buffers = 1", "stream_buffers = 64", "packet_socket = false"):
+        path.write_text(base.replace("[camera_service]\n", f"[camera_service]\n{good}\n"))
+        load_config("camera_service", CameraServiceSettings, path)
+        assert check_config(path).returncode == 0, good
+    for bad in ("stream_buffers = 65", 'stream_buffers = "2"', "packet_socket = 1"):
+        path.write_text(base.replace("[camera_service]\n", f"[camera_service]\n{bad}\n"))
+        with pytest.raises(ConfigError):
+            load_config("camera_service", CameraServiceSettings, path)
+        r = check_config(path)
+        assert r.returncode == 2 and bad.split(" =")[0] in r.stdout, r.stdout

@@ -65,6 +65,23 @@ class CameraServiceSettings(Section):
         strict=True,
         description="a trigger whose envelope time is further from now (either way) is refused: input.expired",
     )
+    stream_buffers: int = Field(
+        4,
+        ge=1,
+        le=64,
+        strict=True,
+        description="frame buffers of each camera's stream, each of the payload size; RSS grows by this x frame "
+        "per camera. A capture holds one buffer at a time, so 2 leaves one spare for a late frame; when none is "
+        "free the frame is dropped, counted as an underrun (status stats.underruns) and the capture reported "
+        "(camera.timeout)",
+    )
+    packet_socket: bool = Field(
+        True,
+        strict=True,
+        description="let Aravis receive GigE Vision stream packets on an AF_PACKET socket with a mapped ring "
+        "(about 32 MiB of RSS per camera; only with CAP_NET_RAW, else it falls back to UDP); false = always a "
+        "plain UDP socket: no ring, a little more CPU per packet",
+    )
     cameras: list[CameraSettings] = Field(min_length=1, max_length=4, description="one to four cameras")
 
     @model_validator(mode="after")

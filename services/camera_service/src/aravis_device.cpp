@@ -135,8 +135,14 @@ class AravisDevice final : public CameraDevice {
       arv_camera_gv_set_packet_size_adjustment(camera_.get(), ARV_GV_PACKET_SIZE_ADJUSTMENT_NEVER);
   }
 
-  void start_streaming(int n_buffers) override {
+  void start_streaming(const StreamOptions& options) override {
     stop_streaming();
+    // Read by arv_camera_create_stream: without a packet socket the stream uses a plain UDP socket (no
+    // mapped receive ring, ~32 MiB less per camera, one recvmsg per packet).
+    if (ARV_IS_GV_DEVICE(device_))
+      arv_gv_device_set_stream_options(ARV_GV_DEVICE(device_), options.packet_socket
+                                                                   ? ARV_GV_STREAM_OPTION_NONE
+                                                                   : ARV_GV_STREAM_OPTION_PACKET_SOCKET_DISABLED);
     GErrorHolder e;
     const guint payload = arv_camera_get_payload(camera_.get(), e.out());
     if (!e.ok()) throw DeviceError("cannot read the payload size: " + e.message());
@@ -145,7 +151,7 @@ class AravisDevice final : public CameraDevice {
     if (ARV_IS_GV_STREAM(stream_.get()))
       g_object_set(stream_.get(), "packet-resend", ARV_GV_STREAM_PACKET_RESEND_ALWAYS, "socket-buffer",
                    ARV_GV_STREAM_SOCKET_BUFFER_AUTO, nullptr);
-    for (int i = 0; i < n_buffers; ++i) arv_stream_push_buffer(stream_.get(), arv_buffer_new_allocate(payload));
+    for (int i = 0; i < options.buffers; ++i) arv_stream_push_buffer(stream_.get(), arv_buffer_new_allocate(payload));
     arv_camera_start_acquisition(camera_.get(), e.out());
     if (!e.ok()) {
       stream_.reset();

@@ -12,18 +12,18 @@
 namespace fgc {
 namespace {
 constexpr const char* kLog = "camera";
-constexpr int kStreamBuffers = 4;
 constexpr std::size_t kMaxQueuedJobs = 16;
 }  // namespace
 
 CameraWorker::CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink,
-                           Backoff backoff, SpoolQuota* quota)
+                           Backoff backoff, SpoolQuota* quota, StreamOptions stream)
     : cfg_(std::move(cfg)),
       factory_(factory),
       spool_dir_(std::move(spool_dir)),
       sink_(sink),
       backoff_(backoff),
-      quota_(quota) {
+      quota_(quota),
+      stream_(stream) {
   pixel_format_bytes(cfg_.pixel_format, bytes_per_pixel_);
   reason_ = "not connected yet";
 }
@@ -115,6 +115,7 @@ nlohmann::ordered_json CameraWorker::status_data() const {
                 {"timeouts", stats_.timeouts},
                 {"resent_packets", stats_.resent_packets},
                 {"missing_packets", stats_.missing_packets},
+                {"underruns", stats_.underruns},
                 {"reconnects", stats_.reconnects}};
   return d;
 }
@@ -141,7 +142,7 @@ bool CameraWorker::connect() {
     log::info(kLog, cfg_.label + ": opened " + info.vendor + " " + info.model + " serial " + info.serial + " at " +
                         info.address + "; applying settings");
     AppliedSettings applied = apply_settings(*dev, cfg_, cfg_.label);
-    dev->start_streaming(kStreamBuffers);
+    dev->start_streaming(stream_);
     // Online means frames arrive, not only that the control channel answers: one test frame proves the
     // stream (a camera whose GVSP never reaches us would otherwise time out every capture).
     dev->software_trigger();
@@ -185,6 +186,7 @@ void CameraWorker::go_offline(const std::string& reason, bool abandon) {
       std::lock_guard<std::mutex> lock(mutex_);
       stream_base_.resent_packets = stats_.resent_packets;
       stream_base_.missing_packets = stats_.missing_packets;
+      stream_base_.underruns = stats_.underruns;
     }
     dev_.reset();
   }
@@ -255,20 +257,25 @@ void CameraWorker::run() {
   }
 }
 
-void CameraWorker::update_stream_stats() {
-  if (!dev_) return;
+std::uint64_t CameraWorker::update_stream_stats() {
+  if (!dev_) return 0;
   const StreamStats s = dev_->stream_stats();
   std::lock_guard<std::mutex> lock(mutex_);
   const auto resent = stream_base_.resent_packets + s.resent_packets;
   const auto missing = stream_base_.missing_packets + s.missing_packets;
-  if (resent != stats_.resent_packets || missing != stats_.missing_packets) dirty_ = true;
+  const auto underruns = stream_base_.underruns + s.underruns;
+  if (resent != stats_.resent_packets || missing != stats_.missing_packets || underruns != stats_.underruns)
+    dirty_ = true;
   stats_.resent_packets = resent;
   stats_.missing_packets = missing;
+  stats_.underruns = underruns;
+  return s.underruns;
 }
 
 void CameraWorker::capture(const Trigger& t) {
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
+  const std::uint64_t underruns_before = update_stream_stats();
   try {
     const int stale = dev_->flush_stale_buffers();
     if (stale > 0) log::debug(kLog, cfg_.label + ": dropped " + std::to_string(stale) + " stale buffer(s)");
@@ -298,7 +305,7 @@ void CameraWorker::capture(const Trigger& t) {
     go_offline(std::string("stream failed: ") + e.what(), true);
     return;
   }
-  update_stream_stats();
+  const std::uint64_t underruns = update_stream_stats() - underruns_before;
   dirty_ = true;
   const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(clock::now() - t0).count();
   if (st == FrameStatus::timeout && stopping_) {  // interrupted by a stop: no probe of a camera that may be gone
@@ -310,8 +317,14 @@ void CameraWorker::capture(const Trigger& t) {
       std::lock_guard<std::mutex> lock(mutex_);
       ++stats_.timeouts;
     }
-    report(error_code::kCameraTimeout, "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms",
-           t.capture_id);
+    // A frame that found no free buffer was dropped by the stream: say so, it is the config's to fix.
+    const std::string underrun_note =
+        underruns == 0 ? std::string()
+                       : "; the stream dropped " + std::to_string(underruns) +
+                             " frame(s) with no free buffer (underrun: raise camera_service.stream_buffers from " +
+                             std::to_string(stream_.buffers) + ")";
+    report(error_code::kCameraTimeout,
+           "no frame within " + std::to_string(cfg_.frame_timeout_ms) + " ms" + underrun_note, t.capture_id);
     // A timeout may mean the camera is gone: probe the control channel before the next capture.
     try {
       dev_->probe();

@@ -34,14 +34,16 @@ struct Backoff {
 };
 
 struct CameraStats {
-  std::uint64_t frames = 0, incomplete = 0, timeouts = 0, resent_packets = 0, missing_packets = 0, reconnects = 0;
+  std::uint64_t frames = 0, incomplete = 0, timeouts = 0, resent_packets = 0, missing_packets = 0, reconnects = 0,
+                underruns = 0;
 };
 
 class CameraWorker final : public CaptureTarget {
  public:
-  // quota: the spool's byte quota shared by every camera (nullptr: none).
+  // quota: the spool's byte quota shared by every camera (nullptr: none); stream: [camera_service]
+  // stream_buffers and packet_socket.
   CameraWorker(CameraConfig cfg, DeviceFactory& factory, std::string spool_dir, EventSink& sink, Backoff backoff = {},
-               SpoolQuota* quota = nullptr);
+               SpoolQuota* quota = nullptr, StreamOptions stream = {});
   ~CameraWorker() override;
   CameraWorker(const CameraWorker&) = delete;
   CameraWorker& operator=(const CameraWorker&) = delete;
@@ -74,7 +76,8 @@ class CameraWorker final : public CaptureTarget {
   void go_offline(const std::string& reason, bool abandon);
   void capture(const Trigger& t);
   void handle_frame(const Trigger& t, const FrameView& v);
-  void update_stream_stats();
+  // Folds the stream's counters into stats_; returns the underruns of this stream so far.
+  std::uint64_t update_stream_stats();
   void publish_status();
   void sleep_interruptible(std::int64_t ms);
   // wait_frame in slices, so that a stop request never waits for a whole frame timeout.
@@ -88,6 +91,7 @@ class CameraWorker final : public CaptureTarget {
   EventSink& sink_;
   Backoff backoff_;
   SpoolQuota* quota_;
+  StreamOptions stream_;
   int bytes_per_pixel_ = 1;
 
   std::unique_ptr<CameraDevice> dev_;  // used by the worker thread only

@@ -18,8 +18,8 @@ extern char** environ;
 namespace fgc {
 namespace {
 
-const std::set<std::string> kServiceKeys = {"spool_dir", "schema_dir", "spool_max_bytes", "trigger_max_age_ms",
-                                            "cameras"};
+const std::set<std::string> kServiceKeys = {"spool_dir",      "schema_dir",    "spool_max_bytes", "trigger_max_age_ms",
+                                            "stream_buffers", "packet_socket", "cameras"};
 const std::set<std::string> kCameraKeys = {"label",   "device_id",   "pixel_format",       "width",
                                            "height",  "offset_x",    "offset_y",           "exposure_us",
                                            "gain_db", "packet_size", "inter_packet_delay", "frame_timeout_ms"};
@@ -39,7 +39,9 @@ const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME",
                                         "FGC_CAMERA_SERVICE__SPOOL_DIR",
                                         "FGC_CAMERA_SERVICE__SCHEMA_DIR",
                                         "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES",
-                                        "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"};
+                                        "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS",
+                                        "FGC_CAMERA_SERVICE__STREAM_BUFFERS",
+                                        "FGC_CAMERA_SERVICE__PACKET_SOCKET"};
 
 std::string show(const toml::value& v) {
   std::ostringstream os;
@@ -119,6 +121,15 @@ std::int64_t env_int(const Env& env, const std::string& name, std::int64_t lo, s
   if (text.empty() || *end != '\0' || errno != 0 || x < lo || x > hi)
     bad(name, '"' + text + '"', "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
   return x;
+}
+
+// pydantic's lax booleans for an environment string, as the Python services read FGC_* variables.
+bool env_bool(const Env& env, const std::string& name) {
+  std::string text = env.at(name);
+  for (auto& ch : text) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  if (text == "1" || text == "true" || text == "t" || text == "yes" || text == "y" || text == "on") return true;
+  if (text == "0" || text == "false" || text == "f" || text == "no" || text == "n" || text == "off") return false;
+  bad(name, '"' + env.at(name) + '"', "must be true or false");
 }
 
 std::string absolute_path(const std::string& p) {
@@ -286,6 +297,17 @@ Config build(const toml::value& root, const Env& env) {
   if (env.count("FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"))
     cfg.trigger_max_age_ms = env_int(env, "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS", 100, 3600000);
 
+  if (const auto* x = get(svc, "stream_buffers"))
+    cfg.stream_buffers = static_cast<int>(as_int(*x, "camera_service.stream_buffers", 1, 64));
+  if (env.count("FGC_CAMERA_SERVICE__STREAM_BUFFERS"))
+    cfg.stream_buffers = static_cast<int>(env_int(env, "FGC_CAMERA_SERVICE__STREAM_BUFFERS", 1, 64));
+  if (const auto* x = get(svc, "packet_socket")) {
+    if (!x->is_boolean()) bad("camera_service.packet_socket", show(*x), "must be true or false");
+    cfg.packet_socket = x->as_boolean();
+  }
+  if (env.count("FGC_CAMERA_SERVICE__PACKET_SOCKET"))
+    cfg.packet_socket = env_bool(env, "FGC_CAMERA_SERVICE__PACKET_SOCKET");
+
   const toml::value* cams = get(svc, "cameras");
   if (cams == nullptr)
     throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
@@ -384,6 +406,8 @@ nlohmann::json config_to_json(const Config& cfg) {
             {"schema_dir", cfg.schema_dir},
             {"spool_max_bytes", cfg.spool_max_bytes},
             {"trigger_max_age_ms", cfg.trigger_max_age_ms},
+            {"stream_buffers", cfg.stream_buffers},
+            {"packet_socket", cfg.packet_socket},
             {"cameras", cams}}}};
 }
 

@@ -54,6 +54,10 @@ struct Config {
   std::int64_t spool_max_bytes = std::int64_t{1} << 30;  // 1 GiB; a frame beyond it is refused (spool.full)
   // a trigger whose envelope time is further from now (either way) is refused: the registry's expiry
   std::int64_t trigger_max_age_ms = std::int64_t{registry::event::kCameraTrigger.expiry_s} * 1000;
+  // Memory per camera (docs/performance.md, target 5): stream_buffers x the frame's payload, plus Aravis'
+  // AF_PACKET receive ring (~32 MiB) when packet_socket is on and the process has CAP_NET_RAW.
+  int stream_buffers = 4;
+  bool packet_socket = true;
   std::vector<CameraConfig> cameras;
 };
 

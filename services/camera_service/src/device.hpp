@@ -34,6 +34,13 @@ struct FrameView {
   std::uint64_t frame_id = 0, device_timestamp_ns = 0, system_timestamp_ns = 0;
 };
 
+// How a stream is received (docs/performance.md, target 5: each buffer is one payload of RSS).
+struct StreamOptions {
+  int buffers = 4;            // frame buffers queued on the stream
+  bool packet_socket = true;  // GigE Vision: Aravis may use an AF_PACKET socket with a mapped ring
+};
+
+// underruns: frames the stream dropped because no buffer was free (Aravis' n_underruns).
 struct StreamStats {
   std::uint64_t resent_packets = 0, missing_packets = 0, completed = 0, failures = 0, underruns = 0;
 };
@@ -54,8 +61,8 @@ class CameraDevice {
 
   // GigE Vision transport: pin the packet size (no automatic negotiation) before streaming.
   virtual void disable_packet_size_negotiation() = 0;
-  // Creates the stream with n buffers of the current payload size and starts acquisition.
-  virtual void start_streaming(int n_buffers) = 0;
+  // Creates the stream with options.buffers buffers of the current payload size and starts acquisition.
+  virtual void start_streaming(const StreamOptions& options) = 0;
   virtual void stop_streaming() = 0;
   // Re-queues any buffer already waiting (a late frame of an earlier trigger must not answer this one).
   virtual int flush_stale_buffers() = 0;

@@ -44,7 +44,8 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
 
   std::vector<CaptureTarget*> targets;
   for (const auto& c : cfg_.cameras) {
-    workers_.push_back(std::make_unique<CameraWorker>(c, *factory_, cfg_.spool_dir, *this, Backoff{}, quota_.get()));
+    workers_.push_back(std::make_unique<CameraWorker>(c, *factory_, cfg_.spool_dir, *this, Backoff{}, quota_.get(),
+                                                      StreamOptions{cfg_.stream_buffers, cfg_.packet_socket}));
     targets.push_back(workers_.back().get());
   }
   // Capture ids taken survive a restart (a replayed trigger must not overwrite an image): a small file,

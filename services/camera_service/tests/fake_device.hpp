@@ -77,9 +77,10 @@ class FakeDevice : public CameraDevice {
     log.push_back(n + "()");
   }
   void disable_packet_size_negotiation() override { log.push_back("no-packet-size-negotiation"); }
-  void start_streaming(int) override {
+  void start_streaming(const StreamOptions& options) override {
     check_alive();
     log.push_back("start");
+    started_with = options;
     test_frame_pending = true;
   }
   void stop_streaming() override {}
@@ -89,6 +90,7 @@ class FakeDevice : public CameraDevice {
     if (trigger_hang_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(trigger_hang_ms.load()));
     check_alive();
     ++triggers;
+    underruns += underruns_per_trigger.load();
   }
   FrameStatus wait_frame(std::int64_t, const std::function<void(const FrameView&)>& use) override {
     check_alive();
@@ -113,7 +115,7 @@ class FakeDevice : public CameraDevice {
     use(v);
     return f.status;
   }
-  StreamStats stream_stats() override { return {3, 1, 0, 0, 0}; }
+  StreamStats stream_stats() override { return {3, 1, 0, 0, underruns.load()}; }
   void probe() override {
     ++probes;
     check_alive();
@@ -135,7 +137,10 @@ class FakeDevice : public CameraDevice {
   std::deque<ScriptedFrame> frames;
   std::atomic<int> triggers{0};  // read by the test thread while the worker triggers
   int probes = 0;
-  bool silent_stream = false;  // the test frame after start_streaming never arrives
+  StreamOptions started_with{0, false};                 // what the worker asked start_streaming for
+  std::atomic<std::uint64_t> underruns{0};              // the stream's underrun counter
+  std::atomic<std::uint64_t> underruns_per_trigger{0};  // frames each trigger loses for want of a buffer
+  bool silent_stream = false;                           // the test frame after start_streaming never arrives
   bool test_frame_pending = false;
   std::atomic<bool> dead{false};
   std::atomic<int> trigger_hang_ms{

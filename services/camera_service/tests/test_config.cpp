@@ -34,6 +34,8 @@ TEST(Config, GoodFileParsesEveryKey) {
   EXPECT_EQ(cfg.log_format, "json");
   EXPECT_EQ(cfg.spool_dir, (std::filesystem::current_path() / "run/spool-test").string());
   EXPECT_EQ(cfg.schema_dir, "/opt/fgc/schemas");
+  EXPECT_EQ(cfg.stream_buffers, 2);
+  EXPECT_FALSE(cfg.packet_socket);
   ASSERT_EQ(cfg.cameras.size(), 2u);
   const auto& a = cfg.cameras[0];
   EXPECT_EQ(a.label, "left");
@@ -117,6 +119,8 @@ INSTANTIATE_TEST_SUITE_P(
                       BadCase{"bad_duplicate_label.toml", "cameras[1].label", "duplicate"},
                       BadCase{"bad_width_type.toml", "width", "\"640\""},
                       BadCase{"bad_packet_size.toml", "packet_size", "65000"},
+                      BadCase{"bad_stream_buffers.toml", "camera_service.stream_buffers = 0", "[1, 64]"},
+                      BadCase{"bad_packet_socket.toml", "camera_service.packet_socket = \"no\"", "true or false"},
                       BadCase{"bad_five_cameras.toml", "camera_service.cameras", "1 to 4"},
                       BadCase{"bad_syntax.toml", "syntax", "TOML"},
                       BadCase{"bad_no_cameras.toml", "camera_service.cameras", "required"},
@@ -198,4 +202,57 @@ TEST(Config, ClientCertificateNeedsItsKeyAndTls) {
   const std::string ok = "tls_ca = \"" + (d.path / "c.crt").string() + "\"\ntls_cert = \"" +
                          (d.path / "c.crt").string() + "\"\ntls_key = \"" + (d.path / "c.crt").string() + "\"";
   EXPECT_EQ(fgc::load_config_text(minimal(ok), {}).broker_tls_key, (d.path / "c.crt").string());
+}
+
+namespace {
+std::string service_error(const std::string& service_lines, const fgc::Env& env = {}) {
+  std::string text = minimal("");
+  text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\n" + service_lines + "\n");
+  try {
+    fgc::load_config_text(text, env);
+  } catch (const fgc::ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+}  // namespace
+
+TEST(Config, StreamBuffersAndPacketSocketDefaultToTodaysReceive) {
+  const auto cfg = fgc::load_config_text(minimal(""), {});
+  EXPECT_EQ(cfg.stream_buffers, 4);
+  EXPECT_TRUE(cfg.packet_socket);
+  EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["stream_buffers"], 4);
+  EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["packet_socket"], true);
+}
+
+TEST(Config, StreamBuffersRangeIsOneTo64) {
+  std::string text = minimal("");
+  text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\nstream_buffers = 64\n");
+  EXPECT_EQ(fgc::load_config_text(text, {}).stream_buffers, 64);
+  for (const char* bad : {"stream_buffers = 0", "stream_buffers = 65", "stream_buffers = -1", "stream_buffers = 2.0",
+                          "stream_buffers = \"2\""}) {
+    const std::string msg = service_error(bad);
+    EXPECT_NE(msg.find("camera_service.stream_buffers"), std::string::npos) << bad << ": " << msg;
+  }
+  EXPECT_NE(service_error("stream_buffers = 65").find("[1, 64]"), std::string::npos);
+}
+
+TEST(Config, PacketSocketIsABoolean) {
+  std::string text = minimal("");
+  text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\npacket_socket = false\n");
+  EXPECT_FALSE(fgc::load_config_text(text, {}).packet_socket);
+  for (const char* bad : {"packet_socket = 0", "packet_socket = \"false\""})
+    EXPECT_NE(service_error(bad).find("camera_service.packet_socket"), std::string::npos) << bad;
+}
+
+TEST(Config, StreamKeysHaveEnvironmentOverrides) {
+  const auto cfg = fgc::load_config_text(
+      minimal(""), {{"FGC_CAMERA_SERVICE__STREAM_BUFFERS", "3"}, {"FGC_CAMERA_SERVICE__PACKET_SOCKET", "False"}});
+  EXPECT_EQ(cfg.stream_buffers, 3);
+  EXPECT_FALSE(cfg.packet_socket);
+  EXPECT_TRUE(fgc::load_config_text(minimal(""), {{"FGC_CAMERA_SERVICE__PACKET_SOCKET", "1"}}).packet_socket);
+  const std::string range = service_error("", {{"FGC_CAMERA_SERVICE__STREAM_BUFFERS", "100"}});
+  EXPECT_NE(range.find("FGC_CAMERA_SERVICE__STREAM_BUFFERS"), std::string::npos) << range;
+  const std::string word = service_error("", {{"FGC_CAMERA_SERVICE__PACKET_SOCKET", "maybe"}});
+  EXPECT_NE(word.find("FGC_CAMERA_SERVICE__PACKET_SOCKET = \"maybe\""), std::string::npos) << word;
 }

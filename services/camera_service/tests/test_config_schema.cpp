@@ -47,5 +47,12 @@ TEST(ConfigSchema, TypesAndRangesComeFromThePythonModels) {
   EXPECT_NE(joined(problems_of(std::string(kCamera) + "[camera_service.extra]\n")).find("'extra'"), std::string::npos);
   EXPECT_NE(joined(problems_of("[camera_service]\nspool_max_bytes = 0\ncameras = []\n")).find("spool_max_bytes = 0"),
             std::string::npos);
+  const std::string stream = joined(problems_of("[camera_service]\nstream_buffers = 65\npacket_socket = \"yes\"\n" +
+                                                std::string(kCamera).substr(17)));
+  EXPECT_NE(stream.find("stream_buffers = 65"), std::string::npos) << stream;
+  EXPECT_NE(stream.find("packet_socket = \"yes\""), std::string::npos) << stream;
+  EXPECT_EQ(joined(problems_of("[camera_service]\nstream_buffers = 2\npacket_socket = false\n" +
+                               std::string(kCamera).substr(17))),
+            "");
   EXPECT_FALSE(problems_of("[rig]\n").empty());  // no [camera_service]: its cameras are required
 }

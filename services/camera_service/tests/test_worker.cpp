@@ -265,3 +265,59 @@ TEST_F(WorkerTest, StopWithinLeavesAThreadStuckInTheDeviceBehind) {
   // the detached thread still uses the worker: keep it alive until the call returns and the thread ends
   EXPECT_TRUE(eventually([&] { return w.status_data()["reason"] == "service stopped"; }, 5000));
 }
+
+TEST_F(WorkerTest, StreamIsStartedWithTheConfiguredBuffersAndSocket) {
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40}, nullptr, fgc::StreamOptions{2, false});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    EXPECT_EQ(factory_.last->started_with.buffers, 2);
+    EXPECT_FALSE(factory_.last->started_with.packet_socket);
+  }
+  w.stop();
+}
+
+TEST_F(WorkerTest, FrameLostForWantOfABufferIsATimeoutNamingTheUnderrun) {
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100000}, nullptr, fgc::StreamOptions{1, true});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  {
+    std::lock_guard<std::mutex> l(factory_.m);
+    factory_.last->underruns_per_trigger = 1;  // the stream had no free buffer when the frame came
+  }
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("starved"), &why)) << why;
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return !sink_.errors.empty();
+  }));
+  w.stop();
+  std::lock_guard<std::mutex> l(sink_.m);
+  const auto& e = sink_.errors.front();
+  EXPECT_EQ(e["code"], "camera.timeout");
+  EXPECT_EQ(e["capture_id"], "starved");
+  const std::string message = e["message"];
+  EXPECT_NE(message.find("dropped 1 frame(s) with no free buffer"), std::string::npos) << message;
+  EXPECT_NE(message.find("camera_service.stream_buffers from 1"), std::string::npos) << message;
+  EXPECT_EQ(w.status_data()["stats"]["underruns"], 1);
+  EXPECT_EQ(w.status_data()["stats"]["timeouts"], 1);
+}
+
+TEST_F(WorkerTest, TimeoutWithoutUnderrunDoesNotBlameTheBuffers) {
+  fgc::CameraWorker w(cfg_, factory_, dir_.string(), sink_, {10, 40, 100000});
+  w.start();
+  ASSERT_TRUE(eventually([&] { return w.online(); }));
+  std::string why;
+  ASSERT_TRUE(w.submit(trig("late"), &why)) << why;
+  ASSERT_TRUE(eventually([&] {
+    std::lock_guard<std::mutex> l(sink_.m);
+    return !sink_.errors.empty();
+  }));
+  w.stop();
+  std::lock_guard<std::mutex> l(sink_.m);
+  const std::string message = sink_.errors.front()["message"];
+  EXPECT_EQ(sink_.errors.front()["code"], "camera.timeout");
+  EXPECT_EQ(message.find("underrun"), std::string::npos) << message;
+  EXPECT_EQ(w.status_data()["stats"]["underruns"], 0);
+}
