@@ -207,7 +207,8 @@ class CameraRig:
 
 @pytest.fixture
 def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):
-    """camera_rig(formats, width=..., height=..., loss_per_thousand=0, first=11) -> CameraRig, all online."""
+    """camera_rig(formats, width=..., height=..., loss_per_thousand=0, first=11, service={...}) -> CameraRig, all
+    online; `service` holds extra [camera_service] keys, any other keyword goes into every camera's table."""
     if not BINARY.exists():
         pytest.skip(f"{BINARY} not built (cmake --build build/camera_service)")
 
@@ -217,6 +218,7 @@ def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):
         height: int = 480,
         loss_per_thousand: int = 0,
         first: int = 11,
+        service: dict[str, Any] | None = None,
         **camera_extra: Any,
     ) -> CameraRig:
         cams = fake_cameras(len(formats), first=first, loss_per_thousand=loss_per_thousand)
@@ -224,7 +226,7 @@ def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):
             camera_entry(f"cam{i}", c.host, fmt, width, height, **camera_extra)
             for i, (c, fmt) in enumerate(zip(cams, formats))
         ]
-        config = rig_config(camera_service={"cameras": entries}, logging={"level": "INFO", "format": "text"})
+        config = rig_config(camera_service={**(service or {}), "cameras": entries}, logging={"level": "INFO", "format": "text"})
         spool = tmp_path / "run" / "spool"
         rig = CameraRig(cams, config, spool, probe, stack(config), entries, schemas)
         rig.start_service()
