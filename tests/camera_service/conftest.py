@@ -226,7 +226,9 @@ def camera_rig(fake_cameras, rig_config, stack, probe, schemas, tmp_path):
             camera_entry(f"cam{i}", c.host, fmt, width, height, **camera_extra)
             for i, (c, fmt) in enumerate(zip(cams, formats))
         ]
-        config = rig_config(camera_service={**(service or {}), "cameras": entries}, logging={"level": "INFO", "format": "text"})
+        config = rig_config(
+            camera_service={**(service or {}), "cameras": entries}, logging={"level": "INFO", "format": "text"}
+        )
         spool = tmp_path / "run" / "spool"
         rig = CameraRig(cams, config, spool, probe, stack(config), entries, schemas)
         rig.start_service()
