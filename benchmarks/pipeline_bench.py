@@ -5,7 +5,9 @@ Mono8, Mono8, Mono16, RGB8 as config/sim.toml), the C++ camera-service (spool on
 encoder-workers (lossless effort 3, output on disk).
   camera    the camera-service alone (this client deletes each spool file when its frame event comes):
             trigger -> frame event per camera, frames/s with two captures in flight, its memory against
-            its stream buffers (4 per camera) x frame size
+            its stream buffers (4 per camera) x frame size; then restarted with the leaner streams of
+            LEAN ([camera_service] stream_buffers = 2, with and without the packet socket) for a few
+            captures each: its memory again, and the frames each delivered
   captures  one trigger at a time, as the scheduler sends them: trigger -> the capture's last CamEvent,
             and per frame trigger -> frame in spool -> encode start -> stored -> announced from the events'
             own timestamps; held against the target's bound, 1.2 x (slowest camera delivery + the capture's
@@ -45,7 +47,12 @@ from _stats import fmt_summary, summary
 FORMATS = ["Mono8", "Mono8", "Mono16", "RGB8"]
 BYTES_PER_PIXEL = {"Mono8": 1, "Mono16": 2, "RGB8": 3}
 SIDE = 2048
-STREAM_BUFFERS = 4  # kStreamBuffers, services/camera_service/src/camera_worker.cpp
+STREAM_BUFFERS = 4  # the default of [camera_service] stream_buffers
+# leaner streams: two buffers a camera, without and with Aravis' packet ring
+LEAN = {
+    "lean": {"stream_buffers": 2, "packet_socket": False},
+    "lean_ring": {"stream_buffers": 2, "packet_socket": True},
+}
 RING_MIB = 32  # Aravis GV stream packet-socket ring per camera (measured in /proc/<pid>/smaps: socket:[...])
 BASE_MIB = 15  # the service with no camera: code, libraries, heap
 LABELS = [f"cam{i}" for i in range(4)]
@@ -122,6 +129,50 @@ def camera_phase(bus: BenchClient, pid: int, triggers: int, seconds: float) -> d
         "rss_idle": rss_idle,
         "rss_after": memory_mib(pid),
         "errors": len(bus.of("fgc.error.v1")),
+    }
+
+
+def lean_phase(bus: BenchClient, stack: Stack, captures: int, prefix: str = "lean") -> dict:
+    """The camera-service restarted with a leaner stream: a few captures, then its memory."""
+    since = time.time() * 1000
+    proc = stack.start("camera_service")
+    bus.wait(
+        lambda: (
+            {
+                m.data["label"]
+                for m in bus.by_type.get("fgc.camera.status.v1", [])
+                if m.data["online"] and m.wall_ms >= since
+            }
+            >= set(LABELS)
+        ),
+        60,
+        f"4 cameras online ({prefix})",
+    )
+
+    def drain(m: Msg) -> None:
+        if m.type == "fgc.camera.frame.v1":
+            try:
+                os.unlink(m.data["spool_path"])
+            except OSError:
+                pass
+
+    bus.hooks.append(drain)
+    for i in range(captures):
+        cid = f"{prefix}-{i}"
+        trigger(bus, cid)
+        bus.wait(lambda: finished(bus, cid, "fgc.camera.frame.v1"), 15, f"frames of {cid}")
+    bus.hooks.remove(drain)
+    frames = sum(1 for m in bus.of("fgc.camera.frame.v1") if m.data["capture_id"].startswith(prefix + "-"))
+    errors = [m.data for m in bus.of("fgc.error.v1") if str(m.data.get("capture_id", "")).startswith(prefix + "-")]
+    codes: dict[str, int] = {}
+    for e in errors:
+        codes[e["code"]] = codes.get(e["code"], 0) + 1
+    return {
+        "captures": captures,
+        "frames": frames,
+        "errors": len(errors),
+        "error_codes": codes,
+        "rss": memory_mib(proc.pid),
     }
 
 
@@ -281,6 +332,22 @@ def main() -> None:
             for p in spool_dir.glob("*.frame"):  # the ceiling's backlog: not part of the next phase
                 p.unlink()
         results["camera"]["rss_end"] = memory_mib(cam_proc.pid)
+        stack.stop("camera_service")
+        for name, keys in LEAN.items():
+            lean_config = rig_config(
+                work / name,
+                broker,
+                camera_service={
+                    **keys,
+                    "spool_dir": str(spool_dir),
+                    "cameras": camera_tables([c.host for c in cams], FORMATS, SIDE, SIDE),
+                },
+            )
+            lean = Stack(lean_config, work / f"logs-{name}")
+            try:
+                results[f"camera_{name}"] = lean_phase(bus, lean, scaled(5, args.scale, 3), prefix=name)
+            finally:
+                lean.stop_all()
     finally:
         bus.close()
         second.stop_all()
@@ -322,6 +389,33 @@ def report(rep: Report, r: dict) -> None:
         end["rss"] / expected,
         note=f"anon {end['anon']:.0f} (buffers), file {end['file']:.0f} (rings, code)",
     )
+    for name, keys in LEAN.items():
+        lean = r.get(f"camera_{name}")
+        if lean is None:
+            continue
+        lr, nb, ps = lean["rss"], keys["stream_buffers"], keys["packet_socket"]
+        # without the packet socket there is no ring: the packets wait in a UDP socket's kernel buffer,
+        # which is not this process's RSS
+        ring = RING_MIB if ps else 0
+        lean_expected = BASE_MIB + len(LABELS) * ring + nb * payload
+        codes = ", ".join(f"{k} {v}" for k, v in lean["error_codes"].items()) or "none"
+        print(
+            f"  stream_buffers = {nb}, packet_socket = {str(ps).lower()}: {lean['frames']} of "
+            f"{lean['captures'] * len(LABELS)} frames, errors: {codes}; RSS {lr['rss']} MiB (anonymous "
+            f"{lr['anon']}, file-backed {lr['file']}) against {BASE_MIB} MiB + {len(LABELS)} x {ring} MiB rings + "
+            f"{nb} x {payload:.0f} MiB = {lean_expected:.0f} MiB"
+        )
+        rep.add(
+            f"memory.camera_service.rss_{name}",
+            f"camera-service RSS, stream_buffers={nb}, packet_socket={str(ps).lower()}",
+            lr["rss"],
+            "MiB",
+            5,
+            f"{BASE_MIB}+4x{ring}+{nb}x{payload:.0f} = {lean_expected:.0f} MiB",
+            lr["rss"] / lean_expected,
+            note=f"{lean['frames']}/{lean['captures'] * len(LABELS)} frames whole, {lean['errors']} reported lost; "
+            f"anon {lr['anon']:.0f}, file {lr['file']:.0f}",
+        )
     for w in (1, 2):
         x = r[f"workers_{w}"]
         e, b, q = x["e2e"], x["bound"], x["ratio"]
