@@ -187,12 +187,14 @@ def capture_phase(bus: BenchClient, workers: int, captures: int) -> dict:
     stored = by_capture([m for m in bus.of("fgc.image.stored.v1") if m.data["capture_id"] in sent])
     stages = {k: [] for k in ("delivery", "queue", "encode_write", "announce")}
     e2e, bounds, ratios, per_format = [], [], [], {}
+    split_ratios = []  # against the bound of the split the broker made: each worker's own encode time
     for cid, t0 in sent.items():
         spool_at = {f.data["label"]: envelope_ms(f) for f in frames.get(cid, [])}
         cams = stored.get(cid, [])
         if len(cams) < len(LABELS):
             continue
         busy = []
+        per_worker: dict[str, float] = {}
         for s in cams:
             d, lb = s.data, s.data["label"]
             start = d.get("encode_started_unix_ms")
@@ -203,18 +205,22 @@ def capture_phase(bus: BenchClient, workers: int, captures: int) -> dict:
                 stages["queue"].append(start - spool_at.get(lb, float("nan")))
                 stages["encode_write"].append(stored_at - start)
                 busy.append(stored_at - start)
+                per_worker[d.get("worker", "?")] = per_worker.get(d.get("worker", "?"), 0.0) + stored_at - start
                 per_format.setdefault(d["source_pixel_format"], []).append(stored_at - start)
             stages["announce"].append(s.wall_ms - stored_at)
         last = max(s.wall_ms for s in cams) - t0
         e2e.append(last)
         if len(busy) == len(LABELS):
-            bound = max(spool_at[lb] - t0 for lb in LABELS if lb in spool_at) + sum(busy) / workers
+            slowest = max(spool_at[lb] - t0 for lb in LABELS if lb in spool_at)
+            bound = slowest + sum(busy) / workers
             bounds.append(bound)
             ratios.append(last / bound)
+            split_ratios.append(last / (slowest + max(per_worker.values())))
     return {
         "e2e": summary(e2e),
         "bound": summary(bounds),
         "ratio": summary(ratios, 3),
+        "ratio_split": summary(split_ratios, 3),
         "stages": {k: summary(v) for k, v in stages.items()},
         "encode_write_by_format": {k: summary(v) for k, v in per_format.items()},
     }
@@ -442,6 +448,18 @@ def report(rep: Report, r: dict) -> None:
             q["p99"] <= 1.2,
             f"p50 {e['p50']:.0f} ms; per-capture ratio p50 {q['p50']:.2f} p99 {q['p99']:.2f}",
         )
+        if w > 1:
+            sq = x["ratio_split"]
+            rep.add(
+                f"pipeline.w{w}.e2e_split.p99",
+                "  e2e / bound of the broker's split of the frames, p99",
+                sq["p99"],
+                "",
+                3,
+                "slowest delivery + busiest worker",
+                note=f"p50 {sq['p50']:.2f}: the frames go to the workers one by one (shared subscription), "
+                "so one worker can get the two large ones",
+            )
         for k in ("delivery", "queue", "encode_write", "announce"):
             s = x["stages"][k]
             rep.add(
