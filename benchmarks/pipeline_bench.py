@@ -86,16 +86,18 @@ def finished(bus: BenchClient, cid: str, event_type: str) -> bool:
     return len(got) + len(failed) >= len(LABELS)
 
 
+def drain_spool(m: Msg) -> None:
+    """No encoder runs in the camera phases: delete each frame as it is announced, so the spool stays empty."""
+    if m.type == "fgc.camera.frame.v1":
+        try:
+            os.unlink(m.data["spool_path"])
+        except OSError:
+            pass
+
+
 # ---- phase 1: the camera-service alone ----------------------------------------------------------------
 def camera_phase(bus: BenchClient, pid: int, triggers: int, seconds: float) -> dict:
-    def drain(m: Msg) -> None:
-        if m.type == "fgc.camera.frame.v1":
-            try:
-                os.unlink(m.data["spool_path"])
-            except OSError:
-                pass
-
-    bus.hooks.append(drain)
+    bus.hooks.append(drain_spool)
     rss_idle = memory_mib(pid)
     sent = {}
     for i in range(triggers):
@@ -120,7 +122,7 @@ def camera_phase(bus: BenchClient, pid: int, triggers: int, seconds: float) -> d
         bus.wait(lambda: finished(bus, cid, "fgc.camera.frame.v1"), 15, f"frames of {cid}")
     elapsed = time.monotonic() - t0
     frames = sum(1 for m in bus.of("fgc.camera.frame.v1") if m.data["capture_id"].startswith("tp-"))
-    bus.hooks.remove(drain)
+    bus.hooks.remove(drain_spool)
     return {
         "latency": {lb: summary(v) for lb, v in lat.items()},
         "all": summary([x for v in lat.values() for x in v]),
@@ -149,19 +151,12 @@ def lean_phase(bus: BenchClient, stack: Stack, captures: int, prefix: str = "lea
         f"4 cameras online ({prefix})",
     )
 
-    def drain(m: Msg) -> None:
-        if m.type == "fgc.camera.frame.v1":
-            try:
-                os.unlink(m.data["spool_path"])
-            except OSError:
-                pass
-
-    bus.hooks.append(drain)
+    bus.hooks.append(drain_spool)
     for i in range(captures):
         cid = f"{prefix}-{i}"
         trigger(bus, cid)
         bus.wait(lambda: finished(bus, cid, "fgc.camera.frame.v1"), 15, f"frames of {cid}")
-    bus.hooks.remove(drain)
+    bus.hooks.remove(drain_spool)
     frames = sum(1 for m in bus.of("fgc.camera.frame.v1") if m.data["capture_id"].startswith(prefix + "-"))
     errors = [m.data for m in bus.of("fgc.error.v1") if str(m.data.get("capture_id", "")).startswith(prefix + "-")]
     codes: dict[str, int] = {}
