@@ -207,6 +207,11 @@ class UnitProcess:
         self.as_user = runs_as(
             self.user, self.argv[0], name != "camera_service", one(self.unit, "Service", "WorkingDirectory")
         )
+        if name == "camera_service" and os.geteuid() == 0:
+            # it refuses a spool it does not own, so the spool is whoever runs it: the unit's user, or root
+            # where that user cannot reach this checkout (a clone inside a 0700 directory such as mktemp's)
+            uid, gid = self.user[1:] if self.as_user else (0, 0)
+            os.chown(deployed["runtime"] / "fgc" / "spool", uid, gid)
         self.log = open(self.root / f"{name}.log", "wb")
         self.proc: subprocess.Popen | None = None
         self.messages: list[str] = []
