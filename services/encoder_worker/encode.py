@@ -7,7 +7,6 @@ and the stored pixel format names the pattern after rotation.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import time
 from collections.abc import Callable
@@ -18,6 +17,7 @@ from typing import Any
 import imagecodecs
 
 from .imaging import BAYER, bayer_after_rot90_ccw, rotate_ccw, thumbnail
+from .outbox import sha256
 from .spool import SpoolFrame
 
 log = logging.getLogger("fgc.encoder_worker.encode")
@@ -135,16 +135,12 @@ def encode_hashing(frame: SpoolFrame, settings: EncoderSettings, hasher: Executo
     libjxl keeps about one core busy, and hashing 5-12 MB costs 3-10 ms that would otherwise come on
     top. Returns (encoded, hex digest); waits for the hash also when the encode fails, so nothing
     reads the pixels once this returns."""
-    hashing = hasher.submit(_sha256, frame.pixels)
+    hashing = hasher.submit(sha256, frame.pixels)  # hashlib releases the GIL for large buffers
     try:
         enc = encode_frame(frame, settings)
     finally:
         digest = hashing.result()
     return enc, digest
-
-
-def _sha256(data: bytes | memoryview) -> str:
-    return hashlib.sha256(data).hexdigest()  # releases the GIL for large buffers
 
 
 def fmt_after(fmt: str, frame: SpoolFrame) -> str:
