@@ -31,6 +31,20 @@ if(FGC_SANITIZER_FLAGS)
   add_link_options(${FGC_SANITIZER_FLAGS})
 endif()
 
+# Hardening of the release builds (Release, RelWithDebInfo: what make build, systemd and the image run):
+# fortified libc calls (needs -O1 or more, so not in Debug), stack canaries, a read-only GOT bound at start
+# (full RELRO), a position-independent executable (ASLR for the binary itself). The sanitizer builds keep
+# their own instrumentation instead (FORTIFY and ASan intercept the same calls).
+# tests/camera_service/test_hardening.py checks the built binary with readelf.
+include(CheckPIESupported)
+check_pie_supported()
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(FGC_SANITIZE STREQUAL "" AND CMAKE_BUILD_TYPE MATCHES "^(Release|RelWithDebInfo|MinSizeRel)$")
+  # -U first: a toolchain that defines _FORTIFY_SOURCE already (Ubuntu's) would warn of a redefinition
+  add_compile_options(-U_FORTIFY_SOURCE -D_FORTIFY_SOURCE=2 -fstack-protector-strong)
+  add_link_options(-Wl,-z,relro,-z,now)
+endif()
+
 find_package(PkgConfig REQUIRED)
 # aravis-0.8.pc lists libusb-1.0 as a private requirement that Debian's libaravis-dev does not pull in;
 # so take glib from pkg-config and Aravis' header and library directly (no extra -dev package needed).
