@@ -14,7 +14,7 @@ CAMERA_SRC := services/camera_service
 SANITIZERS := address thread
 CAMERA_CXX := $(shell find $(CAMERA_SRC)/src $(CAMERA_SRC)/tests \( -name '*.cpp' -o -name '*.hpp' \) -not -path '*/generated/*' | sort)
 
-.PHONY: help setup build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-cpp test test-cpp contracts bench generate asyncapi clean \
+.PHONY: help setup lock build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-cpp test test-cpp contracts bench generate asyncapi clean \
         docker-engine base-image wheelhouse images compose-secrets compose-sim compose-rig test-compose \
         fuzz faults soak
 
@@ -30,6 +30,7 @@ help:
 	@echo "make captures  list the captures the recorder holds"
 	@echo "make lint      ruff, mypy (strict for fgc_common and the pure cores), clang-format, clang-tidy; part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras"
+	@echo "make lock      refresh the hash-locked requirements/*.txt from pyproject.toml (UPGRADE=1: newest versions)"
 	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 	@echo "make fuzz      property-based fuzzing of every consumer's handler, >= 10 000 cases each"
@@ -41,8 +42,18 @@ help:
 	@echo "make compose-secrets    (root) stage the bus credentials for the containers (part of compose-sim/-rig)"
 	@echo "make test-compose  build every image cold and warm, run the sim profile and check it (docs/deploy.md)"
 
+# What setup installs (deploy/scripts/setup.sh): `rig`, what the rig runs, for the rig's own goals alone
+# (make run, the systemd install, the operator's commands); `dev` (+ the test lock, clang, Chromium, ...)
+# for any other goal. SETUP=rig|dev overrides it.
+RIG_GOALS := run status install-systemd uninstall-systemd credentials certs client-cert trace control captures
+SETUP ?= $(if $(filter-out $(RIG_GOALS),$(or $(MAKECMDGOALS),build)),dev,rig)
 setup:
-	@bash deploy/scripts/setup.sh
+	@bash deploy/scripts/setup.sh $(SETUP)
+
+# the hash-locked requirements/*.txt from pyproject.toml's lists (needs PyPI); UPGRADE=1 moves every pin,
+# UPGRADE=numpy,fastapi those (deploy/scripts/lock.py)
+lock: setup
+	$(PY) deploy/scripts/lock.py $(if $(filter 1,$(UPGRADE)),--upgrade all,$(if $(UPGRADE),--upgrade $(UPGRADE)))
 
 build: setup
 	@if [ -f services/camera_service/CMakeLists.txt ]; then \

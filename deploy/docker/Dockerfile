@@ -46,11 +46,14 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends python3 python3-venv \
  && rm -rf /var/lib/apt/lists/*
 
-# the wheels are installed here and only the venv is copied on: the .whl files stay out of the image
+# the wheels are installed here and only the venv is copied on: the .whl files stay out of the image.
+# /wheels/requirements.txt is the hash-locked requirements/runtime.txt (deploy/scripts/wheelhouse.sh): every
+# wheel is checked against it, nothing is resolved, nothing but a wheel is accepted
 FROM python-base AS python-deps
 COPY build/wheelhouse /wheels
 RUN python3 -m venv /opt/venv \
- && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links /wheels -r /wheels/requirements.txt \
+ && /opt/venv/bin/pip install --no-cache-dir --disable-pip-version-check --no-index --find-links /wheels \
+      --require-hashes --only-binary :all: -r /wheels/requirements.txt \
  && /opt/venv/bin/pip uninstall -y -q pip
 
 FROM python-base AS python

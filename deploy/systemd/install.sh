@@ -62,8 +62,15 @@ install_tree() {
   install -D -m 0755 build/camera_service/fgc-camera-service "$PREFIX/build/camera_service/fgc-camera-service"
   find "$PREFIX" -name __pycache__ -prune -exec rm -rf {} +
   [[ -x $PREFIX/.venv/bin/python ]] || "$PYTHON" -m venv "$PREFIX/.venv"
+  # the hash-locked runtime set only (requirements/*.txt of make lock): no test packages, nothing resolved,
+  # every file checked against its hash, wheels only (no package's build code runs as root);
+  # WHEELHOUSE=DIR (make wheelhouse) installs from that directory, without the network
+  local pip=("$PREFIX/.venv/bin/pip" --disable-pip-version-check -q) locked=(--require-hashes --only-binary :all:)
+  if [[ -n ${WHEELHOUSE:-} ]]; then locked+=(--no-index --find-links "$WHEELHOUSE"); fi
+  "${pip[@]}" install "${locked[@]}" -r requirements/build.txt
+  "${pip[@]}" install "${locked[@]}" -r requirements/runtime.txt
   # editable, as in a checkout: fgc_common finds schemas/ beside services/ in PREFIX
-  "$PREFIX/.venv/bin/pip" install -q -e "$PREFIX"
+  "${pip[@]}" install --no-deps --no-build-isolation -e "$PREFIX"
 }
 
 install_all() {

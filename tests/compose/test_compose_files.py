@@ -110,9 +110,60 @@ def test_rig_profile_maps_the_serial_device_by_its_stable_name(rig):
 def test_only_the_loopback_init_has_a_capability(sim):
     init = sim["services"]["loopback-addresses"]
     assert init["cap_add"] == ["NET_ADMIN"] and init["user"] == "root" and init["restart"] == "no"
+    assert init["cap_drop"] == ["ALL"]  # NET_ADMIN alone, not Docker's default set beside it
     for name, svc in sim["services"].items():
         if name != "loopback-addresses":
             assert not svc.get("cap_add") and not svc.get("privileged") and svc.get("user") in (None, ""), name
+
+
+def profiles(sim, rig) -> dict[str, dict]:
+    return {**sim["services"], **rig["services"]}
+
+
+def test_every_container_is_confined(sim, rig):
+    """No capability (NET_RAW would sniff the host's loopback under host networking), no privilege gained
+    through exec, a read-only root, memory and process limits: for every service of both profiles."""
+    for name, svc in profiles(sim, rig).items():
+        assert svc["network_mode"] == "host", name  # stays: GigE Vision (docs/deploy.md)
+        assert svc.get("cap_drop") == ["ALL"], name
+        assert "no-new-privileges:true" in svc.get("security_opt", []), name
+        assert not any("unconfined" in o for o in svc.get("security_opt", [])), name
+        assert svc.get("read_only") is True, name
+        assert not svc.get("privileged") and not svc.get("pid") and not svc.get("ipc"), name
+        assert int(svc.get("mem_limit") or 0) > 0, f"{name}: no memory limit"
+        assert int(svc.get("pids_limit") or 0) > 0, f"{name}: no pids limit"
+        assert not svc.get("devices") or name == "motor-gateway-rig", name
+
+
+def tmpfs_mounts(svc: dict) -> dict[str, dict[str, str]]:
+    """target -> its mount options (size=1m,uid=... as a dict) of a service's tmpfs list."""
+    out = {}
+    for entry in svc.get("tmpfs") or []:
+        target, _, options = entry.partition(":")
+        out[target] = dict(o.partition("=")[::2] for o in options.split(",") if o)
+    return out
+
+
+def test_a_tmpfs_where_a_service_writes_beside_its_volumes(sim, rig):
+    """The services touch their heartbeat (FGC_HEARTBEAT_FILE of the images) and the camera-service writes
+    its moved config under /run/fgc: a small tmpfs there, owned by the services' user; nothing else is
+    writable but the volumes."""
+    heartbeat = re.search(r"FGC_HEARTBEAT_FILE=(\S+)", DOCKERFILE.read_text())
+    assert heartbeat, "the images' FGC_HEARTBEAT_FILE"
+    run_dir = str(Path(heartbeat.group(1)).parent)
+    assert run_dir == "/run/fgc"
+    for name, svc in profiles(sim, rig).items():
+        image = svc["image"].split(":")[0]
+        tmpfs = tmpfs_mounts(svc)
+        if image in ("fgc/python", "fgc/camera-service"):
+            assert run_dir in tmpfs, f"{name}: no tmpfs at {run_dir} (its heartbeat)"
+            opts = tmpfs[run_dir]
+            assert (opts.get("uid"), opts.get("gid")) == ("10001", "10001"), (name, opts)
+            assert opts.get("size"), f"{name}: an unbounded tmpfs"
+        else:
+            assert not tmpfs, f"{name} writes nothing outside its volumes: {tmpfs}"
+        for target, opts in tmpfs.items():
+            assert "exec" not in opts, (name, target)
 
 
 def test_broker_port_and_camera_addresses_come_from_variables(cli):
@@ -249,18 +300,22 @@ def test_every_image_has_a_health_check_and_a_non_root_user():
     assert "fgc-health" in final["python"] and "fgc-heartbeat-fresh" in final["camera-service"]
 
 
-# -dev packages deploy/scripts/setup.sh installs for the tests only, not for building the service
-TEST_ONLY_DEV = {"libclang-rt-14-dev"}
+def setup_packages(array: str) -> set[str]:
+    """The Debian packages of one of deploy/scripts/setup.sh's lists (RIG_PACKAGES, DEV_PACKAGES)."""
+    setup = (REPO / "deploy" / "scripts" / "setup.sh").read_text()
+    start = setup.index(f"{array}=(")
+    listed = setup[start + len(array) + 2 : setup.index("\n)", start)]
+    return {w for line in listed.splitlines() for w in line.split("#")[0].split()}
 
 
 def test_the_camera_build_stage_has_every_dev_package_setup_installs():
-    """A library the camera-service starts to link is added to setup.sh; the image's build stage must follow."""
-    setup = (REPO / "deploy" / "scripts" / "setup.sh").read_text()
-    listed = setup[setup.index("APT_PACKAGES=(") : setup.index(")", setup.index("APT_PACKAGES=("))]
-    dev = {w for line in listed.splitlines() for w in line.split("#")[0].split() if w.endswith("-dev")}
+    """A library the camera-service starts to link is added to setup.sh's rig set (make run builds the
+    service); the image's build stage must follow. The dev set's -dev packages are for the tests."""
+    dev = {p for p in setup_packages("RIG_PACKAGES") if p.endswith("-dev")}
+    assert "libaravis-dev" in dev
     build_stage = DOCKERFILE.read_text().split("AS camera-build", 1)[1].split("\nFROM ", 1)[0]
-    missing = dev - TEST_ONLY_DEV - set(build_stage.split())
-    assert not missing, f"add to the camera-build stage of {DOCKERFILE.name} (or to TEST_ONLY_DEV): {sorted(missing)}"
+    missing = dev - set(build_stage.split())
+    assert not missing, f"add to the camera-build stage of {DOCKERFILE.name}: {sorted(missing)}"
 
 
 def linter(name: str) -> str | None:
