@@ -26,14 +26,27 @@ x-build: &build
   args:
     BASE_IMAGE: ${FGC_BASE_IMAGE:-fgc/debian:bookworm}
 
+# Least privilege for every container (docs/deploy.md "Confinement"): host networking stays (GigE Vision),
+# so each process is confined instead: no capability at all (Docker's default set has NET_RAW, which on the
+# host's network could sniff the loopback MQTT CONNECTs and their passwords), no privilege gained through
+# exec (setuid, file capabilities), a read-only root file system with a tmpfs where the service writes
+# beside its volumes, and memory and process limits set per service below.
 x-service: &service
   network_mode: host
   restart: unless-stopped
   init: true # a real PID 1: signals forwarded, children reaped
   stop_grace_period: 20s
+  cap_drop: [ALL]
+  security_opt: ["no-new-privileges:true"]
+  read_only: true
   logging:
     driver: json-file
     options: { max-size: 10m, max-file: "5" }
+
+# /run/fgc: the heartbeat of the health checks (FGC_HEARTBEAT_FILE), the camera-service's moved config;
+# the credentials are mounted into it (read-only bind mounts over the tmpfs)
+x-run-tmpfs: &run-tmpfs
+  tmpfs: ["/run/fgc:size=1m,mode=0750,uid=10001,gid=10001"]
 
 # what every fgc service reads: the mounted rig TOML plus environment overrides (FGC_<TABLE>__<KEY>)
 x-fgc-env: &fgc-env
@@ -60,12 +73,15 @@ x-config-mount: &config-mount
 # one set of layers on disk). The recorder's entry builds it; the others use it as built (pull_policy never:
 # there is no registry to pull from).
 x-python: &python
-  <<: *service
+  <<: [*service, *run-tmpfs]
   image: fgc/python:${FGC_IMAGE_TAG:-dev}
   pull_policy: never
   environment: *fgc-env
   volumes:
     - *config-mount
+  # a Python service: ~50 MiB resident (docs/performance.md); the encoder-worker and the dashboard get more
+  mem_limit: 256m
+  pids_limit: 64
 
 x-broker-healthy: &broker-healthy
   broker: { condition: service_healthy }
@@ -80,6 +96,8 @@ x-fake-camera: &fake-camera
   profiles: [sim]
   image: fgc/fake-camera:${FGC_IMAGE_TAG:-dev}
   pull_policy: never # built by loopback-addresses
+  mem_limit: 128m
+  pids_limit: 32
   depends_on:
     loopback-addresses: { condition: service_completed_successfully }
 
@@ -100,6 +118,10 @@ services:
       - { source: broker_health.password, target: /run/fgc/credentials/broker_health.password }
     volumes:
       - broker-data:/var/lib/mosquitto # persistence: sessions and retained state survive a restart
+    # one thread; the queues are bounded per client (max_queued_bytes 256 MiB in deploy/mosquitto/test.conf):
+    # room for the recorder's queue full while it is away and the rest of the bus beside it
+    mem_limit: 768m
+    pids_limit: 32
 
   recorder:
     <<: *python
@@ -110,6 +132,7 @@ services:
     volumes:
       - *config-mount
       - data:/var/lib/fgc
+    mem_limit: 384m # its writer queue is bounded in bytes; SQLite's page cache beside it
 
   scheduler:
     <<: *python
@@ -135,9 +158,11 @@ services:
       - *config-mount
       - spool:/var/spool/fgc
       - data:/var/lib/fgc
+    # libjxl holds about 4 frames while it encodes: 250 MiB peak for a 2048x2048 Mono8 frame, more for RGB8
+    mem_limit: 768m
 
   camera-service:
-    <<: *service
+    <<: [*service, *run-tmpfs]
     image: fgc/camera-service:${FGC_IMAGE_TAG:-dev}
     build: { <<: *build, target: camera-service }
     depends_on:
@@ -154,6 +179,10 @@ services:
     volumes:
       - *config-mount
       - spool:/var/spool/fgc
+    # stream buffers of four cameras at full resolution: 255 MiB (docs/performance.md); a worker and the
+    # Aravis stream threads per camera
+    mem_limit: 512m
+    pids_limit: 64
 
   dashboard:
     <<: *python
@@ -185,6 +214,9 @@ services:
         source: spool
         target: /var/spool/fgc
         read_only: true
+    # full images decoded from JPEG XL on the server; the thread pool of the synchronous endpoints (40)
+    mem_limit: 512m
+    pids_limit: 128
 
   # ---- profile sim: the motor firmware simulator and four Aravis fake cameras -------------------------
   motor-sim:
@@ -202,6 +234,7 @@ services:
       timeout: 3s
       start_period: 20s
       retries: 3
+    mem_limit: 128m
 
   motor-gateway:
     <<: *motor-gateway
@@ -212,10 +245,12 @@ services:
     environment:
       <<: *fgc-env
       FGC_MOTOR_GATEWAY__PORT: socket://127.0.0.1:${FGC_MOTOR_SIM_PORT:-7001}
+    mem_limit: 128m
 
   # One-shot init: the fake cameras bind only to addresses that exist on lo (aravis #465); adding them to
   # the host's lo needs CAP_NET_ADMIN. Done here rather than by a host script so that `docker compose up`
-  # alone works, and only this short-lived container (not a camera, not a service) holds the capability.
+  # alone works, and only this short-lived container (not a camera, not a service) holds the capability:
+  # that one, added back after cap_drop ALL, and no other (root in a container has Docker's default set).
   loopback-addresses:
     <<: *service
     profiles: [sim]
@@ -224,6 +259,8 @@ services:
     restart: "no"
     user: root
     cap_add: [NET_ADMIN]
+    mem_limit: 32m
+    pids_limit: 16
     entrypoint: ["fgc-loopback-addresses", "${FGC_SIM_CAMERA_NET:-127.0.0}", "4"]
     healthcheck: { disable: true }
 
@@ -252,6 +289,7 @@ services:
       # a stable name that survives re-plugging into another USB port (docs/deploy.md: serial device)
       - ${FGC_SERIAL_DEVICE:-/dev/serial/by-id/set-FGC_SERIAL_DEVICE-in-deploy-.env}:/dev/fgc-motor
     group_add: ["${FGC_SERIAL_GROUP:-dialout}"]
+    mem_limit: 128m # the device is opened through its group (dialout): file permissions, no capability
 
 volumes:
   broker-data: {} # Mosquitto persistence (sessions, retained state)

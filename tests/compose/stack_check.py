@@ -7,14 +7,17 @@ the data volume and their CamEvents seen with mosquitto_sub (as a read-only user
 the CLI (as the operator) changes the scheduler's retained state; the encoder-worker killed is
 restarted and every frame event gets its stored image; the dashboard's /healthz; the recorder's database
 readable through a read-only mount (as the dashboard mounts it); `--scale encoder-worker=2` shares the
-frames with none lost or doubled; every health check. Tears everything down (volumes, test images,
-credentials) and prints image sizes, build times and seconds from `up` to the first capture.
+frames with none lost or doubled; every health check; every container confined (no capability even as
+root, no raw socket, no-new-privileges, a read-only root, memory and pids limits, only its own
+credentials). Tears everything down (volumes, test images, credentials) and prints image sizes, build
+times, seconds from `up` to the first capture and each container's memory and pids.
 
 usage: .venv/bin/python -m tests.compose.stack_check   (make test-compose; needs root and a Docker engine)
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -331,6 +334,73 @@ def check_health(project: Project) -> dict[str, str]:
     return status
 
 
+def exec_in(container: str, *command: str, root: bool = False) -> subprocess.CompletedProcess:
+    user = ["-u", "0"] if root else []
+    return subprocess.run(["docker", "exec", *user, container, *command], capture_output=True, text=True, timeout=30)
+
+
+def capabilities(container: str, root: bool) -> dict[str, int]:
+    """CapEff, CapBnd, NoNewPrivs of a process started in the container (as root: uid 0 inside)."""
+    done = exec_in(container, "cat", "/proc/self/status", root=root)
+    if done.returncode != 0:
+        raise CheckFailed(f"{container}: cat /proc/self/status: {done.stderr.strip()}")
+    fields = dict(line.split(":", 1) for line in done.stdout.splitlines() if ":" in line)
+    return {k: int(fields[k].strip(), 16 if k.startswith("Cap") else 10) for k in ("CapEff", "CapBnd", "NoNewPrivs")}
+
+
+RAW_SOCKET = "import socket; socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(3)); print('opened')"
+
+
+def check_confinement(project: Project) -> str:
+    """Every running container as deploy/compose.yaml confines it, seen from inside: no capability even as
+    root (so no raw socket to sniff the loopback bus), no privilege gained through exec, a root file system
+    nobody can write, its memory and pids limits in force, and only its own credentials under /run/fgc."""
+    resolved = json.loads(project.run("config", "--format", "json", timeout=60))["services"]
+    checked = []
+    for cid in project.run("ps", "-q").split():
+        info = project.inspect(cid)
+        service = info["Config"]["Labels"]["com.docker.compose.service"]
+        name = info["Name"].lstrip("/")
+        host = info["HostConfig"]
+        if "ALL" not in (host.get("CapDrop") or []) or not host.get("ReadonlyRootfs"):
+            raise CheckFailed(f"{name}: CapDrop {host.get('CapDrop')}, ReadonlyRootfs {host.get('ReadonlyRootfs')}")
+        if not host.get("Memory") or not host.get("PidsLimit"):
+            raise CheckFailed(f"{name}: no memory ({host.get('Memory')}) or pids ({host.get('PidsLimit')}) limit")
+        for root in (False, True):
+            caps = capabilities(cid, root)
+            if caps["CapEff"] or caps["CapBnd"] or caps["NoNewPrivs"] != 1:
+                raise CheckFailed(f"{name} ({'root' if root else 'its user'}): {caps}")
+            if exec_in(cid, "touch", "/probe-read-only-root", root=root).returncode == 0:
+                raise CheckFailed(f"{name}: the root file system is writable ({'root' if root else 'its user'})")
+        if info["Config"]["Image"].startswith("fgc/python:"):
+            raw = exec_in(cid, "python", "-c", RAW_SOCKET, root=True)
+            if raw.returncode == 0 or "PermissionError" not in raw.stderr:
+                raise CheckFailed(f"{name}: root opened a raw packet socket: {raw.stdout}{raw.stderr[-300:]}")
+        own = {Path(s["target"]).name for s in resolved[service].get("secrets", []) if "/run/fgc/" in s["target"]}
+        listing = exec_in(cid, "ls", "-A", "/run/fgc/credentials")
+        seen = set(listing.stdout.split()) if listing.returncode == 0 else set()
+        if seen != own:
+            raise CheckFailed(f"{name}: /run/fgc/credentials holds {sorted(seen)}, its own are {sorted(own)}")
+        checked.append(name)
+    log(
+        f"confinement: {len(checked)} containers: no capability (also as root: no raw socket), no-new-privileges,"
+        " read-only root, memory and pids limits, only their own credentials"
+    )
+    return f"{len(checked)} containers"
+
+
+def resource_use(project: Project) -> str:
+    """Memory and pids of each container now, against its limit (docker stats): for docs/deploy.md."""
+    ids = project.run("ps", "-q").split()
+    out = docker("stats", "--no-stream", "--format", "{{.Name}} {{.MemUsage}} {{.PIDs}}", *ids, timeout=60)
+    rows = []
+    for line in out.splitlines():
+        name, usage, _, limit, pids = line.split()
+        rows.append(f"{name.removeprefix(project.name + '-')} {usage}/{limit} pids {pids}")
+    log("resources: " + "; ".join(rows))
+    return "; ".join(rows)
+
+
 # ---- the run -------------------------------------------------------------------------------------------
 def provision(workdir: Path, broker_port: int) -> dict[str, str]:
     """This run's own bus credentials (never run/credentials), staged for compose; the env to use them."""
@@ -390,6 +460,8 @@ def main() -> int:
         figures["recorder events (read-only mount)"] = str(check_readonly_store(project))
         figures["scale 2 (stored per worker)"] = check_scale(project, watcher, data_volume, ports["broker"], probe)
         check_health(project)
+        figures["confinement"] = check_confinement(project)
+        figures["memory, pids (now/limit)"] = resource_use(project)
         ok = True
     except CheckFailed as exc:
         log(f"FAILED: {exc}")
