@@ -54,6 +54,7 @@ def test_the_rig_set_has_no_development_tool():
     assert set(entries("test")) >= TEST_TOOLS
 
 
+@pytest.mark.timeout(900)  # a venv of 42 wheels (from pip's cache once make test's setup ran)
 def test_setup_rig_into_a_fresh_venv_installs_the_runtime_lock_only(tmp_path):
     """setup.sh rig in a copy of the tree with no venv: the venv holds the runtime lock's versions, pip and
     setuptools of the build lock, fgc itself, and nothing else (no pytest, no Playwright)."""
