@@ -19,7 +19,7 @@ if [[ $(id -u) -ne 0 ]]; then
   exit 1
 fi
 py=.venv/bin/python
-[[ -x $py ]] || bash deploy/scripts/setup.sh
+[[ -x $py ]] || bash deploy/scripts/setup.sh rig
 # what compose itself will read from deploy/.env (unless the environment says otherwise)
 from_env_file() { [[ -f deploy/.env ]] && sed -n "s/^$1=//p" deploy/.env | tail -1 | tr -d "\"'" || true; }
 : "${FGC_BROKER_PORT:=$(from_env_file FGC_BROKER_PORT)}"
