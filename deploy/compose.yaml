@@ -228,11 +228,14 @@ services:
       FGC_MOTOR_SIM__PTY_LINK: ""
       FGC_MOTOR_SIM__TCP_HOST: "127.0.0.1"
       FGC_MOTOR_SIM__TCP_PORT: ${FGC_MOTOR_SIM_PORT:-7001}
-    healthcheck: # no broker here: healthy = its TCP listener is up (a connect would replace the gateway)
+    # no broker here: healthy = its TCP listener is up (a connect would replace the gateway). The start
+    # period and timeout of the other Python services: on a loaded machine (13 containers starting on 2
+    # cores) the first checks run before the simulator has imported; a check that passes ends it at once
+    healthcheck:
       test: ["CMD", "fgc-listening", "${FGC_MOTOR_SIM_PORT:-7001}"]
       interval: 3s
-      timeout: 3s
-      start_period: 20s
+      timeout: 5s
+      start_period: 60s
       retries: 3
     mem_limit: 128m
 
