@@ -112,8 +112,8 @@ test-cpp: build build-sanitizers
 	  ctest --test-dir $(CAMERA_BUILD)-$$s --output-on-failure || exit 1; done
 
 lint: setup lint-cpp
-	.venv/bin/ruff check services tests benchmarks deploy
-	.venv/bin/ruff format --check services tests benchmarks deploy
+	.venv/bin/ruff check services harness tests benchmarks deploy
+	.venv/bin/ruff format --check services harness tests benchmarks deploy
 	.venv/bin/mypy
 
 # clang-tidy needs the compile commands of a configured build (the header it checks is generated too)
@@ -140,7 +140,7 @@ soak: build
 contracts: build
 	.venv/bin/pytest -q tests/contracts
 
-# every benchmark suite, one table, bench/results.json (ARGS='--only settle' or '--scale 0.3' for a quick look)
+# every benchmark suite, one table, benchmarks/results.json (ARGS='--only settle' or '--scale 0.3' for a quick look)
 bench: build
 	$(PY) benchmarks/run.py $(ARGS)
 

@@ -1,10 +1,10 @@
-"""`make bench`: every benchmark suite, one table, bench/results.json, and the change against the results
+"""`make bench`: every benchmark suite, one table, benchmarks/results.json, and the change against the results
 committed last. Figures only: nothing is asserted, a target not met is a row that says NO.
 
 Each suite runs as its own process (`benchmarks/<suite>.py --json FILE --scale S`) so one that fails or
 hangs costs only its own rows. For each suite the runner notes how busy the machine was meanwhile (all
 CPUs, in cores) and how much of that the suite itself used, so a figure taken under someone else's load
-says so. The previous figures come from `git show HEAD:bench/results.json` (else the file on disk).
+says so. The previous figures come from `git show HEAD:benchmarks/results.json` (else the file on disk).
 
 usage: .venv/bin/python benchmarks/run.py [--only settle,encoder] [--skip store] [--scale 0.3] [--no-write]
 """
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from _report import REPO, Busy, Figure, machine, table
 
-RESULTS = REPO / "bench" / "results.json"
+RESULTS = REPO / "benchmarks" / "results.json"
 # in the order of the issue's targets; each: (name, file, seconds it may take at scale 1 before it is stopped)
 SUITES = [
     ("encoder", "encoder_bench.py", 420),
@@ -39,7 +39,7 @@ SUITES = [
 
 def previous_results() -> dict | None:
     r = subprocess.run(
-        ["git", "-C", str(REPO), "show", "HEAD:bench/results.json"], capture_output=True, text=True, timeout=20
+        ["git", "-C", str(REPO), "show", "HEAD:benchmarks/results.json"], capture_output=True, text=True, timeout=20
     )
     if r.returncode == 0:
         try:
@@ -92,7 +92,7 @@ def main() -> int:
     ap.add_argument("--only", default="", help="comma-separated suite names")
     ap.add_argument("--skip", default="", help="comma-separated suite names")
     ap.add_argument("--scale", type=float, default=1.0, help="sample counts and durations (0.3 = a quick look)")
-    ap.add_argument("--no-write", action="store_true", help="do not write bench/results.json")
+    ap.add_argument("--no-write", action="store_true", help="do not write benchmarks/results.json")
     args = ap.parse_args()
     only = {s for s in args.only.split(",") if s}
     skip = {s for s in args.skip.split(",") if s}
@@ -123,7 +123,7 @@ def main() -> int:
     print()
     print(table(figures, prev))
     if prev is None:
-        print("\n(no previous bench/results.json to compare with)")
+        print("\n(no previous benchmarks/results.json to compare with)")
     else:
         print(f"\nprevious: {previous.get('generated', '?')} on commit {previous.get('machine', {}).get('git_commit')}")
     met = [f for f in figures if f.met is not None]

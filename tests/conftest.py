@@ -1,18 +1,18 @@
-"""Shared fixtures: a real Mosquitto per test, an independent bus probe, rig config files."""
+"""Shared fixtures: a real Mosquitto per test, an independent bus probe, rig config files, fake cameras.
+The machinery behind them is the harness (harness/); these are its pytest faces."""
 
 from __future__ import annotations
 
 import os
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.fixtures.broker import REPO, Broker
-from tests.fixtures.bus_probe import Probe
-
-SIM_CONFIG = REPO / "config" / "sim.toml"
+from harness.broker import REPO, Broker
+from harness.bus_probe import Probe
+from harness.fake_cameras import start_fake_cameras
+from harness.rigconfig import deep_merge, dump_toml, load_sim
 
 
 def _in_ci() -> bool:
@@ -41,7 +41,7 @@ def broker(tmp_path: Path):
 
 @pytest.fixture
 def probe(broker: Broker):
-    """Records every message under fgc/#; see tests/fixtures/bus_probe.py. At teardown everything it
+    """Records every message under fgc/#; see harness/bus_probe.py. At teardown everything it
     saw, except what the test sent through it, must keep the contract (validate, registry topic,
     publisher and QoS)."""
     p = Probe(broker.host, broker.port)
@@ -49,60 +49,6 @@ def probe(broker: Broker):
     p.close()
     bad = p.check()
     assert not bad, "messages seen on the bus that break the contract:\n" + "\n".join(bad[:20])
-
-
-def _deep_merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def dump_toml(data: dict[str, Any]) -> str:
-    """A small TOML writer for test configs (tables, arrays of tables, scalars, lists of scalars)."""
-    import json
-
-    def scalar(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        raise TypeError(f"cannot write {v!r} to TOML")
-
-    lines: list[str] = []
-
-    def key(k: str) -> str:  # a key with dots (an event type) must be quoted, or TOML nests it
-        return k if all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
-
-    def table(prefix: str, d: dict) -> None:
-        plain = {
-            k: v
-            for k, v in d.items()
-            if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))
-        }
-        if prefix:
-            lines.append(f"[{prefix}]")
-        lines.extend(f"{key(k)} = {scalar(v)}" for k, v in plain.items())
-        lines.append("")
-        for k, v in d.items():
-            name = f"{prefix}.{k}" if prefix else k
-            if isinstance(v, dict):
-                table(name, v)
-            elif isinstance(v, list) and v and isinstance(v[0], dict):
-                for item in v:
-                    lines.append(f"[[{name}]]")
-                    lines.extend(f"{ik} = {scalar(iv)}" for ik, iv in item.items())
-                    lines.append("")
-
-    table("", data)
-    return "\n".join(lines)
 
 
 @pytest.fixture
@@ -113,8 +59,7 @@ def rig_config(tmp_path: Path, broker: Broker):
     encoder-worker instance gets its user (encoder_worker_<instance>) on the test broker."""
 
     def make(name: str = "rig.toml", **overrides: Any) -> Path:
-        with open(SIM_CONFIG, "rb") as f:
-            cfg = tomllib.load(f)
+        cfg = load_sim()
         run = tmp_path / "run"
         run.mkdir(exist_ok=True)
         base = {
@@ -125,8 +70,7 @@ def rig_config(tmp_path: Path, broker: Broker):
             "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(tmp_path / "data")},
             "recorder": {"db_path": str(run / "events.sqlite"), "output_dir": str(tmp_path / "data")},
         }
-        cfg = _deep_merge(cfg, base)
-        cfg = _deep_merge(cfg, overrides)
+        cfg = deep_merge(deep_merge(cfg, base), overrides)
         broker.ensure_config_users(cfg)
         path = tmp_path / name
         path.write_text(dump_toml(cfg))
@@ -148,7 +92,7 @@ def service_env():
 def stack(tmp_path: Path, service_env):
     """stack_for(config_path) -> Stack; every process it started is stopped at teardown.
     Logs are in <tmp_path>/logs/<service>.log."""
-    from tests.fixtures.stack import Stack
+    from harness.stack import Stack
 
     stacks: list[Stack] = []
 
@@ -166,11 +110,28 @@ def stack(tmp_path: Path, service_env):
 def fake_broker():
     """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
     message a client published must validate, sit on its registry topic and carry the registry's
-    QoS and retain flag (tests/fixtures/contract_check.py); input a test injected is exempt."""
+    QoS and retain flag (harness/contract_check.py); input a test injected is exempt."""
     from fgc_common.fakebus import FakeBroker
-    from tests.fixtures.fakes import check_everything_carried
+    from harness.fakes import check_everything_carried
 
     broker = FakeBroker()
     yield broker
     bad = check_everything_carried(broker)
     assert not bad, "messages that break the contract:\n" + "\n".join(bad)
+
+
+@pytest.fixture
+def fake_cameras(tmp_path: Path):
+    """fake_cameras(n=4, first=1, serial_prefix="FGC-SIM-", loss_per_thousand=0) -> FakeCameras
+    (harness/fake_cameras.py); every camera started is stopped at teardown. Logs:
+    <tmp_path>/logs/fake-camera-<i>.log."""
+    started = []
+
+    def make(n: int = 4, first: int = 1, serial_prefix: str = "FGC-SIM-", loss_per_thousand: int = 0):
+        cams = start_fake_cameras(n, first, serial_prefix, loss_per_thousand, tmp_path / "logs")
+        started.append(cams)
+        return cams
+
+    yield make
+    for cams in started:
+        cams.stop_all()

@@ -16,8 +16,7 @@ import jsonschema
 import pytest
 from referencing import Registry, Resource
 
-from tests.fixtures.broker import REPO
-from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers the fixture)
+from harness.broker import REPO
 
 from . import pattern
 
@@ -64,7 +63,7 @@ def schemas() -> Schemas:
 @pytest.fixture(scope="session")
 def reference_tables(tmp_path_factory) -> dict[str, Any]:
     """Colour tables learnt from frames an independent gi client captured on its own fake camera."""
-    from tests.fixtures.fake_cameras import skip_reason, start_fake_cameras
+    from harness.fake_cameras import skip_reason, start_fake_cameras
 
     if skip_reason():
         pytest.skip(skip_reason())

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.fixtures.broker import free_port, wait_port
-from tests.fixtures.fake_cameras import camera_address
-from tests.fixtures.procs import stop_process
-from tests.fixtures.wait import wait_until
+from harness.broker import free_port, wait_port
+from harness.fake_cameras import camera_address
+from harness.procs import stop_process
+from harness.wait import wait_until
 
 from .conftest import BINARY, RIG, camera_entry
 

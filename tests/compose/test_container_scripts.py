@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.fixtures.fake_cameras import camera_address, fake_cameras  # noqa: F401  (registers the fixture)
+from harness.fake_cameras import camera_address
 
 DOCKER = Path(__file__).resolve().parents[2] / "deploy" / "docker"
 

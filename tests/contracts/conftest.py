@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.fixtures.broker import Broker
-from tests.fixtures.bus_probe import Probe
+from harness.broker import Broker
+from harness.bus_probe import Probe
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.registry import EventType
-from tests.fixtures.bus_probe import Probe
+from harness.bus_probe import Probe
 
 from . import judges, runners
 from .matrix import ConsumeRow, consume_rows

@@ -11,10 +11,9 @@ import pytest
 
 from fgc_common.envelope import make_envelope
 from fgc_common.registry import EventType
+from harness.bus_probe import Probe, Received
+from harness.contract_check import problems
 from tests.encoder_worker.helpers import asymmetric, frame_event, write_frame
-from tests.fixtures.bus_probe import Probe, Received
-from tests.fixtures.contract_check import problems
-from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers the fixture)
 
 from . import runners
 

@@ -19,12 +19,12 @@ import pytest
 
 from fgc_common.clock import unix_ms
 from fgc_common.config import load_config
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
+from harness.broker import REPO, Broker
+from harness.bus_probe import Probe
+from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from harness.stack import Stack
+from harness.wait import wait_until
 from tests.dashboard.events import Sequence
-from tests.fixtures.broker import REPO, Broker
-from tests.fixtures.bus_probe import Probe
-from tests.fixtures.stack import Stack
-from tests.fixtures.wait import wait_until
 
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
 N_CAPTURES = 45
@@ -45,7 +45,7 @@ def write_config(tmp: Path, broker: Broker, **overrides: Any) -> Path:
         "recorder": {"db_path": str(run / "events.sqlite"), "batch_ms": 50},
         "dashboard": {"port": 0, "login_password_file": str(run / "credentials" / "dashboard_login.password")},
     }
-    cfg = _deep_merge(_deep_merge(cfg, base), overrides)
+    cfg = deep_merge(deep_merge(cfg, base), overrides)
     broker.ensure_config_users(cfg)
     path = tmp / "rig.toml"
     path.write_text(dump_toml(cfg))

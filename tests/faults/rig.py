@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 
 from fgc_common import access
+from harness.broker import Broker
+from harness.bus_probe import Probe
+from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from harness.stack import Stack
+from harness.wait import wait_until
 from tests.camera_service.conftest import BINARY, camera_entry
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
-from tests.fixtures.broker import Broker
-from tests.fixtures.bus_probe import Probe
-from tests.fixtures.stack import Stack
-from tests.fixtures.wait import wait_until
 
 FULL = os.environ.get("FGC_FAULTS", "") == "full"
 RIG = "rig1"
@@ -133,7 +133,7 @@ class FaultRig:
                 "retention": {"check_s": 1.0},
             },
         }
-        cfg = _deep_merge(_deep_merge(cfg, base), self.tables)
+        cfg = deep_merge(deep_merge(cfg, base), self.tables)
         path = self.workdir / "rig.toml"
         path.write_text(dump_toml(cfg))
         self.config = path

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from tests.fixtures.broker import REPO
+from harness.broker import REPO
 
 from .helpers import NOT_AUTHORIZED, envelope_bytes, login
 

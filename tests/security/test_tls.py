@@ -17,8 +17,8 @@ import pytest
 
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.provision import CERTS_SCRIPT
-from tests.fixtures.broker import REPO, Broker, free_port
-from tests.fixtures.bus_probe import Probe
+from harness.broker import REPO, Broker, free_port
+from harness.bus_probe import Probe
 
 from .helpers import Client, tls_args
 
@@ -146,7 +146,7 @@ def netns():
 REMOTE = """
 import json, ssl, sys, socket
 sys.path.insert(0, sys.argv[6])
-from tests.fixtures.bus_probe import RawClient
+from harness.bus_probe import RawClient
 host, plain, tls_port, ca, password = sys.argv[1:6]
 out = {}
 try:

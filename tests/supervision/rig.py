@@ -13,11 +13,11 @@ from pathlib import Path
 
 from supervisor.xmlrpc import SupervisorTransport
 
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
-from tests.fixtures.broker import REPO, free_port, wait_port
-from tests.fixtures.bus_probe import Probe
-from tests.fixtures.fake_cameras import camera_address, gvcp_discover
-from tests.fixtures.wait import wait_until as shared_wait_until
+from harness.broker import REPO, free_port, wait_port
+from harness.bus_probe import Probe
+from harness.fake_cameras import camera_address, gvcp_discover
+from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from harness.wait import wait_until as shared_wait_until
 
 RUN_SH = REPO / "deploy" / "scripts" / "run.sh"
 FIRST_CAMERA = 71  # 127.0.<FGC_TEST_NET>.71..74: apart from the other tests' cameras
@@ -27,7 +27,7 @@ PROGRAMS = ("broker", *SIMULATORS, *SERVICES)
 
 
 def wait_until(predicate, timeout: float, what: str, every: float = 0.2):
-    """The suite's one wait (tests/fixtures/wait.py), polling every 0.2 s: each poll asks supervisord."""
+    """The suite's one wait (harness/wait.py), polling every 0.2 s: each poll asks supervisord."""
     return shared_wait_until(predicate, timeout, what, interval=every)
 
 
@@ -89,7 +89,7 @@ class SupervisedRig:
             "dashboard": {"port": free_port(), "login_password_file": str(run / "dashboard_login.password")},
         }
         path = self.tmp / "rig.toml"
-        path.write_text(dump_toml(_deep_merge(_deep_merge(cfg, base), overrides)))
+        path.write_text(dump_toml(deep_merge(deep_merge(cfg, base), overrides)))
         return path
 
     # ---- life ----------------------------------------------------------------------------------

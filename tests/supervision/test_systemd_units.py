@@ -26,9 +26,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
-from tests.fixtures.broker import REPO, free_port, wait_port
-from tests.fixtures.fake_cameras import camera_address
+from harness.broker import REPO, free_port, wait_port
+from harness.fake_cameras import camera_address
+from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
 
 pytestmark = [pytest.mark.integration]
 
@@ -81,7 +81,7 @@ def deployed():
     with open(SIM_CONFIG, "rb") as f:
         cfg = tomllib.load(f)
     run = runtime / "fgc"
-    cfg = _deep_merge(
+    cfg = deep_merge(
         cfg,
         {
             "broker": {"port": free_port()},
