@@ -14,7 +14,7 @@ CAMERA_SRC := services/camera_service
 SANITIZERS := address thread
 CAMERA_CXX := $(shell find $(CAMERA_SRC)/src $(CAMERA_SRC)/tests \( -name '*.cpp' -o -name '*.hpp' \) -not -path '*/generated/*' | sort)
 
-.PHONY: help setup build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-cpp test test-cpp contracts bench generate asyncapi clean \
+.PHONY: help setup build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-py lint-sh lint-cpp test test-py test-fast test-cpp contracts bench generate asyncapi clean \
         docker-engine base-image wheelhouse images compose-secrets compose-sim compose-rig test-compose \
         fuzz faults soak
 
@@ -29,7 +29,8 @@ help:
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
 	@echo "make lint      ruff, mypy (strict for fgc_common and the pure cores), clang-format, clang-tidy; part of make test"
-	@echo "make test      every test, with the real broker, simulators and fake cameras"
+	@echo "make test      every test, with the real broker, simulators and fake cameras (docs/testing.md)"
+	@echo "make test-fast the loop before each commit: lint (Python, shell) + every test that runs no real process"
 	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"
 	@echo "make bench     benchmarks (figures, not pass/fail)"
 	@echo "make fuzz      property-based fuzzing of every consumer's handler, >= 10 000 cases each"
@@ -111,20 +112,45 @@ test-cpp: build build-sanitizers
 	@for s in $(SANITIZERS); do echo "== unit tests under -fsanitize=$$s"; \
 	  ctest --test-dir $(CAMERA_BUILD)-$$s --output-on-failure || exit 1; done
 
-lint: setup lint-cpp
-	.venv/bin/ruff check services harness tests benchmarks deploy
-	.venv/bin/ruff format --check services harness tests benchmarks deploy
+lint: lint-py lint-sh lint-cpp
+
+PY_TREES := services harness tests benchmarks deploy
+# ruff (with the complexity limit), mypy (strict for fgc_common and every module marked __pure__; the list
+# in pyproject.toml is derived from the markers, harness/purity.py checks it)
+lint-py: setup
+	.venv/bin/ruff check $(PY_TREES)
+	.venv/bin/ruff format --check $(PY_TREES)
+	$(PY) -m harness.purity
 	.venv/bin/mypy
+
+# every shell script in the tree, whatever its name (a shebang or a .sh suffix)
+SHELL_SCRIPTS = $(shell git ls-files '*.sh' .ci/run)
+lint-sh: setup
+	.venv/bin/shellcheck $(SHELL_SCRIPTS)
 
 # clang-tidy needs the compile commands of a configured build (the header it checks is generated too)
 lint-cpp: setup
 	@clang-format --dry-run --Werror $(CAMERA_CXX)
 	@cmake -S $(CAMERA_SRC) -B $(CAMERA_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
-	run-clang-tidy -quiet -p $(CAMERA_BUILD) '$(CURDIR)/$(CAMERA_SRC)/src/.*\.cpp$$' >$(CAMERA_BUILD)/clang-tidy.log 2>&1 \
+	run-clang-tidy -quiet -p $(CAMERA_BUILD) '$(CURDIR)/$(CAMERA_SRC)/(src|tests)/.*\.cpp$$' >$(CAMERA_BUILD)/clang-tidy.log 2>&1 \
 	  || { sed 's/\x1b\[[0-9;]*m//g' $(CAMERA_BUILD)/clang-tidy.log | grep -E -A3 'error:|warning:'; exit 1; }
 
-test: lint build test-cpp
-	.venv/bin/pytest -q tests
+# `make test` = lint, the C++ unit tests, then pytest in TEST_WORKERS processes (pytest-xdist): each worker has
+# its own fake-camera net (FGC_TEST_NET + its number), tmp dirs and brokers; each heavy suite runs on one
+# worker (--dist loadgroup, tests/conftest.py HEAVY_SUITES). Most tests wait on real processes, not on the
+# CPU, so more workers than cores pays. TEST_WORKERS=0: one process, as before.
+TEST_WORKERS ?= 4
+PYTEST_XDIST = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadgroup)
+test: lint build test-cpp test-py
+
+test-py: build
+	.venv/bin/pytest -q $(PYTEST_XDIST) tests
+
+# the loop before each commit (under 3 minutes): Python and shell lint, then every test marked `fast` by
+# tests/conftest.py (no broker, no process, no camera: pure cores, FakeBus shells, schemas, the contract
+# matrix). C++ lint and every real-process test stay in make test.
+test-fast: lint-py lint-sh
+	.venv/bin/pytest -q -m fast $(PYTEST_XDIST) tests
 
 # `make test` runs the same fuzz tests with a bounded number of cases (tests/fuzz/conftest.py)
 fuzz: setup

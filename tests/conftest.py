@@ -13,10 +13,63 @@ from harness.broker import REPO, Broker
 from harness.bus_probe import Probe
 from harness.fake_cameras import start_fake_cameras
 from harness.rigconfig import deep_merge, dump_toml, load_sim
+from harness.workers import claim_net
+
+# The heavy suites: each starts a whole rig (or a browser, or images) and keeps both cores busy for
+# minutes. Under pytest-xdist (`make test`: --dist loadgroup) each suite is one group, run by one worker
+# from start to end, so two of them never run at once and starve each other; the light tests share
+# the other workers. Paths relative to tests/.
+HEAVY_SUITES = {
+    "faults/": "faults",
+    "supervision/": "supervision",
+    "compose/": "compose",
+    "dashboard/test_browser.py": "browser",
+    "e2e/": "e2e",
+}
 
 
 def _in_ci() -> bool:
     return os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+# A test that asks for one of these (directly or through another fixture) runs real processes: a
+# broker, services, fake cameras. Every other test that is not marked `integration` or in a heavy suite
+# is marked `fast` here (pure cores, FakeBus shells, schemas, the contract matrix): `make test-fast`.
+REAL_PARTS = frozenset({"broker", "probe", "rig_config", "stack", "fake_cameras"})
+
+
+def is_fast(item) -> bool:
+    return (
+        heavy_suite(item) is None
+        and item.get_closest_marker("integration") is None
+        and not REAL_PARTS & set(getattr(item, "fixturenames", ()))
+    )
+
+
+def pytest_configure(config):
+    claim_net()  # this worker's fake-camera net (harness/workers.py); the base without xdist
+
+
+def heavy_suite(item) -> str | None:
+    rel = Path(str(item.path)).relative_to(Path(__file__).parent).as_posix()
+    return next((group for prefix, group in HEAVY_SUITES.items() if rel.startswith(prefix)), None)
+
+
+def shares_a_module_fixture(item) -> bool:
+    """True when the test uses a module-scoped fixture of ours (a dashboard stack, a built image set): its
+    module then runs on one worker, so that the fixture is set up once, not once per worker."""
+    info = getattr(item, "_fixtureinfo", None)
+    defs = info.name2fixturedefs.values() if info else ()
+    return any(d.scope in ("module", "package", "class") and d.baseid for ds in defs for d in ds)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        group = heavy_suite(item) or (item.module.__name__ if shares_a_module_fixture(item) else None)
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
+        if is_fast(item):
+            item.add_marker(pytest.mark.fast)
 
 
 @pytest.hookimpl(hookwrapper=True)

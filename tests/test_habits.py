@@ -3,7 +3,9 @@ synchronisation), one MQTT client (the probe), and only fgc_common.bus talks to 
 
 from __future__ import annotations
 
+import io
 import re
+import tokenize
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -18,16 +20,52 @@ def _lines(root: Path):
             yield path, n, line
 
 
+# a sleep may stay only where the pause itself is what the test is about, and its comment says so in
+# these words; "let the events land" or "give it time" is synchronisation: wait for the evidence instead
+SLEEP_IS_THE_TEST = re.compile(r"\b(under test|is the test)\b")
+
+
+def sleeps_that_synchronise(source: str, where: str) -> list[str]:
+    """Every call of a `sleep` (time.sleep, a bare sleep) in the code, not in strings, whose line's comment
+    does not say that the pause is under test."""
+    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    comments = {tok.start[0]: tok.string for tok in tokens if tok.type == tokenize.COMMENT}
+    lines = source.splitlines()
+    return [
+        f"{where}:{tok.start[0]}: {lines[tok.start[0] - 1].strip()}"
+        for tok, nxt in zip(tokens, tokens[1:])
+        if tok.type == tokenize.NAME
+        and tok.string == "sleep"
+        and nxt.string == "("
+        and not SLEEP_IS_THE_TEST.search(comments.get(tok.start[0], ""))
+    ]
+
+
 def test_a_sleep_in_a_test_is_the_thing_under_test_and_says_so():
     bad = [
-        f"{p.relative_to(REPO)}:{n}: {line.strip()}"
+        line
         for root in (TESTS, HARNESS)
-        for p, n, line in _lines(root)
-        if p != WAIT_HELPER and re.match(r"\s*time\.sleep\(", line) and "#" not in line
+        for p in sorted(root.rglob("*.py"))
+        if p not in (WAIT_HELPER, Path(__file__))
+        for line in sleeps_that_synchronise(p.read_text(), str(p.relative_to(REPO)))
     ]
     assert not bad, "wait for evidence with harness/wait.py instead (or say why the sleep is the test):\n" + (
         "\n".join(bad)
     )
+
+
+def test_the_sleep_rule_refuses_an_excuse_and_keeps_a_reason():
+    source = "\n".join(
+        [
+            "time.sleep(1.0)  # let the last events land",
+            "time.sleep(1.0)",
+            "sleep(0.5)  # give the broker a moment",
+            "time.sleep(1.0)  # the fault under test: the broker stays dead for a second",
+            "time.sleep(0.2)  # the pause is the test: a partial line the next write completes",
+            "code = 'time.sleep(60)'  # a child's program, not a pause of the test",
+        ]
+    )
+    assert [v.split(":")[1] for v in sleeps_that_synchronise(source, "x")] == ["1", "2", "3"]
 
 
 def test_no_hand_written_polling_loops():

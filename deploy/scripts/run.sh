@@ -29,5 +29,5 @@ rc=0
 while kill -0 "$pid" 2>/dev/null; do
   wait "$pid" && rc=0 || rc=$?  # a trapped signal interrupts the wait: keep waiting for the stop
 done
-wait "$pid" 2>/dev/null && rc=0 || { r=$?; ((r == 127)) || rc=$r; }
+if wait "$pid" 2>/dev/null; then rc=0; else r=$?; ((r == 127)) || rc=$r; fi
 exit "$rc"

@@ -1,3 +1,4 @@
+# shellcheck shell=bash
 # Sourced by run.sh and ctl.sh: the environment deploy/supervisor/supervisord.conf expands.
 # Expects the checkout as the current directory.
 export FGC_ROOT=$PWD
@@ -22,5 +23,7 @@ if [[ ! -s $secret_file ]]; then
 fi
 FGC_SUPERVISOR_SECRET=$(cat "$secret_file")
 export FGC_SUPERVISOR_SECRET
+# shellcheck disable=SC2034  # both are read by the scripts that source this file
 SUPERVISOR_BIN=${FGC_PYTHON%/python}
+# shellcheck disable=SC2034
 SUPERVISOR_CONF=$FGC_ROOT/deploy/supervisor/supervisord.conf

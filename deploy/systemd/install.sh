@@ -36,7 +36,7 @@ render() {
   done
 }
 
-units() { (cd "$TEMPLATES" && ls fgc*.service.in fgc*.target.in | sed 's/\.in$//'); }
+units() { (cd "$TEMPLATES" && printf '%s\n' fgc*.service.in fgc*.target.in | sed 's/\.in$//'); }
 
 systemd_running() { [[ -d /run/systemd/system ]]; }
 
@@ -101,7 +101,8 @@ uninstall_all() {
   need_root uninstall
   if systemd_running; then
     systemctl disable --now fgc-sim.target fgc.target 2>/dev/null || true
-    systemctl stop $(units) 2>/dev/null || true
+    mapfile -t all_units < <(units)
+    systemctl stop "${all_units[@]}" 2>/dev/null || true
   else
     systemctl disable fgc-sim.target fgc.target 2>/dev/null || true
   fi

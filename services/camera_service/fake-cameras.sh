@@ -27,6 +27,7 @@ have_addr() { ip -4 addr show dev lo | grep -q "inet $1/"; }
 
 first="${FGC_FAKE_CAMERA_FIRST:-127.0.0.1}"
 pids=()
+# shellcheck disable=SC2329  # called by the trap below
 stop() {
   trap - TERM INT
   for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done

@@ -9,6 +9,8 @@ from typing import Any
 
 from .config import Grid
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 MAX_TRACKED_TRIGGERS = 2000  # capture id -> grid index, for stored events that arrive after their trigger
 MAX_HEADINGS = 48
 POSITION_TOLERANCE_DEG = 0.5  # a stored event with no known trigger is placed on the waypoint this close

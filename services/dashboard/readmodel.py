@@ -22,6 +22,8 @@ from .config import Grid
 from .coverage import Coverage
 from .tail import Tail
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 T = EventType
 RECENT_CAPTURES = 30
 RECENT_ERRORS = 30
@@ -153,12 +155,12 @@ class RigState:
     def _service_of(self, source: str) -> str | None:
         return source[len(self.root) :] if source.startswith(self.root) else None
 
-    def _on_status(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_status(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         name = data.get("service")
         if isinstance(name, str):
             self.services[name] = {**data, "status_ms": at}
 
-    def _on_telemetry(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_telemetry(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         self.telemetry, self.telemetry_ms = data, at
         yaw = data.get("yaw", {}).get("degrees")
         pitch = (data.get("pitch") or {}).get("degrees")
@@ -172,16 +174,16 @@ class RigState:
         while self.positions and self.positions[0][0] < second - self.history_s:
             self.positions.popleft()
 
-    def _on_motor_event(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_motor_event(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         if data.get("kind") in ("link_up", "link_down", "fault", "fault_cleared"):
             self.motor_link = {**data, "at_ms": at}
 
-    def _on_scheduler(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_scheduler(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         self.scheduler, self.scheduler_ms = data, at
         if data.get("control_code") == 1 and isinstance(data.get("target_hdg"), (int, float)):
             self.coverage.on_heading(float(data["target_hdg"]), at)
 
-    def _on_camera_status(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_camera_status(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         label = data.get("label")
         if not isinstance(label, str):
             return
@@ -192,7 +194,7 @@ class RigState:
                 self.camera_lost[label] = self.camera_lost.get(label, 0) + 1
         self.cameras[label] = data
 
-    def _on_trigger(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_trigger(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         cid = data.get("capture_id")
         if not isinstance(cid, str) or cid in self.captures:
             return
@@ -208,12 +210,12 @@ class RigState:
         self.trigger_times.append(at)
         self._trim(self.trigger_times, at)
 
-    def _on_frame(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_frame(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         label = data.get("label")
         if isinstance(label, str):
             self.frame_count[label] = self.frame_count.get(label, 0) + 1
 
-    def _on_stored(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_stored(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         label, cid = data.get("label"), data.get("capture_id")
         if not isinstance(label, str):
             return
@@ -228,7 +230,7 @@ class RigState:
         self.stored_times.append(at)
         self._trim(self.stored_times, at)
 
-    def _latest_image(self, data: dict) -> None:
+    def _latest_image(self, data: dict[str, Any]) -> None:
         label = str(data["label"])  # schema-valid: every stored event names its camera
         old = self.camera_latest.get(label)
         if old is None or int(data.get("unix_ms", 0)) >= old["unix_ms"]:
@@ -240,7 +242,7 @@ class RigState:
                 "encode_ms": data.get("encode_ms"),
             }
 
-    def _on_error(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_error(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         code = str(data.get("code", ""))
         self.errors.append({**data, "at_ms": at, "source": env.get("source")})
         self.error_counts[code] = self.error_counts.get(code, 0) + 1
@@ -254,10 +256,10 @@ class RigState:
         if data.get("service") == "camera_service" and label in cap.expected:
             cap.failed[label] = code
 
-    def _on_gap(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_gap(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         self.gaps.append({**data, "at_ms": at})
 
-    def _on_result(self, topic: str, env: dict, data: dict, at: int) -> None:
+    def _on_result(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         self.results.append({**data, "at_ms": at})
 
     def _trim(self, times: deque[int], now_ms: int) -> None:

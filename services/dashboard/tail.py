@@ -10,6 +10,8 @@ from typing import Any
 
 from fgc_common.bus import topic_matches
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 SUMMARY_CHARS = 240
 
 

@@ -11,6 +11,8 @@ import heapq
 import itertools
 from dataclasses import dataclass, field
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 
 @dataclass
 class Backlog:

@@ -20,6 +20,8 @@ from .imaging import BAYER, bayer_after_rot90_ccw, rotate_ccw, thumbnail
 from .outbox import sha256
 from .spool import SpoolFrame
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 log = logging.getLogger("fgc.encoder_worker.encode")
 
 BITS = {"Mono8": 8, "Mono16": 16, "RGB8": 8, **dict.fromkeys(BAYER, 8)}

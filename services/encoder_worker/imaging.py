@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 BAYER = ("BayerRG8", "BayerGR8", "BayerGB8", "BayerBG8")
 
 

@@ -19,6 +19,8 @@ import numpy as np
 from fgc_common.registry import ErrorCode
 from fgc_common.schemas import loads_strict
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 log = logging.getLogger("fgc.encoder_worker.spool")
 
 MAGIC = b"FGCSPL01"
@@ -113,6 +115,17 @@ def _is_num(v: Any) -> bool:
     return (isinstance(v, (int, float))) and not isinstance(v, bool)
 
 
+def _number_field_problem(h: dict[str, Any]) -> str | None:
+    """What is wrong with the header's integer and number fields (the optional ones may be absent or null)."""
+    for key in (*_INT_FIELDS, *(k for k in _OPT_INT_FIELDS if h.get(k) is not None)):
+        if not _is_int(h[key]) or h[key] < 0:
+            return f"{key} must be a non-negative integer, got {h[key]!r}"
+    for key in (*_NUM_FIELDS, *(k for k in _OPT_NUM_FIELDS if h.get(k) is not None)):
+        if not _is_num(h[key]):
+            return f"{key} must be a number, got {h[key]!r}"
+    return None
+
+
 def validate_header(h: Any) -> dict[str, Any]:
     """Check every field the encoder relies on; raises SpoolError('spool.bad_header', ...)."""
 
@@ -130,18 +143,9 @@ def validate_header(h: Any) -> dict[str, Any]:
         raise bad(f"label {h['label']!r} does not match {LABEL_RE.pattern}")
     if h["pixel_format"] not in FORMATS:
         raise bad(f"unsupported pixel_format {h['pixel_format']!r}")
-    for key in _INT_FIELDS:
-        if not _is_int(h[key]) or h[key] < 0:
-            raise bad(f"{key} must be a non-negative integer, got {h[key]!r}")
-    for key in _OPT_INT_FIELDS:
-        if key in h and h[key] is not None and (not _is_int(h[key]) or h[key] < 0):
-            raise bad(f"{key} must be a non-negative integer, got {h[key]!r}")
-    for key in _NUM_FIELDS:
-        if not _is_num(h[key]):
-            raise bad(f"{key} must be a number, got {h[key]!r}")
-    for key in _OPT_NUM_FIELDS:
-        if key in h and h[key] is not None and not _is_num(h[key]):
-            raise bad(f"{key} must be a number, got {h[key]!r}")
+    problem = _number_field_problem(h)
+    if problem:
+        raise bad(problem)
     if not (1 <= h["width"] <= 65535 and 1 <= h["height"] <= 65535):
         raise bad(f"width x height {h['width']}x{h['height']} out of range 1..65535")
     expected = frame_bytes(h["width"], h["height"], h["pixel_format"])

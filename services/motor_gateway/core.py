@@ -25,6 +25,8 @@ from firmware_protocol import AxisStatus, Command, Overlong, ProtocolError, Repl
 
 from .geometry import Axis, LimitError
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 log = logging.getLogger("fgc.motor_gateway.core")
 
 TELEMETRY = EventType.MOTOR_TELEMETRY

@@ -9,6 +9,8 @@ from typing import Any
 
 from fgc_common.registry import EventType
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 log = logging.getLogger("fgc.recorder.catalog")
 
 TRIGGER = EventType.CAMERA_TRIGGER

@@ -35,6 +35,8 @@ from .restore import parse_retained
 from .settle import LinePeriod, window_complete
 from .transitions import Phase, Trigger, next_phase
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 log = logging.getLogger("fgc.scheduler.core")
 
 MOTOR_CMD = EventType.MOTOR_CMD

@@ -10,6 +10,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 
 # ---- inputs ------------------------------------------------------------------------------------
 @dataclass(frozen=True)

@@ -10,6 +10,8 @@ from typing import Any
 
 from .control import heading_to_yaw
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 log = logging.getLogger("fgc.scheduler.restore")
 
 

@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 from collections import deque
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 PERIOD_SLACK = 0.1  # of a period: a settle time this close above n periods counts as n
 KEEP = 32  # lines the period is measured over
 MIN_INTERVALS = 3

@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+
 
 class Phase(str, Enum):
     BOOT = "boot"  # waiting (<= restore_wait_s) for our own retained state; never published

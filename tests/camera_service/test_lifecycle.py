@@ -34,7 +34,7 @@ def test_stop_with_the_cameras_killed_exits_0_in_bounded_time(camera_rig, sig):
     for cam in rig.cams:
         cam.kill()  # gone without a goodbye: every Aravis call to them now waits for GVCP timeouts
     rig.trigger("into-the-void")  # workers now wait for frames (20 s timeout) from dead cameras
-    time.sleep(0.5)  # the stop must land while the workers wait on dead cameras; no event says they do
+    time.sleep(0.5)  # under test: a stop half a second into the workers' wait on dead cameras (no event says they wait)
     proc = rig.stack.procs["camera_service"]
     proc.send_signal(sig)
     rc, took = wait_exit(proc, timeout=60)

@@ -38,7 +38,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-FIRST_ADDR = 61  # 127.0.<FGC_TEST_NET>.61..64: apart from the other tests' cameras
+FIRST_ADDR = 91  # 127.0.<FGC_TEST_NET>.91..94: apart from the other tests' cameras (the faults keep .61.. all session)
 FORMATS = ("Mono8", "Mono8", "Mono16", "RGB8")
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
 DESKTOP = {"width": 1280, "height": 1000}

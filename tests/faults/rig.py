@@ -227,7 +227,7 @@ class FaultRig:
         for st in (self.stack, self.side):
             if st is not None:
                 st.stop("scheduler")
-        time.sleep(2.0)  # part of the tally's definition: frames of the last trigger are still on their way
+        time.sleep(2.0)  # under test: the tally's definition, frames of the last trigger get 2 s to arrive
         try:
             wait_until(
                 lambda: not list((self.run / "spool").glob("*.frame")) and self._uncatalogued_sidecars() == 0,
@@ -237,7 +237,7 @@ class FaultRig:
             )
         except AssertionError:
             pass  # the tally then counts what is missing, which is the finding
-        time.sleep(3.0)  # part of the tally's definition: the last statuses and errors land in the store
+        time.sleep(3.0)  # under test: the tally's definition, the last statuses and errors get 3 s to reach the store
 
     def _uncatalogued_sidecars(self) -> int:
         ids = self._stored_ids()

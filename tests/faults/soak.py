@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         for _tick in itertools.count():
             if time.monotonic() >= end:
                 break
-            time.sleep(min(5.0, max(0.0, end - time.monotonic())))  # the soak's pace: look every 5 s
+            time.sleep(min(5.0, max(0.0, end - time.monotonic())))  # under test: the soak's pace, a look every 5 s
             dead = [n for n in rig.stack.procs if not rig.stack.alive(n)]
             if dead:
                 print(f"soak: {', '.join(dead)} exited; logs in {work}", file=sys.stderr)

@@ -202,7 +202,7 @@ def test_6a_output_disk_full_without_retention(rig, small_disk):
         timeout=30,
         what="encoder.write_failed",
     )
-    time.sleep(SIZE.outage_s)  # captures go on, the frames wait in the spool
+    time.sleep(SIZE.outage_s)  # the outage under test: captures go on, the frames wait in the spool
     waiting = len(list((r.run / "spool").glob("*.frame")))
     os.unlink(r.data / ".filler")  # space returns
     back = unix_ms()

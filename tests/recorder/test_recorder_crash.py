@@ -39,7 +39,7 @@ class Publisher(threading.Thread):
                 self.ids.append(env["id"])
             for info in infos:
                 info.wait_for_publish(10)
-            time.sleep(self.pause_s)  # the load's shape (bursts), not a wait for anything
+            time.sleep(self.pause_s)  # under test: the load's shape (bursts), not a wait for anything
 
 
 @pytest.mark.timeout(150)

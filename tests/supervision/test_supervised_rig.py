@@ -65,6 +65,17 @@ def stored(probe: Probe, after_ms: int = 0) -> list[dict]:
     return [m.data for m in probe.of_type("fgc.image.stored.v1") if m.data["unix_ms"] > after_ms]
 
 
+def recorded_ids(rig: SupervisedRig) -> set[str]:
+    """The ids of every event in the recorder's store (read-only, while it runs)."""
+    from recorder import query
+
+    conn = query.connect(rig.run_dir / "events.sqlite")
+    try:
+        return {e.id for e in query.iter_events(conn)}
+    finally:
+        conn.close()
+
+
 def jxl_files(rig: SupervisedRig) -> set[Path]:
     return set(rig.data.glob("*/*.jxl"))
 
@@ -139,7 +150,6 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
         for program in (*RUNNING, "supervisord"):
             assert re.search(rf"^{program}\s+\| ", terminal, re.M), f"no '{program} |' line in the terminal"
 
-        time.sleep(1.0)  # the recorder commits within batch_ms; let the last events land
         # QoS 1 events only: the broker does not queue QoS 0 telemetry for the recorder while it is away
         # (deploy/mosquitto/test.conf, queue_qos0_messages false), so that telemetry is not stored by design
         seen = {
@@ -147,6 +157,8 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
             for m in list(probe.messages)
             if m.at >= window_from and not m.retained and registry.kind(m.json["type"]).qos > 0
         }
+        # the recorder commits within batch_ms: the last of these events are in its store before the stop
+        wait_until(lambda: not set(seen) - recorded_ids(r), 60, "the recorder to store every event the probe saw")
         stop_and_check(r, signal.SIGINT)  # Ctrl-C
     finally:
         probe.close()
