@@ -28,7 +28,7 @@ help:
 	@echo "make client-cert NAME=alice   a client certificate signed by that CA"
 	@echo "make control ARGS='point 135'   send a control request (scan | point H | pause | resume | interval S)"
 	@echo "make captures  list the captures the recorder holds"
-	@echo "make lint      ruff, mypy (strict for fgc_common and the pure cores), clang-format, clang-tidy; part of make test"
+	@echo "make lint      ruff, mypy (strict for fgc_common and every __pure__ module), shellcheck, clang-format, clang-tidy; part of make test"
 	@echo "make test      every test, with the real broker, simulators and fake cameras (docs/testing.md)"
 	@echo "make test-fast the loop before each commit: lint (Python, shell) + every test that runs no real process"
 	@echo "make contracts the per-service contract matrix alone (tests/contracts; also part of make test)"

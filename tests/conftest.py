@@ -38,9 +38,14 @@ def _in_ci() -> bool:
 REAL_PARTS = frozenset({"broker", "probe", "rig_config", "stack", "fake_cameras"})
 
 
+NOT_FAST = ("fuzz/",)  # property tests of every handler: minutes of CPU (make fuzz runs them long)
+
+
 def is_fast(item) -> bool:
+    rel = Path(str(item.path)).relative_to(Path(__file__).parent).as_posix()
     return (
         heavy_suite(item) is None
+        and not rel.startswith(NOT_FAST)
         and item.get_closest_marker("integration") is None
         and not REAL_PARTS & set(getattr(item, "fixturenames", ()))
     )

@@ -52,9 +52,9 @@ def rig(tmp_path: Path):
     made: list[SupervisedRig] = []
 
     def make(**overrides) -> SupervisedRig:
-        r = SupervisedRig(tmp_path, **overrides).start()
-        made.append(r)
-        return r
+        r = SupervisedRig(tmp_path, **overrides)
+        made.append(r)  # before start: a start that fails half way is cleaned up too
+        return r.start()
 
     yield make
     for r in made:
