@@ -149,8 +149,9 @@ test-py: build
 # the loop before each commit (under 3 minutes): Python and shell lint, then every test marked `fast` by
 # tests/conftest.py (no broker, no process, no camera: pure cores, FakeBus shells, schemas, the contract
 # matrix). C++ lint and every real-process test stay in make test.
+# These tests are CPU-bound, so one worker a core (-n auto).
 test-fast: lint-py lint-sh
-	.venv/bin/pytest -q -m fast $(PYTEST_XDIST) tests
+	.venv/bin/pytest -q -m fast -n auto --dist loadgroup tests
 
 # `make test` runs the same fuzz tests with a bounded number of cases (tests/fuzz/conftest.py)
 fuzz: setup
