@@ -126,3 +126,14 @@ def test_every_python_service_has_the_same_shape():
         uses_bus = "Bus(" in service
         assert uses_bus == (re.search(r"^def build\(.*bus: BusBase \| None = None", service, re.M) is not None), name
         assert "def main(argv: list[str] | None = None) -> int:" in (pkg / "__main__.py").read_text(), name
+
+
+def test_the_strict_mypy_list_is_fgc_common_and_every_module_marked_pure():
+    """pyproject.toml's strict override lists exactly fgc_common and the modules with `__pure__ = True`."""
+    from harness import purity
+
+    want, have = purity.strict_modules(), purity.configured_strict()
+    assert want == have, (
+        f"marked pure, not strict: {sorted(set(want) - set(have))}; "
+        f"strict, not marked: {sorted(set(have) - set(want))} (python -m harness.purity --write)"
+    )
