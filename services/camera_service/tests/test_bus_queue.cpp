@@ -23,7 +23,10 @@ int free_port() {
   sockaddr_in a{};
   a.sin_family = AF_INET;
   a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  if (::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(s);
+    return 0;  // no port: the test then cannot reach its broker and fails
+  }
   socklen_t n = sizeof a;
   ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
   ::close(s);
@@ -46,7 +49,7 @@ TEST(BusQueue, IsBoundedWhileTheBrokerDoesNotAcknowledge) {
   if (::access(broker, X_OK) != 0) GTEST_SKIP() << broker << " not installed";
   const int port = free_port();
   const auto conf = std::filesystem::temp_directory_path() / ("fgc-bus-queue-" + std::to_string(::getpid()) + ".conf");
-  const passwd* pw = ::getpwuid(::geteuid());
+  const passwd* pw = ::getpwuid(::geteuid());  // NOLINT(concurrency-mt-unsafe): one thread here, before the fork
   std::ofstream(conf) << "listener " << port << " 127.0.0.1\nallow_anonymous true\npersistence false\nuser "
                       << (pw != nullptr ? pw->pw_name : "root") << "\n";
   const pid_t pid = ::fork();
