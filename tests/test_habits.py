@@ -3,12 +3,15 @@ synchronisation), one MQTT client (the probe), and only fgc_common.bus talks to 
 
 from __future__ import annotations
 
+import io
 import re
+import tokenize
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = REPO / "tests"
-WAIT_HELPER = TESTS / "fixtures" / "wait.py"
+HARNESS = REPO / "harness"
+WAIT_HELPER = HARNESS / "wait.py"
 
 
 def _lines(root: Path):
@@ -17,37 +20,75 @@ def _lines(root: Path):
             yield path, n, line
 
 
+# a sleep may stay only where the pause itself is what the test is about, and its comment says so in
+# these words; "let the events land" or "give it time" is synchronisation: wait for the evidence instead
+SLEEP_IS_THE_TEST = re.compile(r"\b(under test|is the test)\b")
+
+
+def sleeps_that_synchronise(source: str, where: str) -> list[str]:
+    """Every call of a `sleep` (time.sleep, a bare sleep) in the code, not in strings, whose line's comment
+    does not say that the pause is under test."""
+    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    comments = {tok.start[0]: tok.string for tok in tokens if tok.type == tokenize.COMMENT}
+    lines = source.splitlines()
+    return [
+        f"{where}:{tok.start[0]}: {lines[tok.start[0] - 1].strip()}"
+        for tok, nxt in zip(tokens, tokens[1:])
+        if tok.type == tokenize.NAME
+        and tok.string == "sleep"
+        and nxt.string == "("
+        and not SLEEP_IS_THE_TEST.search(comments.get(tok.start[0], ""))
+    ]
+
+
 def test_a_sleep_in_a_test_is_the_thing_under_test_and_says_so():
     bad = [
-        f"{p.relative_to(REPO)}:{n}: {line.strip()}"
-        for p, n, line in _lines(TESTS)
-        if p != WAIT_HELPER and re.match(r"\s*time\.sleep\(", line) and "#" not in line
+        line
+        for root in (TESTS, HARNESS)
+        for p in sorted(root.rglob("*.py"))
+        if p not in (WAIT_HELPER, Path(__file__))
+        for line in sleeps_that_synchronise(p.read_text(), str(p.relative_to(REPO)))
     ]
-    assert not bad, "wait for evidence with tests/fixtures/wait.py instead (or say why the sleep is the test):\n" + (
+    assert not bad, "wait for evidence with harness/wait.py instead (or say why the sleep is the test):\n" + (
         "\n".join(bad)
     )
+
+
+def test_the_sleep_rule_refuses_an_excuse_and_keeps_a_reason():
+    source = "\n".join(
+        [
+            "time.sleep(1.0)  # let the last events land",
+            "time.sleep(1.0)",
+            "sleep(0.5)  # give the broker a moment",
+            "time.sleep(1.0)  # the fault under test: the broker stays dead for a second",
+            "time.sleep(0.2)  # the pause is the test: a partial line the next write completes",
+            "code = 'time.sleep(60)'  # a child's program, not a pause of the test",
+        ]
+    )
+    assert [v.split(":")[1] for v in sleeps_that_synchronise(source, "x")] == ["1", "2", "3"]
 
 
 def test_no_hand_written_polling_loops():
     loop = re.compile(r"while .*(time\.monotonic\(\)|deadline)")
     bad = [
         f"{p.relative_to(REPO)}:{n}: {line.strip()}"
-        for p, n, line in _lines(TESTS)
+        for root in (TESTS, HARNESS)
+        for p, n, line in _lines(root)
         if p not in (WAIT_HELPER, Path(__file__)) and loop.search(line)
     ]
-    assert not bad, "use tests/fixtures/wait.py wait_until:\n" + "\n".join(bad)
+    assert not bad, "use harness/wait.py wait_until:\n" + "\n".join(bad)
 
 
 def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
     allowed = {
-        TESTS / "fixtures" / "bus_probe.py",  # the probe
+        HARNESS / "bus_probe.py",  # the probe
         TESTS / "fgc_common" / "test_fakebus.py",  # compares the bus's topic matching with paho's
         TESTS / "fgc_common" / "test_bus_properties.py",  # holds the bus's lean MQTT v5 properties to paho's
         REPO / "services" / "fgc_common" / "bus.py",
     }
     bad = [
         f"{p.relative_to(REPO)}:{n}"
-        for root in (TESTS, REPO / "services")
+        for root in (TESTS, HARNESS, REPO / "services")
         for p, n, line in _lines(root)
         if p not in allowed and re.match(r"\s*(import paho|from paho)", line)
     ]
@@ -85,3 +126,14 @@ def test_every_python_service_has_the_same_shape():
         uses_bus = "Bus(" in service
         assert uses_bus == (re.search(r"^def build\(.*bus: BusBase \| None = None", service, re.M) is not None), name
         assert "def main(argv: list[str] | None = None) -> int:" in (pkg / "__main__.py").read_text(), name
+
+
+def test_the_strict_mypy_list_is_fgc_common_and_every_module_marked_pure():
+    """pyproject.toml's strict override lists exactly fgc_common and the modules with `__pure__ = True`."""
+    from harness import purity
+
+    want, have = purity.strict_modules(), purity.configured_strict()
+    assert want == have, (
+        f"marked pure, not strict: {sorted(set(want) - set(have))}; "
+        f"strict, not marked: {sorted(set(have) - set(want))} (python -m harness.purity --write)"
+    )
