@@ -125,13 +125,13 @@ test-cpp: build build-sanitizers
 
 lint: lint-py lint-sh lint-cpp
 
-PY_TREES := services harness tests benchmarks deploy
+PY_TREES := services tests benchmarks deploy
 # ruff (with the complexity limit), mypy (strict for fgc_common and every module marked __pure__; the list
-# in pyproject.toml is derived from the markers, harness/purity.py checks it)
+# in pyproject.toml is derived from the markers, tests/harness/purity.py checks it)
 lint-py: setup
 	.venv/bin/ruff check $(PY_TREES)
 	.venv/bin/ruff format --check $(PY_TREES)
-	$(PY) -m harness.purity
+	$(PY) -m tests.harness.purity
 	.venv/bin/mypy
 
 # every shell script in the tree, whatever its name (a shebang or a .sh suffix)

@@ -1,7 +1,7 @@
 """Shared by the benchmarks: a rig config from config/sim.toml, the test fixtures' broker, services and
 fake cameras as real processes, a lean recording MQTT client, and CPU/RSS of a process from /proc.
 
-Every bench broker runs the rig's access control (harness/broker.py: no anonymous clients), so
+Every bench broker runs the rig's access control (tests/harness/broker.py: no anonymous clients), so
 the logins are made here and nowhere else: `broker_config` points a config at a broker (each service
 then logs in as its own user), `bus_settings` does the same for a service's client run in-process, and
 `raw_client` / `cli_login` log a bench client or mosquitto_pub/mosquitto_sub in as the broker's
@@ -32,10 +32,10 @@ import paho.mqtt.client as mqtt  # noqa: E402
 
 from fgc_common.config import BrokerSettings  # noqa: E402
 from fgc_common.envelope import make_envelope  # noqa: E402
-from harness.broker import Broker  # noqa: E402  (re-exported for the suites)
-from harness.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402,F401
-from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml  # noqa: E402
-from harness.stack import COMMANDS, Stack  # noqa: E402
+from tests.harness.broker import Broker  # noqa: E402  (re-exported for the suites)
+from tests.harness.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402,F401
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml  # noqa: E402
+from tests.harness.stack import COMMANDS, Stack  # noqa: E402
 
 RIG = "rig1"
 CAMERA_BINARY = Path(COMMANDS["camera_service"][0])

@@ -17,9 +17,9 @@ from _report import Report, scaled, suite_args
 from _rig import login, rig_config
 from _stats import summary
 
-import harness.broker as fb
-from harness.bus_probe import Probe
-from harness.stack import Stack
+import tests.harness.broker as fb
+from tests.harness.bus_probe import Probe
+from tests.harness.stack import Stack
 
 CMD = "fgc/rig1/motor/cmd"
 

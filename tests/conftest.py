@@ -1,5 +1,5 @@
 """Shared fixtures: a real Mosquitto per test, an independent bus probe, rig config files, fake cameras.
-The machinery behind them is the harness (harness/); these are its pytest faces."""
+The machinery behind them is the harness (tests/harness/); these are its pytest faces."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from typing import Any
 
 import pytest
 
-from harness.broker import REPO, Broker
-from harness.bus_probe import Probe
-from harness.fake_cameras import start_fake_cameras
-from harness.rigconfig import deep_merge, dump_toml, load_sim
-from harness.workers import claim_net
+from tests.harness.broker import REPO, Broker
+from tests.harness.bus_probe import Probe
+from tests.harness.fake_cameras import start_fake_cameras
+from tests.harness.rigconfig import deep_merge, dump_toml, load_sim
+from tests.harness.workers import claim_net
 
 # The heavy suites: each starts a whole rig (or a browser, or images) and keeps both cores busy for
 # minutes. Under pytest-xdist (`make test`: --dist loadgroup) each suite is one group, run by one worker
@@ -52,7 +52,7 @@ def is_fast(item) -> bool:
 
 
 def pytest_configure(config):
-    claim_net()  # this worker's fake-camera net (harness/workers.py); the base without xdist
+    claim_net()  # this worker's fake-camera net (tests/harness/workers.py); the base without xdist
 
 
 def heavy_suite(item) -> str | None:
@@ -99,7 +99,7 @@ def broker(tmp_path: Path):
 
 @pytest.fixture
 def probe(broker: Broker):
-    """Records every message under fgc/#; see harness/bus_probe.py. At teardown everything it
+    """Records every message under fgc/#; see tests/harness/bus_probe.py. At teardown everything it
     saw, except what the test sent through it, must keep the contract (validate, registry topic,
     publisher and QoS)."""
     p = Probe(broker.host, broker.port)
@@ -150,7 +150,7 @@ def service_env():
 def stack(tmp_path: Path, service_env):
     """stack_for(config_path) -> Stack; every process it started is stopped at teardown.
     Logs are in <tmp_path>/logs/<service>.log."""
-    from harness.stack import Stack
+    from tests.harness.stack import Stack
 
     stacks: list[Stack] = []
 
@@ -168,9 +168,9 @@ def stack(tmp_path: Path, service_env):
 def fake_broker():
     """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
     message a client published must validate, sit on its registry topic and carry the registry's
-    QoS and retain flag (harness/contract_check.py); input a test injected is exempt."""
+    QoS and retain flag (tests/harness/contract_check.py); input a test injected is exempt."""
     from fgc_common.fakebus import FakeBroker
-    from harness.fakes import check_everything_carried
+    from tests.harness.fakes import check_everything_carried
 
     broker = FakeBroker()
     yield broker
@@ -181,7 +181,7 @@ def fake_broker():
 @pytest.fixture
 def fake_cameras(tmp_path: Path):
     """fake_cameras(n=4, first=1, serial_prefix="FGC-SIM-", loss_per_thousand=0) -> FakeCameras
-    (harness/fake_cameras.py); every camera started is stopped at teardown. Logs:
+    (tests/harness/fake_cameras.py); every camera started is stopped at teardown. Logs:
     <tmp_path>/logs/fake-camera-<i>.log."""
     started = []
 

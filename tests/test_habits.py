@@ -10,7 +10,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = REPO / "tests"
-HARNESS = REPO / "harness"
+HARNESS = REPO / "tests" / "harness"
 WAIT_HELPER = HARNESS / "wait.py"
 
 
@@ -44,12 +44,12 @@ def sleeps_that_synchronise(source: str, where: str) -> list[str]:
 def test_a_sleep_in_a_test_is_the_thing_under_test_and_says_so():
     bad = [
         line
-        for root in (TESTS, HARNESS)
+        for root in (TESTS,)
         for p in sorted(root.rglob("*.py"))
         if p not in (WAIT_HELPER, Path(__file__))
         for line in sleeps_that_synchronise(p.read_text(), str(p.relative_to(REPO)))
     ]
-    assert not bad, "wait for evidence with harness/wait.py instead (or say why the sleep is the test):\n" + (
+    assert not bad, "wait for evidence with tests/harness/wait.py instead (or say why the sleep is the test):\n" + (
         "\n".join(bad)
     )
 
@@ -72,11 +72,11 @@ def test_no_hand_written_polling_loops():
     loop = re.compile(r"while .*(time\.monotonic\(\)|deadline)")
     bad = [
         f"{p.relative_to(REPO)}:{n}: {line.strip()}"
-        for root in (TESTS, HARNESS)
+        for root in (TESTS,)
         for p, n, line in _lines(root)
         if p not in (WAIT_HELPER, Path(__file__)) and loop.search(line)
     ]
-    assert not bad, "use harness/wait.py wait_until:\n" + "\n".join(bad)
+    assert not bad, "use tests/harness/wait.py wait_until:\n" + "\n".join(bad)
 
 
 def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
@@ -88,7 +88,7 @@ def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
     }
     bad = [
         f"{p.relative_to(REPO)}:{n}"
-        for root in (TESTS, HARNESS, REPO / "services")
+        for root in (TESTS, REPO / "services")
         for p, n, line in _lines(root)
         if p not in allowed and re.match(r"\s*(import paho|from paho)", line)
     ]
@@ -130,10 +130,10 @@ def test_every_python_service_has_the_same_shape():
 
 def test_the_strict_mypy_list_is_fgc_common_and_every_module_marked_pure():
     """pyproject.toml's strict override lists exactly fgc_common and the modules with `__pure__ = True`."""
-    from harness import purity
+    from tests.harness import purity
 
     want, have = purity.strict_modules(), purity.configured_strict()
     assert want == have, (
         f"marked pure, not strict: {sorted(set(want) - set(have))}; "
-        f"strict, not marked: {sorted(set(have) - set(want))} (python -m harness.purity --write)"
+        f"strict, not marked: {sorted(set(have) - set(want))} (python -m tests.harness.purity --write)"
     )

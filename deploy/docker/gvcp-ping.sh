@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Purpose: health check of a GigE Vision device: it answers a GVCP DISCOVERY_CMD sent by unicast to
-# ADDRESS:3956 with a DISCOVERY_ACK within a second (the same probe harness/fake_cameras.py uses).
+# ADDRESS:3956 with a DISCOVERY_ACK within a second (the same probe tests/harness/fake_cameras.py uses).
 # Pure bash (/dev/udp) and coreutils, so the fake-camera image needs no Python.
 #
 # usage: gvcp-ping.sh [ADDRESS]   (default $FGC_CAMERA_ADDRESS)

@@ -9,7 +9,7 @@ from typing import Any
 
 from .config import Grid
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 MAX_TRACKED_TRIGGERS = 2000  # capture id -> grid index, for stored events that arrive after their trigger
 MAX_HEADINGS = 48

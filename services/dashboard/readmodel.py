@@ -22,7 +22,7 @@ from .config import Grid
 from .coverage import Coverage
 from .tail import Tail
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 T = EventType
 RECENT_CAPTURES = 30

@@ -10,7 +10,7 @@ from typing import Any
 
 from fgc_common.bus import topic_matches
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 SUMMARY_CHARS = 240
 

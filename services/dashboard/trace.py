@@ -8,7 +8,7 @@ from typing import Any, Protocol
 
 from fgc_common.registry import EventType
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 T = EventType
 MAX_TELEMETRY_STEPS = 24

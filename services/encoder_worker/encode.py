@@ -20,7 +20,7 @@ from .imaging import BAYER, bayer_after_rot90_ccw, rotate_ccw, thumbnail
 from .outbox import sha256
 from .spool import SpoolFrame
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.encoder_worker.encode")
 

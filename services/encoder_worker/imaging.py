@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 BAYER = ("BayerRG8", "BayerGR8", "BayerGB8", "BayerBG8")
 

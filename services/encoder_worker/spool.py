@@ -19,7 +19,7 @@ import numpy as np
 from fgc_common.registry import ErrorCode
 from fgc_common.schemas import loads_strict
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.encoder_worker.spool")
 

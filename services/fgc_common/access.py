@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from . import registry
 from .registry import EventKind
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 ANY_RIG = "+"
 # every broker user of a rig that is a service (the dashboard is one too: it announces its own status)

@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 MAX_LINE_BYTES = 256  # a longer line is malformed; the reader never buffers more than this
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1

@@ -25,7 +25,7 @@ from firmware_protocol import AxisStatus, Command, Overlong, ProtocolError, Repl
 
 from .geometry import Axis, LimitError
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.motor_gateway.core")
 

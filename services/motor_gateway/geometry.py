@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 # A target this far out is a caller bug, not a heading: refuse it instead of taking it modulo 360.
 MAX_ABS_TARGET_DEG = 36_000.0

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from firmware_protocol import AxisState, AxisStatus, Command, Flags, Reply, Status
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 MAX_STEP_S = 0.005  # a long gap between steps is integrated in slices this short
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 
 @dataclass

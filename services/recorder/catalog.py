@@ -9,7 +9,7 @@ from typing import Any
 
 from fgc_common.registry import EventType
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.recorder.catalog")
 

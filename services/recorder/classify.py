@@ -12,7 +12,7 @@ from fgc_common.bus import topic_matches
 from fgc_common.registry import ErrorCode
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, check_channel, instant_ms
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.recorder.classify")
 

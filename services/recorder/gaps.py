@@ -17,7 +17,7 @@ import logging
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.recorder.gaps")
 

@@ -35,7 +35,7 @@ from .restore import parse_retained
 from .settle import LinePeriod, window_complete
 from .transitions import Phase, Trigger, next_phase
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.scheduler.core")
 

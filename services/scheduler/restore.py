@@ -10,7 +10,7 @@ from typing import Any
 
 from .control import heading_to_yaw
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 log = logging.getLogger("fgc.scheduler.restore")
 

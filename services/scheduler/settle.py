@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 PERIOD_SLACK = 0.1  # of a period: a settle time this close above n periods counts as n
 KEEP = 32  # lines the period is measured over

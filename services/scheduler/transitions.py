@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (harness/purity.py)
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 
 class Phase(str, Enum):

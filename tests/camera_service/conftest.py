@@ -16,7 +16,7 @@ import jsonschema
 import pytest
 from referencing import Registry, Resource
 
-from harness.broker import REPO
+from tests.harness.broker import REPO
 
 from . import pattern
 
@@ -63,7 +63,7 @@ def schemas() -> Schemas:
 @pytest.fixture(scope="session")
 def reference_tables(tmp_path_factory) -> dict[str, Any]:
     """Colour tables learnt from frames an independent gi client captured on its own fake camera."""
-    from harness.fake_cameras import skip_reason, start_fake_cameras
+    from tests.harness.fake_cameras import skip_reason, start_fake_cameras
 
     if skip_reason():
         pytest.skip(skip_reason())

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from harness.broker import free_port, wait_port
-from harness.fake_cameras import camera_address
-from harness.procs import stop_process
-from harness.wait import wait_until
+from tests.harness.broker import free_port, wait_port
+from tests.harness.fake_cameras import camera_address
+from tests.harness.procs import stop_process
+from tests.harness.wait import wait_until
 
 from .conftest import BINARY, RIG, camera_entry
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.wait import wait_until
+from tests.harness.wait import wait_until
 
 from . import pattern
 from .conftest import RIG, read_spool

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.fake_cameras import camera_address
-from harness.wait import wait_until
+from tests.harness.fake_cameras import camera_address
+from tests.harness.wait import wait_until
 
 from .conftest import BINARY, camera_entry
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.fake_cameras import camera_address
+from tests.harness.fake_cameras import camera_address
 
 DOCKER = Path(__file__).resolve().parents[2] / "deploy" / "docker"
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from harness.broker import Broker
-from harness.bus_probe import Probe
+from tests.harness.broker import Broker
+from tests.harness.bus_probe import Probe
 
 
 @pytest.fixture

@@ -16,8 +16,8 @@ from contextlib import AbstractContextManager
 from pathlib import Path
 
 from fgc_common.registry import EventType
-from harness.bus_probe import Probe, Received
-from harness.wait import wait_until
+from tests.harness.bus_probe import Probe, Received
+from tests.harness.wait import wait_until
 
 from .matrix import ConsumeRow, sendable, topic_for
 

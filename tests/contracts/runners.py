@@ -21,10 +21,6 @@ from encoder_worker.service import EncoderWorker
 from fgc_common import access
 from fgc_common.config import BrokerSettings
 from fgc_common.registry import EventType
-from harness.broker import REPO, Broker
-from harness.bus_probe import Probe
-from harness.fakes import service_config
-from harness.procs import stop_process
 from motor_gateway.config import MotorGatewaySettings
 from motor_gateway.service import MotorGateway
 from recorder.config import RecorderSettings
@@ -32,6 +28,10 @@ from recorder.service import Recorder
 from scheduler.config import SchedulerSettings
 from scheduler.service import SchedulerService
 from tests.camera_service.conftest import BINARY, camera_entry
+from tests.harness.broker import REPO, Broker
+from tests.harness.bus_probe import Probe
+from tests.harness.fakes import service_config
+from tests.harness.procs import stop_process
 
 from .matrix import EXAMPLES, RIG
 
@@ -120,7 +120,7 @@ def recorder(broker: Broker, tmp_path: Path, **settings: Any) -> Iterator[Runnin
 
 
 def rig_file(tmp_path: Path, broker: Broker, tables: dict[str, Any]) -> Path:
-    from harness.rigconfig import dump_toml
+    from tests.harness.rigconfig import dump_toml
 
     path = tmp_path / "contract.toml"
     path.write_text(dump_toml({"rig": {"name": RIG}, "broker": broker.client_config(), **tables}))

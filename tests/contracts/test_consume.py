@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.registry import EventType
-from harness.bus_probe import Probe
+from tests.harness.bus_probe import Probe
 
 from . import judges, runners
 from .matrix import ConsumeRow, consume_rows

@@ -12,7 +12,7 @@ from fgc_common import asyncapi, registry
 from fgc_common.envelope import make_envelope
 from fgc_common.registry import ErrorCode, EventType
 from fgc_common.schemas import InvalidMessage, store
-from harness.contract_check import problems
+from tests.harness.contract_check import problems
 
 from .matrix import KNOWN_DEVIATIONS, READERS_OF_EVERYTHING, REPO, consume_rows, publications, subscriptions
 from .test_consume import CONSUMES

@@ -11,9 +11,9 @@ import pytest
 
 from fgc_common.envelope import make_envelope
 from fgc_common.registry import EventType
-from harness.bus_probe import Probe, Received
-from harness.contract_check import problems
 from tests.encoder_worker.helpers import asymmetric, frame_event, write_frame
+from tests.harness.bus_probe import Probe, Received
+from tests.harness.contract_check import problems
 
 from . import runners
 

@@ -19,12 +19,12 @@ import pytest
 
 from fgc_common.clock import unix_ms
 from fgc_common.config import load_config
-from harness.broker import REPO, Broker
-from harness.bus_probe import Probe
-from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
-from harness.stack import Stack
-from harness.wait import wait_until
 from tests.dashboard.events import Sequence
+from tests.harness.broker import REPO, Broker
+from tests.harness.bus_probe import Probe
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from tests.harness.stack import Stack
+from tests.harness.wait import wait_until
 
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
 N_CAPTURES = 45

@@ -7,9 +7,9 @@ import json
 import pytest
 
 from fgc_common.clock import unix_ms
-from harness.wait import wait_until
 from tests.dashboard.conftest import LABELS, N_CAPTURES
 from tests.dashboard.events import Sequence
+from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 

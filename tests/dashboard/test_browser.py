@@ -19,13 +19,13 @@ from pathlib import Path
 import httpx
 import pytest
 
-from harness.broker import Broker, free_port
-from harness.bus_probe import Probe
-from harness.fake_cameras import FakeCameras, skip_reason, start_fake_cameras
-from harness.stack import Stack
-from harness.wait import wait_until
 from tests.camera_service.conftest import BINARY, camera_entry
 from tests.dashboard.conftest import write_config
+from tests.harness.broker import Broker, free_port
+from tests.harness.bus_probe import Probe
+from tests.harness.fake_cameras import FakeCameras, skip_reason, start_fake_cameras
+from tests.harness.stack import Stack
+from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 

@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 
 from fgc_common.schemas import store
-from harness.wait import wait_until
 from tests.camera_service import pattern
 from tests.camera_service.conftest import BINARY, camera_entry, reference_tables, schemas  # noqa: F401 (fixtures)
 from tests.encoder_worker.helpers import DJXL, djxl_decode
+from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration]
 

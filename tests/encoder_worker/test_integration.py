@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from fgc_common.schemas import store
-from harness.bus_probe import Probe
-from harness.wait import wait_until
+from tests.harness.bus_probe import Probe
+from tests.harness.wait import wait_until
 
 from .helpers import asymmetric, djxl_decode, needs_djxl, write_frame
 

@@ -21,9 +21,9 @@ from encoder_worker.service import BadFrameEvent, EncoderWorker, build, bus_opti
 from fgc_common.envelope import make_envelope
 from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
-from harness.broker import REPO
-from harness.fakes import client, service_config
-from harness.wait import wait_until
+from tests.harness.broker import REPO
+from tests.harness.fakes import client, service_config
+from tests.harness.wait import wait_until
 
 from .helpers import asymmetric, djxl_decode, frame_event, needs_djxl, write_frame
 

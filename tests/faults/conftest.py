@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from harness.fake_cameras import start_fake_cameras
+from tests.harness.fake_cameras import start_fake_cameras
 
 from .rig import FIRST_ADDR, SIZE, format_table
 

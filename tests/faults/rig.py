@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 
 from fgc_common import access
-from harness.broker import Broker
-from harness.bus_probe import Probe
-from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
-from harness.stack import Stack
-from harness.wait import wait_until
 from tests.camera_service.conftest import BINARY, camera_entry
+from tests.harness.broker import Broker
+from tests.harness.bus_probe import Probe
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from tests.harness.stack import Stack
+from tests.harness.wait import wait_until
 
 FULL = os.environ.get("FGC_FAULTS", "") == "full"
 RIG = "rig1"

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness.fake_cameras import skip_reason, start_fake_cameras
+from tests.harness.fake_cameras import skip_reason, start_fake_cameras
 
 from .rig import FIRST_ADDR, FaultRig
 

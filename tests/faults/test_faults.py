@@ -10,7 +10,7 @@ import time
 import pytest
 
 from fgc_common.clock import unix_ms
-from harness.wait import wait_stable
+from tests.harness.wait import wait_stable
 
 from .conftest import ROWS
 from .netproxy import NetProxy
@@ -116,7 +116,7 @@ def test_4a_serial_link_cut_pty_closed(rig):
 
 
 def test_4b_serial_link_cut_tcp_dropped(rig):
-    from harness.broker import free_port
+    from tests.harness.broker import free_port
 
     sim_port = free_port()
     proxy = NetProxy(("127.0.0.1", sim_port), delay_s=0.0, loss=0.0)
@@ -228,7 +228,7 @@ def test_6b_output_disk_full_with_retention(rig, small_disk):
 
 
 def test_7_slow_lossy_link_between_the_encoder_and_recorder_and_the_broker(rig):
-    from harness.broker import free_port
+    from tests.harness.broker import free_port
 
     port = free_port()
     proxy = NetProxy(("127.0.0.1", port), delay_s=0.2, loss=0.05)

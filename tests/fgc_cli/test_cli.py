@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from fgc_cli.main import EXIT_NO_ANSWER, EXIT_REFUSED, EXIT_REJECTED, app
 from fgc_common.registry import EventType
-from harness.broker import free_port
+from tests.harness.broker import free_port
 
 pytestmark = pytest.mark.timeout(60)
 

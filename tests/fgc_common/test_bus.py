@@ -10,7 +10,7 @@ from fgc_common.schemas import store
 
 
 def make_bus(broker, service="test_svc", **opts) -> Bus:
-    # a test-only broker user of that name (harness/broker.py)
+    # a test-only broker user of that name (tests/harness/broker.py)
     return Bus(broker.client_settings(service, keepalive_s=5), "rig1", service, options=BusOptions(**opts))
 
 
@@ -33,7 +33,7 @@ def test_reconnects_and_resubscribes_after_broker_restart(broker, probe):
     bus.start(wait_s=5)
     broker.restart()
     assert bus.connected.wait(30), "bus did not reconnect"
-    from harness.bus_probe import Probe
+    from tests.harness.bus_probe import Probe
 
     p2 = Probe(broker.host, broker.port, client_id="probe2")
     p2.send("fgc/rig1/control/set", "fgc.control.set.v1", {"interval_s": 3})
@@ -59,7 +59,7 @@ def test_persistent_session_queues_while_down(broker, probe):
 
 
 def test_commands_carry_their_message_expiry_and_other_events_none(broker):
-    from harness.bus_probe import RawClient
+    from tests.harness.bus_probe import RawClient
 
     sub = RawClient(broker.host, broker.port, *broker.login("expiry-probe"), client_id="test_expiry-probe").connect()
     sub.subscribe("fgc/rig1/motor/cmd")
@@ -80,7 +80,7 @@ def test_commands_carry_their_message_expiry_and_other_events_none(broker):
 
 
 def test_a_full_outgoing_queue_refuses_at_once_and_is_counted():
-    from harness.broker import free_port
+    from tests.harness.broker import free_port
 
     bus = Bus(BrokerSettings(port=free_port(), keepalive_s=5), "rig1", "test_svc", options=BusOptions(max_queued=3))
     bus.start()  # nothing listens there: paho keeps the publishes queued

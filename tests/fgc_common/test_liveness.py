@@ -12,7 +12,7 @@ import pytest
 
 from fgc_common import health
 from fgc_common.liveness import Liveness, Pulse, notify
-from harness.wait import wait_until
+from tests.harness.wait import wait_until
 
 
 class FakeClock:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 
 from fgc_common.schemas import store
-from harness.broker import free_port
+from tests.harness.broker import free_port
 
 CMD_TOPIC = "fgc/rig1/motor/cmd"
 SOURCE = "fgc/rig1/motor_gateway"

@@ -17,11 +17,11 @@ import pytest
 from fgc_common.envelope import make_envelope
 from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
-from harness.broker import REPO
-from harness.fakes import client, service_config
-from harness.wait import wait_until
 from motor_gateway.config import MotorGatewaySettings
 from motor_gateway.service import MotorGateway, build
+from tests.harness.broker import REPO
+from tests.harness.fakes import client, service_config
+from tests.harness.wait import wait_until
 
 T = EventType
 CMD_TOPIC = "fgc/rig1/motor/cmd"

@@ -11,9 +11,9 @@ import sys
 import pytest
 
 import firmware_protocol as protocol
-from harness.broker import REPO, free_port
-from harness.wait import wait_until
 from motor_gateway import link
+from tests.harness.broker import REPO, free_port
+from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 

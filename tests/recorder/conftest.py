@@ -5,11 +5,11 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.config import load_config
-from harness.broker import Broker
-from harness.wait import wait_until
 from recorder import query
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.harness.broker import Broker
+from tests.harness.wait import wait_until
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, envelope, frame, raw, stored, trigger
 

@@ -9,8 +9,8 @@ import sys
 import pytest
 from typer.testing import CliRunner
 
-from harness.broker import REPO
 from recorder.cli import app
+from tests.harness.broker import REPO
 
 pytestmark = pytest.mark.integration
 

@@ -8,11 +8,11 @@ import sqlite3
 import pytest
 
 from fgc_common.config import load_config
-from harness.wait import wait_until
 from recorder import service as recorder_service
 from recorder.classify import EventRow, Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.harness.wait import wait_until
 
 from .helpers import CMD_TOPIC, cmd, envelope, raw, stored_ids
 

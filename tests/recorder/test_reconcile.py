@@ -12,11 +12,11 @@ from typer.testing import CliRunner
 from encoder_worker.outbox import sha256, store_frame
 from fgc_common.config import load_config
 from fgc_common.envelope import make_envelope
-from harness.wait import wait_until
 from recorder import query
 from recorder.cli import app
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.harness.wait import wait_until
 
 from .helpers import raw, stored
 

@@ -7,9 +7,9 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.config import load_config
-from harness.wait import wait_until
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.harness.wait import wait_until
 
 from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw
 
@@ -43,7 +43,7 @@ def test_bad_config_and_a_file_that_is_not_a_database_fail_at_start_with_a_clear
     import subprocess
     import sys
 
-    from harness.broker import REPO
+    from tests.harness.broker import REPO
 
     cfg = rig_config(recorder={"batch_max": 0})
     out = subprocess.run(

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from harness.wait import wait_stable, wait_until
+from tests.harness.wait import wait_stable, wait_until
 
 from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw, stored_ids
 

@@ -10,13 +10,13 @@ from mcap.reader import make_reader
 
 from fgc_common.config import BrokerSettings, load_config
 from fgc_common.schemas import store
-from harness.bus_probe import Probe
-from harness.wait import wait_until
 from recorder import query
 from recorder.config import RecorderSettings
 from recorder.mcap_export import channel_schema, export
 from recorder.replay import ReplayError, due_s, replay, rewrite_topic
 from recorder.service import Recorder
+from tests.harness.bus_probe import Probe
+from tests.harness.wait import wait_until
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, envelope, raw
 
@@ -122,7 +122,7 @@ def test_replay_refuses_a_bad_prefix_and_an_unreachable_broker(tmp_path):
     conn = None
     with pytest.raises(ReplayError, match="prefix"):
         replay(conn, BrokerSettings(), from_rig="rig1", prefix="a/#/")
-    from harness.broker import free_port
+    from tests.harness.broker import free_port
 
     with pytest.raises(ReplayError, match="cannot reach"):
         replay(conn, BrokerSettings(port=free_port()), from_rig="rig1", connect_timeout_s=0.5)

@@ -11,11 +11,11 @@ import pytest
 from fgc_common.clock import unix_ms
 from fgc_common.config import load_config
 from fgc_common.envelope import make_envelope
-from harness.wait import wait_until
 from recorder import query
 from recorder.classify import Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
+from tests.harness.wait import wait_until
 
 from .helpers import raw
 from .test_reconcile import sidecar

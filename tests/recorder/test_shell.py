@@ -10,10 +10,10 @@ import pytest
 
 from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
-from harness.fakes import client, service_config
 from recorder import query
 from recorder.config import RecorderSettings
 from recorder.service import Recorder, build, bus_options
+from tests.harness.fakes import client, service_config
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, db_count, envelope, frame, raw, stored, stored_ids, trigger
 

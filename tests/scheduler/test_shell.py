@@ -12,9 +12,9 @@ import pytest
 from fgc_common.envelope import make_envelope
 from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
-from harness.fakes import Clock, client, service_config
 from scheduler.config import SchedulerSettings
 from scheduler.service import SchedulerService, build
+from tests.harness.fakes import Clock, client, service_config
 
 T = EventType
 SRC = "fgc/rig1/scheduler"

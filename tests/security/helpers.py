@@ -7,7 +7,7 @@ import json
 import ssl
 
 from fgc_common.envelope import make_envelope
-from harness.bus_probe import RawClient as Client
+from tests.harness.bus_probe import RawClient as Client
 
 NOT_AUTHORIZED = 135  # MQTT v5 reason code (CONNACK, PUBACK)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from fgc_common import access, registry
-from harness.broker import Broker
+from tests.harness.broker import Broker
 
 from .helpers import NOT_AUTHORIZED, envelope_bytes, login
 

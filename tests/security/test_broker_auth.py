@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from fgc_common.bus import Bus, BusOptions
-from harness.broker import Broker
 from recorder import query
+from tests.harness.broker import Broker
 
 from .helpers import NOT_AUTHORIZED, Client, envelope_bytes, login
 

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from harness.broker import REPO
+from tests.harness.broker import REPO
 
 from .helpers import NOT_AUTHORIZED, envelope_bytes, login
 

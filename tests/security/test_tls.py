@@ -17,8 +17,8 @@ import pytest
 
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.provision import CERTS_SCRIPT
-from harness.broker import REPO, Broker, free_port
-from harness.bus_probe import Probe
+from tests.harness.broker import REPO, Broker, free_port
+from tests.harness.bus_probe import Probe
 
 from .helpers import Client, tls_args
 
@@ -146,7 +146,7 @@ def netns():
 REMOTE = """
 import json, ssl, sys, socket
 sys.path.insert(0, sys.argv[6])
-from harness.bus_probe import RawClient
+from tests.harness.bus_probe import RawClient
 host, plain, tls_port, ca, password = sys.argv[1:6]
 out = {}
 try:

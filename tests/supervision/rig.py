@@ -13,11 +13,11 @@ from pathlib import Path
 
 from supervisor.xmlrpc import SupervisorTransport
 
-from harness.broker import REPO, free_port, wait_port
-from harness.bus_probe import Probe
-from harness.fake_cameras import camera_address, gvcp_discover
-from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
-from harness.wait import wait_until as shared_wait_until
+from tests.harness.broker import REPO, free_port, wait_port
+from tests.harness.bus_probe import Probe
+from tests.harness.fake_cameras import camera_address, gvcp_discover
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from tests.harness.wait import wait_until as shared_wait_until
 
 RUN_SH = REPO / "deploy" / "scripts" / "run.sh"
 FIRST_CAMERA = 71  # 127.0.<FGC_TEST_NET>.71..74: apart from the other tests' cameras
@@ -27,7 +27,7 @@ PROGRAMS = ("broker", *SIMULATORS, *SERVICES)
 
 
 def wait_until(predicate, timeout: float, what: str, every: float = 0.2):
-    """The suite's one wait (harness/wait.py), polling every 0.2 s: each poll asks supervisord."""
+    """The suite's one wait (tests/harness/wait.py), polling every 0.2 s: each poll asks supervisord."""
     return shared_wait_until(predicate, timeout, what, interval=every)
 
 

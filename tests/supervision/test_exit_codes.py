@@ -17,7 +17,7 @@ from fgc_common import service as service_mod
 from fgc_common.config import Section
 from fgc_common.liveness import Pulse
 from fgc_common.service import run_service
-from harness.broker import free_port
+from tests.harness.broker import free_port
 from tests.supervision.rig import wait_until
 
 pytestmark = [pytest.mark.integration]

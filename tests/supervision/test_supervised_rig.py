@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 
 from fgc_common import registry
-from harness.bus_probe import Probe
-from harness.fake_cameras import gvcp_discover, skip_reason
 from tests.camera_service.conftest import BINARY
+from tests.harness.bus_probe import Probe
+from tests.harness.fake_cameras import gvcp_discover, skip_reason
 from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig, wait_until
 
 pytestmark = [pytest.mark.integration]

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.broker import REPO, free_port, wait_port
-from harness.fake_cameras import camera_address
-from harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from tests.harness.broker import REPO, free_port, wait_port
+from tests.harness.fake_cameras import camera_address
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
 
 pytestmark = [pytest.mark.integration]
 

@@ -2,7 +2,7 @@
 
 The strict-mypy list of pyproject.toml ([[tool.mypy.overrides]] with disallow_untyped_defs) is derived
 from those markers: fgc_common as a whole, and every module marked pure. `make lint` runs the check;
-`python -m harness.purity --write` rewrites the list after a module gains or loses its marker.
+`python -m tests.harness.purity --write` rewrites the list after a module gains or loses its marker.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import sys
 import tomllib
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SERVICES = REPO / "services"
 PYPROJECT = REPO / "pyproject.toml"
 ALWAYS_STRICT = ("fgc_common", "fgc_common.*")  # the shared runtime: strict whether pure or not
-BEGIN, END = "# BEGIN strict modules (python -m harness.purity --write)", "# END strict modules"
+BEGIN, END = "# BEGIN strict modules (python -m tests.harness.purity --write)", "# END strict modules"
 
 
 def module_name(path: Path) -> str:
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         print("pyproject.toml's strict mypy list disagrees with the __pure__ markers:", file=sys.stderr)
         print(f"  marked pure, not strict: {sorted(set(want) - set(have))}", file=sys.stderr)
         print(f"  strict, not marked pure: {sorted(set(have) - set(want))}", file=sys.stderr)
-        print("  (python -m harness.purity --write)", file=sys.stderr)
+        print("  (python -m tests.harness.purity --write)", file=sys.stderr)
         return 1
     return 0
 

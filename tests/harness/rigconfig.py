@@ -8,7 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SIM_CONFIG = REPO / "config" / "sim.toml"
 
 
