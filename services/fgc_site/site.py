@@ -1,0 +1,54 @@
+"""The whole site as one object: CA, PostgreSQL, SeaweedFS, the central broker; start, stop, add a rig."""
+
+from __future__ import annotations
+
+import logging
+
+from fgc_common.provision import MosquittoSettings, certs
+
+from .central_broker import CentralBroker
+from .config import SiteSettings
+from .migrate import migrate
+from .postgres import Postgres
+from .rigs import RigBundle, add_rig
+from .seaweed import Seaweed
+
+log = logging.getLogger("fgc.site")
+
+
+def ensure_tls(site: SiteSettings) -> None:
+    """The site's CA and its server certificate for tls_hosts (deploy/mosquitto/certs.sh; kept when present)."""
+    # made here, 0755: certs.sh would make it 0700, and PostgreSQL runs as another user under it (as root)
+    site.root.mkdir(parents=True, exist_ok=True)
+    site.root.chmod(0o755)
+    certs(MosquittoSettings(tls_dir=str(site.path("tls")), tls_hosts=site.tls_hosts))
+
+
+class Site:
+    def __init__(self, settings: SiteSettings):
+        self.settings = settings
+        self.pg = Postgres(settings)
+        self.weed = Seaweed(settings)
+        self.broker = CentralBroker(settings)
+
+    def start(self) -> Site:
+        ensure_tls(self.settings)
+        try:
+            self.pg.start()
+            self.pg.bootstrap()
+            migrate(self.pg)
+            self.weed.start()
+            self.broker.start()
+        except BaseException:
+            self.stop()
+            raise
+        log.info("site %s up in %s", self.settings.name, self.settings.root)
+        return self
+
+    def stop(self) -> None:
+        self.broker.stop()
+        self.weed.stop()
+        self.pg.stop()
+
+    def add_rig(self, rig: str) -> RigBundle:
+        return add_rig(self.settings, rig, self.pg, self.weed, self.broker)
