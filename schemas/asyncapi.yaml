@@ -55,7 +55,7 @@ channels:
         $ref: '#/components/messages/fgc_motor_event_v1'
   control_set:
     address: fgc/{rig}/control/set
-    description: 'Operator request: control code, target heading, pause/resume, interval.'
+    description: 'Operator request: control code, target heading, pause/resume, interval; the uplink''s pause/resume.'
     parameters:
       rig:
         description: Rig id from [rig] name in the config (default rig1).
@@ -149,6 +149,33 @@ channels:
     messages:
       fgc_retention_deleted_v1:
         $ref: '#/components/messages/fgc_retention_deleted_v1'
+  uplink_state:
+    address: fgc/{rig}/uplink/state
+    description: The uplink's links, lag (events, images, bytes, oldest unsent) and the site's cursors.
+    parameters:
+      rig:
+        description: Rig id from [rig] name in the config (default rig1).
+    messages:
+      fgc_uplink_state_v1:
+        $ref: '#/components/messages/fgc_uplink_state_v1'
+  uplink_uploaded:
+    address: fgc/{rig}/uplink/uploaded
+    description: The site's S3 store confirmed one object (image, thumbnail or sidecar) with its sha256.
+    parameters:
+      rig:
+        description: Rig id from [rig] name in the config (default rig1).
+    messages:
+      fgc_uplink_uploaded_v1:
+        $ref: '#/components/messages/fgc_uplink_uploaded_v1'
+  uplink_unsent:
+    address: fgc/{rig}/uplink/unsent
+    description: 'Retention deleted an image before the site had it: what never left the rig.'
+    parameters:
+      rig:
+        description: Rig id from [rig] name in the config (default rig1).
+    messages:
+      fgc_uplink_unsent_v1:
+        $ref: '#/components/messages/fgc_uplink_unsent_v1'
 operations:
   send_service_status:
     action: send
@@ -260,18 +287,20 @@ operations:
     action: receive
     channel:
       $ref: '#/channels/control_set'
-    summary: 'Consumed by: scheduler; recorded by the recorder, which keeps every channel.'
+    summary: 'Consumed by: scheduler, uplink; recorded by the recorder, which keeps every channel.'
     x-fgc-subscribers:
     - scheduler
+    - uplink
     messages:
     - $ref: '#/channels/control_set/messages/fgc_control_set_v1'
   send_control_result:
     action: send
     channel:
       $ref: '#/channels/control_result'
-    summary: 'Published by: scheduler.'
+    summary: 'Published by: scheduler, uplink.'
     x-fgc-publishers:
     - scheduler
+    - uplink
     bindings:
       mqtt:
         qos: 1
@@ -469,6 +498,72 @@ operations:
     x-fgc-subscribers: []
     messages:
     - $ref: '#/channels/retention_deleted/messages/fgc_retention_deleted_v1'
+  send_uplink_state:
+    action: send
+    channel:
+      $ref: '#/channels/uplink_state'
+    summary: 'Published by: uplink.'
+    x-fgc-publishers:
+    - uplink
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+    messages:
+    - $ref: '#/channels/uplink_state/messages/fgc_uplink_state_v1'
+  receive_uplink_state:
+    action: receive
+    channel:
+      $ref: '#/channels/uplink_state'
+    summary: 'Consumed by: no service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers: []
+    messages:
+    - $ref: '#/channels/uplink_state/messages/fgc_uplink_state_v1'
+  send_uplink_uploaded:
+    action: send
+    channel:
+      $ref: '#/channels/uplink_uploaded'
+    summary: 'Published by: uplink.'
+    x-fgc-publishers:
+    - uplink
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+    messages:
+    - $ref: '#/channels/uplink_uploaded/messages/fgc_uplink_uploaded_v1'
+  receive_uplink_uploaded:
+    action: receive
+    channel:
+      $ref: '#/channels/uplink_uploaded'
+    summary: 'Consumed by: no service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers: []
+    messages:
+    - $ref: '#/channels/uplink_uploaded/messages/fgc_uplink_uploaded_v1'
+  send_uplink_unsent:
+    action: send
+    channel:
+      $ref: '#/channels/uplink_unsent'
+    summary: 'Published by: uplink.'
+    x-fgc-publishers:
+    - uplink
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+    messages:
+    - $ref: '#/channels/uplink_unsent/messages/fgc_uplink_unsent_v1'
+  receive_uplink_unsent:
+    action: receive
+    channel:
+      $ref: '#/channels/uplink_unsent'
+    summary: 'Consumed by: no service; recorded by the recorder, which keeps every channel.'
+    x-fgc-subscribers: []
+    messages:
+    - $ref: '#/channels/uplink_unsent/messages/fgc_uplink_unsent_v1'
 components:
   messages:
     fgc_service_status_v1:
@@ -539,7 +634,7 @@ components:
     fgc_control_set_v1:
       name: fgc.control.set.v1
       title: fgc.control.set.v1
-      summary: 'Operator request: control code, target heading, pause/resume, interval.'
+      summary: 'Operator request: control code, target heading, pause/resume, interval; the uplink''s pause/resume.'
       contentType: application/json
       payload:
         schemaFormat: application/schema+json;version=draft-07
@@ -696,3 +791,51 @@ components:
                 const: fgc.retention.deleted.v1
               data:
                 $ref: events/fgc.retention.deleted.v1.json
+    fgc_uplink_state_v1:
+      name: fgc.uplink.state.v1
+      title: fgc.uplink.state.v1
+      summary: The uplink's links, lag (events, images, bytes, oldest unsent) and the site's cursors.
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-07
+        schema:
+          allOf:
+          - $ref: envelope.json
+          - type: object
+            properties:
+              type:
+                const: fgc.uplink.state.v1
+              data:
+                $ref: events/fgc.uplink.state.v1.json
+    fgc_uplink_uploaded_v1:
+      name: fgc.uplink.uploaded.v1
+      title: fgc.uplink.uploaded.v1
+      summary: The site's S3 store confirmed one object (image, thumbnail or sidecar) with its sha256.
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-07
+        schema:
+          allOf:
+          - $ref: envelope.json
+          - type: object
+            properties:
+              type:
+                const: fgc.uplink.uploaded.v1
+              data:
+                $ref: events/fgc.uplink.uploaded.v1.json
+    fgc_uplink_unsent_v1:
+      name: fgc.uplink.unsent.v1
+      title: fgc.uplink.unsent.v1
+      summary: 'Retention deleted an image before the site had it: what never left the rig.'
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-07
+        schema:
+          allOf:
+          - $ref: envelope.json
+          - type: object
+            properties:
+              type:
+                const: fgc.uplink.unsent.v1
+              data:
+                $ref: events/fgc.uplink.unsent.v1.json

@@ -26,7 +26,7 @@ from .registry import EventKind
 
 ANY_RIG = "+"
 # every broker user of a rig that is a service (the dashboard is one too: it announces its own status)
-SERVICES = ("motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard")
+SERVICES = ("motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard", "uplink")
 # roles that read every channel (the registry lists only the services that act on a channel)
 READ_ALL = frozenset({"recorder", "dashboard", "operator", "viewer"})
 SCALED = {"encoder_worker"}  # one user per replica: <role>_<instance> (fgc_common.credentials.claim_slot)
@@ -84,6 +84,7 @@ ROLES: dict[str, Role] = {
     "encoder_worker": Role("encoder_worker", "JPEG XL encoding; one user per replica", service=True),
     "recorder": Role("recorder", "the event store: reads everything, publishes only its own events", service=True),
     "dashboard": Role("dashboard", "the dashboard's reading connection: viewer rights + its own status", service=True),
+    "uplink": Role("uplink", "ships the rig's store and images to the site; its state and uploads", service=True),
     # `fgc control` validates the result it gets like every consumer, so it may report bad input
     "operator": Role(
         "operator",

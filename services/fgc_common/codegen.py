@@ -146,6 +146,25 @@ def render_transition_table() -> str:
     return table
 
 
+def render_link_transitions() -> str:
+    """docs/fleet.md: the uplink's link states, from the code that enforces them."""
+    transitions = importlib.import_module("uplink.transitions")  # a service package: loaded only here
+    table: str = transitions.render_table()
+    return table
+
+
+def render_site_tables() -> str:
+    from . import site_registry
+
+    return site_registry.render_table_doc()
+
+
+def render_site_layout() -> str:
+    from . import site_registry
+
+    return site_registry.render_layout_doc()
+
+
 def render_regions(rel: str, regions: dict[str, Callable[[], str]]) -> Callable[[], str]:
     """A target that rewrites only the generated regions of a hand-written markdown file."""
 
@@ -196,6 +215,10 @@ TARGETS: dict[str, Callable[[], str]] = {
         "docs/events.md", {"topics": render_topic_table, "error-codes": render_error_table}
     ),
     "docs/scheduler.md": render_regions("docs/scheduler.md", {"transitions": render_transition_table}),
+    "docs/fleet.md": render_regions(
+        "docs/fleet.md",
+        {"site-schema": render_site_tables, "site-layout": render_site_layout, "link-states": render_link_transitions},
+    ),
     **{f"schemas/config/{t}.json": render_config_schema(t) for t in ("rig", "broker", "logging", "camera_service")},
 }
 

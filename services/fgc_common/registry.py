@@ -43,6 +43,9 @@ class EventType(StrEnum):
     ERROR = "fgc.error.v1"
     RECORDER_GAP = "fgc.recorder.gap.v1"
     RETENTION_DELETED = "fgc.retention.deleted.v1"
+    UPLINK_STATE = "fgc.uplink.state.v1"
+    UPLINK_UPLOADED = "fgc.uplink.uploaded.v1"
+    UPLINK_UNSENT = "fgc.uplink.unsent.v1"
 
 
 @dataclass(frozen=True)
@@ -95,8 +98,8 @@ EVENTS: tuple[EventKind, ...] = (
     EventKind(T.MOTOR_EVENT, _R + "/motor/event", 1, False, ("motor_gateway",),
               "Command accepted / rejected, fault, link up / down, malformed line counts.", ("scheduler",)),
     EventKind(T.CONTROL_SET, _R + "/control/set", 1, False, ("operator",),
-              "Operator request: control code, target heading, pause/resume, interval.", ("scheduler",)),
-    EventKind(T.CONTROL_RESULT, _R + "/control/result", 1, False, ("scheduler",),
+              "Operator request: control code, target heading, pause/resume, interval; the uplink's pause/resume.", ("scheduler", "uplink"), expiry_s=60),
+    EventKind(T.CONTROL_RESULT, _R + "/control/result", 1, False, ("scheduler", "uplink"),
               "Accepted or rejected with the reason, echoing the request's correlation id.", ("operator",)),
     EventKind(T.SCHEDULER_STATE, _R + "/scheduler/state", 1, True, ("scheduler",),
               "Mode, phase, grid index, target, last capture; the scheduler resumes from it.", ("scheduler",)),
@@ -114,6 +117,12 @@ EVENTS: tuple[EventKind, ...] = (
               "A source skipped sequence numbers.", ()),
     EventKind(T.RETENTION_DELETED, _R + "/retention/deleted", 1, False, ("recorder",),
               "Retention deleted one stored image (its .jxl, thumbnail and sidecar): why, and what it was.", ()),
+    EventKind(T.UPLINK_STATE, _R + "/uplink/state", 1, True, ("uplink",),
+              "The uplink's links, lag (events, images, bytes, oldest unsent) and the site's cursors.", ()),
+    EventKind(T.UPLINK_UPLOADED, _R + "/uplink/uploaded", 1, False, ("uplink",),
+              "The site's S3 store confirmed one object (image, thumbnail or sidecar) with its sha256.", ()),
+    EventKind(T.UPLINK_UNSENT, _R + "/uplink/unsent", 1, False, ("uplink",),
+              "Retention deleted an image before the site had it: what never left the rig.", ()),
 )
 # fmt: on
 
@@ -158,7 +167,7 @@ class ErrorCode(StrEnum):
                       "a retained copy of a type that is never retained (a stale command or request); never acted on", ("*",))
     INPUT_EXPIRED = ("input.expired",
                      "a command whose envelope time is further from now than its expiry, either way; not acted on",
-                     ("motor_gateway", "camera_service"))
+                     ("motor_gateway", "camera_service", "scheduler", "uplink"))
     HANDLER_EXCEPTION = "handler.exception", "the handler raised (a bug); the message was dropped, the service goes on", ("*",)
     # recorder
     STORAGE_WRITE_FAILED = ("storage.write_failed",
@@ -223,6 +232,17 @@ class ErrorCode(StrEnum):
     ENCODER_NAME_TAKEN = ("encoder.name_taken",
                           "another capture holds <label>/<unix_ms>.jxl (clock stepped back, replayed trigger): stored as <unix_ms>-<n>.jxl",
                           ("encoder_worker",))
+    # uplink
+    UPLINK_LINK_DOWN = ("uplink.link_down",
+                        "the site's PostgreSQL or S3 store is unreachable; retried with backoff, nothing lost", ("uplink",))
+    UPLINK_REFUSED = ("uplink.refused",
+                      "the site refused a batch or an object for a reason that is not the link (rights, schema)", ("uplink",))
+    UPLINK_OBJECT_CONFLICT = ("uplink.object_conflict",
+                              "the site holds another object under this key (other sha256): never overwritten", ("uplink",))
+    UPLINK_BAD_DIGEST = ("uplink.bad_digest",
+                         "a file's bytes do not match the sha256 of its CamEvent: the store refused it", ("uplink",))
+    UPLINK_FILE_MISSING = ("uplink.file_missing",
+                           "a catalogued image, thumbnail or sidecar is not on disk; not uploaded", ("uplink",))
     # fmt: on
 
 

@@ -54,7 +54,7 @@ def s3_client(endpoint: str, access_key: str, secret_key: str, ca: str | None = 
             request_checksum_calculation="when_required",
             response_checksum_validation="when_required",
             s3={"addressing_style": "path"},
-            **config,  # type: ignore[arg-type]
+            **config,
         ),
     )
 
@@ -66,12 +66,13 @@ class Seaweed:
         p = {"master": s.master_port, "filer": s.filer_port, "s3": s.s3_port, "s3_https": s.s3_https_port}
         p.update({f"volume{i}": port for i, port in enumerate(s.volume_ports)})
         self.ports = {**p, **(ports or {})}
-        self.volumes = [k for k in self.ports if k.startswith("volume")]
+        self.volumes = [k for k in self.ports if k.startswith("volume") and not k.endswith("_grpc")]
         self.procs: dict[str, Proc] = {}
         self.weed = weed_binary()
 
     def grpc(self, name: str) -> int:
-        return self.ports[name] + self.site.seaweedfs.grpc_offset
+        """A server's gRPC port: given as <name>_grpc (tests take free ones), else its port + grpc_offset."""
+        return self.ports.get(f"{name}_grpc", self.ports[name] + self.site.seaweedfs.grpc_offset)
 
     @property
     def master(self) -> str:

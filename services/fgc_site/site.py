@@ -25,10 +25,10 @@ def ensure_tls(site: SiteSettings) -> None:
 
 
 class Site:
-    def __init__(self, settings: SiteSettings):
+    def __init__(self, settings: SiteSettings, weed_ports: dict[str, int] | None = None):
         self.settings = settings
         self.pg = Postgres(settings)
-        self.weed = Seaweed(settings)
+        self.weed = Seaweed(settings, weed_ports)
         self.broker = CentralBroker(settings)
 
     def start(self) -> Site:

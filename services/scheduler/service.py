@@ -19,7 +19,8 @@ from fgc_common.clock import unix_ms
 from fgc_common.config import ServiceConfig
 from fgc_common.envelope import new_id
 from fgc_common.liveness import Pulse
-from fgc_common.registry import ErrorCode, EventType
+from fgc_common.registry import ErrorCode, EventType, kind
+from fgc_common.schemas import InvalidMessage, instant_ms
 
 from .config import SchedulerSettings
 from .control import invalid_request_result
@@ -40,6 +41,17 @@ from .messages import (
 )
 
 log = logging.getLogger("fgc.scheduler.service")
+
+CONTROL_MAX_AGE_MS = (kind(EventType.CONTROL_SET).expiry_s or 0) * 1000
+UPLINK_ONLY_FIELDS = frozenset({"correlation_id", "uplink_active"})
+
+
+def _envelope_ms(env: dict[str, Any]) -> int:
+    try:
+        return instant_ms(env["time"])
+    except (InvalidMessage, KeyError):
+        return 0
+
 
 _STOP = object()
 MAX_CAMERAS = 64  # labels tracked; a flood of invented labels cannot grow the scheduler's state
@@ -154,6 +166,21 @@ class SchedulerService:
         self._put(MotorEvent(d["kind"], d.get("command_id"), d.get("reason")))
 
     def _on_control(self, ev: Event) -> None:
+        if set(ev.data) <= UPLINK_ONLY_FIELDS and "uplink_active" in ev.data:
+            return  # the uplink's request: it answers (docs/fleet.md)
+        # control requests expire (a site operator's, delayed by a bridge that was down): not run late
+        age_ms = self.wall_ms() - _envelope_ms(ev.envelope)
+        if CONTROL_MAX_AGE_MS and age_ms > CONTROL_MAX_AGE_MS:
+            limit_s = CONTROL_MAX_AGE_MS / 1000
+            message = f"control request {ev.id!r} expired: sent {age_ms / 1000:.1f} s ago (limit {limit_s:g} s)"
+            log.warning("refused: %s", message)
+            self.bus.error(ErrorCode.INPUT_EXPIRED, message, topic=ev.topic, input=ev.payload)
+            corr = ev.data.get("correlation_id") or ev.id
+            self.bus.publish(
+                EventType.CONTROL_RESULT,
+                {"correlation_id": corr, "request_id": ev.id, "accepted": False, "reason": message[:512]},
+            )
+            return
         self._put(ControlRequest(ev.id, ev.data))
 
     def _on_invalid_control(self, rejection: Rejection, msg: RawMessage) -> None:

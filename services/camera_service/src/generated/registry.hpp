@@ -19,7 +19,7 @@ inline constexpr EventKind kServiceStatus{"fgc.service.status.v1", "fgc/{rig}/{s
 inline constexpr EventKind kMotorTelemetry{"fgc.motor.telemetry.v1", "fgc/{rig}/motor/telemetry", 0, false, 0};
 inline constexpr EventKind kMotorCmd{"fgc.motor.cmd.v1", "fgc/{rig}/motor/cmd", 1, false, 5};
 inline constexpr EventKind kMotorEvent{"fgc.motor.event.v1", "fgc/{rig}/motor/event", 1, false, 0};
-inline constexpr EventKind kControlSet{"fgc.control.set.v1", "fgc/{rig}/control/set", 1, false, 0};
+inline constexpr EventKind kControlSet{"fgc.control.set.v1", "fgc/{rig}/control/set", 1, false, 60};
 inline constexpr EventKind kControlResult{"fgc.control.result.v1", "fgc/{rig}/control/result", 1, false, 0};
 inline constexpr EventKind kSchedulerState{"fgc.scheduler.state.v1", "fgc/{rig}/scheduler/state", 1, true, 0};
 inline constexpr EventKind kCameraTrigger{"fgc.camera.trigger.v1", "fgc/{rig}/camera/cmd/trigger", 1, false, 5};
@@ -29,6 +29,9 @@ inline constexpr EventKind kImageStored{"fgc.image.stored.v1", "fgc/{rig}/image/
 inline constexpr EventKind kError{"fgc.error.v1", "fgc/{rig}/error", 1, false, 0};
 inline constexpr EventKind kRecorderGap{"fgc.recorder.gap.v1", "fgc/{rig}/recorder/gap", 1, false, 0};
 inline constexpr EventKind kRetentionDeleted{"fgc.retention.deleted.v1", "fgc/{rig}/retention/deleted", 1, false, 0};
+inline constexpr EventKind kUplinkState{"fgc.uplink.state.v1", "fgc/{rig}/uplink/state", 1, true, 0};
+inline constexpr EventKind kUplinkUploaded{"fgc.uplink.uploaded.v1", "fgc/{rig}/uplink/uploaded", 1, false, 0};
+inline constexpr EventKind kUplinkUnsent{"fgc.uplink.unsent.v1", "fgc/{rig}/uplink/unsent", 1, false, 0};
 }  // namespace event
 
 inline constexpr EventKind kAllEvents[] = {
@@ -46,6 +49,9 @@ inline constexpr EventKind kAllEvents[] = {
     event::kError,
     event::kRecorderGap,
     event::kRetentionDeleted,
+    event::kUplinkState,
+    event::kUplinkUploaded,
+    event::kUplinkUnsent,
 };
 
 namespace error_code {
@@ -104,6 +110,11 @@ inline constexpr const char* kEncoderReadFailed = "encoder.read_failed";  // a s
 inline constexpr const char* kEncoderEncodeFailed = "encoder.encode_failed";  // libjxl could not encode a frame (moved aside) or ran out of memory
 inline constexpr const char* kEncoderWriteFailed = "encoder.write_failed";  // the .jxl or its thumbnail could not be written (frame kept, retried)
 inline constexpr const char* kEncoderNameTaken = "encoder.name_taken";  // another capture holds <label>/<unix_ms>.jxl (clock stepped back, replayed trigger): stored as <unix_ms>-<n>.jxl
+inline constexpr const char* kUplinkLinkDown = "uplink.link_down";  // the site's PostgreSQL or S3 store is unreachable; retried with backoff, nothing lost
+inline constexpr const char* kUplinkRefused = "uplink.refused";  // the site refused a batch or an object for a reason that is not the link (rights, schema)
+inline constexpr const char* kUplinkObjectConflict = "uplink.object_conflict";  // the site holds another object under this key (other sha256): never overwritten
+inline constexpr const char* kUplinkBadDigest = "uplink.bad_digest";  // a file's bytes do not match the sha256 of its CamEvent: the store refused it
+inline constexpr const char* kUplinkFileMissing = "uplink.file_missing";  // a catalogued image, thumbnail or sidecar is not on disk; not uploaded
 }  // namespace error_code
 
 inline constexpr const char* kAllErrorCodes[] = {
@@ -162,6 +173,11 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kEncoderEncodeFailed,
     error_code::kEncoderWriteFailed,
     error_code::kEncoderNameTaken,
+    error_code::kUplinkLinkDown,
+    error_code::kUplinkRefused,
+    error_code::kUplinkObjectConflict,
+    error_code::kUplinkBadDigest,
+    error_code::kUplinkFileMissing,
 };
 
 }  // namespace fgc::registry
