@@ -79,7 +79,9 @@ class Postgres:
         pwfile.unlink(missing_ok=True)
         if code != 0:
             shutil.rmtree(self.data, ignore_errors=True)
-            raise StartError(f"initdb failed (exit {code}); see {init.log_path}")
+            last = init.log_path.read_text(errors="replace").strip().splitlines()[-1:]
+            hint = " (as root it runs as postgres, which must reach the site dir)" if self.user else ""
+            raise StartError(f"initdb failed (exit {code}){hint}: {' '.join(last)}; see {init.log_path}")
         self._configure()
         return True
 
