@@ -14,6 +14,9 @@ from tests.fixtures.bus_probe import Probe
 
 SIM_CONFIG = REPO / "config" / "sim.toml"
 
+# the fleet's tests need the site's servers (deploy/scripts/setup-site.sh): `make test-fleet` runs them
+collect_ignore = [] if os.environ.get("FGC_FLEET") else ["fleet"]
+
 
 def _in_ci() -> bool:
     return os.environ.get("CI", "").lower() in ("1", "true", "yes")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import getpass
 import json
+import os
 import shutil
 import signal
 from pathlib import Path
@@ -101,7 +102,7 @@ class CentralBroker:
             run_as=getpass.getuser(),
             base=BASE_CONF.read_text(),
         )
-        (self.dir / "mosquitto.conf").write_text(conf)
+        (self.dir / "mosquitto.conf").write_text(conf + f"pid_file {self.dir / 'mosquitto.pid'}\n")
         binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
         self.proc = Proc("central-mosquitto", [binary, "-c", str(self.dir / "mosquitto.conf")],
                          self.site.path("logs", "central-mosquitto.log")).start()  # fmt: skip
@@ -113,6 +114,12 @@ class CentralBroker:
         self.write_access()
         if self.proc is not None and self.proc.running and self.proc.popen is not None:
             self.proc.popen.send_signal(signal.SIGHUP)
+            return
+        pid_file = self.dir / "mosquitto.pid"  # a broker another process (`fgc-site up`) started
+        try:
+            os.kill(int(pid_file.read_text().strip()), signal.SIGHUP)
+        except (OSError, ValueError):
+            pass  # not running: it reads the files when it starts
 
     def stop(self) -> None:
         if self.proc is not None:

@@ -10,6 +10,7 @@ from .central_broker import CentralBroker
 from .config import SiteSettings
 from .migrate import migrate
 from .postgres import Postgres
+from .procs import Proc
 from .rigs import RigBundle, add_rig
 from .seaweed import Seaweed
 
@@ -49,6 +50,10 @@ class Site:
         self.broker.stop()
         self.weed.stop()
         self.pg.stop()
+
+    def processes(self) -> list[Proc]:
+        procs = [self.pg.proc, self.broker.proc, *self.weed.procs.values()]
+        return [p for p in procs if p is not None]
 
     def add_rig(self, rig: str) -> RigBundle:
         return add_rig(self.settings, rig, self.pg, self.weed, self.broker)

@@ -84,6 +84,7 @@ class FaultRig:
         self.entries = [camera_entry(f"cam{i}", c.host, "Mono8", W, H) for i, c in enumerate(cams)]
         self.labels = [e["label"] for e in self.entries]
         self.tables = tables
+        self.rig = tables.get("rig", {}).get("name", RIG)  # the fleet's rigs have names of their own
         self.env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.env.pop("FGC_CONFIG", None)
         self.stack: Stack | None = None
@@ -157,7 +158,9 @@ class FaultRig:
             self.start_service(name)
         for label in self.labels:
             self.probe.wait_for(
-                lambda _: any(m.data.get("online") for m in self.probe.on_topic(f"fgc/{RIG}/camera/{label}/status")),
+                lambda _: any(
+                    m.data.get("online") for m in self.probe.on_topic(f"fgc/{self.rig}/camera/{label}/status")
+                ),
                 timeout=40,
                 what=f"{label} online",
             )
@@ -169,7 +172,7 @@ class FaultRig:
         (self.side if name in self.proxied and self.side is not None else self.stack).start(name)
 
     def wait_online(self, service: str, after: float = 0.0, timeout: float = 30.0) -> None:
-        topic = f"fgc/{RIG}/{service}/status"
+        topic = f"fgc/{self.rig}/{service}/status"
         self.probe.wait_for(
             lambda _: any(m.at >= after and m.data["state"] == "online" for m in self.probe.on_topic(topic)),
             timeout=timeout,

@@ -63,3 +63,55 @@ def site_root() -> Path:
     root = Path(tempfile.mkdtemp(prefix="fgc-site-"))
     root.chmod(0o755)
     return root
+
+
+ROWS: list = []
+
+
+@pytest.fixture
+def toxi(tmp_path):
+    from .toxiproxy import Toxiproxy, toxiproxy_binary
+
+    if toxiproxy_binary() is None:
+        pytest.skip("toxiproxy-server not installed (deploy/scripts/setup-site.sh)")
+    t = Toxiproxy(tmp_path / "toxiproxy")
+    yield t
+    t.stop()
+
+
+@pytest.fixture(scope="session")
+def fleet_cameras(tmp_path_factory):
+    """Two cameras a rig for two rigs, at 127.0.<FGC_TEST_NET>.81-82 and .91-92 (apart from the faults')."""
+    from tests.fixtures.fake_cameras import start_fake_cameras
+
+    logdir = tmp_path_factory.mktemp("fleet-cameras")
+    a = start_fake_cameras(2, first=81, serial_prefix="FLEET-A-", logdir=logdir)
+    b = start_fake_cameras(2, first=91, serial_prefix="FLEET-B-", logdir=logdir)
+    yield [list(a), list(b)]
+    a.stop_all()
+    b.stop_all()
+
+
+@pytest.fixture
+def fleet(site, toxi, fleet_cameras, tmp_path):
+    """make(rig_name, index, **uplink) -> a FleetRig not yet started; all are stopped at teardown."""
+    from .rig import FleetRig
+
+    made: list = []
+
+    def make(rig: str, index: int = 0, uplink: dict | None = None, **kw):
+        r = FleetRig(tmp_path / rig, fleet_cameras[index], site, toxi, rig, uplink, **kw)
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        r.stop()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if ROWS:
+        from .rig import format_table
+
+        terminalreporter.write_sep("=", "fleet: every rig's events and images at the site, once")
+        terminalreporter.write_line(format_table(ROWS))

@@ -1,0 +1,102 @@
+"""The site's command line: `python -m fgc_site up | migrate | add-rig RIG | status` (docs/fleet.md).
+
+up          the CA, PostgreSQL (initdb once, migrations), SeaweedFS, the central broker; until Ctrl-C
+migrate     apply the migrations not yet applied (the site's PostgreSQL must be up)
+add-rig R   rig R's PostgreSQL role, S3 identity and bridge user, and its bundle (the site must be up)
+status      what runs where, and every rig's progress
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+import psycopg
+import typer
+
+from fgc_common.config import ConfigError
+from fgc_common.logs import setup_logging
+
+from .config import load_site
+from .migrate import migrate as run_migrations
+from .site import Site
+
+app = typer.Typer(add_completion=False, help=__doc__.split("\n")[0])
+CONFIG = typer.Option(None, "--config", help="site TOML (default $FGC_SITE_CONFIG or config/site.toml)")
+
+
+def _site(config: str | None) -> Site:
+    try:
+        return Site(load_site(config))
+    except ConfigError as exc:
+        typer.echo(f"fgc-site: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+@app.command()
+def up(config: str | None = CONFIG, rig: list[str] = typer.Option([], help="also add these rigs")) -> None:
+    """Start every server of the site and keep them running until Ctrl-C (or SIGTERM)."""
+    setup_logging("INFO", "text")
+    site = _site(config)
+    done = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: done.set())
+    site.start()
+    for name in rig:
+        b = site.add_rig(name)
+        typer.echo(f"rig {name}: bundle in {b.dir} (its [uplink] table: {b.file('uplink.toml')})")
+    s = site.settings
+    typer.echo(
+        f"site {s.name} up: PostgreSQL {s.host}:{site.pg.port}, S3 {site.weed.https_endpoint}, "
+        f"central broker TLS {s.host}:{site.broker.tls_port}; logs in {s.path('logs')}; Ctrl-C stops"
+    )
+    try:
+        while not done.wait(1.0):
+            dead = [p.name for p in site.processes() if not p.running]
+            if dead:
+                typer.echo(f"fgc-site: {', '.join(dead)} exited; stopping the site", err=True)
+                break
+    finally:
+        site.stop()
+
+
+@app.command()
+def migrate(config: str | None = CONFIG) -> None:
+    """Apply every migration not yet applied."""
+    site = _site(config)
+    done = run_migrations(site.pg)
+    typer.echo(f"applied: {', '.join(done) or 'nothing (current)'}")
+
+
+@app.command("add-rig")
+def add_rig(name: str, config: str | None = CONFIG) -> None:
+    """Rig NAME's role, S3 identity, bridge user and bundle, in one command."""
+    site = _site(config)
+    try:
+        b = site.add_rig(name)
+    except ValueError as exc:
+        typer.echo(f"fgc-site: {exc}", err=True)
+        raise typer.Exit(2) from None
+    except psycopg.OperationalError as exc:
+        typer.echo(f"fgc-site: the site's PostgreSQL is not reachable (make site first): {exc}", err=True)
+        raise typer.Exit(1) from None
+    typer.echo(f"rig {name}: role {b.role}, S3 key {b.s3_access_key}, bridge user {b.bridge_user}")
+    typer.echo(f"bundle: {b.dir} — put {b.file('uplink.toml')} into the rig's TOML and copy the files beside it")
+
+
+@app.command()
+def status(config: str | None = CONFIG) -> None:
+    """Every rig's progress per lane, as the site holds it."""
+    site = _site(config)
+    with psycopg.connect(site.pg.owner_dsn()) as conn:
+        rows = conn.execute(
+            "SELECT r.rig, p.lane, p.last_pos, p.events, p.updated_at FROM rigs r "
+            "LEFT JOIN uplink_progress p USING (rig) ORDER BY 1, 2"
+        ).fetchall()
+    for r in rows:
+        typer.echo("  ".join("-" if v is None else str(v) for v in r))
+
+
+def main() -> None:
+    sys.exit(app())
