@@ -244,6 +244,32 @@ def write_conf(settings: MosquittoSettings, broker: BrokerSettings) -> Path:
     return d / "mosquitto.conf"
 
 
+def write_bridge(config_path: Path, rig: str, settings: MosquittoSettings) -> str:
+    """The bridge to the site when the rig TOML has [uplink.bridge] with a host (docs/fleet.md): its own
+    0600 file (it holds the bridge user's password) and the line that includes it; "" otherwise."""
+    import tomllib
+
+    from .site_registry import render_bridge
+
+    try:
+        raw = tomllib.loads(config_path.read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return ""
+    uplink = raw.get("uplink") or {}
+    bridge = uplink.get("bridge") or {}
+    if not isinstance(bridge, dict) or not bridge.get("host"):
+        return ""
+    try:
+        password = Path(bridge["password_file"]).read_text().strip()
+    except (KeyError, OSError) as exc:
+        raise ConfigError(f"[uplink.bridge] password_file: {exc}") from None
+    ca = str(Path(uplink.get("ca_file", "")).absolute())
+    conf_d = private_dir(Path(settings.dir).absolute() / "conf.d")
+    block = render_bridge(rig, bridge["host"], int(bridge.get("port", 8883)), bridge.get("user", ""), password, ca)
+    write_private(conf_d / "bridge.conf", block)
+    return f"include_dir {conf_d}\n"
+
+
 # ---- certificates --------------------------------------------------------------------------------
 
 
@@ -279,13 +305,17 @@ def main(argv: list[str] | None = None) -> int:
             created = ensure_passwords(b, list(s.rig_users()))
             passwd, acl = write_auth_files(s, b)
             print(f"{len(s.rig_users())} users ({len(created)} new) in {b.credentials_dir}; wrote {passwd}, {acl}")
-        elif args.command == "conf":
-            print(write_conf(s, b))
-        elif args.command == "broker":
-            write_auth_files(s, b)
-            if s.tls_port:
-                certs(s)
-            print(write_conf(s, b))
+        elif args.command in ("conf", "broker"):
+            if args.command == "broker":
+                write_auth_files(s, b)
+                if s.tls_port:
+                    certs(s)
+            conf = write_conf(s, b)
+            bridge = write_bridge(cfg.path, cfg.rig.name, s)
+            if bridge:  # the rig has an uplink with a live path: its bridge to the site
+                with open(conf, "a") as f:
+                    f.write(bridge)
+            print(conf)
         elif args.command == "certs":
             certs(s)
         elif args.command == "client-cert":
