@@ -41,7 +41,7 @@ LABEL = r"(?!cmd$)[A-Za-z0-9_-]{1,32}"  # a camera label (docs/events.md)
 # who consumes everything without being listed as a subscriber (registry.EventKind.subscribers)
 READERS_OF_EVERYTHING = ("recorder",)
 # the services (or roles) that run in this matrix, each as a real process or its shell on a real bus
-SERVICES = ("scheduler", "motor_gateway", "camera_service", "encoder_worker", "recorder", "operator")
+SERVICES = ("scheduler", "motor_gateway", "camera_service", "encoder_worker", "recorder", "operator", "uplink")
 ROLES_THAT_ARE_NOT_SERVICES = ("operator",)  # run as the `fgc control` CLI
 
 

@@ -174,3 +174,26 @@ def operator_cli(broker: Broker, tmp_path: Path, *args: str) -> subprocess.Popen
 
 def needs_binary() -> str | None:
     return None if BINARY.exists() else f"{BINARY} not built (make build)"
+
+
+@contextmanager
+def uplink(broker: Broker, tmp_path: Path, *, paused: bool = True, store: Any = None) -> Iterator[Running]:
+    """The uplink's shell in this process on the real broker, with in-memory site links
+    (tests/uplink/fakes.py): the contract is its bus side; tests/fleet runs it against a real site."""
+    from fgc_common.bus import Bus
+    from tests.fixtures.fakes import service_config
+    from tests.uplink.fakes import RigStore, SitePg, SiteS3
+    from uplink.config import UplinkSettings
+    from uplink.service import Uplink
+
+    rig = store or RigStore(tmp_path / "uplink-rig")
+    settings = UplinkSettings(state_path=str(tmp_path / "uplink.sqlite"), start_paused=paused, poll_s=0.2,
+                              status_s=0.5)  # fmt: skip
+    cfg = service_config("uplink", settings, broker=broker_settings(broker))
+    svc = Uplink(cfg, bus=Bus(cfg.broker, "rig1", "uplink"), pg=SitePg(), s3=SiteS3(),
+                 store_path=str(rig.db), output_dir=str(rig.data))  # fmt: skip
+    svc.start()
+    try:
+        yield Running("uplink", {"store": rig, "shell": svc})
+    finally:
+        svc.stop()

@@ -28,6 +28,7 @@ CONSUMES: dict[tuple[str, str], dict[str, str]] = {
     ("camera_service", T.CAMERA_TRIGGER): {},
     ("encoder_worker", T.CAMERA_FRAME): {"label": "cam0"},
     ("operator", T.CONTROL_RESULT): {},
+    ("uplink", T.CONTROL_SET): {},
     **{("recorder", t): {} for t in T},  # the recorder takes every channel
 }
 
@@ -63,6 +64,10 @@ def judge(service: str, event_type: str, rows: list[ConsumeRow], broker, probe: 
             return judges.by_store(probe, r.extra["db"], rows, **params)
     if service == "operator":
         return judge_operator(rows, broker, probe, tmp_path)
+    if service == "uplink":
+        with runners.uplink(broker, tmp_path) as r:
+            probe.wait_type(T.UPLINK_STATE, timeout=15)
+            return judges.by_errors(probe, r.source, rows, **params)
     raise AssertionError(f"no way to run {service} in the matrix")
 
 

@@ -48,7 +48,8 @@ def test_the_documented_codes_are_the_shared_validators(pair):
 
 def test_every_type_has_consumers_or_is_only_recorded():
     # a channel nobody consumes is fine (the recorder keeps it); a consumer that is no service is a typo
-    known = {"scheduler", "motor_gateway", "camera_service", "encoder_worker", "operator", *READERS_OF_EVERYTHING}
+    services = {"scheduler", "motor_gateway", "camera_service", "encoder_worker", "operator", "uplink"}
+    known = {*services, *READERS_OF_EVERYTHING}
     assert {s for s, _ in subscriptions()} <= known
 
 

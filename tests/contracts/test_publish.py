@@ -30,6 +30,7 @@ PRODUCES: dict[str, set[str]] = {
     "encoder_worker": {T.SERVICE_STATUS, T.ERROR, T.IMAGE_STORED},
     "recorder": {T.SERVICE_STATUS, T.ERROR, T.RECORDER_GAP, T.RETENTION_DELETED},
     "operator": {T.CONTROL_SET},
+    "uplink": {T.SERVICE_STATUS, T.ERROR, T.UPLINK_STATE, T.UPLINK_UPLOADED, T.UPLINK_UNSENT, T.CONTROL_RESULT},
 }
 
 
@@ -140,3 +141,22 @@ def test_operator(broker, contract_probe, tmp_path):
             cli.kill()
             cli.wait()
     assert_kept(wait_all(p, f"{R}/operator", "operator"))
+
+
+def test_uplink(broker, contract_probe, tmp_path):
+    """Its bus side, with in-memory site links: one image uploaded, one deleted unsent, one tampered
+    (-> error), a pause answered (-> control result)."""
+    from tests.uplink.fakes import RigStore
+
+    p = contract_probe
+    rig = RigStore(tmp_path / "uplink-rig")
+    rig.image(1)
+    gone = rig.image(2)
+    rig.image(3, thumb=False)
+    (rig.data / "cam0" / "1765593940003.jxl").write_bytes(b"tampered")
+    with rig.store.transaction() as conn:
+        conn.execute("UPDATE files SET state = 'deleted', reason = 'min_free' WHERE event_id = ?", (gone["id"],))
+    with runners.uplink(broker, tmp_path, paused=False, store=rig) as r:
+        p.wait_type(T.ERROR, timeout=30, where=lambda m: m.json["source"] == r.source)  # the tampered one, last
+        p.send(f"{R}/control/set", T.CONTROL_SET, {"uplink_active": False, "correlation_id": "contract"})
+        assert_kept(wait_all(p, r.source, "uplink"))

@@ -79,7 +79,9 @@ def test_the_bridge_carries_each_channel_at_its_qos_and_control_requests_in(site
         control = f"fgc/{rig}/control/set"
         request = env(EventType.CONTROL_SET, {"active": False, "correlation_id": "from-site"}, rig)
         operator.client.publish(control, request, qos=1)
-        local.wait_for(lambda m: m.topic == control, timeout=20, what="the site's control request at the rig")
+        local.wait_for(
+            lambda msgs: any(m.topic == control for m in msgs), timeout=20, what="the site's control request at the rig"
+        )
     finally:
         local.close()
         viewer.close()
