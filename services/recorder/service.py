@@ -33,6 +33,7 @@ from fgc_common.config import ServiceConfig
 from fgc_common.liveness import Pulse
 from fgc_common.registry import ErrorCode, EventType, rig_filter
 from fgc_common.schemas import store as schema_store
+from fgc_common.uplink_gate import UploadGate, uplink_enabled
 
 from .batcher import Batcher
 from .classify import EventRow, Received, RejectedRow, classify, rejected_row
@@ -125,11 +126,14 @@ class Recorder:
             self._publish_retention,
             self.bus.error,
         )
+        self._uplink = uplink_enabled(cfg.path)  # retention waits for the site (fgc_common.uplink_gate)
         self.pulse = Pulse()  # beaten by the writer thread
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
         self.store.open()
+        if self._uplink:
+            self.retention.gate = UploadGate(self.store._c())
         self.retention.finish_interrupted()
         self.tracker = GapTracker(
             self.settings.gap_grace_ms, self.store.load_sources(), max_sources=self.settings.max_sources
