@@ -186,3 +186,34 @@ def format_table(rows: list[FleetRow]) -> str:
     lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths))]
     lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in cells]
     return "\n".join(lines)
+
+
+def power_cycle(r: FleetRig) -> None:
+    """Every process of the rig SIGKILLed at once (broker too), then the rig boots again as it would."""
+    assert r.stack is not None
+    for name in list(r.stack.procs):
+        r.stack.kill(name)
+    r.broker.kill()
+    r.broker.start()  # same port, same persistence directory
+    r.start_service("recorder")
+    for name in ("encoder_worker", "camera_service", "motor_sim", "motor_gateway", "scheduler"):
+        r.start_service(name)
+    r.start_uplink()
+
+
+def objects_readable(r: FleetRig) -> list[str]:
+    """Every object the site confirmed for this rig, read back from the S3 store and hashed: the problems."""
+    import hashlib as _h
+
+    _ids, objects, _ = site_snapshot(r.site, r.rig)
+    client = r.site.weed.admin_client()
+    bad = []
+    for key, sha in sorted(objects.items()):
+        try:
+            body = client.get_object(Bucket=r.site.settings.seaweedfs.bucket, Key=key)["Body"].read()
+        except Exception as exc:
+            bad.append(f"{key}: {type(exc).__name__}: {exc}")
+            continue
+        if _h.sha256(body).hexdigest() != sha:
+            bad.append(f"{key}: sha256 differs")
+    return bad
