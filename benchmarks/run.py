@@ -34,6 +34,7 @@ SUITES = [
     ("memory", "memory_bench.py", 300),
     ("telemetry", "telemetry_bench.py", 240),
     ("motor", "motor_bench.py", 180),
+    ("fleet", "fleet_bench.py", 900),  # the site's servers: make site-setup (docs/fleet.md)
 ]
 
 
