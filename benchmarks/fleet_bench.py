@@ -19,6 +19,7 @@ import threading
 import time
 from pathlib import Path
 
+import _rig  # noqa: F401  (puts the repository on sys.path: tests.*)
 import paho.mqtt.client as mqtt
 import psycopg
 from _report import Report, scaled, suite_args
