@@ -17,7 +17,7 @@ from fgc_common.site_registry import PARTITIONS_AHEAD_MONTHS, SITE_OWNER
 from .postgres import Postgres
 from .secrets import secret
 
-log = logging.getLogger("fgc.site.migrate")
+log = logging.getLogger("fgc.fgc_site.migrate")
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 

@@ -20,7 +20,7 @@ from .config import SiteSettings
 from .procs import Proc, StartError, chown_tree, run_as, wait_for
 from .secrets import secret
 
-log = logging.getLogger("fgc.site.postgres")
+log = logging.getLogger("fgc.fgc_site.postgres")
 
 SUPERUSER = "fgc_admin"  # the cluster's superuser: bootstrap only; the schema belongs to fgc_site
 

@@ -27,7 +27,7 @@ from .config import SiteSettings
 from .procs import Proc, StartError, listening, wait_for
 from .secrets import secret
 
-log = logging.getLogger("fgc.site.seaweedfs")
+log = logging.getLogger("fgc.fgc_site.seaweed")
 
 RACK, DATA_CENTER = "rack1", "dc1"
 

@@ -14,7 +14,7 @@ from .procs import Proc
 from .rigs import RigBundle, add_rig
 from .seaweed import Seaweed
 
-log = logging.getLogger("fgc.site")
+log = logging.getLogger("fgc.fgc_site.site")
 
 
 def ensure_tls(site: SiteSettings) -> None:

@@ -4,10 +4,7 @@ writes), each channel at its QoS, control requests in, and the central ACL keepi
 from __future__ import annotations
 
 import json
-import ssl
-import threading
 
-import paho.mqtt.client as mqtt
 import pytest
 
 from fgc_common.envelope import make_envelope
@@ -20,28 +17,14 @@ from tests.fixtures.wait import wait_until
 pytestmark = pytest.mark.integration
 
 
-class Central:
+def central(site, user: str, password: str, topic: str = "fgc/#") -> Probe:
     """A client of the site's central broker over TLS as one of its users, recording what it receives."""
+    ca = str(site.settings.path("tls", "ca.crt"))
+    return Probe("localhost", site.broker.tls_port, topic, client_id=user, username=user, password=password, tls_ca=ca)
 
-    def __init__(self, site, user: str, password: str, topic: str | None = "fgc/#"):
-        self.got: list[mqtt.MQTTMessage] = []
-        self.ready = threading.Event()
-        c = self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=user, protocol=mqtt.MQTTv5)
-        c.username_pw_set(user, password)
-        c.tls_set(ca_certs=str(site.settings.path("tls", "ca.crt")), cert_reqs=ssl.CERT_REQUIRED)
-        c.on_message = lambda cl, u, m: self.got.append(m)
-        c.on_connect = lambda cl, u, f, rc, p: cl.subscribe(topic, qos=1) if topic else self.ready.set()
-        c.on_subscribe = lambda *a: self.ready.set()
-        c.connect("localhost", site.broker.tls_port)
-        c.loop_start()
-        assert self.ready.wait(10), f"{user} could not connect to the central broker"
 
-    def on(self, topic: str) -> list[mqtt.MQTTMessage]:
-        return [m for m in self.got if m.topic == topic]
-
-    def close(self) -> None:
-        self.client.loop_stop()
-        self.client.disconnect()
+def on(p: Probe, topic: str) -> list:
+    return [m for m in list(p.messages) if m.topic == topic]
 
 
 def env(type_: str, data: dict, rig: str) -> bytes:
@@ -59,8 +42,8 @@ def test_the_bridge_carries_each_channel_at_its_qos_and_control_requests_in(site
                           str(bundle.file("ca.crt")))  # fmt: skip
     rig_broker = Broker(tmp_path / "rig-mosquitto", conf_edit=lambda conf: conf + "\n" + block).start()
     users = site.broker.users()
-    viewer = Central(site, SITE_VIEWER, users[SITE_VIEWER])
-    operator = Central(site, SITE_OPERATOR, users[SITE_OPERATOR], topic=None)
+    viewer = central(site, SITE_VIEWER, users[SITE_VIEWER])
+    operator = central(site, SITE_OPERATOR, users[SITE_OPERATOR], topic=f"fgc/{rig}/control/result")
     local = Probe(rig_broker.host, rig_broker.port, client_id="fgc-test-rig-side")
     try:
         stored_topic = f"fgc/{rig}/image/cam0/stored"
@@ -70,15 +53,15 @@ def test_the_bridge_carries_each_channel_at_its_qos_and_control_requests_in(site
         def sent() -> bool:  # the bridge connects in the background: publish until the site sees one
             local.send_raw(stored_topic, env(EventType.IMAGE_STORED, STORED, rig), qos=1)
             local.send_raw(telemetry, env(EventType.MOTOR_TELEMETRY, {"yaw": axis, "unix_ms": 1}, rig), qos=0)
-            return bool(viewer.on(stored_topic)) and bool(viewer.on(telemetry))
+            return bool(on(viewer, stored_topic)) and bool(on(viewer, telemetry))
 
         wait_until(sent, 60, "the rig's events at the central broker", interval=1.0)
-        assert {m.qos for m in viewer.on(stored_topic)} == {1}
-        assert {m.qos for m in viewer.on(telemetry)} == {0}  # the telemetry line bridges at QoS 0
+        assert {m.qos for m in on(viewer, stored_topic)} == {1}
+        assert {m.qos for m in on(viewer, telemetry)} == {0}  # the telemetry line bridges at QoS 0
 
         control = f"fgc/{rig}/control/set"
         request = env(EventType.CONTROL_SET, {"active": False, "correlation_id": "from-site"}, rig)
-        operator.client.publish(control, request, qos=1)
+        operator.send_raw(control, request, qos=1)
         local.wait_for(
             lambda msgs: any(m.topic == control for m in msgs), timeout=20, what="the site's control request at the rig"
         )
@@ -93,16 +76,16 @@ def test_the_central_acl_keeps_each_bridge_user_to_its_own_rig(site):
     site.add_rig("rigM")
     site.add_rig("rigN")
     users = site.broker.users()
-    viewer = Central(site, SITE_VIEWER, users[SITE_VIEWER])
-    m = Central(site, "bridge_rigM", users["bridge_rigM"], topic="fgc/#")
+    viewer = central(site, SITE_VIEWER, users[SITE_VIEWER])
+    m = central(site, "bridge_rigM", users["bridge_rigM"], topic="fgc/#")
     try:
-        m.client.publish("fgc/rigN/error", b"forged", qos=1).wait_for_publish(5)  # another rig's channel
-        m.client.publish("fgc/rigM/control/set", b"forged", qos=1).wait_for_publish(5)  # only in, never out
-        m.client.publish("fgc/rigM/error", env(EventType.ERROR, {"service": "x", "code": "handler.exception",
-                                                                 "message": "m"}, "rigM"), qos=1)  # fmt: skip
-        wait_until(lambda: viewer.on("fgc/rigM/error"), 20, "rigM's own channel at the site")
-        assert not viewer.on("fgc/rigN/error") and not viewer.on("fgc/rigM/control/set")
-        assert not m.on("fgc/rigN/error")  # and it reads nothing but its own control requests
+        m.send_raw("fgc/rigN/error", b"forged", qos=1)  # another rig's channel
+        m.send_raw("fgc/rigM/control/set", b"forged", qos=1)  # only in, never out
+        error = {"service": "x", "code": "handler.exception", "message": "m"}
+        m.send_raw("fgc/rigM/error", env(EventType.ERROR, error, "rigM"), qos=1)
+        wait_until(lambda: on(viewer, "fgc/rigM/error"), 20, "rigM's own channel at the site")
+        assert not on(viewer, "fgc/rigN/error") and not on(viewer, "fgc/rigM/control/set")
+        assert not on(m, "fgc/rigN/error")  # and it reads nothing but its own control requests
     finally:
         m.close()
         viewer.close()
