@@ -14,6 +14,13 @@ try:
 except (OSError, ValueError):
     print("true")  # the services will say what is wrong with the file' "$FGC_CONFIG" 2>/dev/null || echo true)
 export FGC_SIMULATE
+# the uplink to a site starts only for a config with an [uplink] table (docs/fleet.md)
+FGC_UPLINK=$("$FGC_PYTHON" -c 'import sys, tomllib
+try:
+    print(str("uplink" in tomllib.load(open(sys.argv[1], "rb"))).lower())
+except (OSError, ValueError):
+    print("false")' "$FGC_CONFIG" 2>/dev/null || echo false)
+export FGC_UPLINK
 mkdir -p "$FGC_RUN_DIR/logs"
 # the control socket's password: the socket is 0700 already, this keeps supervisord from warning
 secret_file=$FGC_RUN_DIR/supervisor.secret
