@@ -173,3 +173,30 @@ def test_an_image_retention_deleted_before_upload_is_an_unsent_event(rig, fake_b
     assert unsent == [{**want, "parts": ["thumb", "jxl", "sidecar"], "reason": "min_free"}]
     drain(up)
     assert len(fake_broker.sent_by("uplink", T.UPLINK_UNSENT)) == 1  # once
+
+
+def test_the_lag_and_the_links_are_on_metrics_too(tmp_path, fake_broker):
+    import httpx
+
+    from tests.fixtures.broker import free_port
+
+    store = RigStore(tmp_path)
+    store.add(T.ERROR, {"service": "x", "code": "handler.exception", "message": "m"})
+    store.image(1)
+    port = free_port()
+    settings = UplinkSettings(state_path=str(tmp_path / "uplink.sqlite"), metrics_port=port)
+    up = Uplink(service_config("uplink", settings), bus=FakeBus(fake_broker, "rig1", "uplink"), pg=SitePg(),
+                s3=SiteS3(), threaded=False, store_path=str(store.db), output_dir=str(store.data))  # fmt: skip
+    up.start()
+    try:
+        text = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=10).text
+        assert 'fgc_uplink_lag_events{lane="events"} 2.0' in text  # the error and the CamEvent
+        assert "fgc_uplink_lag_images 1.0" in text
+        assert 'fgc_uplink_link_state{link="postgres",state="connecting"} 1.0' in text
+        drain(up)
+        up.publish_state(force=True)
+        text = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=10).text
+        assert 'fgc_uplink_lag_events{lane="events"} 0.0' in text and "fgc_uplink_lag_images 0.0" in text
+        assert 'fgc_uplink_link_state{link="s3",state="up"} 1.0' in text
+    finally:
+        up.stop()
