@@ -47,6 +47,9 @@ class UplinkSettings(Section):
     batch_max_bytes: int = Field(BATCH_MAX_BYTES // 2, ge=1024, le=BATCH_MAX_BYTES, description="and their bytes")
     bandwidth_bytes_s: int = Field(0, ge=0, description="cap on what the uplink sends (events and images); 0 = none")
     burst_bytes: int = Field(256 * 1024, ge=1024, description="how far the cap may be exceeded for a moment")
+    upload_concurrency: int = Field(
+        4, ge=1, le=32, description="objects PUT at once: keeps a slow link busy between one answer and the next"
+    )
     poll_s: float = Field(1.0, gt=0, le=600, description="how often a caught-up uplink looks at the store again")
     retry_initial_s: float = Field(1.0, gt=0, le=600, description="backoff after a link failure, doubling")
     retry_max_s: float = Field(30.0, gt=0, le=3600, description="up to this")

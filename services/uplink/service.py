@@ -16,6 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +93,8 @@ class Uplink:
         self._last_state: dict[str, Any] | None = None
         self._last_state_at = -1e18
         self._metrics_server: Any = None
+        self._executor: ThreadPoolExecutor | None = None
+        self._count_lock = threading.Lock()
         if s.start_paused:
             self._pause()
 
@@ -131,6 +134,8 @@ class Uplink:
             self.publish_state(force=True)
         except Exception:
             log.exception("final state")
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
         self.pg.close()
         self.bus.stop()
         self.stores.close()
@@ -260,16 +265,27 @@ class Uplink:
         newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD)
         oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD)
         ids = list({i.stored_event_id for i in newest + oldest})
-        todo = next_uploads(newest, oldest, self.stores.settled(ids), 1)
+        todo = next_uploads(newest, oldest, self.stores.settled(ids), self.settings.upload_concurrency)
         if not todo:
             return False
-        up = todo[0]
-        try:
-            self._upload(up.image, up.part)
-        except LinkDown as exc:
-            self._failed(link, exc)
+        if len(todo) == 1:
+            futures = [_done(lambda: self._upload(todo[0].image, todo[0].part))]
+        else:  # a few at once, in the order chosen: thumbnails first still
+            futures = [self._pool().submit(self._upload, u.image, u.part) for u in todo]
+        down = [exc for f in futures if isinstance(exc := f.exception(), LinkDown)]
+        for f in futures:
+            exc = f.exception()
+            if exc is not None and not isinstance(exc, LinkDown):
+                raise exc
+        if down:
+            self._failed(link, down[0])
             return False
         return True
+
+    def _pool(self) -> ThreadPoolExecutor:
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(self.settings.upload_concurrency, thread_name_prefix="uplink-put")
+        return self._executor
 
     def _upload(self, image: Image, part: str) -> None:
         key = image.key(self.rig, part)
@@ -288,7 +304,8 @@ class Uplink:
         sha = image.sha256 if part == "jxl" and image.sha256 else hashlib.sha256(body).hexdigest()
         self._pace(len(body))
         result = self.s3.put(key, body, sha, part)
-        self.shipped["bytes"] += len(body)
+        with self._count_lock:
+            self.shipped["bytes"] += len(body)
         if result.outcome in ("done", "existed"):
             data = {
                 "stored_event_id": image.stored_event_id,
@@ -303,7 +320,8 @@ class Uplink:
             }
             env = self.bus.envelope(EventType.UPLINK_UPLOADED, data)
             self.stores.record(image, part, key, len(body), sha, "done", env)  # durable first
-            self.shipped["objects"] += 1
+            with self._count_lock:
+                self.shipped["objects"] += 1
             self._announce("objects", image.stored_event_id, part, env)
             return
         code = {
@@ -456,6 +474,17 @@ class Uplink:
             self.bus.publish(EventType.UPLINK_STATE, data)
         except Exception as exc:
             log.warning("could not publish the state event: %s", exc)
+
+
+def _done(fn: Callable[[], None]) -> Future[None]:
+    """fn run here and now, as a finished future (one object needs no pool)."""
+    f: Future[None] = Future()
+    try:
+        fn()
+        f.set_result(None)
+    except BaseException as exc:
+        f.set_exception(exc)
+    return f
 
 
 def build(cfg: ServiceConfig[UplinkSettings], bus: BusBase | None = None) -> Uplink:

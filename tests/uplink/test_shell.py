@@ -24,7 +24,7 @@ def rig(tmp_path, fake_broker):
     store = RigStore(tmp_path)
     pg, s3, clock = SitePg(), SiteS3(), Clock()
     settings = UplinkSettings(state_path=str(tmp_path / "uplink.sqlite"), batch_max=3, retry_initial_s=1.0,
-                              retry_max_s=4.0, status_s=1.0)  # fmt: skip
+                              retry_max_s=4.0, status_s=1.0, upload_concurrency=1)  # fmt: skip
     up = Uplink(
         service_config("uplink", settings),
         bus=FakeBus(fake_broker, "rig1", "uplink"),
