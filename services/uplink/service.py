@@ -272,11 +272,11 @@ class Uplink:
             futures = [_done(lambda: self._upload(todo[0].image, todo[0].part))]
         else:  # a few at once, in the order chosen: thumbnails first still
             futures = [self._pool().submit(self._upload, u.image, u.part) for u in todo]
-        down = [exc for f in futures if isinstance(exc := f.exception(), LinkDown)]
-        for f in futures:
-            exc = f.exception()
-            if exc is not None and not isinstance(exc, LinkDown):
-                raise exc
+        failures = [f.exception() for f in futures]
+        down = [e for e in failures if isinstance(e, LinkDown)]
+        for failure in failures:
+            if failure is not None and not isinstance(failure, LinkDown):
+                raise failure
         if down:
             self._failed(link, down[0])
             return False
