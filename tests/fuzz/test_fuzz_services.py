@@ -1,5 +1,6 @@
 """Fuzz: the scheduler shell (+ its core), the motor-gateway's command handler, the encoder-worker's frame
-handler, and the firmware telemetry parser. No exception escapes, nothing hangs, every reject is reported."""
+handler, the firmware telemetry parser and the uplink's control handler. No exception escapes, nothing hangs,
+every reject is reported."""
 
 from __future__ import annotations
 
@@ -154,3 +155,29 @@ def test_firmware_telemetry_parser_and_gateway_core(chunks, cut):
             for out in core.on_line(line, float(i), 1_765_000_000_000):
                 store().validate_data(out.type, out.data)  # what the gateway would publish is valid
     assert buf.pending <= protocol.MAX_LINE_BYTES
+
+
+def _uplink():
+    from tests.uplink.fakes import SitePg, SiteS3
+    from uplink.config import UplinkSettings
+    from uplink.service import Uplink
+
+    root = Path(tempfile.mkdtemp(prefix="fgc-fuzz-uplink-"))
+    up = Uplink(service_config("uplink", UplinkSettings(state_path=str(root / "uplink.sqlite"))),
+                bus=RecordingBus("uplink"), pg=SitePg(), s3=SiteS3(), threaded=False,
+                store_path=str(root / "none.sqlite"), output_dir=str(root))  # fmt: skip
+    up.bus.subscribe_event(EventType.CONTROL_SET, up._on_control, on_invalid=up._on_invalid_control)
+    return up
+
+
+_UP = _uplink()
+
+
+@given(messages(types=[EventType.CONTROL_SET], topics=[f"fgc/{RIG}/control/set"]))
+def test_uplink_control_handler_answers_its_own_or_reports(msg):
+    topic, payload, retained = msg
+    before = len(_UP.bus.errors())
+    _UP.bus.feed(topic, payload, retained)
+    errors = _UP.bus.errors()[before:]
+    assert all(e["code"] in CODES and e["code"] != "handler.exception" for e in errors)
+    assert _UP.paused in (True, False)
