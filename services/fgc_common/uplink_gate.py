@@ -14,9 +14,19 @@ import json
 import sqlite3
 import tomllib
 from pathlib import Path
+from typing import Protocol
 
 from .registry import EventType
 from .site_registry import BULK_TYPES, LANE_EVENTS, LANE_TELEMETRY, lane_of
+
+
+class Candidate(Protocol):
+    """What retention's may-delete seam is handed: an image of the catalog."""
+
+    @property
+    def event_id(self) -> str: ...
+    @property
+    def capture_id(self) -> str: ...
 
 
 def uplink_enabled(config_path: str | Path) -> bool:
@@ -31,7 +41,11 @@ class UploadGate:
     def __init__(self, conn: sqlite3.Connection):
         self.conn = conn
 
-    def may_delete(self, stored_event_id: str, capture_id: str) -> bool:
+    def may_delete(self, candidate: Candidate) -> bool:
+        """retention's may-delete seam: every object of the image confirmed at the site."""
+        return self.confirmed(candidate.event_id, candidate.capture_id)
+
+    def confirmed(self, stored_event_id: str, capture_id: str) -> bool:
         """Every object of the image (jxl, sidecar, and the thumbnail when it has one) confirmed."""
         parts = {
             row[0]

@@ -26,7 +26,6 @@ from pydantic import Field, field_validator
 from fgc_common.config import Section
 from fgc_common.registry import ErrorCode, EventType, kind
 from fgc_common.schemas import instant_ms
-from fgc_common.uplink_gate import UploadGate
 
 from .classify import EventRow
 from .store import EventStore
@@ -105,7 +104,8 @@ class Retention:
     free: Callable[[Path], int] = free_bytes
     # the uplink is on (fgc_common.uplink_gate): images by age only once the site confirmed them, and
     # events only as far as the site holds them; the free-space floor is never gated
-    gate: UploadGate | None = None
+    may_delete: Callable[[Candidate], bool] | None = None
+    prune_upto: Callable[[str], int] | None = None
     deleted: int = 0
     pruned: int = 0
     _disk_full_reported: bool = False
@@ -131,7 +131,8 @@ class Retention:
                 f"SELECT {cols} FROM files WHERE state = 'present' AND unix_ms < ? ORDER BY unix_ms, path LIMIT ?",
                 (cutoff, s.files_per_step),
             ).fetchall()
-            out += [_candidate(r, "max_age") for r in rows if self.gate is None or self.gate.may_delete(r[6], r[2])]
+            aged = [_candidate(r, "max_age") for r in rows]
+            out += [c for c in aged if self.may_delete is None or self.may_delete(c)]
         if s.min_free_bytes > 0 and len(out) < s.files_per_step:
             missing = s.min_free_bytes - self.free(self.output_dir) - sum(c.bytes for c in out)
             if missing > 0:
@@ -242,7 +243,7 @@ class Retention:
             for event_type, days in sorted(s.events_keep_days.items()):
                 if budget <= 0 or days <= 0:
                     continue
-                upto = self.gate.prune_limit(event_type) if self.gate is not None else 2**62
+                upto = self.prune_upto(event_type) if self.prune_upto is not None else 2**62
                 cur = conn.execute(
                     "DELETE FROM events WHERE pos IN "
                     "(SELECT pos FROM events WHERE type = ? AND time_ms < ? AND pos <= ? ORDER BY time_ms LIMIT ?)",

@@ -133,7 +133,8 @@ class Recorder:
     def start(self) -> None:
         self.store.open()
         if self._uplink:
-            self.retention.gate = UploadGate(self.store._c())
+            gate = UploadGate(self.store._c())
+            self.retention.may_delete, self.retention.prune_upto = gate.may_delete, gate.prune_limit
         self.retention.finish_interrupted()
         self.tracker = GapTracker(
             self.settings.gap_grace_ms, self.store.load_sources(), max_sources=self.settings.max_sources

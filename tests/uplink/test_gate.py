@@ -28,7 +28,8 @@ def retention(rig: RigStore, gate: bool = True, free: int = 10**12, **settings) 
         lambda env: None,
         lambda *a, **k: None,
         free=lambda _p: free,
-        gate=UploadGate(rig.store._c()) if gate else None,
+        may_delete=UploadGate(rig.store._c()).may_delete if gate else None,
+        prune_upto=UploadGate(rig.store._c()).prune_limit if gate else None,
     )
 
 
