@@ -430,3 +430,21 @@ def test_build_takes_the_bus_it_is_given(fake_broker):
     bus = FakeBus(fake_broker, "rig1", "scheduler")
     svc = build(service_config("scheduler", SchedulerSettings(**FAST)), bus=bus)
     assert svc.bus is bus
+
+
+def test_a_control_request_that_arrives_after_its_expiry_is_refused_not_run(fake_broker):
+    # a site operator's request, held by a bridge that was down: its envelope time is past the expiry
+    rig = Rig(fake_broker, active=True)
+    rig.boot()
+    rig.new()
+    wall = int(rig.clock.t * 1000)
+    late = make_envelope("fgc/rig1/operator", T.CONTROL_SET, {"active": False, "correlation_id": "late-1"}, 1,
+                         time_ms=wall - 61_000)  # fmt: skip
+    fake_broker.inject("fgc/rig1/control/set", json.dumps(late))
+    err, res = rig.new()
+    assert err.data["code"] == ErrorCode.INPUT_EXPIRED
+    assert (res.data["correlation_id"], res.data["accepted"]) == ("late-1", False)
+    fresh = make_envelope("fgc/rig1/operator", T.CONTROL_SET, {"uplink_active": False, "correlation_id": "u-1"}, 2,
+                          time_ms=wall)  # fmt: skip
+    fake_broker.inject("fgc/rig1/control/set", json.dumps(fresh))
+    assert rig.new() == []  # the uplink's request: the uplink answers it, the scheduler stays out
