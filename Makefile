@@ -192,9 +192,10 @@ site: build site-setup
 fleet-sim: build site-setup
 	$(PY) -m tests.fleet.sim --rigs $(RIGS) --site-config $(SITE_CONFIG)
 
-# tests/fleet runs only here (make test needs no site); tests/uplink is part of make test too
+# tests/fleet runs only here (make test needs no site), its fault scenarios in make fleet-faults; tests/uplink
+# is part of make test too
 test-fleet: build site-setup
-	FGC_FLEET=1 .venv/bin/pytest -q tests/uplink tests/fleet
+	FGC_FLEET=1 .venv/bin/pytest -q tests/uplink tests/fleet --ignore=tests/fleet/test_fleet_faults.py
 
 fleet-faults: build site-setup
 	FGC_FLEET=1 FGC_FAULTS=full .venv/bin/pytest -q -s tests/fleet/test_fleet_faults.py
