@@ -45,6 +45,14 @@ log = logging.getLogger("fgc.uplink.service")
 
 CONTROL_MAX_AGE_MS = (kind(EventType.CONTROL_SET).expiry_s or 0) * 1000
 IMAGES_LOOKAHEAD = 64  # images read from the catalog to choose the next object from
+IDLE_STATE_S = 60.0  # a caught-up uplink's state event, at most this often
+SIGNIFICANT = ("paused", "links", "reason")  # a change of these is published at once
+
+
+def _caught_up(data: dict[str, Any]) -> bool:
+    """Nothing unsent but (at most) the last state event itself."""
+    lag = data["lag"]
+    return bool(lag["events"] <= 1 and lag["telemetry"] == 0 and lag["images"] == 0)
 
 
 class Uplink:
@@ -459,15 +467,24 @@ class Uplink:
         )
 
     def publish_state(self, force: bool = False) -> None:
-        """The retained state event: on every change of a link, and at most every status_s otherwise."""
+        """The retained state event: on every change of a link, at most every status_s while there is a
+        backlog, and once a minute when caught up (each state event is itself an event to ship: a caught-up
+        uplink would otherwise announce its own last announcement forever)."""
         now = self.clock()
         with self._state_lock:
             if not force and now - self._last_state_at < self.settings.status_s:
                 return
         data = self.state()
         with self._state_lock:
-            if not force and data == self._last_state:
-                return
+            last = self._last_state
+            if not force and last is not None:
+                if data == last:
+                    return
+                idle = _caught_up(data)
+                changed = any(data.get(k) != last.get(k) for k in SIGNIFICANT)
+                turned = changed or idle != _caught_up(last)
+                if idle and not turned and now - self._last_state_at < max(IDLE_STATE_S, self.settings.status_s):
+                    return
             self._last_state, self._last_state_at = data, now
         self.metrics.update(data)
         try:

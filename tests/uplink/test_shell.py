@@ -200,3 +200,25 @@ def test_the_lag_and_the_links_are_on_metrics_too(tmp_path, fake_broker):
         assert 'fgc_uplink_link_state{link="s3",state="up"} 1.0' in text
     finally:
         up.stop()
+
+
+def test_a_caught_up_uplink_announces_its_state_once_a_minute_not_after_each_of_its_own(rig, fake_broker):
+    store, up, _, _, clock = rig
+    drain(up)
+    up.publish_state(force=True)
+    states = lambda: fake_broker.sent_by("uplink", T.UPLINK_STATE)  # noqa: E731
+    n = len(states())
+    last = states()[-1].data
+    for _ in range(5):  # the recorder stores each state event; the uplink ships it: a new cursor each time
+        store.add(T.UPLINK_STATE, last, "uplink")
+        clock.advance(1.5)
+        drain(up)
+        up.publish_state()
+    assert len(states()) == n  # caught up: no state event about its own state events
+    clock.advance(60.0)
+    up.publish_state()
+    assert len(states()) == n + 1 and states()[-1].data["cursors"]["events"] == 5
+    store.image(1)  # a backlog again: announced at once
+    clock.advance(1.5)
+    up.publish_state()
+    assert len(states()) == n + 2 and states()[-1].data["lag"]["images"] == 1
