@@ -31,7 +31,7 @@ from fgc_common.site_registry import SITE_VIEWER, render_bridge
 from tests.fixtures.broker import Broker
 from tests.fixtures.bus_probe import Probe
 from tests.fixtures.fakes import service_config
-from tests.fleet.conftest import make_site, site_root
+from tests.fleet.conftest import start_site
 from tests.fleet.toxiproxy import Toxiproxy
 from tests.uplink.fakes import RigStore
 from uplink.config import PostgresLink, S3Link, UplinkSettings
@@ -208,9 +208,8 @@ def main() -> None:
     ap.add_argument("--rigs", type=int, default=4)
     args = ap.parse_args()
     rep = Report("fleet")
-    root = site_root()
-    site = make_site(root)
-    site.start()
+    site = start_site()
+    root = site.settings.root
     toxi = Toxiproxy(root / "toxiproxy")
     try:
         g = ingest(site, args.rigs, scaled(25_000, args.scale, 2000), root)

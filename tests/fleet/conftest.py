@@ -50,12 +50,27 @@ def site(tmp_path_factory):
     reason = site_missing()
     if reason:
         pytest.skip(reason)
-    s = make_site(site_root())
-    s.start()
+    s = start_site()
     yield s
     s.stop()
     if not os.environ.get("FGC_KEEP_SITE"):
         shutil.rmtree(s.settings.root, ignore_errors=True)
+
+
+def start_site(attempts: int = 3) -> Site:
+    """A site on free ports, started; tried again on fresh ports when one was taken meanwhile (other
+    processes on this machine take free ports too)."""
+    from fgc_site.procs import StartError
+
+    for attempt in range(attempts):
+        s = make_site(site_root())
+        try:
+            return s.start()
+        except StartError:
+            shutil.rmtree(s.settings.root, ignore_errors=True)
+            if attempt == attempts - 1:
+                raise
+    raise AssertionError("unreachable")
 
 
 def site_root() -> Path:
