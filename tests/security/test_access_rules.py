@@ -9,7 +9,7 @@ from fgc_common import access, registry
 from fgc_common.registry import EventType as T
 
 ROLES = access.ROLES
-SERVICES = ["motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard"]
+SERVICES = ["motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard", "uplink"]
 
 
 def publishers(event_type: str) -> set[str]:
@@ -36,9 +36,12 @@ READ_ALL = {"recorder", "dashboard", "operator", "viewer"}
         (T.CAMERA_STATUS, {"camera_service"}),
         (T.IMAGE_STORED, {"encoder_worker"}),
         (T.CONTROL_SET, {"operator"}),
-        (T.CONTROL_RESULT, {"scheduler"}),
+        (T.CONTROL_RESULT, {"scheduler", "uplink"}),  # the uplink answers its own pause/resume
         (T.SCHEDULER_STATE, {"scheduler"}),
         (T.RECORDER_GAP, {"recorder"}),
+        (T.UPLINK_STATE, {"uplink"}),
+        (T.UPLINK_UPLOADED, {"uplink"}),
+        (T.UPLINK_UNSENT, {"uplink"}),
     ],
 )
 def test_only_the_owner_publishes_each_channel(event_type, only):
@@ -50,7 +53,7 @@ def test_status_and_errors_every_service_on_its_own_topic_only():
     assert publishers(T.SERVICE_STATUS) == set(SERVICES)
     assert publishers(T.ERROR) == set(SERVICES) | {"operator"}  # operators report bad answers, like services
     acl = access.render_acl(access.users())
-    for user in ("motor_gateway", "scheduler", "camera_service", "recorder", "dashboard", "encoder_worker_2"):
+    for user in ("motor_gateway", "scheduler", "camera_service", "recorder", "dashboard", "encoder_worker_2", "uplink"):
         block = _block(acl, user)
         assert f"topic write fgc/+/{user}/status" in block
         assert "topic write fgc/+/+/status" not in block and "topic write fgc/+/#" not in block

@@ -121,6 +121,7 @@ def test_make_credentials_writes_private_files_once_and_rotate_changes_one(tmp_p
             "recorder",
             "dashboard",
             "dashboard_control",
+            "uplink",
             "replay",
             "operator",
             "alice",
