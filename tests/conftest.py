@@ -27,6 +27,9 @@ HEAVY_SUITES = {
     "e2e/": "e2e",
 }
 
+# the fleet's tests need the site's servers (deploy/scripts/setup-site.sh): `make test-fleet` runs them
+collect_ignore = [] if os.environ.get("FGC_FLEET") else ["fleet"]
+
 
 def _in_ci() -> bool:
     return os.environ.get("CI", "").lower() in ("1", "true", "yes")

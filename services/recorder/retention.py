@@ -102,6 +102,10 @@ class Retention:
     publish: Callable[[dict[str, Any]], None]
     report: Callable[..., None]  # bus.error
     free: Callable[[Path], int] = free_bytes
+    # the uplink is on (fgc_common.uplink_gate): images by age only once the site confirmed them, and
+    # events only as far as the site holds them; the free-space floor is never gated
+    may_delete: Callable[[Candidate], bool] | None = None
+    prune_upto: Callable[[str], int] | None = None
     deleted: int = 0
     pruned: int = 0
     _disk_full_reported: bool = False
@@ -127,7 +131,8 @@ class Retention:
                 f"SELECT {cols} FROM files WHERE state = 'present' AND unix_ms < ? ORDER BY unix_ms, path LIMIT ?",
                 (cutoff, s.files_per_step),
             ).fetchall()
-            out += [_candidate(r, "max_age") for r in rows]
+            aged = [_candidate(r, "max_age") for r in rows]
+            out += [c for c in aged if self.may_delete is None or self.may_delete(c)]
         if s.min_free_bytes > 0 and len(out) < s.files_per_step:
             missing = s.min_free_bytes - self.free(self.output_dir) - sum(c.bytes for c in out)
             if missing > 0:
@@ -238,10 +243,11 @@ class Retention:
             for event_type, days in sorted(s.events_keep_days.items()):
                 if budget <= 0 or days <= 0:
                     continue
+                upto = self.prune_upto(event_type) if self.prune_upto is not None else 2**62
                 cur = conn.execute(
                     "DELETE FROM events WHERE pos IN "
-                    "(SELECT pos FROM events WHERE type = ? AND time_ms < ? ORDER BY time_ms LIMIT ?)",
-                    (event_type, now_ms - int(days * DAY_MS), budget),
+                    "(SELECT pos FROM events WHERE type = ? AND time_ms < ? AND pos <= ? ORDER BY time_ms LIMIT ?)",
+                    (event_type, now_ms - int(days * DAY_MS), upto, budget),
                 )
                 removed += cur.rowcount
                 budget -= cur.rowcount

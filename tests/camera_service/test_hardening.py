@@ -15,7 +15,7 @@ import subprocess
 
 import pytest
 
-from tests.fixtures.broker import REPO
+from tests.harness.broker import REPO
 
 BUILD = REPO / "build" / "camera_service"
 # the release binary itself, not FGC_CAMERA_SERVICE_BIN (which may name a sanitizer build)
