@@ -55,7 +55,7 @@ def test_2_postgresql_sigkill_mid_batch(fleet, site):
     r = fleet("rigF2", 0, uplink={"batch_max": 200}).start()
     r.wait_captures(WARMUP, timeout=180)
     r.pg_proxy.enable(False)  # a backlog to ship in many batches
-    time.sleep(5.0)  # the backlog grows
+    r.wait_captures(WARMUP + 2, timeout=180)  # the backlog grows
     before = site_progress(r)
     r.pg_proxy.enable(True)
     wait_until(lambda: site_progress(r) > before, 60, "the backlog's first batches at the site", interval=0.05)
@@ -90,8 +90,9 @@ def test_5_the_whole_rig_power_cycled_during_a_backlog(fleet):
     r.wait_captures(WARMUP, timeout=180)
     r.link(False)
     r.wait_captures(WARMUP + 2, timeout=180)  # a backlog
+    before = site_progress(r)
     r.link(True)
-    time.sleep(1.0)  # shipping the backlog has begun
+    wait_until(lambda: site_progress(r) > before, 60, "shipping the backlog has begun", interval=0.05)
     power_cycle(r)
     r.wait_captures(WARMUP + 4, timeout=240)
     settle("5 rig power-cycled during a backlog", r, "every process SIGKILLed")
