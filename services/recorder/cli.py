@@ -189,7 +189,7 @@ def gaps(
 
 @app.command()
 def rejected(limit: int = typer.Option(50, "--limit", "-n", min=1), as_json: bool = JsonOpt) -> None:
-    """Messages that failed validation, kept with the reason."""
+    """Messages that failed validation, kept with the reason (the input's first bytes, its length and sha256)."""
     found = query.rejected(_conn(), limit=limit)
     for r in found:
         r["payload"] = r["payload"][:200].decode("utf-8", "replace")
@@ -197,8 +197,11 @@ def rejected(limit: int = typer.Option(50, "--limit", "-n", min=1), as_json: boo
         typer.echo(json.dumps(found, indent=2))
         return
     _table(
-        ["last (UTC)", "count", "topic", "code", "reason"],
-        [[_iso(r["last_ms"]), r["count"], r["topic"], r["code"], _short(r["reason"])] for r in found],
+        ["last (UTC)", "count", "topic", "bytes", "code", "reason"],
+        [
+            [_iso(r["last_ms"]), r["count"], r["topic"], r["payload_bytes"], r["code"], _short(r["reason"])]
+            for r in found
+        ],
     )
 
 

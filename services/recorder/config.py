@@ -8,7 +8,8 @@ from pydantic import Field
 
 from fgc_common.config import Section
 
-from .retention import RetentionSettings
+from .retention_policy import RetentionSettings
+from .store import REJECTED_PREFIX_BYTES, WAL_MAX_BYTES
 
 
 class RecorderSettings(Section):
@@ -47,9 +48,21 @@ class RecorderSettings(Section):
     reconcile_s: float = Field(
         60.0, ge=0, le=86400, description="how often the output directory's sidecars are reconciled; 0 = only at start"
     )
+    rejected_prefix_bytes: int = Field(
+        REJECTED_PREFIX_BYTES,
+        ge=0,
+        le=65536,
+        description="of a rejected message, the table keeps this many first bytes, its length and its sha256",
+    )
+    wal_max_bytes: int = Field(
+        WAL_MAX_BYTES,
+        ge=1024 * 1024,
+        description="the write-ahead log is cut back to this after a checkpoint (SQLite journal_size_limit); "
+        "one that outgrew it while readers held it is checkpointed and truncated at the next retention check",
+    )
     retention: RetentionSettings = Field(
         default_factory=RetentionSettings,
-        description="[recorder.retention]: images by age and free space, events by type",
+        description="[recorder.retention]: images by age and free space (bounded), events by type",
     )
     max_sources: int = Field(
         1024, ge=16, le=1_000_000, description="sources the gap tracker follows; the least recently seen is forgotten"

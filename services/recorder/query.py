@@ -196,12 +196,14 @@ def gaps(conn: sqlite3.Connection, source: str | None = None, limit: int | None 
 
 
 def rejected(conn: sqlite3.Connection, limit: int | None = None) -> list[dict[str, Any]]:
-    sql = "SELECT first_ms, last_ms, count, topic, retained, code, reason, payload FROM rejected ORDER BY pos DESC"
+    """Newest first; `payload` is the input's first bytes, `payload_bytes` and `payload_sha256` its whole."""
+    keys = ("first_ms", "last_ms", "count", "topic", "retained", "code", "reason", "payload", "payload_bytes",
+            "payload_sha256")  # fmt: skip
+    sql = f"SELECT {', '.join(keys)} FROM rejected ORDER BY pos DESC"
     args: list[Any] = []
     if limit is not None:
         sql += " LIMIT ?"
         args.append(int(limit))
-    keys = ("first_ms", "last_ms", "count", "topic", "retained", "code", "reason", "payload")
     return [dict(zip(keys, r)) for r in conn.execute(sql, args)]
 
 

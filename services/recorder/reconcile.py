@@ -55,7 +55,7 @@ class Reconciler:
         try:
             for path, state in conn.execute("SELECT path, state FROM files"):
                 label, _, name = path.partition("/")
-                if state == "present" and name.endswith(".jxl"):
+                if state in ("present", "undeletable") and name.endswith(".jxl"):  # still on disk
                     self.known.setdefault(label, set()).add(name[:-4])
         except sqlite3.Error as exc:
             log.warning("cannot read the catalog's files: %s", exc)

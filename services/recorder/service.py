@@ -104,7 +104,13 @@ class Recorder:
         self.bus = bus or Bus(
             cfg.broker, self.rig, "recorder", config_digest=cfg.digest, options=bus_options(self.settings)
         )
-        self.store = EventStore(self.settings.db_path, self.settings.synchronous, self.settings.busy_timeout_s)
+        self.store = EventStore(
+            self.settings.db_path,
+            self.settings.synchronous,
+            self.settings.busy_timeout_s,
+            rejected_prefix_bytes=self.settings.rejected_prefix_bytes,
+            wal_max_bytes=self.settings.wal_max_bytes,
+        )
         self.schemas = schema_store()
         self.queue = Inbox(self.settings.queue_max, self.settings.queue_max_bytes, on_full=self._inbox_full)
         self.counters = Counters()
@@ -130,15 +136,19 @@ class Recorder:
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
         self.store.open()
-        self.retention.finish_interrupted()
         self.tracker = GapTracker(
             self.settings.gap_grace_ms, self.store.load_sources(), max_sources=self.settings.max_sources
         )
         self._accepting.set()
-        self._writer = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
-        self._writer.start()
         self.bus.subscribe_raw(rig_filter(self.rig), self._on_message, qos=1)
         self.bus.start(wait_s=5)
+        # after the bus (a file it cannot delete is reported there), before the writer takes the store
+        try:
+            self.retention.start(self.clock())
+        except Exception as exc:  # a full or locked database: the next retention step tries again
+            log.warning("retention could not finish its interrupted deletions: %s: %s", type(exc).__name__, exc)
+        self._writer = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._writer.start()
         self.reconciler.load_known()
         self._reconcile_thread = threading.Thread(target=self._reconcile, name="recorder-reconcile", daemon=True)
         self._reconcile_thread.start()
@@ -330,6 +340,8 @@ class Recorder:
         with self.store.transaction():
             new = self.store.insert_events(events)
             new_bad = self.store.insert_rejected(bad)
+            if new_bad:
+                self.store.cap_rejected(self.settings.retention.rejected_max_bytes)
             for row in new:
                 if row.retained:
                     # from the broker's retained store: its place in the source's stream is unknown

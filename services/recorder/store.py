@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import posixpath
@@ -19,7 +20,16 @@ from .gaps import Gap
 
 log = logging.getLogger("fgc.recorder.store")
 
-SCHEMA_VERSION = "2"
+WAL_AUTOCHECKPOINT_PAGES = 1000  # SQLite's default, written down: ~4 MiB of WAL between checkpoints
+WAL_MAX_BYTES = 8 * 1024 * 1024  # default of [recorder] wal_max_bytes (journal_size_limit)
+CHECKPOINT_WAIT_MS = 200  # how long checkpoint() waits for readers before it tries again at the next check
+REJECTED_PREFIX_BYTES = 1024  # default of [recorder] rejected_prefix_bytes
+# what a rejected row costs against [recorder.retention] rejected_max_bytes: its variable columns plus
+# the fixed ones (two hex digests, the numbers, the digest's index entry)
+REJECTED_ROW_BYTES = 256
+REJECTED_COST = f"length(payload) + length(CAST(reason AS BLOB)) + length(CAST(topic AS BLOB)) + {REJECTED_ROW_BYTES}"
+
+SCHEMA_VERSION = "3"
 
 DDL = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -56,7 +66,9 @@ CREATE TABLE IF NOT EXISTS rejected (
     retained    INTEGER NOT NULL,
     code        TEXT NOT NULL,                -- the fgc.error code a consumer reports for it
     reason      TEXT NOT NULL,
-    payload     BLOB NOT NULL
+    payload     BLOB NOT NULL,                -- the input's first rejected_prefix_bytes (v3; before: all of it)
+    payload_bytes  INTEGER NOT NULL DEFAULT 0,    -- the whole input's length
+    payload_sha256 TEXT NOT NULL DEFAULT ''       -- of the whole input
 );
 CREATE TABLE IF NOT EXISTS gaps (
     pos         INTEGER PRIMARY KEY,
@@ -83,11 +95,13 @@ CREATE TABLE IF NOT EXISTS files (            -- every stored image the catalog 
     sha256      TEXT,                         -- of the .jxl, from the CamEvent
     event_id    TEXT NOT NULL,                -- the CamEvent (fgc.image.stored.v1) id
     stored_ms   INTEGER NOT NULL,             -- when the recorder catalogued it
-    state       TEXT NOT NULL DEFAULT 'present',  -- present | deleting | deleted
-    deleted_ms  INTEGER,
+    state       TEXT NOT NULL DEFAULT 'present',  -- present | deleting | deleted | undeletable
+    deleted_ms  INTEGER,                      -- when retention marked it (deleting, deleted, or failed)
     reason      TEXT                          -- max_age | min_free
 );
 CREATE INDEX IF NOT EXISTS files_state_time ON files (state, unix_ms);
+-- retention forgets deleted files after deleted_files_keep_days (created on open, like events_capture_order)
+CREATE INDEX IF NOT EXISTS files_deleted ON files (deleted_ms) WHERE state = 'deleted';
 """
 DDL += _FILES_DDL
 
@@ -155,6 +169,10 @@ def file_row_of(data: dict[str, Any], event_id: str) -> FileRow:
     )
 
 
+def _as_bytes(rows: list[tuple[int, Any]]) -> list[tuple[int, bytes]]:
+    return [(pos, p.encode() if isinstance(p, str) else bytes(p)) for pos, p in rows]
+
+
 class StoreError(Exception):
     pass
 
@@ -162,11 +180,21 @@ class StoreError(Exception):
 class EventStore:
     """Owns the single read-write connection; used from the recorder's writer thread only."""
 
-    def __init__(self, path: str | Path, synchronous: str = "FULL", busy_timeout_s: float = 30.0):
+    def __init__(
+        self,
+        path: str | Path,
+        synchronous: str = "FULL",
+        busy_timeout_s: float = 30.0,
+        rejected_prefix_bytes: int = REJECTED_PREFIX_BYTES,
+        wal_max_bytes: int = WAL_MAX_BYTES,
+    ):
         self.path = Path(path)
         self.synchronous = synchronous
         self.busy_timeout_s = busy_timeout_s
+        self.rejected_prefix_bytes = rejected_prefix_bytes
+        self.wal_max_bytes = wal_max_bytes
         self.conn: sqlite3.Connection | None = None
+        self._rejected_bytes: int | None = None  # the rejected table's bytes (REJECTED_COST); None: count again
 
     def open(self) -> None:
         try:
@@ -188,6 +216,13 @@ class EventStore:
         conn.execute(f"PRAGMA synchronous={self.synchronous}")
         conn.execute("PRAGMA foreign_keys=OFF")
         conn.execute(f"PRAGMA busy_timeout={int(self.busy_timeout_s * 1000)}")
+        # The WAL is checkpointed into the file every WAL_AUTOCHECKPOINT_PAGES by the committing writer
+        # (PASSIVE: it never waits for a reader) and then reused from its start, so it stays near that
+        # size -- unless readers keep the checkpoint from reaching its end: then it grows, and without a
+        # limit SQLite never gives that space back. journal_size_limit cuts it back to wal_max_bytes
+        # after the next checkpoint that resets it; checkpoint() forces one (docs/recorder.md).
+        conn.execute(f"PRAGMA wal_autocheckpoint={WAL_AUTOCHECKPOINT_PAGES}")
+        conn.execute(f"PRAGMA journal_size_limit={int(self.wal_max_bytes)}")
         fresh = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0
         if fresh:
             # pages freed by retention go back to the OS a few at a time (PRAGMA incremental_vacuum);
@@ -197,13 +232,17 @@ class EventStore:
         found = None
         if has_events:
             found = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        if found is not None and found[0] == "1":
+        version = found[0] if found is not None else SCHEMA_VERSION
+        if version not in ("1", "2", SCHEMA_VERSION):
+            raise StoreError(f"{self.path}: schema version {version}, this recorder writes {SCHEMA_VERSION}")
+        if version == "1":
             self._migrate_v1(conn)
-        elif found is not None and found[0] != SCHEMA_VERSION:
-            raise StoreError(f"{self.path}: schema version {found[0]}, this recorder writes {SCHEMA_VERSION}")
+        if version in ("1", "2"):
+            self._migrate_v2(conn, self.rejected_prefix_bytes)
         conn.executescript(DDL)
         conn.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)", (SCHEMA_VERSION,))
         self.conn = conn
+        self._rejected_bytes = None
 
     @staticmethod
     def _migrate_v1(conn: sqlite3.Connection) -> None:
@@ -219,6 +258,24 @@ class EventStore:
         for event_id, payload, received_ms in rows:
             row = file_row_of(json.loads(payload)["data"], event_id)
             conn.execute(_INSERT_FILE, (*astuple(row), received_ms))
+        conn.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+        conn.execute("COMMIT")
+
+    @staticmethod
+    def _migrate_v2(conn: sqlite3.Connection, prefix_bytes: int) -> None:
+        """v2 -> v3: a rejected message is kept as a prefix, its length and its sha256, not whole."""
+        log.info("migrating the event database from schema version 2 to 3")
+        conn.execute("BEGIN IMMEDIATE")
+        have = {r[1] for r in conn.execute("PRAGMA table_info(rejected)")}
+        added = (("payload_bytes", "INTEGER NOT NULL DEFAULT 0"), ("payload_sha256", "TEXT NOT NULL DEFAULT ''"))
+        for column, decl in added:
+            if column not in have:
+                conn.execute(f"ALTER TABLE rejected ADD COLUMN {column} {decl}")
+        rows = conn.execute("SELECT pos, payload FROM rejected WHERE payload_sha256 = ''").fetchall()
+        conn.executemany(
+            "UPDATE rejected SET payload = ?, payload_bytes = ?, payload_sha256 = ? WHERE pos = ?",
+            [(bytes(p[:prefix_bytes]), len(p), hashlib.sha256(p).hexdigest(), pos) for pos, p in _as_bytes(rows)],
+        )
         conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (SCHEMA_VERSION,))
         conn.execute("COMMIT")
 
@@ -239,6 +296,7 @@ class EventStore:
         try:
             yield conn
         except BaseException:
+            self._rejected_bytes = None  # what the transaction added to it is gone
             if conn.in_transaction:  # SQLite already rolled back on some errors (SQLITE_FULL, I/O)
                 conn.execute("ROLLBACK")
             raise
@@ -273,22 +331,56 @@ class EventStore:
         return new
 
     def insert_rejected(self, rows: Iterable[RejectedRow]) -> list[RejectedRow]:
-        """Returns the rows that were new (not seen before with the same topic and payload)."""
+        """Returns the rows that were new (not seen before with the same topic and payload). A new one
+        keeps the input's first rejected_prefix_bytes, its length and its sha256, never all of it."""
         conn = self._c()
         new: list[RejectedRow] = []
         for r in rows:
+            prefix = bytes(r.payload[: self.rejected_prefix_bytes])
             cur = conn.execute(
                 "INSERT OR IGNORE INTO rejected (digest, first_ms, last_ms, count, topic, retained, code, reason, "
-                "payload) VALUES (?,?,?,1,?,?,?,?,?)",
-                (r.digest, r.received_ms, r.received_ms, r.topic, int(r.retained), r.code, r.reason, r.payload),
-            )
+                "payload, payload_bytes, payload_sha256) VALUES (?,?,?,1,?,?,?,?,?,?,?)",
+                (
+                    r.digest, r.received_ms, r.received_ms, r.topic, int(r.retained), r.code, r.reason,
+                    prefix, len(r.payload), hashlib.sha256(r.payload).hexdigest(),
+                ),
+            )  # fmt: skip
             if cur.rowcount == 1:
                 new.append(r)
+                if self._rejected_bytes is not None:
+                    self._rejected_bytes += len(prefix) + len(r.reason.encode()) + len(r.topic.encode())
+                    self._rejected_bytes += REJECTED_ROW_BYTES
             else:
                 conn.execute(
                     "UPDATE rejected SET count = count + 1, last_ms = ? WHERE digest = ?", (r.received_ms, r.digest)
                 )
         return new
+
+    def rejected_bytes(self) -> int:
+        """What the rejected table holds, by REJECTED_COST (counted once, then kept up to date)."""
+        if self._rejected_bytes is None:
+            sql = f"SELECT coalesce(sum({REJECTED_COST}), 0) FROM rejected"
+            self._rejected_bytes = self._c().execute(sql).fetchone()[0]
+        return self._rejected_bytes
+
+    def cap_rejected(self, max_bytes: int) -> int:
+        """Inside a transaction: delete the oldest rejected rows until the table holds at most max_bytes.
+        Returns how many went."""
+        excess = self.rejected_bytes() - max_bytes
+        if excess <= 0:
+            return 0
+        conn = self._c()
+        last, freed, n = None, 0, 0
+        for pos, cost in conn.execute(f"SELECT pos, {REJECTED_COST} FROM rejected ORDER BY pos"):
+            last, freed, n = pos, freed + cost, n + 1
+            if freed >= excess:
+                break
+        if last is None:
+            return 0
+        conn.execute("DELETE FROM rejected WHERE pos <= ?", (last,))
+        self._rejected_bytes = None
+        log.warning("rejected table over %d bytes: dropped its %d oldest rows (%d bytes)", max_bytes, n, freed)
+        return n
 
     def insert_gaps(self, gaps: Iterable[Gap]) -> None:
         self._c().executemany(
@@ -301,6 +393,38 @@ class EventStore:
 
     def forget_sources(self, names: Iterable[str]) -> None:
         self._c().executemany("DELETE FROM sources WHERE source = ?", [(n,) for n in names])
+
+    # ---- between batches (retention's cadence) ------------------------------------------------------
+    def after_prune(self) -> None:
+        """Give pages freed by a prune back to the OS, a bounded number a time (a no-op for a file made
+        before auto_vacuum was set: it reuses them instead)."""
+        self._c().execute("PRAGMA incremental_vacuum(2000)").fetchall()
+
+    def wal_bytes(self) -> int:
+        try:
+            return self.path.with_name(self.path.name + "-wal").stat().st_size
+        except FileNotFoundError:
+            return 0
+
+    def checkpoint(self) -> bool | None:
+        """When the WAL has grown past wal_max_bytes (readers held back the automatic checkpoints):
+        checkpoint all of it into the file and truncate it, waiting at most CHECKPOINT_WAIT_MS for
+        readers to move on. None when nothing was needed, else whether it got through."""
+        if self.wal_bytes() <= self.wal_max_bytes:
+            return None
+        conn = self._c()
+        conn.execute(f"PRAGMA busy_timeout={CHECKPOINT_WAIT_MS}")
+        try:
+            busy, wal_pages, done = conn.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()
+        finally:
+            conn.execute(f"PRAGMA busy_timeout={int(self.busy_timeout_s * 1000)}")
+        ok = not busy
+        outcome = "truncated it" if ok else "waits for readers; tried again at the next check"
+        level = logging.INFO if ok else logging.WARNING
+        log.log(
+            level, "WAL over %d bytes: checkpoint %s (%d of %d pages)", self.wal_max_bytes, outcome, done, wal_pages
+        )
+        return ok
 
     # ---- at start -------------------------------------------------------------------------------
     def load_sources(self) -> dict[str, int]:

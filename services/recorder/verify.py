@@ -32,7 +32,7 @@ def file_sha256(path: Path) -> str:
 def verify(conn: sqlite3.Connection, output_dir: str | Path) -> Iterator[Finding]:
     root = Path(output_dir)
     rows = conn.execute(
-        "SELECT path, sha256, bytes FROM files WHERE state = 'present' ORDER BY unix_ms, path"
+        "SELECT path, sha256, bytes FROM files WHERE state IN ('present', 'undeletable') ORDER BY unix_ms, path"
     ).fetchall()
     for rel, digest, size in rows:
         path = root / rel

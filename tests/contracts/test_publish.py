@@ -105,6 +105,7 @@ def test_recorder(broker, contract_probe, tmp_path):
     from tests.recorder.test_reconcile import sidecar
 
     sidecar(tmp_path / "data", "cap-old", "cam0", unix_ms() - 3 * 86_400_000, b"x")  # -> retention deleted
+    sidecar(tmp_path / "data", "cap-new", "cam0", unix_ms(), b"y")  # ages count back from the newest capture
     retention = RetentionSettings(image_max_age_days=1.0, check_s=0.2)
     with runners.recorder(broker, tmp_path, retention=retention) as r:
         p.wait_type(T.SERVICE_STATUS, timeout=15, where=lambda m: m.json["source"] == r.source)

@@ -69,7 +69,7 @@ def test_a_free_space_floor_deletes_oldest_first_until_it_is_met_then_reports_wh
     now = unix_ms()
     for i in range(4):
         sidecar(data, f"c{i}", "cam0", now - (10 - i) * 1000, b"x" * 100)
-    retention = {"min_free_bytes": 1000, "check_s": 0.2}
+    retention = {"min_free_bytes": 1000, "check_s": 0.2, "floor_keeps_newest_min": 0}  # the newest may go too
     r = Recorder(load_config("recorder", RecorderSettings, rig_config(recorder={"retention": retention})))
 
     def used() -> int:
