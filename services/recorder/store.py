@@ -216,12 +216,15 @@ class EventStore:
         conn.execute(f"PRAGMA synchronous={self.synchronous}")
         conn.execute("PRAGMA foreign_keys=OFF")
         conn.execute(f"PRAGMA busy_timeout={int(self.busy_timeout_s * 1000)}")
-        # The WAL is checkpointed into the file every WAL_AUTOCHECKPOINT_PAGES by the committing writer
-        # (PASSIVE: it never waits for a reader) and then reused from its start, so it stays near that
-        # size -- unless readers keep the checkpoint from reaching its end: then it grows, and without a
-        # limit SQLite never gives that space back. journal_size_limit cuts it back to wal_max_bytes
-        # after the next checkpoint that resets it; checkpoint() forces one (docs/recorder.md).
-        conn.execute(f"PRAGMA wal_autocheckpoint={WAL_AUTOCHECKPOINT_PAGES}")
+        # The WAL is checkpointed into the file every WAL_AUTOCHECKPOINT_PAGES (for a small wal_max_bytes,
+        # every half of it) by the committing writer (PASSIVE: it never waits for a reader) and then reused
+        # from its start, so it stays near that size -- unless readers keep the checkpoint from reaching
+        # its end: then it grows, and without a limit SQLite never gives that space back.
+        # journal_size_limit cuts it back to wal_max_bytes after the next checkpoint that resets it;
+        # checkpoint() forces one (docs/recorder.md).
+        page = conn.execute("PRAGMA page_size").fetchone()[0]
+        every = max(100, min(WAL_AUTOCHECKPOINT_PAGES, self.wal_max_bytes // page // 2))  # well under the limit
+        conn.execute(f"PRAGMA wal_autocheckpoint={every}")
         conn.execute(f"PRAGMA journal_size_limit={int(self.wal_max_bytes)}")
         fresh = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0
         if fresh:

@@ -60,7 +60,10 @@ def _recorder() -> Recorder:
         rig=RigSettings(name=RIG),
         broker=BrokerSettings(),
         logging=LoggingSettings(),
-        service=RecorderSettings(db_path=str(_DB), synchronous="NORMAL", gap_grace_ms=0),
+        # rejected rows uncapped here: the test counts every receipt of a rejected message across all cases
+        service=RecorderSettings(
+            db_path=str(_DB), synchronous="NORMAL", gap_grace_ms=0, retention={"rejected_max_bytes": 1 << 40}
+        ),
         table="recorder",
     )
     r = Recorder(cfg)

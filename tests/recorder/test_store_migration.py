@@ -13,8 +13,11 @@ EXAMPLE = Path(__file__).parents[2] / "schemas" / "examples" / "fgc.image.stored
 
 
 def v1_database(path: Path, payload: bytes) -> None:
-    # version 1: the same tables without the events' last column (`reconciled`) and without `files`
-    lines = [line for line in DDL.splitlines() if not line.lstrip().startswith("reconciled ")]
+    # version 1: the same tables without the events' last column (`reconciled`) and without `files`, and
+    # `rejected` as in version 2
+    ddl = DDL[: DDL.index("CREATE TABLE IF NOT EXISTS rejected")] + V2_REJECTED + ";\n"
+    ddl += DDL[DDL.index("CREATE TABLE IF NOT EXISTS gaps") :]
+    lines = [line for line in ddl.splitlines() if not line.lstrip().startswith("reconciled ")]
     ddl = "\n".join(lines).replace("payload     BLOB NOT NULL,", "payload     BLOB NOT NULL")
     assert "CREATE TABLE IF NOT EXISTS files" in ddl
     ddl = ddl[: ddl.index("CREATE TABLE IF NOT EXISTS files")]
@@ -70,3 +73,57 @@ def test_a_version_1_database_gains_the_files_of_its_stored_images(tmp_path):
         assert conn.execute("SELECT reconciled FROM events").fetchall() == [(0,)]
     finally:
         store.close()
+
+
+V2_REJECTED = """CREATE TABLE rejected (
+    pos INTEGER PRIMARY KEY, digest TEXT NOT NULL UNIQUE, first_ms INTEGER NOT NULL, last_ms INTEGER NOT NULL,
+    count INTEGER NOT NULL, topic TEXT NOT NULL, retained INTEGER NOT NULL, code TEXT NOT NULL,
+    reason TEXT NOT NULL, payload BLOB NOT NULL
+)"""
+
+
+def v2_database(path: Path, payloads: list[bytes]) -> None:
+    """Version 2: every table of today but `rejected` without payload_bytes / payload_sha256 (it kept the
+    whole input) and no files_deleted index."""
+    conn = sqlite3.connect(path)
+    ddl = DDL[: DDL.index("CREATE TABLE IF NOT EXISTS rejected")] + DDL[DDL.index("CREATE TABLE IF NOT EXISTS gaps") :]
+    ddl = "\n".join(line for line in ddl.splitlines() if "files_deleted" not in line)
+    conn.executescript(ddl)
+    conn.execute(V2_REJECTED)
+    conn.execute("INSERT INTO meta VALUES ('schema_version', '2')")
+    for i, p in enumerate(payloads):
+        conn.execute(
+            "INSERT INTO rejected (digest, first_ms, last_ms, count, topic, retained, code, reason, payload) "
+            "VALUES (?, 1, 2, 3, 't', 0, 'input.malformed_json', 'not JSON', ?)",
+            (f"d{i}", p),
+        )
+    conn.commit()
+    conn.close()
+
+
+def test_a_version_2_database_keeps_only_a_prefix_and_the_sha256_of_each_rejected_input(tmp_path):
+    import hashlib
+
+    payloads = [b"{" + b"x" * 50_000, b"{short"]
+    db = tmp_path / "events.db"
+    v2_database(db, payloads)
+    store = EventStore(db, rejected_prefix_bytes=100)
+    store.open()
+    try:
+        conn = store.conn
+        assert conn is not None
+        assert conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()[0] == SCHEMA_VERSION == "3"
+        rows = conn.execute(
+            "SELECT payload, payload_bytes, payload_sha256, count FROM rejected ORDER BY pos"
+        ).fetchall()
+        assert rows == [(p[:100], len(p), hashlib.sha256(p).hexdigest(), 3) for p in payloads]
+        assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'files_deleted'").fetchone() is not None
+    finally:
+        store.close()
+    again = EventStore(db)  # opening a version-3 file again changes nothing
+    again.open()
+    try:
+        assert again.conn is not None
+        assert again.conn.execute("SELECT payload_bytes FROM rejected ORDER BY pos").fetchall() == [(50_001,), (6,)]
+    finally:
+        again.close()
