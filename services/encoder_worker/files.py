@@ -29,6 +29,32 @@ def fsync_dir(path: str | os.PathLike[str]) -> None:
         os.close(fd)
 
 
+def make_dirs_durable(path: str | os.PathLike[str]) -> None:
+    """mkdir -p, and fsync the parent of each directory it made: a new `<output_dir>/<label>/`'s own entry
+    must survive a power cut, or the files fsynced inside it are lost with it (fsync of a file or of
+    its directory does not make that directory's name durable). A directory that exists costs a stat."""
+    path = Path(path)
+    made = []
+    p = path
+    while not p.is_dir():
+        made.append(p)
+        if p.parent == p:
+            break
+        p = p.parent
+    if not made:
+        return
+    path.mkdir(parents=True, exist_ok=True)  # a sibling worker may make it at the same moment: fine
+    for d in reversed(made):
+        fsync_dir(d.parent)
+
+
+def read_at_most(path: str | os.PathLike[str], limit: int) -> bytes:
+    """The file's first limit + 1 bytes at most (one byte more than allowed tells an oversized file), so
+    a stranger's huge file under an expected name cannot make a worker read all of it into memory."""
+    with open(path, "rb") as f:
+        return f.read(limit + 1)
+
+
 _TEMP_RE = re.compile(r"^\..+\.\d+\.tmp$")
 
 

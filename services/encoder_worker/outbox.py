@@ -25,7 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .files import fsync_dir
+from fgc_common.schemas import MAX_PAYLOAD_BYTES
+
+from .files import fsync_dir, make_dirs_durable, read_at_most
 
 log = logging.getLogger("fgc.encoder_worker.outbox")
 
@@ -113,11 +115,11 @@ def write_new(path: Path, data: bytes) -> bool:
 def read_sidecar(path: Path) -> tuple[dict[str, Any], bytes] | None:
     """(envelope, bytes) of a sidecar, None when there is none; an unreadable one counts as taken."""
     try:
-        raw = path.read_bytes()
+        raw = read_at_most(path, MAX_PAYLOAD_BYTES)  # a sidecar is an event: never more than the limit
     except FileNotFoundError:
         return None
     try:
-        env = json.loads(raw)
+        env = json.loads(raw) if len(raw) <= MAX_PAYLOAD_BYTES else {}
     except ValueError:
         env = {}
     return (env if isinstance(env, dict) else {}), raw
@@ -144,7 +146,7 @@ def store_frame(
     build: Callable[[Slot, str], dict[str, Any]],
 ) -> Stored:
     """Store one encoded frame; `build(slot, jxl_sha256)` returns the envelope to write and announce."""
-    (Path(output_dir) / label).mkdir(parents=True, exist_ok=True)
+    make_dirs_durable(Path(output_dir) / label)
     jxl_sha = sha256(jxl)
     for n in range(MAX_SUFFIX):
         s = slot(output_dir, label, unix_ms, n)
