@@ -59,17 +59,22 @@ def snapshot(rig: FaultRig, t0: float) -> str:
     try:
         conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         events = conn.execute("SELECT count(*) FROM events").fetchone()[0]
+        files = conn.execute("SELECT count(*) FROM files").fetchone()[0]  # the catalog, deleted files included
+        free = conn.execute("PRAGMA freelist_count").fetchone()[0] * conn.execute("PRAGMA page_size").fetchone()[0]
         conn.close()
     except sqlite3.Error:
-        events = -1
+        events = files = free = -1
     triggers = len(rig.probe.of_type("fgc.camera.trigger.v1"))  # the store prunes them: count them on the bus
     deleted = len(rig.probe.of_type("fgc.retention.deleted.v1"))
     db_size = sum(p.stat().st_size for p in rig.run.glob("events.sqlite*") if p.exists())
+    wal = rig.run / "events.sqlite-wal"
+    wal_size = wal.stat().st_size if wal.exists() else 0
     procs = {**rig.stack.procs, "broker": rig.broker.proc}
     rss = ", ".join(f"{n} {((rss_kib(p.pid) or 0) / 1024):.0f}" for n, p in sorted(procs.items()) if p is not None)
     return (
         f"t={time.monotonic() - t0:7.0f}s  captures {triggers}  events stored {events}  "
-        f"db {db_size / 1e6:.1f} MB  images {dir_bytes(rig.data) / 1e6:.1f} MB ({deleted} deleted)  RSS MiB: {rss}"
+        f"db {db_size / 1e6:.1f} MB (WAL {wal_size / 1e6:.1f}, free pages {free / 1e6:.1f}, files rows {files})  "
+        f"images {dir_bytes(rig.data) / 1e6:.1f} MB ({deleted} deleted)  RSS MiB: {rss}"
     )
 
 

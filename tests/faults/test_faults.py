@@ -213,7 +213,9 @@ def test_6a_output_disk_full_without_retention(rig, small_disk):
 
 
 def test_6b_output_disk_full_with_retention(rig, small_disk):
-    r = rig(recorder={"retention": {"min_free_bytes": 6 * 1024 * 1024, "check_s": 0.5}})
+    # the floor may take all but the newest 6 s of captures here (a real rig keeps the last hour: 6c)
+    floor = {"min_free_bytes": 6 * 1024 * 1024, "floor_keeps_newest_min": 0.1, "check_s": 0.5}
+    r = rig(recorder={"retention": floor})
     small_disk(r.data, "16m")
     r.start()
     r.wait_captures(SIZE.warmup)
@@ -225,6 +227,35 @@ def test_6b_output_disk_full_with_retention(rig, small_disk):
     r.drain()
     deleted = len(r.probe.of_type("fgc.retention.deleted.v1"))
     record(r.tally("6b output disk full, retention on", rec, f"retention deleted {deleted} images, capture went on"))
+
+
+def test_6c_output_disk_full_of_recent_images_retention_keeps_them(rig, small_disk):
+    """The floor never takes the newest hour (floor_keeps_newest_min): with nothing older on the disk it
+    reports output.disk_full instead of wiping the archive, and the frames wait in the spool."""
+    r = rig(recorder={"retention": {"min_free_bytes": 6 * 1024 * 1024, "check_s": 0.5}})
+    small_disk(r.data, "16m")
+    r.start()
+    r.wait_captures(SIZE.warmup)
+    fill(r.data)  # full, and every image on it is minutes old at most
+    alert = r.probe.wait_type("fgc.error.v1", where=lambda m: m.data["code"] == "output.disk_full", timeout=30)[0].data[
+        "message"
+    ]
+    assert "only the newest 60 minutes of captures are left" in alert
+    r.probe.wait_for(
+        lambda _: any(m.data["code"] == "encoder.write_failed" for m in r.probe.of_type("fgc.error.v1")),
+        timeout=30,
+        what="encoder.write_failed",
+    )
+    time.sleep(SIZE.outage_s)  # the fault under test: captures go on into the spool
+    waiting = len(list((r.run / "spool").glob("*.frame")))
+    os.unlink(r.data / ".filler")  # space returns
+    back = unix_ms()
+    rec = recover(r, back)
+    r.drain()
+    row = r.tally("6c disk full of recent images, retention on", rec)
+    row.note = f"retention deleted none (output.disk_full: newest 60 min kept); {waiting} frames waited in the spool"
+    assert r.probe.of_type("fgc.retention.deleted.v1") == [] and waiting > 0
+    record(row)
 
 
 def test_7_slow_lossy_link_between_the_encoder_and_recorder_and_the_broker(rig):
