@@ -119,8 +119,12 @@ class Retention:
         """Seed the hourly budget from the catalog, finish what a crash left `deleting`, retry a few
         `undeletable` files. Never raises for a file: each one that fails is reported and marked."""
         conn = self.store._c()
+        since = now_ms - HOUR_MS  # each on an index: the catalog may hold millions of present files
         recent = conn.execute(
-            "SELECT count(*) FROM files WHERE state != 'present' AND deleted_ms > ?", (now_ms - HOUR_MS,)
+            "SELECT count(*) FROM files INDEXED BY files_deleted WHERE state = 'deleted' AND deleted_ms > ?", (since,)
+        ).fetchone()[0]
+        recent += conn.execute(
+            "SELECT count(*) FROM files WHERE state IN ('deleting', 'undeletable') AND deleted_ms > ?", (since,)
         ).fetchone()[0]
         self.budget.spend(min(recent, self.settings.max_deletions_per_hour))
         rows = conn.execute(
