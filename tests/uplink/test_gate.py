@@ -11,6 +11,7 @@ from fgc_common.envelope import make_envelope
 from fgc_common.registry import EventType
 from fgc_common.uplink_gate import UploadGate, uplink_enabled
 from recorder.retention import Retention, RetentionSettings
+from recorder.retention_policy import everything_deletable
 
 from .fakes import RigStore
 
@@ -28,7 +29,7 @@ def retention(rig: RigStore, gate: bool = True, free: int = 10**12, **settings) 
         lambda env: None,
         lambda *a, **k: None,
         free=lambda _p: free,
-        may_delete=UploadGate(rig.store._c()).may_delete if gate else None,
+        may_delete=UploadGate(rig.store._c()).may_delete if gate else everything_deletable,
         prune_upto=UploadGate(rig.store._c()).prune_limit if gate else None,
     )
 
@@ -51,9 +52,10 @@ def test_by_age_only_images_the_site_confirmed_whole(tmp_path):
     confirm(rig, a, ["thumb", "jxl", "sidecar"])
     confirm(rig, b, ["jxl", "sidecar"])  # its thumbnail is not at the site yet
     confirm(rig, c, ["jxl", "sidecar"])
+    newest = rig.image(3 * 86_400_000)  # ages count back from the newest capture: a, b, c are 3 days old
     r = retention(rig, image_max_age_days=1.0)
     assert r.step_images(unix_ms()) == 2
-    assert present(rig) == {"cam0/1765593940002.jxl"}
+    assert present(rig) == {"cam0/1765593940002.jxl", f"cam0/{newest['data']['unix_ms']}.jxl"}
     assert not (rig.data / "cam0" / "1765593940001.jxl").exists()
     ungated = retention(rig, gate=False, image_max_age_days=1.0)
     assert ungated.step_images(unix_ms()) == 1  # without the uplink: as before
@@ -62,7 +64,7 @@ def test_by_age_only_images_the_site_confirmed_whole(tmp_path):
 def test_the_free_space_floor_is_not_gated(tmp_path):
     rig = RigStore(tmp_path)
     rig.image(1)
-    r = retention(rig, free=0, min_free_bytes=10**9)
+    r = retention(rig, free=0, min_free_bytes=10**9, floor_keeps_newest_min=0)
     assert r.step_images(unix_ms()) == 1  # the disk comes first; the uplink reports it unsent
 
 
