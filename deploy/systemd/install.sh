@@ -1,42 +1,59 @@
 #!/usr/bin/env bash
 # Installs fgc on a rig computer without Docker, as systemd units (docs/deploy.md), or removes it.
 #
-#   install.sh render OUTDIR   render the unit files, target and sysusers file into OUTDIR (no root)
-#   install.sh install         as root: the tree in PREFIX with its venv, the user, the directories,
-#                              the units; daemon-reload; enable fgc.target (SIM=1: fgc-sim.target)
+#   install.sh render OUTDIR   render the unit files, the shared drop-in, targets, sysusers and tmpfiles
+#                              files into OUTDIR (no root)
+#   install.sh install         as root: the tree in PREFIX with its venv, one system user a program,
+#                              the directories, every password and the certificates (root-only), the
+#                              units; daemon-reload; enable fgc.target (SIM=1: fgc-sim.target)
 #   install.sh uninstall       as root: stop, disable and remove the units and PREFIX; keeps the
-#                              config, the data, the event store and the user
+#                              config, the data, the event store, the credentials and the users
 #
 # Settings (environment; make install-systemd passes them): PREFIX=/opt/fgc, CONFIG=/etc/fgc/rig.toml,
-# FGC_USER=fgc, DATA_ROOT=/srv/fgc (where [encoder_worker] output_dir lives), SIM=0,
-# UNIT_DIR=/etc/systemd/system, PYTHON=/usr/bin/python3 (the venv's interpreter: one the user fgc can run).
+# DATA_ROOT=/srv/fgc (where [encoder_worker] output_dir lives), SIM=0, UNIT_DIR=/etc/systemd/system,
+# PYTHON=/usr/bin/python3 (the venv's interpreter: one every fgc-* user can run), CAMERA_NET=any (what
+# the camera-service may reach besides loopback: the camera network, e.g. 192.168.10.0/24),
+# REMOTE_NET=any (the field LAN the broker's TLS listener and the dashboard serve).
+# The units, users and files come from services/fgc_common/registry.py (make generate).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PREFIX=${PREFIX:-/opt/fgc}
 CONFIG=${CONFIG:-/etc/fgc/rig.toml}
-FGC_USER=${FGC_USER:-fgc}
 DATA_ROOT=${DATA_ROOT:-/srv/fgc}
+CAMERA_NET=${CAMERA_NET:-any}
+REMOTE_NET=${REMOTE_NET:-any}
 SIM=${SIM:-0}
 UNIT_DIR=${UNIT_DIR:-/etc/systemd/system}
 PYTHON=${PYTHON:-/usr/bin/python3}
 TEMPLATES=deploy/systemd
 SYSUSERS=/etc/sysusers.d/fgc.conf
+TMPFILES=/etc/tmpfiles.d/fgc.conf
+DROPIN=fgc-.service.d  # applies to every fgc-*.service: the shared hardening
+CREDENTIALS=/var/lib/fgc/credentials
+TLS=/var/lib/fgc/tls
 
 render_one() {
-  sed -e "s|@PREFIX@|$PREFIX|g" -e "s|@CONFIG@|$CONFIG|g" -e "s|@USER@|$FGC_USER|g" \
-    -e "s|@DATA_ROOT@|$DATA_ROOT|g" "$TEMPLATES/$1"
+  sed -e "s|@PREFIX@|$PREFIX|g" -e "s|@CONFIG@|$CONFIG|g" -e "s|@DATA_ROOT@|$DATA_ROOT|g" \
+    -e "s|@CAMERA_NET@|$CAMERA_NET|g" -e "s|@REMOTE_NET@|$REMOTE_NET|g" "$TEMPLATES/$1"
 }
 
 render() {
   local out=$1 src
-  mkdir -p "$out"
-  for src in "$TEMPLATES"/*.in; do
-    src=$(basename "$src")
+  mkdir -p "$out/$DROPIN"
+  for src in "$TEMPLATES"/*.in "$TEMPLATES/$DROPIN"/*.in; do
+    src=${src#"$TEMPLATES"/}
     render_one "$src" > "$out/${src%.in}"
   done
 }
 
 units() { (cd "$TEMPLATES" && ls fgc*.service.in fgc*.target.in | sed 's/\.in$//'); }
+
+# every password (made once, kept), the passwd/acl files and the certificates, in root-only stores;
+# the broker unit does the same at each start (and renews the certificates), this is for the first one
+provision() {
+  FGC_CONFIG=$CONFIG FGC_BROKER__CREDENTIALS_DIR=$CREDENTIALS FGC_MOSQUITTO__TLS_DIR=$TLS \
+    FGC_MOSQUITTO__DIR=/var/lib/fgc/broker "$PREFIX/.venv/bin/python" -m fgc_common.provision "$@"
+}
 
 systemd_running() { [[ -d /run/systemd/system ]]; }
 
@@ -69,19 +86,26 @@ install_tree() {
 install_all() {
   need_root install
   install_tree
-  install -d "$(dirname "$SYSUSERS")"
-  render_one fgc.sysusers.in > "$SYSUSERS"
-  systemd-sysusers "$SYSUSERS"
-  install -d -m 0750 -o "$FGC_USER" -g "$FGC_USER" /var/lib/fgc "$DATA_ROOT" "$DATA_ROOT/data"
-  install -d -m 0755 "$(dirname "$CONFIG")"
-  if [[ ! -f $CONFIG ]]; then
-    install -m 0640 -g "$FGC_USER" config/rig.example.toml "$CONFIG"
-    echo "install.sh: $CONFIG is a copy of config/rig.example.toml: edit it for this rig"
-  fi
   local tmp
   tmp=$(mktemp -d)
   render "$tmp"
+  # one system user a program, the groups they share by, and the directories they share
+  install -d "$(dirname "$SYSUSERS")" "$(dirname "$TMPFILES")"
+  install -m 0644 "$tmp/fgc.sysusers" "$SYSUSERS"
+  systemd-sysusers "$SYSUSERS"
+  install -m 0644 "$tmp/fgc.tmpfiles" "$TMPFILES"
+  systemd-tmpfiles --create "$TMPFILES"
+  install -d -m 0755 "$(dirname "$CONFIG")"
+  if [[ ! -f $CONFIG ]]; then
+    install -m 0640 -g fgc config/rig.example.toml "$CONFIG"
+    echo "install.sh: $CONFIG is a copy of config/rig.example.toml: edit it for this rig"
+  fi
+  chgrp fgc "$CONFIG" && chmod g+r,o-rwx "$CONFIG"  # every fgc-* user reads it, nobody else
+  provision credentials >/dev/null
+  provision certs
   for u in $(units); do install -m 0644 "$tmp/$u" "$UNIT_DIR/$u"; done
+  install -d "$UNIT_DIR/$DROPIN"
+  install -m 0644 "$tmp/$DROPIN/10-hardening.conf" "$UNIT_DIR/$DROPIN/10-hardening.conf"
   rm -rf "$tmp"
   local target=fgc.target
   [[ $SIM == 1 ]] && target=fgc-sim.target
@@ -106,11 +130,13 @@ uninstall_all() {
     systemctl disable fgc-sim.target fgc.target 2>/dev/null || true
   fi
   for u in $(units); do rm -f "$UNIT_DIR/$u"; done
+  rm -rf "${UNIT_DIR:?}/$DROPIN"
   systemd_running && systemctl daemon-reload
   rm -rf "${PREFIX:?}"
-  rm -f "$SYSUSERS"
-  echo "install.sh: removed the units and $PREFIX; kept $CONFIG, /var/lib/fgc, $DATA_ROOT and user $FGC_USER"
-  echo "install.sh: to remove those too: rm -rf $(dirname "$CONFIG") /var/lib/fgc $DATA_ROOT; userdel $FGC_USER"
+  rm -f "$SYSUSERS" "$TMPFILES"
+  echo "install.sh: removed the units and $PREFIX; kept $CONFIG, /var/lib/fgc, $DATA_ROOT and the fgc-* users"
+  echo "install.sh: to remove those too: rm -rf $(dirname "$CONFIG") /var/lib/fgc $DATA_ROOT;" \
+    "for u in \$(getent passwd | cut -d: -f1 | grep '^fgc-'); do userdel \$u; done"
 }
 
 case "${1:-}" in

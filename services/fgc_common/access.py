@@ -10,8 +10,10 @@ from `registry.EVENTS`, so a new event type gets its access rules with no second
   the operator and the viewer read everything;
 - `operator` publishes what the registry gives "operator" (control/set) and, as a consumer of
   control/result, the shared error channel; `viewer` publishes nothing;
-- `replay` (`fgc recorder replay`) re-publishes recorded events under their original topics, so it
-  writes every fgc topic (and replay/...) and reads nothing.
+- `replay` (`fgc recorder replay`) re-publishes recorded events; by default only under `replay/#`, a
+  prefix no service reads (`--prefix replay/`), so a replay can be watched but never drives the rig.
+  Writing onto rig topics (another rig name, or the live rig on purpose) is granted per rig file
+  (`[mosquitto] replay_topics`); it reads nothing.
 
 Topics are written with `+` for the rig: one broker serves one rig, and the same file fits every rig name.
 """
@@ -25,11 +27,15 @@ from . import registry
 from .registry import EventKind
 
 ANY_RIG = "+"
-# every broker user of a rig that is a service (the dashboard is one too: it announces its own status)
-SERVICES = ("motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard")
+# every broker user of a rig that is a service (the dashboard is one too: it announces its own status),
+# from the registry's roster
+SERVICES = registry.BUS_SERVICES
 # roles that read every channel (the registry lists only the services that act on a channel)
-READ_ALL = frozenset({"recorder", "dashboard", "operator", "viewer"})
-SCALED = {"encoder_worker"}  # one user per replica: <role>_<instance> (fgc_common.credentials.claim_slot)
+READ_ALL = frozenset({*(s.name for s in registry.SERVICES if s.reads_all), "operator", "viewer"})
+# one user per replica: <role>_<instance> (fgc_common.credentials.claim_slot)
+SCALED = frozenset(s.name for s in registry.SERVICES if s.scaled)
+PEOPLE = ("operator", "viewer")  # the roles of people (the only ones the TLS listener admits)
+REPLAY_DEFAULT = ("replay/#",)  # where `fgc recorder replay --prefix replay/` lands; no service reads it
 
 
 @dataclass(frozen=True)
@@ -37,8 +43,8 @@ class Role:
     name: str
     summary: str
     service: bool = False  # a service: also publishes its own status and the shared error channel ("*")
-    writes_all: bool = False  # publishes on every fgc topic (the replay role)
-    extra_write: tuple[str, ...] = ()  # topic filters outside fgc/ (the replay role's prefix)
+    writes_all: bool = False  # publishes raw recorded payloads, only on `extra_write` (the replay role)
+    extra_write: tuple[str, ...] = ()  # topic filters it may publish to beyond its channels
     reports_errors: bool = False  # a consumer that is no service (the CLI): it may publish fgc.error
 
     @property
@@ -46,7 +52,10 @@ class Role:
         return self.name in READ_ALL
 
     def publishes(self, kind: EventKind) -> bool:
-        if self.writes_all or self.name in kind.publishers or (self.service and "*" in kind.publishers):
+        """Whether it may publish `kind` on the rig's own topics (replay: only if granted fgc/+/#)."""
+        if self.writes_all:
+            return registry.rig_filter(ANY_RIG) in self.extra_write
+        if self.name in kind.publishers or (self.service and "*" in kind.publishers):
             return True
         return self.reports_errors and kind.type == registry.EventType.ERROR
 
@@ -56,7 +65,7 @@ class Role:
     def write_topics(self, user: str) -> list[str]:
         """The topic filters `user` (of this role) may publish to."""
         if self.writes_all:
-            return [registry.rig_filter(ANY_RIG), *self.extra_write]
+            return list(self.extra_write)
         return _unique([*(_topic(k, own=user) for k in registry.EVENTS if self.publishes(k)), *self.extra_write])
 
     def read_topics(self, user: str) -> list[str]:
@@ -93,35 +102,57 @@ ROLES: dict[str, Role] = {
     "viewer": Role("viewer", "read-only: tracing, dashboards, monitoring"),
     "replay": Role(
         "replay",
-        "`fgc recorder replay`: re-publishes recorded events under their original topics",
+        "`fgc recorder replay`: re-publishes recorded events, by default only under replay/#",
         writes_all=True,
-        extra_write=("replay/#",),
+        extra_write=REPLAY_DEFAULT,
     ),
 }
+
+
+def replay_role(topics: Iterable[str] = REPLAY_DEFAULT) -> Role:
+    """The replay role granted `topics` (`[mosquitto] replay_topics`)."""
+    return Role(ROLES["replay"].name, ROLES["replay"].summary, writes_all=True, extra_write=tuple(topics))
 
 
 def users(
     operators: Iterable[str] = ("operator",),
     viewers: Iterable[str] = ("viewer",),
     instances: Mapping[str, Iterable[str]] | None = None,
+    replay_topics: Iterable[str] = REPLAY_DEFAULT,
 ) -> dict[str, Role]:
     """Every broker user of a rig and its role. `instances`: the replicas of each scaled service
     (default encoder_worker 0..3), each its own user `<role>_<instance>`."""
-    instances = {"encoder_worker": ("0", "1", "2", "3")} if instances is None else instances
     out: dict[str, Role] = {}
     for name in SERVICES:
-        if name in SCALED:
-            for inst in instances.get(name, ()):
-                out[f"{name}_{inst}"] = ROLES[name]
-        else:
-            out[name] = ROLES[name]
-    out["dashboard_control"] = ROLES["operator"]  # the dashboard's control connection
-    out["replay"] = ROLES["replay"]
+        for user in service_users(name, instances):
+            out[user] = ROLES[name]
+        for user, role in registry.service(name).extra_users:  # the dashboard's control connection
+            out[user] = ROLES[role]
+    out["replay"] = replay_role(replay_topics)
     for name in operators:
         out[name] = ROLES["operator"]
     for name in viewers:
         out[name] = ROLES["viewer"]
     return out
+
+
+DEFAULT_INSTANCES = ("0", "1", "2", "3")
+
+
+def service_users(name: str, instances: Mapping[str, Iterable[str]] | None = None) -> list[str]:
+    """The broker users that are the service `name` itself (a scaled one: one per replica)."""
+    if name not in SCALED:
+        return [name]
+    got = DEFAULT_INSTANCES if instances is None else instances.get(name, ())
+    return [f"{name}_{inst}" for inst in got]
+
+
+def process_users(name: str, instances: Mapping[str, Iterable[str]] | None = None) -> list[str]:
+    """Every broker user whose password the process `name` needs: its own and its extra connections."""
+    svc = registry.service(name)
+    if not svc.bus_user:
+        return []
+    return [*service_users(name, instances), *(u for u, _ in svc.extra_users)]
 
 
 @dataclass(frozen=True)
@@ -174,7 +205,7 @@ def render_role_table() -> str:
         rows.append(f"| `{k.type}` | `{k.topic}` | " + " | ".join(cells) + " |")
     legend = (
         "P: may publish · P*: only on its own topic (`{service}` = its user) · R: may read · ·: neither. "
-        "`replay` publishes on any `fgc/+/#` topic (any service's too) and under `replay/#`."
+        "`replay` publishes only under `replay/#` unless `[mosquitto] replay_topics` grants it more."
     )
     users_head = "| user | role |\n|---|---|"
     users_rows = [f"| `{u}` | `{r.name}` |" for u, r in users().items()]

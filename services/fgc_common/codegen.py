@@ -19,7 +19,7 @@ from pathlib import Path
 
 from pydantic import BaseModel
 
-from . import access, asyncapi, registry
+from . import access, asyncapi, deploy_units, registry
 
 REPO = Path(__file__).resolve().parents[2]
 CPP_HEADER = "services/camera_service/src/generated/registry.hpp"
@@ -79,6 +79,11 @@ def render_cpp_header() -> str:
         "",
         "inline constexpr const char* kAllErrorCodes[] = {",
         *[f"    error_code::{_cpp_name(c)}," for c in registry.ERRORS],
+        "};",
+        "",
+        "// the config tables the camera-service validates (the registry's roster), each schemas/config/<table>.json",
+        "inline constexpr const char* kConfigTables[] = {",
+        *[f"    {_cpp_str(t)}," for t in registry.service("camera_service").config_tables],
         "};",
         "",
         "}  // namespace fgc::registry",
@@ -187,6 +192,10 @@ def render_config_schema(table: str) -> Callable[[], str]:
     return render
 
 
+def _constant(text: str) -> Callable[[], str]:
+    return lambda: text
+
+
 TARGETS: dict[str, Callable[[], str]] = {
     "schemas/asyncapi.yaml": asyncapi.render,
     CPP_HEADER: render_cpp_header,
@@ -196,7 +205,12 @@ TARGETS: dict[str, Callable[[], str]] = {
         "docs/events.md", {"topics": render_topic_table, "error-codes": render_error_table}
     ),
     "docs/scheduler.md": render_regions("docs/scheduler.md", {"transitions": render_transition_table}),
-    **{f"schemas/config/{t}.json": render_config_schema(t) for t in ("rig", "broker", "logging", "camera_service")},
+    # the tables the C++ service validates against a schema (from the roster: the Python ones use pydantic)
+    **{
+        f"schemas/config/{t}.json": render_config_schema(t)
+        for t in dict.fromkeys(t for s in registry.SERVICES if s.language == "c++" for t in s.config_tables)
+    },
+    **{rel: _constant(text) for rel, text in deploy_units.targets().items()},
 }
 
 

@@ -57,13 +57,37 @@ class MosquittoSettings(Section):
     tls_hosts: list[str] = Field(
         ["localhost", "127.0.0.1"], description="DNS names and IP addresses the server certificate is valid for"
     )
-    tls_days: int = Field(825, ge=1, le=3650, description="validity of the generated certificates")
-    require_certificate: bool = Field(False, description="TLS clients must also present a certificate of the CA")
+    tls_days: int = Field(825, ge=1, le=3650, description="validity of the generated server and client certificates")
+    ca_days: int = Field(3650, ge=1, le=36500, description="validity of the generated CA (made once, kept)")
+    renew_days: int = Field(
+        30, ge=1, le=365, description="issue the server certificate again when it expires within this many days"
+    )
+    crl_file: str = Field(
+        "", description='a certificate revocation list the TLS listener checks client certificates against; "" = none'
+    )
+    require_certificate: bool = Field(
+        False,
+        description="TLS clients must present a certificate of the CA; its CN is then their user (no password)",
+    )
+    replay_topics: list[str] = Field(
+        ["replay/#"],
+        description="where the replay user may publish: replay/# by default; fgc/<rig>/# or fgc/+/# only on purpose",
+    )
     operators: list[str] = Field(["operator"], description="users with the operator role")
     viewers: list[str] = Field(["viewer"], description="users with the read-only viewer role")
     encoder_worker_instances: list[str] = Field(
         ["0", "1", "2", "3"], description="one user encoder_worker_<instance> for each replica that may run"
     )
+
+    @field_validator("replay_topics")
+    @classmethod
+    def _filters(cls, filters: list[str]) -> list[str]:
+        for f in filters:
+            levels = f.split("/")
+            bad_hash = "#" in f and (levels[-1] != "#" or f.count("#") > 1)
+            if not f or bad_hash or any("+" in lv and lv != "+" for lv in levels) or f.startswith("$"):
+                raise ValueError(f"{f!r} is not an MQTT topic filter")
+        return filters
 
     @field_validator("operators", "viewers", "encoder_worker_instances")
     @classmethod
@@ -84,7 +108,11 @@ class MosquittoSettings(Section):
         clash = sorted((set(self.operators) | set(self.viewers)) & taken | set(self.operators) & set(self.viewers))
         if clash:
             raise ConfigError(f"[mosquitto] operators/viewers: {', '.join(clash)} is already another user")
-        return access.users(self.operators, self.viewers, instances)
+        return access.users(self.operators, self.viewers, instances, self.replay_topics)
+
+    def remote_users(self) -> list[str]:
+        """The users the TLS listener admits: people (operators, viewers), never a service."""
+        return [*self.operators, *self.viewers]
 
 
 # ---- passwords -----------------------------------------------------------------------------------
@@ -160,19 +188,24 @@ def render_passwd(broker: BrokerSettings, users: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+REMOTE_PASSWD = "passwd-remote"  # the TLS listener's password file: people only
+
+
 def write_auth_files(
     settings: MosquittoSettings,
     broker: BrokerSettings,
     extra: Mapping[str, access.Grant] | None = None,
     out_dir: Path | None = None,
 ) -> tuple[Path, Path]:
-    """passwd and acl for every rig user (plus `extra` users with raw grants); missing passwords created."""
+    """passwd and acl for every rig user (plus `extra` users with raw grants), and passwd-remote with
+    only the people (the TLS listener's); missing passwords created."""
     rig_users = settings.rig_users()
     names = [*rig_users, *(extra or {})]
     ensure_passwords(broker, names)
     out = private_dir(Path(out_dir or settings.dir))
     passwd, acl = out / "passwd", out / "acl"
     write_private(passwd, render_passwd(broker, names))
+    write_private(out / REMOTE_PASSWD, render_passwd(broker, settings.remote_users()))
     write_private(acl, access.render_acl(rig_users, extra))
     return passwd, acl
 
@@ -191,45 +224,76 @@ def render_conf(
     run_as: str | None = None,
     bind: str = PLAIN_BIND,
     base: str | None = None,
+    remote_passwd: str | None = None,
 ) -> str:
-    """The base config (deploy/mosquitto/test.conf) plus the listeners and the access files."""
+    """The base config (deploy/mosquitto/test.conf) plus the listeners and the access files.
+
+    Each listener has its own settings: the loopback one takes every user of `passwd`; the TLS one,
+    the only one a LAN reaches, only the people of `remote_passwd` (default: passwd-remote beside
+    passwd), or with `require_certificate` the CN of a client certificate as the user, no password.
+    A service's password is refused there: a service never has a reason to come from the network.
+    """
     tls = Path(tls_dir)
+    remote = remote_passwd or str(Path(passwd).with_name(REMOTE_PASSWD))
     lines = [
         (BASE_CONF.read_text() if base is None else base).rstrip("\n"),
         "",
         "# ---- generated by fgc_common.provision from the [mosquitto] and [broker] tables ----",
-        "per_listener_settings false",
-        f"password_file {passwd}",
-        f"acl_file {acl}",
+        "# every listener its own users: the TLS listener admits people only (docs/security.md)",
+        "per_listener_settings true",
         f"persistence_location {persistence}",
         *([f"user {run_as}"] if run_as else []),
         "# the client id is the user name: nobody can take over another user's session (docs/security.md)",
         f"listener {port} {bind}",
+        "allow_anonymous false",
+        f"password_file {passwd}",
+        f"acl_file {acl}",
         "use_username_as_clientid true",
     ]
     if settings.tls_port:
         lines += [
             f"listener {settings.tls_port} {settings.tls_bind}",
+            "allow_anonymous false",
+            f"acl_file {acl}",
             "use_username_as_clientid true",
             f"cafile {tls / 'ca.crt'}",
             f"certfile {tls / 'server.crt'}",
             f"keyfile {tls / 'server.key'}",
-            f"require_certificate {'true' if settings.require_certificate else 'false'}",
         ]
+        if settings.require_certificate:
+            lines += ["require_certificate true", "use_identity_as_username true"]
+        else:
+            lines += ["require_certificate false", f"password_file {remote}"]
+        if settings.crl_file:
+            lines.append(f"crlfile {Path(settings.crl_file).absolute()}")
     return "\n".join(lines) + "\n"
 
 
-def write_conf(settings: MosquittoSettings, broker: BrokerSettings) -> Path:
-    """run/mosquitto/mosquitto.conf for a broker on this host, and container.conf for compose."""
+BROKER_TLS_FILES = ("ca.crt", "server.crt", "server.key")
+
+
+def write_conf(settings: MosquittoSettings, broker: BrokerSettings, owner: str | None = None) -> Path:
+    """run/mosquitto/mosquitto.conf for a broker on this host, and container.conf for compose.
+
+    The broker reads its own copy of the TLS files (`<dir>/tls/`): the CA's key, which mints client
+    certificates, stays in tls_dir where only its owner (root on a rig) reads it. `owner`: the OS user
+    the broker runs as (systemd's fgc-broker, `make run` as root): every file it reads is handed to it.
+    """
     d = Path(settings.dir).absolute()
+    tls_copy = d / "tls"
+    if settings.tls_port:
+        private_dir(tls_copy)
+        for name in BROKER_TLS_FILES:
+            src = Path(settings.tls_dir) / name
+            write_private(tls_copy / name, src.read_text(), mode=0o600 if name.endswith(".key") else 0o644)
     conf = render_conf(
         settings,
         port=broker.port,
         passwd=str(d / "passwd"),
         acl=str(d / "acl"),
         persistence=f"{d}/",
-        tls_dir=str(Path(settings.tls_dir).absolute()),
-        run_as=getpass.getuser(),  # as root, mosquitto would drop to a user that cannot read run/
+        tls_dir=str(tls_copy),
+        run_as=owner or getpass.getuser(),  # as root, mosquitto would drop to a user that cannot read run/
     )
     container = render_conf(
         settings,
@@ -241,7 +305,18 @@ def write_conf(settings: MosquittoSettings, broker: BrokerSettings) -> Path:
     )
     write_private(d / "mosquitto.conf", conf, mode=0o644)
     write_private(d / "container.conf", container, mode=0o644)
+    if owner:
+        hand_over(d, owner)
     return d / "mosquitto.conf"
+
+
+def hand_over(directory: Path, owner: str) -> None:
+    """chown `directory` and everything in it to `owner` (and its primary group)."""
+    import pwd
+
+    pw = pwd.getpwnam(owner)
+    for path in [directory, *directory.rglob("*")]:
+        os.lchown(path, pw.pw_uid, pw.pw_gid)
 
 
 # ---- certificates --------------------------------------------------------------------------------
@@ -250,7 +325,12 @@ def write_conf(settings: MosquittoSettings, broker: BrokerSettings) -> Path:
 def certs(settings: MosquittoSettings, *, client: str | None = None) -> None:
     """The test CA and server certificate (kept if present), or one client certificate."""
     args = ["client", settings.tls_dir, client] if client else ["server", settings.tls_dir, *settings.tls_hosts]
-    env = {**os.environ, "FGC_TLS_DAYS": str(settings.tls_days)}
+    env = {
+        **os.environ,
+        "FGC_TLS_DAYS": str(settings.tls_days),
+        "FGC_CA_DAYS": str(settings.ca_days),
+        "FGC_TLS_RENEW_DAYS": str(settings.renew_days),
+    }
     res = subprocess.run(["bash", str(CERTS_SCRIPT), *args], env=env, stdout=sys.stderr)  # stdout: the conf path
     if res.returncode != 0:
         raise ConfigError(f"{CERTS_SCRIPT.name} {' '.join(args)} failed (exit {res.returncode})")
@@ -265,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("credentials", help="create missing passwords; write passwd and acl")
     sub.add_parser("conf", help="write mosquitto.conf (this host) and container.conf (compose)")
-    sub.add_parser("broker", help="credentials, certs (when tls_port is set) and conf; prints the conf path")
+    br = sub.add_parser("broker", help="credentials, certs (when tls_port is set) and conf; prints the conf path")
+    br.add_argument("--owner", help="the OS user the broker runs as: its files are handed to it (run as root)")
     sub.add_parser("certs", help="test CA and server certificate for the TLS listener")
     cc = sub.add_parser("client-cert", help="a client certificate signed by the test CA")
     cc.add_argument("name")
@@ -285,10 +366,15 @@ def main(argv: list[str] | None = None) -> int:
             write_auth_files(s, b)
             if s.tls_port:
                 certs(s)
-            print(write_conf(s, b))
+            print(write_conf(s, b, owner=args.owner))
         elif args.command == "certs":
             certs(s)
         elif args.command == "client-cert":
+            if args.name not in s.remote_users():
+                raise ConfigError(
+                    f"{args.name!r} is no operator or viewer ([mosquitto] operators, viewers): the certificate's "
+                    "name is the broker user it logs in as, and services never come in over TLS"
+                )
             certs(s, client=args.name)
         elif args.command == "rotate":
             if args.user not in s.rig_users():

@@ -236,3 +236,62 @@ def kind(event_type: str) -> EventKind:
         return BY_TYPE[event_type]
     except KeyError:
         raise KeyError(f"unknown event type {event_type!r}; add it to fgc_common.registry") from None
+
+
+# ---- the service roster ----------------------------------------------------------------------------
+# Every program of a rig, once. Its name is its folder, config table, broker user, log name, status topic
+# segment, supervisord program and systemd unit (`fgc-<name>.service`) and OS user (`fgc-<name>`); the
+# ACL's service roles (fgc_common.access), `make run`'s supervisord.conf, the systemd units
+# (fgc_common.deploy_units), the C++ list of config tables and the tests' lists all derive from it.
+COMMON_TABLES = ("rig", "broker", "logging")  # read by every service besides its own table
+
+
+@dataclass(frozen=True)
+class Service:
+    name: str
+    summary: str  # one line: the unit's Description, the supervisord comment
+    command: str  # relative to the checkout (make run) or the install prefix (systemd)
+    language: str  # "python", "c++" or "program" (not ours: Mosquitto, Aravis' fake cameras)
+    simulator: bool = False  # simulation only: started for a config with a [motor_sim] table / fgc-sim.target
+    bus_user: bool = True  # a broker user of its own (the broker and the simulators have none)
+    reads_all: bool = False  # reads every channel (the registry lists only the services that act on one)
+    scaled: bool = False  # one broker user per replica, `<name>_<instance>` (fgc_common.credentials.claim_slot)
+    extra_users: tuple[tuple[str, str], ...] = ()  # more broker users of this process: (user, role)
+    notify: bool = True  # sd_notify READY/WATCHDOG/STOPPING from its own loop
+
+    @property
+    def config_tables(self) -> tuple[str, ...]:
+        """The config tables it validates: the common ones and its own (the broker's is [mosquitto])."""
+        return (*COMMON_TABLES, "mosquitto" if self.name == "broker" else self.name)
+
+
+# fmt: off
+SERVICES: tuple[Service, ...] = (
+    Service("broker", "Eclipse Mosquitto on the rig config's [broker] host and port", "deploy/scripts/broker.sh",
+            "program", bus_user=False),
+    Service("motor_sim", "SIMULATION ONLY: the motor firmware emulator on a pty", ".venv/bin/python -m motor_sim",
+            "python", simulator=True, bus_user=False),
+    Service("cameras", "SIMULATION ONLY: four Aravis fake GigE Vision cameras on 127.0.0.1-4",
+            "services/camera_service/fake-cameras.sh 4", "program", simulator=True, bus_user=False, notify=False),
+    Service("motor_gateway", "the serial link to the motor firmware", ".venv/bin/python -m motor_gateway", "python"),
+    Service("scheduler", "the capture state machine", ".venv/bin/python -m scheduler", "python"),
+    Service("camera_service", "up to four GigE Vision cameras (C++, Aravis)", "build/camera_service/fgc-camera-service",
+            "c++"),
+    Service("encoder_worker", "JPEG XL encoding of every frame", ".venv/bin/python -m encoder_worker", "python",
+            scaled=True),
+    Service("recorder", "the append-only event store", ".venv/bin/python -m recorder", "python", reads_all=True),
+    Service("dashboard", "live status, captures and controls in the browser", ".venv/bin/python -m dashboard",
+            "python", reads_all=True, extra_users=(("dashboard_control", "operator"),)),
+)
+# fmt: on
+
+SERVICE_BY_NAME: dict[str, Service] = {s.name: s for s in SERVICES}
+BUS_SERVICES: tuple[str, ...] = tuple(s.name for s in SERVICES if s.bus_user)  # each its own broker role
+SIMULATORS: tuple[str, ...] = tuple(s.name for s in SERVICES if s.simulator)
+
+
+def service(name: str) -> Service:
+    try:
+        return SERVICE_BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"unknown service {name!r}; add it to fgc_common.registry.SERVICES") from None

@@ -3,18 +3,20 @@
 // forbidden) before the camera-service's own checks; every problem is reported, naming table and key.
 #pragma once
 
+#include <iterator>
 #include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "config.hpp"
+#include "generated/registry.hpp"
 
 namespace fgc {
 
-// The tables this service reads, each with its schema file schemas/config/<table>.json.
+// The tables this service reads (the registry's roster), each with its schema file schemas/config/<table>.json.
 inline const std::vector<std::string>& config_tables() {
-  static const std::vector<std::string> kTables = {"rig", "broker", "logging", "camera_service"};
+  static const std::vector<std::string> kTables(std::begin(registry::kConfigTables), std::end(registry::kConfigTables));
   return kTables;
 }
 

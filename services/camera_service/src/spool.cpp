@@ -100,11 +100,16 @@ int prepare_spool_dir(const std::string& dir) {
     throw SpoolError(error_code::kSpoolDirFailed, "spool dir " + dir + " is owned by uid " + std::to_string(st.st_uid) +
                                                       ", not by this service's user (uid " +
                                                       std::to_string(::geteuid()) + ")");
-  if ((st.st_mode & (S_IWGRP | S_IWOTH)) != 0) {
+  // group-writable only as a setgid directory of a group shared with the encoder-workers (they delete
+  // the frames they encoded; the systemd units run each as its own user, docs/security.md)
+  const bool shared_group = (st.st_mode & S_ISGID) != 0;
+  if ((st.st_mode & S_IWOTH) != 0 || ((st.st_mode & S_IWGRP) != 0 && !shared_group)) {
     char mode[8];
     std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
-    throw SpoolError(error_code::kSpoolDirFailed, "spool dir " + dir + " has mode " + mode +
-                                                      ": it must not be group- or world-writable (chmod go-w)");
+    throw SpoolError(error_code::kSpoolDirFailed,
+                     "spool dir " + dir + " has mode " + mode +
+                         ": it must not be group- or world-writable (chmod go-w), but for a setgid group "
+                         "of the encoder-workers (chmod 2770)");
   }
   int removed = 0;
   std::error_code ec;

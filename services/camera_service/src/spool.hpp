@@ -30,8 +30,9 @@ std::string spool_temp_path(const std::string& dir, const std::string& capture_i
 // Creates dir (and parents) when missing. Throws SpoolError.
 void ensure_spool_dir(const std::string& dir);
 
-// At start: ensure_spool_dir, then refuse a directory that is not owned by this process's user or is
-// group/world-writable (another user could plant or swap frames the encoder trusts), and remove the
+// At start: ensure_spool_dir, then refuse a directory that is not owned by this process's user, is
+// world-writable, or group-writable without the setgid bit of a spool group (another user could plant
+// or swap frames the encoder trusts; the group is the encoder-workers', who delete), and remove the
 // hidden temporary files a crash left behind. Returns how many were removed. Throws SpoolError.
 int prepare_spool_dir(const std::string& dir);
 

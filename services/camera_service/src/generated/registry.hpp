@@ -164,4 +164,12 @@ inline constexpr const char* kAllErrorCodes[] = {
     error_code::kEncoderNameTaken,
 };
 
+// the config tables the camera-service validates (the registry's roster), each schemas/config/<table>.json
+inline constexpr const char* kConfigTables[] = {
+    "rig",
+    "broker",
+    "logging",
+    "camera_service",
+};
+
 }  // namespace fgc::registry
