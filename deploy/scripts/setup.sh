@@ -14,6 +14,7 @@ APT_PACKAGES=(
   clang libclang-rt-14-dev clang-format clang-tidy # camera-service: sanitizers, fuzzing, lint
   libsystemd-dev                                   # camera-service: sd_notify
   python3-venv iproute2
+  systemd-container                                # tests/supervision: the units booted under a real systemd (nspawn)
   chromium                                         # the dashboard's browser tests (Playwright drives it)
 )
 

@@ -27,6 +27,8 @@ from . import access, registry
 
 CREDENTIALS_STORE = "/var/lib/fgc/credentials"  # root-only (0700): every password, made by the broker unit
 TLS_STORE = "/var/lib/fgc/tls"  # root-only: the CA key, the server certificate and key
+# the same in a unit: %S is systemd's state directory root, /var/lib
+UNIT_CREDENTIALS, UNIT_TLS = "%S/fgc/credentials", "%S/fgc/tls"
 SPOOL = "/run/fgc/spool"  # tmpfs; fgc.tmpfiles makes it at boot, owned by the camera-service
 GROUP_CONFIG, GROUP_SPOOL, GROUP_DATA = "fgc", "fgc-spool", "fgc-data"
 
@@ -150,9 +152,9 @@ def _credentials(svc: registry.Service) -> list[str]:
         users = [f"{svc.name}_%i", *(u for u, _ in svc.extra_users)]
     else:
         users = access.process_users(svc.name)
-    lines = [f"LoadCredential={u}.password:{CREDENTIALS_STORE}/{u}.password" for u in users]
+    lines = [f"LoadCredential={u}.password:{UNIT_CREDENTIALS}/{u}.password" for u in users]
     if svc.name == "dashboard":
-        lines += [f"LoadCredential={f}:{TLS_STORE}/{f}" for f in DASHBOARD_TLS]
+        lines += [f"LoadCredential={f}:{UNIT_TLS}/{f}" for f in DASHBOARD_TLS]
     return lines
 
 
@@ -208,11 +210,10 @@ def render_unit(svc: registry.Service) -> str:
             "# as root (+) before it starts: every password (root-only store), the hashed password files, the ACL,",
             "# the certificates (renewed before they lapse) and mosquitto.conf, handed to fgc-broker",
             "Environment=FGC_MOSQUITTO__DIR=%S/fgc/broker",
-            f"Environment=FGC_MOSQUITTO__TLS_DIR={TLS_STORE}",
-            f"Environment=FGC_BROKER__CREDENTIALS_DIR={CREDENTIALS_STORE}",
+            f"Environment=FGC_MOSQUITTO__TLS_DIR={UNIT_TLS}",
+            f"Environment=FGC_BROKER__CREDENTIALS_DIR={UNIT_CREDENTIALS}",
             "Environment=FGC_BROKER_CONF=%S/fgc/broker/mosquitto.conf",
             f"ExecStartPre=+@PREFIX@/.venv/bin/python -m fgc_common.provision broker --owner {user}",
-            "RestartSec=2",
         ]
     creds = _credentials(svc)
     if creds:
@@ -240,12 +241,18 @@ def render_unit(svc: registry.Service) -> str:
         body += [f"RuntimeDirectory={c.runtime}", "RuntimeDirectoryMode=0750", "RuntimeDirectoryPreserve=yes"]
     if c.writes:
         body += [f"ReadWritePaths={' '.join(c.writes)}"]
-    body += [f"UMask={c.umask}", f"IPAddressAllow={c.ip_allow}", f"RestrictAddressFamilies={c.families}"]
-    if c.devices:
-        body += ["PrivateDevices=no", *(f"DeviceAllow={d}" for d in c.devices)]
-    if not c.mdwe:
-        body += ["MemoryDenyWriteExecute=no"]
-    body += [f"MemoryMax={c.memory_max}", f"TasksMax={c.tasks_max}"]
+    body += [
+        f"RestartSec={2 if svc.name == 'broker' else 5}",
+        f"UMask={c.umask}",
+        f"IPAddressAllow={c.ip_allow}",
+        f"RestrictAddressFamilies={c.families}",
+        # no device but the pseudo ones (DevicePolicy=closed), unless it names one
+        f"PrivateDevices={'no' if c.devices else 'yes'}",
+        *(f"DeviceAllow={d}" for d in c.devices),
+        f"MemoryDenyWriteExecute={'yes' if c.mdwe else 'no'}",
+        f"MemoryMax={c.memory_max}",
+        f"TasksMax={c.tasks_max}",
+    ]
     return "\n".join([*head, *body]) + "\n"
 
 

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+from fgc_common import deploy_units, registry
+from fgc_common.provision import MosquittoSettings, certs
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.broker import REPO, free_port, wait_port
 from tests.fixtures.fake_cameras import camera_address
@@ -34,25 +36,34 @@ pytestmark = [pytest.mark.integration]
 
 INSTALL = REPO / "deploy" / "systemd" / "install.sh"
 SYSTEMD_PATH = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
-RIG_UNITS = ("broker", "motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard")
-SIM_UNITS = ("motor_sim", "cameras")
-PYTHON_UNITS = ("motor_sim", "motor_gateway", "scheduler", "encoder_worker", "recorder", "dashboard")
+RIG_UNITS = tuple(s.name for s in registry.SERVICES if not s.simulator)
+SIM_UNITS = registry.SIMULATORS
+PYTHON_UNITS = tuple(s.name for s in registry.SERVICES if s.language == "python")
+DROPIN = "fgc-.service.d/10-hardening.conf"
 
 
-def parse_unit(path: Path) -> dict[str, dict[str, list[str]]]:
-    """Sections -> key -> every value given (systemd allows repeated keys)."""
+def unit_file(units: Path, name: str) -> Path:
+    return units / deploy_units.unit_name(registry.service(name))
+
+
+def parse_unit(path: Path, dropin: Path | None = None) -> dict[str, dict[str, list[str]]]:
+    """Sections -> key -> every value given (systemd allows repeated keys); a unit fgc-*.service is read
+    with the shared drop-in applied after it, as systemd does."""
     out: dict[str, dict[str, list[str]]] = {}
-    section = ""
-    for raw in path.read_text().splitlines():
-        line = raw.strip()
-        if not line or line.startswith(("#", ";")):
-            continue
-        if line.startswith("["):
-            section = line.strip("[]")
-            out.setdefault(section, {})
-            continue
-        key, _, value = line.partition("=")
-        out[section].setdefault(key.strip(), []).append(value.strip())
+    if dropin is None and path.name.startswith("fgc-") and path.name.endswith(".service"):
+        dropin = path.parent / DROPIN
+    for source in (path, dropin) if dropin and dropin.exists() and dropin != path else (path,):
+        section = ""
+        for raw in source.read_text().splitlines():
+            line = raw.strip()
+            if not line or line.startswith(("#", ";")):
+                continue
+            if line.startswith("["):
+                section = line.strip("[]")
+                out.setdefault(section, {})
+                continue
+            key, _, value = line.partition("=")
+            out[section].setdefault(key.strip(), []).append(value.strip())
     return out
 
 
@@ -70,11 +81,12 @@ def deployed():
     root.chmod(0o755)
     state, runtime = root / "state", root / "runtime"
     user = unit_user()
-    # the spool too: every unit runs as the one user on a rig, but here the Python units run as root (the
-    # venv lives under /root) and the camera-service, which checks the spool's owner, as the unit's user
-    for d in (state / "fgc", runtime / "fgc", runtime / "fgc" / "spool", root / "data"):
+    # as systemd (StateDirectory=, RuntimeDirectory=) and fgc.tmpfiles make them; here one user for all:
+    # the Python units may run as root (a venv under /root), the camera-service checks the spool's owner
+    dirs = [state / "fgc" / n for n in ("broker", "recorder", "dashboard", "credentials")]
+    for d in (*dirs, runtime / "fgc" / "motor", runtime / "fgc" / "spool", root / "data"):
         d.mkdir(parents=True)
-        if os.geteuid() == 0:  # as systemd does for StateDirectory= and RuntimeDirectory=
+        if os.geteuid() == 0:
             os.chown(d, user[1], user[2])
     for d in (state, runtime):
         d.chmod(0o755)
@@ -86,8 +98,8 @@ def deployed():
         {
             "broker": {"port": free_port()},
             "mosquitto": {"tls_port": 0},  # the TLS listener's port is fixed; these tests need none
-            "motor_sim": {"pty_link": str(run / "motor-sim.pty")},
-            "motor_gateway": {"port": str(run / "motor-sim.pty")},
+            "motor_sim": {"pty_link": str(run / "motor" / "motor-sim.pty")},
+            "motor_gateway": {"port": str(run / "motor" / "motor-sim.pty")},
             # nothing answers at these addresses: the camera-service keeps retrying, which is all this needs
             "camera_service": {
                 "spool_dir": str(run / "spool"),
@@ -96,15 +108,17 @@ def deployed():
                     dict(c, device_id=camera_address(81 + i)) for i, c in enumerate(cfg["camera_service"]["cameras"])
                 ],
             },
-            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(root / "data"), "instance": "0"},
-            "recorder": {"db_path": str(state / "fgc" / "events.sqlite")},
-            "dashboard": {"port": free_port(), "login_password_file": str(state / "fgc" / "dashboard_login.password")},
+            "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(root / "data")},
+            "recorder": {"db_path": str(state / "fgc" / "recorder" / "events.sqlite")},
+            "dashboard": {"port": free_port()},  # its login file: where its unit says (its StateDirectory)
         },
     )
     config = root / "rig.toml"
     config.write_text(dump_toml(cfg))
+    # what install.sh makes before the first start: the certificates the dashboard unit loads
+    certs(MosquittoSettings(tls_dir=str(state / "fgc" / "tls")))
     units = root / "units"
-    env = dict(os.environ, PREFIX=str(REPO), CONFIG=str(config), FGC_USER="fgc", DATA_ROOT=str(root / "data"))
+    env = dict(os.environ, PREFIX=str(REPO), CONFIG=str(config), DATA_ROOT=str(root / "data"))
     subprocess.run([str(INSTALL), "render", str(units)], env=env, check=True)
     yield {"root": root, "units": units, "config": config, "state": state, "runtime": runtime, "cfg": cfg}
     shutil.rmtree(root, ignore_errors=True)
@@ -113,26 +127,79 @@ def deployed():
 def test_rendered_units_verify(deployed):
     if shutil.which("systemd-analyze") is None:
         pytest.skip("systemd-analyze missing (apt-get install systemd)")
-    files = sorted(str(p) for p in deployed["units"].glob("fgc*.service")) + sorted(
-        str(p) for p in deployed["units"].glob("fgc*.target")
+    units = deployed["units"]
+    names = [deploy_units.enabled_name(s) for s in registry.SERVICES] + ["fgc.target", "fgc-sim.target"]
+    assert len(list(units.glob("fgc*.service"))) == len(RIG_UNITS) + len(SIM_UNITS)
+    # from the rendered directory as the unit path, so the shared drop-in and the template apply
+    env = dict(os.environ, SYSTEMD_UNIT_PATH=f"{units}:")
+    res = subprocess.run(
+        ["systemd-analyze", "verify", "--man=no", *names], capture_output=True, text=True, cwd=units, env=env
     )
-    assert len(files) == len(RIG_UNITS) + len(SIM_UNITS) + 2
-    res = subprocess.run(["systemd-analyze", "verify", "--man=no", *files], capture_output=True, text=True)
     assert res.returncode == 0 and not res.stdout.strip() and not res.stderr.strip(), res.stdout + res.stderr
+
+
+def test_the_units_are_the_roster_and_share_one_hardening_drop_in(deployed):
+    """Nine programs, one generated unit each; what they share is written once, in the drop-in."""
+    units = deployed["units"]
+    assert sorted(p.name for p in units.glob("fgc*.service")) == sorted(
+        deploy_units.unit_name(s) for s in registry.SERVICES
+    )
+    shared = parse_unit(units / DROPIN, dropin=units / DROPIN)["Service"]
+    for key in (
+        "SystemCallFilter",
+        "SystemCallArchitectures",
+        "ProtectProc",
+        "ProcSubset",
+        "IPAddressDeny",
+        "DevicePolicy",
+        "ProtectSystem",
+    ):
+        assert key in shared, key
+    assert shared["SystemCallFilter"][0] == "@system-service" and shared["IPAddressDeny"] == ["any"]
+    # what differs between units is in each unit (a drop-in would override the unit's value)
+    mdwe = {
+        s.name: parse_unit(unit_file(units, s.name))["Service"]["MemoryDenyWriteExecute"] for s in registry.SERVICES
+    }
+    assert all(v == ["yes"] for v in mdwe.values()), mdwe
+    for s in registry.SERVICES:
+        text = unit_file(units, s.name).read_text()
+        own = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
+        assert len(own) <= 40, (s.name, len(own))  # the shared part is not repeated
+        for key in ("NoNewPrivileges", "SystemCallFilter", "ProtectSystem", "Restart="):
+            assert key not in text, (s.name, key)
+        # a drop-in is read after the unit and wins: a unit must not set what the drop-in sets
+        unit = parse_unit(unit_file(units, s.name), dropin=units / "none")
+        for section, keys in parse_unit(units / DROPIN, dropin=units / DROPIN).items():
+            clash = set(keys) & set(unit.get(section, {})) - {"SystemCallFilter"}
+            assert not clash, (s.name, section, clash)
 
 
 def test_restart_policy_hardening_and_grouping(deployed):
     units = deployed["units"]
+    users = set()
     for name in RIG_UNITS + SIM_UNITS:
-        u = parse_unit(units / f"fgc-{name}.service")
+        u = parse_unit(unit_file(units, name))
         s = u["Service"]
-        assert one(u, "Service", "Restart") == "always" and int(one(u, "Service", "RestartSec")) > 0, name
+        assert one(u, "Service", "Restart") == "always" and int(s["RestartSec"][0]) > 0, name
         assert int(one(u, "Unit", "StartLimitBurst")) > 1 and int(one(u, "Unit", "StartLimitIntervalSec")) > 0
-        assert one(u, "Service", "User") == "fgc" and one(u, "Service", "WorkingDirectory") == str(REPO)
+        assert one(u, "Service", "User") == deploy_units.program_users()[name], name
+        assert one(u, "Service", "WorkingDirectory") == str(REPO)
+        users.add(one(u, "Service", "User"))
         assert f"FGC_CONFIG={deployed['config']}" in s["Environment"], name
         for key, value in (("NoNewPrivileges", "yes"), ("ProtectSystem", "strict"), ("PrivateTmp", "yes")):
             assert one(u, "Service", key) == value, (name, key)
-        assert one(u, "Service", "ProtectHome") == "yes" and one(u, "Service", "StateDirectory") == "fgc"
+        assert one(u, "Service", "ProtectHome") == "yes"
+        assert "MemoryMax" in s and "TasksMax" in s and s["IPAddressAllow"][0].startswith("localhost"), name
+        # no unit shares a state directory: systemd would chown it to each unit's user in turn
+        assert all(d.startswith(f"fgc/{name}") for d in s.get("StateDirectory", [])), name
+        creds = [c.partition(":")[0] for c in s.get("LoadCredential", [])]
+        svc = registry.service(name)
+        if svc.bus_user:
+            assert "FGC_BROKER__CREDENTIALS_DIR=%d" in s["Environment"], name
+            own = [f"{name}_%i" if svc.scaled else name, *(x for x, _ in svc.extra_users)]
+            assert [c.removesuffix(".password") for c in creds if c.endswith(".password")] == own, name
+        else:
+            assert not creds, name
         if one(u, "Service", "Type") == "notify" and name != "broker":
             assert int(one(u, "Service", "WatchdogSec")) >= 15, name  # beats come every <= 5 s
         if name in RIG_UNITS and name != "broker":
@@ -140,21 +207,34 @@ def test_restart_policy_hardening_and_grouping(deployed):
             assert one(u, "Unit", "PartOf") == "fgc.target"
         if name in SIM_UNITS:
             assert one(u, "Unit", "PartOf") == "fgc-sim.target" and "SIMULATION ONLY" in one(u, "Unit", "Description")
+    assert len(users) == len(RIG_UNITS) + len(SIM_UNITS) - 1  # the simulator runs as the gateway's user
     gateway = parse_unit(units / "fgc-motor_gateway.service")
-    assert one(gateway, "Service", "SupplementaryGroups") == "dialout"
+    assert "dialout" in one(gateway, "Service", "SupplementaryGroups").split()
+    assert one(gateway, "Service", "PrivateDevices") == "no" and "char-ttyUSB rw" in gateway["Service"]["DeviceAllow"]
     assert "fgc-motor_sim.service" in one(gateway, "Unit", "After")
+    recorder = parse_unit(units / "fgc-recorder.service")
+    assert str(deployed["root"] / "data") in one(recorder, "Service", "ReadWritePaths").split()  # retention deletes
+    dashboard = parse_unit(units / "fgc-dashboard.service")
+    login = [e for e in dashboard["Service"]["Environment"] if e.startswith("FGC_DASHBOARD__LOGIN_PASSWORD_FILE=")]
+    assert login == ["FGC_DASHBOARD__LOGIN_PASSWORD_FILE=%S/fgc/dashboard/login.password"]
+    assert one(dashboard, "Service", "StateDirectory") == "fgc/dashboard"  # where it can write that file
     rig = " ".join(parse_unit(units / "fgc.target")["Unit"]["Wants"]).split()
-    assert sorted(r for r in rig if r.startswith("fgc-")) == sorted(f"fgc-{n}.service" for n in RIG_UNITS)
+    assert sorted(r for r in rig if r.startswith("fgc-")) == sorted(
+        deploy_units.enabled_name(registry.service(n)) for n in RIG_UNITS
+    )
     sim = one(parse_unit(units / "fgc-sim.target"), "Unit", "Wants").split()
     assert sorted(sim) == sorted(["fgc.target", *(f"fgc-{n}.service" for n in SIM_UNITS)])
-    assert "dialout" in (units / "fgc.sysusers").read_text()
+    sysusers = (units / "fgc.sysusers").read_text()
+    assert "m fgc-motor_gateway dialout" in sysusers
+    for user in set(deploy_units.program_users().values()):
+        assert f"u {user} " in sysusers, user
 
 
 # ---- starting a unit's command the way systemd would ---------------------------------------------
 
 
 def unit_user() -> tuple[str, int, int]:
-    for name in ("fgc", "nobody"):
+    for name in ("nobody",):
         try:
             pw = pwd.getpwnam(name)
         except KeyError:
@@ -181,20 +261,25 @@ class UnitProcess:
 
     def __init__(self, deployed: dict, name: str):
         self.name = name
-        self.unit = parse_unit(deployed["units"] / f"fgc-{name}.service")
+        self.unit = parse_unit(unit_file(deployed["units"], name))
         self.root: Path = deployed["root"]
-        expand = {"%S": str(deployed["state"]), "%t": str(deployed["runtime"]), "%%": "%"}
-        exec_start = one(self.unit, "Service", "ExecStart")
-        for spec, value in expand.items():
-            exec_start = exec_start.replace(spec, value)
-        self.argv = shlex.split(exec_start)
+        creds = self.root / "credentials" / name  # what systemd makes of LoadCredential= (%d)
+        self.expand = {
+            "%S": str(deployed["state"]),
+            "%t": str(deployed["runtime"]),
+            "%i": "0",
+            "%d": str(creds),
+            "%%": "%",
+        }
+        self.argv = shlex.split(self._expand(one(self.unit, "Service", "ExecStart")))
+        self.pre = [shlex.split(self._expand(c)) for c in self.unit["Service"].get("ExecStartPre", [])]
         self.env = {"PATH": SYSTEMD_PATH, "LANG": "C.UTF-8"}
         for assignment in self.unit["Service"].get("Environment", []):
             for pair in shlex.split(assignment):
                 key, _, value = pair.partition("=")
-                for spec, v in expand.items():
-                    value = value.replace(spec, v)
-                self.env[key] = value
+                self.env[key] = self._expand(value)
+        self.credentials = creds
+        self.loads = [self._expand(c).partition(":")[::2] for c in self.unit["Service"].get("LoadCredential", [])]
         self.sock_path = self.root / f"notify-{name}.sock"
         self.sock_path.unlink(missing_ok=True)
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -216,7 +301,39 @@ class UnitProcess:
         self.proc: subprocess.Popen | None = None
         self.messages: list[str] = []
 
+    def _expand(self, text: str) -> str:
+        for spec, value in self.expand.items():
+            text = text.replace(spec, value)
+        return text
+
+    def _load_credentials(self) -> None:
+        """Copies of the unit's LoadCredential= files, readable by its user only, as systemd makes %d."""
+        self.credentials.mkdir(parents=True, exist_ok=True)
+        for cred, source in self.loads:
+            shutil.copyfile(source, self.credentials / cred)
+        if os.geteuid() == 0:
+            uid, gid = self.user[1:] if self.as_user else (0, 0)
+            for path in (self.credentials, *self.credentials.iterdir()):
+                os.chown(path, uid, gid)
+        for path in self.credentials.iterdir():
+            path.chmod(0o400)
+        self.credentials.chmod(0o500)
+
     def start(self) -> UnitProcess:
+        for pre in self.pre:  # "+": as root, with full privileges, before the main command
+            assert pre[0].startswith("+"), pre
+            if "--owner" in pre:  # the unit's user does not exist here: whoever runs the main command
+                pre[pre.index("--owner") + 1] = self.user[0] if self.as_user else "root"
+            res = subprocess.run(
+                [pre[0][1:], *pre[1:]],
+                cwd=one(self.unit, "Service", "WorkingDirectory"),
+                env=self.env,
+                capture_output=True,
+                text=True,
+            )
+            assert res.returncode == 0, res.stdout + res.stderr
+        if self.loads:
+            self._load_credentials()
         argv = self.argv
         if self.as_user:
             _, uid, gid = self.user
@@ -278,16 +395,10 @@ def unit_broker(deployed):
     try:
         b.wait_message("READY=1", 30)
         wait_port("127.0.0.1", deployed["cfg"]["broker"]["port"], timeout=10)
-        assert (deployed["state"] / "fgc" / "mosquitto" / "mosquitto.conf").exists()  # %S/fgc, as StateDirectory
-        # on a rig the broker and every service are the one user; here the broker ran as root, so hand the
-        # passwords it made to the unit user the camera-service runs as (root reads them anyway)
-        if os.geteuid() == 0:
-            _, uid, gid = unit_user()
-            for p in [
-                deployed["state"] / "fgc" / "credentials",
-                *(deployed["state"] / "fgc" / "credentials").iterdir(),
-            ]:
-                os.chown(p, uid, gid)
+        assert (deployed["state"] / "fgc" / "broker" / "mosquitto.conf").exists()  # its StateDirectory
+        store = deployed["state"] / "fgc" / "credentials"
+        assert {p.name for p in store.iterdir()} >= {"scheduler.password", "replay.password"}
+        assert store.stat().st_mode & 0o077 == 0  # the store is its owner's only
         yield b
         assert b.stop() == 0
     finally:
