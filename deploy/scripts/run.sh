@@ -13,8 +13,10 @@ if "$SUPERVISOR_BIN/supervisorctl" -c "$SUPERVISOR_CONF" pid >/dev/null 2>&1; th
   echo "run.sh: a supervisor already runs from $FGC_RUN_DIR (stop it first, or set FGC_RUN_DIR)" >&2
   exit 1
 fi
-# every broker user's password before any service starts (made once; the broker's passwd + ACL too)
+# every broker user's password before any service starts (made once; the broker's passwd + ACL too),
+# and each program's own in run/identity/<program>/, the only ones it is pointed at
 "$FGC_PYTHON" -m fgc_common.provision credentials >/dev/null
+"$FGC_PYTHON" -m fgc_common.provision stage "$FGC_RUN_DIR/identity"
 export PYTHONUNBUFFERED=1  # each log line reaches the terminal when it is written
 # the listener shows supervisord's own log from here on, not the previous runs' lines
 FGC_SUPERVISOR_LOG_START=$(stat -c %s "$FGC_RUN_DIR/logs/supervisord.log" 2>/dev/null || echo 0)

@@ -189,6 +189,7 @@ def render_passwd(broker: BrokerSettings, users: list[str]) -> str:
 
 
 REMOTE_PASSWD = "passwd-remote"  # the TLS listener's password file: people only
+REMOTE_ACL = "acl-remote"  # and its ACL: people only (a certificate named like a service gets nothing)
 
 
 def write_auth_files(
@@ -207,7 +208,40 @@ def write_auth_files(
     write_private(passwd, render_passwd(broker, names))
     write_private(out / REMOTE_PASSWD, render_passwd(broker, settings.remote_users()))
     write_private(acl, access.render_acl(rig_users, extra))
+    people = {u: rig_users[u] for u in settings.remote_users()}
+    write_private(out / REMOTE_ACL, access.render_acl(people))
     return passwd, acl
+
+
+def stage_identities(
+    settings: MosquittoSettings, broker: BrokerSettings, dest: Path, owners: Mapping[str, str] | None = None
+) -> dict[str, Path]:
+    """`make run`'s LoadCredential: `<dest>/<program>/` with copies of that program's own passwords and
+    nothing else (0400 in 0500), owned by `owners[program]` when given (run as root). Returns the dirs."""
+    from . import registry
+
+    instances = {"encoder_worker": settings.encoder_worker_instances}
+    out: dict[str, Path] = {}
+    private_dir(dest)
+    for svc in registry.SERVICES:
+        users = access.process_users(svc.name, instances)
+        if not users:
+            continue
+        d = dest / svc.name
+        d.mkdir(exist_ok=True)
+        d.chmod(0o700)
+        for stale in d.iterdir():
+            stale.unlink()
+        for user in users:
+            src = Path(broker.credentials_dir) / f"{user}{PASSWORD_SUFFIX}"
+            write_private(d / src.name, src.read_text(), mode=0o400)
+        if owners and svc.name in owners:
+            hand_over(d, owners[svc.name])
+        d.chmod(0o500)
+        out[svc.name] = d
+    if owners:  # the programs' users must reach their own directory, and nobody else's
+        dest.chmod(0o711)
+    return out
 
 
 # ---- mosquitto.conf ------------------------------------------------------------------------------
@@ -230,11 +264,13 @@ def render_conf(
 
     Each listener has its own settings: the loopback one takes every user of `passwd`; the TLS one,
     the only one a LAN reaches, only the people of `remote_passwd` (default: passwd-remote beside
-    passwd), or with `require_certificate` the CN of a client certificate as the user, no password.
-    A service's password is refused there: a service never has a reason to come from the network.
+    passwd), or with `require_certificate` the CN of a client certificate as the user, no password;
+    its ACL (acl-remote beside acl) has blocks for people only, so even a certificate named like a
+    service may do nothing. A service never has a reason to come from the network.
     """
     tls = Path(tls_dir)
     remote = remote_passwd or str(Path(passwd).with_name(REMOTE_PASSWD))
+    remote_acl = str(Path(acl).with_name(REMOTE_ACL))
     lines = [
         "# every listener its own users: the TLS listener admits people only (docs/security.md); Mosquitto",
         "# wants this before any other security setting",
@@ -255,7 +291,7 @@ def render_conf(
         lines += [
             f"listener {settings.tls_port} {settings.tls_bind}",
             "allow_anonymous false",
-            f"acl_file {acl}",
+            f"acl_file {remote_acl}",
             "use_username_as_clientid true",
             f"cafile {tls / 'ca.crt'}",
             f"certfile {tls / 'server.crt'}",
@@ -351,6 +387,9 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("certs", help="test CA and server certificate for the TLS listener")
     cc = sub.add_parser("client-cert", help="a client certificate signed by the test CA")
     cc.add_argument("name")
+    st = sub.add_parser("stage", help="make run: each program's own passwords in DEST/<program>/")
+    st.add_argument("dest")
+    st.add_argument("--own", action="store_true", help="hand each directory to the program's OS user fgc-<name>")
     rot = sub.add_parser("rotate", help="a new password for USER; then reload the broker, restart USER's client")
     rot.add_argument("user")
     args = parser.parse_args(argv)
@@ -368,6 +407,10 @@ def main(argv: list[str] | None = None) -> int:
             if s.tls_port:
                 certs(s)
             print(write_conf(s, b, owner=args.owner))
+        elif args.command == "stage":
+            from .deploy_units import program_users
+
+            stage_identities(s, b, Path(args.dest), program_users() if args.own else None)
         elif args.command == "certs":
             certs(s)
         elif args.command == "client-cert":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from fgc_common import access, registry
+from fgc_common.provision import MosquittoSettings
 from fgc_common.registry import EventType as T
 
 ROLES = access.ROLES
@@ -43,7 +44,24 @@ READ_ALL = {"recorder", "dashboard", "operator", "viewer"}
 )
 def test_only_the_owner_publishes_each_channel(event_type, only):
     assert publishers(event_type) == only
-    assert ROLES["replay"].publishes(registry.kind(event_type))  # the one exception, by design
+    assert not ROLES["replay"].publishes(registry.kind(event_type))  # by default not even replay
+    assert access.replay_role(["fgc/+/#"]).publishes(registry.kind(event_type))  # only when granted
+
+
+def test_replay_writes_only_under_replay_by_default():
+    """Replay re-publishes raw recorded payloads: on the rig's topics it could plant a retained state or
+    replay a motor command. By default it lands under replay/#, which no service reads; another rig's
+    topics or the live ones only when a rig file grants them ([mosquitto] replay_topics)."""
+    acl = access.render_acl(access.users())
+    assert [ln for ln in _block(acl, "replay") if ln.startswith("topic")] == ["topic write replay/#"]
+    granted = access.render_acl(access.users(replay_topics=["replay/#", "fgc/bench/#"]))
+    assert [ln for ln in _block(granted, "replay") if ln.startswith("topic")] == [
+        "topic write replay/#",
+        "topic write fgc/bench/#",
+    ]
+    for bad in ("fgc/+/#/x", "fgc/a+/b", "$SYS/#", ""):
+        with pytest.raises(ValueError):
+            MosquittoSettings(replay_topics=[bad])
 
 
 def test_status_and_errors_every_service_on_its_own_topic_only():

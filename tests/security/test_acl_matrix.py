@@ -31,7 +31,7 @@ def cases(user: str, role: access.Role) -> list[tuple[str, str, bool]]:
     for k in registry.EVENTS:
         if "service" in k.params:
             out.append((k.type, topic(k, user), role.publishes(k)))
-            out.append((k.type, topic(k, other), role.writes_all))  # never someone else's status
+            out.append((k.type, topic(k, other), role.writes_all and role.publishes(k)))  # never another's status
         else:
             out.append((k.type, topic(k, ""), role.publishes(k)))
     return out

@@ -15,12 +15,14 @@ from pathlib import Path
 
 import pytest
 
+from fgc_common import provision
 from fgc_common.bus import Bus, BusOptions
+from fgc_common.config import BrokerSettings
 from fgc_common.provision import CERTS_SCRIPT
-from tests.fixtures.broker import REPO, Broker, free_port
+from tests.fixtures.broker import REPO, Broker, free_port, wait_port
 from tests.fixtures.bus_probe import Probe
 
-from .helpers import Client, tls_args
+from .helpers import NOT_AUTHORIZED, Client, tls_args
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 
@@ -91,10 +93,13 @@ def test_no_ca_or_another_ca_is_refused(tls_broker, tmp_path, caplog):
     assert ("viewer", "viewer") not in b.logins()
 
 
-def test_required_client_certificates(tmp_path):
+def test_required_client_certificates_name_the_user(tmp_path):
+    """With require_certificate the certificate is the login: its CN is the broker user (no password),
+    and only a person's name gets anything (the TLS listener's ACL has no service in it)."""
     tls = make_ca(tmp_path / "tls", "localhost", "127.0.0.1")
-    subprocess.run(["bash", str(CERTS_SCRIPT), "client", str(tls), "alice"], check=True, capture_output=True)
-    assert oct((tls / "clients" / "alice.key").stat().st_mode & 0o777) == "0o600"
+    for name in ("operator", "scheduler"):  # scheduler: minted by hand, as a stolen CA key would
+        subprocess.run(["bash", str(CERTS_SCRIPT), "client", str(tls), name], check=True, capture_output=True)
+    assert oct((tls / "clients" / "operator.key").stat().st_mode & 0o777) == "0o600"
     b = Broker(tmp_path / "mq", tls_port=free_port(), tls_files=tls, require_certificate=True).start()
     try:
         args = tls_args(str(tls / "ca.crt"))
@@ -102,15 +107,86 @@ def test_required_client_certificates(tmp_path):
         with pytest.raises((ssl.SSLError, OSError, AssertionError)):
             without.connect(timeout=3)
             assert without.accepted  # some TLS stacks report the refusal only after the handshake
-        with_cert = tls_args(str(tls / "ca.crt"), str(tls / "clients/alice.crt"), str(tls / "clients/alice.key"))
-        ok = Client("localhost", b.tls_port, "operator", b.password("operator"), tls=with_cert).connect()
+
+        def cert(name: str) -> dict:
+            return tls_args(str(tls / "ca.crt"), str(tls / f"clients/{name}.crt"), str(tls / f"clients/{name}.key"))
+
+        ok = Client("localhost", b.tls_port, "operator", None, tls=cert("operator")).connect()
         assert ok.accepted
+        assert ok.publish("fgc/rig1/control/set", b"{}") != NOT_AUTHORIZED  # as the operator
         ok.close()
-        # a certificate still needs the user's password
-        bad = Client("localhost", b.tls_port, "operator", "wrong", tls=with_cert).connect()
-        assert not bad.accepted
+        # the CN is the user, whatever user name the client claims
+        claim = Client("localhost", b.tls_port, "scheduler", "x", tls=cert("operator")).connect()
+        assert claim.accepted and claim.publish("fgc/rig1/motor/cmd", b"{}") == NOT_AUTHORIZED
+        claim.close()
+        # a certificate named like a service gets in but may do nothing: no ACL block on this listener
+        svc = Client("localhost", b.tls_port, "scheduler", None, tls=cert("scheduler")).connect()
+        if svc.accepted:
+            assert svc.publish("fgc/rig1/motor/cmd", b"{}") == NOT_AUTHORIZED
+            assert svc.publish("fgc/rig1/scheduler/status", b"{}") == NOT_AUTHORIZED
+        svc.close()
     finally:
         b.stop()
+
+
+def test_client_certificates_are_made_for_people_only(tmp_path, capfd):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text(f'[mosquitto]\ntls_dir = "{tmp_path / "tls"}"\noperators = ["operator", "alice"]\n')
+    assert provision.main(["--config", str(cfg), "certs"]) == 0
+    assert provision.main(["--config", str(cfg), "client-cert", "alice"]) == 0
+    assert (tmp_path / "tls" / "clients" / "alice.crt").exists()
+    for service in ("scheduler", "dashboard_control", "replay"):
+        assert provision.main(["--config", str(cfg), "client-cert", service]) == 2
+        assert not (tmp_path / "tls" / "clients" / f"{service}.crt").exists()
+    assert "no operator or viewer" in capfd.readouterr().err
+
+
+@pytest.fixture
+def shipped_broker(tmp_path):
+    """Mosquitto on exactly the files `make run` and fgc-broker.service write (fgc_common.provision),
+    with its TLS listener on."""
+    settings = provision.MosquittoSettings(
+        dir=str(tmp_path / "mq"), tls_dir=str(tmp_path / "tls"), tls_port=free_port(), tls_hosts=["localhost"]
+    )
+    broker = BrokerSettings(port=free_port(), credentials_dir=str(tmp_path / "credentials"))
+    provision.write_auth_files(settings, broker)
+    provision.certs(settings)
+    conf = provision.write_conf(settings, broker)
+    log = open(tmp_path / "mosquitto.log", "wb")
+    proc = subprocess.Popen(["mosquitto", "-c", str(conf)], stdout=log, stderr=subprocess.STDOUT)
+    try:
+        wait_port("127.0.0.1", broker.port)
+        wait_port("127.0.0.1", settings.tls_port)
+        yield settings, broker
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        log.close()
+
+
+def test_a_service_password_is_refused_on_the_tls_listener(shipped_broker):
+    """The TLS listener is the one a LAN reaches: people log in there, never a service, even with its
+    right password (a password read off a rig's disk is no way in from the field network)."""
+    settings, broker = shipped_broker
+    ca = tls_args(str(Path(settings.tls_dir) / "ca.crt"))
+
+    def password(user: str) -> str:
+        return (Path(broker.credentials_dir) / f"{user}.password").read_text().strip()
+
+    users = settings.rig_users()
+    people = set(settings.remote_users())
+    assert people == {"operator", "viewer"}
+    refused, admitted = [], []
+    for user in users:
+        c = Client("localhost", settings.tls_port, user, password(user), tls=ca).connect()
+        (admitted if c.accepted else refused).append(user)
+        c.close()
+        local = Client("127.0.0.1", broker.port, user, password(user)).connect()
+        assert local.accepted, f"{user} refused on the loopback listener"
+        local.close()
+    assert set(admitted) == people, admitted
+    assert {"scheduler", "motor_gateway", "dashboard_control", "replay", "encoder_worker_0"} <= set(refused)
+    assert "ca.key" not in (Path(settings.dir) / "tls").iterdir().__repr__()  # the broker's copy: no CA key
 
 
 NS = f"fgcacl{os.getpid() % 100000}"
