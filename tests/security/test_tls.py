@@ -271,3 +271,36 @@ def test_the_password_listener_is_not_reachable_from_the_network_but_tls_is(netn
         assert ("operator", "operator") in b.logins()
     finally:
         b.stop()
+
+
+def test_the_broker_health_check_keeps_its_password_off_the_command_line(shipped_broker, tmp_path):
+    """deploy/docker/broker-health.sh runs every few seconds: its password must not be in any argv
+    (every process on the host reads /proc/<pid>/cmdline), and the check must still log in for real."""
+    _, broker = shipped_broker
+    password_file = Path(broker.credentials_dir) / "viewer.password"
+    shim = tmp_path / "bin"
+    shim.mkdir()
+    real = shutil.which("mosquitto_sub")
+    (shim / "mosquitto_sub").write_text(f'#!/bin/sh\nprintf "%s\\n" "$@" > {tmp_path}/argv\nexec {real} "$@"\n')
+    (shim / "mosquitto_sub").chmod(0o755)
+    env = {
+        **os.environ,
+        "PATH": f"{shim}:{os.environ['PATH']}",
+        "FGC_BROKER__PORT": str(broker.port),
+        "FGC_BROKER_HEALTH_USER": "viewer",
+        "FGC_BROKER_HEALTH_PASSWORD_FILE": str(password_file),
+    }
+    res = subprocess.run(
+        ["bash", str(REPO / "deploy/docker/broker-health.sh")], env=env, capture_output=True, timeout=30
+    )
+    assert res.returncode == 0, res.stderr  # it logged in and got its SUBACK
+    argv = (tmp_path / "argv").read_text()
+    assert "viewer" in argv and password_file.read_text().strip() not in argv, argv
+    wrong = {**env, "FGC_BROKER_HEALTH_PASSWORD_FILE": str(tmp_path / "wrong")}
+    (tmp_path / "wrong").write_text("not-the-password\n")
+    assert (
+        subprocess.run(
+            ["bash", str(REPO / "deploy/docker/broker-health.sh")], env=wrong, capture_output=True, timeout=30
+        ).returncode
+        != 0
+    )

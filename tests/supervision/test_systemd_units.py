@@ -439,3 +439,18 @@ def test_unit_command_notifies_ready_watchdog_stopping_and_stops_with_0(deployed
         assert p.messages.count("READY=1") == 1
     finally:
         p.close()
+
+
+def test_the_example_rig_file_uses_the_paths_the_units_make():
+    """config/rig.example.toml is what install.sh copies: its writable paths must be the ones the units
+    make and may write (the spool on /run, not the world-writable /dev/shm; each state directory)."""
+    with open(REPO / "config" / "rig.example.toml", "rb") as f:
+        cfg = tomllib.load(f)
+    assert cfg["camera_service"]["spool_dir"] == cfg["encoder_worker"]["spool_dir"] == deploy_units.SPOOL
+    assert cfg["recorder"]["db_path"].startswith("/var/lib/fgc/recorder/")  # fgc-recorder's StateDirectory
+    assert cfg["mosquitto"]["dir"] == "/var/lib/fgc/broker"
+    assert cfg["mosquitto"]["tls_dir"] == deploy_units.TLS_STORE
+    assert cfg["broker"]["credentials_dir"] == deploy_units.CREDENTIALS_STORE
+    assert cfg["encoder_worker"]["output_dir"] == cfg["recorder"]["output_dir"] == "/srv/fgc/data"  # DATA_ROOT
+    tmpfiles = deploy_units.render_tmpfiles()
+    assert f"d {deploy_units.SPOOL} 2770 fgc-camera_service fgc-spool" in tmpfiles
