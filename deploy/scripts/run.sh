@@ -16,7 +16,28 @@ fi
 # every broker user's password before any service starts (made once; the broker's passwd + ACL too),
 # and each program's own in run/identity/<program>/, the only ones it is pointed at
 "$FGC_PYTHON" -m fgc_common.provision credentials >/dev/null
-"$FGC_PYTHON" -m fgc_common.provision stage "$FGC_RUN_DIR/identity"
+# as root (FGC_RUN_AS_ONE_USER unset): every program its own OS user fgc-<name>, only its own
+# passwords readable, when those users can run this checkout (docs/security.md, "OS users")
+rm -f "$USERS_ENV"
+if [[ $(id -u) -eq 0 && -z ${FGC_RUN_AS_ONE_USER:-} ]]; then
+  "$FGC_PYTHON" -m fgc_common.deploy_units make-run-env "$FGC_ROOT" "$FGC_RUN_DIR" "$FGC_CONFIG" "$FGC_PYTHON" >"$USERS_ENV.tmp"
+  mv "$USERS_ENV.tmp" "$USERS_ENV"
+  # shellcheck source=/dev/null
+  source "$USERS_ENV"
+fi
+if [[ ${FGC_USER_BROKER:-$FGC_USER} != "$FGC_USER" ]]; then
+  # the broker runs as fgc-broker: its files made here, as root, and handed to it
+  # (the same directories broker.sh would use)
+  FGC_BROKER_CONF=$(FGC_MOSQUITTO__DIR=${FGC_MOSQUITTO__DIR:-$FGC_RUN_DIR/mosquitto} \
+    FGC_MOSQUITTO__TLS_DIR=${FGC_MOSQUITTO__TLS_DIR:-$FGC_RUN_DIR/tls} \
+    FGC_BROKER__CREDENTIALS_DIR=${FGC_BROKER__CREDENTIALS_DIR:-$FGC_RUN_DIR/credentials} \
+    "$FGC_PYTHON" -m fgc_common.provision broker --owner "$FGC_USER_BROKER")
+  echo "export FGC_BROKER_CONF=$FGC_BROKER_CONF" >>"$USERS_ENV"
+  export FGC_BROKER_CONF
+  "$FGC_PYTHON" -m fgc_common.provision stage "$FGC_RUN_DIR/identity" --own
+else
+  "$FGC_PYTHON" -m fgc_common.provision stage "$FGC_RUN_DIR/identity"
+fi
 export PYTHONUNBUFFERED=1  # each log line reaches the terminal when it is written
 # the listener shows supervisord's own log from here on, not the previous runs' lines
 FGC_SUPERVISOR_LOG_START=$(stat -c %s "$FGC_RUN_DIR/logs/supervisord.log" 2>/dev/null || echo 0)

@@ -6,11 +6,15 @@ export FGC_RUN_DIR=${FGC_RUN_DIR:-$PWD/run}
 export FGC_PYTHON=${FGC_PYTHON:-$PWD/.venv/bin/python}
 FGC_USER=$(id -un)
 export FGC_USER
-# the OS user of each program (supervisord.conf's user=): whoever runs make run (docs/security.md,
-# "OS users": the systemd units give each program its own)
+# the OS user of each program (supervisord.conf's user=): whoever runs make run, unless run.sh (as
+# root) gave every program its own and wrote that, with the paths it moved, to program-users.env
+# (docs/security.md, "OS users")
 for program in $("$FGC_PYTHON" -c 'from fgc_common import registry; print(*(s.name for s in registry.SERVICES))'); do
   export "FGC_USER_${program^^}=$FGC_USER"
 done
+USERS_ENV=$FGC_RUN_DIR/program-users.env
+# shellcheck source=/dev/null
+[[ -f $USERS_ENV ]] && source "$USERS_ENV"
 # the simulators (motor_sim, cameras) start only for a config that has a [motor_sim] table: the
 # simulation does, a real rig's does not
 FGC_SIMULATE=$("$FGC_PYTHON" -c 'import sys, tomllib

@@ -21,7 +21,9 @@ the broker's TLS listener and the dashboard serve).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 from . import access, registry
 
@@ -79,6 +81,7 @@ CONFINEMENT: dict[str, Confinement] = {
         ),
     ),
     "cameras": Confinement(
+        families="AF_UNIX AF_INET AF_INET6 AF_NETLINK",  # fake-cameras.sh lists lo's addresses (ip)
         memory_max="512M",
         tasks_max=32,
         why=("Aravis' fake cameras, simulation only: four processes on 127.0.0.1-4",),
@@ -438,6 +441,7 @@ def render_supervisord() -> str:
         block += [
             f"priority={priority[s.name]}",
             f"user=%(ENV_{env_user(run_as)})s",
+            f"umask={CONFINEMENT[s.name].umask}",
             f"stopwaitsecs={15 if s.bus_user else 10}",
             f"stdout_logfile=%(ENV_FGC_RUN_DIR)s/logs/{s.name}.log",
             "directory=%(ENV_FGC_ROOT)s",
@@ -463,3 +467,107 @@ def render_supervisord() -> str:
 def program_users() -> dict[str, str]:
     """Each supervisord program's OS user when `make run` is root: its own, or whose it stands in for."""
     return {s.name: os_user(CONFINEMENT[s.name].run_as or s.name) for s in registry.SERVICES}
+
+
+# ---- make run as root: every program its own OS user ---------------------------------------------
+
+
+def _sh(*argv: str, user: str | None = None, cwd: str | None = None) -> bool:
+    import subprocess
+
+    if user is not None:
+        argv = ("runuser", "-u", user, "--", *argv)
+    return subprocess.run(argv, capture_output=True, cwd=cwd).returncode == 0
+
+
+def _own(path: Path, user: str, group: str, mode: int, recursive: bool = False, file_mode: int = 0o640) -> None:
+    import grp
+    import pwd
+
+    uid, gid = pwd.getpwnam(user).pw_uid, grp.getgrnam(group).gr_gid
+    path.mkdir(parents=True, exist_ok=True)
+    for p in [path, *(path.rglob("*") if recursive else ())]:
+        os.lchown(p, uid, gid)
+        if not p.is_symlink():
+            p.chmod(mode if p.is_dir() else file_mode)
+
+
+def prepare_make_run(root: Path, run_dir: Path, config: Path, python: str) -> dict[str, str]:
+    """As root: the fgc-* users, the directories each program writes handed to it, and the environment
+    run.sh exports (FGC_USER_<PROGRAM>, paths moved where their program may write). Empty when a
+    program's user cannot run this checkout (a clone inside a private directory): then every program
+    runs as root, as before. The config's own paths stay where they are; only those under run/ that
+    a program must write next to others' files move into a directory of its own."""
+    import subprocess
+    import tempfile
+    import tomllib
+
+    with tempfile.NamedTemporaryFile("w", suffix=".conf") as f:
+        f.write(render_sysusers())
+        f.flush()
+        subprocess.run(["systemd-sysusers", f.name], check=True, capture_output=True)
+    users = program_users()
+    for user in sorted(set(users.values())):
+        if not _sh(python, "-c", f"import fgc_common; open({str(config)!r}).close()", user=user, cwd=str(root)):
+            print(f"make run: {user} cannot run {root} or read {config}: every program runs as root", flush=True)
+            return {}
+    with open(config, "rb") as fh:
+        cfg = tomllib.load(fh)
+
+    def path(table: str, key: str, default: str) -> Path:
+        value = os.environ.get(f"FGC_{table.upper()}__{key.upper()}") or cfg.get(table, {}).get(key) or default
+        return (root / value) if not os.path.isabs(value) else Path(value)
+
+    env = {f"FGC_USER_{name.upper()}": user for name, user in users.items()}
+    spools = {path("camera_service", "spool_dir", "run/spool"), path("encoder_worker", "spool_dir", "run/spool")}
+    for spool in spools:
+        _own(spool, os_user("camera_service"), GROUP_SPOOL, 0o2770, recursive=True)
+    _own(path("encoder_worker", "output_dir", "data"), os_user("encoder_worker"), GROUP_DATA, 0o2770, recursive=True)
+    # the event store in a directory of the recorder's (the dashboard reads it: group fgc-recorder)
+    db = path("recorder", "db_path", "run/events.sqlite")
+    store = run_dir / "recorder"
+    _own(store, os_user("recorder"), os_user("recorder"), 0o750)
+    if db.parent != store:
+        for old in db.parent.glob(db.name + "*"):
+            old.rename(store / old.name)
+    _own(store, os_user("recorder"), os_user("recorder"), 0o750, recursive=True)
+    env["FGC_RECORDER__DB_PATH"] = str(store / db.name)
+    # the simulator's pty link, where the gateway's user (both run as it) may write
+    motor = run_dir / "motor"
+    _own(motor, os_user("motor_gateway"), os_user("motor_gateway"), 0o750)
+    pty = path("motor_sim", "pty_link", "run/motor-sim.pty")
+    if "motor_sim" in cfg and str(path("motor_gateway", "port", "")) == str(pty):
+        env["FGC_MOTOR_SIM__PTY_LINK"] = env["FGC_MOTOR_GATEWAY__PORT"] = str(motor / pty.name)
+    # the dashboard's login file in a directory of its own (kept: the password stays the same)
+    login_dir = run_dir / "dashboard"
+    _own(login_dir, os_user("dashboard"), os_user("dashboard"), 0o700)
+    login = path("dashboard", "login_password_file", "run/credentials/dashboard_login.password")
+    if login.parent != login_dir and login.exists() and not (login_dir / login.name).exists():
+        (login_dir / login.name).write_bytes(login.read_bytes())
+    _own(login_dir, os_user("dashboard"), os_user("dashboard"), 0o700, recursive=True, file_mode=0o600)
+    env["FGC_DASHBOARD__LOGIN_PASSWORD_FILE"] = str(login_dir / login.name)
+    # the fake cameras' extra loopback addresses need root, as the cameras unit's ExecStartPre
+    for i in (2, 3, 4):
+        _sh("ip", "addr", "add", f"127.0.0.{i}/8", "dev", "lo")
+    return env
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m fgc_common.deploy_units make-run-env ROOT RUN_DIR CONFIG PYTHON`: prints the
+    `export` lines run.sh evaluates (see prepare_make_run); nothing when not root."""
+    import shlex
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 5 or args[0] != "make-run-env":
+        print(main.__doc__, file=sys.stderr)
+        return 2
+    root, run_dir, config, python = Path(args[1]), Path(args[2]), Path(args[3]), args[4]
+    env = prepare_make_run(root, run_dir, config, python) if os.geteuid() == 0 else {}
+    for key, value in env.items():
+        print(f"export {key}={shlex.quote(value)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from supervisor.xmlrpc import SupervisorTransport
 
+from fgc_common import registry
 from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
 from tests.fixtures.broker import REPO, free_port, wait_port
 from tests.fixtures.bus_probe import Probe
@@ -21,9 +22,10 @@ from tests.fixtures.wait import wait_until as shared_wait_until
 
 RUN_SH = REPO / "deploy" / "scripts" / "run.sh"
 FIRST_CAMERA = 71  # 127.0.<FGC_TEST_NET>.71..74: apart from the other tests' cameras
-SERVICES = ("motor_gateway", "scheduler", "camera_service", "encoder_worker", "recorder", "dashboard")
-SIMULATORS = ("motor_sim", "cameras")
-PROGRAMS = ("broker", *SIMULATORS, *SERVICES)
+# the roster (fgc_common.registry.SERVICES): the supervisor's groups, as supervisord.conf has them
+SERVICES = registry.BUS_SERVICES
+SIMULATORS = registry.SIMULATORS
+PROGRAMS = tuple(s.name for s in registry.SERVICES)
 
 
 def wait_until(predicate, timeout: float, what: str, every: float = 0.2):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from fgc_common import registry
 from fgc_common import service as service_mod
 from fgc_common.config import Section
 from fgc_common.liveness import Pulse
@@ -22,7 +23,8 @@ from tests.supervision.rig import wait_until
 
 pytestmark = [pytest.mark.integration]
 
-PYTHON_SERVICES = ("motor_sim", "motor_gateway", "scheduler", "encoder_worker", "recorder")
+# the roster's Python programs; the dashboard has its own exit tests (tests/dashboard)
+PYTHON_SERVICES = tuple(s.name for s in registry.SERVICES if s.language == "python" and s.name != "dashboard")
 HANG_S = 60  # far beyond any bounded stop: only a hang fails this
 
 

@@ -26,17 +26,7 @@ from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig,
 
 pytestmark = [pytest.mark.integration]
 
-KILL_ORDER = (
-    "broker",
-    "camera_service",
-    "encoder_worker",
-    "recorder",
-    "scheduler",
-    "motor_gateway",
-    "dashboard",
-    "motor_sim",
-    "cameras",
-)
+KILL_ORDER = ("broker", *(p for p in PROGRAMS if p != "broker"))  # every program of the roster, broker first
 FAST = {"scheduler": {"interval_s": 0.5, "settle_ms": 100, "restore_wait_s": 0.5}}
 RUNNING = PROGRAMS
 ERROR_LINE = re.compile(r"\b(ERROR|CRITICAL|CRIT|Traceback)\b")

@@ -239,3 +239,49 @@ def test_the_acl_gives_the_units_the_users_the_roster_names(running):
     acl = running.path("/var/lib/fgc/broker/acl").read_text()
     for user in access.users():
         assert f"\nuser {user}\n" in acl
+
+
+def test_make_run_as_root_runs_each_program_as_its_own_user(running):
+    """`make run` as root, on the same machine (its venv is one every user can run): supervisord gives
+    every program its own OS user and each only its own passwords, and a frame still becomes an image."""
+    b = running
+    stopped = b.run(["systemctl", "stop", "fgc-sim.target", "fgc.target", *UNITS.values()], timeout=120)
+    assert stopped.returncode == 0, stopped.stderr
+    before = {p.name for p in b.path(f"{DATA_ROOT}/data").rglob("*.jxl")}
+    env = f"FGC_CONFIG={CONFIG} FGC_RUN_DIR={PREFIX}/run"
+    start = b.run(["sh", "-c", f"cd {PREFIX} && {env} setsid deploy/scripts/run.sh >{PREFIX}/run.log 2>&1 &"])
+    assert start.returncode == 0, start.stderr
+
+    def statuses() -> dict[str, str] | None:
+        out = b.run(["sh", "-c", f"cd {PREFIX} && {env} deploy/scripts/ctl.sh status"]).stdout
+        rows = dict(ln.split(None, 1) for ln in out.splitlines() if ln.strip())
+        running_ = {n.split(":")[-1]: r for n, r in rows.items() if r.startswith("RUNNING")}
+        return running_ if set(running_) >= set(UNITS) else None
+
+    try:
+        rows = wait_until(statuses, 180, "every program RUNNING under make run", interval=1.0)
+    except AssertionError:
+        raise AssertionError(b.path(f"{PREFIX}/run.log").read_text(errors="replace")[-4000:]) from None
+    try:
+        for name, row in rows.items():
+            pid = row.split("pid ")[1].split(",")[0]
+            owner = b.run(["stat", "-c", "%U", f"/proc/{pid}"]).stdout.strip()
+            assert owner == deploy_units.program_users()[name], (name, owner)
+        identity = f"{PREFIX}/run/identity"
+        for name in access.SERVICES:
+            mine = b.run(["ls", f"{identity}/{name}"], user=deploy_units.os_user(name))
+            assert mine.returncode == 0 and mine.stdout.split(), (name, mine.stderr)
+            for other in access.SERVICES:
+                if other != name:
+                    peek = b.run(["ls", f"{identity}/{other}"], user=deploy_units.os_user(name))
+                    assert peek.returncode != 0, f"{name} can list {other}'s passwords"
+            store = b.run(["ls", f"{PREFIX}/run/credentials"], user=deploy_units.os_user(name))
+            assert store.returncode != 0, f"{name} can list the credential store"
+        wait_until(
+            lambda: {p.name for p in b.path(f"{DATA_ROOT}/data").rglob("*.jxl")} - before,
+            180,
+            "an image stored under make run's per-program users",
+            interval=1.0,
+        )
+    finally:
+        b.run(["sh", "-c", f"cd {PREFIX} && {env} deploy/scripts/ctl.sh shutdown"], timeout=120)
