@@ -55,6 +55,7 @@ class Confinement:
     memory_max: str = "512M"
     tasks_max: int = 64
     mdwe: bool = True  # MemoryDenyWriteExecute: no memory both writable and executable
+    syscalls_back: tuple[str, ...] = ()  # system calls of @privileged it needs after all
     umask: str = "0027"
     why: tuple[str, ...] = ()  # comment lines for the unit
 
@@ -82,6 +83,7 @@ CONFINEMENT: dict[str, Confinement] = {
     ),
     "cameras": Confinement(
         families="AF_UNIX AF_INET AF_INET6 AF_NETLINK",  # fake-cameras.sh lists lo's addresses (ip)
+        syscalls_back=("capset",),  # ip drops its capabilities first, and fails when it cannot
         memory_max="512M",
         tasks_max=32,
         why=("Aravis' fake cameras, simulation only: four processes on 127.0.0.1-4",),
@@ -253,6 +255,10 @@ def render_unit(svc: registry.Service) -> str:
         f"PrivateDevices={'no' if c.devices else 'yes'}",
         *(f"DeviceAllow={d}" for d in c.devices),
         f"MemoryDenyWriteExecute={'yes' if c.mdwe else 'no'}",
+        # what a system service calls, nothing privileged (the order matters: an allow list first)
+        "SystemCallFilter=@system-service",
+        "SystemCallFilter=~@privileged",
+        *([f"SystemCallFilter={' '.join(c.syscalls_back)}"] if c.syscalls_back else []),
         f"MemoryMax={c.memory_max}",
         f"TasksMax={c.tasks_max}",
     ]
@@ -499,17 +505,25 @@ def prepare_make_run(root: Path, run_dir: Path, config: Path, python: str) -> di
     runs as root, as before. The config's own paths stay where they are; only those under run/ that
     a program must write next to others' files move into a directory of its own."""
     import subprocess
+    import sys
     import tempfile
     import tomllib
 
+    probe = f"import fgc_common; open({str(config)!r}).close()"
+    if not _sh(python, "-c", probe, user="nobody", cwd=str(root)):  # before any user is made for nothing
+        print(
+            f"make run: other users cannot run {python} in {root} or read {config}: every program runs as root",
+            file=sys.stderr,
+        )
+        return {}
     with tempfile.NamedTemporaryFile("w", suffix=".conf") as f:
         f.write(render_sysusers())
         f.flush()
         subprocess.run(["systemd-sysusers", f.name], check=True, capture_output=True)
     users = program_users()
     for user in sorted(set(users.values())):
-        if not _sh(python, "-c", f"import fgc_common; open({str(config)!r}).close()", user=user, cwd=str(root)):
-            print(f"make run: {user} cannot run {root} or read {config}: every program runs as root", flush=True)
+        if not _sh(python, "-c", probe, user=user, cwd=str(root)):
+            print(f"make run: {user} cannot run {root} or read {config}: every program runs as root", file=sys.stderr)
             return {}
     with open(config, "rb") as fh:
         cfg = tomllib.load(fh)

@@ -146,7 +146,6 @@ def test_the_units_are_the_roster_and_share_one_hardening_drop_in(deployed):
     )
     shared = parse_unit(units / DROPIN, dropin=units / DROPIN)["Service"]
     for key in (
-        "SystemCallFilter",
         "SystemCallArchitectures",
         "ProtectProc",
         "ProcSubset",
@@ -155,22 +154,25 @@ def test_the_units_are_the_roster_and_share_one_hardening_drop_in(deployed):
         "ProtectSystem",
     ):
         assert key in shared, key
-    assert shared["SystemCallFilter"][0] == "@system-service" and shared["IPAddressDeny"] == ["any"]
+    assert shared["IPAddressDeny"] == ["any"]
     # what differs between units is in each unit (a drop-in would override the unit's value)
     mdwe = {
         s.name: parse_unit(unit_file(units, s.name))["Service"]["MemoryDenyWriteExecute"] for s in registry.SERVICES
     }
     assert all(v == ["yes"] for v in mdwe.values()), mdwe
+    for s in registry.SERVICES:  # an allow list first, then nothing privileged, then what it needs back
+        filters = parse_unit(unit_file(units, s.name))["Service"]["SystemCallFilter"]
+        assert filters[:2] == ["@system-service", "~@privileged"], (s.name, filters)
     for s in registry.SERVICES:
         text = unit_file(units, s.name).read_text()
         own = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
         assert len(own) <= 40, (s.name, len(own))  # the shared part is not repeated
-        for key in ("NoNewPrivileges", "SystemCallFilter", "ProtectSystem", "Restart="):
+        for key in ("NoNewPrivileges", "SystemCallArchitectures", "ProtectSystem", "Restart="):
             assert key not in text, (s.name, key)
         # a drop-in is read after the unit and wins: a unit must not set what the drop-in sets
         unit = parse_unit(unit_file(units, s.name), dropin=units / "none")
         for section, keys in parse_unit(units / DROPIN, dropin=units / DROPIN).items():
-            clash = set(keys) & set(unit.get(section, {})) - {"SystemCallFilter"}
+            clash = set(keys) & set(unit.get(section, {}))
             assert not clash, (s.name, section, clash)
 
 
