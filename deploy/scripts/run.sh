@@ -13,9 +13,6 @@ if "$SUPERVISOR_BIN/supervisorctl" -c "$SUPERVISOR_CONF" pid >/dev/null 2>&1; th
   echo "run.sh: a supervisor already runs from $FGC_RUN_DIR (stop it first, or set FGC_RUN_DIR)" >&2
   exit 1
 fi
-# every broker user's password before any service starts (made once; the broker's passwd + ACL too),
-# and each program's own in run/identity/<program>/, the only ones it is pointed at
-"$FGC_PYTHON" -m fgc_common.provision credentials >/dev/null
 # as root (FGC_RUN_AS_ONE_USER unset): every program its own OS user fgc-<name>, only its own
 # passwords readable, when those users can run this checkout (docs/security.md, "OS users")
 rm -f "$USERS_ENV"
@@ -25,18 +22,18 @@ if [[ $(id -u) -eq 0 && -z ${FGC_RUN_AS_ONE_USER:-} ]]; then
   # shellcheck source=/dev/null
   source "$USERS_ENV"
 fi
+# every broker user's password before any service starts (made once; the broker's passwd + ACL too),
+# and each program's own in run/identity/<program>/, the only ones it is pointed at; a broker that
+# runs as fgc-broker gets its files made here, as root (in the directories broker.sh would use)
 if [[ ${FGC_USER_BROKER:-$FGC_USER} != "$FGC_USER" ]]; then
-  # the broker runs as fgc-broker: its files made here, as root, and handed to it
-  # (the same directories broker.sh would use)
   FGC_BROKER_CONF=$(FGC_MOSQUITTO__DIR=${FGC_MOSQUITTO__DIR:-$FGC_RUN_DIR/mosquitto} \
     FGC_MOSQUITTO__TLS_DIR=${FGC_MOSQUITTO__TLS_DIR:-$FGC_RUN_DIR/tls} \
     FGC_BROKER__CREDENTIALS_DIR=${FGC_BROKER__CREDENTIALS_DIR:-$FGC_RUN_DIR/credentials} \
-    "$FGC_PYTHON" -m fgc_common.provision broker --owner "$FGC_USER_BROKER")
+    "$FGC_PYTHON" -m fgc_common.provision make-run "$FGC_RUN_DIR/identity" --own --broker-owner "$FGC_USER_BROKER")
   echo "export FGC_BROKER_CONF=$FGC_BROKER_CONF" >>"$USERS_ENV"
   export FGC_BROKER_CONF
-  "$FGC_PYTHON" -m fgc_common.provision stage "$FGC_RUN_DIR/identity" --own
 else
-  "$FGC_PYTHON" -m fgc_common.provision stage "$FGC_RUN_DIR/identity"
+  "$FGC_PYTHON" -m fgc_common.provision make-run "$FGC_RUN_DIR/identity" >/dev/null
 fi
 export PYTHONUNBUFFERED=1  # each log line reaches the terminal when it is written
 # the listener shows supervisord's own log from here on, not the previous runs' lines

@@ -9,7 +9,8 @@ export FGC_USER
 # the OS user of each program (supervisord.conf's user=): whoever runs make run, unless run.sh (as
 # root) gave every program its own and wrote that, with the paths it moved, to program-users.env
 # (docs/security.md, "OS users")
-for program in $("$FGC_PYTHON" -c 'from fgc_common import registry; print(*(s.name for s in registry.SERVICES))'); do
+SUPERVISOR_CONF=$FGC_ROOT/deploy/supervisor/supervisord.conf
+for program in $(sed -n 's/^\[program:\(.*\)\]$/\1/p' "$SUPERVISOR_CONF"); do  # the roster, as generated
   export "FGC_USER_${program^^}=$FGC_USER"
 done
 USERS_ENV=$FGC_RUN_DIR/program-users.env
@@ -32,4 +33,3 @@ fi
 FGC_SUPERVISOR_SECRET=$(cat "$secret_file")
 export FGC_SUPERVISOR_SECRET
 SUPERVISOR_BIN=${FGC_PYTHON%/python}
-SUPERVISOR_CONF=$FGC_ROOT/deploy/supervisor/supervisord.conf

@@ -6,6 +6,7 @@
     python -m fgc_common.provision rotate scheduler    # a new password for one user, then passwd again
     python -m fgc_common.provision conf            # run/mosquitto/mosquitto.conf for `make run` (+ container.conf)
     python -m fgc_common.provision broker          # all of it that is missing, then conf (deploy/scripts/broker.sh)
+    python -m fgc_common.provision make-run run/identity   # credentials + each program's own copy (run.sh)
 
 Every file is written whole to a temporary name and renamed (a broker reloading on SIGHUP never reads
 half a file); secrets are 0600 in 0700 directories. The password file uses Mosquitto's own format
@@ -387,9 +388,10 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("certs", help="test CA and server certificate for the TLS listener")
     cc = sub.add_parser("client-cert", help="a client certificate signed by the test CA")
     cc.add_argument("name")
-    st = sub.add_parser("stage", help="make run: each program's own passwords in DEST/<program>/")
-    st.add_argument("dest")
-    st.add_argument("--own", action="store_true", help="hand each directory to the program's OS user fgc-<name>")
+    mr = sub.add_parser("make-run", help="credentials, then each program's own passwords in DEST/<program>/")
+    mr.add_argument("dest")
+    mr.add_argument("--own", action="store_true", help="hand each directory to the program's OS user fgc-<name>")
+    mr.add_argument("--broker-owner", help="also the broker's files, handed to this OS user; prints the conf path")
     rot = sub.add_parser("rotate", help="a new password for USER; then reload the broker, restart USER's client")
     rot.add_argument("user")
     args = parser.parse_args(argv)
@@ -407,10 +409,15 @@ def main(argv: list[str] | None = None) -> int:
             if s.tls_port:
                 certs(s)
             print(write_conf(s, b, owner=args.owner))
-        elif args.command == "stage":
+        elif args.command == "make-run":
             from .deploy_units import program_users
 
+            write_auth_files(s, b)
             stage_identities(s, b, Path(args.dest), program_users() if args.own else None)
+            if args.broker_owner:
+                if s.tls_port:
+                    certs(s)
+                print(write_conf(s, b, owner=args.broker_owner))
         elif args.command == "certs":
             certs(s)
         elif args.command == "client-cert":
