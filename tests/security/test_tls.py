@@ -141,27 +141,76 @@ def test_client_certificates_are_made_for_people_only(tmp_path, capfd):
     assert "no operator or viewer" in capfd.readouterr().err
 
 
-@pytest.fixture
-def shipped_broker(tmp_path):
+def start_shipped(tmp_path: Path, **mosquitto):
     """Mosquitto on exactly the files `make run` and fgc-broker.service write (fgc_common.provision),
-    with its TLS listener on."""
+    with its TLS listener on; returns (settings, broker, process)."""
     settings = provision.MosquittoSettings(
-        dir=str(tmp_path / "mq"), tls_dir=str(tmp_path / "tls"), tls_port=free_port(), tls_hosts=["localhost"]
+        dir=str(tmp_path / "mq"),
+        tls_dir=str(tmp_path / "tls"),
+        tls_port=free_port(),
+        tls_hosts=["localhost"],
+        **mosquitto,
     )
     broker = BrokerSettings(port=free_port(), credentials_dir=str(tmp_path / "credentials"))
     provision.write_auth_files(settings, broker)
     provision.certs(settings)
     conf = provision.write_conf(settings, broker)
-    log = open(tmp_path / "mosquitto.log", "wb")
+    log = open(tmp_path / "mosquitto.log", "ab")
     proc = subprocess.Popen(["mosquitto", "-c", str(conf)], stdout=log, stderr=subprocess.STDOUT)
+    log.close()
+    wait_port("127.0.0.1", broker.port)
+    wait_port("127.0.0.1", settings.tls_port)
+    return settings, broker, proc
+
+
+@pytest.fixture
+def shipped_broker(tmp_path):
+    settings, broker, proc = start_shipped(tmp_path)
     try:
-        wait_port("127.0.0.1", broker.port)
-        wait_port("127.0.0.1", settings.tls_port)
         yield settings, broker
     finally:
         proc.terminate()
         proc.wait(10)
-        log.close()
+
+
+def test_a_revoked_client_certificate_is_refused(tmp_path):
+    """[mosquitto] crl_file: a certificate the CA revoked gets no connection, the others still do."""
+    tls = tmp_path / "tls"
+    settings = provision.MosquittoSettings(tls_dir=str(tls), tls_hosts=["localhost"], operators=["operator", "alice"])
+    provision.certs(settings)
+    for name in ("operator", "alice"):
+        provision.certs(settings, client=name)
+    (tls / "index.txt").write_text("")
+    (tls / "crlnumber").write_text("01\n")
+    cnf = tls / "ca.cnf"
+    cnf.write_text(
+        "[ca]\ndefault_ca = fgc\n[fgc]\n"
+        f"database = {tls}/index.txt\ncrlnumber = {tls}/crlnumber\ncertificate = {tls}/ca.crt\n"
+        f"private_key = {tls}/ca.key\ndefault_md = sha256\ndefault_crl_days = 30\n"
+    )
+    ca = ["openssl", "ca", "-config", str(cnf), "-batch"]
+    subprocess.run([*ca, "-revoke", str(tls / "clients/alice.crt")], check=True, capture_output=True)
+    subprocess.run([*ca, "-gencrl", "-out", str(tls / "ca.crl")], check=True, capture_output=True)
+    shipped, _, proc = start_shipped(
+        tmp_path, require_certificate=True, crl_file=str(tls / "ca.crl"), operators=["operator", "alice"]
+    )
+    try:
+        port = shipped.tls_port
+        assert f"crlfile {tls / 'ca.crl'}" in (tmp_path / "mq/mosquitto.conf").read_text()
+
+        def cert(name: str) -> dict:
+            return tls_args(str(tls / "ca.crt"), str(tls / f"clients/{name}.crt"), str(tls / f"clients/{name}.key"))
+
+        ok = Client("localhost", port, "operator", None, tls=cert("operator")).connect()
+        assert ok.accepted
+        ok.close()
+        revoked = Client("localhost", port, "alice", None, tls=cert("alice"))
+        with pytest.raises((ssl.SSLError, OSError, AssertionError)):
+            revoked.connect(timeout=3)
+            assert revoked.accepted
+    finally:
+        proc.terminate()
+        proc.wait(10)
 
 
 def test_a_service_password_is_refused_on_the_tls_listener(shipped_broker):
