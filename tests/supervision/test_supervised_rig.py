@@ -26,7 +26,25 @@ from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig,
 
 pytestmark = [pytest.mark.integration]
 
-KILL_ORDER = ("broker", *(p for p in PROGRAMS if p != "broker"))  # every program of the roster, broker first
+# the order is deliberate (the recorder early: commands it misses while down expire after 5 s); that
+# it names every program of the roster is checked, so a new program cannot be left out
+KILL_ORDER = (
+    "broker",
+    "camera_service",
+    "encoder_worker",
+    "recorder",
+    "scheduler",
+    "motor_gateway",
+    "dashboard",
+    "motor_sim",
+    "cameras",
+)
+
+
+def test_the_kill_order_is_the_roster():
+    assert sorted(KILL_ORDER) == sorted(PROGRAMS)
+
+
 FAST = {"scheduler": {"interval_s": 0.5, "settle_ms": 100, "restore_wait_s": 0.5}}
 RUNNING = PROGRAMS
 ERROR_LINE = re.compile(r"\b(ERROR|CRITICAL|CRIT|Traceback)\b")
