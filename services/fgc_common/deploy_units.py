@@ -509,13 +509,12 @@ def prepare_make_run(root: Path, run_dir: Path, config: Path, python: str) -> di
     import tempfile
     import tomllib
 
-    probe = f"import fgc_common; open({str(config)!r}).close()"
-    if not _sh(python, "-c", probe, user="nobody", cwd=str(root)):  # before any user is made for nothing
-        print(
-            f"make run: other users cannot run {python} in {root} or read {config}: every program runs as root",
-            file=sys.stderr,
-        )
+    # before any user is made for nothing: can others run this checkout at all? (the rig file may be
+    # readable by group fgc only, as an installed one is)
+    if not _sh(python, "-c", "import fgc_common", user="nobody", cwd=str(root)):
+        print(f"make run: other users cannot run {python} in {root}: every program runs as root", file=sys.stderr)
         return {}
+    probe = f"import fgc_common; open({str(config)!r}).close()"
     with tempfile.NamedTemporaryFile("w", suffix=".conf") as f:
         f.write(render_sysusers())
         f.flush()

@@ -221,7 +221,7 @@ def test_the_units_sandboxes_apply(running):
     assert others.returncode != 0
     # IPAddressDeny=any with only localhost allowed: the kernel drops what goes elsewhere
     ip = running.run(["systemctl", "show", "-P", "IPAddressDeny", UNITS["scheduler"]]).stdout
-    assert ip.strip() in ("0.0.0.0/0 ::/0", "any"), ip
+    assert set(ip.split()) in ({"0.0.0.0/0", "::/0"}, {"any"}), ip
 
 
 def test_systemd_analyze_security_exposure_of_every_unit(running, record_property):
@@ -258,10 +258,15 @@ def test_make_run_as_root_runs_each_program_as_its_own_user(running):
         running_ = {n.split(":")[-1]: r for n, r in rows.items() if r.startswith("RUNNING")}
         return running_ if set(running_) >= set(UNITS) else None
 
+    def logs() -> str:
+        status = b.run(["sh", "-c", f"cd {PREFIX} && {env} deploy/scripts/ctl.sh status"]).stdout
+        tails = [f"== {n}\n" + b.run(["tail", "-n", "15", f"{PREFIX}/run/logs/{n}.log"]).stdout for n in UNITS]
+        return status + "\n".join(tails)
+
     try:
         rows = wait_until(statuses, 180, "every program RUNNING under make run", interval=1.0)
     except AssertionError:
-        raise AssertionError(b.path(f"{PREFIX}/run.log").read_text(errors="replace")[-4000:]) from None
+        raise AssertionError(logs()) from None
     try:
         for name, row in rows.items():
             pid = row.split("pid ")[1].split(",")[0]
@@ -277,11 +282,14 @@ def test_make_run_as_root_runs_each_program_as_its_own_user(running):
                     assert peek.returncode != 0, f"{name} can list {other}'s passwords"
             store = b.run(["ls", f"{PREFIX}/run/credentials"], user=deploy_units.os_user(name))
             assert store.returncode != 0, f"{name} can list the credential store"
-        wait_until(
-            lambda: {p.name for p in b.path(f"{DATA_ROOT}/data").rglob("*.jxl")} - before,
-            180,
-            "an image stored under make run's per-program users",
-            interval=1.0,
-        )
+        try:
+            wait_until(
+                lambda: {p.name for p in b.path(f"{DATA_ROOT}/data").rglob("*.jxl")} - before,
+                180,
+                "an image stored under make run's per-program users",
+                interval=1.0,
+            )
+        except AssertionError:
+            raise AssertionError(logs()) from None
     finally:
         b.run(["sh", "-c", f"cd {PREFIX} && {env} deploy/scripts/ctl.sh shutdown"], timeout=120)
