@@ -28,7 +28,11 @@ mkdir -p "$FGC_RUN_DIR/logs"
 # the control socket's password: the socket is 0700 already, this keeps supervisord from warning
 secret_file=$FGC_RUN_DIR/supervisor.secret
 if [[ ! -s $secret_file ]]; then
-  (umask 077 && od -An -N16 -tx1 /dev/urandom | tr -d ' \n' > "$secret_file")
+  # whole, and made once even when run.sh and ctl.sh start at the same moment (ln fails if it exists)
+  tmp_secret=$(umask 077 && mktemp "$secret_file.XXXXXX")
+  od -An -N16 -tx1 /dev/urandom | tr -d ' \n' >"$tmp_secret"
+  ln "$tmp_secret" "$secret_file" 2>/dev/null || true
+  rm -f "$tmp_secret"
 fi
 FGC_SUPERVISOR_SECRET=$(cat "$secret_file")
 export FGC_SUPERVISOR_SECRET

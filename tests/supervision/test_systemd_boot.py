@@ -251,6 +251,7 @@ def test_make_run_as_root_runs_each_program_as_its_own_user(running):
     env = f"FGC_CONFIG={CONFIG} FGC_RUN_DIR={PREFIX}/run"
     start = b.run(["sh", "-c", f"cd {PREFIX} && {env} setsid deploy/scripts/run.sh >{PREFIX}/run.log 2>&1 &"])
     assert start.returncode == 0, start.stderr
+    wait_until(lambda: b.path(f"{PREFIX}/run/supervisor.sock").exists(), 120, "make run's supervisor", interval=0.5)
 
     def statuses() -> dict[str, str] | None:
         out = b.run(["sh", "-c", f"cd {PREFIX} && {env} deploy/scripts/ctl.sh status"]).stdout
