@@ -269,7 +269,7 @@ def test_make_run_as_root_runs_each_program_as_its_own_user(running):
     except AssertionError:
         raise AssertionError(logs()) from None
     try:
-        for name, row in rows.items():
+        for name, row in ((n, r) for n, r in rows.items() if n in UNITS):  # not the log listener
             pid = row.split("pid ")[1].split(",")[0]
             owner = b.run(["stat", "-c", "%U", f"/proc/{pid}"]).stdout.strip()
             assert owner == deploy_units.program_users()[name], (name, owner)
