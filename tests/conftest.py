@@ -1,22 +1,80 @@
-"""Shared fixtures: a real Mosquitto per test, an independent bus probe, rig config files."""
+"""Shared fixtures: a real Mosquitto per test, an independent bus probe, rig config files, fake cameras.
+The machinery behind them is the harness (tests/harness/); these are its pytest faces."""
 
 from __future__ import annotations
 
 import os
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.fixtures.broker import REPO, Broker
-from tests.fixtures.bus_probe import Probe
+from tests.harness.broker import REPO, Broker
+from tests.harness.bus_probe import Probe
+from tests.harness.fake_cameras import start_fake_cameras
+from tests.harness.rigconfig import deep_merge, dump_toml, load_sim
+from tests.harness.workers import claim_net
 
-SIM_CONFIG = REPO / "config" / "sim.toml"
+# The heavy suites: each starts a whole rig (or a browser, or images) and keeps both cores busy for
+# minutes. Under pytest-xdist (`make test`: --dist loadgroup) each suite is one group, run by one worker
+# from start to end, so two of them never run at once and starve each other; the light tests share
+# the other workers. Paths relative to tests/.
+HEAVY_SUITES = {
+    "faults/": "faults",
+    "supervision/": "supervision",
+    "compose/": "compose",
+    "dashboard/test_browser.py": "browser",
+    "e2e/": "e2e",
+}
 
 
 def _in_ci() -> bool:
     return os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+# A test that asks for one of these (directly or through another fixture) runs real processes: a
+# broker, services, fake cameras. Every other test that is not marked `integration` or in a heavy suite
+# is marked `fast` here (pure cores, FakeBus shells, schemas, the contract matrix): `make test-fast`.
+REAL_PARTS = frozenset({"broker", "probe", "rig_config", "stack", "fake_cameras"})
+
+
+NOT_FAST = ("fuzz/",)  # property tests of every handler: minutes of CPU (make fuzz runs them long)
+
+
+def is_fast(item) -> bool:
+    rel = Path(str(item.path)).relative_to(Path(__file__).parent).as_posix()
+    return (
+        heavy_suite(item) is None
+        and not rel.startswith(NOT_FAST)
+        and item.get_closest_marker("integration") is None
+        and not REAL_PARTS & set(getattr(item, "fixturenames", ()))
+    )
+
+
+def pytest_configure(config):
+    claim_net()  # this worker's fake-camera net (tests/harness/workers.py); the base without xdist
+
+
+def heavy_suite(item) -> str | None:
+    rel = Path(str(item.path)).relative_to(Path(__file__).parent).as_posix()
+    return next((group for prefix, group in HEAVY_SUITES.items() if rel.startswith(prefix)), None)
+
+
+def shares_a_module_fixture(item) -> bool:
+    """True when the test uses a module-scoped fixture of ours (a dashboard stack, a built image set): its
+    module then runs on one worker, so that the fixture is set up once, not once per worker."""
+    info = getattr(item, "_fixtureinfo", None)
+    defs = info.name2fixturedefs.values() if info else ()
+    return any(d.scope in ("module", "package", "class") and d.baseid for ds in defs for d in ds)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        group = heavy_suite(item) or (item.module.__name__ if shares_a_module_fixture(item) else None)
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
+        if is_fast(item):
+            item.add_marker(pytest.mark.fast)
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -41,7 +99,7 @@ def broker(tmp_path: Path):
 
 @pytest.fixture
 def probe(broker: Broker):
-    """Records every message under fgc/#; see tests/fixtures/bus_probe.py. At teardown everything it
+    """Records every message under fgc/#; see tests/harness/bus_probe.py. At teardown everything it
     saw, except what the test sent through it, must keep the contract (validate, registry topic,
     publisher and QoS)."""
     p = Probe(broker.host, broker.port)
@@ -49,60 +107,6 @@ def probe(broker: Broker):
     p.close()
     bad = p.check()
     assert not bad, "messages seen on the bus that break the contract:\n" + "\n".join(bad[:20])
-
-
-def _deep_merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def dump_toml(data: dict[str, Any]) -> str:
-    """A small TOML writer for test configs (tables, arrays of tables, scalars, lists of scalars)."""
-    import json
-
-    def scalar(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        raise TypeError(f"cannot write {v!r} to TOML")
-
-    lines: list[str] = []
-
-    def key(k: str) -> str:  # a key with dots (an event type) must be quoted, or TOML nests it
-        return k if all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
-
-    def table(prefix: str, d: dict) -> None:
-        plain = {
-            k: v
-            for k, v in d.items()
-            if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))
-        }
-        if prefix:
-            lines.append(f"[{prefix}]")
-        lines.extend(f"{key(k)} = {scalar(v)}" for k, v in plain.items())
-        lines.append("")
-        for k, v in d.items():
-            name = f"{prefix}.{k}" if prefix else k
-            if isinstance(v, dict):
-                table(name, v)
-            elif isinstance(v, list) and v and isinstance(v[0], dict):
-                for item in v:
-                    lines.append(f"[[{name}]]")
-                    lines.extend(f"{ik} = {scalar(iv)}" for ik, iv in item.items())
-                    lines.append("")
-
-    table("", data)
-    return "\n".join(lines)
 
 
 @pytest.fixture
@@ -113,8 +117,7 @@ def rig_config(tmp_path: Path, broker: Broker):
     encoder-worker instance gets its user (encoder_worker_<instance>) on the test broker."""
 
     def make(name: str = "rig.toml", **overrides: Any) -> Path:
-        with open(SIM_CONFIG, "rb") as f:
-            cfg = tomllib.load(f)
+        cfg = load_sim()
         run = tmp_path / "run"
         run.mkdir(exist_ok=True)
         base = {
@@ -125,8 +128,7 @@ def rig_config(tmp_path: Path, broker: Broker):
             "encoder_worker": {"spool_dir": str(run / "spool"), "output_dir": str(tmp_path / "data")},
             "recorder": {"db_path": str(run / "events.sqlite"), "output_dir": str(tmp_path / "data")},
         }
-        cfg = _deep_merge(cfg, base)
-        cfg = _deep_merge(cfg, overrides)
+        cfg = deep_merge(deep_merge(cfg, base), overrides)
         broker.ensure_config_users(cfg)
         path = tmp_path / name
         path.write_text(dump_toml(cfg))
@@ -148,7 +150,7 @@ def service_env():
 def stack(tmp_path: Path, service_env):
     """stack_for(config_path) -> Stack; every process it started is stopped at teardown.
     Logs are in <tmp_path>/logs/<service>.log."""
-    from tests.fixtures.stack import Stack
+    from tests.harness.stack import Stack
 
     stacks: list[Stack] = []
 
@@ -166,11 +168,28 @@ def stack(tmp_path: Path, service_env):
 def fake_broker():
     """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
     message a client published must validate, sit on its registry topic and carry the registry's
-    QoS and retain flag (tests/fixtures/contract_check.py); input a test injected is exempt."""
+    QoS and retain flag (tests/harness/contract_check.py); input a test injected is exempt."""
     from fgc_common.fakebus import FakeBroker
-    from tests.fixtures.fakes import check_everything_carried
+    from tests.harness.fakes import check_everything_carried
 
     broker = FakeBroker()
     yield broker
     bad = check_everything_carried(broker)
     assert not bad, "messages that break the contract:\n" + "\n".join(bad)
+
+
+@pytest.fixture
+def fake_cameras(tmp_path: Path):
+    """fake_cameras(n=4, first=1, serial_prefix="FGC-SIM-", loss_per_thousand=0) -> FakeCameras
+    (tests/harness/fake_cameras.py); every camera started is stopped at teardown. Logs:
+    <tmp_path>/logs/fake-camera-<i>.log."""
+    started = []
+
+    def make(n: int = 4, first: int = 1, serial_prefix: str = "FGC-SIM-", loss_per_thousand: int = 0):
+        cams = start_fake_cameras(n, first, serial_prefix, loss_per_thousand, tmp_path / "logs")
+        started.append(cams)
+        return cams
+
+    yield make
+    for cams in started:
+        cams.stop_all()

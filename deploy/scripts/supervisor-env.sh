@@ -1,3 +1,4 @@
+# shellcheck shell=bash
 # Sourced by run.sh and ctl.sh: the environment deploy/supervisor/supervisord.conf expands.
 # Expects the checkout as the current directory.
 export FGC_ROOT=$PWD
@@ -36,4 +37,5 @@ if [[ ! -s $secret_file ]]; then
 fi
 FGC_SUPERVISOR_SECRET=$(cat "$secret_file")
 export FGC_SUPERVISOR_SECRET
+# shellcheck disable=SC2034  # both are read by the scripts that source this file
 SUPERVISOR_BIN=${FGC_PYTHON%/python}

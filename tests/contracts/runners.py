@@ -28,10 +28,10 @@ from recorder.service import Recorder
 from scheduler.config import SchedulerSettings
 from scheduler.service import SchedulerService
 from tests.camera_service.conftest import BINARY, camera_entry
-from tests.fixtures.broker import REPO, Broker
-from tests.fixtures.bus_probe import Probe
-from tests.fixtures.fakes import service_config
-from tests.fixtures.procs import stop_process
+from tests.harness.broker import REPO, Broker
+from tests.harness.bus_probe import Probe
+from tests.harness.fakes import service_config
+from tests.harness.procs import stop_process
 
 from .matrix import EXAMPLES, RIG
 
@@ -120,7 +120,7 @@ def recorder(broker: Broker, tmp_path: Path, **settings: Any) -> Iterator[Runnin
 
 
 def rig_file(tmp_path: Path, broker: Broker, tables: dict[str, Any]) -> Path:
-    from tests.conftest import dump_toml
+    from tests.harness.rigconfig import dump_toml
 
     path = tmp_path / "contract.toml"
     path.write_text(dump_toml({"rig": {"name": RIG}, "broker": broker.client_config(), **tables}))

@@ -12,9 +12,8 @@ import pytest
 from fgc_common.envelope import make_envelope
 from fgc_common.registry import EventType
 from tests.encoder_worker.helpers import asymmetric, frame_event, write_frame
-from tests.fixtures.bus_probe import Probe, Received
-from tests.fixtures.contract_check import problems
-from tests.fixtures.fake_cameras import fake_cameras  # noqa: F401  (registers the fixture)
+from tests.harness.bus_probe import Probe, Received
+from tests.harness.contract_check import problems
 
 from . import runners
 

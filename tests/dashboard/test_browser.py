@@ -21,11 +21,11 @@ import pytest
 
 from tests.camera_service.conftest import BINARY, camera_entry
 from tests.dashboard.conftest import write_config
-from tests.fixtures.broker import Broker, free_port
-from tests.fixtures.bus_probe import Probe
-from tests.fixtures.fake_cameras import FakeCameras, skip_reason, start_fake_cameras
-from tests.fixtures.stack import Stack
-from tests.fixtures.wait import wait_until
+from tests.harness.broker import Broker, free_port
+from tests.harness.bus_probe import Probe
+from tests.harness.fake_cameras import FakeCameras, skip_reason, start_fake_cameras
+from tests.harness.stack import Stack
+from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
@@ -38,7 +38,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-FIRST_ADDR = 61  # 127.0.<FGC_TEST_NET>.61..64: apart from the other tests' cameras
+FIRST_ADDR = 91  # 127.0.<FGC_TEST_NET>.91..94: apart from the other tests' cameras (the faults keep .61.. all session)
 FORMATS = ("Mono8", "Mono8", "Mono16", "RGB8")
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
 DESKTOP = {"width": 1280, "height": 1000}

@@ -19,9 +19,9 @@ from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
 from motor_gateway.config import MotorGatewaySettings
 from motor_gateway.service import MotorGateway, build
-from tests.fixtures.broker import REPO
-from tests.fixtures.fakes import client, service_config
-from tests.fixtures.wait import wait_until
+from tests.harness.broker import REPO
+from tests.harness.fakes import client, service_config
+from tests.harness.wait import wait_until
 
 T = EventType
 CMD_TOPIC = "fgc/rig1/motor/cmd"

@@ -12,8 +12,8 @@ import pytest
 
 import firmware_protocol as protocol
 from motor_gateway import link
-from tests.fixtures.broker import REPO, free_port
-from tests.fixtures.wait import wait_until
+from tests.harness.broker import REPO, free_port
+from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 

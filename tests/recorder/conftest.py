@@ -8,8 +8,8 @@ from fgc_common.config import load_config
 from recorder import query
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
-from tests.fixtures.broker import Broker
-from tests.fixtures.wait import wait_until
+from tests.harness.broker import Broker
+from tests.harness.wait import wait_until
 
 from .helpers import CMD_TOPIC, TRIGGER_TOPIC, cmd, envelope, frame, raw, stored, trigger
 

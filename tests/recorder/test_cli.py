@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from recorder.cli import app
-from tests.fixtures.broker import REPO
+from tests.harness.broker import REPO
 
 pytestmark = pytest.mark.integration
 

@@ -12,7 +12,7 @@ from recorder import service as recorder_service
 from recorder.classify import EventRow, Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
-from tests.fixtures.wait import wait_until
+from tests.harness.wait import wait_until
 
 from .helpers import CMD_TOPIC, cmd, envelope, raw, stored_ids
 

@@ -16,7 +16,7 @@ from recorder import query
 from recorder.cli import app
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
-from tests.fixtures.wait import wait_until
+from tests.harness.wait import wait_until
 
 from .helpers import raw, stored
 

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from tests.fixtures.wait import wait_stable, wait_until
+from tests.harness.wait import wait_stable, wait_until
 
 from .helpers import CMD_TOPIC, cmd, db_count, envelope, raw, stored_ids
 
@@ -39,7 +39,7 @@ class Publisher(threading.Thread):
                 self.ids.append(env["id"])
             for info in infos:
                 info.wait_for_publish(10)
-            time.sleep(self.pause_s)  # the load's shape (bursts), not a wait for anything
+            time.sleep(self.pause_s)  # under test: the load's shape (bursts), not a wait for anything
 
 
 @pytest.mark.timeout(150)

@@ -15,7 +15,7 @@ from recorder import query
 from recorder.classify import Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder
-from tests.fixtures.wait import wait_until
+from tests.harness.wait import wait_until
 
 from .helpers import raw
 from .test_reconcile import sidecar

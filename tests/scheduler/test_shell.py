@@ -14,7 +14,7 @@ from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
 from scheduler.config import SchedulerSettings
 from scheduler.service import SchedulerService, build
-from tests.fixtures.fakes import Clock, client, service_config
+from tests.harness.fakes import Clock, client, service_config
 
 T = EventType
 SRC = "fgc/rig1/scheduler"

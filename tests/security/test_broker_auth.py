@@ -6,7 +6,7 @@ import pytest
 
 from fgc_common.bus import Bus, BusOptions
 from recorder import query
-from tests.fixtures.broker import Broker
+from tests.harness.broker import Broker
 
 from .helpers import NOT_AUTHORIZED, Client, envelope_bytes, login
 

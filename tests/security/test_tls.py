@@ -19,8 +19,8 @@ from fgc_common import provision
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.config import BrokerSettings
 from fgc_common.provision import CERTS_SCRIPT
-from tests.fixtures.broker import REPO, Broker, free_port, wait_port
-from tests.fixtures.bus_probe import Probe
+from tests.harness.broker import REPO, Broker, free_port, wait_port
+from tests.harness.bus_probe import Probe
 
 from .helpers import NOT_AUTHORIZED, Client, tls_args
 
@@ -271,7 +271,7 @@ def netns():
 REMOTE = """
 import json, ssl, sys, socket
 sys.path.insert(0, sys.argv[6])
-from tests.fixtures.bus_probe import RawClient
+from tests.harness.bus_probe import RawClient
 host, plain, tls_port, ca, password = sys.argv[1:6]
 out = {}
 try:

@@ -18,7 +18,7 @@ import subprocess
 import uuid
 from pathlib import Path
 
-from tests.fixtures.wait import wait_until
+from tests.harness.wait import wait_until
 
 
 def unavailable() -> str | None:

@@ -17,9 +17,9 @@ import tomllib
 import pytest
 
 from fgc_common import access, deploy_units, registry
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
-from tests.fixtures.broker import REPO
-from tests.fixtures.wait import wait_until
+from tests.harness.broker import REPO
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
+from tests.harness.wait import wait_until
 
 from .systemd_box import SystemdBox, unavailable
 
@@ -35,7 +35,7 @@ def rig_config() -> dict:
     with open(SIM_CONFIG, "rb") as f:
         cfg = tomllib.load(f)
     pty = "/run/fgc/motor/motor-sim.pty"
-    return _deep_merge(
+    return deep_merge(
         cfg,
         {
             "motor_sim": {"pty_link": pty},

@@ -28,9 +28,9 @@ import pytest
 
 from fgc_common import deploy_units, registry
 from fgc_common.provision import MosquittoSettings, certs
-from tests.conftest import SIM_CONFIG, _deep_merge, dump_toml
-from tests.fixtures.broker import REPO, free_port, wait_port
-from tests.fixtures.fake_cameras import camera_address
+from tests.harness.broker import REPO, free_port, wait_port
+from tests.harness.fake_cameras import camera_address
+from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
 
 pytestmark = [pytest.mark.integration]
 
@@ -93,7 +93,7 @@ def deployed():
     with open(SIM_CONFIG, "rb") as f:
         cfg = tomllib.load(f)
     run = runtime / "fgc"
-    cfg = _deep_merge(
+    cfg = deep_merge(
         cfg,
         {
             "broker": {"port": free_port()},
