@@ -30,6 +30,7 @@ DEV_PACKAGES=(
   python3-gi gir1.2-aravis-0.8                     # an independent Aravis client for tests
   libjxl-tools                                     # djxl: an independent JPEG XL decoder for tests
   clang libclang-rt-14-dev clang-format clang-tidy # camera-service: sanitizers, fuzzing, lint
+  systemd-container                                # tests/supervision: the units booted under a real systemd (nspawn)
   chromium                                         # the dashboard's browser tests (Playwright drives it)
 )
 wanted=("${RIG_PACKAGES[@]}")
