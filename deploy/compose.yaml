@@ -11,7 +11,6 @@
 #   FGC_IMAGE_TAG=dev             tag of the fgc/* images (make images TAG=...; docs: upgrade and roll back)
 #   FGC_CONFIG_FILE=../config/sim.toml   the rig TOML, mounted read-only (relative to this file)
 #   FGC_BROKER_PORT=1883          broker port on the host (every service is told through FGC_BROKER__PORT)
-#   FGC_BROKER_BIND=127.0.0.1     broker listen address (0.0.0.0 exposes the plain listener: see docs)
 #   FGC_SIM_CAMERA_NET=127.0.0    sim: fake cameras on <net>.1 .. <net>.4 (the camera-service follows)
 #   FGC_MOTOR_SIM_PORT=7001       sim: the motor simulator's TCP port (the gateway opens socket://127.0.0.1:<port>)
 #   FGC_SERIAL_DEVICE             rig: the motor controller as /dev/serial/by-id/<name> (docs: udev naming)

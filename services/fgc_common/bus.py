@@ -102,6 +102,7 @@ class Bus(BusBase):
         self.broker = broker
         self._client: mqtt.Client | None = None
         self.identity: credentials.Identity | None = None  # resolved in start()
+        self.refused = 0  # QoS 1 publishes the broker acknowledged with a failure (its ACL denied them)
 
     # ---- life -------------------------------------------------------------------------------
     def start(self, wait_s: float | None = None) -> None:
@@ -247,6 +248,7 @@ class Bus(BusBase):
         self, client: mqtt.Client, userdata: Any, mid: int, reason_code: mqtt.ReasonCode, properties: Properties | None
     ) -> None:
         if reason_code.is_failure:  # QoS 1 only: the broker drops a refused QoS 0 publish silently
+            self.refused += 1
             user = self.identity.username if self.identity else "?"
             log.error("broker refused publish mid %s from user %s: %s (see the ACL)", mid, user, reason_code)
 

@@ -13,6 +13,7 @@ import json
 import logging
 import sqlite3
 import sys
+import tomllib
 from datetime import UTC, datetime
 from typing import Any, NoReturn
 
@@ -55,6 +56,21 @@ def _cfg():
         except ConfigError as exc:
             _fail(str(exc))
     return _state["cfg"]
+
+
+def _replay_topics() -> list[str]:
+    """Where the rig's broker lets the replay user publish: [mosquitto] replay_topics (the same default)."""
+    from fgc_common.provision import MosquittoSettings
+
+    path = _cfg().path
+    try:
+        with open(path, "rb") as f:
+            has_table = "mosquitto" in tomllib.load(f)
+        if not has_table:  # a config without [mosquitto]: its broker was provisioned with the defaults
+            return MosquittoSettings().replay_topics
+        return load_config("mosquitto", MosquittoSettings, path).service.replay_topics
+    except ConfigError as exc:
+        _fail(str(exc))
 
 
 def _conn() -> sqlite3.Connection:
@@ -232,10 +248,13 @@ def replay(
             "this would replay onto the live rig's topics (services would act on old commands); "
             "give --to-rig, --prefix, another --host/--port, or --into-live"
         )
+    # on the rig's own broker its ACL is known ([mosquitto] replay_topics); another broker's is its own
+    allowed = _replay_topics() if same_broker else None
     try:
         result = run_replay(
             _conn(),
             target,
+            allowed_topics=allowed,
             from_rig=cfg.rig.name,
             to_rig=to_rig,
             prefix=prefix,

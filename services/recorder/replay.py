@@ -17,6 +17,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import paho.mqtt.client as mqtt
+
 from fgc_common import registry
 from fgc_common.bus import Bus, BusOptions
 from fgc_common.config import BrokerSettings
@@ -67,6 +69,7 @@ def replay(
     source: str | None = None,
     since_ms: int | None = None,
     until_ms: int | None = None,
+    allowed_topics: Sequence[str] | None = None,
     connect_timeout_s: float = 10.0,
     sleep: Callable[[float], None] = time.sleep,
     monotonic: Callable[[], float] = time.monotonic,
@@ -74,6 +77,24 @@ def replay(
     if prefix and (prefix.startswith("/") or "#" in prefix or "+" in prefix):
         raise ReplayError(f"bad topic prefix {prefix!r}: no leading '/', no wildcards")
     rig = to_rig or from_rig
+    if allowed_topics is not None:
+        # the broker drops a publish its ACL denies and still acknowledges it: refuse up front instead
+        denied = outside_grant(
+            conn,
+            allowed_topics,
+            from_rig,
+            to_rig,
+            prefix,
+            types=types,
+            source=source,
+            since_ms=since_ms,
+            until_ms=until_ms,
+        )
+        if denied:
+            raise ReplayError(
+                f"the replay user may publish only under {', '.join(allowed_topics)} ([mosquitto] replay_topics), "
+                f"not {denied}: give --prefix replay/, or grant the topics in [mosquitto] replay_topics"
+            )
     # the broker user `replay` (its own role: it re-publishes other services' events; docs/security.md)
     bus = Bus(
         broker,
@@ -106,10 +127,31 @@ def replay(
                 acked += _settle(pending.popleft())
         while pending:
             acked += _settle(pending.popleft())
+        acked -= bus.refused  # acknowledged, but with "not authorized": the broker dropped them
     finally:
         bus.stop()
     log.info("replayed %d events (%d acknowledged) at speed %s", published, acked, speed)
     return ReplayResult(published, acked, first_ms, last_ms)
+
+
+def outside_grant(
+    conn: sqlite3.Connection,
+    allowed_topics: Sequence[str],
+    from_rig: str,
+    to_rig: str | None,
+    prefix: str,
+    **filters: Any,
+) -> str | None:
+    """The first rewritten topic of the range that no filter of `allowed_topics` matches, or None."""
+    seen: set[str] = set()
+    for ev in iter_events(conn, **filters):
+        if ev.topic in seen:
+            continue
+        seen.add(ev.topic)
+        topic = rewrite_topic(ev.topic, from_rig, to_rig, prefix)
+        if not any(mqtt.topic_matches_sub(f, topic) for f in allowed_topics):
+            return topic
+    return None
 
 
 def _settle(info: Any, timeout_s: float = 30.0) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from fgc_common import access
 from fgc_common.config import load_config
 from recorder import query
 from recorder.config import RecorderSettings
@@ -49,6 +50,7 @@ def recorded(rig_config, probe):
 
 @pytest.fixture
 def broker2(tmp_path):
-    b = Broker(tmp_path / "mosquitto2").start()
+    # a second broker whose [mosquitto] replay_topics grants the replay user the rig topics on purpose
+    b = Broker(tmp_path / "mosquitto2", users={"replay": access.replay_role(("replay/#", "fgc/+/#"))}).start()
     yield b
     b.stop()

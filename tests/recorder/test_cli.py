@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from recorder.cli import app
 from tests.harness.broker import REPO
+from tests.harness.bus_probe import Probe
 
 pytestmark = pytest.mark.integration
 
@@ -82,12 +83,31 @@ def test_replay_refuses_the_live_rig_without_a_target(recorded, rig_config):
     assert res.exit_code == 2 and "live rig" in res.output
 
 
-def test_replay_command_to_another_rig(recorded, rig_config, probe):
-    res = run(
-        "--config", str(rig_config()), "replay", "--speed", "0", "--to-rig", "rigB", "--source", "fgc/rig1/tester"
+def test_replay_command_to_another_rig_under_the_replay_prefix(recorded, rig_config, broker):
+    watcher = Probe(broker.host, broker.port, topic="replay/#", client_id="replay-watcher")
+    try:
+        res = run(
+            "--config",
+            str(rig_config()),
+            *("replay", "--speed", "0", "--to-rig", "rigB", "--prefix", "replay/", "--source", "fgc/rig1/tester"),
+        )
+        assert res.exit_code == 0 and "replayed 23 events (23 acknowledged)" in res.output
+        watcher.wait_for(
+            lambda m: len([x for x in m if x.topic.startswith("replay/fgc/rigB/")]) == 23, what="23 replayed"
+        )
+    finally:
+        watcher.close()
+
+
+def test_replay_outside_the_replay_users_grant_is_refused_before_anything_is_sent(recorded, rig_config):
+    # the broker would acknowledge and drop every one of them (its ACL denies fgc/rigB/# to `replay`)
+    res = runner.invoke(
+        app,
+        ["--config", str(rig_config()), "replay", "--speed", "0", "--to-rig", "rigB", "--source", "fgc/rig1/tester"],
     )
-    assert res.exit_code == 0 and "replayed 23 events (23 acknowledged)" in res.output
-    probe.wait_for(lambda m: len([x for x in m if x.topic.startswith("fgc/rigB/")]) == 23, what="23 replayed")
+    assert res.exit_code == 2, res.output
+    assert "only under replay/#" in res.output and "fgc/rigB/" in res.output and "--prefix replay/" in res.output
+    assert "replayed" not in res.output
 
 
 @pytest.mark.parametrize(

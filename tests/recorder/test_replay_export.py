@@ -15,6 +15,7 @@ from recorder.config import RecorderSettings
 from recorder.mcap_export import channel_schema, export
 from recorder.replay import ReplayError, due_s, replay, rewrite_topic
 from recorder.service import Recorder
+from tests.harness.broker import Broker
 from tests.harness.bus_probe import Probe
 from tests.harness.wait import wait_until
 
@@ -163,3 +164,15 @@ def test_channel_schema_hoists_defs_and_rejects_other_data():
     bad = dict(good, data={"yaw": {"state": "warp"}, "received_unix_ms": 1})
     assert list(v.iter_errors(bad))
     assert list(v.iter_errors(dict(good, type="fgc.motor.cmd.v1")))
+
+
+@pytest.mark.integration
+def test_publishes_another_brokers_acl_refuses_are_not_counted_as_acknowledged(recorded, tmp_path):
+    # a broker with the default grant (replay/# only): each publish is acknowledged "not authorized"
+    db, sent = recorded
+    b3 = Broker(tmp_path / "mosquitto3").start()
+    try:
+        result = replay(query.connect(db), b3.client_settings(), from_rig="rig1", speed=0, source="fgc/rig1/tester")
+        assert result.published == len(sent) and result.acknowledged == 0
+    finally:
+        b3.stop()

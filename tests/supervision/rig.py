@@ -25,7 +25,9 @@ FIRST_CAMERA = 71  # 127.0.<FGC_TEST_NET>.71..74: apart from the other tests' ca
 # the roster (fgc_common.registry.SERVICES): the supervisor's groups, as supervisord.conf has them
 SERVICES = registry.BUS_SERVICES
 SIMULATORS = registry.SIMULATORS
-PROGRAMS = tuple(s.name for s in registry.SERVICES)
+# the optional ones (the uplink) start only for a config with their table: these rigs have none
+PROGRAMS = tuple(s.name for s in registry.SERVICES if not s.optional)
+OPTIONAL = tuple(s.name for s in registry.SERVICES if s.optional)
 
 
 def wait_until(predicate, timeout: float, what: str, every: float = 0.2):

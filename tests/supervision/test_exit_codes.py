@@ -28,6 +28,22 @@ PYTHON_SERVICES = tuple(s.name for s in registry.SERVICES if s.language == "pyth
 HANG_S = 60  # far beyond any bounded stop: only a hang fails this
 
 
+def own_tables(name: str, tmp_path: Path) -> dict[str, object]:
+    """The tables a program needs beyond config/sim.toml: the uplink runs only for a rig with an [uplink]
+    table; here one whose site is not there (its links keep failing and backing off)."""
+    if name != "uplink":
+        return {}
+    nowhere = free_port()
+    return {
+        "uplink": {
+            "postgres": {"host": "127.0.0.1", "port": nowhere},
+            "s3": {"endpoint": f"https://127.0.0.1:{nowhere}"},
+            "retry_initial_s": 0.2,
+            "state_path": str(tmp_path / "uplink.sqlite"),
+        }
+    }
+
+
 def started(stack, name: str) -> bool:
     return f"{name} started (config" in stack.log(name)
 
@@ -42,8 +58,8 @@ def sigterm_and_wait(stack, name: str) -> int:
 
 
 @pytest.mark.parametrize("name", PYTHON_SERVICES)
-def test_sigterm_exits_0_with_the_broker_up(name, rig_config, stack, probe):
-    s = stack(rig_config())
+def test_sigterm_exits_0_with_the_broker_up(name, tmp_path, rig_config, stack, probe):
+    s = stack(rig_config(**own_tables(name, tmp_path)))
     s.start(name)
     wait_until(lambda: started(s, name), 60, f"{name} started")
     if name != "motor_sim":  # the only one without a bus
@@ -60,7 +76,7 @@ def test_sigterm_exits_0_with_the_broker_up(name, rig_config, stack, probe):
 
 @pytest.mark.parametrize("name", PYTHON_SERVICES)
 def test_sigterm_exits_0_with_the_broker_down(name, tmp_path, stack, rig_config):
-    cfg = rig_config(broker={"port": free_port()})  # nothing listens there
+    cfg = rig_config(broker={"port": free_port()}, **own_tables(name, tmp_path))  # nothing listens there
     s = stack(cfg)
     s.start(name)
     wait_until(lambda: started(s, name), 60, f"{name} started")

@@ -22,7 +22,7 @@ from fgc_common import registry
 from tests.camera_service.conftest import BINARY
 from tests.harness.bus_probe import Probe
 from tests.harness.fake_cameras import gvcp_discover, skip_reason
-from tests.supervision.rig import PROGRAMS, SERVICES, SIMULATORS, SupervisedRig, wait_until
+from tests.supervision.rig import OPTIONAL, PROGRAMS, SERVICES, SIMULATORS, SupervisedRig, wait_until
 
 pytestmark = [pytest.mark.integration]
 
@@ -196,6 +196,9 @@ def test_sigterm_stops_services_then_simulators_then_the_broker(rig):
     try:
         r.wait_running(list(RUNNING))
         wait_for_captures(r, probe, 0, set(), "at start")
+        # a config without [uplink]: the optional programs are in the roster but never started
+        infos = r.infos()
+        assert OPTIONAL and all(infos[p]["statename"] == "STOPPED" for p in OPTIONAL), infos
     finally:
         probe.close()
     stop_and_check(r, signal.SIGTERM)

@@ -27,7 +27,9 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(900)]
 
 BINARY = REPO / "build" / "camera_service" / "fgc-camera-service"
 PREFIX, CONFIG, DATA_ROOT = "/opt/fgc", "/etc/fgc/rig.toml", "/srv/fgc"
-UNITS = {s.name: deploy_units.enabled_name(s) for s in registry.SERVICES}
+# what fgc.target and fgc-sim.target start; the optional units (the uplink) only on a rig with their table
+UNITS = {s.name: deploy_units.enabled_name(s) for s in registry.SERVICES if not s.optional}
+OPTIONAL_UNITS = {s.name: deploy_units.enabled_name(s) for s in registry.SERVICES if s.optional}
 EXPOSURE_MAX = 2.0  # systemd-analyze's scale: 0 (locked down) .. 10 (unrestricted); was 3.4-3.7 before
 
 
@@ -84,6 +86,15 @@ def running(box):
     for unit in UNITS.values():
         wait_active(box, unit)
     return box
+
+
+def test_the_optional_units_are_installed_but_not_started(running):
+    assert OPTIONAL_UNITS
+    for unit in OPTIONAL_UNITS.values():
+        st = running.run(
+            ["systemctl", "show", "--property=LoadState", "--property=ActiveState", "--value", unit]
+        ).stdout.split()
+        assert st == ["loaded", "inactive"], (unit, st)
 
 
 def test_every_program_runs_as_its_own_os_user(running):
@@ -226,7 +237,7 @@ def test_the_units_sandboxes_apply(running):
 
 def test_systemd_analyze_security_exposure_of_every_unit(running, record_property):
     scores = {}
-    for unit in UNITS.values():
+    for unit in (*UNITS.values(), *OPTIONAL_UNITS.values()):
         out = running.run(["systemd-analyze", "security", "--no-pager", unit]).stdout
         line = next(ln for ln in out.splitlines() if "Overall exposure level" in ln)
         scores[unit] = float(line.split(":")[1].split()[0])
