@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from fgc_common import registry
+from recorder.classify import time_ms_of
 from tests.camera_service.conftest import BINARY
 from tests.harness.bus_probe import Probe
 from tests.harness.fake_cameras import gvcp_discover, skip_reason
@@ -132,11 +133,13 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
         wait_for_captures(r, probe, 0, set(), "at start")
         first_kill_ms = int(time.time() * 1000)
         after_kill: dict[str, set[str]] = {}  # capture ids stored after each kill
+        kills: dict[str, int] = {}  # unix ms of each kill
 
         for target in KILL_ORDER:
             before = r.pids(list(RUNNING))
             files = jxl_files(r)
             killed_ms = int(time.time() * 1000)
+            kills[target] = killed_ms
             os.kill(before[target], signal.SIGKILL)
             infos = wait_until(
                 lambda: (lambda i: i if i[target]["pid"] not in (0, before[target]) else None)(r.infos()),
@@ -166,7 +169,20 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
             if m.at >= window_from and not m.retained and registry.kind(m.json["type"]).qos > 0
         }
         # the recorder commits within batch_ms: the last of these events are in its store before the stop
-        wait_until(lambda: not set(seen) - recorded_ids(r), 60, "the recorder to store every event the probe saw")
+        # when the recorder was back after its kill: a command is published with an MQTT message expiry
+        # (registry expiry_s), so one that waited longer than that for the recorder is dropped by the broker
+        # by design (its consumer would refuse it anyway)
+        back_ms = min(
+            time_ms_of(m.json["time"])
+            for m in list(probe.messages)
+            if m.topic == "fgc/rig1/recorder/status"
+            and m.json["data"]["state"] == "online"
+            and time_ms_of(m.json["time"]) > kills["recorder"]
+        )
+        try:
+            wait_until(lambda: not set(seen) - recorded_ids(r), 60, "the recorder to store every event the probe saw")
+        except AssertionError:
+            pass  # the assertion below names what is missing, and when, against the kills
         stop_and_check(r, signal.SIGINT)  # Ctrl-C
     finally:
         probe.close()
@@ -177,9 +193,18 @@ def test_each_process_killed_comes_back_alone_and_captures_continue(rig, tmp_pat
     recorded = [e.id for e in query.iter_events(conn)]
     assert len(recorded) == len(set(recorded)), "an event was stored twice"
     missing = set(seen) - set(recorded)
+
+    def expired_while_the_recorder_was_away(m) -> bool:
+        expiry_s = registry.kind(m.json["type"]).expiry_s
+        at = time_ms_of(m.json["time"])
+        return bool(expiry_s) and kills["recorder"] <= at and at + expiry_s * 1000 < back_ms
+
+    expired = {i for i in missing if expired_while_the_recorder_was_away(seen[i])}
+    missing -= expired
     assert not missing, (
         f"{len(missing)} of {len(seen)} events the probe saw are not in the recorder: "
-        f"{sorted({(seen[i].topic, seen[i].json['type']) for i in missing})[:10]}"
+        f"{sorted({(seen[i].topic, seen[i].json['type'], seen[i].json['time']) for i in missing})[:10]}; "
+        f"kills at {kills}, the recorder back at {back_ms} ({len(expired)} commands expired while it was away)"
     )
     catalog = {c.capture_id: c for c in query.captures(conn)}
     with_files = [c for c in catalog.values() if c.files and c.trigger_ms is not None]

@@ -143,7 +143,7 @@ def credential_files(box: SystemdBox) -> list[str]:
 def own_credentials(name: str) -> set[str]:
     svc = registry.service(name)
     users = [f"{name}_0" if svc.scaled else name, *(u for u, _ in svc.extra_users)] if svc.bus_user else []
-    unit = UNITS[name]
+    unit = {**UNITS, **OPTIONAL_UNITS}[name]
     own = {f"/run/credentials/{unit}/{u}.password" for u in users}
     if name == "dashboard":
         own |= {f"/run/credentials/{unit}/{f}" for f in deploy_units.DASHBOARD_TLS}
