@@ -30,11 +30,25 @@ class Caller:
         return self.session is not None or self.bearer
 
 
+def client_of(request: Request) -> str:
+    """The failed-login limits' key: the peer's address (the dashboard serves directly, no proxy)."""
+    return request.client.host if request.client else "?"
+
+
 def caller_of(request: Request) -> Caller:
+    """Who sent the request. A Bearer token counts like a login attempt: a wrong one is a failure of
+    this client, and a client over its failure limit gets 429 whatever it sends."""
     dash = request.app.state.dash
     session = dash.sessions.read(request.cookies.get(COOKIE))
     auth = request.headers.get("authorization", "")
-    bearer = auth.lower().startswith("bearer ") and dash.sessions.check_password(auth[7:].strip())
+    bearer = False
+    if auth.lower().startswith("bearer "):
+        client = client_of(request)
+        if dash.limiter.blocked(client):
+            raise HTTPException(429, "too many failed logins from this address; try again in a minute")
+        bearer = dash.sessions.check_password(auth[7:].strip())
+        if not bearer:
+            dash.limiter.failed(client)
     return Caller(session, bearer)
 
 

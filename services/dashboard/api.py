@@ -11,10 +11,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from recorder import query
 
-from .access import Caller, api_reader, operator
+from .access import Caller, api_reader, client_of, operator
 from .auth import COOKIE
 from .controls import ControlUnavailable
-from .images import FORMATS, contained
+from .images import FORMATS, DecodeBusy, contained
 from .store import StoreUnavailable
 
 router = APIRouter()
@@ -184,7 +184,7 @@ def thumbnail(request: Request, capture_id: CaptureId, label: Label, _: Caller =
     "/api/captures/{capture_id}/{label}/image",
     tags=["images"],
     response_class=Response,
-    responses={**IMAGE, **NOT_FOUND, **NEEDS_LOGIN},
+    responses={**IMAGE, **NOT_FOUND, **NEEDS_LOGIN, 422: {"description": "cannot be decoded"}, 503: {}},
 )
 def image(
     request: Request,
@@ -196,7 +196,10 @@ def image(
     """The full image, decoded on the server from its .jxl (cached, least recently used out)."""
     data, path = _file(request, capture_id, label, "path", ".jxl")
     try:
-        body = request.app.state.dash.cache.get(path, data.get("pixel_format"), format)
+        size = (data.get("width"), data.get("height"))
+        body = request.app.state.dash.cache.get(path, data.get("pixel_format"), format, size)
+    except DecodeBusy as exc:
+        raise HTTPException(503, f"busy decoding other images: {exc}", headers={"Retry-After": "5"}) from None
     except (OSError, ValueError, RuntimeError) as exc:
         raise HTTPException(422, f"cannot decode {path.name}: {exc}") from None
     return Response(body, media_type=FORMATS[format], headers={"Cache-Control": "max-age=3600"})
@@ -254,10 +257,11 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
         request.headers.get("origin"), None, request.headers.get("host")
     ):
         raise HTTPException(403, "cross-origin login refused")
-    if dash.limiter.blocked():
-        raise HTTPException(429, "too many failed logins; try again in a minute")
+    client = client_of(request)
+    if dash.limiter.blocked(client):
+        raise HTTPException(429, "too many failed logins from this address; try again in a minute")
     if not dash.sessions.check_password(body.password):
-        dash.limiter.failed()
+        dash.limiter.failed(client)
         raise HTTPException(401, "wrong password")
     cookie, session = dash.sessions.issue()
     response.set_cookie(
@@ -266,15 +270,20 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
         max_age=dash.settings.session_max_age_s,
         httponly=True,
         samesite="strict",
-        secure=dash.settings.cookie_secure,
+        secure=dash.tls is not None,  # over TLS the cookie never goes out in clear
         path="/",
     )
     return {"user": session.user, "csrf": session.csrf}
 
 
 @router.post("/api/logout", tags=["login"])
-def logout(response: Response) -> dict[str, Any]:
-    response.delete_cookie(COOKIE, path="/")
+def logout(request: Request, response: Response) -> dict[str, Any]:
+    """End this session on the server (the cookie, kept or copied, no longer logs in) and drop the cookie."""
+    dash = request.app.state.dash
+    session = dash.sessions.read(request.cookies.get(COOKIE))
+    if session is not None:
+        dash.sessions.end(session)
+    response.delete_cookie(COOKIE, path="/", secure=dash.tls is not None, httponly=True, samesite="strict")
     return {"logged_in": False}
 
 

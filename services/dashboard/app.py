@@ -8,13 +8,16 @@ from typing import TYPE_CHECKING
 from urllib.parse import quote
 
 from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
+from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from fgc_common import __version__
 
 from .access import LoginRequired
+from .web_safety import security_headers
 
 if TYPE_CHECKING:
     from .service import Dashboard
@@ -33,6 +36,30 @@ def _fmt_ms(ms: int | None) -> str:
 templates.env.filters["ms"] = _fmt_ms
 
 
+class SecurityHeaders:
+    """Adds the CSP, X-Frame-Options, nosniff, Referrer-Policy (and HSTS over TLS) to every response,
+    error pages, redirects, static files and the Host refusal included."""
+
+    def __init__(self, app: ASGIApp, tls: bool):
+        self.app = app
+        self.tls = tls
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        extra = security_headers(scope.get("path", ""), self.tls)
+        names = {k for k, _ in extra}
+
+        async def with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                kept = [(k, v) for k, v in message.get("headers", []) if k.lower() not in names]
+                message = {**message, "headers": kept + extra}
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
+
+
 def create_app(dash: Dashboard) -> FastAPI:
     from . import api, pages, stream
 
@@ -41,12 +68,21 @@ def create_app(dash: Dashboard) -> FastAPI:
         version=__version__,
         description="Live status, coverage, captures, traces and controls of one fgc rig. "
         "Reads the bus and the recorder's store; steers only through control/set.",
+        docs_url=None,  # our own /docs below: Swagger UI without an inline script
+        redoc_url=None,
     )
     app.state.dash = dash
+    # SecurityHeaders, added last, is the outermost: its headers reach even the Host refusal
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=dash.allowed_hosts, www_redirect=False)
+    app.add_middleware(SecurityHeaders, tls=dash.tls is not None)
     app.mount("/static", StaticFiles(directory=HERE / "static"), name="static")
     app.include_router(api.router)
     app.include_router(stream.router)
     app.include_router(pages.router)
+
+    @app.get("/docs", include_in_schema=False, response_class=HTMLResponse)
+    def _docs(request: Request):
+        return templates.TemplateResponse(request, "docs.html", {})
 
     @app.exception_handler(LoginRequired)
     async def _login_first(request: Request, exc: LoginRequired):

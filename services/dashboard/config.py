@@ -17,9 +17,21 @@ log = logging.getLogger("fgc.dashboard.config")
 
 class DashboardSettings(Section):
     host: str = Field(
-        "127.0.0.1", description="address to listen on; anything but loopback needs a login for every page"
+        "127.0.0.1",
+        description="address to listen on; anything but loopback needs TLS and a login for every page",
     )
-    port: int = Field(8080, ge=0, le=65535, description="HTTP port (0 = any free port, logged at start)")
+    port: int = Field(8080, ge=0, le=65535, description="HTTP(S) port (0 = any free port, logged at start)")
+    tls_cert: str = Field(
+        "",
+        description="server certificate (PEM, chain first) to serve HTTPS with; '' = beyond loopback the one "
+        "`make certs` made, <[mosquitto] tls_dir>/server.crt; on loopback '' = plain HTTP",
+    )
+    tls_key: str = Field("", description="its private key; '' = beside tls_cert, server.key")
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="Host header values served (DNS rebinding guard; '*.example.org' allowed); "
+        "[] = loopback names, the bind address and, bound to every address, this machine's names",
+    )
     control_username: str = Field(
         "dashboard_control",
         pattern=r"^[A-Za-z0-9_-]{1,64}$",
@@ -33,7 +45,6 @@ class DashboardSettings(Section):
         True, description="read-only pages need no login while the dashboard listens on loopback only"
     )
     session_max_age_s: int = Field(12 * 3600, ge=60, le=30 * 86400, description="how long a login lasts")
-    cookie_secure: bool = Field(False, description="mark the session cookie Secure (behind a TLS proxy)")
     db_path: str = Field("", description="the recorder's event database, opened read-only; '' = [recorder] db_path")
     output_dir: str = Field("", description="where the images are; '' = [encoder_worker] output_dir")
     spool_dir: str = Field("", description="the frame spool whose use is shown; '' = [encoder_worker] spool_dir")
@@ -44,6 +55,14 @@ class DashboardSettings(Section):
     disk_poll_s: float = Field(5.0, gt=0, le=3600, description="how often disk free space and spool use are measured")
     stream_period_s: float = Field(
         1.0, gt=0, le=60, description="how often the overview's event stream sends a snapshot"
+    )
+    max_streams: int = Field(16, ge=1, le=1000, description="open event streams at most; one more is refused (503)")
+    max_connections: int = Field(
+        64, ge=4, le=10_000, description="concurrent HTTP connections and requests at most (uvicorn limit_concurrency)"
+    )
+    decode_concurrency: int = Field(2, ge=1, le=64, description="full images decoded from JPEG XL at the same time")
+    max_image_pixels: int = Field(
+        64_000_000, ge=1, le=1_000_000_000, description="a larger image (width x height) is never decoded"
     )
 
 

@@ -7,13 +7,15 @@ from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import HTMLResponse
+from markupsafe import Markup
 
 from recorder import query
 
 from .access import Caller, caller_of, page_reader
-from .api import dumps, parse_ms
+from .api import parse_ms
 from .app import templates
 from .store import StoreUnavailable
+from .web_safety import local_target, script_json
 
 router = APIRouter(include_in_schema=False)
 PAGE_SIZE = 20
@@ -36,7 +38,8 @@ def render(request: Request, name: str, caller: Caller | None, status: int = 200
 @router.get("/", response_class=HTMLResponse)
 def overview(request: Request, caller: Caller = Depends(page_reader)):
     snap = request.app.state.dash.snapshot()
-    return render(request, "overview.html", caller, snapshot_json=dumps(snap), snap=snap)
+    # Markup: already escaped for the <script> data block (no "<" left to end it), not for HTML text
+    return render(request, "overview.html", caller, snapshot_json=Markup(script_json(snap)), snap=snap)
 
 
 @router.get("/coverage", response_class=HTMLResponse)
@@ -137,7 +140,7 @@ def controls(request: Request, caller: Caller = Depends(page_reader)):
 
 @router.get("/login", response_class=HTMLResponse)
 def login(request: Request, next: Annotated[str, Query(max_length=256)] = "/"):
-    target = next if next.startswith("/") and not next.startswith("//") else "/"
+    target = local_target(next)
     return render(
         request,
         "login.html",

@@ -17,7 +17,7 @@ from fgc_common.bus import Bus, BusOptions, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import BrokerSettings, ServiceConfig, load_config
 from fgc_common.registry import EventType, rig_filter
-from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel
 
 from .auth import LoginLimiter, Sessions, load_or_create_password
 from .config import DashboardSettings, Paths, is_loopback, resolve_paths
@@ -26,6 +26,7 @@ from .disk import disk_report
 from .images import ImageCache
 from .metrics import Metrics
 from .readmodel import RigState
+from .serving import allowed_hosts, resolve_tls
 from .store import StoreReader, StoreUnavailable
 
 log = logging.getLogger("fgc.dashboard.service")
@@ -79,9 +80,14 @@ class Dashboard:
         self.state = RigState(self.rig, paths.grid, history_s=s.history_s, pending_s=self._pending_s())
         self.lock = threading.Lock()
         self.store = StoreReader(paths.db_path)
-        self.cache = ImageCache(s.image_cache_items, s.image_cache_mb * 1024 * 1024)
+        self.cache = ImageCache(
+            s.image_cache_items, s.image_cache_mb * 1024 * 1024, s.decode_concurrency, s.max_image_pixels
+        )
         self.metrics = Metrics()
         self.reads_open = s.open_reads_on_loopback and is_loopback(s.host)
+        self.tls = resolve_tls(cfg)  # ConfigError (exit 2): beyond loopback without a TLS pair
+        self.allowed_hosts = allowed_hosts(s, self.tls)
+        self.streams = StreamSlots(s.max_streams)
         self.sessions: Sessions | None = None
         self.limiter = LoginLimiter(time.monotonic)
         self.recent_files: OrderedDict[tuple[str, str], dict[str, Any]] = OrderedDict()
@@ -128,12 +134,17 @@ class Dashboard:
             access_log=False,
             timeout_graceful_shutdown=int(SHUTDOWN_S),
             lifespan="off",
+            limit_concurrency=self.settings.max_connections,  # beyond: 503, not another thread and socket
+            ssl_certfile=str(self.tls.cert) if self.tls else None,
+            ssl_keyfile=str(self.tls.key) if self.tls else None,
+            server_header=False,
         )
         logging.getLogger("uvicorn.error").addFilter(_drop_color_message)
         self._server = uvicorn.Server(config)
         self._spawn("dashboard-http", lambda: self._server.run(sockets=[sock]))
         log.info(
-            "dashboard on http://%s:%d/ (reads %s; viewer %s, controls as %s; store %s; images %s)",
+            "dashboard on %s://%s:%d/ (reads %s; viewer %s, controls as %s; store %s; images %s)",
+            "https" if self.tls else "http",
             self.settings.host,
             self.port,
             "open on loopback" if self.reads_open else "need a login",
@@ -191,6 +202,9 @@ class Dashboard:
     def _on_raw(self, msg: RawMessage) -> None:
         try:
             env = self.bus.schemas.parse(bytes(msg.payload), MAX_PAYLOAD_BYTES)
+            # as every consumer: the right topic for its type, and no retained copy of a type never
+            # retained (a retained fgc.error planted once would otherwise be shown to every visitor)
+            check_channel(env, msg.topic, bool(msg.retain), self.rig)
         except InvalidMessage as exc:
             with self.lock:
                 self.state.rejected(msg.topic, exc.code, str(exc), unix_ms())
@@ -241,6 +255,26 @@ class Dashboard:
             "store": store_ok,
             "store_detail": store_detail,
         }
+
+
+class StreamSlots:
+    """At most `limit` open event streams: each builds a snapshot under the lock the bus thread takes."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self.open = 0
+        self._lock = threading.Lock()
+
+    def take(self) -> bool:
+        with self._lock:
+            if self.open >= self.limit:
+                return False
+            self.open += 1
+            return True
+
+    def give(self) -> None:
+        with self._lock:
+            self.open = max(0, self.open - 1)
 
 
 def build(cfg: ServiceConfig[DashboardSettings], bus: Bus | None = None) -> Dashboard:

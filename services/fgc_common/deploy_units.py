@@ -243,6 +243,8 @@ def render_unit(svc: registry.Service) -> str:
         body += [
             "# its operator login password, written on first start where only it can write",
             "Environment=FGC_DASHBOARD__LOGIN_PASSWORD_FILE=%S/fgc/dashboard/login.password",
+            "# HTTPS with the rig's server certificate (the broker's, renewed at its start): the login never in clear",
+            *(f"Environment=FGC_DASHBOARD__TLS_{k}=%d/{f}" for k, f in zip(("CERT", "KEY"), DASHBOARD_TLS)),
         ]
     if svc.name == "uplink":
         body += [

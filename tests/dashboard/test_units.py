@@ -18,6 +18,7 @@ from dashboard.auth import MAX_FAILURES, LoginLimiter, Sessions, load_or_create_
 from dashboard.config import DashboardSettings, is_loopback, resolve_paths
 from dashboard.images import ImageCache, contained, render
 from dashboard.trace import build_trace
+from dashboard.web_safety import jxl_size, local_target, script_json
 from fgc_common.config import load_config
 from recorder.query import StoredEvent
 from tests.dashboard.events import Sequence
@@ -29,8 +30,9 @@ REPO = Path(__file__).resolve().parents[2]
 def test_the_password_file_is_created_once_with_mode_0600_and_then_read(tmp_path, caplog):
     path = tmp_path / "credentials" / "dashboard_login.password"
     first = load_or_create_password(path)
-    assert stat.S_IMODE(path.stat().st_mode) == 0o600 and len(first) >= 20
-    assert str(path) in caplog.text and first in caplog.text  # printed once, with its path
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600 and len(first) >= 40  # 256 random bits
+    assert str(path) in caplog.text  # where to read it: the path, never the password itself
+    assert first not in caplog.text and first[:12] not in caplog.text
     caplog.clear()
     assert load_or_create_password(path) == first and first not in caplog.text
     path.write_text("short\n")
@@ -47,6 +49,15 @@ def test_sessions_are_signed_expire_and_die_with_a_new_password():
     assert Sessions("another password!", 60).read(cookie) is None
     assert Sessions("correct horse battery", max_age_s=-1).read(cookie) is None  # expired
     assert s.check_password("correct horse battery") and not s.check_password("correct horse")
+
+
+def test_a_session_ended_on_the_server_no_longer_logs_in_with_its_cookie():
+    s = Sessions("correct horse battery", max_age_s=60)
+    cookie, session = s.issue()
+    other, _ = s.issue()
+    s.end(session)
+    assert s.read(cookie) is None and s.read(other) is not None  # the copied cookie is dead, not the other
+    assert Sessions("correct horse battery", 60).read(other) is None  # a restart ends every session
 
 
 @pytest.mark.parametrize(
@@ -66,15 +77,66 @@ def test_same_origin(origin, referer, host, ok):
     assert same_origin(origin, referer, host) is ok
 
 
-def test_failed_logins_are_limited_for_a_window():
+def test_failed_logins_are_limited_for_a_window_per_client():
     now = [0.0]
     lim = LoginLimiter(lambda: now[0])
     for _ in range(MAX_FAILURES):
-        assert not lim.blocked()
-        lim.failed()
-    assert lim.blocked()
+        assert not lim.blocked("10.0.0.66")
+        lim.failed("10.0.0.66")
+    assert lim.blocked("10.0.0.66")
+    assert not lim.blocked("10.0.0.5")  # the operator's laptop is not locked out by another machine
     now[0] = 61.0
-    assert not lim.blocked()
+    assert not lim.blocked("10.0.0.66")
+
+
+@pytest.mark.parametrize(
+    ("target", "where"),
+    [
+        ("/controls", "/controls"),
+        ("/captures?camera=cam1", "/captures?camera=cam1"),
+        ("//evil.com", "/"),
+        ("/\\evil.com", "/"),
+        ("/\\/evil.com", "/"),
+        ("\\\\evil.com", "/"),
+        ("https://evil.com/", "/"),
+        ("javascript:alert(1)", "/"),
+        ("/\t/evil.com", "/"),
+        ("/\n/evil.com", "/"),
+        ("", "/"),
+        (None, "/"),
+    ],
+)
+def test_after_login_only_a_path_of_this_site(target, where):
+    assert local_target(target) == where
+
+
+def test_json_in_a_script_block_cannot_end_it_and_parses_back_the_same():
+    value = {"m": "</script><script>alert(1)</script>", "c": "<!-- & -->", "s": "a\u2028b\u2029c", "ok": [1, 2.5]}
+    text = script_json(value)
+    assert not any(ch in text for ch in "<>&\u2028\u2029")
+    assert json.loads(text) == value
+
+
+@pytest.mark.parametrize("shape", [(24, 32), (240, 320), (1, 1), (777, 1333), (2048, 16), (480, 640, 3)])
+def test_the_jxl_size_is_read_from_the_header(shape):
+    img = np.zeros(shape, np.uint8)
+    for kw in ({"lossless": True}, {"level": 80}):
+        assert jxl_size(bytes(imagecodecs.jpegxl_encode(img, **kw))) == (shape[1], shape[0])
+
+
+def test_an_image_that_disagrees_with_its_event_or_is_too_large_is_never_decoded(tmp_path):
+    from dashboard.images import check_size
+
+    p = tmp_path / "1.jxl"
+    p.write_bytes(imagecodecs.jpegxl_encode(np.zeros((32, 24), np.uint8), lossless=True))
+    cache = ImageCache(4, 10**6, decode_slots=1, max_pixels=1000)
+    assert cache.get(p, "Mono8", "png", (24, 32))  # 768 pixels, as its event says
+    with pytest.raises(ValueError, match="its stored event says 4000x3000"):
+        cache.get(p, "Mono8", "jpeg", (4000, 3000))
+    with pytest.raises(ValueError, match="exceeds the 100 pixels"):
+        check_size(p.read_bytes(), (24, 32), 100)
+    with pytest.raises(ValueError, match="not a JPEG XL"):
+        check_size(b"GIF89a", None, 100)
 
 
 # ---- files --------------------------------------------------------------------------------------------
@@ -238,21 +300,61 @@ def _dashboard(tmp_path, **table):
     from dashboard.service import build
 
     p = tmp_path / "rig.toml"
-    lines = [
-        f"{k} = {v!r}".replace("'", '"').replace("False", "false").replace("True", "true") for k, v in table.items()
-    ]
-    p.write_text("[dashboard]\n" + "\n".join(lines) + "\n")
+    tls_dir = table.pop("mosquitto_tls_dir", None)
+    lines = [json_toml(k, v) for k, v in table.items()]
+    text = "[dashboard]\n" + "\n".join(lines) + "\n"
+    if tls_dir:
+        text += f"[mosquitto]\n{json_toml('tls_dir', tls_dir)}\n"
+    p.write_text(text)
     return build(load_config("dashboard", DashboardSettings, p))
 
 
-def test_bound_to_another_address_every_page_and_read_needs_the_login(tmp_path):
+def json_toml(key: str, value) -> str:
+    """key = value as TOML (for the strings, numbers and booleans these tests set, JSON's literals fit)."""
+    return f"{key} = {json.dumps(value)}"
+
+
+@pytest.fixture(scope="module")
+def test_ca(tmp_path_factory) -> Path:
+    """A CA and a server certificate for rig, localhost and 127.0.0.1 (deploy/mosquitto/certs.sh, as make certs)."""
+    import subprocess
+
+    from fgc_common.provision import CERTS_SCRIPT
+
+    where = tmp_path_factory.mktemp("tls")
+    subprocess.run(["bash", str(CERTS_SCRIPT), "server", str(where), "rig", "localhost", "127.0.0.1"], check=True)
+    return where
+
+
+def test_beyond_loopback_without_a_tls_pair_the_dashboard_refuses_to_start(tmp_path):
+    from fgc_common.config import ConfigError
+
+    empty = tmp_path / "no-tls"
+    for table in (
+        {"host": "0.0.0.0"},
+        {"host": "192.168.1.10"},
+        {"host": "0.0.0.0", "tls_cert": str(empty / "server.crt")},
+    ):
+        with pytest.raises(ConfigError, match=r"serves only HTTPS.*does not exist"):
+            _dashboard(tmp_path, login_password_file=str(tmp_path / "pw"), **table, mosquitto_tls_dir=str(empty))
+    (tmp_path / "bad.crt").write_text("not a certificate")
+    (tmp_path / "bad.key").write_text("not a key")
+    with pytest.raises(ConfigError, match="cannot use the TLS pair"):
+        _dashboard(tmp_path, host="0.0.0.0", tls_cert=str(tmp_path / "bad.crt"), tls_key=str(tmp_path / "bad.key"))
+    assert _dashboard(tmp_path, host="127.0.0.1", mosquitto_tls_dir=str(empty)).tls is None  # loopback: HTTP
+
+
+def test_bound_to_another_address_every_page_and_read_needs_the_login(tmp_path, test_ca):
     from dashboard.app import create_app
     from dashboard.auth import Sessions
 
-    dash = _dashboard(tmp_path, host="0.0.0.0", login_password_file=str(tmp_path / "pw"))
-    assert dash.reads_open is False
+    dash = _dashboard(
+        tmp_path, host="0.0.0.0", login_password_file=str(tmp_path / "pw"), mosquitto_tls_dir=str(test_ca)
+    )
+    assert dash.reads_open is False and dash.tls is not None and dash.tls.cert == test_ca / "server.crt"
+    assert {"rig", "localhost", "127.0.0.1"} <= set(dash.allowed_hosts)  # the certificate's names
     dash.sessions = Sessions("a long password", 60)
-    with TestClient(create_app(dash), base_url="http://rig:8080") as c:
+    with TestClient(create_app(dash), base_url="https://rig:8080") as c:
         assert c.get("/api/state").status_code == 401
         assert c.get("/api/captures").status_code == 401
         assert c.get("/metrics").status_code == 401
@@ -270,7 +372,50 @@ def test_bound_to_another_address_every_page_and_read_needs_the_login(tmp_path):
         assert login.status_code == 200 and login.json()["csrf"]
         cookie = login.headers["set-cookie"].lower()
         assert "httponly" in cookie and "samesite=strict" in cookie and "path=/" in cookie
+        assert "secure" in cookie  # served over TLS: the cookie never goes out in clear
         assert c.get("/api/state").status_code == 200 and c.get("/").status_code == 200  # the cookie now
+
+
+def test_every_response_carries_the_security_headers_and_a_foreign_host_is_refused(tmp_path, test_ca):
+    from dashboard.app import create_app
+    from dashboard.auth import Sessions
+
+    dash = _dashboard(
+        tmp_path, host="0.0.0.0", login_password_file=str(tmp_path / "pw"), mosquitto_tls_dir=str(test_ca)
+    )
+    dash.sessions = Sessions("a long password", 60)
+    with TestClient(create_app(dash), base_url="https://rig:8080") as c:
+        for path in ("/login", "/", "/api/state", "/static/app.js", "/nope", "/healthz", "/openapi.json"):
+            r = c.get(path, follow_redirects=False)
+            h, csp = r.headers, r.headers["content-security-policy"]
+            assert "script-src 'self'" in csp and "unsafe-inline" not in csp and "frame-ancestors 'none'" in csp, path
+            assert h["x-frame-options"] == "DENY" and h["x-content-type-options"] == "nosniff", path
+            assert h["referrer-policy"] == "no-referrer" and h["strict-transport-security"], path
+        refused = c.get("/login", headers={"Host": "attacker.example"})  # a rebound DNS name
+        assert refused.status_code == 400 and refused.headers["x-frame-options"] == "DENY"
+        r = c.get("/login", params={"next": "/\\evil.com"})
+        assert 'data-next="/"' in r.text
+
+
+def test_wrong_bearer_tokens_count_as_failed_logins_of_that_client_only(tmp_path, test_ca):
+    from dashboard.app import create_app
+    from dashboard.auth import Sessions
+
+    dash = _dashboard(
+        tmp_path, host="0.0.0.0", login_password_file=str(tmp_path / "pw"), mosquitto_tls_dir=str(test_ca)
+    )
+    dash.sessions = Sessions("a long password", 60)
+    app = create_app(dash)
+    guesser = TestClient(app, base_url="https://rig:8080", client=("10.0.0.66", 40000))
+    operator = TestClient(app, base_url="https://rig:8080", client=("10.0.0.5", 40000))
+    with guesser, operator:
+        for i in range(MAX_FAILURES):
+            assert guesser.get("/api/state", headers={"Authorization": f"Bearer guess{i}"}).status_code == 401
+        right = {"Authorization": "Bearer a long password"}
+        assert guesser.get("/api/state", headers=right).status_code == 429  # the right one too, now
+        assert guesser.post("/api/login", json={"password": "a long password"}).status_code == 429
+        assert operator.get("/api/state", headers=right).status_code == 200  # another client: not locked out
+        assert operator.post("/api/login", json={"password": "a long password"}).status_code == 200
 
 
 def test_a_taken_port_fails_the_start_with_a_clear_message(tmp_path):
