@@ -52,9 +52,12 @@ def write_config(tmp: Path, broker: Broker, **overrides: Any) -> Path:
     return path
 
 
+IMAGE_W, IMAGE_H = 24, 32
+
+
 def write_image(path: Path, seed: int) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    img = ((np.arange(32 * 24).reshape(32, 24) + seed * 7) % 256).astype(np.uint8)
+    img = ((np.arange(IMAGE_H * IMAGE_W).reshape(IMAGE_H, IMAGE_W) + seed * 7) % 256).astype(np.uint8)
     path.write_bytes(imagecodecs.jpegxl_encode(img, lossless=True))
     Path(str(path).replace(".jxl", ".thumb.jpg")).write_bytes(imagecodecs.jpeg8_encode(img))
 
@@ -84,6 +87,9 @@ def record_sequence(probe: Probe, out: Path, outside: Path) -> Recorded:
         for lb in LABELS if i != 7 else LABELS[:3]:
             write_image(out / lb / f"{t}.jxl", i)
         ids.append(cid)
+    for _, env, _, _ in seq.events:  # the stored events say the size write_image writes
+        if env["type"] == "fgc.image.stored.v1":
+            env["data"].update(width=IMAGE_W, height=IMAGE_H)
     outside.mkdir(parents=True, exist_ok=True)
     write_image(outside / "secret.jxl", 99)
     (out / "cam0").mkdir(parents=True, exist_ok=True)
