@@ -159,7 +159,7 @@ def planted(tmp_path_factory) -> Iterator[Planted]:
             return (
                 cams.get("cam0", {}).get("model") == texts["model"]
                 and any(e.get("message") == texts["live error"] for e in s["errors"])
-                and s["rejected"]["count"] >= 2  # the markup topic and the retained error copy
+                and s["rejected"]["count"] >= 1  # the markup topic
             )
 
         wait_until(arrived, 30, "the planted events in the dashboard's state")
@@ -184,7 +184,7 @@ def browser(planted):
 WATCH = """
 window.__xss = [];
 window.__csp = [];
-document.addEventListener('securitypolicyviolation', (e) => window.__csp.push(e.violatedDirective + ' ' + e.blockedURI));
+document.addEventListener('securitypolicyviolation', (e) => window.__csp.push(e.violatedDirective));
 """
 
 
@@ -219,7 +219,9 @@ def _nothing_ran(w: Watched, where: str) -> None:
 def test_the_overview_shows_every_planted_text_literally_and_runs_none(planted, watched):
     page = watched.page
     page.goto(planted.url + "/")
-    page.wait_for_function("() => document.querySelector('#live-dot').classList.contains('on')")  # a live snapshot
+    # a live snapshot rendered (or a planted script ran, which the next line reports)
+    page.wait_for_function("() => window.__xss.length || document.querySelector('#live-dot').classList.contains('on')")
+    _nothing_ran(watched, "/")
     page.wait_for_selector('.camera[data-label="cam0"]')
     errors = page.text_content("#errors")
     assert planted.texts["live error"] in errors and planted.texts["seeded error"] in errors
@@ -279,7 +281,7 @@ def test_the_csp_stops_an_inline_script_even_if_one_got_in(planted, watched):
 def test_a_retained_error_copy_is_refused_not_shown(planted):
     s = httpx.get(planted.url + "/api/state", timeout=5).json()
     assert all(e.get("message") != planted.retained_error for e in s["errors"])
-    assert s["rejected"]["count"] >= 2
+    assert s["rejected"]["count"] >= 2  # the markup topic and the retained error copy
     headers = httpx.get(planted.url + "/").headers
     assert "script-src 'self'" in headers["content-security-policy"]
     assert "unsafe-inline" not in headers["content-security-policy"]
