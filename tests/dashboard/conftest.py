@@ -28,6 +28,7 @@ from tests.harness.wait import wait_until
 
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
 N_CAPTURES = 45
+MAX_STREAMS = 3  # open event streams (the cap test opens one more)
 YAW_LIMITS = [-150.0, 150.0]  # a heading of 200 has no yaw inside: the scheduler rejects it
 
 
@@ -143,6 +144,7 @@ def running(tmp_path_factory) -> Iterator[Running]:
         broker,
         scheduler={"yaw_limits_deg": YAW_LIMITS, "restore_wait_s": 0.5, "active": False},
         motor_gateway={"yaw": {"min_deg": YAW_LIMITS[0], "max_deg": YAW_LIMITS[1]}},
+        dashboard={"max_streams": MAX_STREAMS},
     )
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.pop("FGC_CONFIG", None)

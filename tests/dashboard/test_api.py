@@ -7,7 +7,7 @@ import json
 import pytest
 
 from fgc_common.clock import unix_ms
-from tests.dashboard.conftest import LABELS, N_CAPTURES
+from tests.dashboard.conftest import IMAGE_H, IMAGE_W, LABELS, MAX_STREAMS, N_CAPTURES
 from tests.dashboard.events import Sequence
 from tests.harness.wait import wait_until
 
@@ -217,3 +217,61 @@ def test_invalid_bus_messages_are_counted_not_answered_with_errors_of_its_own(ru
     assert [c["label"] for c in snap["cameras"] if c["online"]] == LABELS  # nothing taken from them
     ours = [m for m in running.probe.of_type("fgc.error.v1") if m.json["source"] == "fgc/rig1/dashboard"]
     assert ours == []
+
+
+# ---- hardening (issue 17) ---------------------------------------------------------------------------
+def test_logout_ends_the_session_on_the_server_a_kept_cookie_no_longer_works(running):
+    with running.client() as c:
+        csrf = running.login(c)
+        kept = c.cookies.get("fgc_session")
+        assert c.get("/api/session").json()["logged_in"] is True
+        assert c.post("/api/logout").json() == {"logged_in": False}
+    with running.client() as thief:  # the cookie as it was before the logout, copied
+        thief.cookies.set("fgc_session", kept)
+        assert thief.get("/api/session").json()["logged_in"] is False
+        h = {"Origin": running.url, "X-CSRF-Token": csrf}
+        assert thief.post("/api/control/pause", headers=h).status_code == 401
+
+
+def test_event_streams_beyond_the_cap_are_refused_and_a_closed_one_frees_its_slot(running):
+    with running.client() as c:
+        opened = []
+        try:
+            for _ in range(MAX_STREAMS):
+                ctx = c.stream("GET", "/api/stream")
+                r = ctx.__enter__()
+                opened.append(ctx)
+                assert r.status_code == 200
+            over = c.get("/api/tail/stream")
+            assert over.status_code == 503 and "too many open event streams" in over.json()["detail"]
+        finally:
+            for ctx in opened[1:]:
+                ctx.__exit__(None, None, None)
+        first = opened[0]
+        first.__exit__(None, None, None)
+
+        def accepted() -> bool:
+            with c.stream("GET", "/api/tail/stream") as r:
+                return r.status_code == 200
+
+        wait_until(accepted, 15, "a stream accepted once the others closed")
+
+
+def test_an_image_whose_header_disagrees_with_its_stored_event_is_never_decoded(running):
+    cid = running.recorded.capture_ids[-2]
+    real = running.dash.stored_file(cid, "cam1")  # the stored event's data
+    assert (real["width"], real["height"]) == (IMAGE_W, IMAGE_H)
+    forged = {**real, "capture_id": "forged-size", "width": 40_000, "height": 40_000}  # the same file
+    running.probe.send(f"fgc/rig1/image/{forged['label']}/stored", "fgc.image.stored.v1", forged)
+    wait_until(lambda: running.dash.stored_file("forged-size", forged["label"]), 10, "the forged stored event")
+    with running.client() as c:
+        r = c.get(f"/api/captures/forged-size/{forged['label']}/image", params={"format": "png"})
+        assert r.status_code == 422 and "its stored event says 40000x40000" in r.json()["detail"]
+        ok = c.get(f"/api/captures/{cid}/{real['label']}/image", params={"format": "png"})
+        assert ok.status_code == 200  # the same file, as its own event describes it
+
+
+def test_a_request_for_another_host_name_is_refused(running):
+    with running.client() as c:
+        assert c.get("/api/state", headers={"Host": "rebound.attacker.example"}).status_code == 400
+        assert c.get("/api/state", headers={"Host": "localhost"}).status_code == 200
