@@ -180,16 +180,29 @@ class Dashboard:
         except StoreUnavailable as exc:
             log.info("no history to show yet: %s", exc)
             return
+        # checked again as on the bus: a store written by an older recorder may hold what is refused now
+        past_envs = [e for e in map(self._checked, past) if e is not None]
+        error_envs = [(e, ev.time_ms) for ev in errors if (e := self._checked(ev)) is not None]
         with self.lock:
-            for ev in past:
-                self.state.seed(ev.envelope)
-                if ev.type == T.IMAGE_STORED:
-                    self._remember_file(ev.data)
-            for ev in errors:
-                self.state.seed_error(ev.data, ev.time_ms)
+            for env in past_envs:
+                self.state.seed(env)
+                if env["type"] == T.IMAGE_STORED:
+                    self._remember_file(env["data"])
+            for env, at_ms in error_envs:
+                self.state.seed_error(env["data"], at_ms)
             for g in reversed(gaps):
                 self.state.seed_gap(g)
         log.info("seeded from the store: %d capture events, %d errors, %d gaps", len(past), len(errors), len(gaps))
+
+    def _checked(self, ev: Any) -> dict[str, Any] | None:
+        """A stored event's envelope if it passes the checks every bus message passes, else None."""
+        try:
+            env = self.bus.schemas.parse(ev.payload, MAX_PAYLOAD_BYTES)
+            check_channel(env, ev.topic, bool(ev.retained), self.rig)
+        except InvalidMessage as exc:
+            log.warning("not shown from the store: event %s on %s: %s", ev.id, ev.topic[:200], exc)
+            return None
+        return env
 
     def _poll_disk(self) -> None:
         while not self.stopping.is_set():

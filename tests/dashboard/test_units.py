@@ -444,3 +444,29 @@ def test_two_connections_with_their_own_client_ids(tmp_path):
     assert dash.bus.client_id == "fgc-rig1-dashboard" and dash.bus.options.announce
     assert dash.control_bus.client_id == "fgc-rig1-dashboard-control" and not dash.control_bus.options.announce
     assert dash.control_bus.broker.username == "ops_ctl" and dash.viewer_user == "dashboard"
+
+
+def test_events_seeded_from_the_store_pass_the_same_checks_as_the_bus(tmp_path):
+    """A store written by an older recorder may hold a retained fgc.error copy or an event on a wrong
+    topic: seeding shows neither."""
+    from dataclasses import replace
+
+    from fgc_common.schemas import store as schema_store
+    from recorder.classify import EventRow, Received, classify
+    from recorder.store import EventStore
+
+    seq = Sequence()
+    rows = []
+    for i, msg in enumerate(("a live error", "a retained copy", "on another topic")):
+        env = seq.after(10).error("scheduler", "input.invalid_data", msg)
+        row = classify(Received("fgc/rig1/error", json.dumps(env).encode(), False, seq.now), schema_store(), "rig1")
+        assert isinstance(row, EventRow)
+        rows.append(row if i == 0 else replace(row, retained=True) if i == 1 else replace(row, topic="fgc/rig1/x"))
+    db = EventStore(tmp_path / "events.sqlite", "NORMAL")
+    db.open()
+    with db.transaction():
+        db.insert_events(rows)
+    db.close()
+    dash = _dashboard(tmp_path, db_path=str(tmp_path / "events.sqlite"), login_password_file=str(tmp_path / "pw"))
+    dash._seed()
+    assert [e["message"] for e in dash.snapshot()["errors"]] == ["a live error"]
