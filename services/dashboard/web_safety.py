@@ -18,7 +18,7 @@ CSP = (
 # FastAPI's /docs (Swagger UI) loads its bundle from a CDN; its start-up code is /static/swagger-init.js
 DOCS_CSP = (
     "default-src 'self'; script-src 'self' https://cdn.jsdelivr.net; style-src 'self' https://cdn.jsdelivr.net; "
-    "img-src 'self' data: https://fastapi.tiangolo.com; connect-src 'self'; object-src 'none'; base-uri 'none'; "
+    "img-src 'self' data:; connect-src 'self'; object-src 'none'; base-uri 'none'; "
     "form-action 'self'; frame-ancestors 'none'"
 )
 HEADERS: tuple[tuple[str, str], ...] = (
