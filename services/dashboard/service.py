@@ -17,7 +17,7 @@ from fgc_common.bus import Bus, BusOptions, Event, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import BrokerSettings, ServiceConfig, load_config
 from fgc_common.registry import EventType, rig_filter
-from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage
+from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage, check_channel
 
 from .auth import LoginLimiter, Sessions, load_or_create_password
 from .config import DashboardSettings, Paths, is_loopback, resolve_paths
@@ -26,6 +26,7 @@ from .disk import disk_report
 from .images import ImageCache
 from .metrics import Metrics
 from .readmodel import RigState
+from .serving import allowed_hosts, resolve_tls
 from .store import StoreReader, StoreUnavailable
 
 log = logging.getLogger("fgc.dashboard.service")
@@ -79,9 +80,14 @@ class Dashboard:
         self.state = RigState(self.rig, paths.grid, history_s=s.history_s, pending_s=self._pending_s())
         self.lock = threading.Lock()
         self.store = StoreReader(paths.db_path)
-        self.cache = ImageCache(s.image_cache_items, s.image_cache_mb * 1024 * 1024)
+        self.cache = ImageCache(
+            s.image_cache_items, s.image_cache_mb * 1024 * 1024, s.decode_concurrency, s.max_image_pixels
+        )
         self.metrics = Metrics()
         self.reads_open = s.open_reads_on_loopback and is_loopback(s.host)
+        self.tls = resolve_tls(cfg)  # ConfigError (exit 2): beyond loopback without a TLS pair
+        self.allowed_hosts = allowed_hosts(s, self.tls)
+        self.streams = StreamSlots(s.max_streams)
         self.sessions: Sessions | None = None
         self.limiter = LoginLimiter(time.monotonic)
         self.recent_files: OrderedDict[tuple[str, str], dict[str, Any]] = OrderedDict()
@@ -128,12 +134,17 @@ class Dashboard:
             access_log=False,
             timeout_graceful_shutdown=int(SHUTDOWN_S),
             lifespan="off",
+            limit_concurrency=self.settings.max_connections,  # beyond: 503, not another thread and socket
+            ssl_certfile=str(self.tls.cert) if self.tls else None,
+            ssl_keyfile=str(self.tls.key) if self.tls else None,
+            server_header=False,
         )
         logging.getLogger("uvicorn.error").addFilter(_drop_color_message)
         self._server = uvicorn.Server(config)
         self._spawn("dashboard-http", lambda: self._server.run(sockets=[sock]))
         log.info(
-            "dashboard on http://%s:%d/ (reads %s; viewer %s, controls as %s; store %s; images %s)",
+            "dashboard on %s://%s:%d/ (reads %s; viewer %s, controls as %s; store %s; images %s)",
+            "https" if self.tls else "http",
             self.settings.host,
             self.port,
             "open on loopback" if self.reads_open else "need a login",
@@ -169,16 +180,29 @@ class Dashboard:
         except StoreUnavailable as exc:
             log.info("no history to show yet: %s", exc)
             return
+        # checked again as on the bus: a store written by an older recorder may hold what is refused now
+        past_envs = [e for e in map(self._checked, past) if e is not None]
+        error_envs = [(e, ev.time_ms) for ev in errors if (e := self._checked(ev)) is not None]
         with self.lock:
-            for ev in past:
-                self.state.seed(ev.envelope)
-                if ev.type == T.IMAGE_STORED:
-                    self._remember_file(ev.data)
-            for ev in errors:
-                self.state.seed_error(ev.data, ev.time_ms)
+            for env in past_envs:
+                self.state.seed(env)
+                if env["type"] == T.IMAGE_STORED:
+                    self._remember_file(env["data"])
+            for env, at_ms in error_envs:
+                self.state.seed_error(env["data"], at_ms)
             for g in reversed(gaps):
                 self.state.seed_gap(g)
         log.info("seeded from the store: %d capture events, %d errors, %d gaps", len(past), len(errors), len(gaps))
+
+    def _checked(self, ev: Any) -> dict[str, Any] | None:
+        """A stored event's envelope if it passes the checks every bus message passes, else None."""
+        try:
+            env = self.bus.schemas.parse(ev.payload, MAX_PAYLOAD_BYTES)
+            check_channel(env, ev.topic, bool(ev.retained), self.rig)
+        except InvalidMessage as exc:
+            log.warning("not shown from the store: event %s on %s: %s", ev.id, ev.topic[:200], exc)
+            return None
+        return env
 
     def _poll_disk(self) -> None:
         while not self.stopping.is_set():
@@ -191,6 +215,9 @@ class Dashboard:
     def _on_raw(self, msg: RawMessage) -> None:
         try:
             env = self.bus.schemas.parse(bytes(msg.payload), MAX_PAYLOAD_BYTES)
+            # as every consumer: the right topic for its type, and no retained copy of a type never
+            # retained (a retained fgc.error planted once would otherwise be shown to every visitor)
+            check_channel(env, msg.topic, bool(msg.retain), self.rig)
         except InvalidMessage as exc:
             with self.lock:
                 self.state.rejected(msg.topic, exc.code, str(exc), unix_ms())
@@ -241,6 +268,26 @@ class Dashboard:
             "store": store_ok,
             "store_detail": store_detail,
         }
+
+
+class StreamSlots:
+    """At most `limit` open event streams: each builds a snapshot under the lock the bus thread takes."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self.open = 0
+        self._lock = threading.Lock()
+
+    def take(self) -> bool:
+        with self._lock:
+            if self.open >= self.limit:
+                return False
+            self.open += 1
+            return True
+
+    def give(self) -> None:
+        with self._lock:
+            self.open = max(0, self.open - 1)
 
 
 def build(cfg: ServiceConfig[DashboardSettings], bus: Bus | None = None) -> Dashboard:
