@@ -9,6 +9,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Res
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from fgc_common import registry
 from recorder import query
 
 from .access import Caller, api_reader, operator
@@ -19,8 +20,8 @@ from .store import StoreUnavailable
 
 router = APIRouter()
 
-CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="a capture id (UUIDv7 or similar)")]
-Label = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="a camera label")]
+CaptureId = Annotated[str, Path(pattern=registry.CAPTURE_ID_PATTERN, description="a capture id (UUIDv7 or similar)")]
+Label = Annotated[str, Path(pattern=registry.LABEL_PATTERN, description="a camera label")]
 Responses = dict[int | str, dict[str, Any]]  # FastAPI's `responses=` (OpenAPI documentation)
 
 NOT_FOUND: Responses = {404: {"description": "no such capture, camera or file"}}
@@ -106,7 +107,7 @@ def captures(
     request: Request,
     since: Annotated[str | None, Query(max_length=64, description="unix ms, ISO 8601, or -10m / -2h / -1d")] = None,
     until: Annotated[str | None, Query(max_length=64, description="end of the range (exclusive), same forms")] = None,
-    camera: Annotated[str | None, Query(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="camera label")] = None,
+    camera: Annotated[str | None, Query(pattern=registry.LABEL_PATTERN, description="camera label")] = None,
     grid_index: Annotated[int | None, Query(ge=0, le=1_000_000, description="scan-grid waypoint")] = None,
     yaw: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger yaw, degrees (modulo 360)")] = None,
     pitch: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger pitch, degrees")] = None,

@@ -10,6 +10,7 @@ from typing import Any
 
 from pydantic import Field
 
+from fgc_common import registry
 from fgc_common.config import ConfigError, Section, ServiceConfig, load_config
 
 log = logging.getLogger("fgc.dashboard.config")
@@ -22,7 +23,7 @@ class DashboardSettings(Section):
     port: int = Field(8080, ge=0, le=65535, description="HTTP port (0 = any free port, logged at start)")
     control_username: str = Field(
         "dashboard_control",
-        pattern=r"^[A-Za-z0-9_-]{1,64}$",
+        pattern=registry.BROKER_USER_PATTERN,
         description="broker user of the second connection, the one that publishes control/set",
     )
     login_password_file: str = Field(

@@ -8,6 +8,7 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import HTMLResponse
 
+from fgc_common import registry
 from recorder import query
 
 from .access import Caller, caller_of, page_reader
@@ -17,7 +18,7 @@ from .store import StoreUnavailable
 
 router = APIRouter(include_in_schema=False)
 PAGE_SIZE = 20
-CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+CaptureId = Annotated[str, Path(pattern=registry.CAPTURE_ID_PATTERN)]
 
 
 def render(request: Request, name: str, caller: Caller | None, status: int = 200, **ctx: Any) -> HTMLResponse:

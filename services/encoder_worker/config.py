@@ -6,9 +6,10 @@ import socket
 
 from pydantic import Field, model_validator
 
+from fgc_common import registry
 from fgc_common.config import Section
 
-INSTANCE_PATTERN = r"^[A-Za-z0-9_-]{1,48}$"
+INSTANCE_PATTERN = registry.INSTANCE_PATTERN
 
 
 def default_instance() -> str:

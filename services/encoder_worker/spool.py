@@ -1,6 +1,6 @@
 """The spool file format (docs/spool-format.md): a pure reader/validator, naming rules, and a writer for tests.
 
-Layout: b"FGCSPL01", uint32 LE header length N, N bytes of UTF-8 JSON header, then exactly
+Layout: the registry's SPOOL_MAGIC (FGCSPL01), uint32 LE header length N, N bytes of UTF-8 JSON header, then exactly
 header.payload_bytes of pixels (rows top to bottom, no padding, Mono16 little-endian, RGB8 interleaved).
 Final name <capture_id>.<label>.frame; writers use the hidden temporary .<capture_id>.<label>.frame.tmp.
 """
@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from fgc_common import registry
 from fgc_common.registry import ErrorCode
 from fgc_common.schemas import loads_strict
 
@@ -23,15 +24,15 @@ __pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harn
 
 log = logging.getLogger("fgc.encoder_worker.spool")
 
-MAGIC = b"FGCSPL01"
-PREFIX_BYTES = 12
+MAGIC = registry.SPOOL_MAGIC
+PREFIX_BYTES = registry.SPOOL_PREFIX_BYTES
 MAX_HEADER_BYTES = 64 * 1024
 SUFFIX = ".frame"
 REJECTED_DIR = "rejected"
 
-ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-LABEL_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
-NAME_RE = re.compile(r"^([A-Za-z0-9_-]{1,64})\.([A-Za-z0-9_-]{1,32})\.frame$")
+ID_RE = re.compile(registry.CAPTURE_ID_PATTERN)
+LABEL_RE = re.compile(registry.LABEL_PATTERN)
+NAME_RE = re.compile("^(" + registry.CAPTURE_ID_PATTERN[1:-1] + r")\.(" + registry.LABEL_PATTERN[1:-1] + r")\.frame$")
 
 # pixel format -> (numpy dtype, samples per pixel)
 FORMATS: dict[str, tuple[str, int]] = {

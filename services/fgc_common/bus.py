@@ -21,6 +21,7 @@ from paho.mqtt.properties import Properties
 
 from . import __version__, credentials
 from .bus_base import (
+    STATUS,
     BusBase,
     BusOptions,
     Event,
@@ -123,8 +124,8 @@ class Bus(BusBase):
             client.will_set(
                 self.topic(EventType.SERVICE_STATUS),
                 self._status_payload("offline", "connection lost", 0),
-                qos=1,
-                retain=True,
+                qos=STATUS.qos,
+                retain=STATUS.retain,
             )
         client.on_connect = self._on_connect
         client.on_disconnect = self._on_disconnect
@@ -174,8 +175,8 @@ class Bus(BusBase):
             info = client.publish(
                 self.topic(EventType.SERVICE_STATUS),
                 self._status_payload("offline", reason, self._sequence.next()),
-                qos=1,
-                retain=True,
+                qos=STATUS.qos,
+                retain=STATUS.retain,
             )
             try:
                 info.wait_for_publish(2.0)

@@ -28,7 +28,8 @@ from .schemas import MAX_PAYLOAD_BYTES, InvalidMessage, SchemaStore, check_chann
 
 log = logging.getLogger("fgc.common.bus_base")
 
-ERROR_INPUT_CHARS = 1000
+ERROR_INPUT_CHARS = registry.ERROR_FIELD_CHARS
+STATUS = registry.kind(EventType.SERVICE_STATUS)  # the retained status and its last will: QoS and retain
 
 
 class RawMessage(Protocol):
@@ -243,8 +244,8 @@ class BusBase:
             self.publish_raw(
                 self.topic(EventType.SERVICE_STATUS),
                 self._status_payload("online", None, self._sequence.next()),
-                qos=1,
-                retain=True,
+                qos=STATUS.qos,
+                retain=STATUS.retain,
             )
         self.connected.set()
         for hook in self.on_connect_hooks:
@@ -422,9 +423,13 @@ class BusBase:
         **extra: Any,
     ) -> None:
         """Publish an fgc.error event; the offending input is truncated."""
-        data: dict[str, Any] = {"service": self.service, "code": str(code), "message": message[:2000]}
+        data: dict[str, Any] = {
+            "service": self.service,
+            "code": str(code),
+            "message": message[: registry.ERROR_MESSAGE_CHARS],
+        }
         if topic is not None:
-            data["topic"] = topic[:1000]
+            data["topic"] = topic[: registry.ERROR_FIELD_CHARS]
         if input is not None:
             raw = input.encode("utf-8", "replace") if isinstance(input, str) else bytes(input)
             data["input_bytes"] = len(raw)

@@ -23,9 +23,9 @@ PixelFormat = Literal["Mono8", "Mono16", "BayerGR8", "BayerRG8", "BayerGB8", "Ba
 
 class CameraSettings(Section):
     label: str = Field(
-        pattern=r"^[A-Za-z0-9_-]{1,32}$",
+        pattern=registry.LABEL_PATTERN,
         description="camera name: a topic segment and part of file names; not 'cmd' (fgc/<rig>/camera/cmd/...)",
-        json_schema_extra={"not": {"const": "cmd"}},
+        json_schema_extra={"not": {"const": registry.LABEL.reserved[0]}},
     )
     device_id: str = Field(
         min_length=1, max_length=128, description="IPv4 address, serial number, user id or Aravis device id"

@@ -16,6 +16,8 @@ from typing import Any, Generic, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, create_model, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
 
+from . import registry
+
 DEFAULT_CONFIG = Path("config/sim.toml")
 
 
@@ -26,7 +28,7 @@ class Section(BaseModel):
 
 
 class RigSettings(Section):
-    name: str = Field("rig1", pattern=r"^[A-Za-z0-9_-]{1,32}$", description="rig id, the second topic segment")
+    name: str = Field("rig1", pattern=registry.RIG_NAME_PATTERN, description="rig id, the second topic segment")
 
 
 class BrokerSettings(Section):

@@ -17,12 +17,13 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import registry
 from .config import BrokerSettings, ConfigError
 
 log = logging.getLogger("fgc.common.credentials")
 
 PASSWORD_SUFFIX = ".password"
-SLOT_NAME = r"[A-Za-z0-9_-]{1,48}"
+SLOT_NAME = registry.INSTANCE_PATTERN[1:-1]  # unanchored: a part of the file-name pattern below
 
 
 @dataclass(frozen=True)

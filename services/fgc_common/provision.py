@@ -30,7 +30,7 @@ from pathlib import Path
 
 from pydantic import Field, field_validator
 
-from . import access
+from . import access, registry
 from .config import BrokerSettings, ConfigError, Section, load_config
 from .credentials import PASSWORD_SUFFIX
 from .schemas import MAX_PAYLOAD_BYTES
@@ -40,7 +40,7 @@ BASE_CONF = REPO / "deploy" / "mosquitto" / "test.conf"
 CERTS_SCRIPT = REPO / "deploy" / "mosquitto" / "certs.sh"
 PLAIN_BIND = "127.0.0.1"  # the password-only listener never leaves the host
 ITERATIONS = 101  # mosquitto_passwd's default; the generated passwords are 256-bit random, not guessable
-USER_NAME = r"^[A-Za-z0-9_-]{1,64}$"
+USER_NAME = registry.BROKER_USER_PATTERN
 # where compose mounts the broker's files (container.conf uses these paths; docs/security.md)
 CONTAINER_CONF_DIR = "/etc/fgc/mosquitto"
 CONTAINER_TLS_DIR = "/etc/fgc/tls"
@@ -225,8 +225,6 @@ def stage_identities(
 ) -> dict[str, Path]:
     """`make run`'s LoadCredential: `<dest>/<program>/` with copies of that program's own passwords and
     nothing else (0400 in 0500), owned by `owners[program]` when given (run as root). Returns the dirs."""
-    from . import registry
-
     instances = {"encoder_worker": settings.encoder_worker_instances}
     out: dict[str, Path] = {}
     private_dir(dest)

@@ -26,6 +26,79 @@ def rig_filter(rig: str) -> str:
     return rig_root(rig) + "/#"
 
 
+# ---- wire limits and identifier rules ----------------------------------------------------------------
+# What every consumer in both languages holds to; the C++ header, the schemas' shared `$defs` and the
+# error schema's bounds are generated from these (`make generate`), so a limit is written once, here.
+MAX_PAYLOAD_BYTES = 64 * 1024  # an event on the wire; larger is input.too_large
+MAX_JSON_DEPTH = 32  # nesting of arrays/objects; the deepest legitimate event is under 8
+ERROR_MESSAGE_CHARS = 2048  # fgc.error `message`, truncated by the publisher (both languages)
+ERROR_FIELD_CHARS = 1024  # fgc.error `topic` and `input` (the offending input), truncated
+MAX_CAMERAS = 64  # camera labels one scheduler tracks / one camera-service config holds
+SPOOL_MAGIC = b"FGCSPL01"  # first bytes of a spool file (docs/spool-format.md)
+SPOOL_PREFIX_BYTES = len(SPOOL_MAGIC) + 4  # magic + the little-endian u32 length of the JSON header
+# GenICam pixel formats a camera may be set to (the fake camera has them all): bytes per pixel
+PIXEL_FORMATS: dict[str, int] = {
+    "Mono8": 1,
+    "Mono16": 2,
+    "BayerGR8": 1,
+    "BayerRG8": 1,
+    "BayerGB8": 1,
+    "BayerBG8": 1,
+    "RGB8": 3,
+}
+
+
+@dataclass(frozen=True)
+class Identifier:
+    """A name that becomes a topic segment or a file-name component: ASCII letters, digits, _ and -."""
+
+    name: str
+    max_len: int
+    summary: str
+    reserved: tuple[str, ...] = ()  # words refused besides the pattern (checked by code, named in docs)
+
+    @property
+    def pattern(self) -> str:
+        """The JSON Schema / pydantic pattern (anchored; `$` is end of input as in ECMAScript)."""
+        return f"^[A-Za-z0-9_-]{{1,{self.max_len}}}$"
+
+
+LABEL = Identifier("label", 32, "a camera label: a topic segment and a folder name", reserved=("cmd",))
+CAPTURE_ID = Identifier("capture_id", 64, "a capture id (UUIDv7 or similar): a spool file-name component")
+RIG_NAME = Identifier("rig_name", 32, "a rig's (or a site's) name: the second topic segment")
+INSTANCE = Identifier("instance", 48, "a replica's name (encoder_worker instance): part of its broker user")
+BROKER_USER = Identifier("broker_user", 64, "a broker user name (a service, a replica, a person)")
+IDENTIFIERS: tuple[Identifier, ...] = (LABEL, CAPTURE_ID, RIG_NAME, INSTANCE, BROKER_USER)
+LABEL_PATTERN, CAPTURE_ID_PATTERN, RIG_NAME_PATTERN, INSTANCE_PATTERN, BROKER_USER_PATTERN = (
+    i.pattern for i in IDENTIFIERS
+)
+
+
+def shared_defs() -> dict[str, dict[str, object]]:
+    """The schemas' shared `$defs` (schemas/defs.json; each event schema bundles the ones it `$ref`s)."""
+    out: dict[str, dict[str, object]] = {
+        i.name: {"type": "string", "pattern": i.pattern, "description": i.summary} for i in IDENTIFIERS
+    }
+    out["pixel_format"] = {"enum": list(PIXEL_FORMATS), "description": "GenICam pixel format"}
+    out["motor_reject_cause"] = {
+        "enum": [str(c) for c in MotorRejectCause],
+        "description": "why the motor-gateway rejected a command (fgc_common.registry.MotorRejectCause)",
+    }
+    return out
+
+
+class MotorRejectCause(StrEnum):
+    """`cause` of a rejected fgc.motor.event: a consumer decides on it, never on the reason's words."""
+
+    LINK_DOWN = "link_down"  # the serial link is down (a link_down event follows or came before)
+    FIRMWARE = "firmware"  # the firmware answered ERR
+    NO_REPLY = "no_reply"  # the firmware did not answer in time, or skipped it
+    BUSY = "busy"  # too many commands await a reply
+    INVALID = "invalid"  # out of the calibrated limits, or refused by the bus checks or the expiry
+    RETAINED = "retained"  # a retained copy: commands are never retained
+    WRITE_FAILED = "write_failed"  # the write to the port failed
+
+
 class EventType(StrEnum):
     """Every event type, as a constant: a typo is an AttributeError at import, not a bad first publish."""
 
@@ -146,7 +219,7 @@ class ErrorCode(StrEnum):
 
     # fmt: off
     # input: what every consumer reports about a message it would not act on
-    INPUT_TOO_LARGE = "input.too_large", "payload over the size limit (64 KiB)", ("*",)
+    INPUT_TOO_LARGE = "input.too_large", f"payload over the size limit ({MAX_PAYLOAD_BYTES // 1024} KiB)", ("*",)
     INPUT_MALFORMED_JSON = ("input.malformed_json",
                             "not JSON, or NaN / Infinity (Python's json accepts them by default)", ("*",))
     INPUT_INVALID_ENVELOPE = "input.invalid_envelope", "envelope schema, or `dataschema` not matching `type`", ("*",)
@@ -156,7 +229,8 @@ class ErrorCode(StrEnum):
     INPUT_TOPIC_MISMATCH = ("input.topic_mismatch",
                             "a valid event on a topic its type does not belong on, or whose data contradicts the topic", ("*",))
     INPUT_NOT_UTF8 = "input.not_utf8", "payload not UTF-8, or a \\u escape of a lone surrogate", ("*",)
-    INPUT_TOO_DEEP = "input.too_deep", "arrays/objects nested deeper than 32 levels (refused before a deep value is built)", ("*",)
+    INPUT_TOO_DEEP = ("input.too_deep",
+                      f"arrays/objects nested deeper than {MAX_JSON_DEPTH} levels (refused before a deep value is built)", ("*",))
     INPUT_DUPLICATE_KEY = "input.duplicate_key", "a JSON object with the same key twice", ("*",)
     INPUT_NUMBER_OUT_OF_RANGE = ("input.number_out_of_range",
                                  "an integer outside int64 (what SQLite and C++ hold), a number that overflows a double, "
@@ -194,7 +268,7 @@ class ErrorCode(StrEnum):
     SCHEDULER_HELD = ("scheduler.held",
                       "capture held: a camera's spool is full or the motor link is down; resumes by itself", ("scheduler",))
     SCHEDULER_TOO_MANY_CAMERAS = ("scheduler.too_many_cameras",
-                                  "a camera status for a label beyond the 64 the scheduler tracks; ignored", ("scheduler",))
+                                  f"a camera status for a label beyond the {MAX_CAMERAS} the scheduler tracks; ignored", ("scheduler",))
     # camera-service
     CAMERA_NONE_ONLINE = "camera.none_online", "a trigger arrived while no camera was online", ("camera_service",)
     CAMERA_UNKNOWN_LABEL = "camera.unknown_label", "a trigger named a camera label this service does not have", ("camera_service",)
@@ -217,7 +291,7 @@ class ErrorCode(StrEnum):
                   ("camera_service",))
     SPOOL_EXISTS = "spool.exists", "a spool file of that capture and camera exists already (never overwritten)", ("camera_service",)
     SPOOL_READ_FAILED = "spool.read_failed", "a spool file could not be read", ("camera_service", "encoder_worker")
-    SPOOL_BAD_MAGIC = "spool.bad_magic", "a spool file does not start with FGCSPL01", ("camera_service", "encoder_worker")
+    SPOOL_BAD_MAGIC = "spool.bad_magic", f"a spool file does not start with {SPOOL_MAGIC.decode()}", ("camera_service", "encoder_worker")
     SPOOL_TRUNCATED = "spool.truncated", "a spool file is shorter than its header says", ("camera_service", "encoder_worker")
     SPOOL_BAD_HEADER = "spool.bad_header", "a spool file's header is not valid", ("camera_service", "encoder_worker")
     SPOOL_BAD_PAYLOAD = "spool.bad_payload", "a spool file holds more pixel bytes than its header says", ("encoder_worker",)

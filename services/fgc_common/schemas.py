@@ -34,8 +34,8 @@ from jsonschema import Draft202012Validator, ValidationError, validators
 from . import registry
 from .registry import ErrorCode
 
-MAX_PAYLOAD_BYTES = 64 * 1024
-MAX_DEPTH = 32  # nesting of arrays/objects; the deepest legitimate event is under 8
+MAX_PAYLOAD_BYTES = registry.MAX_PAYLOAD_BYTES  # re-exported: every reader imports the limits from here
+MAX_DEPTH = registry.MAX_JSON_DEPTH
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # what SQLite INTEGER and C++ int64_t hold
 _MAX_INT_DIGITS = 20  # a longer literal cannot be an int64 (and int() of a huge one is slow)
 
@@ -401,7 +401,7 @@ class CompiledSchema:
 
 def _describe(error: ValidationError) -> str:
     where = "/".join(str(p) for p in error.absolute_path) or "(root)"
-    return f"{where}: {error.message}"[:1000]
+    return f"{where}: {error.message}"[: registry.ERROR_FIELD_CHARS]
 
 
 @lru_cache(maxsize=4)

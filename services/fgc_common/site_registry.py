@@ -88,7 +88,7 @@ SITE_ROLES: tuple[SiteRole, ...] = (
     SiteRole(READER, False, "reads every table (the site dashboard, people); writes nothing"),
 )
 
-RIG_NAME = re.compile(r"^[A-Za-z0-9_-]{1,32}$")  # as [rig] name (fgc_common.config.RigSettings)
+RIG_NAME = re.compile(registry.RIG_NAME_PATTERN)  # as [rig] name (fgc_common.config.RigSettings)
 
 
 def rig_role(rig: str) -> str:

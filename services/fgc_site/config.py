@@ -8,6 +8,7 @@ from pathlib import Path
 
 from pydantic import Field, ValidationError, model_validator
 
+from fgc_common import registry
 from fgc_common.config import ConfigError, Section
 
 DEFAULT_SITE_CONFIG = Path("config/site.toml")
@@ -46,7 +47,7 @@ class CentralBrokerSettings(Section):
 
 
 class SiteSettings(Section):
-    name: str = Field("site1", pattern=r"^[A-Za-z0-9_-]{1,32}$", description="the site's name")
+    name: str = Field("site1", pattern=registry.RIG_NAME_PATTERN, description="the site's name")
     dir: str = Field("run/site", description="every server's data, the site's CA and secrets, the rigs' bundles")
     host: str = Field("127.0.0.1", description="the address every server binds to")
     tls_hosts: list[str] = Field(["localhost", "127.0.0.1"], description="names in the site's server certificate")

@@ -20,6 +20,7 @@ from typing import Any
 
 import firmware_protocol as protocol
 from fgc_common.registry import EventType
+from fgc_common.registry import MotorRejectCause as Cause
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, too_deep
 from firmware_protocol import AxisStatus, Command, Overlong, ProtocolError, Reply, Status
 
@@ -84,7 +85,7 @@ class GatewayCore:
             return []
         self.link_up = False
         self.last_status = None
-        out = [self._reject(p, "link down") for p in self.pending]
+        out = [self._reject(p, "link down", Cause.LINK_DOWN) for p in self.pending]
         self.pending.clear()
         out.append(Out(EVENT, {"kind": "link_down", "port": self.port[:512], "reason": reason[:512]}))
         return out
@@ -154,7 +155,7 @@ class GatewayCore:
             return []
         out: list[Out] = []
         for _ in range(match):  # older commands the firmware skipped: it never answered them
-            out.append(self._reject(self.pending.popleft(), "no reply from firmware"))
+            out.append(self._reject(self.pending.popleft(), "no reply from firmware", Cause.NO_REPLY))
         p = self.pending.popleft()
         if reply.ok:
             data: dict[str, Any] = {"kind": "accepted", "command_id": p.command_id, "action": p.action}
@@ -162,7 +163,7 @@ class GatewayCore:
                 data["target_counts"] = p.target_counts
             out.append(Out(EVENT, data))
         else:
-            out.append(self._reject(p, f"firmware: {reply.reason}"))
+            out.append(self._reject(p, f"firmware: {reply.reason}", Cause.FIRMWARE))
         return out
 
     def _malformed(self, raw: bytes, reason: str, now: float) -> list[Out]:
@@ -196,11 +197,11 @@ class GatewayCore:
         cid, action = data["command_id"], data["action"]
         p = Pending(cid, action, now + self.reply_timeout_s)
         if retained:
-            return [self._reject(p, "retained command ignored: commands are never retained")], None
+            return [self._reject(p, "retained command ignored: commands are never retained", Cause.RETAINED)], None
         if not self.link_up:
-            return [self._reject(p, "link down")], None
+            return [self._reject(p, "link down", Cause.LINK_DOWN)], None
         if len(self.pending) >= MAX_PENDING:
-            return [self._reject(p, f"busy: {MAX_PENDING} commands await a firmware reply")], None
+            return [self._reject(p, f"busy: {MAX_PENDING} commands await a firmware reply", Cause.BUSY)], None
         if action == "move":
             try:
                 cur = self.last_status
@@ -208,7 +209,7 @@ class GatewayCore:
                 pitch = self.pitch.to_counts(data["pitch_deg"], cur.pitch.counts if cur and cur.pitch else None)
                 line = protocol.format_command(Command("MOVE", yaw, pitch))
             except (LimitError, ValueError) as exc:
-                return [self._reject(p, str(exc))], None
+                return [self._reject(p, str(exc), Cause.INVALID)], None
             p.target_counts = {"yaw": yaw, "pitch": pitch}
         else:
             line = protocol.format_command(Command(VERB[action]))
@@ -218,14 +219,14 @@ class GatewayCore:
     def on_refused(self, command_id: str, action: str, reason: str) -> list[Out]:
         """A command the bus checks or the expiry refused: rejected at once, so the sender need not
         wait for a timeout (a move with an overflowing value, a stale one)."""
-        return [self._reject(Pending(command_id, action, 0.0), reason)]
+        return [self._reject(Pending(command_id, action, 0.0), reason, Cause.INVALID)]
 
     def on_write_failed(self, command_id: str, reason: str) -> list[Out]:
         """The shell could not write the command: reject it now (the link goes down separately)."""
         for p in list(self.pending):
             if p.command_id == command_id:
                 self.pending.remove(p)
-                return [self._reject(p, f"write failed: {reason}")]
+                return [self._reject(p, f"write failed: {reason}", Cause.WRITE_FAILED)]
         return []
 
     # ---- time ------------------------------------------------------------------------------
@@ -233,14 +234,17 @@ class GatewayCore:
         out: list[Out] = []
         while self.pending and self.pending[0].deadline <= now:
             out.append(
-                self._reject(self.pending.popleft(), f"no reply from firmware within {self.reply_timeout_s:g} s")
+                self._reject(
+                    self.pending.popleft(), f"no reply from firmware within {self.reply_timeout_s:g} s", Cause.NO_REPLY
+                )
             )
         out.extend(self._report_malformed(now))
         return out
 
     @staticmethod
-    def _reject(p: Pending, reason: str) -> Out:
-        return Out(EVENT, {"kind": "rejected", "command_id": p.command_id, "action": p.action, "reason": reason[:512]})
+    def _reject(p: Pending, reason: str, cause: Cause) -> Out:
+        data = {"kind": "rejected", "command_id": p.command_id, "action": p.action, "reason": reason[:512]}
+        return Out(EVENT, {**data, "cause": str(cause)})
 
 
 def salvage_command(payload: bytes) -> tuple[str, str] | None:

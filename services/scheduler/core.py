@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from fgc_common.envelope import new_id
-from fgc_common.registry import ErrorCode, EventType
+from fgc_common.registry import ErrorCode, EventType, MotorRejectCause
 
 from . import control
 from .grid import Grid
@@ -465,7 +465,7 @@ class SchedulerCore:
             self._set_hold("motor_link", None)
         t = self.target
         running = t is not None and ev.command_id == t.command_id and self.phase in (Phase.MOVING, Phase.SETTLING)
-        if running and ev.kind == "rejected" and (ev.reason or "").startswith("link down"):
+        if running and ev.kind == "rejected" and ev.cause == MotorRejectCause.LINK_DOWN:
             # not the waypoint's fault: hold on it instead of skipping it (link_down follows)
             self._set_hold("motor_link", "motor link down")
             return

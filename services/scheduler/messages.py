@@ -63,6 +63,7 @@ class MotorEvent:
     kind: str
     command_id: str | None = None
     reason: str | None = None
+    cause: str | None = None  # a rejection's registry.MotorRejectCause (older gateways send none)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from fgc_common import registry
 from fgc_common.bus import Bus, Event, RawMessage, Rejection
 from fgc_common.bus_base import BusBase
 from fgc_common.clock import unix_ms
@@ -54,7 +55,7 @@ def _envelope_ms(env: dict[str, Any]) -> int:
 
 
 _STOP = object()
-MAX_CAMERAS = 64  # labels tracked; a flood of invented labels cannot grow the scheduler's state
+MAX_CAMERAS = registry.MAX_CAMERAS  # labels tracked: a flood of invented labels cannot grow the state
 QUEUE_MAX = 10_000  # inputs waiting for the core; beyond it telemetry is dropped (the next sample supersedes it)
 BEAT_S = 1.0  # the worker wakes at least this often to beat its pulse (the core sees no tick)
 
@@ -163,7 +164,7 @@ class SchedulerService:
 
     def _on_motor_event(self, ev: Event) -> None:
         d = ev.data
-        self._put(MotorEvent(d["kind"], d.get("command_id"), d.get("reason")))
+        self._put(MotorEvent(d["kind"], d.get("command_id"), d.get("reason"), d.get("cause")))
 
     def _on_control(self, ev: Event) -> None:
         if set(ev.data) <= UPLINK_ONLY_FIELDS and "uplink_active" in ev.data:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
+from fgc_common import registry
 from fgc_common.config import Section
 from fgc_common.site_registry import BATCH_MAX_BYTES, BATCH_MAX_ROWS
 
@@ -38,7 +39,7 @@ class BridgeLink(Section):
 
 
 class UplinkSettings(Section):
-    site: str = Field("site1", pattern=r"^[A-Za-z0-9_-]{1,32}$", description="the site's name (in the state event)")
+    site: str = Field("site1", pattern=registry.RIG_NAME_PATTERN, description="the site's name (in the state event)")
     ca_file: str = Field("", description="the site's CA certificate: PostgreSQL, S3 and the bridge verify against it")
     db_path: str = Field("", description='the recorder\'s event store, opened read-only; "" = [recorder] db_path')
     output_dir: str = Field("", description='the images; "" = [recorder] output_dir')

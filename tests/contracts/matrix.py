@@ -36,7 +36,7 @@ from fgc_common.registry import ErrorCode, EventType
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "schemas" / "examples"
 RIG = "rig1"
-LABEL = r"(?!cmd$)[A-Za-z0-9_-]{1,32}"  # a camera label (docs/events.md)
+LABEL = r"(?!cmd$)" + registry.LABEL_PATTERN[1:-1]  # a camera label, not the reserved word
 
 # who consumes everything without being listed as a subscriber (registry.EventKind.subscribers)
 READERS_OF_EVERYTHING = ("recorder",)

@@ -9,6 +9,7 @@ from pathlib import Path
 import paho.mqtt.client as mqtt
 import pytest
 
+from fgc_common import registry
 from fgc_common.bus import Bus, Rejection, topic_matches
 from fgc_common.bus_base import BusOptions
 from fgc_common.envelope import make_envelope
@@ -96,7 +97,7 @@ def test_invalid_input_is_rejected_with_the_real_codes_and_the_hook_runs_after_t
         ErrorCode.INPUT_INVALID_DATA,
         ErrorCode.INPUT_UNEXPECTED_TYPE,
     ]
-    assert all(e.data["topic"] == CONTROL_TOPIC and len(e.data["input"]) <= 1000 for e in errors)
+    assert all(e.data["topic"] == CONTROL_TOPIC and len(e.data["input"]) <= registry.ERROR_FIELD_CHARS for e in errors)
     assert seen == [
         ("input.malformed_json", False, 1),
         ("input.invalid_envelope", True, 2),

@@ -78,7 +78,13 @@ def test_firmware_err_becomes_rejected_with_its_reason():
     core = make_core()
     core.on_command({"command_id": "h1", "action": "home"}, 1.0)
     (rej,) = valid(core.on_line(b"ERR HOME fault on yaw", 1.1, 0))
-    assert rej.data == {"kind": "rejected", "command_id": "h1", "action": "home", "reason": "firmware: fault on yaw"}
+    assert rej.data == {
+        "kind": "rejected",
+        "command_id": "h1",
+        "action": "home",
+        "reason": "firmware: fault on yaw",
+        "cause": "firmware",
+    }
 
 
 def test_replies_match_in_order_and_skipped_commands_are_rejected():
@@ -106,12 +112,13 @@ def test_commands_while_link_down_or_retained_are_rejected():
     outs = valid(core.on_link_down("peer closed", 2.0))
     assert kinds(outs) == ["rejected", "link_down"]
     assert outs[0].data["reason"] == "link down" and outs[1].data["reason"] == "peer closed"
+    assert outs[0].data["cause"] == "link_down"
     assert core.on_link_down("again", 2.1) == []  # reported once
     outs, line = core.on_command({"command_id": "d", "action": "move", "yaw_deg": 1.0, "pitch_deg": 1.0}, 3.0)
     assert line is None and outs[0].data["reason"] == "link down"
     assert kinds(valid(core.on_link_up("/dev/pts/9", 4.0))) == ["link_up"]
     outs, line = core.on_command({"command_id": "r", "action": "stop"}, 5.0, retained=True)
-    assert line is None and "retained" in outs[0].data["reason"]
+    assert line is None and "retained" in outs[0].data["reason"] and outs[0].data["cause"] == "retained"
 
 
 def test_malformed_lines_are_counted_and_reported_at_most_once_a_period():

@@ -651,7 +651,7 @@ def test_link_down_mid_settle_holds_on_the_waypoint_instead_of_skipping_it():
     h.feed(tel(0.0), dt=0.1)
     assert h.phase == "settling"
     cmd = h.core.target.command_id
-    out = h.feed(MotorEvent("rejected", cmd, "link down"))
+    out = h.feed(MotorEvent("rejected", cmd, "link down", cause="link_down"))
     assert kinds(out) == ["error:scheduler.held", "motor:stop", "state:held"]
     assert h.core.grid_index == 0
     h.feed(MotorEvent("link_down", reason="pty closed"))
@@ -659,6 +659,14 @@ def test_link_down_mid_settle_holds_on_the_waypoint_instead_of_skipping_it():
     assert kinds(out) == ["state:idle"]  # released, but the last telemetry is stale: wait for fresh
     out = h.feed(tel(3.0), dt=0.1)
     assert moves(out)[0]["yaw_deg"] == 0.0
+
+
+def test_a_rejection_is_judged_by_its_cause_not_by_the_words_of_its_reason():
+    h = started()
+    h.feed(tel(0.0), dt=0.1)
+    cmd = h.core.target.command_id
+    out = h.feed(MotorEvent("rejected", cmd, "link down, says the firmware", cause="firmware"))
+    assert kinds(out)[0] == "error:scheduler.move_rejected" and h.phase != "held"
 
 
 # ---- the transition table -----------------------------------------------------------------------------

@@ -405,7 +405,7 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   h["serial"] = truncate_utf8(serial, 64);
 
   // The file's size, within a few bytes: magic, length, the header text (dumped again when written).
-  const std::uint64_t file_bytes = 12 + h.dump().size() + expected;
+  const std::uint64_t file_bytes = registry::kSpoolPrefixBytes + h.dump().size() + expected;
   if (quota_ != nullptr && !quota_->reserve(file_bytes)) {
     report(error_code::kSpoolFull,
            "spool at its quota of " + std::to_string(quota_->max_bytes()) + " bytes: frame " +

@@ -11,12 +11,19 @@
 #include <toml.hpp>
 
 #include "events.hpp"
+#include "generated/registry.hpp"
 #include "labels.hpp"
 
 extern char** environ;
 
 namespace fgc {
 namespace {
+
+std::string pixel_format_names() {
+  std::string out;
+  for (const auto& f : registry::kPixelFormats) out += (out.empty() ? "" : ", ") + std::string(f.name);
+  return out;
+}
 
 const std::set<std::string> kServiceKeys = {"spool_dir",      "schema_dir",    "spool_max_bytes", "trigger_max_age_ms",
                                             "stream_buffers", "packet_socket", "cameras"};
@@ -220,8 +227,7 @@ CameraConfig parse_camera(const toml::value& v, std::size_t index) {
   c.pixel_format = as_string(need("pixel_format"), key("pixel_format"), 32);
   int bpp = 0;
   if (!pixel_format_bytes(c.pixel_format, bpp))
-    bad(key("pixel_format"), '"' + c.pixel_format + '"',
-        "must be one of Mono8, Mono16, BayerGR8, BayerRG8, BayerGB8, BayerBG8, RGB8");
+    bad(key("pixel_format"), '"' + c.pixel_format + '"', "must be one of " + pixel_format_names());
   c.width = as_int(need("width"), key("width"), 1, 65535);
   c.height = as_int(need("height"), key("height"), 1, 65535);
   if (const auto* x = get(&t, "offset_x")) c.offset_x = as_int(*x, key("offset_x"), 0, 65535);
@@ -331,12 +337,13 @@ Config build(const toml::value& root, const Env& env) {
 }  // namespace
 
 bool pixel_format_bytes(const std::string& name, int& bytes_per_pixel) {
-  static const std::map<std::string, int> kFormats = {
-      {"Mono8", 1}, {"Mono16", 2}, {"BayerGR8", 1}, {"BayerRG8", 1}, {"BayerGB8", 1}, {"BayerBG8", 1}, {"RGB8", 3}};
-  const auto it = kFormats.find(name);
-  if (it == kFormats.end()) return false;
-  bytes_per_pixel = it->second;
-  return true;
+  for (const auto& f : registry::kPixelFormats) {
+    if (name == f.name) {
+      bytes_per_pixel = f.bytes_per_pixel;
+      return true;
+    }
+  }
+  return false;
 }
 
 Env environment_overrides() {

@@ -193,10 +193,10 @@ ojson error_data(const char* code, const std::string& message, const std::string
   ojson d;
   d["service"] = kServiceName;
   d["code"] = code;
-  d["message"] = truncate_utf8(message, 2048);
-  if (!topic.empty()) d["topic"] = truncate_utf8(topic, 1024);
+  d["message"] = truncate_utf8(message, registry::kErrorMessageChars);
+  if (!topic.empty()) d["topic"] = truncate_utf8(topic, registry::kErrorFieldChars);
   if (input_bytes >= 0) {
-    d["input"] = truncate_utf8(input, 1024);
+    d["input"] = truncate_utf8(input, registry::kErrorFieldChars);
     d["input_bytes"] = input_bytes;
   }
   if (!capture_id.empty()) d["capture_id"] = truncate_utf8(capture_id, 64);

@@ -16,10 +16,10 @@
 
 namespace fgc {
 
-inline constexpr std::size_t kMaxMessageBytes = std::size_t{64} * 1024;
+inline constexpr std::size_t kMaxMessageBytes = registry::kMaxPayloadBytes;
 // Deeper JSON is refused while parsing, before a deep value is built (destroying a deep nlohmann value
 // recurses, and 20,000 levels overflow the stack); an envelope needs 3 levels, a trigger 4.
-inline constexpr std::size_t kMaxJsonDepth = 32;
+inline constexpr std::size_t kMaxJsonDepth = registry::kMaxJsonDepth;
 // 9999-12-31T23:59:59.999Z: the last instant an RFC 3339 time can name.
 inline constexpr std::int64_t kMaxUnixMs = 253402300799999;
 

@@ -184,7 +184,7 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
     Fd fd(::open(temp_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
     if (fd.get() < 0) throw SpoolError(error_code::kSpoolWriteFailed, "open " + temp_path + ": " + errno_text());
     try {
-      write_all(fd.get(), kSpoolMagic, sizeof kSpoolMagic, temp_path);
+      write_all(fd.get(), registry::kSpoolMagic, sizeof registry::kSpoolMagic, temp_path);
       write_all(fd.get(), len_le, sizeof len_le, temp_path);
       write_all(fd.get(), text.data(), text.size(), temp_path);
       write_all(fd.get(), pixels, size, temp_path);
@@ -210,14 +210,18 @@ SpoolFile read_spool_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw SpoolError(error_code::kSpoolReadFailed, "cannot open " + path);
   std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (all.size() < 12 || std::memcmp(all.data(), kSpoolMagic, 8) != 0)
-    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a FGCSPL01 file");
+  constexpr std::size_t kPrefix = registry::kSpoolPrefixBytes;
+  constexpr std::size_t kMagic = sizeof registry::kSpoolMagic;
+  static_assert(kPrefix == kMagic + 4, "the header length is a u32 right after the magic");
+  if (all.size() < kPrefix || std::memcmp(all.data(), registry::kSpoolMagic, kMagic) != 0)
+    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a " + std::string(registry::kSpoolMagic, kMagic) + " file");
   const auto* b = reinterpret_cast<const unsigned char*>(all.data());
-  const std::uint32_t n = b[8] | (b[9] << 8) | (b[10] << 16) | (static_cast<std::uint32_t>(b[11]) << 24);
-  if (all.size() < 12ull + n) throw SpoolError(error_code::kSpoolTruncated, path + ": header truncated");
+  const std::uint32_t n = b[kMagic] | (b[kMagic + 1] << 8) | (b[kMagic + 2] << 16) |
+                          (static_cast<std::uint32_t>(b[kMagic + 3]) << 24);
+  if (all.size() < kPrefix + n) throw SpoolError(error_code::kSpoolTruncated, path + ": header truncated");
   SpoolFile f;
-  f.header = nlohmann::json::parse(all.substr(12, n));
-  f.pixels = all.substr(12 + n);
+  f.header = nlohmann::json::parse(all.substr(kPrefix, n));
+  f.pixels = all.substr(kPrefix + n);
   if (f.pixels.size() != f.header.at("payload_bytes").get<std::uint64_t>())
     throw SpoolError(error_code::kSpoolTruncated, path + ": pixel data size differs from payload_bytes");
   return f;

@@ -10,9 +10,9 @@
 
 #include <nlohmann/json.hpp>
 
-namespace fgc {
+#include "generated/registry.hpp"
 
-inline constexpr char kSpoolMagic[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '1'};
+namespace fgc {
 
 class SpoolError : public std::runtime_error {
  public:

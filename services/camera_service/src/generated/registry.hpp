@@ -2,7 +2,38 @@
 // Every event type (topic template, QoS, retain) and every fgc.error code, one source for both languages.
 #pragma once
 
+#include <cstddef>
+
 namespace fgc::registry {
+
+// wire limits and identifier rules (docs/events.md)
+inline constexpr std::size_t kMaxPayloadBytes = 65536;
+inline constexpr std::size_t kMaxJsonDepth = 32;
+inline constexpr std::size_t kErrorMessageChars = 2048;  // fgc.error message
+inline constexpr std::size_t kErrorFieldChars = 1024;  // fgc.error topic, input
+inline constexpr std::size_t kMaxCameras = 64;
+inline constexpr char kSpoolMagic[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '1'};
+inline constexpr std::size_t kSpoolPrefixBytes = 12;  // magic, u32 header length
+inline constexpr std::size_t kLabelMaxLen = 32;  // a camera label: a topic segment and a folder name
+inline constexpr std::size_t kCaptureIdMaxLen = 64;  // a capture id (UUIDv7 or similar): a spool file-name component
+inline constexpr std::size_t kRigNameMaxLen = 32;  // a rig's (or a site's) name: the second topic segment
+inline constexpr std::size_t kInstanceMaxLen = 48;  // a replica's name (encoder_worker instance): part of its broker user
+inline constexpr std::size_t kBrokerUserMaxLen = 64;  // a broker user name (a service, a replica, a person)
+inline constexpr const char* kLabelReserved = "cmd";
+
+struct PixelFormat {
+  const char* name;
+  int bytes_per_pixel;
+};
+inline constexpr PixelFormat kPixelFormats[] = {
+    {"Mono8", 1},
+    {"Mono16", 2},
+    {"BayerGR8", 1},
+    {"BayerRG8", 1},
+    {"BayerGB8", 1},
+    {"BayerBG8", 1},
+    {"RGB8", 3},
+};
 
 struct EventKind {
   const char* type;
