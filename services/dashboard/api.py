@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from fgc_common import registry
+from fgc_common import control, registry
 from recorder import query
 
 from .access import Caller, api_reader, operator
 from .auth import COOKIE
-from .controls import ControlUnavailable
+from .controls import ControlUnavailable, RequestError
 from .images import FORMATS, contained
 from .store import StoreUnavailable
 
@@ -295,12 +296,12 @@ def session(request: Request) -> dict[str, Any]:
 
 class Point(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    heading: float = Field(ge=0, lt=360, description="heading in degrees, [0, 360)")
+    heading: float = Field(ge=control.HEADING_MIN, lt=control.HEADING_MAX, description="heading in degrees, [0, 360)")
 
 
 class Interval(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    seconds: float = Field(gt=0, le=86400, description="seconds from one capture to the next move")
+    seconds: float = Field(gt=0, le=control.MAX_INTERVAL_S, description="seconds from one capture to the next move")
 
 
 class ControlAnswer(BaseModel):
@@ -317,9 +318,12 @@ CONTROL: Responses = {
 }
 
 
-def _send(request: Request, caller: Caller, data: dict[str, Any]) -> ControlAnswer:
+def _send(request: Request, caller: Caller, build: Callable[[], dict[str, Any]]) -> ControlAnswer:
+    """Build the request with fgc_common.control's builders, send it, return the scheduler's answer."""
     try:
-        answer = request.app.state.dash.controls.send(data, caller.user)
+        answer = request.app.state.dash.controls.send(build(), caller.user)
+    except RequestError as exc:  # the body's bounds are the schema's: reached only if the two drift
+        raise HTTPException(422, str(exc)) from None
     except ControlUnavailable as exc:
         raise HTTPException(504, str(exc)) from None
     return ControlAnswer(**{k: answer.get(k) for k in ("correlation_id", "accepted", "reason", "applied")})
@@ -328,29 +332,29 @@ def _send(request: Request, caller: Caller, data: dict[str, Any]) -> ControlAnsw
 @router.post("/api/control/pause", tags=["controls"], responses=CONTROL)
 def pause(request: Request, caller: Caller = Depends(operator)) -> ControlAnswer:
     """Stop capturing (the scheduler's answer: accepted, or the reason it was rejected)."""
-    return _send(request, caller, {"active": False})
+    return _send(request, caller, control.pause)
 
 
 @router.post("/api/control/resume", tags=["controls"], responses=CONTROL)
 def resume(request: Request, caller: Caller = Depends(operator)) -> ControlAnswer:
-    return _send(request, caller, {"active": True})
+    return _send(request, caller, control.resume)
 
 
 @router.post("/api/control/scan", tags=["controls"], responses=CONTROL)
 def scan(request: Request, caller: Caller = Depends(operator)) -> ControlAnswer:
     """Control code 0: ping-pong through the scan grid."""
-    return _send(request, caller, {"control_code": 0})
+    return _send(request, caller, control.scan)
 
 
 @router.post("/api/control/point", tags=["controls"], responses=CONTROL)
 def point(request: Request, body: Point, caller: Caller = Depends(operator)) -> ControlAnswer:
     """Control code 1: yaw to the heading, pitch held (the scheduler rejects a heading outside its yaw limits)."""
-    return _send(request, caller, {"control_code": 1, "target_hdg": body.heading})
+    return _send(request, caller, lambda: control.point(body.heading))
 
 
 @router.post("/api/control/interval", tags=["controls"], responses=CONTROL)
 def interval(request: Request, body: Interval, caller: Caller = Depends(operator)) -> ControlAnswer:
-    return _send(request, caller, {"interval_s": body.seconds})
+    return _send(request, caller, lambda: control.interval(body.seconds))
 
 
 # ---- health and metrics -----------------------------------------------------------------------------

@@ -75,7 +75,7 @@ class Dashboard:
             "dashboard",
             options=BusOptions(announce=False, client_id=f"fgc-{self.rig}-dashboard-control"),
         )
-        self.controls = ControlClient(self.control_bus, s.control_timeout_s)
+        self.controls = ControlClient(self.control_bus, s.control_timeout_s, prefix="dash")
         self.state = RigState(self.rig, paths.grid, history_s=s.history_s, pending_s=self._pending_s())
         self.lock = threading.Lock()
         self.store = StoreReader(paths.db_path)
@@ -120,7 +120,7 @@ class Dashboard:
         # message's consumer already reports (the recorder holds back for the same reason)
         self.bus.subscribe_raw(rig_filter(self.rig), self._on_raw, qos=1)
         self.bus.start(wait_s=None)
-        self.controls.start()
+        self.control_bus.start(wait_s=None)
         self._spawn("dashboard-disk", self._poll_disk)
         config = uvicorn.Config(
             create_app(self),
@@ -152,7 +152,7 @@ class Dashboard:
             if t.is_alive() and self._server is not None:
                 self._server.force_exit = True
                 t.join(2)
-        self.controls.stop()
+        self.control_bus.stop()
         self.bus.stop()
 
     def _spawn(self, name: str, target) -> None:

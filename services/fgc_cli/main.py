@@ -17,17 +17,18 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import sys
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 import typer
 
-from fgc_common.bus import Bus, BusOptions, Event
+from fgc_common import control as control_api
+from fgc_common.bus import Bus, BusOptions
 from fgc_common.config import ConfigError, load_common
-from fgc_common.registry import EventType, rig_root
-from fgc_common.schemas import InvalidMessage, loads_strict, store
+from fgc_common.registry import rig_root
+from fgc_common.schemas import loads_strict
 
 app = typer.Typer(help="fgc operator tools", no_args_is_help=True, add_completion=False)
 control = typer.Typer(help="send fgc.control.set.v1 and wait for the scheduler's answer", no_args_is_help=True)
@@ -56,27 +57,26 @@ def _bus(config: str | None, name: str = "operator") -> Bus:
 EXIT_REJECTED, EXIT_REFUSED, EXIT_NO_ANSWER = 1, 2, 3
 
 
-def check_request(request: dict[str, Any]) -> None:
-    """Refuse locally what the scheduler would refuse or ignore; InvalidMessage with the schema's message.
+def _refuse(message: str) -> typer.Exit:
+    typer.echo(f"refused before sending: {message}", err=True)
+    return typer.Exit(EXIT_REFUSED)
 
-    Strict: a field the schema does not name is refused too (the scheduler would silently ignore it)."""
-    store().validate_data(EventType.CONTROL_SET, request, strict=True)
+
+def build(make: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any]:
+    """A request from fgc_common.control's builders; a value out of the schema's bounds is refused here."""
+    try:
+        return make(*args)
+    except control_api.RequestError as exc:
+        raise _refuse(str(exc)) from None
 
 
 def send_control(config: str | None, request: dict[str, Any], timeout: float) -> None:
     try:
-        check_request(request)  # as given: an empty request is refused, not made valid by our id
-        request = {"correlation_id": f"cli-{uuid.uuid4().hex[:12]}", **request}
-        check_request(request)
-    except InvalidMessage as exc:
-        typer.echo(f"refused before sending: {exc}", err=True)
-        raise typer.Exit(EXIT_REFUSED) from None
-    correlation_id = request["correlation_id"]
+        control_api.check(request)  # before connecting: a typo costs no broker round trip
+    except control_api.RequestError as exc:
+        raise _refuse(str(exc)) from None
     bus = _bus(config)
-    answers: queue.Queue[Event] = queue.Queue()
-    bus.subscribe_event(
-        EventType.CONTROL_RESULT, lambda e: answers.put(e) if e.data.get("correlation_id") == correlation_id else None
-    )
+    client = control_api.ControlClient(bus, timeout, prefix="cli")
     bus.start(wait_s=timeout)
     if not bus.connected.is_set():
         who = bus.identity.username if bus.identity else "?"
@@ -88,27 +88,21 @@ def send_control(config: str | None, request: dict[str, Any], timeout: float) ->
         bus.stop()
         raise typer.Exit(EXIT_REFUSED)
     try:
-        bus.publish(EventType.CONTROL_SET, request, wait_s=timeout)
-        try:
-            answer = answers.get(timeout=timeout)
-        except queue.Empty:
-            typer.echo(
-                f"no answer on {bus.topic(EventType.CONTROL_RESULT)} within {timeout:g} s: "
-                f"is the scheduler of rig {bus.rig!r} running on {bus.broker.host}:{bus.broker.port}?",
-                err=True,
-            )
-            raise typer.Exit(EXIT_NO_ANSWER) from None
+        answer = client.send(request)
+    except control_api.ControlUnavailable as exc:
+        typer.echo(f"{exc} (broker {bus.broker.host}:{bus.broker.port})", err=True)
+        raise typer.Exit(EXIT_NO_ANSWER) from None
     finally:
         bus.stop()
-    typer.echo(json.dumps(answer.data, indent=2))
-    if not answer.data["accepted"]:
+    typer.echo(json.dumps(answer, indent=2))
+    if not answer["accepted"]:
         raise typer.Exit(EXIT_REJECTED)
 
 
 @control.command("scan")
 def control_scan(config: str | None = ConfigOpt, timeout: float = TimeoutOpt):
     """Control code 0: ping-pong through the scan grid."""
-    send_control(config, {"control_code": 0}, timeout)
+    send_control(config, control_api.scan(), timeout)
 
 
 @control.command("point")
@@ -118,19 +112,19 @@ def control_point(
     timeout: float = TimeoutOpt,
 ):
     """Control code 1: turn yaw to HEADING, pitch held."""
-    send_control(config, {"control_code": 1, "target_hdg": heading}, timeout)
+    send_control(config, build(control_api.point, heading), timeout)
 
 
 @control.command("pause")
 def control_pause(config: str | None = ConfigOpt, timeout: float = TimeoutOpt):
     """Stop capturing (the gimbal finishes its current move)."""
-    send_control(config, {"active": False}, timeout)
+    send_control(config, control_api.pause(), timeout)
 
 
 @control.command("resume")
 def control_resume(config: str | None = ConfigOpt, timeout: float = TimeoutOpt):
     """Resume capturing."""
-    send_control(config, {"active": True}, timeout)
+    send_control(config, control_api.resume(), timeout)
 
 
 @control.command("interval")
@@ -140,7 +134,7 @@ def control_interval(
     timeout: float = TimeoutOpt,
 ):
     """Set the capture interval."""
-    send_control(config, {"interval_s": seconds}, timeout)
+    send_control(config, build(control_api.interval, seconds), timeout)
 
 
 @control.command("raw")

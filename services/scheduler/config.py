@@ -5,9 +5,9 @@ from __future__ import annotations
 from pydantic import Field, model_validator
 
 from fgc_common.config import Section
+from fgc_common.control import HEADING_MAX, HEADING_MIN, MAX_INTERVAL_S, ControlCode
 
 from .control import heading_to_yaw
-from .core import CoreConfig
 from .grid import Grid, axis_values
 
 
@@ -26,10 +26,16 @@ class GridSettings(Section):
 
 
 class SchedulerSettings(Section):
-    control_code: int = Field(0, ge=0, le=1, description="0 = scan grid, 1 = point yaw at target_hdg, pitch held")
-    target_hdg: float | None = Field(0.0, ge=0.0, lt=360.0, description="heading for control code 1, degrees")
+    control_code: ControlCode = Field(
+        ControlCode.SCAN, description="0 = scan grid, 1 = point yaw at target_hdg, pitch held"
+    )
+    target_hdg: float | None = Field(
+        0.0, ge=HEADING_MIN, lt=HEADING_MAX, description="heading for control code 1, degrees"
+    )
     active: bool = Field(True, description="capture running at start (false = paused)")
-    interval_s: float = Field(2.0, gt=0.0, le=86400.0, description="from the end of one capture to the next move")
+    interval_s: float = Field(
+        2.0, gt=0.0, le=MAX_INTERVAL_S, description="from the end of one capture to the next move"
+    )
     settle_tolerance_deg: float = Field(0.05, gt=0.0, le=10.0, description="max |encoder - target| per axis")
     settle_ms: int = Field(150, ge=0, le=60000, description="both axes still and in tolerance this long")
     move_timeout_s: float = Field(15.0, gt=0.0, description="a move not settled by then: STOP, skip the waypoint")
@@ -53,7 +59,7 @@ class SchedulerSettings(Section):
                 raise ValueError(f"grid yaw {wp.yaw_deg} outside yaw_limits_deg {list(self.yaw_limits_deg)}")
             if not self.pitch_limits_deg[0] <= wp.pitch_deg <= self.pitch_limits_deg[1]:
                 raise ValueError(f"grid pitch {wp.pitch_deg} outside pitch_limits_deg {list(self.pitch_limits_deg)}")
-        if self.control_code == 1 and self.target_hdg is None:
+        if self.control_code == ControlCode.POINT and self.target_hdg is None:
             raise ValueError("control_code 1 needs target_hdg")
         if self.target_hdg is not None and heading_to_yaw(self.target_hdg, self.yaw_limits_deg) is None:
             raise ValueError(f"target_hdg {self.target_hdg} outside yaw_limits_deg {list(self.yaw_limits_deg)}")
@@ -64,21 +70,3 @@ class SchedulerSettings(Section):
             return v.model_dump() if isinstance(v, AxisRange) else v
 
         return Grid(axis_values(spec(self.grid.yaw_deg)), axis_values(spec(self.grid.pitch_deg)))
-
-    def core_config(self) -> CoreConfig:
-        return CoreConfig(
-            grid=self.build_grid(),
-            control_code=self.control_code,
-            target_hdg=self.target_hdg,
-            active=self.active,
-            interval_s=self.interval_s,
-            settle_tolerance_deg=self.settle_tolerance_deg,
-            settle_ms=self.settle_ms,
-            move_timeout_s=self.move_timeout_s,
-            trigger_timeout_s=self.trigger_timeout_s,
-            restore_state=self.restore_state,
-            restore_wait_s=self.restore_wait_s,
-            telemetry_gap_s=self.telemetry_gap_s,
-            telemetry_stale_s=self.telemetry_stale_s,
-            yaw_limits_deg=self.yaw_limits_deg,
-        )

@@ -12,10 +12,9 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
+from fgc_common.control import CORRELATION_MAX, FIELDS, HEADING_MAX, HEADING_MIN, MAX_INTERVAL_S, ControlCode
 
-FIELDS = ("control_code", "target_hdg", "active", "interval_s")
-MAX_INTERVAL_S = 86400.0
+__pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
 
 
 class Rejected(ValueError):
@@ -44,7 +43,7 @@ def _is_number(v: Any) -> bool:
 
 def correlation_of(request_id: str, data: Mapping[str, Any]) -> str:
     cid = data.get("correlation_id") if isinstance(data, Mapping) else None
-    if isinstance(cid, str) and 0 < len(cid) <= 64:
+    if isinstance(cid, str) and 0 < len(cid) <= CORRELATION_MAX:
         return cid
     return request_id
 
@@ -60,11 +59,11 @@ def check_request(data: Any, *, known_target_hdg: float | None, yaw_limits: tupl
         raise Rejected(f"empty request: none of {', '.join(FIELDS)} given{extra}")
     if "control_code" in changes:
         code = changes["control_code"]
-        if isinstance(code, bool) or not isinstance(code, int) or code not in (0, 1):
+        if isinstance(code, bool) or not isinstance(code, int) or code not in set(ControlCode):
             raise Rejected(f"unknown control code {code!r} (0 = scan grid, 1 = point at target_hdg)")
     if "target_hdg" in changes:
         hdg = changes["target_hdg"]
-        if not _is_number(hdg) or not 0.0 <= hdg < 360.0:
+        if not _is_number(hdg) or not HEADING_MIN <= hdg < HEADING_MAX:
             raise Rejected(f"target_hdg {hdg!r} out of range: a heading is a finite number in [0, 360)")
         if heading_to_yaw(float(hdg), yaw_limits) is None:
             raise Rejected(f"target_hdg {hdg} outside the yaw limits [{yaw_limits[0]}, {yaw_limits[1]}] deg")
@@ -76,13 +75,13 @@ def check_request(data: Any, *, known_target_hdg: float | None, yaw_limits: tupl
         if not _is_number(iv) or not 0.0 < iv <= MAX_INTERVAL_S:
             raise Rejected(f"interval_s {iv!r} out of range: (0, {MAX_INTERVAL_S:g}] seconds")
         changes["interval_s"] = float(iv)
-    if changes.get("control_code") == 1 and "target_hdg" not in changes and known_target_hdg is None:
+    if changes.get("control_code") == ControlCode.POINT and "target_hdg" not in changes and known_target_hdg is None:
         raise Rejected("control code 1 needs a target_hdg and none is known yet")
     return changes
 
 
 def _usable_id(value: Any) -> bool:
-    return isinstance(value, str) and 0 < len(value) <= 64
+    return isinstance(value, str) and 0 < len(value) <= CORRELATION_MAX
 
 
 def invalid_request_result(document: Mapping[str, Any] | None, event_type: str) -> dict[str, Any] | None:

@@ -12,11 +12,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+from fgc_common.control import ControlCode
 from fgc_common.envelope import new_id
 from fgc_common.registry import ErrorCode, EventType, MotorRejectCause
 
 from . import control
-from .grid import Grid
+from .config import SchedulerSettings
 from .messages import (
     CameraStatus,
     Connected,
@@ -45,24 +46,6 @@ STATE = EventType.SCHEDULER_STATE
 RESULT = EventType.CONTROL_RESULT
 
 
-@dataclass(frozen=True)
-class CoreConfig:
-    grid: Grid
-    control_code: int = 0
-    target_hdg: float | None = 0.0
-    active: bool = True
-    interval_s: float = 2.0
-    settle_tolerance_deg: float = 0.05
-    settle_ms: int = 150
-    move_timeout_s: float = 15.0
-    trigger_timeout_s: float = 5.0
-    restore_state: bool = True
-    restore_wait_s: float = 2.0
-    telemetry_gap_s: float = 1.0
-    telemetry_stale_s: float = 3.0
-    yaw_limits_deg: tuple[float, float] = (-180.0, 180.0)
-
-
 @dataclass
 class Target:
     yaw_deg: float
@@ -85,12 +68,12 @@ class Capture:
 
 
 class SchedulerCore:
-    def __init__(self, cfg: CoreConfig, new_id: Callable[[], str] = new_id):
-        self.cfg = cfg
-        self.grid = cfg.grid
+    def __init__(self, cfg: SchedulerSettings, new_id: Callable[[], str] = new_id):
+        self.cfg = cfg  # the frozen [scheduler] table itself: one settings model, no mirror of it
+        self.grid = cfg.build_grid()
         self._new_id = new_id
         self.phase = Phase.BOOT
-        self.control_code = cfg.control_code
+        self.control_code = int(cfg.control_code)
         self.target_hdg = cfg.target_hdg
         self.active = cfg.active
         self.interval_s = cfg.interval_s
@@ -208,7 +191,7 @@ class SchedulerCore:
     # ---- moves ------------------------------------------------------------------------------------
     def _goal(self) -> tuple[float, float, int | None]:
         """(yaw, pitch, grid index or None) of the move the current mode asks for."""
-        if self.control_code == 0:
+        if self.control_code == ControlCode.SCAN:
             wp = self.grid[self.grid_index]
             return wp.yaw_deg, wp.pitch_deg, self.grid_index
         assert self.target_hdg is not None  # check_request guarantees it for code 1
@@ -535,7 +518,9 @@ class SchedulerCore:
         self.target_hdg = changes.get("target_hdg", self.target_hdg)
         self.control_code = changes.get("control_code", self.control_code)
         self.active = changes.get("active", self.active)
-        retarget = self.control_code != old_code or (self.control_code == 1 and self.target_hdg != old_hdg)
+        retarget = self.control_code != old_code or (
+            self.control_code == ControlCode.POINT and self.target_hdg != old_hdg
+        )
         moving = self.phase in (Phase.MOVING, Phase.SETTLING)
         if moving and not self.active:
             self._stop_motor()  # pause: stop where we are; resume moves to the same waypoint at once

@@ -8,6 +8,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from fgc_common.control import HEADING_MAX, HEADING_MIN, MAX_INTERVAL_S, ControlCode
+
 from .control import heading_to_yaw
 
 __pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harness/purity.py)
@@ -38,15 +40,17 @@ def parse_retained(d: Mapping[str, Any], grid_size: int, yaw_limits: tuple[float
         active, interval, hdg = d["active"], d["interval_s"], d.get("target_hdg")
     except (KeyError, TypeError):
         return None
-    if code not in (0, 1) or isinstance(code, bool) or not isinstance(index, int) or isinstance(index, bool):
+    if code not in set(ControlCode) or isinstance(code, bool) or not isinstance(index, int) or isinstance(index, bool):
         return None
     if direction not in (1, -1) or isinstance(direction, bool) or not isinstance(active, bool):
         return None
-    if not _num(interval) or not 0 < interval <= 86400:
+    if not _num(interval) or not 0 < interval <= MAX_INTERVAL_S:
         return None
-    if hdg is not None and (not _num(hdg) or not 0 <= hdg < 360 or heading_to_yaw(hdg, yaw_limits) is None):
+    if hdg is not None and (
+        not _num(hdg) or not HEADING_MIN <= hdg < HEADING_MAX or heading_to_yaw(hdg, yaw_limits) is None
+    ):
         hdg = None  # a heading the current limits cannot reach (the config changed)
-    if code == 1 and hdg is None:
+    if code == ControlCode.POINT and hdg is None:
         return None
     if not 0 <= index < grid_size:
         log.warning("retained grid index %s outside a grid of %d points; starting at 0", index, grid_size)

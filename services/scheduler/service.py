@@ -75,7 +75,7 @@ class SchedulerService:
         new_id: Callable[[], str] = new_id,
     ):
         self.cfg = cfg
-        self.core = SchedulerCore(cfg.service.core_config(), new_id=new_id)
+        self.core = SchedulerCore(cfg.service, new_id=new_id)
         self.bus = bus or Bus(cfg.broker, cfg.rig.name, "scheduler", config_digest=cfg.digest)
         self.clock, self.wall_ms = clock, wall_ms
         self.threaded = threaded

@@ -6,8 +6,8 @@ import itertools
 from typing import Any
 
 from fgc_common.schemas import store
-from scheduler.core import CoreConfig, SchedulerCore
-from scheduler.grid import Grid
+from scheduler.config import SchedulerSettings
+from scheduler.core import SchedulerCore
 from scheduler.messages import Axis, Connected, ErrorOut, Publish, RestoreState, Telemetry, TimerFired
 
 T0 = 1000.0
@@ -37,12 +37,14 @@ def tel(
 
 
 class Harness:
-    def __init__(self, grid: Grid | None = None, **cfg: Any):
-        self.grid = grid or Grid([0.0, 10.0, 20.0], [0.0])
-        self._ids = itertools.count(1)
-        self.core = SchedulerCore(
-            CoreConfig(grid=self.grid, **{**DEFAULTS, **cfg}), new_id=lambda: f"id{next(self._ids)}"
+    def __init__(self, grid: dict[str, Any] | None = None, **cfg: Any):
+        """grid: the [scheduler.grid] table (default yaw 0, 10, 20 at pitch 0); cfg: [scheduler] keys."""
+        settings = SchedulerSettings(
+            grid=grid or {"yaw_deg": [0.0, 10.0, 20.0], "pitch_deg": [0.0]}, **{**DEFAULTS, **cfg}
         )
+        self._ids = itertools.count(1)
+        self.core = SchedulerCore(settings, new_id=lambda: f"id{next(self._ids)}")
+        self.grid = self.core.grid
         self.t = T0
         self.log: list[Publish | ErrorOut] = []
 

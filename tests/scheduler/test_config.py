@@ -34,7 +34,7 @@ def test_grid_from_ranges(tmp_path):
     grid = s.build_grid()
     assert len(grid) == 15
     assert [w.yaw_deg for w in grid.points[:6]] == [-20.0, -10.0, 0.0, 10.0, 20.0, 20.0]
-    assert s.core_config().grid.points == grid.points
+    assert s.build_grid().points == grid.points
 
 
 def test_grid_mixing_a_list_and_a_range(tmp_path):

@@ -7,7 +7,6 @@ import inspect
 import pytest
 
 import scheduler.core as core_mod
-from scheduler.grid import Grid
 from scheduler.messages import (
     CameraStatus,
     Connected,
@@ -62,7 +61,7 @@ def test_no_move_before_the_first_telemetry():
 
 
 def test_restore_resumes_mode_index_direction_and_settings():
-    h = Harness(grid=Grid([0.0, 10.0, 20.0, 30.0], [0.0]))
+    h = Harness(grid={"yaw_deg": [0.0, 10.0, 20.0, 30.0], "pitch_deg": [0.0]})
     retained = {
         "control_code": 0,
         "active": True,
@@ -306,7 +305,7 @@ def test_full_cycle_move_settle_trigger_advance_interval():
 
 
 def test_ping_pong_order_through_the_grid_over_both_ends():
-    h = started(grid=Grid([0.0, 10.0, 20.0], [0.0, 5.0]), settle_ms=0)  # 0,10,20 @0 then 20,10,0 @5
+    h = started(grid={"yaw_deg": [0.0, 10.0, 20.0], "pitch_deg": [0.0, 5.0]}, settle_ms=0)  # 0,10,20 @0 then 20,10,0 @5
     visited = []
     for _ in range(12):
         target = h.core.target
@@ -353,7 +352,7 @@ def test_still_but_outside_tolerance_or_one_axis_moving_is_not_settled():
 
 
 def test_yaw_is_compared_modulo_360():
-    h = started(grid=Grid([180.0], [0.0]), settle_ms=0)
+    h = started(grid={"yaw_deg": [180.0], "pitch_deg": [0.0]}, settle_ms=0)
     out = h.feed(tel(-179.98, 0.0), dt=0.5)
     assert kinds(out) == ["trigger", "state:idle"]
     assert pubs(out, TRIG)[0]["yaw_deg"] == -179.98
@@ -476,7 +475,7 @@ def test_a_fault_seen_while_idle_enters_fault_before_moving():
 
 # ---- operator overrides -----------------------------------------------------------------------------
 def test_mode_switch_while_moving_retargets_at_once_with_pitch_held():
-    h = started(grid=Grid([0.0, 10.0], [15.0]))
+    h = started(grid={"yaw_deg": [0.0, 10.0], "pitch_deg": [15.0]})
     h.feed(tel(4.0, 7.0, still=False), dt=0.3)
     old = h.core.target.command_id
     out = h.feed(ControlRequest("req-1", {"control_code": 1, "target_hdg": 270.0, "correlation_id": "op-7"}))
