@@ -1,4 +1,7 @@
-"""The [dashboard] table, and the paths it borrows from the recorder's, encoder-worker's and scheduler's tables."""
+"""The [dashboard] table, and the paths it borrows from the recorder's and encoder-worker's tables.
+
+The scan grid and the scheduler's timeouts are not read from [scheduler]: the scheduler publishes them in
+its retained state (each unit may have its own overrides, so the two could silently differ)."""
 
 from __future__ import annotations
 
@@ -52,7 +55,14 @@ class DashboardSettings(Section):
 class Grid:
     """The scan grid as the mosaic draws it: distinct yaw columns and pitch rows, and each index's waypoint."""
 
-    points: tuple[tuple[float, float], ...]  # grid index -> (yaw, pitch), in the scheduler's order
+    points: tuple[tuple[float, float], ...] = ()  # grid index -> (yaw, pitch), in the scheduler's order
+
+    @classmethod
+    def from_state(cls, points: Any) -> Grid | None:
+        """The grid a fgc.scheduler.state carries (schema-checked: [[yaw, pitch], ...]), None if it has none."""
+        if not isinstance(points, list):
+            return None
+        return cls(tuple((float(p[0]), float(p[1])) for p in points))
 
     @property
     def yaws(self) -> list[float]:
@@ -68,7 +78,6 @@ class Paths:
     db_path: Path
     output_dir: Path
     spool_dir: Path
-    grid: Grid
 
 
 def _other_table(cfg: ServiceConfig[Any], table: str, model: type) -> Any:
@@ -84,16 +93,13 @@ def _other_table(cfg: ServiceConfig[Any], table: str, model: type) -> Any:
 def resolve_paths(cfg: ServiceConfig[DashboardSettings]) -> Paths:
     from encoder_worker.config import EncoderWorkerSettings
     from recorder.config import RecorderSettings
-    from scheduler.config import SchedulerSettings
 
     s = cfg.service
     db = s.db_path or _other_table(cfg, "recorder", RecorderSettings).db_path
     enc = None if (s.output_dir and s.spool_dir) else _other_table(cfg, "encoder_worker", EncoderWorkerSettings)
     out = s.output_dir or (enc.output_dir if enc is not None else "")
     spool = s.spool_dir or (enc.spool_dir if enc is not None else "")
-    sched = _other_table(cfg, "scheduler", SchedulerSettings)
-    grid = Grid(tuple((wp.yaw_deg, wp.pitch_deg) for wp in sched.build_grid().points))
-    return Paths(Path(db), Path(out).absolute(), Path(spool).absolute(), grid)
+    return Paths(Path(db), Path(out).absolute(), Path(spool).absolute())
 
 
 def is_loopback(host: str) -> bool:

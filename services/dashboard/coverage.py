@@ -74,6 +74,19 @@ class Coverage:
             float(data["pitch_deg"]),
             bool(data.get("thumbnail_path")),
         )
+        self._place(label, shot)
+
+    def regrid(self, grid: Grid) -> None:
+        """The scheduler's state named another grid: every shot kept is placed again on the new one."""
+        shots = [
+            (label, shot) for cell in (*self.cells.values(), *self.headings.values()) for label, shot in cell.items()
+        ]
+        self.grid, self.cells, self.headings = grid, {}, OrderedDict()
+        for label, shot in sorted(shots, key=lambda ls: ls[1].unix_ms):
+            self._place(label, shot)
+
+    def _place(self, label: str, shot: Shot) -> None:
+        cid = shot.capture_id
         if cid in self._grid_of:
             index = self._grid_of[cid]
         else:

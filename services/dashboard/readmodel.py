@@ -30,6 +30,8 @@ RECENT_ERRORS = 30
 RECENT_GAPS = 20
 RECENT_RESULTS = 20
 RATE_BUCKET_S = 10
+PENDING_S = 10.0  # a capture shows as pending this long, until the scheduler's state names its timeout
+PENDING_MARGIN_S = 2.0  # beyond the scheduler's trigger timeout: its error or the frames have arrived by then
 CAPTURE_ERRORS = {ErrorCode.SCHEDULER_TRIGGER_TIMEOUT, ErrorCode.SCHEDULER_CAMERA_LOST}
 
 
@@ -80,7 +82,9 @@ class CaptureView:
 
 
 class RigState:
-    def __init__(self, rig: str, grid: Grid, *, history_s: int = 600, pending_s: float = 10.0):
+    def __init__(self, rig: str, grid: Grid | None = None, *, history_s: int = 600, pending_s: float = PENDING_S):
+        """grid and pending_s: until the scheduler's retained state brings its own grid and trigger timeout."""
+        grid = grid or Grid()
         self.rig = rig
         self.root = rig_root(rig) + "/"
         self.grid = grid
@@ -137,7 +141,9 @@ class RigState:
         """A past trigger or stored event from the recorder's store: fills the mosaic and each camera's
         latest image after a restart, without touching the live state."""
         data = env.get("data") or {}
-        if env.get("type") == T.CAMERA_TRIGGER:
+        if env.get("type") == T.SCHEDULER_STATE:  # only its grid and timeout: the live state comes retained
+            self._scheduler_settings(data)
+        elif env.get("type") == T.CAMERA_TRIGGER:
             self.coverage.on_trigger(data)
         elif env.get("type") == T.IMAGE_STORED:
             self.coverage.on_stored(data)
@@ -180,8 +186,19 @@ class RigState:
 
     def _on_scheduler(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         self.scheduler, self.scheduler_ms = data, at
+        self._scheduler_settings(data)
         if data.get("control_code") == 1 and isinstance(data.get("target_hdg"), (int, float)):
             self.coverage.on_heading(float(data["target_hdg"]), at)
+
+    def _scheduler_settings(self, data: dict[str, Any]) -> None:
+        """The scan grid and trigger timeout the scheduler runs with, from its state (never its config)."""
+        grid = Grid.from_state(data.get("grid"))
+        if grid is not None and grid != self.grid:  # the scheduler started with another grid: draw that one
+            self.grid = grid
+            self.coverage.regrid(grid)
+        timeout = data.get("trigger_timeout_s")
+        if isinstance(timeout, (int, float)):  # a capture is pending while the scheduler would still wait
+            self.pending_ms = int((timeout + PENDING_MARGIN_S) * 1000)
 
     def _on_camera_status(self, topic: str, env: dict[str, Any], data: dict[str, Any], at: int) -> None:
         label = data.get("label")

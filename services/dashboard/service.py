@@ -15,7 +15,7 @@ import uvicorn
 
 from fgc_common.bus import Bus, BusOptions, Event, RawMessage
 from fgc_common.clock import unix_ms
-from fgc_common.config import BrokerSettings, ServiceConfig, load_config
+from fgc_common.config import BrokerSettings, ServiceConfig
 from fgc_common.registry import EventType, rig_filter
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, InvalidMessage
 
@@ -76,7 +76,7 @@ class Dashboard:
             options=BusOptions(announce=False, client_id=f"fgc-{self.rig}-dashboard-control"),
         )
         self.controls = ControlClient(self.control_bus, s.control_timeout_s, prefix="dash")
-        self.state = RigState(self.rig, paths.grid, history_s=s.history_s, pending_s=self._pending_s())
+        self.state = RigState(self.rig, history_s=s.history_s)  # grid and timeouts: from the scheduler's state
         self.lock = threading.Lock()
         self.store = StoreReader(paths.db_path)
         self.cache = ImageCache(s.image_cache_items, s.image_cache_mb * 1024 * 1024)
@@ -89,14 +89,6 @@ class Dashboard:
         self.port: int | None = None
         self._server: uvicorn.Server | None = None
         self._threads: list[threading.Thread] = []
-
-    def _pending_s(self) -> float:
-        from scheduler.config import SchedulerSettings
-
-        try:
-            return load_config("scheduler", SchedulerSettings, self.cfg.path).service.trigger_timeout_s + 2.0
-        except Exception:
-            return 10.0
 
     # ---- life -----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -163,7 +155,10 @@ class Dashboard:
     def _seed(self) -> None:
         """Fill the mosaic, each camera's latest image and the gaps from what the recorder already holds."""
         try:
-            past = self.store.recent([T.CAMERA_TRIGGER, T.IMAGE_STORED], SEED_EVENTS)
+            # the scheduler's last state first: it carries the grid the captures are placed on
+            past = self.store.recent([T.SCHEDULER_STATE], 1) + self.store.recent(
+                [T.CAMERA_TRIGGER, T.IMAGE_STORED], SEED_EVENTS
+            )
             errors = self.store.recent([T.ERROR], 20)
             gaps = self.store.gaps(20)
         except StoreUnavailable as exc:

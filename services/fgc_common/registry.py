@@ -33,7 +33,8 @@ MAX_PAYLOAD_BYTES = 64 * 1024  # an event on the wire; larger is input.too_large
 MAX_JSON_DEPTH = 32  # nesting of arrays/objects; the deepest legitimate event is under 8
 ERROR_MESSAGE_CHARS = 2048  # fgc.error `message`, truncated by the publisher (both languages)
 ERROR_FIELD_CHARS = 1024  # fgc.error `topic` and `input` (the offending input), truncated
-MAX_CAMERAS = 64  # camera labels one scheduler tracks / one camera-service config holds
+MAX_CAMERAS = 64  # camera labels one scheduler tracks
+MAX_GRID_POINTS = 1024  # scan-grid waypoints: the scheduler publishes them all in its retained state
 SPOOL_MAGIC = b"FGCSPL01"  # first bytes of a spool file (docs/spool-format.md)
 SPOOL_PREFIX_BYTES = len(SPOOL_MAGIC) + 4  # magic + the little-endian u32 length of the JSON header
 # GenICam pixel formats a camera may be set to (the fake camera has them all): bytes per pixel

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
+from fgc_common import registry
 from fgc_common.config import Section
 from fgc_common.control import HEADING_MAX, HEADING_MIN, MAX_INTERVAL_S, ControlCode
 
@@ -54,6 +55,10 @@ class SchedulerSettings(Section):
             if not lo < hi:
                 raise ValueError(f"{name}: min {lo} must be below max {hi}")
         grid = self.build_grid()  # raises ValueError with the reason, reported with the key by load_config
+        if len(grid) > registry.MAX_GRID_POINTS:
+            raise ValueError(
+                f"grid of {len(grid)} waypoints: at most {registry.MAX_GRID_POINTS} (its state carries them all)"
+            )
         for wp in grid.points:
             if not self.yaw_limits_deg[0] <= wp.yaw_deg <= self.yaw_limits_deg[1]:
                 raise ValueError(f"grid yaw {wp.yaw_deg} outside yaw_limits_deg {list(self.yaw_limits_deg)}")

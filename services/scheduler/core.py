@@ -71,6 +71,7 @@ class SchedulerCore:
     def __init__(self, cfg: SchedulerSettings, new_id: Callable[[], str] = new_id):
         self.cfg = cfg  # the frozen [scheduler] table itself: one settings model, no mirror of it
         self.grid = cfg.build_grid()
+        self._grid_points = [[wp.yaw_deg, wp.pitch_deg] for wp in self.grid.points]  # published: readers draw it
         self._new_id = new_id
         self.phase = Phase.BOOT
         self.control_code = int(cfg.control_code)
@@ -142,6 +143,9 @@ class SchedulerCore:
             "grid_index": self.grid_index,
             "grid_direction": self.grid_direction,
             "grid_size": len(self.grid),
+            "grid": self._grid_points,
+            "move_timeout_s": self.cfg.move_timeout_s,
+            "trigger_timeout_s": self.cfg.trigger_timeout_s,
             "target_hdg": self.target_hdg,
             "interval_s": self.interval_s,
             "target": None

@@ -88,6 +88,7 @@ class Sequence:
         hdg: float | None = None,
         last_error: str | None = None,
         target: dict | None = None,
+        **extra: Any,
     ):
         data = {
             "control_code": code,
@@ -102,6 +103,7 @@ class Sequence:
             "last_capture": None,
             "captures_total": 0,
             "last_error": last_error,
+            **extra,
         }
         return self.emit("scheduler", EventType.SCHEDULER_STATE, data, True)
 

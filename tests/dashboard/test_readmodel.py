@@ -104,6 +104,26 @@ def test_a_capture_with_a_missing_camera_names_it_after_the_trigger_timeout():
     assert cell["images"]["cam0"]["capture_id"] == "cap-1" and cell["images"]["cam0"]["age_s"] == 5.0
 
 
+def test_the_grid_and_the_pending_time_come_from_the_schedulers_state_not_its_config():
+    seq = Sequence()
+    for lb in LABELS:
+        seq.camera(lb, True)
+    seq.after(100).capture("early", 30.0, 20.0, ["cam0"], grid_index=3)  # before any state: no grid yet
+    points = [[y, p] for y, p in GRID.points]
+    seq.scheduler(index=0, grid=points, trigger_timeout_s=3.0, move_timeout_s=15.0)
+    state = RigState("rig1")  # no grid given: the dashboard reads none from [scheduler]
+    for topic, env, retained, at in seq.events:
+        state.apply(topic, env, retained, at)
+    assert state.grid == GRID and state.pending_ms == 5000  # the scheduler's 3 s, plus the margin
+    cov = state.coverage_view(seq.now)
+    top = {c["grid_index"]: c for c in cov["rows"][0]["cells"]}
+    assert cov["waypoints"] == 6 and top[3]["images"]["cam0"]["capture_id"] == "early"  # placed again
+    seq.scheduler(index=0, grid=[[0.0, 0.0]])  # restarted with another grid
+    topic, env, retained, at = seq.events[-1]
+    state.apply(topic, env, retained, at)
+    assert state.coverage_view(seq.now)["waypoints"] == 1
+
+
 def test_a_camera_that_was_offline_at_trigger_time_is_not_expected():
     seq = rig_up(Sequence())
     seq.camera("cam3", False)

@@ -205,7 +205,7 @@ def test_the_shipped_dashboard_tables_validate_and_borrow_the_other_tables_paths
     cfg = load_config("dashboard", DashboardSettings, REPO / "config" / name)
     paths = resolve_paths(cfg)
     assert paths.output_dir.name == "data" and paths.db_path.name == "events.sqlite"
-    assert len(paths.grid.points) >= 1 and cfg.service.port == 8080
+    assert cfg.service.port == 8080
 
 
 def test_a_typo_in_the_dashboard_table_names_the_key(tmp_path):
