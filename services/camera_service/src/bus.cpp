@@ -1,4 +1,3 @@
-// Purpose: implementation of the libmosquitto MQTT v5 bus.
 #include "bus.hpp"
 
 #include <mosquitto.h>

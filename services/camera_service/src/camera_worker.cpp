@@ -1,4 +1,3 @@
-// Purpose: implementation of the per-camera worker (connect/apply/capture/reconnect).
 #include "camera_worker.hpp"
 
 #include <chrono>

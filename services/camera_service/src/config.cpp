@@ -1,4 +1,5 @@
-// Purpose: TOML parsing (toml11) and validation of the camera-service settings, plus env overrides.
+// The checks the config schema cannot state (and the values a schema-less load_config_text still needs):
+// keys, defaults and bounds come from the generated config_model.hpp, never written here.
 #include "config.hpp"
 
 #include <cmath>
@@ -7,6 +8,7 @@
 #include <fstream>
 #include <set>
 #include <sstream>
+#include <type_traits>
 
 #include <toml.hpp>
 
@@ -25,30 +27,10 @@ std::string pixel_format_names() {
   return out;
 }
 
-const std::set<std::string> kServiceKeys = {"spool_dir",      "schema_dir",    "spool_max_bytes", "trigger_max_age_ms",
-                                            "stream_buffers", "packet_socket", "cameras"};
-const std::set<std::string> kCameraKeys = {"label",   "device_id",   "pixel_format",       "width",
-                                           "height",  "offset_x",    "offset_y",           "exposure_us",
-                                           "gain_db", "packet_size", "inter_packet_delay", "frame_timeout_ms"};
-const std::set<std::string> kEnvKeys = {"FGC_RIG__NAME",
-                                        "FGC_BROKER__HOST",
-                                        "FGC_BROKER__PORT",
-                                        "FGC_BROKER__KEEPALIVE_S",
-                                        "FGC_BROKER__USERNAME",
-                                        "FGC_BROKER__PASSWORD",
-                                        "FGC_BROKER__PASSWORD_FILE",
-                                        "FGC_BROKER__CREDENTIALS_DIR",
-                                        "FGC_BROKER__TLS_CA",
-                                        "FGC_BROKER__TLS_CERT",
-                                        "FGC_BROKER__TLS_KEY",
-                                        "FGC_LOGGING__LEVEL",
-                                        "FGC_LOGGING__FORMAT",
-                                        "FGC_CAMERA_SERVICE__SPOOL_DIR",
-                                        "FGC_CAMERA_SERVICE__SCHEMA_DIR",
-                                        "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES",
-                                        "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS",
-                                        "FGC_CAMERA_SERVICE__STREAM_BUFFERS",
-                                        "FGC_CAMERA_SERVICE__PACKET_SOCKET"};
+namespace model = config_model;
+using model::kEnvKeys;
+const std::set<std::string>& kServiceKeys = model::camera_service::kKeys;
+const std::set<std::string>& kCameraKeys = model::camera::kKeys;
 
 std::string show(const toml::value& v) {
   std::ostringstream os;
@@ -68,8 +50,6 @@ std::string show(const toml::value& v) {
     os << "<value>";
   return os.str();
 }
-
-constexpr std::int64_t kMaxSpoolBytes = std::int64_t{1} << 50;  // 1 PiB: more is a typo
 
 [[noreturn]] void bad(const std::string& key, const std::string& value, const std::string& why) {
   throw ConfigError("config: " + key + " = " + value + ": " + why);
@@ -120,6 +100,14 @@ double as_number(const toml::value& v, const std::string& key, double lo, double
   return x;
 }
 
+std::int64_t as_int(const toml::value& v, const std::string& key, model::Range<std::int64_t> r) {
+  return as_int(v, key, r.lo, r.hi);
+}
+
+double as_number(const toml::value& v, const std::string& key, model::Range<double> r) {
+  return as_number(v, key, r.lo, r.hi);
+}
+
 std::int64_t env_int(const Env& env, const std::string& name, std::int64_t lo, std::int64_t hi) {
   const std::string& text = env.at(name);
   char* end = nullptr;
@@ -128,6 +116,10 @@ std::int64_t env_int(const Env& env, const std::string& name, std::int64_t lo, s
   if (text.empty() || *end != '\0' || errno != 0 || x < lo || x > hi)
     bad(name, '"' + text + '"', "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
   return x;
+}
+
+std::int64_t env_int(const Env& env, const std::string& name, model::Range<std::int64_t> r) {
+  return env_int(env, name, r.lo, r.hi);
 }
 
 // pydantic's lax booleans for an environment string, as the Python services read FGC_* variables.
@@ -165,13 +157,14 @@ std::string read_secret_file(const std::string& key, const std::string& path) {
   return line;
 }
 
-// Broker client settings (the brief's contract, as fgc_common.config.BrokerSettings): username ""
+// Broker client settings (as fgc_common.config.BrokerSettings): username ""
 // = the service's own name; password (discouraged) wins over password_file; password_file "" =
 // <credentials_dir>/<username>.password when that file exists; tls_ca non-empty = TLS.
 void read_credentials(const toml::table* broker, const Env& env, Config& cfg) {
   cfg.broker_username = broker_string(broker, env, "username", "");
   if (cfg.broker_username.empty()) cfg.broker_username = kServiceName;
-  cfg.broker_credentials_dir = absolute_path(broker_string(broker, env, "credentials_dir", "run/credentials"));
+  cfg.broker_credentials_dir =
+      absolute_path(broker_string(broker, env, "credentials_dir", model::broker::kCredentialsDirDefault));
   const std::string password = broker_string(broker, env, "password", "");
   const std::string password_file = broker_string(broker, env, "password_file", "");
   if (!password.empty()) {
@@ -212,33 +205,28 @@ CameraConfig parse_camera(const toml::value& v, std::size_t index) {
   for (const auto& kv : t)
     if (kCameraKeys.count(kv.first) == 0) bad(prefix + "." + kv.first, show(kv.second), "unknown key");
 
-  auto need = [&](const char* key) -> const toml::value& {
-    const toml::value* x = get(&t, key);
-    if (x == nullptr) throw ConfigError("config: " + prefix + "." + key + " is required");
-    return *x;
-  };
-  auto key = [&](const char* k) { return prefix + "." + k; };
-
   CameraConfig c;
-  c.label = as_string(need("label"), key("label"), 64);
+  // every key of the generated model, with its bounds: a new camera setting needs no line here
+  const auto read = [&](const char* k, auto& member, bool required, auto bounds) {
+    const toml::value* x = get(&t, k);
+    if (x == nullptr) {
+      if (required) throw ConfigError("config: " + prefix + "." + k + " is required");
+      return;
+    }
+    using T = std::decay_t<decltype(member)>;
+    if constexpr (std::is_same_v<T, std::string>)
+      member = as_string(*x, prefix + "." + k, bounds);
+    else if constexpr (std::is_same_v<T, double>)
+      member = as_number(*x, prefix + "." + k, bounds);
+    else
+      member = as_int(*x, prefix + "." + k, bounds);
+  };
+  model::visit_camera(c, read);
   std::string why;
-  if (!is_valid_label(c.label, &why)) bad(key("label"), '"' + c.label + '"', why);
-  c.device_id = as_string(need("device_id"), key("device_id"), 128);
-  c.pixel_format = as_string(need("pixel_format"), key("pixel_format"), 32);
+  if (!is_valid_label(c.label, &why)) bad(prefix + ".label", '"' + c.label + '"', why);
   int bpp = 0;
   if (!pixel_format_bytes(c.pixel_format, bpp))
-    bad(key("pixel_format"), '"' + c.pixel_format + '"', "must be one of " + pixel_format_names());
-  c.width = as_int(need("width"), key("width"), 1, 65535);
-  c.height = as_int(need("height"), key("height"), 1, 65535);
-  if (const auto* x = get(&t, "offset_x")) c.offset_x = as_int(*x, key("offset_x"), 0, 65535);
-  if (const auto* x = get(&t, "offset_y")) c.offset_y = as_int(*x, key("offset_y"), 0, 65535);
-  if (const auto* x = get(&t, "exposure_us")) c.exposure_us = as_number(*x, key("exposure_us"), 1.0, 1.0e8);
-  if (const auto* x = get(&t, "gain_db")) c.gain_db = as_number(*x, key("gain_db"), -100.0, 100.0);
-  // 576 is the IPv4 minimum datagram every host accepts; 9000 the usual jumbo-frame MTU.
-  if (const auto* x = get(&t, "packet_size")) c.packet_size = as_int(*x, key("packet_size"), 576, 9000);
-  if (const auto* x = get(&t, "inter_packet_delay"))
-    c.inter_packet_delay = as_int(*x, key("inter_packet_delay"), 0, 1000000000);
-  if (const auto* x = get(&t, "frame_timeout_ms")) c.frame_timeout_ms = as_int(*x, key("frame_timeout_ms"), 10, 600000);
+    bad(prefix + ".pixel_format", '"' + c.pixel_format + '"', "must be one of " + pixel_format_names());
   return c;
 }
 
@@ -257,16 +245,18 @@ Config build(const toml::value& root, const Env& env) {
 
   const toml::table* broker = table_or_null(root, "broker");
   if (const auto* x = get(broker, "host")) cfg.broker_host = as_string(*x, "broker.host", 255);
-  if (const auto* x = get(broker, "port")) cfg.broker_port = static_cast<int>(as_int(*x, "broker.port", 1, 65535));
+  if (const auto* x = get(broker, "port"))
+    cfg.broker_port = static_cast<int>(as_int(*x, "broker.port", model::broker::kPort));
   if (const auto* x = get(broker, "keepalive_s"))
-    cfg.keepalive_s = static_cast<int>(as_int(*x, "broker.keepalive_s", 5, 3600));
+    cfg.keepalive_s = static_cast<int>(as_int(*x, "broker.keepalive_s", model::broker::kKeepaliveS));
   if (env.count("FGC_BROKER__HOST")) {
     cfg.broker_host = env.at("FGC_BROKER__HOST");
     if (cfg.broker_host.empty()) bad("FGC_BROKER__HOST", "\"\"", "must not be empty");
   }
-  if (env.count("FGC_BROKER__PORT")) cfg.broker_port = static_cast<int>(env_int(env, "FGC_BROKER__PORT", 1, 65535));
+  if (env.count("FGC_BROKER__PORT"))
+    cfg.broker_port = static_cast<int>(env_int(env, "FGC_BROKER__PORT", model::broker::kPort));
   if (env.count("FGC_BROKER__KEEPALIVE_S"))
-    cfg.keepalive_s = static_cast<int>(env_int(env, "FGC_BROKER__KEEPALIVE_S", 5, 3600));
+    cfg.keepalive_s = static_cast<int>(env_int(env, "FGC_BROKER__KEEPALIVE_S", model::broker::kKeepaliveS));
   read_credentials(broker, env, cfg);
 
   const toml::table* logging = table_or_null(root, "logging");
@@ -284,8 +274,8 @@ Config build(const toml::value& root, const Env& env) {
   if (svc == nullptr) throw ConfigError("config: [camera_service] table is required");
   for (const auto& kv : *svc)
     if (kServiceKeys.count(kv.first) == 0) bad("camera_service." + kv.first, show(kv.second), "unknown key");
-  std::string spool = "run/spool";
-  std::string schemas = "schemas";
+  std::string spool = model::camera_service::kSpoolDirDefault;
+  std::string schemas = model::camera_service::kSchemaDirDefault;
   if (const auto* x = get(svc, "spool_dir")) spool = as_string(*x, "camera_service.spool_dir");
   if (const auto* x = get(svc, "schema_dir")) schemas = as_string(*x, "camera_service.schema_dir");
   if (env.count("FGC_CAMERA_SERVICE__SPOOL_DIR")) spool = env.at("FGC_CAMERA_SERVICE__SPOOL_DIR");
@@ -295,18 +285,21 @@ Config build(const toml::value& root, const Env& env) {
   cfg.spool_dir = absolute_path(spool);
   cfg.schema_dir = absolute_path(schemas);
   if (const auto* x = get(svc, "spool_max_bytes"))
-    cfg.spool_max_bytes = as_int(*x, "camera_service.spool_max_bytes", 1, kMaxSpoolBytes);
+    cfg.spool_max_bytes = as_int(*x, "camera_service.spool_max_bytes", model::camera_service::kSpoolMaxBytes);
   if (env.count("FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES"))
-    cfg.spool_max_bytes = env_int(env, "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES", 1, kMaxSpoolBytes);
+    cfg.spool_max_bytes = env_int(env, "FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES", model::camera_service::kSpoolMaxBytes);
   if (const auto* x = get(svc, "trigger_max_age_ms"))
-    cfg.trigger_max_age_ms = as_int(*x, "camera_service.trigger_max_age_ms", 100, 3600000);
+    cfg.trigger_max_age_ms = as_int(*x, "camera_service.trigger_max_age_ms", model::camera_service::kTriggerMaxAgeMs);
   if (env.count("FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS"))
-    cfg.trigger_max_age_ms = env_int(env, "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS", 100, 3600000);
+    cfg.trigger_max_age_ms =
+        env_int(env, "FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS", model::camera_service::kTriggerMaxAgeMs);
 
   if (const auto* x = get(svc, "stream_buffers"))
-    cfg.stream_buffers = static_cast<int>(as_int(*x, "camera_service.stream_buffers", 1, 64));
+    cfg.stream_buffers =
+        static_cast<int>(as_int(*x, "camera_service.stream_buffers", model::camera_service::kStreamBuffers));
   if (env.count("FGC_CAMERA_SERVICE__STREAM_BUFFERS"))
-    cfg.stream_buffers = static_cast<int>(env_int(env, "FGC_CAMERA_SERVICE__STREAM_BUFFERS", 1, 64));
+    cfg.stream_buffers =
+        static_cast<int>(env_int(env, "FGC_CAMERA_SERVICE__STREAM_BUFFERS", model::camera_service::kStreamBuffers));
   if (const auto* x = get(svc, "packet_socket")) {
     if (!x->is_boolean()) bad("camera_service.packet_socket", show(*x), "must be true or false");
     cfg.packet_socket = x->as_boolean();
@@ -319,8 +312,9 @@ Config build(const toml::value& root, const Env& env) {
     throw ConfigError("config: camera_service.cameras: at least one [[camera_service.cameras]] is required");
   if (!cams->is_array()) bad("camera_service.cameras", show(*cams), "must be an array of tables");
   const auto& arr = cams->as_array();
-  if (arr.empty() || arr.size() > 4)
-    bad("camera_service.cameras", std::to_string(arr.size()) + " entries", "must hold 1 to 4 cameras");
+  if (arr.size() < model::kCameras.lo || arr.size() > model::kCameras.hi)
+    bad("camera_service.cameras", std::to_string(arr.size()) + " entries",
+        "must hold " + std::to_string(model::kCameras.lo) + " to " + std::to_string(model::kCameras.hi) + " cameras");
   std::set<std::string> labels, devices;
   for (std::size_t i = 0; i < arr.size(); ++i) {
     CameraConfig c = parse_camera(arr[i], i);
@@ -385,20 +379,7 @@ Config load_config_text(const std::string& toml_text, const Env& env, const std:
 
 nlohmann::json config_to_json(const Config& cfg) {
   nlohmann::json cams = nlohmann::json::array();
-  for (const auto& c : cfg.cameras) {
-    cams.push_back({{"label", c.label},
-                    {"device_id", c.device_id},
-                    {"pixel_format", c.pixel_format},
-                    {"width", c.width},
-                    {"height", c.height},
-                    {"offset_x", c.offset_x},
-                    {"offset_y", c.offset_y},
-                    {"exposure_us", c.exposure_us},
-                    {"gain_db", c.gain_db},
-                    {"packet_size", c.packet_size},
-                    {"inter_packet_delay", c.inter_packet_delay},
-                    {"frame_timeout_ms", c.frame_timeout_ms}});
-  }
+  for (const auto& c : cfg.cameras) cams.push_back(model::camera_to_json(c));
   return {{"rig", {{"name", cfg.rig_name}}},
           {"broker",
            {{"host", cfg.broker_host},

@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "generated/config_model.hpp"
 #include "generated/registry.hpp"
 
 namespace fgc {
@@ -19,26 +20,16 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-struct CameraConfig {
-  std::string label;
-  std::string device_id;  // serial number, user id, device id or IPv4 address
-  std::string pixel_format = "Mono8";
-  std::int64_t width = 0;
-  std::int64_t height = 0;
-  std::int64_t offset_x = 0;
-  std::int64_t offset_y = 0;
-  double exposure_us = 10000.0;
-  double gain_db = 0.0;
-  std::int64_t packet_size = 1400;      // GevSCPSPacketSize, bytes; never auto-negotiated
-  std::int64_t inter_packet_delay = 0;  // GevSCPD, device ticks
-  std::int64_t frame_timeout_ms = 3000;
-};
+// one camera's settings: generated from fgc_common.camera_config.CameraSettings (fields and defaults)
+using CameraConfig = config_model::Camera;
 
+// The tables after the environment overrides, with the defaults of the generated model; the broker's
+// password and paths resolved.
 struct Config {
-  std::string rig_name = "rig1";
-  std::string broker_host = "127.0.0.1";
-  int broker_port = 1883;
-  int keepalive_s = 30;
+  std::string rig_name = config_model::rig::kNameDefault;
+  std::string broker_host = config_model::broker::kHostDefault;
+  int broker_port = static_cast<int>(config_model::broker::kPortDefault);
+  int keepalive_s = static_cast<int>(config_model::broker::kKeepaliveSDefault);
   // [broker] credentials and TLS: the same keys as fgc_common.config.BrokerSettings.
   std::string broker_username = "camera_service";  // "" in the file = the service's own name
   std::string broker_password;                     // resolved from password / password_file / credentials_dir
@@ -47,17 +38,17 @@ struct Config {
   std::string broker_tls_ca;                       // non-empty = connect with TLS, verifying the broker with it
   std::string broker_tls_cert;                     // optional client certificate (with tls_key)
   std::string broker_tls_key;
-  std::string log_level = "INFO";
-  std::string log_format = "text";
-  std::string spool_dir;                                 // absolute, normalised
-  std::string schema_dir;                                // absolute, normalised
-  std::int64_t spool_max_bytes = std::int64_t{1} << 30;  // 1 GiB; a frame beyond it is refused (spool.full)
+  std::string log_level = config_model::logging::kLevelDefault;
+  std::string log_format = config_model::logging::kFormatDefault;
+  std::string spool_dir;                                                               // absolute, normalised
+  std::string schema_dir;                                                              // absolute, normalised
+  std::int64_t spool_max_bytes = config_model::camera_service::kSpoolMaxBytesDefault;  // past it: spool.full
   // a trigger whose envelope time is further from now (either way) is refused: the registry's expiry
-  std::int64_t trigger_max_age_ms = std::int64_t{registry::event::kCameraTrigger.expiry_s} * 1000;
+  std::int64_t trigger_max_age_ms = config_model::camera_service::kTriggerMaxAgeMsDefault;
   // Memory per camera (docs/performance.md, target 5): stream_buffers x the frame's payload, plus Aravis'
   // AF_PACKET receive ring (~32 MiB) when packet_socket is on and the process has CAP_NET_RAW.
-  int stream_buffers = 4;
-  bool packet_socket = true;
+  int stream_buffers = static_cast<int>(config_model::camera_service::kStreamBuffersDefault);
+  bool packet_socket = config_model::camera_service::kPacketSocketDefault;
   std::vector<CameraConfig> cameras;
 };
 

@@ -1,4 +1,3 @@
-// Purpose: implementation of the config-schema check (toml11 -> nlohmann JSON -> valijson).
 #include "config_schema.hpp"
 
 #include <filesystem>

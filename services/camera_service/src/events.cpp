@@ -1,4 +1,3 @@
-// Purpose: implementation of envelope building, UUIDv7, time formatting and error payloads.
 #include "events.hpp"
 
 #include <chrono>

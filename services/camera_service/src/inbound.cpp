@@ -1,5 +1,5 @@
-// Purpose: implementation of the incoming-message validation pipeline (a SAX parser that refuses depth,
-// duplicate keys and oversized integers while it builds the value).
+// A SAX parser, not nlohmann::json::parse: depth, duplicate keys and oversized integers are refused
+// while the value is built, before a hostile document can cost stack or memory.
 #include "inbound.hpp"
 
 #include <cstdint>

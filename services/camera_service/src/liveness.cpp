@@ -1,4 +1,3 @@
-// Purpose: implementation of the liveness signals (libsystemd's sd_notify, the heartbeat file).
 #include "liveness.hpp"
 
 #include <fcntl.h>

@@ -1,4 +1,4 @@
-// Purpose: tells a supervisor the service is alive (the brief's liveness contract): sd_notify READY=1
+// Purpose: tells a supervisor the service is alive (docs/deploy.md): sd_notify READY=1
 // once, WATCHDOG=1 on every beat and STOPPING=1 at stop when $NOTIFY_SOCKET is set, and the mtime of
 // $FGC_HEARTBEAT_FILE refreshed on every beat (read by `python -m fgc_common.health <file>`).
 #pragma once

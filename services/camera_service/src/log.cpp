@@ -1,4 +1,3 @@
-// Purpose: implementation of the leveled stderr logger (text or JSON lines, fgc_common.logs' format).
 #include "log.hpp"
 
 #include <atomic>

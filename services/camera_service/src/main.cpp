@@ -1,5 +1,5 @@
 // Purpose: entry point of fgc-camera-service: arguments, config, the main loop that proves the service
-// alive to its supervisor, and the exit codes the brief fixes (0 orderly stop, 2 config error, 1 fatal).
+// alive to its supervisor, and the exit codes (0 orderly stop, 2 config error, 1 fatal; docs/camera-service.md).
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -19,7 +19,7 @@ namespace {
 constexpr int kExitStopped = 0;
 constexpr int kExitFatal = 1;
 constexpr int kExitConfig = 2;
-constexpr int kBeatEveryS = 2;       // WATCHDOG=1 and the heartbeat file, well inside the brief's 5 s
+constexpr int kBeatEveryS = 2;       // WATCHDOG=1 and the heartbeat file, well inside the supervisor's 5 s watchdog
 constexpr int kStopBudgetMs = 4000;  // cameras that do not let go by then are left behind
 
 void usage() {

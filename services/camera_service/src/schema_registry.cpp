@@ -1,4 +1,3 @@
-// Purpose: implementation of the valijson-backed schema registry.
 #include "schema_registry.hpp"
 
 #include <filesystem>

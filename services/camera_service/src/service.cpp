@@ -1,4 +1,3 @@
-// Purpose: implementation of the service shell around workers, orchestrator, schemas and bus.
 #include "service.hpp"
 
 #include <glib.h>

@@ -1,4 +1,3 @@
-// Purpose: implementation of the ordered, checked settings application.
 #include "settings.hpp"
 
 #include <cmath>

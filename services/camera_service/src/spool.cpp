@@ -1,4 +1,3 @@
-// Purpose: implementation of the spool writer (temp + fsync + no-replace rename) and a checking reader.
 #include "spool.hpp"
 
 #include <fcntl.h>
@@ -214,10 +213,11 @@ SpoolFile read_spool_file(const std::string& path) {
   constexpr std::size_t kMagic = sizeof registry::kSpoolMagic;
   static_assert(kPrefix == kMagic + 4, "the header length is a u32 right after the magic");
   if (all.size() < kPrefix || std::memcmp(all.data(), registry::kSpoolMagic, kMagic) != 0)
-    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a " + std::string(registry::kSpoolMagic, kMagic) + " file");
+    throw SpoolError(error_code::kSpoolBadMagic,
+                     path + ": not a " + std::string(registry::kSpoolMagic, kMagic) + " file");
   const auto* b = reinterpret_cast<const unsigned char*>(all.data());
-  const std::uint32_t n = b[kMagic] | (b[kMagic + 1] << 8) | (b[kMagic + 2] << 16) |
-                          (static_cast<std::uint32_t>(b[kMagic + 3]) << 24);
+  const std::uint32_t n =
+      b[kMagic] | (b[kMagic + 1] << 8) | (b[kMagic + 2] << 16) | (static_cast<std::uint32_t>(b[kMagic + 3]) << 24);
   if (all.size() < kPrefix + n) throw SpoolError(error_code::kSpoolTruncated, path + ": header truncated");
   SpoolFile f;
   f.header = nlohmann::json::parse(all.substr(kPrefix, n));

@@ -1,4 +1,3 @@
-// Purpose: implementation of duplicate suppression and trigger fan-out.
 #include "trigger.hpp"
 
 #include <fcntl.h>
