@@ -252,6 +252,14 @@ def render_cpp_config_header() -> str:
     envs = [
         f"FGC_{t.upper()}__{k.upper()}" for t, m in tables.items() for k, i in m.model_fields.items() if k != "cameras"
     ]
+    kinds = {"bool": "kBoolean", "std::int64_t": "kInteger", "double": "kNumber", "std::string": "kString"}
+    overrides = [
+        f"    {{{_cpp_str(f'FGC_{t.upper()}__{k.upper()}')}, {_cpp_str(t)}, {_cpp_str(k)}, "
+        f"KeyType::{kinds[_cpp_field(k, i)[0]]}}},"
+        for t, m in tables.items()
+        for k, i in m.model_fields.items()
+        if k != "cameras"
+    ]
     lines += [
         f"inline constexpr Range<std::size_t> kCameras{{{lo}, {hi}}};  // entries of camera_service.cameras",
         "",
@@ -271,6 +279,17 @@ def render_cpp_config_header() -> str:
         "// the environment overrides: FGC_<TABLE>__<KEY> of every scalar key (fgc_common.config's rule)",
         "inline const std::set<std::string> kEnvKeys = {",
         *[f"    {_cpp_str(e)}," for e in envs],
+        "};",
+        "",
+        "enum class KeyType { kString, kInteger, kNumber, kBoolean };",
+        "struct EnvOverride {",
+        "  const char* name;",
+        "  const char* table;",
+        "  const char* key;",
+        "  KeyType type;  // how the variable's text becomes the JSON value the schema checks",
+        "};",
+        "inline constexpr EnvOverride kEnvOverrides[] = {",
+        *overrides,
         "};",
         "",
         "}  // namespace fgc::config_model",

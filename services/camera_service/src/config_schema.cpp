@@ -1,11 +1,14 @@
 #include "config_schema.hpp"
 
+#include <cerrno>
+#include <cstdlib>
 #include <filesystem>
 #include <set>
 #include <sstream>
 
 #include <toml.hpp>
 
+#include "generated/config_model.hpp"
 #include "schema_registry.hpp"
 
 namespace fgc {
@@ -66,7 +69,39 @@ std::string shown_value(const nlohmann::json& table, const std::vector<std::stri
   return " = " + text;
 }
 
+// An environment string as the JSON value of its key's type; text that is not one stays a string, so
+// the schema names the key and the value it refuses (pydantic reads FGC_* variables the same way).
+nlohmann::json env_value(const std::string& text, config_model::KeyType type) {
+  using config_model::KeyType;
+  if (type == KeyType::kInteger) {
+    char* end = nullptr;
+    errno = 0;
+    const long long x = std::strtoll(text.c_str(), &end, 10);
+    if (!text.empty() && *end == '\0' && errno == 0) return static_cast<std::int64_t>(x);
+  } else if (type == KeyType::kNumber) {
+    char* end = nullptr;
+    const double x = std::strtod(text.c_str(), &end);
+    if (!text.empty() && *end == '\0') return x;
+  } else if (type == KeyType::kBoolean) {
+    std::string t = text;
+    for (auto& ch : t) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    if (t == "1" || t == "true" || t == "t" || t == "yes" || t == "y" || t == "on") return true;
+    if (t == "0" || t == "false" || t == "f" || t == "no" || t == "n" || t == "off") return false;
+  }
+  return text;
+}
+
 }  // namespace
+
+nlohmann::json with_env_overrides(nlohmann::json document, const Env& env) {
+  for (const auto& o : config_model::kEnvOverrides) {
+    const auto it = env.find(o.name);
+    if (it == env.end()) continue;
+    if (!document.contains(o.table) || !document[o.table].is_object()) document[o.table] = nlohmann::json::object();
+    document[o.table][o.key] = env_value(it->second, o.type);
+  }
+  return document;
+}
 
 nlohmann::json toml_file_to_json(const std::string& path) {
   try {
@@ -127,7 +162,8 @@ std::vector<std::string> config_schema_problems(const nlohmann::json& document, 
 }
 
 Config load_validated_config(const std::string& path, const Env& env) {
-  const nlohmann::json document = toml_file_to_json(path);
+  // the overrides go into the document first: the schema checks what the service will run with
+  const nlohmann::json document = with_env_overrides(toml_file_to_json(path), env);
   const auto problems = config_schema_problems(document, config_schema_dir(document, env));
   if (!problems.empty()) {
     std::string text = "config: " + std::to_string(problems.size()) + " problem(s) against schemas/config:";

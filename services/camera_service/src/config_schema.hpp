@@ -24,6 +24,10 @@ inline const std::vector<std::string>& config_tables() {
 nlohmann::json toml_file_to_json(const std::string& path);  // throws ConfigError (unreadable, bad TOML)
 nlohmann::json toml_text_to_json(const std::string& text);
 
+// The document with each FGC_<TABLE>__<KEY> variable of env written into it as its key's JSON type (text
+// that is not of that type stays a string, for the schema to refuse by name).
+nlohmann::json with_env_overrides(nlohmann::json document, const Env& env);
+
 // Every schema problem of the tables present, as "[table] key.path: what"; empty when valid.
 // schema_dir holds config/<table>.json. Throws ConfigError when a schema file cannot be loaded.
 std::vector<std::string> config_schema_problems(const nlohmann::json& document, const std::string& schema_dir);

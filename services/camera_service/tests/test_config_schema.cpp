@@ -1,5 +1,5 @@
-// Purpose: unit tests of the config contract: the TOML as JSON against the schemas generated from the
-// Python models, every problem named by table and key (and value), then the service's own checks.
+// The config contract: the TOML as JSON (with the environment overrides written in) against the schemas
+// generated from the Python models, every problem named by table and key (and value).
 #include <gtest/gtest.h>
 
 #include <string>
@@ -55,4 +55,17 @@ TEST(ConfigSchema, TypesAndRangesComeFromThePythonModels) {
                                std::string(kCamera).substr(17))),
             "");
   EXPECT_FALSE(problems_of("[rig]\n").empty());  // no [camera_service]: its cameras are required
+}
+
+TEST(ConfigSchema, EnvironmentOverridesAreCheckedByTheSameSchema) {
+  const auto doc =
+      fgc::with_env_overrides(fgc::toml_text_to_json(kCamera), {{"FGC_BROKER__PORT", "70000"},
+                                                                {"FGC_CAMERA_SERVICE__PACKET_SOCKET", "off"},
+                                                                {"FGC_CAMERA_SERVICE__STREAM_BUFFERS", "x"}});
+  EXPECT_EQ(doc["broker"]["port"], 70000);
+  EXPECT_EQ(doc["camera_service"]["packet_socket"], false);
+  const std::string all = joined(fgc::config_schema_problems(doc, FGC_SCHEMA_DIR));
+  EXPECT_NE(all.find("[broker] port = 70000"), std::string::npos) << all;
+  EXPECT_NE(all.find("stream_buffers = \"x\""), std::string::npos) << all;
+  EXPECT_EQ(all.find("packet_socket"), std::string::npos) << all;
 }

@@ -147,4 +147,33 @@ inline const std::set<std::string> kEnvKeys = {
     "FGC_CAMERA_SERVICE__PACKET_SOCKET",
 };
 
+enum class KeyType { kString, kInteger, kNumber, kBoolean };
+struct EnvOverride {
+  const char* name;
+  const char* table;
+  const char* key;
+  KeyType type;  // how the variable's text becomes the JSON value the schema checks
+};
+inline constexpr EnvOverride kEnvOverrides[] = {
+    {"FGC_RIG__NAME", "rig", "name", KeyType::kString},
+    {"FGC_BROKER__HOST", "broker", "host", KeyType::kString},
+    {"FGC_BROKER__PORT", "broker", "port", KeyType::kInteger},
+    {"FGC_BROKER__KEEPALIVE_S", "broker", "keepalive_s", KeyType::kInteger},
+    {"FGC_BROKER__USERNAME", "broker", "username", KeyType::kString},
+    {"FGC_BROKER__PASSWORD", "broker", "password", KeyType::kString},
+    {"FGC_BROKER__PASSWORD_FILE", "broker", "password_file", KeyType::kString},
+    {"FGC_BROKER__CREDENTIALS_DIR", "broker", "credentials_dir", KeyType::kString},
+    {"FGC_BROKER__TLS_CA", "broker", "tls_ca", KeyType::kString},
+    {"FGC_BROKER__TLS_CERT", "broker", "tls_cert", KeyType::kString},
+    {"FGC_BROKER__TLS_KEY", "broker", "tls_key", KeyType::kString},
+    {"FGC_LOGGING__LEVEL", "logging", "level", KeyType::kString},
+    {"FGC_LOGGING__FORMAT", "logging", "format", KeyType::kString},
+    {"FGC_CAMERA_SERVICE__SPOOL_DIR", "camera_service", "spool_dir", KeyType::kString},
+    {"FGC_CAMERA_SERVICE__SCHEMA_DIR", "camera_service", "schema_dir", KeyType::kString},
+    {"FGC_CAMERA_SERVICE__SPOOL_MAX_BYTES", "camera_service", "spool_max_bytes", KeyType::kInteger},
+    {"FGC_CAMERA_SERVICE__TRIGGER_MAX_AGE_MS", "camera_service", "trigger_max_age_ms", KeyType::kInteger},
+    {"FGC_CAMERA_SERVICE__STREAM_BUFFERS", "camera_service", "stream_buffers", KeyType::kInteger},
+    {"FGC_CAMERA_SERVICE__PACKET_SOCKET", "camera_service", "packet_socket", KeyType::kBoolean},
+};
+
 }  // namespace fgc::config_model
