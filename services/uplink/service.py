@@ -192,7 +192,7 @@ class Uplink:
         log.warning("%s link failed: %s (retry in %.1f s)", link.name, reason, max(0, link.retry_at - self.clock()))
         if not link.reported:
             link.reported = True
-            self.bus.error(ErrorCode.UPLINK_LINK_DOWN, f"site {link.name}: {reason}"[:2000])
+            self.bus.error(ErrorCode.UPLINK_LINK_DOWN, f"site {link.name}: {reason}")
         self.publish_state(force=True)
 
     def _connected(self, link: Link) -> None:
@@ -247,7 +247,7 @@ class Uplink:
         log.error("site refused: %s", message)
         if not link.reported:
             link.reported = True
-            self.bus.error(ErrorCode.UPLINK_REFUSED, message[:2000])
+            self.bus.error(ErrorCode.UPLINK_REFUSED, message)
         self.publish_state(force=True)
 
     # ---- images -----------------------------------------------------------------------------------
@@ -338,7 +338,7 @@ class Uplink:
         }.get(result.outcome, ErrorCode.UPLINK_REFUSED)
         self.stores.record(image, part, key, len(body), sha, result.outcome, None)
         log.error("%s: %s %s", key, result.outcome, result.detail)
-        self.bus.error(code, f"{key}: {result.detail}"[:2000])
+        self.bus.error(code, f"{key}: {result.detail}")
 
     def _report_unsent(self) -> bool:
         """Images retention deleted before the site had every object: one fgc.uplink.unsent.v1 each."""
