@@ -117,6 +117,9 @@ services:
       - { source: broker_health.password, target: /run/fgc/credentials/broker_health.password }
     volumes:
       - broker-data:/var/lib/mosquitto # persistence: sessions and retained state survive a restart
+    # the health check's private options file (the password off mosquitto_sub's command line) on a
+    # read-only root
+    tmpfs: ["/tmp:size=1m,mode=0700,uid=10002,gid=10002"]
     # one thread; the queues are bounded per client (max_queued_bytes 256 MiB in deploy/mosquitto/test.conf):
     # room for the recorder's queue full while it is away and the rest of the bus beside it
     mem_limit: 768m
