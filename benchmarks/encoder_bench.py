@@ -9,8 +9,12 @@ Same 2448x2048 frame (the rig's sensor), same settings and threads on both sides
           writer stores frame n while frame n+1 is encoded, as in the worker, so one repetition is a
           batch of frames (4 at effort-1 speeds, else 2) timed until the last one is deleted, per frame
   service the real encoder-worker process fed frames through the spool and frame events (a few modes)
-Ratio = direct time / path time (1.0 = the path costs nothing over libjxl). The two sides run
-interleaved and each keeps its best time, so a load change hits both alike. Lossless effort 1/3/7 and
+  disk    this disk's durable write of the same bytes (one frame's .jxl, thumbnail and sidecar as one new
+          file: write, fsync, directory fsync), the floor of any store that survives a power cut
+The target's bound is the slower of the two stages a pipelined worker overlaps: bound time =
+max(direct, disk) per frame, i.e. min(libjxl rate, durable-write rate); ratio = bound time / path time
+(1.0 = the path is at its bound), beside the ratio against libjxl alone. The sides run interleaved and
+each keeps its best time, so a load change hits all alike. Lossless effort 1/3/7 and
 lossy distance 1 effort 1/3/7 on Mono8; Mono16 and RGB8 at effort 1 and 3.
 
 usage: .venv/bin/python benchmarks/encoder_bench.py [--threads 2] [--min-seconds 1.5]
@@ -44,6 +48,7 @@ OTHERS = [(True, 1), (True, 3), (False, 3)]
 MODES = [("Mono8", ll, e) for ll, e in MONO8] + [(f, ll, e) for f in ("Mono16", "RGB8") for ll, e in OTHERS]
 SERVICE_MODES = [("Mono8", True, 1), ("Mono8", True, 3)]
 STAGES = ("map", "parse", "lookup", "encode_frame", "store", "announce", "delete")
+SIDECAR_BYTES = 1_500  # a CamEvent sidecar, about
 FAST_DIRECT_S = 0.1  # below this libjxl time a batch is 4 frames, above it 2 (the writes are then ~1-5 %)
 
 
@@ -179,6 +184,32 @@ def _write_each_synced(path: Path, data: bytes) -> None:
     fsync_dir(path.parent)
 
 
+def disk_writer(out: Path, jxl_bytes: int, thumb_bytes: int, sidecar_bytes: int, batch: int):
+    """(setup, fn) for best_of: `batch` frames' bytes written durably, each frame as one new file (write,
+    fsync) and one directory fsync a frame: the least any durable store of those bytes costs on this disk."""
+    out.mkdir(parents=True, exist_ok=True)
+    blob = os.urandom(jxl_bytes + thumb_bytes + sidecar_bytes)
+    names = [out / f"disk-{i}.bin" for i in range(batch)]
+
+    def setup() -> None:
+        for name in names:
+            name.unlink(missing_ok=True)
+
+    def run(_: None) -> None:
+        for name in names:
+            fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            try:
+                view = memoryview(blob)
+                while view:
+                    view = view[os.write(fd, view) :]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            fsync_dir(out)
+
+    return setup, run
+
+
 def write_policies(out: Path, jxl_bytes: int, scale: float) -> dict[str, float]:
     """The outbox's durable writes of one frame (.jxl, thumbnail, sidecar: fsync and link each, one
     directory sync for the three) against the earlier two writes with a directory sync each."""
@@ -236,28 +267,35 @@ def main() -> None:
                     imagecodecs.jpegxl_encode(img, **params)
 
             slow = effort >= 7 or (effort >= 3 and fmt == "RGB8")
+            rotated = rotate_ccw(img)
+            size = len(imagecodecs.jpegxl_encode(img, **params))
+            thumb_bytes = len(imagecodecs.jpeg8_encode(thumbnail(rotated, fmt, 256), level=80))
+            disk = disk_writer(work / "disk", size, thumb_bytes, SIDECAR_BYTES, batch)
             try:
                 t = best_of(
-                    {"direct": direct_batch, "path": (path.prepare, path)},
+                    {"direct": direct_batch, "disk": disk, "path": (path.prepare, path)},
                     min_seconds=args.min_seconds * args.scale,
                     min_reps=2 if slow else 3,
                 )
             finally:
                 path.close()
             direct, whole = min(t["direct"]["wall"]) / batch, min(t["path"]["wall"]) / batch
+            disk_s = min(t["disk"]["wall"]) / batch
+            bound = max(direct, disk_s)
             cpu_ratio = min(t["direct"]["cpu"]) / min(t["path"]["cpu"])
             rot = min(best_of({"r": lambda: rotate_ccw(img)}, 0.2, 5)["r"]["wall"])
-            rotated = rotate_ccw(img)
             jpeg = lambda: imagecodecs.jpeg8_encode(thumbnail(rotated, fmt, 256), level=80)  # noqa: E731
             thumb = min(best_of({"t": jpeg}, 0.1, 5)["t"]["wall"])
             name = f"{fmt} {'lossless' if lossless else 'd=1'} e{effort}"
             key = f"encode.{fmt.lower()}.{'lossless' if lossless else 'd1'}.e{effort}"
             stages = {s: round(min(v) * 1000, 2) for s, v in path.stages.items()}
             encode = min(path.stages["encode_frame"])
-            size = len(imagecodecs.jpegxl_encode(img, **params))
             results[key] = {
                 "direct_ms": round(direct * 1000, 1),
+                "disk_ms": round(disk_s * 1000, 2),
+                "bound_ms": round(bound * 1000, 1),
                 "path_ms": round(whole * 1000, 1),
+                "bound_ratio": round(bound / whole, 3),
                 "ratio": round(direct / whole, 3),
                 "encode_frame_ratio": round(direct / encode, 3),
                 "cpu_ratio": round(cpu_ratio, 3),
@@ -269,21 +307,35 @@ def main() -> None:
                 "frames_per_rep": batch,
             }
             print(
-                f"  {name:22} libjxl {direct * 1000:7.1f} ms  path {whole * 1000:7.1f} ms  ratio {direct / whole:.2f}"
+                f"  {name:22} libjxl {direct * 1000:7.1f} ms  disk {disk_s * 1000:6.1f} ms  path {whole * 1000:7.1f} ms"
+                f"  path/bound {bound / whole:.2f}  path/libjxl {direct / whole:.2f}"
                 f"  (encode_frame only {direct / encode:.2f}, CPU time {cpu_ratio:.2f}; rotate {rot * 1000:.1f}, "
                 f"thumbnail {thumb * 1000:.1f}; best stages {stages})",
                 flush=True,
             )
+            which = "libjxl" if direct >= disk_s else "disk"
+            rep.add(
+                f"{key}.bound_ratio",
+                f"encode {name}: path / min(libjxl, disk)",
+                bound / whole,
+                "",
+                1,
+                f"{which} {bound * 1000:.1f} ms",
+                bound / whole,
+                ">= 0.95",
+                bound / whole >= 0.95,
+                f"path {whole * 1000:.1f} ms; libjxl {direct * 1000:.1f} ms, disk {disk_s * 1000:.1f} ms",
+            )
             rep.add(
                 f"{key}.ratio",
-                f"encode {name}: path / libjxl",
+                "  path / libjxl alone",
                 direct / whole,
                 "",
                 1,
                 f"libjxl {direct * 1000:.0f} ms",
                 direct / whole,
-                ">= 0.95",
-                direct / whole >= 0.95,
+                "",
+                None,
                 f"path {whole * 1000:.0f} ms; CPU-time ratio {cpu_ratio:.2f}",
             )
         writes = write_policies(work / "data", results["encode.mono8.lossless.e1"]["bytes"], args.scale)
@@ -303,21 +355,22 @@ def main() -> None:
             key = f"encode.{fmt.lower()}.{'lossless' if lossless else 'd1'}.e{effort}"
             frames = max(3, round((30 if effort == 1 else 8) * args.scale))
             fps = service_throughput(work, broker, img, fmt, lossless, effort, args.threads, frames)
-            direct_ms = results[key]["direct_ms"]
-            ratio = fps / (1000.0 / direct_ms)  # frames/s of the process over frames/s of libjxl alone
+            bound_ms = results[key]["bound_ms"]
+            ratio = fps / (1000.0 / bound_ms)  # frames/s of the process over the bound's frames/s
             results[key]["service_fps"] = round(fps, 2)
-            print(f"  service {fmt} lossless e{effort}: {fps:.1f} frames/s = ratio {ratio:.2f} ({frames} frames)")
+            results[key]["service_bound_ratio"] = round(ratio, 3)
+            print(f"  service {fmt} lossless e{effort}: {fps:.1f} frames/s = {ratio:.2f} x bound ({frames} frames)")
             rep.add(
                 f"{key}.service_ratio",
                 f"  the real worker process, {fmt} lossless e{effort}",
                 ratio,
                 "",
                 1,
-                f"libjxl {1000 / direct_ms:.1f} fps",
+                f"bound {1000 / bound_ms:.1f} fps",
                 ratio,
                 ">= 0.95",
                 ratio >= 0.95,
-                f"{fps:.1f} frames/s",
+                f"{fps:.1f} frames/s; libjxl alone {1000 / results[key]['direct_ms']:.1f} fps",
             )
     finally:
         bus.stop()
