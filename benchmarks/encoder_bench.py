@@ -2,22 +2,24 @@
 
 Same 2448x2048 frame (the rig's sensor), same settings and threads on both sides:
   direct  imagecodecs.jpegxl_encode(frame)                        (libjxl alone, no rotation)
-  path    what the worker does per frame, with the worker's own functions and its two stages: claim and
-          map the spool file (tmpfs), parse, encode_frame (rotate 90 deg CCW, JPEG XL, thumbnail) with
-          the pixels hashed on another thread meanwhile (encode_hashing), close the mapping; then on the writer stage the outbox's durable writes (disk), the
-          stored event published to a real Mosquitto and its PUBACK awaited, the spool file deleted. The
-          writer stores frame n while frame n+1 is encoded, as in the worker, so one repetition is a
-          batch of frames (4 at effort-1 speeds, else 2) timed until the last one is deleted, per frame
+  path    what the worker does per frame, with the worker's own functions and its three stages: claim
+          and map the spool file (tmpfs; written rotated, as the camera-service does, or as delivered
+          with --as-delivered), parse, encode_frame (JPEG XL, thumbnail; the rotation only for an
+          as-delivered file) with the pixels hashed on another thread meanwhile (encode_hashing), close
+          the mapping; then on the writer stage the outbox's durable writes (disk); then on the
+          announcer stage the stored event published to a real Mosquitto, its PUBACK awaited, the spool
+          file deleted. Each stage holds one frame, as in the worker, so one repetition is a batch of
+          frames (4 at effort-1 speeds, else 2) timed until the last one is deleted, per frame
   service the real encoder-worker process fed frames through the spool and frame events (a few modes)
   disk    this disk's durable write of the same bytes (one frame's .jxl, thumbnail and sidecar as one new
           file: write, fsync, directory fsync), the floor of any store that survives a power cut
-The target's bound is the slower of the two stages a pipelined worker overlaps: bound time =
+The target's bound is the slower of the two stages a pipelined worker cannot avoid: bound time =
 max(direct, disk) per frame, i.e. min(libjxl rate, durable-write rate); ratio = bound time / path time
 (1.0 = the path is at its bound), beside the ratio against libjxl alone. The sides run interleaved and
-each keeps its best time, so a load change hits all alike. Lossless effort 1/3/7 and
-lossy distance 1 effort 1/3/7 on Mono8; Mono16 and RGB8 at effort 1 and 3.
+each keeps its best time, so a load change hits all alike. Lossless effort 1/3/7 and lossy distance 1
+effort 1/3/7 on Mono8; Mono16 and RGB8 at effort 1 and 3.
 
-usage: .venv/bin/python benchmarks/encoder_bench.py [--threads 2] [--min-seconds 1.5]
+usage: .venv/bin/python benchmarks/encoder_bench.py [--threads 2] [--min-seconds 1.5] [--as-delivered]
 """
 
 from __future__ import annotations
@@ -70,19 +72,33 @@ class WorkerPath:
     """Frames through the worker's two stages, each step timed; the spool files are written untimed beforehand."""
 
     def __init__(
-        self, img: np.ndarray, fmt: str, settings: EncoderSettings, spool_dir: Path, out: Path, bus: Bus, batch: int
+        self,
+        img: np.ndarray,
+        fmt: str,
+        settings: EncoderSettings,
+        spool_dir: Path,
+        out: Path,
+        bus: Bus,
+        batch: int,
+        as_delivered: bool = False,
     ):
         self.img, self.fmt, self.settings = img, fmt, settings
         self.spool_dir, self.out, self.bus, self.batch = spool_dir, out, bus, batch
-        self.pixels = spool.pixel_bytes(img, fmt)
+        # as the camera-service writes it: rotated already (spool version 2), or as delivered (version 1,
+        # the worker rotates) with --as-delivered
+        self.fields = {} if as_delivered else {"orientation": spool.ROT90CCW}
+        self.pixels = spool.pixel_bytes(img if as_delivered else rotate_ccw(img), fmt)
         self.n = 0
         self.stages: dict[str, list[float]] = {s: [] for s in STAGES}
         self.writer: Stage[tuple] = Stage(self._write, name="bench-writer")
+        self.announcer: Stage[tuple] = Stage(self._announce, name="bench-announcer")
+        self.announcer.start()
         self.writer.start()
         self.hasher = ThreadPoolExecutor(max_workers=1)
 
     def close(self) -> None:
         self.writer.close(30)
+        self.announcer.close(30)
         self.hasher.shutdown()
 
     def prepare(self) -> list[Path]:
@@ -90,7 +106,7 @@ class WorkerPath:
         for _ in range(self.batch):
             self.n += 1
             header = spool.make_header(
-                f"bench-{self.n}", "cam0", self.img, self.fmt, unix_ms=1_800_000_000_000 + self.n
+                f"bench-{self.n}", "cam0", self.img, self.fmt, unix_ms=1_800_000_000_000 + self.n, **self.fields
             )
             paths.append(spool.write(self.spool_dir, header, self.pixels))
         return paths
@@ -99,6 +115,7 @@ class WorkerPath:
         for path in paths:
             self._encode(path)
         self.writer.wait_idle()
+        self.announcer.wait_idle()
 
     def _encode(self, path: Path) -> None:
         t = [time.perf_counter()]
@@ -131,7 +148,13 @@ class WorkerPath:
 
         label, unix_ms = frame.label, frame.header["unix_ms"]
         stored = store_frame(self.out, label, unix_ms, frame.capture_id, source_sha, enc.jxl, enc.thumbnail, build)
-        t.append(time.perf_counter())
+        self.stages["store"].append(time.perf_counter() - t[0])
+        self.announcer.submit((claim, label, stored))  # waits while the previous frame is announced
+
+    def _announce(self, job: tuple) -> None:
+        # as the worker's announcer stage: the stored event, its PUBACK awaited, then the spool file deleted
+        claim, label, stored = job
+        t = [time.perf_counter()]
         topic = self.bus.topic(EventType.IMAGE_STORED, label=label)
         info = self.bus.publish_raw(topic, stored.payload, qos=1, wait_s=10)
         assert info.is_published()
@@ -139,14 +162,22 @@ class WorkerPath:
         claim.delete()
         claim.release()
         t.append(time.perf_counter())
-        for name, a, b in zip(STAGES[4:], t, t[1:]):
+        for name, a, b in zip(STAGES[5:], t, t[1:]):
             self.stages[name].append(b - a)
         for path_ in (stored.slot.jxl, stored.slot.thumb, stored.slot.sidecar):
             path_.unlink(missing_ok=True)
 
 
 def service_throughput(
-    work: Path, broker: Broker, img: np.ndarray, fmt: str, lossless: bool, effort: int, threads: int, frames: int
+    work: Path,
+    broker: Broker,
+    img: np.ndarray,
+    fmt: str,
+    lossless: bool,
+    effort: int,
+    threads: int,
+    frames: int,
+    as_delivered: bool = False,
 ) -> float:
     """Frames/s of the real encoder-worker process. The frames are in the spool before it starts (it
     encodes whatever the spool holds at start), so nothing else competes for the cores meanwhile; the rate
@@ -154,11 +185,11 @@ def service_throughput(
     sub = work / f"svc-{fmt}-{effort}"
     config = rig_config(sub, broker, encoder_worker={"lossless": lossless, "effort": effort, "threads": threads})
     spool_dir = sub / "run" / "spool"
-    pixels = spool.pixel_bytes(img, fmt)
+    fields = {} if as_delivered else {"orientation": spool.ROT90CCW}
+    pixels = spool.pixel_bytes(img if as_delivered else rotate_ccw(img), fmt)
     for i in range(frames):
-        spool.write(
-            spool_dir, spool.make_header(f"svc-{effort}-{i}", "cam0", img, fmt, unix_ms=1_800_000_100_000 + i), pixels
-        )
+        header = spool.make_header(f"svc-{effort}-{i}", "cam0", img, fmt, unix_ms=1_800_000_100_000 + i, **fields)
+        spool.write(spool_dir, header, pixels)
     stack = Stack(config, sub / "logs")
     bus = BenchClient(broker, client_id=f"bench-enc-{effort}")
     try:
@@ -238,6 +269,9 @@ def main() -> None:
     ap = suite_args(__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--min-seconds", type=float, default=1.5)
+    ap.add_argument(
+        "--as-delivered", action="store_true", help="spool files as delivered (version 1): the worker rotates"
+    )
     args = ap.parse_args()
     rep = Report("encoder")
     work = workdir("encoder")  # on disk: the durable writes go where data/ would be
@@ -260,7 +294,7 @@ def main() -> None:
             t0 = time.perf_counter()
             imagecodecs.jpegxl_encode(img, **params)
             batch = 4 if time.perf_counter() - t0 < FAST_DIRECT_S else 2
-            path = WorkerPath(img, fmt, settings, spool_dir, work / "data", bus, batch)
+            path = WorkerPath(img, fmt, settings, spool_dir, work / "data", bus, batch, args.as_delivered)
 
             def direct_batch() -> None:
                 for _ in range(batch):
@@ -354,7 +388,7 @@ def main() -> None:
             img = scene(fmt)
             key = f"encode.{fmt.lower()}.{'lossless' if lossless else 'd1'}.e{effort}"
             frames = max(3, round((30 if effort == 1 else 8) * args.scale))
-            fps = service_throughput(work, broker, img, fmt, lossless, effort, args.threads, frames)
+            fps = service_throughput(work, broker, img, fmt, lossless, effort, args.threads, frames, args.as_delivered)
             bound_ms = results[key]["bound_ms"]
             ratio = fps / (1000.0 / bound_ms)  # frames/s of the process over the bound's frames/s
             results[key]["service_fps"] = round(fps, 2)

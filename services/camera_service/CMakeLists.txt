@@ -67,6 +67,7 @@ add_library(fgc_camera_core STATIC
   src/labels.cpp
   src/config.cpp
   src/spool.cpp
+  src/rotate.cpp
   src/events.cpp
   src/schema_registry.cpp
   src/inbound.cpp
@@ -94,6 +95,7 @@ add_executable(fgc-camera-service-tests
   tests/test_config.cpp
   tests/test_labels.cpp
   tests/test_spool.cpp
+  tests/test_rotate.cpp
   tests/test_events.cpp
   tests/test_inbound.cpp
   tests/test_settings.cpp

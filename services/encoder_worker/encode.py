@@ -98,7 +98,8 @@ def encode_frame(
     fmt = frame.pixel_format
     started = wall_ms()
     t0 = clock()
-    rotated = rotate_ccw(frame.array())
+    # the camera-service writes the frame rotated already (spool version 2); an older file is rotated here
+    rotated = frame.array() if frame.rotated else rotate_ccw(frame.array())
     params = settings.jxl_params(fmt)
     try:
         jxl = bytes(imagecodecs.jpegxl_encode(rotated, **params))

@@ -2,8 +2,10 @@
 
 Handlers run on paho's network thread, so they only check the event and queue the spool path. The
 encoder thread claims a spool file, maps it, encodes it and closes the mapping; it hands the encoded
-frame to the writer stage (stage.py), which writes, announces and deletes it while the encoder thread
-goes on with the next frame, one frame at a time and in order. The spool file is the durable copy of a
+frame to the writer stage (stage.py), which writes it while the encoder thread goes on with the next
+frame, and the writer hands the stored frame to the announcer stage, which announces it, waits for its
+PUBACK and deletes the spool file while the writer writes the next one: one frame a stage at a time,
+in order. The spool file is the durable copy of a
 frame: it is deleted only after the .jxl and its CamEvent sidecar are durable (outbox.py) and the
 stored event's PUBACK came back, so a crash anywhere means the frame is found stored (its sidecar) or
 encoded again, never lost; the same envelope (same id) is announced again, so nothing doubles.
@@ -148,6 +150,9 @@ class EncoderWorker:
         self._written: dict[str, Stored] = {}
         self.pulse = Pulse()  # beaten by the encoder thread
         self.writer: Stage[WriteJob] = Stage(self._write, name="writer")
+        # the announcement's round trip and the delete off the writer's path (a disk-bound frame then
+        # costs its writes alone): (claim, spool key, the stored frame)
+        self.announcer: Stage[tuple[Claim, str, Stored]] = Stage(self._announce_job, name="announcer")
         self._hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hash")  # see encode_hashing
 
     # ---- life ------------------------------------------------------------------------------
@@ -159,6 +164,7 @@ class EncoderWorker:
         self.rescan(min_age_s=0.0)  # whatever a crash or a stopped rig left behind, oldest first
         self.bus.subscribe_event(EventType.CAMERA_FRAME, self._on_frame, share_group=SHARE_GROUP)
         self.bus.start(wait_s=5.0)
+        self.announcer.start()
         self.writer.start()
         self._thread = threading.Thread(target=self._run, name="encoder", daemon=True)
         self._thread.start()
@@ -180,6 +186,8 @@ class EncoderWorker:
         # one still running after that stays in the spool and is found stored or encoded at the next start
         if not self.writer.close(timeout=STOP_JOIN_S):
             log.warning("the writer did not finish within %.0fs", STOP_JOIN_S)
+        if not self.announcer.close(timeout=STOP_JOIN_S):
+            log.warning("the announcer did not finish within %.0fs", STOP_JOIN_S)
         self._hasher.shutdown(wait=False)
         self.bus.stop()
         if self.slot is not None:
@@ -334,15 +342,28 @@ class EncoderWorker:
 
     # ---- the writer stage ------------------------------------------------------------------
     def _write(self, job: WriteJob) -> None:
+        handed = False
         try:
             stored = job.stored if job.stored is not None else self._store(job)
             if stored is not None:
-                self._announce_and_delete(job.claim, job.key, stored)
-        except Exception:  # a bug must not stop the writer: keep the file, try again later
+                self.announcer.submit((job.claim, job.key, stored))  # waits while the previous one is announced
+                handed = True
+        except Exception:  # a bug, or the announcer closed at stop: keep the file, try again later
             log.exception("unexpected failure writing %s", job.key)
             self._retry(job.claim, job.key)
         finally:
-            job.claim.release()
+            if not handed:
+                job.claim.release()
+
+    def _announce_job(self, job: tuple[Claim, str, Stored]) -> None:
+        claim, key, stored = job
+        try:
+            self._announce_and_delete(claim, key, stored)
+        except Exception:  # a bug must not stop the announcer: keep the file, announce again later
+            log.exception("unexpected failure announcing %s", key)
+            self._retry(claim, key)
+        finally:
+            claim.release()
 
     def _store(self, job: WriteJob) -> Stored | None:
         """Write the outbox of an encoded frame; None when it was rejected or put back for a retry."""

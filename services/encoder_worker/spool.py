@@ -1,7 +1,10 @@
 """The spool file format (docs/spool-format.md): a pure reader/validator, naming rules, and a writer for tests.
 
-Layout: b"FGCSPL01", uint32 LE header length N, N bytes of UTF-8 JSON header, then exactly
-header.payload_bytes of pixels (rows top to bottom, no padding, Mono16 little-endian, RGB8 interleaved).
+Layout: b"FGCSPL02" (or the older b"FGCSPL01"), uint32 LE header length N, N bytes of UTF-8 JSON header,
+then exactly header.payload_bytes of pixels (rows top to bottom, no padding, Mono16 little-endian, RGB8
+interleaved). A version-2 header names its `orientation`: `as_delivered`, or `rot90ccw` (the pixels
+already rotated 90 deg CCW, `width` rows of `height` pixels; the camera-service writes those); a
+version-1 file is always as delivered.
 Final name <capture_id>.<label>.frame; writers use the hidden temporary .<capture_id>.<label>.frame.tmp.
 """
 
@@ -23,7 +26,10 @@ __pure__ = True  # no I/O, unit-tested without a broker; strict mypy (tests/harn
 
 log = logging.getLogger("fgc.encoder_worker.spool")
 
-MAGIC = b"FGCSPL01"
+MAGIC = b"FGCSPL02"  # what writers write
+MAGIC_V1 = b"FGCSPL01"  # still read: as delivered, no orientation field
+AS_DELIVERED, ROT90CCW = "as_delivered", "rot90ccw"
+ORIENTATIONS = (AS_DELIVERED, ROT90CCW)
 PREFIX_BYTES = 12
 MAX_HEADER_BYTES = 64 * 1024
 SUFFIX = ".frame"
@@ -62,6 +68,12 @@ class SpoolError(ValueError):
 class SpoolFrame:
     header: dict[str, Any]
     pixels: bytes | memoryview  # a view into the spool file's bytes (parse copies nothing)
+    orientation: str = AS_DELIVERED  # of the pixels; header width/height/pixel_format are the camera's
+
+    @property
+    def rotated(self) -> bool:
+        """The pixels are already rotated 90 deg CCW (the stored orientation): encode them as they are."""
+        return self.orientation == ROT90CCW
 
     @property
     def capture_id(self) -> str:
@@ -76,9 +88,12 @@ class SpoolFrame:
         return str(self.header["pixel_format"])
 
     def array(self) -> np.ndarray:
-        """The pixels as (height, width) or (height, width, 3), native byte order."""
+        """The pixels as stored, native byte order: (height, width) or (height, width, 3) as delivered,
+        (width, height[, 3]) when already rotated."""
         dtype, spp = FORMATS[self.pixel_format]
         h, w = self.header["height"], self.header["width"]
+        if self.rotated:
+            h, w = w, h
         arr = np.frombuffer(self.pixels, dtype=np.dtype(dtype))
         arr = arr.reshape((h, w, spp) if spp > 1 else (h, w))
         return arr.astype(arr.dtype.newbyteorder("="), copy=False)
@@ -165,8 +180,9 @@ def parse(buf: bytes | memoryview, name: str | None = None) -> SpoolFrame:
     data = memoryview(buf).cast("B")  # slices of a view copy nothing; bytes(...) only for the small prefix
     if len(data) < PREFIX_BYTES:
         raise SpoolError(ErrorCode.SPOOL_TRUNCATED, f"{len(data)} bytes is shorter than the {PREFIX_BYTES}-byte prefix")
-    if data[:8] != MAGIC:
-        raise SpoolError(ErrorCode.SPOOL_BAD_MAGIC, f"magic {bytes(data[:8])!r} is not {MAGIC!r}")
+    magic = bytes(data[:8])
+    if magic not in (MAGIC, MAGIC_V1):
+        raise SpoolError(ErrorCode.SPOOL_BAD_MAGIC, f"magic {magic!r} is not {MAGIC!r} nor {MAGIC_V1!r}")
     n = int.from_bytes(data[8:12], "little")
     if n > MAX_HEADER_BYTES:
         raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"header length {n} exceeds {MAX_HEADER_BYTES}")
@@ -177,6 +193,7 @@ def parse(buf: bytes | memoryview, name: str | None = None) -> SpoolFrame:
     except (ValueError, UnicodeDecodeError) as exc:
         raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"header is not valid UTF-8 JSON: {exc}") from None
     validate_header(header)
+    orientation = _orientation(header, magic)
     pixels = data[PREFIX_BYTES + n :]
     if len(pixels) != header["payload_bytes"]:
         code = ErrorCode.SPOOL_TRUNCATED if len(pixels) < header["payload_bytes"] else ErrorCode.SPOOL_BAD_PAYLOAD
@@ -185,13 +202,27 @@ def parse(buf: bytes | memoryview, name: str | None = None) -> SpoolFrame:
         raise SpoolError(
             ErrorCode.SPOOL_BAD_HEADER, f"file {name!r} holds capture {header['capture_id']!r} of {header['label']!r}"
         )
-    return SpoolFrame(header, pixels)
+    return SpoolFrame(header, pixels, orientation)
+
+
+def _orientation(header: dict[str, Any], magic: bytes) -> str:
+    """Version 2 must name its orientation; version 1 (before the field) is as delivered and must not."""
+    value = header.get("orientation")
+    if magic == MAGIC_V1:
+        if value is not None:
+            raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"a {MAGIC_V1!r} header has no orientation, got {value!r}")
+        return AS_DELIVERED
+    if value not in ORIENTATIONS:
+        raise SpoolError(ErrorCode.SPOOL_BAD_HEADER, f"orientation must be one of {ORIENTATIONS}, got {value!r}")
+    return str(value)
 
 
 def serialize(header: dict[str, Any], pixels: bytes) -> bytes:
-    """Header + pixels -> the spool bytes (no validation: tests use it to build broken files too)."""
+    """Header + pixels -> the spool bytes (no validation: tests use it to build broken files too); a
+    header with an orientation is version 2, one without version 1 (as the camera-service wrote before)."""
     text = json_bytes(header)
-    return MAGIC + len(text).to_bytes(4, "little") + text + bytes(pixels)
+    magic = MAGIC if "orientation" in header else MAGIC_V1
+    return magic + len(text).to_bytes(4, "little") + text + bytes(pixels)
 
 
 def json_bytes(obj: Any) -> bytes:
@@ -236,6 +267,17 @@ def make_header(capture_id: str, label: str, pixels: np.ndarray, pixel_format: s
     }
     header.update(fields)
     return header
+
+
+def rotated_file(
+    capture_id: str, label: str, pixels: np.ndarray, pixel_format: str, **fields: Any
+) -> tuple[dict[str, Any], bytes]:
+    """(header, payload) of a version-2 file holding `pixels` (as delivered) rotated 90 deg CCW, the way
+    the camera-service writes it (tests, benchmarks)."""
+    from .imaging import rotate_ccw
+
+    header = make_header(capture_id, label, pixels, pixel_format, orientation=ROT90CCW, **fields)
+    return header, pixel_bytes(rotate_ccw(pixels), pixel_format)
 
 
 def pixel_bytes(pixels: np.ndarray, pixel_format: str) -> bytes:

@@ -217,7 +217,7 @@ class ErrorCode(StrEnum):
                   ("camera_service",))
     SPOOL_EXISTS = "spool.exists", "a spool file of that capture and camera exists already (never overwritten)", ("camera_service",)
     SPOOL_READ_FAILED = "spool.read_failed", "a spool file could not be read", ("camera_service", "encoder_worker")
-    SPOOL_BAD_MAGIC = "spool.bad_magic", "a spool file does not start with FGCSPL01", ("camera_service", "encoder_worker")
+    SPOOL_BAD_MAGIC = "spool.bad_magic", "a spool file does not start with FGCSPL02 (or the older FGCSPL01)", ("camera_service", "encoder_worker")
     SPOOL_TRUNCATED = "spool.truncated", "a spool file is shorter than its header says", ("camera_service", "encoder_worker")
     SPOOL_BAD_HEADER = "spool.bad_header", "a spool file's header is not valid", ("camera_service", "encoder_worker")
     SPOOL_BAD_PAYLOAD = "spool.bad_payload", "a spool file holds more pixel bytes than its header says", ("encoder_worker",)

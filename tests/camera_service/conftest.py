@@ -29,9 +29,9 @@ RIG = "rig1"
 
 
 def read_spool(path: str | Path) -> tuple[dict, bytes]:
-    """docs/spool-format.md: 'FGCSPL01', uint32 LE header length, JSON header, payload_bytes of pixels."""
+    """docs/spool-format.md: 'FGCSPL02', uint32 LE header length, JSON header, payload_bytes of pixels."""
     raw = Path(path).read_bytes()
-    assert raw[:8] == b"FGCSPL01", f"{path}: bad magic"
+    assert raw[:8] == b"FGCSPL02", f"{path}: bad magic"
     (n,) = struct.unpack("<I", raw[8:12])
     header = json.loads(raw[12 : 12 + n].decode("utf-8"))
     pixels = raw[12 + n :]

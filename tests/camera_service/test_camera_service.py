@@ -41,8 +41,10 @@ def check_spool_frame(event_data: dict, entry: dict, tables: dict) -> None:
     )
     fmt = header["pixel_format"]
     assert header["payload_bytes"] == entry["width"] * entry["height"] * pattern.BPP[fmt]
-    got = pattern.as_array(pixels, fmt, header["width"], header["height"])
-    want = pattern.expected(fmt, header["frame_id"], header["width"], header["height"], tables[fmt])
+    # the spool holds the frame rotated 90 deg CCW (the stored orientation): width rows of height pixels
+    assert header["orientation"] == "rot90ccw"
+    got = pattern.as_array(pixels, fmt, header["height"], header["width"])
+    want = np.rot90(pattern.expected(fmt, header["frame_id"], header["width"], header["height"], tables[fmt]), 1)
     bad = np.argwhere((got != want).any(axis=2))
     assert bad.size == 0, f"{path}: {len(bad)} pixels differ from the fake camera's pattern, first at (y, x) {bad[0]}"
     if encoder_spool is not None:  # the consumer's own reader accepts the file (cross-service contract)

@@ -190,3 +190,37 @@ def test_encode_hashing_waits_for_the_hash_also_when_the_encode_fails(monkeypatc
         release.set()
         runner.join(10)
     assert len(outcome) == 1 and isinstance(outcome[0], EncodeError)
+
+
+@needs_djxl
+@pytest.mark.parametrize(
+    "fmt,dtype,channels",
+    [("Mono8", np.uint8, 0), ("Mono16", np.uint16, 0), ("RGB8", np.uint8, 3), ("BayerGR8", np.uint8, 0)],
+)
+def test_a_frame_spooled_rotated_is_stored_exactly_as_one_rotated_here(tmp_path, fmt, dtype, channels):
+    # spool version 2 (the camera-service rotates while it copies): the pixels, read through a read-only
+    # mapping as the worker does, are encoded as they are; the stored file, its facts and its thumbnail
+    # are the same bytes as for the version-1 file of the same frame, and djxl shows the frame turned CCW
+    import mmap
+
+    img = asymmetric(37, 50, dtype, channels)
+    fields = dict(yaw_deg=33.25, pitch_deg=-4.5, frame_id=17, unix_ms=1_797_130_000_123)
+    header, payload = spool.rotated_file("cap-7", "cam1", img, fmt, **fields)
+    path = tmp_path / spool.file_name("cap-7", "cam1")
+    path.write_bytes(spool.serialize(header, payload))
+    assert path.read_bytes()[:8] == b"FGCSPL02"
+    settings = EncoderSettings(lossless=True, effort=1, thumbnail_px=16)
+    with (
+        open(path, "rb") as f,
+        mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mapped,
+        memoryview(mapped) as view,
+    ):
+        frame = spool.parse(view, path.name)
+        assert frame.rotated and frame.array().shape[:2] == (50, 37)  # width rows of height pixels
+        enc = encode_frame(frame, settings)
+        del frame
+    plain = encode_frame(_frame(img, fmt), settings)
+    assert enc.jxl == plain.jxl and enc.thumbnail == plain.thumbnail
+    assert (enc.width, enc.height, enc.pixel_format) == (plain.width, plain.height, plain.pixel_format)
+    (tmp_path / "x.jxl").write_bytes(enc.jxl)
+    assert np.array_equal(djxl_decode(tmp_path / "x.jxl", tmp_path), np.rot90(img, 1))

@@ -55,7 +55,10 @@ def _with(**changes) -> bytes:
 BROKEN = {
     "empty": (b"", "spool.truncated"),
     "short prefix": (b"FGCSPL01\x10", "spool.truncated"),
-    "bad magic": (b"FGCSPL02" + spool.serialize(*_good())[8:], "spool.bad_magic"),
+    "bad magic": (b"FGCSPL03" + spool.serialize(*_good())[8:], "spool.bad_magic"),
+    "version 2 without orientation": (b"FGCSPL02" + spool.serialize(*_good())[8:], "spool.bad_header"),
+    "version 2, unknown orientation": (_with(orientation="rot90cw"), "spool.bad_header"),
+    "version 1 with an orientation": (b"FGCSPL01" + _with(orientation="rot90ccw")[8:], "spool.bad_header"),
     "header cut": (spool.serialize(*_good())[:30], "spool.truncated"),
     "pixels cut": (spool.serialize(*_good())[:-1], "spool.truncated"),
     "pixels extra": (spool.serialize(*_good()) + b"\0", "spool.bad_payload"),

@@ -7,6 +7,7 @@
 
 #include "events.hpp"
 #include "log.hpp"
+#include "rotate.hpp"
 #include "spool.hpp"
 
 namespace fgc {
@@ -370,14 +371,12 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
            "buffer holds " + std::to_string(v.size) + " bytes, " + std::to_string(expected) + " expected");
     return;
   }
-  const void* pixels = v.data;
-  std::vector<unsigned char> packed;
-  if (v.x_padding != 0) {  // the spool holds rows without padding
-    packed.resize(expected);
-    const auto* src = static_cast<const unsigned char*>(v.data);
-    for (std::int64_t y = 0; y < cfg_.height; ++y) std::memcpy(&packed[y * row], src + y * stride, row);
-    pixels = packed.data();
-  }
+  // the spool holds the frame rotated 90 deg CCW, rows without padding: the rig's stored orientation,
+  // made here in the one copy of the pixels (the encoder-worker then encodes them as they are)
+  const auto* src = static_cast<const unsigned char*>(v.data);
+  const PixelFill rotate = [&](unsigned char* dst) {
+    rotate_ccw(src, stride, cfg_.width, cfg_.height, bytes_per_pixel_, dst);
+  };
 
   nlohmann::ordered_json h;
   std::string serial;
@@ -403,6 +402,7 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   if (gain) h["gain_db"] = *gain;
   h["payload_bytes"] = expected;
   h["serial"] = truncate_utf8(serial, 64);
+  h["orientation"] = kOrientationRot90Ccw;
 
   // The file's size, within a few bytes: magic, length, the header text (dumped again when written).
   const std::uint64_t file_bytes = 12 + h.dump().size() + expected;
@@ -416,7 +416,7 @@ void CameraWorker::handle_frame(const Trigger& t, const FrameView& v) {
   }
   std::string path;
   try {
-    path = write_spool_file(spool_dir_, t.capture_id, cfg_.label, h, pixels, expected);
+    path = write_spool_file(spool_dir_, t.capture_id, cfg_.label, h, expected, rotate);
   } catch (const SpoolError& e) {
     if (quota_ != nullptr) quota_->release(file_bytes);
     report(e.code(), e.what(), t.capture_id);

@@ -1,7 +1,9 @@
-// Purpose: implementation of the spool writer (temp + fsync + no-replace rename) and a checking reader.
+// Purpose: implementation of the spool writer (temp + fsync + no-replace rename; the pixels filled into a
+// mapping of the file) and a checking reader.
 #include "spool.hpp"
 
 #include <fcntl.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -167,8 +169,51 @@ bool SpoolQuota::full() const {
 
 std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size) {
+  return write_spool_file(dir, capture_id, label, header, size,
+                          [&](unsigned char* dst) { std::memcpy(dst, pixels, size); });
+}
+
+namespace {
+
+// Fills the temporary file's pixel bytes after `offset` bytes already written: through a shared mapping
+// of the allocated file (the fill writes each page once), else (no fallocate or no shared writable
+// mapping on this filesystem) into a buffer that is then written.
+void fill_pixels(int fd, std::size_t offset, std::size_t size, const PixelFill& fill, const std::string& path) {
+  if (size == 0) return;
+  // the blocks first: a full tmpfs answers ENOSPC here, where a store into the mapping would be a SIGBUS
+  const int rc = ::posix_fallocate(fd, static_cast<off_t>(offset), static_cast<off_t>(size));
+  if (rc != 0 && rc != EOPNOTSUPP && rc != EINVAL)
+    throw SpoolError(error_code::kSpoolWriteFailed, "allocate " + path + ": " + std::generic_category().message(rc));
+  void* map =
+      rc != 0 ? MAP_FAILED : ::mmap(nullptr, offset + size, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_POPULATE, fd, 0);
+  if (map != MAP_FAILED) {
+    try {
+      fill(static_cast<unsigned char*>(map) + offset);
+    } catch (...) {
+      ::munmap(map, offset + size);
+      throw;
+    }
+    if (::munmap(map, offset + size) != 0)
+      throw SpoolError(error_code::kSpoolWriteFailed, "munmap " + path + ": " + errno_text());
+    return;
+  }
+  std::vector<unsigned char> buf(size);  // a filesystem without shared writable mappings
+  fill(buf.data());
+  if (::lseek(fd, static_cast<off_t>(offset), SEEK_SET) < 0)
+    throw SpoolError(error_code::kSpoolWriteFailed, "lseek " + path + ": " + errno_text());
+  write_all(fd, buf.data(), size, path);
+}
+
+}  // namespace
+
+std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
+                             const nlohmann::ordered_json& header, std::size_t size, const PixelFill& fill) {
   if (!header.contains("payload_bytes") || header["payload_bytes"].get<std::uint64_t>() != size)
     throw SpoolError(error_code::kSpoolBadHeader, "header payload_bytes does not match the pixel data size");
+  const auto orientation = header.find("orientation");
+  if (orientation == header.end() || !orientation->is_string() ||
+      (*orientation != kOrientationAsDelivered && *orientation != kOrientationRot90Ccw))
+    throw SpoolError(error_code::kSpoolBadHeader, "header orientation must be as_delivered or rot90ccw");
   std::string final_path = spool_final_path(dir, capture_id, label);
   const std::string temp_path = spool_temp_path(dir, capture_id, label);
   std::error_code ec;
@@ -181,13 +226,13 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
                                    static_cast<unsigned char>((n >> 16) & 0xff),
                                    static_cast<unsigned char>((n >> 24) & 0xff)};
   {
-    Fd fd(::open(temp_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
+    Fd fd(::open(temp_path.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
     if (fd.get() < 0) throw SpoolError(error_code::kSpoolWriteFailed, "open " + temp_path + ": " + errno_text());
     try {
       write_all(fd.get(), kSpoolMagic, sizeof kSpoolMagic, temp_path);
       write_all(fd.get(), len_le, sizeof len_le, temp_path);
       write_all(fd.get(), text.data(), text.size(), temp_path);
-      write_all(fd.get(), pixels, size, temp_path);
+      fill_pixels(fd.get(), sizeof kSpoolMagic + sizeof len_le + text.size(), size, fill, temp_path);
       if (::fsync(fd.get()) != 0)
         throw SpoolError(error_code::kSpoolWriteFailed, "fsync " + temp_path + ": " + errno_text());
       if (fd.close() != 0) throw SpoolError(error_code::kSpoolWriteFailed, "close " + temp_path + ": " + errno_text());
@@ -210,8 +255,9 @@ SpoolFile read_spool_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw SpoolError(error_code::kSpoolReadFailed, "cannot open " + path);
   std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (all.size() < 12 || std::memcmp(all.data(), kSpoolMagic, 8) != 0)
-    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a FGCSPL01 file");
+  if (all.size() < 12 ||
+      (std::memcmp(all.data(), kSpoolMagic, 8) != 0 && std::memcmp(all.data(), kSpoolMagicV1, 8) != 0))
+    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a FGCSPL01 or FGCSPL02 file");
   const auto* b = reinterpret_cast<const unsigned char*>(all.data());
   const std::uint32_t n = b[8] | (b[9] << 8) | (b[10] << 16) | (static_cast<std::uint32_t>(b[11]) << 24);
   if (all.size() < 12ull + n) throw SpoolError(error_code::kSpoolTruncated, path + ": header truncated");

@@ -1,9 +1,11 @@
 // Purpose: the spool file format (docs/spool-format.md): magic, header length, JSON header, raw pixels;
-// written to a hidden temporary name, fsync'd, then renamed into place.
+// written to a hidden temporary name, fsync'd, then renamed into place. Version 2 (FGCSPL02) says in its
+// header how the pixels are oriented; the camera-service writes them rotated 90 deg CCW.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <mutex>
 #include <stdexcept>
 #include <string>
@@ -12,7 +14,12 @@
 
 namespace fgc {
 
-inline constexpr char kSpoolMagic[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '1'};
+inline constexpr char kSpoolMagicV1[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '1'};  // read only
+inline constexpr char kSpoolMagic[8] = {'F', 'G', 'C', 'S', 'P', 'L', '0', '2'};    // written
+// header "orientation" of a version-2 file: the pixels as the camera delivered them, or rotated 90 deg
+// CCW (then `width` rows of `height` pixels; width, height and pixel_format stay the camera's)
+inline constexpr const char* kOrientationAsDelivered = "as_delivered";
+inline constexpr const char* kOrientationRot90Ccw = "rot90ccw";
 
 class SpoolError : public std::runtime_error {
  public:
@@ -61,9 +68,17 @@ class SpoolQuota {
 
 // Writes header + pixels (exactly header["payload_bytes"] == size) and renames into place without
 // replacing an existing file (a capture id taken before a restart must not overwrite an unencoded
-// frame). Returns the final path. Throws SpoolError; never leaves a final file that is not whole.
+// frame). The header must name its "orientation" (kOrientation*). Returns the final path. Throws
+// SpoolError; never leaves a final file that is not whole.
 std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size);
+
+// The same, the pixels produced by fill(dst) straight into the file's `size` bytes (a mapping of the
+// temporary file, or a buffer written to it where the filesystem cannot map it): the rotation is then
+// the one copy of the pixels, not a second one.
+using PixelFill = std::function<void(unsigned char* dst)>;
+std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
+                             const nlohmann::ordered_json& header, std::size_t size, const PixelFill& fill);
 
 // NOLINTNEXTLINE(bugprone-exception-escape): the implicit members of nlohmann::json and std::string
 struct SpoolFile {
@@ -71,7 +86,7 @@ struct SpoolFile {
   std::string pixels;
 };
 
-// Reads and checks a spool file (magic, header length, payload size). Throws SpoolError.
+// Reads and checks a spool file of either version (magic, header length, payload size). Throws SpoolError.
 SpoolFile read_spool_file(const std::string& path);
 
 }  // namespace fgc

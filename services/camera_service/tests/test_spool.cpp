@@ -35,7 +35,8 @@ class SpoolTest : public ::testing::Test {
             {"system_timestamp_ns", 2},
             {"exposure_us", 2000.0},
             {"payload_bytes", bytes},
-            {"serial", "S1"}};
+            {"serial", "S1"},
+            {"orientation", "as_delivered"}};
   }
   fs::path dir_;
 };
@@ -52,7 +53,7 @@ TEST_F(SpoolTest, RoundTripAndLayout) {
   std::ifstream in(path, std::ios::binary);
   std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   ASSERT_GE(all.size(), 12u);
-  EXPECT_EQ(all.substr(0, 8), "FGCSPL01");
+  EXPECT_EQ(all.substr(0, 8), "FGCSPL02");
   const auto* b = reinterpret_cast<const unsigned char*>(all.data());
   const std::uint32_t n = b[8] | (b[9] << 8) | (b[10] << 16) | (b[11] << 24);
   EXPECT_EQ(all.size(), 12 + n + 16);
@@ -65,6 +66,43 @@ TEST_F(SpoolTest, RoundTripAndLayout) {
   EXPECT_EQ(f.header["capture_id"], "c1");
   EXPECT_EQ(f.header["payload_bytes"], 16);
   EXPECT_EQ(f.pixels, px);
+}
+
+TEST_F(SpoolTest, FillWritesThePixelsAndAHeaderNeedsItsOrientation) {
+  fgc::ensure_spool_dir(dir_.string());
+  auto h = header(16);
+  h["orientation"] = "rot90ccw";
+  const auto path = fgc::write_spool_file(dir_.string(), "c1", "cam0", h, 16, [](unsigned char* dst) {
+    for (int i = 0; i < 16; ++i) dst[i] = static_cast<unsigned char>(100 + i);
+  });
+  const auto f = fgc::read_spool_file(path);
+  EXPECT_EQ(f.header["orientation"], "rot90ccw");
+  ASSERT_EQ(f.pixels.size(), 16u);
+  for (int i = 0; i < 16; ++i) EXPECT_EQ(static_cast<unsigned char>(f.pixels[i]), 100 + i);
+  for (const nlohmann::ordered_json& bad : {nlohmann::ordered_json("sideways"), nlohmann::ordered_json(1)}) {
+    auto hb = header(16);
+    hb["capture_id"] = "c2";
+    hb["orientation"] = bad;
+    EXPECT_THROW(fgc::write_spool_file(dir_.string(), "c2", "cam0", hb, std::string(16, 'x').data(), 16),
+                 fgc::SpoolError);
+  }
+  auto none = header(16);
+  none.erase("orientation");
+  EXPECT_THROW(fgc::write_spool_file(dir_.string(), "c2", "cam0", none, std::string(16, 'x').data(), 16),
+               fgc::SpoolError);
+  EXPECT_FALSE(fs::exists(dir_ / "c2.cam0.frame"));
+}
+
+TEST_F(SpoolTest, ReaderAcceptsAVersion1File) {
+  fgc::ensure_spool_dir(dir_.string());
+  const std::string text = R"({"capture_id":"c1","payload_bytes":2})";
+  std::string all = "FGCSPL01";
+  for (int k = 0; k < 4; ++k) all.push_back(static_cast<char>((text.size() >> (8 * k)) & 0xff));
+  all += text + "ab";
+  { std::ofstream(dir_ / "c1.cam0.frame", std::ios::binary) << all; }
+  EXPECT_EQ(fgc::read_spool_file((dir_ / "c1.cam0.frame").string()).pixels, "ab");
+  { std::ofstream(dir_ / "c1.cam0.frame", std::ios::binary) << "FGCSPL09" + all.substr(8); }
+  EXPECT_THROW(fgc::read_spool_file((dir_ / "c1.cam0.frame").string()), fgc::SpoolError);
 }
 
 TEST_F(SpoolTest, NeverReplacesAnExistingFrame) {

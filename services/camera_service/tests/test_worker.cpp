@@ -107,7 +107,9 @@ TEST_F(WorkerTest, WholeFrameIsSpooledThenAnnounced) {
   EXPECT_EQ(ev["serial"], "SER1");
   EXPECT_FALSE(ev.contains("gain_db"));  // unsupported on this device: left out, not invented
   const auto file = fgc::read_spool_file(ev["spool_path"].get<std::string>());
-  EXPECT_EQ(file.pixels, "ABCDEFGH");
+  EXPECT_EQ(file.pixels, "DHCGBFAE");  // rows ABCD, EFGH rotated 90 deg CCW: the last column first
+  EXPECT_EQ(file.header["orientation"], "rot90ccw");
+  EXPECT_EQ(file.header["width"], 4);  // the camera's geometry, not the rotated one
   EXPECT_EQ(file.header["capture_id"], "c1");
   EXPECT_EQ(w.status_data()["stats"]["frames"], 1);
 }
