@@ -420,76 +420,30 @@ def replay_rate(path: Path, broker: Broker, info: dict, n: int) -> dict:
     return {"published": res.published, "acknowledged": res.acknowledged, "rate": round(res.published / elapsed, 1)}
 
 
-def main() -> None:
-    ap = suite_args(__doc__.splitlines()[0])
-    ap.add_argument("--events", type=int, default=30_000)
-    ap.add_argument("--db-events", type=int, default=1_000_000)
-    ap.add_argument("--profile", type=Path, help="sample the recorder's ingest with py-spy into this directory")
-    args = ap.parse_args()
-    rep = Report("store")
-    work = workdir("store")
-    broker = Broker(work / "mosquitto").start()
-    timed = TimedSaveBroker(work / "mosquitto-timed").start()
-    n = scaled(args.events, args.scale, 1000)
-    msgs = payloads(n)
-    try:
-        ing = ingest(work, timed, msgs, args.profile)
-        ing_rig = ingest(work, broker, payloads(n // 2), None)
-        ceil = mosquitto_ceiling(broker, payloads(n, "fgc/rig1/flood"))
-        ceil["paho_ack_only"] = paho_ceiling(broker, msgs, parse=False)
-        ceil["paho_validate"] = paho_ceiling(broker, msgs, parse=True)
-        timed.stop()
-        db = work / "million.sqlite"
-        info = build_db(db, scaled(args.db_events, args.scale, 10_000))
-        queries = timed_queries(db, info, scaled(50, args.scale, 10))
-        rp = replay_rate(db, broker, info, scaled(20_000, args.scale, 1000))
-    finally:
-        timed.stop()
-        broker.stop()
-        remove(work)
-    size = round(sum(map(len, msgs)) / n)
-    print(
-        f"ingest: {ing['stored']} of {ing['events']} telemetry events ({size} B) stored at {ing['rate']:.0f}/s "
-        f"(published at {ing['offered_rate']:.0f}/s), lost {ing['lost']}"
-    )
-    print(
-        f"  with the rig's broker config (persistence saved every second): {ing_rig['rate']:.0f}/s, lost "
-        f"{ing_rig['lost']} of {ing_rig['events']}"
-    )
-    print(f"mosquitto_pub -> mosquitto_sub, same payloads, QoS 1: {ceil.get('rate')} msg/s")
-    print(
-        f"a bare paho subscriber: {ceil['paho_ack_only']:.0f} msg/s acking only, {ceil['paho_validate']:.0f} msg/s "
-        f"with SchemaStore.parse per message"
-    )
-    print(
-        f"database: {info['events']} events in {info['seconds']} s with EventStore "
-        f"({info['events'] / info['seconds']:.0f}/s), {info['bytes'] / 2**20:.0f} MiB"
-    )
-    for name, q in queries.items():
-        print(f"  {name:22} p50 {q['p50']:7.2f} ms  p99 {q['p99']:7.2f} ms  ({q['rows']} rows)")
-    print(f"replay: {rp['published']} events at {rp['rate']:.0f}/s ({rp['acknowledged']} acknowledged)")
-    rate = ing["rate"]
+def ingest_rows(rep: Report, ing_rig: dict, ing: dict, ceil: dict) -> None:
+    """The ingest rows: the goal's (the rig's broker config) and its ceilings, measured in the same run."""
+    rate = ing_rig["rate"]
     rep.add(
-        "store.ingest.rate",
-        "recorder ingest, events/s, 0 lost (broker autosave 60 s)",
+        "store.ingest.rig_broker.rate",
+        "recorder ingest, events/s, 0 lost (the rig's broker config)",
         rate,
         "/s",
         4,
         f"{GOAL_RATE:,}/s",
         rate / GOAL_RATE,
         ">= 10,000/s, 0 lost",
-        rate >= GOAL_RATE and ing["lost"] == 0,
-        f"lost {ing['lost']} of {ing['events']}",
+        rate >= GOAL_RATE and ing_rig["lost"] == 0,
+        f"lost {ing_rig['lost']} of {ing_rig['events']}; broker persistence saved every second",
     )
     rep.add(
-        "store.ingest.rig_broker.rate",
-        "  the same with the rig's broker config (autosave 1 s)",
-        ing_rig["rate"],
+        "store.ingest.rate",
+        "  the same with the broker saving every 60 s",
+        ing["rate"],
         "/s",
         4,
         f"{GOAL_RATE:,}/s",
-        ing_rig["rate"] / GOAL_RATE,
-        note=f"lost {ing_rig['lost']}",
+        ing["rate"] / GOAL_RATE,
+        note=f"lost {ing['lost']} of {ing['events']}",
     )
     if ceil.get("rate"):
         rep.add(
@@ -520,6 +474,67 @@ def main() -> None:
         4,
         note="jsonschema, as the recorder validates",
     )
+
+
+def main() -> None:
+    ap = suite_args(__doc__.splitlines()[0])
+    ap.add_argument("--events", type=int, default=30_000)
+    ap.add_argument("--db-events", type=int, default=1_000_000)
+    ap.add_argument("--profile", type=Path, help="sample the recorder's ingest with py-spy into this directory")
+    ap.add_argument("--ingest-only", action="store_true", help="the ingest runs and their ceilings only")
+    args = ap.parse_args()
+    rep = Report("store")
+    work = workdir("store")
+    broker = Broker(work / "mosquitto").start()
+    timed = TimedSaveBroker(work / "mosquitto-timed").start()
+    n = scaled(args.events, args.scale, 1000)
+    msgs = payloads(n)
+    try:
+        # the goal's run first (the rig's broker config), then the one with the broker's saves out of the way
+        ing_rig = ingest(work, broker, msgs, args.profile)
+        ing = ingest(work, timed, payloads(n), None)
+        ceil = mosquitto_ceiling(broker, payloads(n, "fgc/rig1/flood"))
+        ceil["paho_ack_only"] = paho_ceiling(broker, msgs, parse=False)
+        ceil["paho_validate"] = paho_ceiling(broker, msgs, parse=True)
+        timed.stop()
+        if args.ingest_only:
+            info, queries, rp = {}, {}, {}
+        else:
+            db = work / "million.sqlite"
+            info = build_db(db, scaled(args.db_events, args.scale, 10_000))
+            queries = timed_queries(db, info, scaled(50, args.scale, 10))
+            rp = replay_rate(db, broker, info, scaled(20_000, args.scale, 1000))
+    finally:
+        timed.stop()
+        broker.stop()
+        remove(work)
+    size = round(sum(map(len, msgs)) / n)
+    print(
+        f"ingest, the rig's broker config (persistence saved every second): {ing_rig['stored']} of "
+        f"{ing_rig['events']} telemetry events ({size} B) stored at {ing_rig['rate']:.0f}/s (published at "
+        f"{ing_rig['offered_rate']:.0f}/s), lost {ing_rig['lost']}"
+    )
+    print(f"  with the broker saving every 60 s: {ing['rate']:.0f}/s, lost {ing['lost']} of {ing['events']}")
+    print(f"mosquitto_pub -> mosquitto_sub, same payloads, QoS 1: {ceil.get('rate')} msg/s")
+    print(
+        f"a bare paho subscriber: {ceil['paho_ack_only']:.0f} msg/s acking only, {ceil['paho_validate']:.0f} msg/s "
+        f"with SchemaStore.parse per message"
+    )
+    if args.ingest_only:
+        rep.detail("ingest", ing)
+        rep.detail("ingest_rig_broker", ing_rig)
+        rep.detail("mosquitto", ceil)
+        ingest_rows(rep, ing_rig, ing, ceil)
+        rep.write(args.json)
+        return
+    print(
+        f"database: {info['events']} events in {info['seconds']} s with EventStore "
+        f"({info['events'] / info['seconds']:.0f}/s), {info['bytes'] / 2**20:.0f} MiB"
+    )
+    for name, q in queries.items():
+        print(f"  {name:22} p50 {q['p50']:7.2f} ms  p99 {q['p99']:7.2f} ms  ({q['rows']} rows)")
+    print(f"replay: {rp['published']} events at {rp['rate']:.0f}/s ({rp['acknowledged']} acknowledged)")
+    ingest_rows(rep, ing_rig, ing, ceil)
     rep.add(
         "store.build.rate",
         "  EventStore inserts (no MQTT), events/s",

@@ -100,6 +100,9 @@ def acknowledged(info: PublishInfo) -> bool:
         return False
 
 
+MATCH_CACHE_TOPICS = 4096  # distinct topics whose matching subscriptions a bus remembers
+
+
 def topic_matches(topic_filter: str, topic: str) -> bool:
     """MQTT wildcard matching ('+' one level, '#' the rest); '$' topics only match filters naming them."""
     if topic.startswith("$") != topic_filter.startswith("$"):
@@ -169,6 +172,10 @@ class BusBase:
         self.on_connect_hooks: list[Callable[[], None]] = []
         self._sequence = Sequencer()
         self._subs: list[Subscription] = []
+        # topic -> the subscriptions it matches, for the current list (cleared when it changes or grows
+        # past MATCH_CACHE_TOPICS): a rig has a few dozen topics, and matching every filter against every
+        # message was a tenth of a receiving process's time at 10,000 messages/s (docs/performance.md)
+        self._matches: dict[str, tuple[Subscription, ...]] = {}
         self._lock = threading.Lock()
         self._started_at = rfc3339_ms()
         self._stopping = False
@@ -312,14 +319,21 @@ class BusBase:
     def _add(self, sub: Subscription) -> None:
         with self._lock:
             self._subs.append(sub)
+            self._matches = {}
         if self.connected.is_set():
             self._send_subscribe(sub)
 
     # ---- receive ------------------------------------------------------------------------------
     def _dispatch(self, msg: RawMessage) -> None:
         """One received message to every matching subscription; a failing handler becomes fgc.error."""
-        with self._lock:
-            subs = [s for s in self._subs if topic_matches(s.match, msg.topic)]
+        topic = msg.topic  # paho decodes it on every access
+        subs = self._matches.get(topic)
+        if subs is None:
+            with self._lock:
+                subs = tuple(s for s in self._subs if topic_matches(s.match, topic))
+                if len(self._matches) >= MATCH_CACHE_TOPICS:
+                    self._matches = {}  # a flood of distinct topics: start over rather than grow
+                self._matches[topic] = subs
         for sub in subs:
             try:
                 if sub.raw_handler is not None:

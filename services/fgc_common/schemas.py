@@ -138,6 +138,13 @@ def _number_risk(raw: bytes) -> bool:
     return b"9" * 19 in shape or b"e999" in shape or b"e-999" in shape
 
 
+# made once: json.loads with any keyword builds a new JSONDecoder a call (a few % of a receive at 10,000/s)
+_FAST_DECODER = json.JSONDecoder(object_pairs_hook=_unique_keys)
+_CHECKED_DECODER = json.JSONDecoder(
+    parse_constant=_reject_constant, parse_float=_finite_float, parse_int=_int64, object_pairs_hook=_unique_keys
+)
+
+
 def loads_strict(payload: bytes | bytearray | str, max_depth: int = MAX_DEPTH, *, checked_numbers: bool = False) -> Any:
     """json.loads for untrusted input: InvalidMessage (a ValueError) for anything a consumer must not take.
 
@@ -159,15 +166,9 @@ def loads_strict(payload: bytes | bytearray | str, max_depth: int = MAX_DEPTH, *
         raise InvalidMessage(ErrorCode.INPUT_TOO_DEEP, f"arrays/objects nested deeper than {max_depth} levels")
     try:
         if not checked_numbers and not _number_risk(raw):  # no number can overflow: C parses them (~3x faster)
-            value = json.loads(text, object_pairs_hook=_unique_keys)
+            value = _FAST_DECODER.decode(text)
         else:
-            value = json.loads(
-                text,
-                parse_constant=_reject_constant,
-                parse_float=_finite_float,
-                parse_int=_int64,
-                object_pairs_hook=_unique_keys,
-            )
+            value = _CHECKED_DECODER.decode(text)
     except InvalidMessage:
         raise
     except (ValueError, RecursionError) as exc:

@@ -261,3 +261,25 @@ def test_publish_refuses_invalid_data_and_numbers_each_envelope():
     seqs = [m.envelope["sequence"] for m in cmds]
     assert seqs == list(range(seqs[0], seqs[0] + 5)) and len({m.envelope["id"] for m in cmds}) == 5
     assert {(m.topic, m.qos, m.retain) for m in cmds} == {("fgc/rig1/motor/cmd", 1, False)}
+
+
+def test_a_subscription_added_later_gets_the_topics_already_matched_and_the_memory_is_bounded(monkeypatch):
+    # the bus remembers which subscriptions a topic matches (bus_base._matches): a new subscription
+    # must clear that, and a flood of distinct topics must not grow it without bound
+    import fgc_common.bus_base as bus_base
+
+    broker = FakeBroker()
+    rec = bus(broker, "rec", manual_ack=True)
+    first: list = []
+    later: list = []
+    rec.subscribe_raw("fgc/rig1/x/#", lambda m: first.append(m.payload))
+    rec.start()
+    broker.inject("fgc/rig1/x/a", b"1")
+    rec.subscribe_raw("fgc/rig1/+/a", lambda m: later.append(m.payload))
+    broker.inject("fgc/rig1/x/a", b"2")
+    broker.inject("fgc/rig1/y/a", b"3")
+    assert (first, later) == ([b"1", b"2"], [b"2", b"3"])
+    monkeypatch.setattr(bus_base, "MATCH_CACHE_TOPICS", 8)
+    for i in range(50):
+        broker.inject(f"fgc/rig1/x/{i}", b"n")
+    assert len(first) == 52 and len(rec._matches) <= 8
