@@ -10,11 +10,12 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future, wait
 from dataclasses import dataclass
 from typing import Any
 
 import imagecodecs
+import numpy as np
 
 from .imaging import BAYER, bayer_after_rot90_ccw, rotate_ccw, thumbnail
 from .outbox import sha256
@@ -89,33 +90,47 @@ def _wall_ms() -> int:
     return time.time_ns() // 1_000_000
 
 
+def make_thumbnail(rotated: np.ndarray, stored_format: str, settings: EncoderSettings) -> bytes:
+    """The JPEG thumbnail of the rotated frame; EncodeError when the JPEG encoder refuses it."""
+    try:
+        small = thumbnail(rotated, stored_format, settings.thumbnail_px)
+        return bytes(imagecodecs.jpeg8_encode(small, level=settings.thumbnail_quality))
+    except Exception as exc:
+        raise EncodeError(f"thumbnail jpeg8_encode: {exc}") from exc
+
+
 def encode_frame(
     frame: SpoolFrame,
     settings: EncoderSettings,
     clock: Callable[[], float] = time.perf_counter,
     wall_ms: Callable[[], int] = _wall_ms,
+    side: Executor | None = None,
 ) -> Encoded:
+    """JPEG XL and thumbnail of one frame. With `side`, the thumbnail is made there while libjxl encodes
+    (it reads the same pixels; libjxl releases the GIL), and this waits for it before it returns or raises."""
     fmt = frame.pixel_format
     started = wall_ms()
     t0 = clock()
     # the camera-service writes the frame rotated already (spool version 2); an older file is rotated here
     rotated = frame.array() if frame.rotated else rotate_ccw(frame.array())
     params = settings.jxl_params(fmt)
+    stored_format = fmt_after(fmt, frame)
+    thumbing: Future[bytes] | None = None
+    if settings.thumbnail_px > 0 and side is not None:
+        thumbing = side.submit(make_thumbnail, rotated, stored_format, settings)
     try:
         jxl = bytes(imagecodecs.jpegxl_encode(rotated, **params))
     except Exception as exc:
         raise EncodeError(f"jpegxl_encode({fmt}, {params}): {exc}") from exc
+    finally:
+        if thumbing is not None:
+            wait([thumbing])  # nothing reads the pixels once this returns
     encode_ms = (clock() - t0) * 1000.0
     thumb = None
-    if settings.thumbnail_px > 0:
-        try:
-            thumb = bytes(
-                imagecodecs.jpeg8_encode(
-                    thumbnail(rotated, fmt_after(fmt, frame), settings.thumbnail_px), level=settings.thumbnail_quality
-                )
-            )
-        except Exception as exc:
-            raise EncodeError(f"thumbnail jpeg8_encode: {exc}") from exc
+    if thumbing is not None:
+        thumb = thumbing.result()
+    elif settings.thumbnail_px > 0:
+        thumb = make_thumbnail(rotated, stored_format, settings)
     h, w = rotated.shape[:2]
     lossless = params["lossless"]
     return Encoded(
@@ -123,7 +138,7 @@ def encode_frame(
         thumbnail=thumb,
         width=int(w),
         height=int(h),
-        pixel_format=fmt_after(fmt, frame),
+        pixel_format=stored_format,
         source_pixel_format=fmt,
         lossless=lossless,
         effort=settings.effort,
@@ -134,13 +149,13 @@ def encode_frame(
 
 
 def encode_hashing(frame: SpoolFrame, settings: EncoderSettings, hasher: Executor) -> tuple[Encoded, str]:
-    """encode_frame, with the sha256 of the source pixels taken on `hasher` meanwhile: at effort 1
-    libjxl keeps about one core busy, and hashing 5-12 MB costs 3-10 ms that would otherwise come on
-    top. Returns (encoded, hex digest); waits for the hash also when the encode fails, so nothing
-    reads the pixels once this returns."""
+    """encode_frame, with the sha256 of the source pixels and then the thumbnail made on `hasher`
+    meanwhile: at effort 1 libjxl keeps about one core busy, and hashing 5-12 MB costs 3-10 ms and
+    the thumbnail 0.3-1.3 ms that would otherwise come on top. Returns (encoded, hex digest); waits for
+    both also when the encode fails, so nothing reads the pixels once this returns."""
     hashing = hasher.submit(sha256, frame.pixels)  # hashlib releases the GIL for large buffers
     try:
-        enc = encode_frame(frame, settings)
+        enc = encode_frame(frame, settings, side=hasher)
     finally:
         digest = hashing.result()
     return enc, digest

@@ -154,7 +154,21 @@ def test_encode_hashing_gives_the_same_file_and_the_hash_of_the_source_pixels():
     with ThreadPoolExecutor(1) as hasher:
         enc, digest = encode_hashing(frame, settings, hasher)
     assert digest == hashlib.sha256(spool.pixel_bytes(img, "Mono8")).hexdigest()
-    assert enc.jxl == encode_frame(frame, settings).jxl
+    alone = encode_frame(frame, settings)
+    assert enc.jxl == alone.jxl
+    assert enc.thumbnail == alone.thumbnail and enc.thumbnail is not None  # made on the hasher meanwhile
+
+
+def test_a_thumbnail_refused_on_the_side_thread_is_an_encode_error(monkeypatch):
+    img = asymmetric(8, 6)
+    frame = spool.parse(spool.serialize(spool.make_header("c", "cam0", img, "Mono8"), spool.pixel_bytes(img, "Mono8")))
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("jpeg refused")
+
+    monkeypatch.setattr(imagecodecs, "jpeg8_encode", refuse)
+    with ThreadPoolExecutor(1) as hasher, pytest.raises(EncodeError, match="thumbnail"):
+        encode_hashing(frame, EncoderSettings(effort=1, thumbnail_px=4), hasher)
 
 
 def test_encode_hashing_waits_for_the_hash_also_when_the_encode_fails(monkeypatch):
