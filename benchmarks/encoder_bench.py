@@ -265,6 +265,36 @@ def write_policies(out: Path, jxl_bytes: int, scale: float) -> dict[str, float]:
     }
 
 
+def encoder_stage_ab(fmt: str, threads: int, scale: float) -> dict[str, float]:
+    """The encoder stage alone (encode_hashing: libjxl, the thumbnail and the hash beside it) on the same
+    frame spooled as delivered (version 1: the worker rotates) and rotated (version 2, as the
+    camera-service writes it), against libjxl alone; interleaved in this process, best wall and CPU
+    time of each. CPU time moves far less than wall time with other jobs on the machine."""
+    img = scene(fmt)
+    settings = EncoderSettings(lossless=True, effort=1, threads=threads)
+    params = settings.jxl_params(fmt)
+    as_delivered = spool.parse(spool.serialize(spool.make_header("ab", "cam0", img, fmt), spool.pixel_bytes(img, fmt)))
+    rotated = spool.parse(spool.serialize(*spool.rotated_file("ab", "cam0", img, fmt)))
+    with ThreadPoolExecutor(max_workers=1) as hasher:
+        t = best_of(
+            {
+                "libjxl": lambda: imagecodecs.jpegxl_encode(img, **params),
+                "as_delivered": lambda: encode_hashing(as_delivered, settings, hasher),
+                "rotated": lambda: encode_hashing(rotated, settings, hasher),
+            },
+            min_seconds=1.0 * scale,
+            min_reps=8,
+        )
+    best = {k: (min(v["wall"]), min(v["cpu"])) for k, v in t.items()}
+    lib_wall, lib_cpu = best["libjxl"]
+    out = {"libjxl_ms": round(lib_wall * 1000, 2), "libjxl_cpu_ms": round(lib_cpu * 1000, 2)}
+    for k in ("as_delivered", "rotated"):
+        out[f"{k}_ms"] = round(best[k][0] * 1000, 2)
+        out[f"{k}_wall_ratio"] = round(lib_wall / best[k][0], 3)
+        out[f"{k}_cpu_ratio"] = round(lib_cpu / best[k][1], 3)
+    return out
+
+
 def main() -> None:
     ap = suite_args(__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
@@ -371,6 +401,20 @@ def main() -> None:
                 "",
                 None,
                 f"path {whole * 1000:.0f} ms; CPU-time ratio {cpu_ratio:.2f}",
+            )
+        for fmt in ("Mono8", "Mono16", "RGB8"):
+            ab = encoder_stage_ab(fmt, args.threads, args.scale)
+            results[f"encode.{fmt.lower()}.lossless.e1"]["stage_ab"] = ab
+            print(f"  encoder stage {fmt} lossless e1, spool as delivered vs rotated: {ab}", flush=True)
+            rep.add(
+                f"encode.{fmt.lower()}.lossless.e1.stage_cpu_ratio",
+                f"  encoder stage CPU / libjxl, {fmt} e1, spool rotated",
+                ab["rotated_cpu_ratio"],
+                "",
+                1,
+                f"as delivered {ab['as_delivered_cpu_ratio']:.2f}",
+                ab["rotated_cpu_ratio"] / ab["as_delivered_cpu_ratio"],
+                note=f"wall: rotated {ab['rotated_wall_ratio']:.2f}, as delivered {ab['as_delivered_wall_ratio']:.2f}",
             )
         writes = write_policies(work / "data", results["encode.mono8.lossless.e1"]["bytes"], args.scale)
         results["writes"] = writes
