@@ -77,6 +77,11 @@ def render_cpp_header() -> str:
         + "] = {"
         + ", ".join(f"'{chr(b)}'" for b in registry.SPOOL_MAGIC)
         + "};",
+        "inline constexpr char kSpoolMagicV1["
+        + str(len(registry.SPOOL_MAGIC_V1))
+        + "] = {"
+        + ", ".join(f"'{chr(b)}'" for b in registry.SPOOL_MAGIC_V1)
+        + "};  // read only",
         f"inline constexpr std::size_t kSpoolPrefixBytes = {registry.SPOOL_PREFIX_BYTES};  // magic, u32 header length",
         *[
             f"inline constexpr std::size_t {_camel(i.name)}MaxLen = {i.max_len};  // {i.summary}"

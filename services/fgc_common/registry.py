@@ -35,7 +35,8 @@ ERROR_MESSAGE_CHARS = 2048  # fgc.error `message`, truncated by the publisher (b
 ERROR_FIELD_CHARS = 1024  # fgc.error `topic` and `input` (the offending input), truncated
 MAX_CAMERAS = 64  # camera labels one scheduler tracks
 MAX_GRID_POINTS = 1024  # scan-grid waypoints: the scheduler publishes them all in its retained state
-SPOOL_MAGIC = b"FGCSPL01"  # first bytes of a spool file (docs/spool-format.md)
+SPOOL_MAGIC = b"FGCSPL02"  # first bytes of a spool file as written (docs/spool-format.md)
+SPOOL_MAGIC_V1 = b"FGCSPL01"  # the older version, still read: pixels as delivered, no orientation field
 SPOOL_PREFIX_BYTES = len(SPOOL_MAGIC) + 4  # magic + the little-endian u32 length of the JSON header
 # GenICam pixel formats a camera may be set to (the fake camera has them all): bytes per pixel
 PIXEL_FORMATS: dict[str, int] = {
@@ -292,7 +293,7 @@ class ErrorCode(StrEnum):
                   ("camera_service",))
     SPOOL_EXISTS = "spool.exists", "a spool file of that capture and camera exists already (never overwritten)", ("camera_service",)
     SPOOL_READ_FAILED = "spool.read_failed", "a spool file could not be read", ("camera_service", "encoder_worker")
-    SPOOL_BAD_MAGIC = "spool.bad_magic", f"a spool file does not start with {SPOOL_MAGIC.decode()}", ("camera_service", "encoder_worker")
+    SPOOL_BAD_MAGIC = "spool.bad_magic", f"a spool file does not start with {SPOOL_MAGIC.decode()} (or the older {SPOOL_MAGIC_V1.decode()})", ("camera_service", "encoder_worker")
     SPOOL_TRUNCATED = "spool.truncated", "a spool file is shorter than its header says", ("camera_service", "encoder_worker")
     SPOOL_BAD_HEADER = "spool.bad_header", "a spool file's header is not valid", ("camera_service", "encoder_worker")
     SPOOL_BAD_PAYLOAD = "spool.bad_payload", "a spool file holds more pixel bytes than its header says", ("encoder_worker",)

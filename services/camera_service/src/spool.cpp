@@ -1,6 +1,7 @@
 #include "spool.hpp"
 
 #include <fcntl.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -166,8 +167,51 @@ bool SpoolQuota::full() const {
 
 std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
                              const nlohmann::ordered_json& header, const void* pixels, std::size_t size) {
+  return write_spool_file(dir, capture_id, label, header, size,
+                          [&](unsigned char* dst) { std::memcpy(dst, pixels, size); });
+}
+
+namespace {
+
+// Fills the temporary file's pixel bytes after `offset` bytes already written: through a shared mapping
+// of the allocated file (the fill writes each page once), else (no fallocate or no shared writable
+// mapping on this filesystem) into a buffer that is then written.
+void fill_pixels(int fd, std::size_t offset, std::size_t size, const PixelFill& fill, const std::string& path) {
+  if (size == 0) return;
+  // the blocks first: a full tmpfs answers ENOSPC here, where a store into the mapping would be a SIGBUS
+  const int rc = ::posix_fallocate(fd, static_cast<off_t>(offset), static_cast<off_t>(size));
+  if (rc != 0 && rc != EOPNOTSUPP && rc != EINVAL)
+    throw SpoolError(error_code::kSpoolWriteFailed, "allocate " + path + ": " + std::generic_category().message(rc));
+  void* map =
+      rc != 0 ? MAP_FAILED : ::mmap(nullptr, offset + size, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_POPULATE, fd, 0);
+  if (map != MAP_FAILED) {
+    try {
+      fill(static_cast<unsigned char*>(map) + offset);
+    } catch (...) {
+      ::munmap(map, offset + size);
+      throw;
+    }
+    if (::munmap(map, offset + size) != 0)
+      throw SpoolError(error_code::kSpoolWriteFailed, "munmap " + path + ": " + errno_text());
+    return;
+  }
+  std::vector<unsigned char> buf(size);  // a filesystem without shared writable mappings
+  fill(buf.data());
+  if (::lseek(fd, static_cast<off_t>(offset), SEEK_SET) < 0)
+    throw SpoolError(error_code::kSpoolWriteFailed, "lseek " + path + ": " + errno_text());
+  write_all(fd, buf.data(), size, path);
+}
+
+}  // namespace
+
+std::string write_spool_file(const std::string& dir, const std::string& capture_id, const std::string& label,
+                             const nlohmann::ordered_json& header, std::size_t size, const PixelFill& fill) {
   if (!header.contains("payload_bytes") || header["payload_bytes"].get<std::uint64_t>() != size)
     throw SpoolError(error_code::kSpoolBadHeader, "header payload_bytes does not match the pixel data size");
+  const auto orientation = header.find("orientation");
+  if (orientation == header.end() || !orientation->is_string() ||
+      (*orientation != kOrientationAsDelivered && *orientation != kOrientationRot90Ccw))
+    throw SpoolError(error_code::kSpoolBadHeader, "header orientation must be as_delivered or rot90ccw");
   std::string final_path = spool_final_path(dir, capture_id, label);
   const std::string temp_path = spool_temp_path(dir, capture_id, label);
   std::error_code ec;
@@ -180,13 +224,13 @@ std::string write_spool_file(const std::string& dir, const std::string& capture_
                                    static_cast<unsigned char>((n >> 16) & 0xff),
                                    static_cast<unsigned char>((n >> 24) & 0xff)};
   {
-    Fd fd(::open(temp_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
+    Fd fd(::open(temp_path.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
     if (fd.get() < 0) throw SpoolError(error_code::kSpoolWriteFailed, "open " + temp_path + ": " + errno_text());
     try {
       write_all(fd.get(), registry::kSpoolMagic, sizeof registry::kSpoolMagic, temp_path);
       write_all(fd.get(), len_le, sizeof len_le, temp_path);
       write_all(fd.get(), text.data(), text.size(), temp_path);
-      write_all(fd.get(), pixels, size, temp_path);
+      fill_pixels(fd.get(), sizeof registry::kSpoolMagic + sizeof len_le + text.size(), size, fill, temp_path);
       if (::fsync(fd.get()) != 0)
         throw SpoolError(error_code::kSpoolWriteFailed, "fsync " + temp_path + ": " + errno_text());
       if (fd.close() != 0) throw SpoolError(error_code::kSpoolWriteFailed, "close " + temp_path + ": " + errno_text());
@@ -212,9 +256,11 @@ SpoolFile read_spool_file(const std::string& path) {
   constexpr std::size_t kPrefix = registry::kSpoolPrefixBytes;
   constexpr std::size_t kMagic = sizeof registry::kSpoolMagic;
   static_assert(kPrefix == kMagic + 4, "the header length is a u32 right after the magic");
-  if (all.size() < kPrefix || std::memcmp(all.data(), registry::kSpoolMagic, kMagic) != 0)
-    throw SpoolError(error_code::kSpoolBadMagic,
-                     path + ": not a " + std::string(registry::kSpoolMagic, kMagic) + " file");
+  static_assert(sizeof registry::kSpoolMagicV1 == kMagic, "both versions' magics are as long");
+  if (all.size() < kPrefix || (std::memcmp(all.data(), registry::kSpoolMagic, kMagic) != 0 &&
+                               std::memcmp(all.data(), registry::kSpoolMagicV1, kMagic) != 0))
+    throw SpoolError(error_code::kSpoolBadMagic, path + ": not a " + std::string(registry::kSpoolMagic, kMagic) +
+                                                     " or " + std::string(registry::kSpoolMagicV1, kMagic) + " file");
   const auto* b = reinterpret_cast<const unsigned char*>(all.data());
   const std::uint32_t n =
       b[kMagic] | (b[kMagic + 1] << 8) | (b[kMagic + 2] << 16) | (static_cast<std::uint32_t>(b[kMagic + 3]) << 24);
