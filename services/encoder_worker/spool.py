@@ -1,10 +1,10 @@
 """The spool file format (docs/spool-format.md): a pure reader/validator, naming rules, and a writer for tests.
 
-Layout: the registry's SPOOL_MAGIC (FGCSPL02; the older SPOOL_MAGIC_V1, FGCSPL01, is still read), uint32 LE header length N, N bytes of UTF-8 JSON header,
-then exactly header.payload_bytes of pixels (rows top to bottom, no padding, Mono16 little-endian, RGB8
-interleaved). A version-2 header names its `orientation`: `as_delivered`, or `rot90ccw` (the pixels
-already rotated 90 deg CCW, `width` rows of `height` pixels; the camera-service writes those); a
-version-1 file is always as delivered.
+Layout: the registry's SPOOL_MAGIC (FGCSPL02; the older SPOOL_MAGIC_V1, FGCSPL01, is still read), uint32 LE
+header length N, N bytes of UTF-8 JSON header, then exactly header.payload_bytes of pixels (rows top to bottom,
+no padding, Mono16 little-endian, RGB8 interleaved). A version-2 header names its `orientation`: `as_delivered`,
+or `rot90ccw` (the pixels already rotated 90 deg CCW, `width` rows of `height` pixels; the camera-service writes
+those); a version-1 file is always as delivered.
 Final name <capture_id>.<label>.frame; writers use the hidden temporary .<capture_id>.<label>.frame.tmp.
 """
 
