@@ -28,6 +28,9 @@ _spec.loader.exec_module(lock)
 
 INPUTS = lock.inputs()
 NAMES = sorted(INPUTS)
+# the locks whose packages every dev venv holds; the site's set is installed by make site-setup only, and
+# tests/fleet/test_site_lock.py holds the venv to it there
+INSTALLED = [n for n in NAMES if n != "site"]
 # name[extras]==version [; marker]: an exact pin, nothing else
 PIN = re.compile(
     r"^(?P<name>[A-Za-z0-9][A-Za-z0-9._-]*)(?:\[[^]]*\])?==(?P<version>[^\s;\\]+)\s*(?:;\s*(?P<marker>.+))?$"
@@ -84,6 +87,13 @@ def test_the_tests_run_the_rigs_versions():
     assert not moved, f"test.txt pins other versions (or files) than runtime.txt: {moved}"
 
 
+def test_the_site_set_keeps_the_test_locks_pins():
+    site, test = entries("site"), entries("test")
+    assert site, "site.txt pins nothing"
+    moved = {k: (site[k][0], test[k][0]) for k in set(site) & set(test) if site[k] != test[k]}
+    assert not moved, f"site.txt pins other versions (or files) than test.txt: {moved}"
+
+
 def closure(requirements: list[str]) -> set[str]:
     """Every distribution these requirements pull in here, from the installed packages' own metadata."""
     env = default_environment()
@@ -114,7 +124,7 @@ def installed_from_the_locks():
     assert not behind, f"the venv does not run the locks (pinned, installed): {behind}; make setup SETUP=dev"
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", INSTALLED)
 def test_each_lock_is_exactly_what_its_lists_pull_in(name, installed_from_the_locks):
     needed = closure(INPUTS[name]) - {"fgc"}
     locked = set(entries(name))

@@ -16,6 +16,8 @@ import signal
 from pathlib import Path
 
 from fgc_common.provision import (
+    REMOTE_ACL,
+    REMOTE_PASSWD,
     MosquittoSettings,
     hash_password,
     new_password,
@@ -84,8 +86,12 @@ class CentralBroker:
         for person in (SITE_OPERATOR, SITE_VIEWER):
             self.ensure_user(person)
         users = self.users()
-        write_private(self.dir / "passwd", "".join(f"{u}:{hash_password(p)}\n" for u, p in users.items()))
-        write_private(self.dir / "acl", render_acl(self.rigs()))
+        passwd = "".join(f"{u}:{hash_password(p)}\n" for u, p in users.items())
+        acl = render_acl(self.rigs())
+        # the TLS listener is the central broker's front door (every bridge, every person comes over it):
+        # its own files (provision's passwd-remote / acl-remote) hold the same users and grants
+        for name, text in (("passwd", passwd), (REMOTE_PASSWD, passwd), ("acl", acl), (REMOTE_ACL, acl)):
+            write_private(self.dir / name, text)
 
     def start(self, timeout: float = 20.0) -> CentralBroker:
         private_dir(self.dir)
