@@ -11,6 +11,7 @@ from pathlib import Path
 
 import psycopg
 
+from encoder_worker.service import service_name
 from fgc_common import access
 from fgc_site.site import Site
 from tests.faults.rig import FaultRig
@@ -60,7 +61,8 @@ class FleetRig(FaultRig):
         instance = f"fleet_{rig}"
         kw.setdefault("encoder_worker", {"instance": instance})
         super().__init__(workdir, cams, rig={"name": rig}, uplink=table, **kw)
-        self.broker.users[f"encoder_worker_{instance}"] = access.ROLES["encoder_worker"]
+        # its broker user is the worker's bus name (lowercased: encoder_worker_fleet_riga for rigA)
+        self.broker.users[service_name(instance)] = access.ROLES["encoder_worker"]
 
     def start(self, *, scheduler: bool = True) -> FleetRig:
         super().start(scheduler=scheduler)
