@@ -1,6 +1,8 @@
 """The site's command line: `python -m fgc_site up | migrate | add-rig RIG | status` (docs/fleet.md).
 
 up          the CA, PostgreSQL (initdb once, migrations), SeaweedFS, the central broker; until Ctrl-C
+            (--part postgres|seaweedfs|mosquitto: only those, as each container of the compose profile does)
+ready PART  exit 0 when that part answers on its port (the compose health check)
 migrate     apply the migrations not yet applied (the site's PostgreSQL must be up)
 add-rig R   rig R's PostgreSQL role, S3 identity and bridge user, and its bundle (the site must be up)
 status      what runs where, and every rig's progress
@@ -20,7 +22,8 @@ from fgc_common.logs import setup_logging
 
 from .config import load_site
 from .migrate import migrate as run_migrations
-from .site import Site
+from .procs import listening
+from .site import PARTS, Site
 
 app = typer.Typer(add_completion=False, help=__doc__.split("\n")[0])
 CONFIG = typer.Option(None, "--config", help="site TOML (default $FGC_SITE_CONFIG or config/site.toml)")
@@ -35,14 +38,22 @@ def _site(config: str | None) -> Site:
 
 
 @app.command()
-def up(config: str | None = CONFIG, rig: list[str] = typer.Option([], help="also add these rigs")) -> None:
+def up(
+    config: str | None = CONFIG,
+    rig: list[str] = typer.Option([], help="also add these rigs"),
+    part: list[str] = typer.Option([], help=f"only these servers, of {', '.join(PARTS)} (default all)"),
+) -> None:
     """Start every server of the site and keep them running until Ctrl-C (or SIGTERM)."""
     setup_logging("INFO", "text")
     site = _site(config)
+    unknown = sorted(set(part) - set(PARTS))
+    if unknown:
+        typer.echo(f"fgc-site: unknown part(s) {unknown}; the parts are {', '.join(PARTS)}", err=True)
+        raise typer.Exit(2)
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())
-    site.start()
+    site.start(part or PARTS)
     for name in rig:
         b = site.add_rig(name)
         typer.echo(f"rig {name}: bundle in {b.dir} (its [uplink] table: {b.file('uplink.toml')})")
@@ -59,6 +70,20 @@ def up(config: str | None = CONFIG, rig: list[str] = typer.Option([], help="also
                 break
     finally:
         site.stop()
+
+
+@app.command()
+def ready(part: str = typer.Argument(..., help=f"one of {', '.join(PARTS)}"), config: str | None = CONFIG) -> None:
+    """Exit 0 when the part's client-facing port answers (the compose health check)."""
+    site = _site(config)
+    s = site.settings
+    ports = {"postgres": site.pg.port, "seaweedfs": site.weed.ports["s3_https"], "mosquitto": site.broker.tls_port}
+    if part not in ports:
+        typer.echo(f"fgc-site: unknown part {part!r}; the parts are {', '.join(PARTS)}", err=True)
+        raise typer.Exit(2)
+    if not listening(s.host, ports[part]):
+        typer.echo(f"fgc-site: {part} does not answer on {s.host}:{ports[part]}", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable
 
 from fgc_common.provision import MosquittoSettings, certs
 
@@ -15,6 +16,8 @@ from .rigs import RigBundle, add_rig
 from .seaweed import Seaweed
 
 log = logging.getLogger("fgc.fgc_site.site")
+
+PARTS = ("postgres", "seaweedfs", "mosquitto")  # the order they start in (the CA and migrations first)
 
 
 def ensure_tls(site: SiteSettings) -> None:
@@ -32,14 +35,19 @@ class Site:
         self.weed = Seaweed(settings, weed_ports)
         self.broker = CentralBroker(settings)
 
-    def start(self) -> Site:
+    def start(self, parts: Iterable[str] = PARTS) -> Site:
+        """Every server (or only `parts`, in PARTS' order: one compose container each runs one part)."""
+        wanted = set(parts)
         ensure_tls(self.settings)
         try:
-            self.pg.start()
-            self.pg.bootstrap()
-            migrate(self.pg)
-            self.weed.start()
-            self.broker.start()
+            if "postgres" in wanted:
+                self.pg.start()
+                self.pg.bootstrap()
+                migrate(self.pg)
+            if "seaweedfs" in wanted:
+                self.weed.start()
+            if "mosquitto" in wanted:
+                self.broker.start()
         except BaseException:
             self.stop()
             raise

@@ -35,6 +35,7 @@ SIM = (
     | {f"fake-camera-{i}" for i in range(4)}
 )
 RIG = FGC_SERVICES | {"broker", "motor-gateway-rig"}
+SITE_PARTS = {"site-postgres": "postgres", "site-seaweedfs": "seaweedfs", "site-broker": "mosquitto"}
 PYTHON_TABLES = {
     "recorder": ("recorder", RecorderSettings),
     "scheduler": ("scheduler", SchedulerSettings),
@@ -84,6 +85,11 @@ def rig(cli):
     return config(cli, "rig", {"FGC_SERIAL_DEVICE": "/dev/serial/by-id/usb-FTDI_FT232R_A1B2C3-if00-port0"})
 
 
+@pytest.fixture(scope="module")
+def site(cli):
+    return config(cli, "site")
+
+
 def mounts(service: dict) -> dict[str, dict]:
     return {m["target"]: m for m in service.get("volumes", [])}
 
@@ -116,14 +122,14 @@ def test_only_the_loopback_init_has_a_capability(sim):
             assert not svc.get("cap_add") and not svc.get("privileged") and svc.get("user") in (None, ""), name
 
 
-def profiles(sim, rig) -> dict[str, dict]:
-    return {**sim["services"], **rig["services"]}
+def profiles(sim, rig, site=None) -> dict[str, dict]:
+    return {**sim["services"], **rig["services"], **(site["services"] if site else {})}
 
 
-def test_every_container_is_confined(sim, rig):
+def test_every_container_is_confined(sim, rig, site):
     """No capability (NET_RAW would sniff the host's loopback under host networking), no privilege gained
-    through exec, a read-only root, memory and process limits: for every service of both profiles."""
-    for name, svc in profiles(sim, rig).items():
+    through exec, a read-only root, memory and process limits: for every service of every profile."""
+    for name, svc in profiles(sim, rig, site).items():
         assert svc["network_mode"] == "host", name  # stays: GigE Vision (docs/deploy.md)
         assert svc.get("cap_drop") == ["ALL"], name
         assert "no-new-privileges:true" in svc.get("security_opt", []), name
@@ -144,7 +150,7 @@ def tmpfs_mounts(svc: dict) -> dict[str, dict[str, str]]:
     return out
 
 
-def test_a_tmpfs_where_a_service_writes_beside_its_volumes(sim, rig):
+def test_a_tmpfs_where_a_service_writes_beside_its_volumes(sim, rig, site):
     """The services touch their heartbeat (FGC_HEARTBEAT_FILE of the images) and the camera-service writes
     its moved config under /run/fgc: a small tmpfs there, owned by the services' user; nothing else is
     writable but the volumes."""
@@ -152,10 +158,12 @@ def test_a_tmpfs_where_a_service_writes_beside_its_volumes(sim, rig):
     assert heartbeat, "the images' FGC_HEARTBEAT_FILE"
     run_dir = str(Path(heartbeat.group(1)).parent)
     assert run_dir == "/run/fgc"
-    for name, svc in profiles(sim, rig).items():
+    for name, svc in profiles(sim, rig, site).items():
         image = svc["image"].split(":")[0]
         tmpfs = tmpfs_mounts(svc)
-        if image in ("fgc/python", "fgc/camera-service"):
+        if image == "fgc/site":  # weed's glog writes its files to /tmp; nothing else
+            assert set(tmpfs) == {"/tmp"} and tmpfs["/tmp"].get("size"), (name, tmpfs)
+        elif image in ("fgc/python", "fgc/camera-service"):
             assert run_dir in tmpfs, f"{name}: no tmpfs at {run_dir} (its heartbeat)"
             opts = tmpfs[run_dir]
             assert (opts.get("uid"), opts.get("gid")) == ("10001", "10001"), (name, opts)
@@ -164,6 +172,46 @@ def test_a_tmpfs_where_a_service_writes_beside_its_volumes(sim, rig):
             assert not tmpfs, f"{name} writes nothing outside its volumes: {tmpfs}"
         for target, opts in tmpfs.items():
             assert "exec" not in opts, (name, target)
+
+
+def test_site_profile_runs_one_part_of_the_site_in_each_container(site, cli, tmp_path):
+    """PostgreSQL, SeaweedFS and the central broker from one image, each `fgc_site up --part` of its own,
+    as fgc (not root), on the shared site-data volume with the site TOML read-only; the database first (it
+    makes the site's CA), each container healthy when its part answers (`fgc_site ready`)."""
+    s = site["services"]
+    assert set(s) == set(SITE_PARTS)
+    for name, part in SITE_PARTS.items():
+        svc = s[name]
+        assert svc["image"].split(":")[0] == "fgc/site" and svc["pull_policy"] == "never", name
+        assert svc["command"] == ["python", "-m", "fgc_site", "up", "--part", part], name
+        assert svc["healthcheck"]["test"] == ["CMD", "python", "-m", "fgc_site", "ready", part], name
+        assert svc.get("user") in (None, ""), f"{name}: runs as the image's user (fgc), not root"
+        assert not svc.get("cap_add") and not svc.get("secrets"), name
+        m = mounts(svc)
+        assert m["/opt/fgc/run/site"]["source"] == "site-data", name
+        cfg = m["/etc/fgc/site.toml"]
+        assert cfg["type"] == "bind" and cfg["read_only"] is True, name
+        assert Path(cfg["source"]) == REPO / "config" / "site.toml", name
+        assert svc["environment"]["FGC_SITE_CONFIG"] == "/etc/fgc/site.toml", name
+        if name != "site-postgres":
+            assert svc["depends_on"]["site-postgres"]["condition"] == "service_healthy", name
+    assert s["site-postgres"]["build"]["target"] == "site"
+    other = tmp_path / "other-site.toml"
+    other.write_text("[site]\n")
+    moved = config(cli, "site", {"FGC_SITE_CONFIG_FILE": str(other)})["services"]["site-broker"]
+    assert Path(mounts(moved)["/etc/fgc/site.toml"]["source"]) == other
+
+
+def test_the_site_image_runs_the_site_as_fgc_from_the_locked_wheels():
+    stages = re.split(r"^FROM ", DOCKERFILE.read_text(), flags=re.M)[1:]
+    body = {s.split()[2]: s for s in stages if len(s.split()) > 2 and s.split()[1] == "AS"}
+    assert re.search(r"^USER 10001:10001$", body["site"], re.M)
+    assert re.search(r"^HEALTHCHECK .*CMD \[", body["site"], re.M)
+    assert "postgresql-15" in body["site"] and "mosquitto" in body["site"]
+    deps = body["site-deps"]
+    assert "--require-hashes" in deps and "--no-index" in deps and "-r /wheels/site-requirements.txt" in deps
+    wheelhouse = (REPO / "deploy" / "scripts" / "wheelhouse.sh").read_text()
+    assert "requirements/site.txt" in wheelhouse and "site-requirements.txt" in wheelhouse
 
 
 def test_broker_port_and_camera_addresses_come_from_variables(cli):
