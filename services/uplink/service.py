@@ -16,7 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,7 @@ from fgc_common.registry import ErrorCode, EventType, kind
 from fgc_common.site_registry import LANE_EVENTS, LANE_TELEMETRY, LANES, MAX_OBJECT_BYTES
 
 from .config import UplinkSettings
-from .core import Image, Lag, batch_bytes, next_lane, next_uploads, state_data, uplink_request
+from .core import Image, Lag, batch_bytes, next_lane, next_uploads, state_data, uplink_request, within_budget
 from .links import Link
 from .metrics import Metrics
 from .pacing import Backoff, TokenBucket
@@ -45,6 +45,10 @@ log = logging.getLogger("fgc.uplink.service")
 
 CONTROL_MAX_AGE_MS = (kind(EventType.CONTROL_SET).expiry_s or 0) * 1000
 IMAGES_LOOKAHEAD = 64  # images read from the catalog to choose the next object from
+# objects one images step queues for its pool (upload_concurrency PUTs in flight): the link idles only
+# while the last PUTs of a step wait for their answers, once a step, not once every `concurrency` objects
+STEP_OBJECTS_PER_WORKER = 8
+STEP_BYTES = 2 * 1024 * 1024  # and at most this much image data a step (a pause waits for the step)
 IDLE_STATE_S = 60.0  # a caught-up uplink's state event, at most this often
 SIGNIFICANT = ("paused", "links", "reason")  # a change of these is published at once
 
@@ -273,20 +277,19 @@ class Uplink:
         newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD)
         oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD)
         ids = list({i.stored_event_id for i in newest + oldest})
-        todo = next_uploads(newest, oldest, self.stores.settled(ids), self.settings.upload_concurrency)
+        workers = self.settings.upload_concurrency
+        window = workers * STEP_OBJECTS_PER_WORKER if workers > 1 else 1
+        todo = next_uploads(newest, oldest, self.stores.settled(ids), window)
+        todo = within_budget(todo, STEP_BYTES, at_least=workers)
         if not todo:
             return False
         if len(todo) == 1:
             futures = [_done(lambda: self._upload(todo[0].image, todo[0].part))]
-        else:  # a few at once, in the order chosen: thumbnails first still
+        else:  # queued in the order chosen (thumbnails first still), `workers` PUTs in flight at a time
             futures = [self._pool().submit(self._upload, u.image, u.part) for u in todo]
-        failures = [f.exception() for f in futures]
-        down = [e for e in failures if isinstance(e, LinkDown)]
-        for failure in failures:
-            if failure is not None and not isinstance(failure, LinkDown):
-                raise failure
-        if down:
-            self._failed(link, down[0])
+        down = _wait_all(futures)
+        if down is not None:
+            self._failed(link, down)
             return False
         return True
 
@@ -491,6 +494,24 @@ class Uplink:
             self.bus.publish(EventType.UPLINK_STATE, data)
         except Exception as exc:
             log.warning("could not publish the state event: %s", exc)
+
+
+def _wait_all(futures: list[Future[None]]) -> LinkDown | None:
+    """Until every upload of a step has ended; the first LinkDown (what had not started yet is cancelled:
+    it waits for the next step), and any other failure raised (a bug, logged by the loop)."""
+    failures: list[BaseException] = []
+    for f in as_completed(futures):
+        exc = None if f.cancelled() else f.exception()
+        if exc is None:
+            continue
+        failures.append(exc)
+        if isinstance(exc, LinkDown):
+            for other in futures:
+                other.cancel()
+    for failure in failures:
+        if not isinstance(failure, LinkDown):
+            raise failure
+    return next((e for e in failures if isinstance(e, LinkDown)), None)
 
 
 def _done(fn: Callable[[], None]) -> Future[None]:
