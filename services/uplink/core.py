@@ -54,6 +54,27 @@ def staging_row(rig: str, row: StoreRow) -> tuple[str, str, str, str, int, str, 
     return (rig, row.id, row.type, row.source, row.sequence, row.time, row.pos, text)
 
 
+# COPY's text format (PostgreSQL docs, "COPY ... File Formats"): a tab between columns, a newline after
+# each row, a backslash, tab, newline and carriage return escaped inside a value, None as \\N
+
+
+def _copy_value(v: Any) -> str:
+    if v is None:
+        return "\\N"
+    text = str(v)
+    # str.replace is a C scan that returns the same string when there is nothing to replace: far quicker
+    # than a translate table for text that almost never holds these characters
+    return text.replace("\\", "\\\\").replace("\t", "\\t").replace("\n", "\\n").replace("\r", "\\r")
+
+
+def copy_text(rows: Iterable[tuple[Any, ...]]) -> bytes:
+    """Staging rows as one block of COPY text (UTF-8): what psycopg's write_row would send row by row,
+    made in one pass so the shipping thread only writes bytes."""
+    lines = ["\t".join(map(_copy_value, row)) for row in rows]
+    lines.append("")
+    return "\n".join(lines).encode()
+
+
 def next_lane(pending: Mapping[str, bool]) -> str | None:
     """Every other event before the bulk lane (telemetry): a backlog of telemetry never holds back a
     CamEvent, an error or a state change."""

@@ -18,7 +18,7 @@ from fgc_common.config import ConfigError
 from fgc_common.site_registry import INGEST_FUNCTION, LANES, STAGING_COLUMNS, STAGING_TABLE, rig_role
 
 from .config import PostgresLink
-from .core import StoreRow, staging_row
+from .core import StoreRow, copy_text, staging_row
 
 log = logging.getLogger("fgc.uplink.pg_link")
 
@@ -74,16 +74,22 @@ class PgLink:
         cursors.update({lane: int(pos) for lane, pos in rows})
         return cursors
 
-    def ship(self, lane: str, rows: Sequence[StoreRow]) -> int:
-        """One batch, one transaction; returns how many of its events the site did not hold yet."""
+    def stage(self, rows: Sequence[StoreRow]) -> bytes:
+        """A batch as the COPY text ship() sends (the service makes it while the previous batch ships)."""
+        return copy_text(staging_row(self.rig, r) for r in rows)
+
+    def ship(self, lane: str, rows: Sequence[StoreRow], block: bytes | None = None) -> int:
+        """One batch, one transaction; returns how many of its events the site did not hold yet.
+        `block`: the batch as stage() made it, else made here."""
         conn = self.conn
         if conn is None:
             raise psycopg.OperationalError("not connected")
+        if block is None:
+            block = self.stage(rows)
         try:
             with conn.cursor() as cur:
                 with cur.copy(COPY) as copy:
-                    for r in rows:
-                        copy.write_row(staging_row(self.rig, r))
+                    copy.write(block)
                 cur.execute(f"SELECT {INGEST_FUNCTION}(%s, %s)", (lane, rows[-1].pos))
                 got = cur.fetchone()
             conn.commit()

@@ -32,7 +32,17 @@ from fgc_common.registry import ErrorCode, EventType, kind
 from fgc_common.site_registry import LANE_EVENTS, LANE_TELEMETRY, LANES, MAX_OBJECT_BYTES
 
 from .config import UplinkSettings
-from .core import Image, Lag, batch_bytes, next_lane, next_uploads, state_data, uplink_request, within_budget
+from .core import (
+    Image,
+    Lag,
+    StoreRow,
+    batch_bytes,
+    next_lane,
+    next_uploads,
+    state_data,
+    uplink_request,
+    within_budget,
+)
 from .links import Link
 from .metrics import Metrics
 from .pacing import Backoff, TokenBucket
@@ -106,6 +116,8 @@ class Uplink:
         self._last_state_at = -1e18
         self._metrics_server: Any = None
         self._executor: ThreadPoolExecutor | None = None
+        self._reader: ThreadPoolExecutor | None = None  # reads the next batch while one ships
+        self._ahead: tuple[str, int, Future[tuple[list[StoreRow], bytes]]] | None = None
         self._count_lock = threading.Lock()
         if s.start_paused:
             self._pause()
@@ -148,6 +160,8 @@ class Uplink:
             log.exception("final state")
         if self._executor is not None:
             self._executor.shutdown(wait=True)
+        if self._reader is not None:
+            self._reader.shutdown(wait=True)
         self.pg.close()
         self.bus.stop()
         self.stores.close()
@@ -224,11 +238,14 @@ class Uplink:
         lane = next_lane({ln: self.stores.pending(ln, self.cursors[ln]) for ln in LANES})
         if lane is None:
             return False
-        rows = self.stores.batch(lane, self.cursors[lane], self.settings.batch_max, self.settings.batch_max_bytes)
+        rows, block = self._batch(lane, self.cursors[lane])
         size = batch_bytes(rows)
         self._pace(size)
+        # the next batch of this lane is read and made COPY rows while this one ships and commits (the
+        # link idles only for what is left of the site's ingest, not for our SQLite read and conversion)
+        self._prefetch(lane, rows[-1].pos)
         try:
-            new = self.pg.ship(lane, rows)
+            new = self.pg.ship(lane, rows, block)
         except LINK_ERRORS as exc:
             self.pg.close()
             self._failed(link, exc)
@@ -242,6 +259,28 @@ class Uplink:
         self.shipped["duplicates"] += len(rows) - new
         self.shipped["bytes"] += size
         return True
+
+    def _read_batch(self, lane: str, after: int) -> tuple[list[StoreRow], bytes]:
+        rows = self.stores.batch(lane, after, self.settings.batch_max, self.settings.batch_max_bytes)
+        return rows, self.pg.stage(rows)
+
+    def _batch(self, lane: str, after: int) -> tuple[list[StoreRow], bytes]:
+        """The batch of `lane` after store position `after`: the one read ahead when it is that one (the
+        store only grows at its end, so a batch read earlier is still the start of what follows `after`)."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[:2] == (lane, after):
+            try:
+                rows, block = ahead[2].result()
+                if rows:
+                    return rows, block
+            except Exception:
+                log.exception("reading ahead failed; reading again")
+        return self._read_batch(lane, after)
+
+    def _prefetch(self, lane: str, after: int) -> None:
+        if self._reader is None:
+            self._reader = ThreadPoolExecutor(1, thread_name_prefix="uplink-read")
+        self._ahead = (lane, after, self._reader.submit(self._read_batch, lane, after))
 
     def _refused(self, link: Link, message: str) -> None:
         """Not the link's fault but not ours to fix either (the site's rights or schema): reported as

@@ -12,6 +12,7 @@ from fgc_common.clock import rfc3339_ms
 from fgc_common.envelope import make_envelope
 from recorder.classify import EventRow
 from recorder.store import EventStore
+from uplink.core import copy_text, staging_row
 from uplink.s3_link import LinkDown, PutResult
 
 
@@ -27,7 +28,12 @@ class SitePg:
             raise psycopg.OperationalError("connection refused")
         return {"events": 0, "telemetry": 0, **self.progress}
 
-    def ship(self, lane, rows) -> int:
+    def stage(self, rows) -> bytes:
+        return copy_text(staging_row("fake", r) for r in rows)
+
+    def ship(self, lane, rows, block=None) -> int:
+        if block is not None:  # what the real link COPYs: one line a stored row, in order
+            assert [line.split(b"\t")[1].decode() for line in block.splitlines()] == [r.id for r in rows]
         if self.down:
             raise psycopg.OperationalError("server closed the connection unexpectedly")
         new = 0

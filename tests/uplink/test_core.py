@@ -142,3 +142,16 @@ def test_a_step_takes_the_uploads_within_its_byte_budget_but_at_least_a_few():
     assert within_budget(ups, 100, at_least=4) == ups[:4]  # never fewer than the pool keeps in flight
     assert within_budget(ups, 10_000, at_least=1) == ups
     assert within_budget([], 100, at_least=2) == []
+
+
+def test_copy_text_escapes_what_copy_text_format_escapes():
+    from uplink.core import copy_text
+
+    rows = [("rigA", "id1", "t", "s", 3, "2026-01-01T00:00:00.000Z", 7, '{"m":"a\\tb"}'),
+            ("rigA", "id2", "t\\x", "line\nnext\r", 4, None, 8, "{}")]  # fmt: skip
+    assert copy_text(rows) == (
+        b'rigA\tid1\tt\ts\t3\t2026-01-01T00:00:00.000Z\t7\t{"m":"a\\\\tb"}\n'
+        b"rigA\tid2\tt\\\\x\tline\\nnext\\r\t4\t\\N\t8\t{}\n"
+    )
+    assert copy_text([]) == b""
+    assert copy_text([("é",)]) == "é\n".encode()
