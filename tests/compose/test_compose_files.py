@@ -178,7 +178,7 @@ def test_site_profile_runs_one_part_of_the_site_in_each_container(site, cli, tmp
     """PostgreSQL, SeaweedFS and the central broker from one image, each `fgc_site up --part` of its own,
     as fgc (not root), on the shared site-data volume with the site TOML read-only; the database first (it
     makes the site's CA), each container healthy when its part answers (`fgc_site ready`)."""
-    s = site["services"]
+    s = {k: v for k, v in site["services"].items() if "site" in (v.get("profiles") or [])}
     assert set(s) == set(SITE_PARTS)
     for name, part in SITE_PARTS.items():
         svc = s[name]
