@@ -313,8 +313,8 @@ class Uplink:
                 self._refused(link, f"S3: {exc}")
                 return False
             self._connected(link)
-        newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD)
-        oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD)
+        newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD, missing="thumb")
+        oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD, missing="body")
         ids = list({i.stored_event_id for i in newest + oldest})
         workers = self.settings.upload_concurrency
         window = workers * STEP_OBJECTS_PER_WORKER if workers > 1 else 1

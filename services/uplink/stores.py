@@ -67,6 +67,20 @@ def _lane_clause(lane: str) -> tuple[str, tuple[str, ...]]:
     return (_IN_BULK if lane == LANE_TELEMETRY else "NOT " + _IN_BULK), _BULK
 
 
+# which objects an image still lacks (settled = any state in objects): any of its objects; its
+# thumbnail (the newest-first pass); its .jxl or sidecar (the oldest-first backlog pass). Each pass
+# reads only images it has work for: with one list for both, a backlog past two lookaheads stalled
+# (the newest had their thumbnails and waited for the backlog pass, the oldest the other way round)
+MISSING = {
+    "any": "AND (SELECT count(*) FROM objects o WHERE o.stored_event_id = f.event_id) < "
+    "(CASE WHEN thumbed THEN 3 ELSE 2 END) ",
+    "thumb": "AND thumbed AND NOT EXISTS "
+    "(SELECT 1 FROM objects o WHERE o.stored_event_id = f.event_id AND o.part = 'thumb') ",
+    "body": "AND (SELECT count(*) FROM objects o WHERE o.stored_event_id = f.event_id "
+    "AND o.part IN ('jxl', 'sidecar')) < 2 ",
+}
+
+
 class Stores:
     def __init__(self, store_path: str | Path, state_path: str | Path):
         self.store_path = Path(store_path)
@@ -155,17 +169,16 @@ class Stores:
     # ---- images -----------------------------------------------------------------------------------
     _IMAGES = (
         "SELECT f.event_id, f.path, f.label, f.capture_id, f.unix_ms, f.bytes, f.sha256, "
-        "coalesce(json_extract(e.payload, '$.data.thumbnail_path'), '') <> '' "
-        "FROM store.files f LEFT JOIN store.events e ON e.id = f.event_id "
-        "WHERE f.state = 'present' AND (SELECT count(*) FROM objects o WHERE o.stored_event_id = f.event_id) < "
-        "(CASE WHEN coalesce(json_extract(e.payload, '$.data.thumbnail_path'), '') <> '' THEN 3 ELSE 2 END) "
+        "coalesce(json_extract(e.payload, '$.data.thumbnail_path'), '') <> '' AS thumbed "
+        "FROM store.files f LEFT JOIN store.events e ON e.id = f.event_id WHERE f.state = 'present' "
     )
 
     @_locked
-    def images(self, newest_first: bool, limit: int) -> list[Image]:
-        """Catalogued images on disk with an object not yet settled, by capture time."""
+    def images(self, newest_first: bool, limit: int, missing: str = "any") -> list[Image]:
+        """Catalogued images on disk with an object not yet settled (`missing`: of which kind), by capture time."""
         order = "DESC" if newest_first else "ASC"
-        rows = self._c().execute(self._IMAGES + f"ORDER BY f.unix_ms {order}, f.path {order} LIMIT ?", (limit,))
+        q = self._IMAGES + MISSING[missing] + f"ORDER BY f.unix_ms {order}, f.path {order} LIMIT ?"
+        rows = self._c().execute(q, (limit,))
         return [Image(r[0], r[1], r[2], r[3], r[4], r[5], r[6], bool(r[7])) for r in rows]
 
     @_locked

@@ -222,3 +222,20 @@ def test_a_caught_up_uplink_announces_its_state_once_a_minute_not_after_each_of_
     clock.advance(1.5)
     up.publish_state()
     assert len(states()) == n + 2 and states()[-1].data["lag"]["images"] == 1
+
+
+def test_a_backlog_longer_than_both_lookaheads_is_uploaded_whole(rig, monkeypatch):
+    """The thumbnail pass (newest first) and the backlog pass (oldest first) each read the images they
+    have work for: once the newest had their thumbnails and the oldest their .jxl and sidecar, reading
+    the same lists for both found nothing to do and the backlog stalled (seen in make fleet-faults)."""
+    import uplink.service as service
+
+    store, up, _, s3, _ = rig
+    monkeypatch.setattr(service, "IMAGES_LOOKAHEAD", 3)
+    for n in range(10):  # more than two lookaheads
+        store.image(n)
+    drain(up)
+    want = {f"rig1/cam0/{1765593940000 + n}{suffix}" for n in range(10) for suffix in (".jxl", ".json", ".thumb.jpg")}
+    assert set(s3.objects) == want
+    newest_thumbs = [k for k in s3.puts if k.endswith(".thumb.jpg")][:3]
+    assert newest_thumbs == [f"rig1/cam0/{1765593940000 + n}.thumb.jpg" for n in (9, 8, 7)]  # newest first
