@@ -7,7 +7,10 @@ _yoyo_* tables), so `migrate` on a current database does nothing and on an older
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 from urllib.parse import quote
 
 from yoyo import get_backend, read_migrations
@@ -36,22 +39,31 @@ def migration_ids() -> list[str]:
     return [m.id for m in read_migrations(str(MIGRATIONS))]
 
 
-def applied(pg: Postgres) -> list[str]:
+@contextmanager
+def _backend(pg: Postgres) -> Iterator[Any]:
+    """yoyo's backend, its connection closed afterwards (yoyo leaves it open: one idle session a call)."""
     backend = get_backend(backend_url(pg))
-    migrations = read_migrations(str(MIGRATIONS))
-    return [m.id for m in migrations if backend.is_applied(m)]
+    try:
+        yield backend
+    finally:
+        backend.connection.close()
+
+
+def applied(pg: Postgres) -> list[str]:
+    with _backend(pg) as backend:
+        migrations = read_migrations(str(MIGRATIONS))
+        return [m.id for m in migrations if backend.is_applied(m)]
 
 
 def migrate(pg: Postgres, upto: str | None = None) -> list[str]:
     """Apply every migration not yet applied (up to and including `upto`); returns their ids."""
-    backend = get_backend(backend_url(pg))
     migrations = read_migrations(str(MIGRATIONS))
     if upto is not None:
         ids = [m.id for m in migrations]
         if upto not in ids:
             raise ValueError(f"no migration {upto!r}; have {ids}")
         migrations = migrations[: ids.index(upto) + 1]
-    with backend.lock():
+    with _backend(pg) as backend, backend.lock():
         todo = backend.to_apply(migrations)
         backend.apply_migrations(todo)
     done = [m.id for m in todo]
