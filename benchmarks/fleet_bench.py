@@ -114,8 +114,12 @@ def drain(site, toxi: Toxiproxy, tmp: Path, cap_kbs: int, images: int, events: i
     bundle = site.add_rig("benchdrain")
     pg = toxi.proxy("bench-pg", site.pg.port)
     s3 = toxi.proxy("bench-s3", site.weed.ports["s3_https"])
-    for p in (pg, s3):
-        p.toxic("bandwidth", "bandwidth", stream="upstream", rate=cap_kbs)
+    # toxiproxy's bandwidth toxic caps each connection (rate in kB/s, 1000 bytes): the events link is one
+    # connection; the images link is upload_concurrency of them, each given its share of the link's cap,
+    # so the link as a whole is held to the cap and a connection left idle shows as drain lost
+    workers = UplinkSettings().upload_concurrency
+    pg.toxic("bandwidth", "bandwidth", stream="upstream", rate=cap_kbs)
+    s3.toxic("bandwidth", "bandwidth", stream="upstream", rate=cap_kbs // workers)
     store = RigStore(tmp / "drain-rig", rig="benchdrain")
     rnd = random.Random(1)
     size = 200_000
@@ -156,9 +160,10 @@ def drain(site, toxi: Toxiproxy, tmp: Path, cap_kbs: int, images: int, events: i
         event_bytes = up.shipped["bytes"] - b0
     finally:
         up.stop()
-    cap = cap_kbs * 1024
+    cap = cap_kbs * 1000
+    image_cap = cap_kbs // workers * workers * 1000
     return {"cap_bytes_s": cap, "image_bytes": sent, "images_s": round(images_s, 2),
-            "images_ratio": round(sent / images_s / cap, 3), "event_bytes": event_bytes, "events_s": round(events_s, 2),
+            "images_ratio": round(sent / images_s / image_cap, 3), "event_bytes": event_bytes, "events_s": round(events_s, 2),
             "events_ratio": round(event_bytes / events_s / cap, 3), "on_disk": image_bytes}  # fmt: skip
 
 

@@ -146,20 +146,6 @@ def next_uploads(
     return out
 
 
-def within_budget(uploads: Sequence[Upload], budget_bytes: int, at_least: int) -> list[Upload]:
-    """The first uploads (in their order) whose images add up to at most `budget_bytes`, but never fewer
-    than `at_least`: one step's share of the link. A thumbnail or sidecar counts as nothing (a few kB)."""
-    out: list[Upload] = []
-    total = 0
-    for u in uploads:
-        size = u.image.bytes if u.part == "jxl" else 0
-        if len(out) >= at_least and total + size > budget_bytes:
-            break
-        out.append(u)
-        total += size
-    return out
-
-
 def checksum_b64(sha256_hex: str) -> str:
     """S3's ChecksumSHA256 header: the digest in base64, not hex."""
     return base64.b64encode(bytes.fromhex(sha256_hex)).decode()

@@ -16,7 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, as_completed, wait
 from pathlib import Path
 from typing import Any
 
@@ -36,12 +36,12 @@ from .core import (
     Image,
     Lag,
     StoreRow,
+    Upload,
     batch_bytes,
     next_lane,
     next_uploads,
     state_data,
     uplink_request,
-    within_budget,
 )
 from .links import Link
 from .metrics import Metrics
@@ -55,10 +55,6 @@ log = logging.getLogger("fgc.uplink.service")
 
 CONTROL_MAX_AGE_MS = (kind(EventType.CONTROL_SET).expiry_s or 0) * 1000
 IMAGES_LOOKAHEAD = 64  # images read from the catalog to choose the next object from
-# objects one images step queues for its pool (upload_concurrency PUTs in flight): the link idles only
-# while the last PUTs of a step wait for their answers, once a step, not once every `concurrency` objects
-STEP_OBJECTS_PER_WORKER = 8
-STEP_BYTES = 2 * 1024 * 1024  # and at most this much image data a step (a pause waits for the step)
 IDLE_STATE_S = 60.0  # a caught-up uplink's state event, at most this often
 SIGNIFICANT = ("paused", "links", "reason")  # a change of these is published at once
 
@@ -116,6 +112,7 @@ class Uplink:
         self._last_state_at = -1e18
         self._metrics_server: Any = None
         self._executor: ThreadPoolExecutor | None = None
+        self._inflight: dict[tuple[str, str], Future[None]] = {}  # (stored_event_id, part) -> its PUT
         self._reader: ThreadPoolExecutor | None = None  # reads the next batch while one ships
         self._ahead: tuple[str, int, Future[tuple[list[StoreRow], bytes]]] | None = None
         self._count_lock = threading.Lock()
@@ -313,24 +310,49 @@ class Uplink:
                 self._refused(link, f"S3: {exc}")
                 return False
             self._connected(link)
-        newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD, missing="thumb")
-        oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD, missing="body")
-        ids = list({i.stored_event_id for i in newest + oldest})
-        workers = self.settings.upload_concurrency
-        window = workers * STEP_OBJECTS_PER_WORKER if workers > 1 else 1
-        todo = next_uploads(newest, oldest, self.stores.settled(ids), window)
-        todo = within_budget(todo, STEP_BYTES, at_least=workers)
-        if not todo:
-            return False
-        if len(todo) == 1:
-            futures = [_done(lambda: self._upload(todo[0].image, todo[0].part))]
-        else:  # queued in the order chosen (thumbnails first still), `workers` PUTs in flight at a time
-            futures = [self._pool().submit(self._upload, u.image, u.part) for u in todo]
-        down = _wait_all(futures)
+        down = self._reap()
         if down is not None:
             self._failed(link, down)
             return False
+        workers = self.settings.upload_concurrency
+        room = workers - len(self._inflight)
+        todo = self._choose(room) if room > 0 else []
+        if workers == 1:  # one object a step, here and now (the shell tests step through it)
+            if not todo:
+                return False
+            down = _wait_all([_done(lambda: self._upload(todo[0].image, todo[0].part))])
+            if down is not None:
+                self._failed(link, down)
+                return False
+            return True
+        # `workers` PUTs in flight all the time: a step tops the pool up and returns when one has ended,
+        # so the link never waits for the slowest of a round (the images chosen in order still: thumbnails
+        # first); a pause or a stop only stops new PUTs, those in flight end by themselves
+        for u in todo:
+            self._inflight[(u.image.stored_event_id, u.part)] = self._pool().submit(self._upload, u.image, u.part)
+        if not self._inflight:
+            return False
+        wait(list(self._inflight.values()), timeout=self.settings.poll_s, return_when=FIRST_COMPLETED)
         return True
+
+    def _choose(self, n: int) -> list[Upload]:
+        """The next n objects to upload, none of those in flight."""
+        newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD, missing="thumb")
+        oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD, missing="body")
+        ids = list({i.stored_event_id for i in newest + oldest})
+        return next_uploads(newest, oldest, self.stores.settled(ids) | set(self._inflight), n)
+
+    def _reap(self) -> LinkDown | None:
+        """The PUTs in flight that ended: forgotten; the first LinkDown among them (any other failure is raised)."""
+        ended = [k for k, f in self._inflight.items() if f.done()]
+        down = _wait_all([self._inflight.pop(k) for k in ended]) if ended else None
+        if down is not None and self._inflight:
+            # the others fail too (or land) before the link counts as down: none of them is left to fail
+            # after the link is back, which would take it down again for an outage already over
+            rest = list(self._inflight.values())
+            self._inflight.clear()
+            _wait_all(rest)
+        return down
 
     def _pool(self) -> ThreadPoolExecutor:
         if self._executor is None:

@@ -129,21 +129,6 @@ def test_the_token_bucket_holds_the_average_to_its_rate():
     assert TokenBucket(0, 0).take(10**9, 0.0) == 0.0
 
 
-def test_a_step_takes_the_uploads_within_its_byte_budget_but_at_least_a_few():
-    from uplink.core import Upload, within_budget
-
-    def img(n: int, size: int):
-        return Image(f"s{n}", f"cam0/{n}.jxl", "cam0", f"c{n}", n, size, "ab" * 32, True)
-
-    ups = [Upload(img(0, 10), "thumb"), Upload(img(1, 600), "jxl"), Upload(img(1, 600), "sidecar"),
-           Upload(img(2, 600), "jxl"), Upload(img(3, 600), "jxl")]  # fmt: skip
-    assert within_budget(ups, 1000, at_least=1) == ups[:3]  # a thumbnail and a sidecar count as nothing
-    assert within_budget(ups, 1300, at_least=1) == ups[:4]
-    assert within_budget(ups, 100, at_least=4) == ups[:4]  # never fewer than the pool keeps in flight
-    assert within_budget(ups, 10_000, at_least=1) == ups
-    assert within_budget([], 100, at_least=2) == []
-
-
 def test_copy_text_escapes_what_copy_text_format_escapes():
     from uplink.core import copy_text
 

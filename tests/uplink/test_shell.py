@@ -239,3 +239,26 @@ def test_a_backlog_longer_than_both_lookaheads_is_uploaded_whole(rig, monkeypatc
     assert set(s3.objects) == want
     newest_thumbs = [k for k in s3.puts if k.endswith(".thumb.jpg")][:3]
     assert newest_thumbs == [f"rig1/cam0/{1765593940000 + n}.thumb.jpg" for n in (9, 8, 7)]  # newest first
+
+
+def test_with_several_puts_in_flight_every_object_goes_once_thumbnails_first(tmp_path, fake_broker):
+    store = RigStore(tmp_path)
+    s3 = SiteS3()
+    settings = UplinkSettings(state_path=str(tmp_path / "uplink.sqlite"), upload_concurrency=4)
+    up = Uplink(service_config("uplink", settings), bus=FakeBus(fake_broker, "rig1", "uplink"), pg=SitePg(),
+                s3=s3, threaded=False, store_path=str(store.db), output_dir=str(store.data))  # fmt: skip
+    up.start()
+    try:
+        for n in range(10):
+            store.image(n)
+        steps = 0
+        while up.step_images():
+            steps += 1
+            assert steps < 1000
+    finally:
+        up.stop()
+    want = {f"rig1/cam0/{1765593940000 + n}{suffix}" for n in range(10) for suffix in (".jxl", ".json", ".thumb.jpg")}
+    assert set(s3.objects) == want
+    assert sorted(s3.puts) == sorted(want)  # none PUT twice
+    assert all(k.endswith(".thumb.jpg") for k in s3.puts[:6])  # the thumbnails went ahead (4 in flight at most)
+    assert up.shipped["objects"] == 30 and not up._inflight
