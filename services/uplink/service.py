@@ -156,7 +156,7 @@ class Uplink:
         except Exception:
             log.exception("final state")
         if self._executor is not None:
-            self._executor.shutdown(wait=True)
+            self._executor.shutdown(wait=True, cancel_futures=True)
         if self._reader is not None:
             self._reader.shutdown(wait=True)
         self.pg.close()
@@ -315,7 +315,9 @@ class Uplink:
             self._failed(link, down)
             return False
         workers = self.settings.upload_concurrency
-        room = workers - len(self._inflight)
+        # twice the pool: a worker that ends a PUT starts the next one queued at once (not after this thread
+        # has woken up and read the catalog); a pause or a stop cancels what has not started
+        room = (workers if workers == 1 else 2 * workers) - len(self._inflight)
         todo = self._choose(room) if room > 0 else []
         if workers == 1:  # one object a step, here and now (the shell tests step through it)
             if not todo:
@@ -325,7 +327,7 @@ class Uplink:
                 self._failed(link, down)
                 return False
             return True
-        # `workers` PUTs in flight all the time: a step tops the pool up and returns when one has ended,
+        # `workers` PUTs running all the time: a step tops the pool up and returns when one has ended,
         # so the link never waits for the slowest of a round (the images chosen in order still: thumbnails
         # first); a pause or a stop only stops new PUTs, those in flight end by themselves
         for u in todo:
@@ -495,6 +497,8 @@ class Uplink:
 
     def _pause(self) -> None:
         self.paused = True
+        for f in list(self._inflight.values()):
+            f.cancel()  # only what has not started: a running PUT ends by itself
         for link in self.links.values():
             if link.state not in (LinkState.PAUSED, LinkState.STOPPED):
                 link.fire(LinkTrigger.PAUSE)
