@@ -16,7 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, as_completed, wait
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,17 @@ from fgc_common.registry import ErrorCode, EventType, kind
 from fgc_common.site_registry import LANE_EVENTS, LANE_TELEMETRY, LANES, MAX_OBJECT_BYTES
 
 from .config import UplinkSettings
-from .core import Image, Lag, batch_bytes, next_lane, next_uploads, state_data, uplink_request
+from .core import (
+    Image,
+    Lag,
+    StoreRow,
+    Upload,
+    batch_bytes,
+    next_lane,
+    next_uploads,
+    state_data,
+    uplink_request,
+)
 from .links import Link
 from .metrics import Metrics
 from .pacing import Backoff, TokenBucket
@@ -102,6 +112,9 @@ class Uplink:
         self._last_state_at = -1e18
         self._metrics_server: Any = None
         self._executor: ThreadPoolExecutor | None = None
+        self._inflight: dict[tuple[str, str], Future[None]] = {}  # (stored_event_id, part) -> its PUT
+        self._reader: ThreadPoolExecutor | None = None  # reads the next batch while one ships
+        self._ahead: tuple[str, int, Future[tuple[list[StoreRow], bytes]]] | None = None
         self._count_lock = threading.Lock()
         if s.start_paused:
             self._pause()
@@ -143,7 +156,9 @@ class Uplink:
         except Exception:
             log.exception("final state")
         if self._executor is not None:
-            self._executor.shutdown(wait=True)
+            self._executor.shutdown(wait=True, cancel_futures=True)
+        if self._reader is not None:
+            self._reader.shutdown(wait=True)
         self.pg.close()
         self.bus.stop()
         self.stores.close()
@@ -220,11 +235,14 @@ class Uplink:
         lane = next_lane({ln: self.stores.pending(ln, self.cursors[ln]) for ln in LANES})
         if lane is None:
             return False
-        rows = self.stores.batch(lane, self.cursors[lane], self.settings.batch_max, self.settings.batch_max_bytes)
+        rows, block = self._batch(lane, self.cursors[lane])
         size = batch_bytes(rows)
         self._pace(size)
+        # the next batch of this lane is read and made COPY rows while this one ships and commits (the
+        # link idles only for what is left of the site's ingest, not for our SQLite read and conversion)
+        self._prefetch(lane, rows[-1].pos)
         try:
-            new = self.pg.ship(lane, rows)
+            new = self.pg.ship(lane, rows, block)
         except LINK_ERRORS as exc:
             self.pg.close()
             self._failed(link, exc)
@@ -238,6 +256,28 @@ class Uplink:
         self.shipped["duplicates"] += len(rows) - new
         self.shipped["bytes"] += size
         return True
+
+    def _read_batch(self, lane: str, after: int) -> tuple[list[StoreRow], bytes]:
+        rows = self.stores.batch(lane, after, self.settings.batch_max, self.settings.batch_max_bytes)
+        return rows, self.pg.stage(rows)
+
+    def _batch(self, lane: str, after: int) -> tuple[list[StoreRow], bytes]:
+        """The batch of `lane` after store position `after`: the one read ahead when it is that one (the
+        store only grows at its end, so a batch read earlier is still the start of what follows `after`)."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[:2] == (lane, after):
+            try:
+                rows, block = ahead[2].result()
+                if rows:
+                    return rows, block
+            except Exception:
+                log.exception("reading ahead failed; reading again")
+        return self._read_batch(lane, after)
+
+    def _prefetch(self, lane: str, after: int) -> None:
+        if self._reader is None:
+            self._reader = ThreadPoolExecutor(1, thread_name_prefix="uplink-read")
+        self._ahead = (lane, after, self._reader.submit(self._read_batch, lane, after))
 
     def _refused(self, link: Link, message: str) -> None:
         """Not the link's fault but not ours to fix either (the site's rights or schema): reported as
@@ -270,25 +310,51 @@ class Uplink:
                 self._refused(link, f"S3: {exc}")
                 return False
             self._connected(link)
-        newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD)
-        oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD)
-        ids = list({i.stored_event_id for i in newest + oldest})
-        todo = next_uploads(newest, oldest, self.stores.settled(ids), self.settings.upload_concurrency)
-        if not todo:
+        down = self._reap()
+        if down is not None:
+            self._failed(link, down)
             return False
-        if len(todo) == 1:
-            futures = [_done(lambda: self._upload(todo[0].image, todo[0].part))]
-        else:  # a few at once, in the order chosen: thumbnails first still
-            futures = [self._pool().submit(self._upload, u.image, u.part) for u in todo]
-        failures = [f.exception() for f in futures]
-        down = [e for e in failures if isinstance(e, LinkDown)]
-        for failure in failures:
-            if failure is not None and not isinstance(failure, LinkDown):
-                raise failure
-        if down:
-            self._failed(link, down[0])
+        workers = self.settings.upload_concurrency
+        # twice the pool: a worker that ends a PUT starts the next one queued at once (not after this thread
+        # has woken up and read the catalog); a pause or a stop cancels what has not started
+        room = (workers if workers == 1 else 2 * workers) - len(self._inflight)
+        todo = self._choose(room) if room > 0 else []
+        if workers == 1:  # one object a step, here and now (the shell tests step through it)
+            if not todo:
+                return False
+            down = _wait_all([_done(lambda: self._upload(todo[0].image, todo[0].part))])
+            if down is not None:
+                self._failed(link, down)
+                return False
+            return True
+        # `workers` PUTs running all the time: a step tops the pool up and returns when one has ended,
+        # so the link never waits for the slowest of a round (the images chosen in order still: thumbnails
+        # first); a pause or a stop only stops new PUTs, those in flight end by themselves
+        for u in todo:
+            self._inflight[(u.image.stored_event_id, u.part)] = self._pool().submit(self._upload, u.image, u.part)
+        if not self._inflight:
             return False
+        wait(list(self._inflight.values()), timeout=self.settings.poll_s, return_when=FIRST_COMPLETED)
         return True
+
+    def _choose(self, n: int) -> list[Upload]:
+        """The next n objects to upload, none of those in flight."""
+        newest = self.stores.images(newest_first=True, limit=IMAGES_LOOKAHEAD, missing="thumb")
+        oldest = self.stores.images(newest_first=False, limit=IMAGES_LOOKAHEAD, missing="body")
+        ids = list({i.stored_event_id for i in newest + oldest})
+        return next_uploads(newest, oldest, self.stores.settled(ids) | set(self._inflight), n)
+
+    def _reap(self) -> LinkDown | None:
+        """The PUTs in flight that ended: forgotten; the first LinkDown among them (any other failure is raised)."""
+        ended = [k for k, f in self._inflight.items() if f.done()]
+        down = _wait_all([self._inflight.pop(k) for k in ended]) if ended else None
+        if down is not None and self._inflight:
+            # the others fail too (or land) before the link counts as down: none of them is left to fail
+            # after the link is back, which would take it down again for an outage already over
+            rest = list(self._inflight.values())
+            self._inflight.clear()
+            _wait_all(rest)
+        return down
 
     def _pool(self) -> ThreadPoolExecutor:
         if self._executor is None:
@@ -431,6 +497,8 @@ class Uplink:
 
     def _pause(self) -> None:
         self.paused = True
+        for f in list(self._inflight.values()):
+            f.cancel()  # only what has not started: a running PUT ends by itself
         for link in self.links.values():
             if link.state not in (LinkState.PAUSED, LinkState.STOPPED):
                 link.fire(LinkTrigger.PAUSE)
@@ -491,6 +559,24 @@ class Uplink:
             self.bus.publish(EventType.UPLINK_STATE, data)
         except Exception as exc:
             log.warning("could not publish the state event: %s", exc)
+
+
+def _wait_all(futures: list[Future[None]]) -> LinkDown | None:
+    """Until every upload of a step has ended; the first LinkDown (what had not started yet is cancelled:
+    it waits for the next step), and any other failure raised (a bug, logged by the loop)."""
+    failures: list[BaseException] = []
+    for f in as_completed(futures):
+        exc = None if f.cancelled() else f.exception()
+        if exc is None:
+            continue
+        failures.append(exc)
+        if isinstance(exc, LinkDown):
+            for other in futures:
+                other.cancel()
+    for failure in failures:
+        if not isinstance(failure, LinkDown):
+            raise failure
+    return next((e for e in failures if isinstance(e, LinkDown)), None)
 
 
 def _done(fn: Callable[[], None]) -> Future[None]:

@@ -127,3 +127,16 @@ def test_the_token_bucket_holds_the_average_to_its_rate():
     # 8000 bytes at 1000 B/s, 500 of them free as the first burst
     assert abs(now - 7.5) < 1e-6
     assert TokenBucket(0, 0).take(10**9, 0.0) == 0.0
+
+
+def test_copy_text_escapes_what_copy_text_format_escapes():
+    from uplink.core import copy_text
+
+    rows = [("rigA", "id1", "t", "s", 3, "2026-01-01T00:00:00.000Z", 7, '{"m":"a\\tb"}'),
+            ("rigA", "id2", "t\\x", "line\nnext\r", 4, None, 8, "{}")]  # fmt: skip
+    assert copy_text(rows) == (
+        b'rigA\tid1\tt\ts\t3\t2026-01-01T00:00:00.000Z\t7\t{"m":"a\\\\tb"}\n'
+        b"rigA\tid2\tt\\\\x\tline\\nnext\\r\t4\t\\N\t8\t{}\n"
+    )
+    assert copy_text([]) == b""
+    assert copy_text([("é",)]) == "é\n".encode()
