@@ -27,8 +27,8 @@ HEAVY_SUITES = {
     "e2e/": "e2e",
 }
 
-# the fleet's tests need the site's servers (deploy/scripts/setup-site.sh): `make test-fleet` runs them
-collect_ignore = [] if os.environ.get("FGC_FLEET") else ["fleet"]
+# the fleet's and the site dashboard's tests need the site's servers (deploy/scripts/setup-site.sh): `make test-fleet`
+collect_ignore = [] if os.environ.get("FGC_FLEET") else ["fleet", "site_dashboard"]
 
 
 def _in_ci() -> bool:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from pathlib import Path
 
 import imagecodecs
@@ -49,7 +50,8 @@ def render(jxl: bytes, pixel_format: str | None, fmt: str) -> bytes:
 
 
 class ImageCache:
-    """Rendered images by (path, mtime, size, format); bounded by count and bytes, least recently used out."""
+    """Rendered images by a key (a file's path, mtime, size, format; or an S3 object's key and checksum);
+    bounded by count and bytes, least recently used out."""
 
     def __init__(self, max_items: int, max_bytes: int):
         self.max_items = max_items
@@ -62,14 +64,18 @@ class ImageCache:
 
     def get(self, path: Path, pixel_format: str | None, fmt: str) -> bytes:
         st = path.stat()
-        key = (str(path), st.st_mtime_ns, st.st_size, fmt)
+        return self.get_keyed((str(path), st.st_mtime_ns, st.st_size, fmt), path.read_bytes, pixel_format, fmt)
+
+    def get_keyed(self, key: tuple, load: Callable[[], bytes], pixel_format: str | None, fmt: str) -> bytes:
+        """The rendered image under `key` (it must change when the source does), loading and decoding
+        the .jxl bytes from load() on a miss: a file here, an S3 object at the site dashboard."""
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
                 self.hits += 1
                 return self._items[key]
             self.misses += 1
-        out = render(path.read_bytes(), pixel_format, fmt)
+        out = render(load(), pixel_format, fmt)
         with self._lock:
             if key not in self._items and len(out) <= self.max_bytes:
                 self._items[key] = out

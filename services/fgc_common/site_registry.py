@@ -77,6 +77,7 @@ class SiteRole:
 SITE_OWNER = "fgc_site"  # owns the schema (migrations run as it); the server's superuser is another role
 RIG_GROUP = "fgc_rig"
 READER = "fgc_reader"
+DASHBOARD_ROLE = "fgc_dashboard"  # the site dashboard's login: a member of READER, nothing else
 RIG_ROLE_PREFIX = "rig_"
 
 SITE_ROLES: tuple[SiteRole, ...] = (
@@ -86,6 +87,7 @@ SITE_ROLES: tuple[SiteRole, ...] = (
         f"{RIG_ROLE_PREFIX}<rig>", True, "one rig (`fgc-site add-rig <rig>`): its own rows only, its own progress"
     ),
     SiteRole(READER, False, "reads every table (the site dashboard, people); writes nothing"),
+    SiteRole(DASHBOARD_ROLE, True, "the site dashboard's login (`fgc-site up` makes it): a member of fgc_reader only"),
 )
 
 RIG_NAME = re.compile(r"^[A-Za-z0-9_-]{1,32}$")  # as [rig] name (fgc_common.config.RigSettings)

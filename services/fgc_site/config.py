@@ -77,9 +77,9 @@ def load_site(path: str | os.PathLike[str] | None = None) -> SiteSettings:
         raw = tomllib.loads(file.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{file}: not valid TOML: {exc}") from None
-    unknown = sorted(set(raw) - {"site"})
+    unknown = sorted(set(raw) - {"site", "dashboard"})  # [dashboard]: site_dashboard.config validates it
     if unknown:
-        raise ConfigError(f"{file}: unknown table(s) {unknown}; only [site] and its sub-tables")
+        raise ConfigError(f"{file}: unknown table(s) {unknown}; only [site] (and its sub-tables) and [dashboard]")
     try:
         return SiteSettings.model_validate(raw.get("site", {}))
     except ValidationError as exc:

@@ -1,6 +1,7 @@
 """The site's command line: `python -m fgc_site up | migrate | add-rig RIG | status` (docs/fleet.md).
 
-up          the CA, PostgreSQL (initdb once, migrations), SeaweedFS, the central broker; until Ctrl-C
+up          the CA, PostgreSQL (initdb once, migrations), SeaweedFS, the central broker, the site
+            dashboard; until Ctrl-C
 migrate     apply the migrations not yet applied (the site's PostgreSQL must be up)
 add-rig R   rig R's PostgreSQL role, S3 identity and bridge user, and its bundle (the site must be up)
 status      what runs where, and every rig's progress
@@ -18,8 +19,9 @@ import typer
 from fgc_common.config import ConfigError
 from fgc_common.logs import setup_logging
 
-from .config import load_site
+from .config import load_site, site_config_path
 from .migrate import migrate as run_migrations
+from .procs import Proc
 from .site import Site
 
 app = typer.Typer(add_completion=False, help=__doc__.split("\n")[0])
@@ -27,15 +29,24 @@ CONFIG = typer.Option(None, "--config", help="site TOML (default $FGC_SITE_CONFI
 
 
 def _site(config: str | None) -> Site:
+    from site_dashboard.config import load_dashboard, operator_user
+
     try:
-        return Site(load_site(config))
+        settings = load_site(config)
+        dash = load_dashboard(site_config_path(config))
+        operators = {operator_user(a.name): a.rigs for a in dash.operators}
+        return Site(settings, operators=operators)
     except ConfigError as exc:
         typer.echo(f"fgc-site: {exc}", err=True)
         raise typer.Exit(2) from None
 
 
 @app.command()
-def up(config: str | None = CONFIG, rig: list[str] = typer.Option([], help="also add these rigs")) -> None:
+def up(
+    config: str | None = CONFIG,
+    rig: list[str] = typer.Option([], help="also add these rigs"),
+    dashboard: bool = typer.Option(True, help="start the site dashboard ([dashboard], python -m site_dashboard)"),
+) -> None:
     """Start every server of the site and keep them running until Ctrl-C (or SIGTERM)."""
     setup_logging("INFO", "text")
     site = _site(config)
@@ -46,6 +57,12 @@ def up(config: str | None = CONFIG, rig: list[str] = typer.Option([], help="also
     for name in rig:
         b = site.add_rig(name)
         typer.echo(f"rig {name}: bundle in {b.dir} (its [uplink] table: {b.file('uplink.toml')})")
+    if dashboard:
+        path = site_config_path(config).absolute()
+        proc = Proc("site-dashboard", [sys.executable, "-m", "site_dashboard", "--config", str(path)],
+                    site.settings.path("logs", "site-dashboard.log")).start()  # fmt: skip
+        site.extra.append(proc)
+        typer.echo(f"site dashboard: log {proc.log_path}")
     s = site.settings
     typer.echo(
         f"site {s.name} up: PostgreSQL {s.host}:{site.pg.port}, S3 {site.weed.https_endpoint}, "

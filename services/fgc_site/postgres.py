@@ -14,7 +14,7 @@ from pathlib import Path
 import psycopg
 
 from fgc_common.provision import write_private
-from fgc_common.site_registry import SITE_OWNER
+from fgc_common.site_registry import DASHBOARD_ROLE, READER, SITE_OWNER
 
 from .config import SiteSettings
 from .procs import Proc, StartError, chown_tree, run_as, wait_for
@@ -166,3 +166,22 @@ log_line_prefix = '%m [%p] %u@%d '
             # nobody but the owner creates objects in public (PostgreSQL 15's default, said out loud)
             conn.execute("REVOKE CREATE ON SCHEMA public FROM PUBLIC")
             conn.execute(psycopg.sql.SQL("ALTER SCHEMA public OWNER TO {}").format(psycopg.sql.Identifier(SITE_OWNER)))
+
+    def ensure_dashboard_role(self) -> str:
+        """The site dashboard's login role, a member of fgc_reader (after the migrations made that); its DSN."""
+        password = secret(self.site, f"postgres-{DASHBOARD_ROLE}")
+        with psycopg.connect(self.owner_dsn(), autocommit=True) as conn:
+            exists = conn.execute("SELECT 1 FROM pg_roles WHERE rolname = %s", (DASHBOARD_ROLE,)).fetchone()
+            conn.execute(
+                psycopg.sql.SQL("{} ROLE {} LOGIN INHERIT PASSWORD {}").format(
+                    psycopg.sql.SQL("ALTER" if exists else "CREATE"),
+                    psycopg.sql.Identifier(DASHBOARD_ROLE),
+                    psycopg.sql.Literal(password),
+                )
+            )
+            conn.execute(
+                psycopg.sql.SQL("GRANT {} TO {}").format(
+                    psycopg.sql.Identifier(READER), psycopg.sql.Identifier(DASHBOARD_ROLE)
+                )
+            )
+        return self.dsn(DASHBOARD_ROLE, password)

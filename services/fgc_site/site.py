@@ -26,11 +26,18 @@ def ensure_tls(site: SiteSettings) -> None:
 
 
 class Site:
-    def __init__(self, settings: SiteSettings, weed_ports: dict[str, int] | None = None):
+    def __init__(
+        self,
+        settings: SiteSettings,
+        weed_ports: dict[str, int] | None = None,
+        operators: dict[str, list[str]] | None = None,
+    ):
+        """operators: central broker user -> the rigs it may steer (the site dashboard's accounts)."""
         self.settings = settings
         self.pg = Postgres(settings)
         self.weed = Seaweed(settings, weed_ports)
-        self.broker = CentralBroker(settings)
+        self.broker = CentralBroker(settings, operators=operators)
+        self.extra: list[Proc] = []  # programs started with the site (the site dashboard)
 
     def start(self) -> Site:
         ensure_tls(self.settings)
@@ -38,6 +45,7 @@ class Site:
             self.pg.start()
             self.pg.bootstrap()
             migrate(self.pg)
+            self.pg.ensure_dashboard_role()
             self.weed.start()
             self.broker.start()
         except BaseException:
@@ -47,12 +55,14 @@ class Site:
         return self
 
     def stop(self) -> None:
+        for p in reversed(self.extra):
+            p.stop()
         self.broker.stop()
         self.weed.stop()
         self.pg.stop()
 
     def processes(self) -> list[Proc]:
-        procs = [self.pg.proc, self.broker.proc, *self.weed.procs.values()]
+        procs = [self.pg.proc, self.broker.proc, *self.weed.procs.values(), *self.extra]
         return [p for p in procs if p is not None]
 
     def add_rig(self, rig: str) -> RigBundle:

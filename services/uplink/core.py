@@ -174,6 +174,7 @@ def state_data(
     shipped: Mapping[str, int],
     bandwidth: int,
     reason: str | None,
+    disk_free_bytes: int | None = None,
 ) -> dict[str, Any]:
     data: dict[str, Any] = {
         "site": site,
@@ -192,4 +193,6 @@ def state_data(
     }
     if reason:
         data["reason"] = reason[:2000]
+    if disk_free_bytes is not None:
+        data["disk_free_bytes"] = int(disk_free_bytes)
     return data

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -464,7 +465,14 @@ class Uplink:
             shipped=self.shipped,
             bandwidth=self.settings.bandwidth_bytes_s,
             reason=reason,
+            disk_free_bytes=self._disk_free(),
         )
+
+    def _disk_free(self) -> int | None:
+        try:
+            return shutil.disk_usage(self.output_dir).free
+        except OSError:
+            return None
 
     def publish_state(self, force: bool = False) -> None:
         """The retained state event: on every change of a link, at most every status_s while there is a

@@ -12,6 +12,7 @@ from pathlib import Path
 import psycopg
 
 from fgc_common import access
+from fgc_common.site_registry import render_bridge
 from fgc_site.site import Site
 from tests.faults.rig import FaultRig
 from tests.harness.wait import wait_until
@@ -25,12 +26,19 @@ class FleetRig(FaultRig):
     """One rig: broker, motor-sim, gateway, scheduler, camera-service, encoder, recorder and the uplink,
     whose PostgreSQL and S3 links go through toxiproxy (proxies `<rig>-pg`, `<rig>-s3`)."""
 
-    def __init__(self, workdir: Path, cams, site: Site, toxi: Toxiproxy, rig: str, uplink: dict | None = None, **kw):
+    def __init__(self, workdir: Path, cams, site: Site, toxi: Toxiproxy, rig: str, uplink: dict | None = None,
+                 *, bridge: bool = False, **kw):  # fmt: skip
+        """bridge: the rig's Mosquitto bridged to the central broker too, through toxiproxy (`<rig>-mqtt`)."""
         self.site = site
         self.bundle = site.add_rig(rig)
         self.pg_proxy: Proxy = toxi.proxy(f"{rig}-pg", site.pg.port)
         self.s3_proxy: Proxy = toxi.proxy(f"{rig}-s3", site.weed.ports["s3_https"])
+        self.mqtt_proxy: Proxy | None = None
         b = self.bundle
+        if bridge:
+            self.mqtt_proxy = toxi.proxy(f"{rig}-mqtt", site.broker.tls_port)
+            kw["broker_conf"] = render_bridge(rig, "localhost", self.mqtt_proxy.listen, "", b.read("bridge.password"),
+                                              str(b.file("ca.crt")))  # fmt: skip
         table = {
             "site": site.settings.name,
             "ca_file": str(b.file("ca.crt")),
@@ -72,9 +80,12 @@ class FleetRig(FaultRig):
         self.stack.start("uplink", command=[PY, "-m", "uplink", "--config", str(self.config)])
 
     def link(self, up: bool) -> None:
-        """Both of the uplink's links down (toxiproxy refuses and cuts them) or back."""
+        """Both of the uplink's links (and the bridge, when there is one) down (toxiproxy refuses and cuts
+        them) or back."""
         self.pg_proxy.enable(up)
         self.s3_proxy.enable(up)
+        if self.mqtt_proxy is not None:
+            self.mqtt_proxy.enable(up)
 
 
 @dataclass

@@ -1,0 +1,93 @@
+"""The [dashboard] table of the site TOML: one typed model, extra keys forbidden, every field described.
+
+Operator accounts live here: each names the rigs it may steer (a viewer of every other rig). The same
+list gives each account its own user on the central broker, whose ACL lets it write only those rigs'
+control topics (fgc_site.central_broker), so the dashboard's check is not the only one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from pathlib import Path
+
+from pydantic import Field, ValidationError, field_validator
+
+from fgc_common.config import ConfigError, Section
+from fgc_common.site_registry import RIG_NAME
+
+ACCOUNT_NAME = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+
+
+class OperatorAccount(Section):
+    name: str = Field(pattern=ACCOUNT_NAME.pattern, description="login name (also its broker user site_op_<name>)")
+    rigs: list[str] = Field(default_factory=list, description="rigs this account may steer; ['*'] = every rig")
+
+    @field_validator("rigs")
+    @classmethod
+    def _rig_names(cls, rigs: list[str]) -> list[str]:
+        bad = [r for r in rigs if r != "*" and not RIG_NAME.match(r)]
+        if bad:
+            raise ValueError(f"not rig names: {bad}")
+        return rigs
+
+    def may_steer(self, rig: str) -> bool:
+        return "*" in self.rigs or rig in self.rigs
+
+
+class SiteDashboardSettings(Section):
+    host: str = Field(
+        "127.0.0.1", description="address to listen on; anything but loopback needs a login for every page"
+    )
+    port: int = Field(26050, ge=0, le=65535, description="HTTP port (0 = any free port, logged at start)")
+    open_reads_on_loopback: bool = Field(True, description="read-only pages need no login while listening on loopback")
+    session_max_age_s: int = Field(12 * 3600, ge=60, le=30 * 86400, description="how long a login lasts")
+    cookie_secure: bool = Field(False, description="mark the session cookie Secure (behind a TLS proxy)")
+    offline_after_s: float = Field(
+        5.0, gt=0, le=3600, description="a rig nothing was heard from for this long is shown offline"
+    )
+    control_timeout_s: float = Field(
+        8.0, gt=0, le=60, description="wait this long for a rig's control/result before saying it did not answer"
+    )
+    stream_period_s: float = Field(1.0, gt=0, le=60, description="how often the fleet page's event stream sends")
+    pool_max: int = Field(8, ge=1, le=100, description="PostgreSQL connections of the dashboard's pool")
+    image_cache_items: int = Field(64, ge=1, le=10_000, description="decoded images kept in memory (LRU)")
+    image_cache_mb: int = Field(256, ge=1, le=65536, description="memory bound of that cache")
+    operators: list[OperatorAccount] = Field(
+        default_factory=list, description="operator accounts; the password of each is generated on first start"
+    )
+
+    @field_validator("operators")
+    @classmethod
+    def _unique(cls, accounts: list[OperatorAccount]) -> list[OperatorAccount]:
+        names = [a.name for a in accounts]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"operator names appear twice: {dup}")
+        return accounts
+
+    def account(self, name: str) -> OperatorAccount | None:
+        return next((a for a in self.operators if a.name == name), None)
+
+
+def operator_user(name: str) -> str:
+    """The central broker user of one operator account."""
+    return f"site_op_{name}"
+
+
+def load_dashboard(path: str | os.PathLike[str]) -> SiteDashboardSettings:
+    """[dashboard] of the site TOML (defaults when absent); a bad key or value names the table and key."""
+    file = Path(path)
+    try:
+        raw = tomllib.loads(file.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{file}: cannot read the site config: {exc}") from None
+    try:
+        return SiteDashboardSettings.model_validate(raw.get("dashboard", {}))
+    except ValidationError as exc:
+        lines = [f"{file}: invalid [dashboard] table"]
+        for err in exc.errors():
+            where = ".".join(str(p) for p in err["loc"])
+            lines.append(f"  [dashboard] {where}: {err['msg']}")
+        raise ConfigError("\n".join(lines)) from None

@@ -1,0 +1,224 @@
+"""The HTML pages: server-rendered Jinja2 templates (autoescaped); site.js adds the live fleet, sorting,
+filtering, login and the control forms. Plots are SVG made on the server (plots.py)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+from urllib.parse import urlencode
+
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
+from fastapi.responses import HTMLResponse
+
+from fgc_common.clock import unix_ms
+from recorder import query
+
+from . import plots
+from .access import Caller, page_reader
+from .api import BUCKETS, SPANS, dumps
+from .fleet import select
+from .mosaic import mosaics
+from .store import StoreUnavailable
+
+router = APIRouter(include_in_schema=False)
+PAGE_SIZE = 20
+RigName = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$")]
+CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
+def render(request: Request, name: str, caller: Caller | None, status: int = 200, **ctx: Any) -> HTMLResponse:
+    from .app import templates
+
+    ctx.update(
+        request=request,
+        site=request.app.state.dash.site.name,
+        caller=caller,
+        logged_in=bool(caller and caller.account),
+        user=caller.user if caller and caller.account else "",
+        csrf=caller.session.csrf if caller and caller.session else "",
+        page_name=name.removesuffix(".html"),
+    )
+    return templates.TemplateResponse(request, name, ctx, status_code=status)
+
+
+@router.get("/", response_class=HTMLResponse)
+def fleet(
+    request: Request,
+    sort: Annotated[str, Query(max_length=32)] = "rig",
+    desc: bool = False,
+    q: Annotated[str, Query(max_length=32)] = "",
+    state: Annotated[str, Query(max_length=8)] = "",
+    caller: Caller = Depends(page_reader),
+):
+    dash = request.app.state.dash
+    rows = select(dash.rows(fresh=True), sort=sort, desc=desc, q=q, state=state)
+    for r in rows:
+        r["may_steer"] = caller.may_steer(r["rig"])
+    form = {"sort": sort, "desc": desc, "q": q, "state": state}
+    return render(
+        request,
+        "fleet.html",
+        caller,
+        rows=rows,
+        form=form,
+        initial=dumps({"rigs": rows}),
+        store_ok=dash.store_ok,
+        requests=dash.controls.recent(10),
+    )
+
+
+@router.get("/rigs/{rig}", response_class=HTMLResponse)
+def rig(
+    request: Request,
+    rig: RigName,
+    span: Annotated[str, Query(pattern="^(1h|6h|24h|7d)$")] = "24h",
+    caller: Caller = Depends(page_reader),
+):
+    dash = request.app.state.dash
+    if not dash.known_rig(rig):
+        return render(request, "missing.html", caller, 404, what=f"no rig {rig!r} at this site")
+    row = next((r for r in dash.rows(fresh=True) if r["rig"] == rig), None)
+    snap = dash.rig_snapshot(rig)["overview"]
+    svg, hist, error = {}, None, None
+    try:
+        hist = dash.store.history(rig, SPANS[span], BUCKETS, unix_ms())
+        progress = dash.store.progress(rig)
+    except StoreUnavailable as exc:
+        error, progress = str(exc), []
+    if hist is not None:
+        svg = {
+            "captures": plots.bars(hist["captures"], label="captures per bucket"),
+            "errors": plots.bars(hist["errors"], label="errors per bucket", css="bar bad"),
+            "gaps": plots.bars(hist["gaps"], label="events missing (gaps)", css="bar warn"),
+            "lag_events": plots.line([(p["i"], p["events"]) for p in hist["lag"]], BUCKETS, label="uplink lag, events"),
+            "lag_images": plots.line(
+                [(p["i"], p["images"]) for p in hist["lag"]], BUCKETS, label="uplink lag, images", css="line alt"
+            ),
+        }
+    reqs = [r for r in dash.controls.recent(50) if any(x["rig"] == rig for x in r["results"])][:10]
+    return render(
+        request,
+        "rig.html",
+        caller,
+        rig=rig,
+        row=row,
+        snap=snap,
+        svg=svg,
+        hist=hist,
+        span=span,
+        spans=list(SPANS),
+        progress=progress,
+        error=error,
+        may_steer=caller.may_steer(rig),
+        requests=reqs,
+    )
+
+
+def _bounded(kind, text: str, lo: float, hi: float, name: str):
+    if not text:
+        return None
+    value = kind(text)
+    if not lo <= value <= hi:  # also false for NaN
+        raise ValueError(f"{name} {text!r} outside [{lo:g}, {hi:g}]")
+    return value
+
+
+@router.get("/captures", response_class=HTMLResponse)
+def captures(
+    request: Request,
+    since: Annotated[str, Query(max_length=64)] = "-24h",
+    until: Annotated[str, Query(max_length=64)] = "",
+    rig: Annotated[str, Query(max_length=32)] = "",
+    camera: Annotated[str, Query(max_length=32)] = "",
+    grid_index: Annotated[str, Query(max_length=12)] = "",
+    yaw: Annotated[str, Query(max_length=24)] = "",
+    pitch: Annotated[str, Query(max_length=24)] = "",
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    caller: Caller = Depends(page_reader),
+):
+    dash = request.app.state.dash
+    form = {
+        "since": since,
+        "until": until,
+        "rig": rig,
+        "camera": camera,
+        "grid_index": grid_index,
+        "yaw": yaw,
+        "pitch": pitch,
+    }
+    page, error = None, None
+    try:
+        from dashboard.api import parse_ms
+
+        for name, value in (("rig", rig), ("camera", camera)):
+            if value and not value.replace("_", "").replace("-", "").isalnum():
+                raise ValueError(f"{name} {value!r} is not a name")
+        page = dash.store.captures(
+            since_ms=parse_ms(since or None),
+            until_ms=parse_ms(until or None),
+            rig=rig or None,
+            camera=camera or None,
+            grid_index=_bounded(int, grid_index, 0, 1_000_000, "grid index"),
+            yaw=_bounded(float, yaw, -1e6, 1e6, "yaw"),
+            pitch=_bounded(float, pitch, -1e6, 1e6, "pitch"),
+            offset=offset,
+            limit=PAGE_SIZE,
+        )
+    except (query.QueryError, ValueError) as exc:
+        error = str(exc)
+    except StoreUnavailable as exc:
+        error = f"site database unavailable: {exc}"
+    qs = urlencode({k: v for k, v in form.items() if v})
+    return render(
+        request,
+        "captures.html",
+        caller,
+        status=422 if error and page is None and "unavailable" not in error else 200,
+        page=page,
+        form=form,
+        error=error,
+        qs=qs,
+        size=PAGE_SIZE,
+        rigs=dash.stats(),
+    )
+
+
+@router.get("/captures/{rig}/{capture_id}", response_class=HTMLResponse)
+def capture(request: Request, rig: RigName, capture_id: CaptureId, caller: Caller = Depends(page_reader)):
+    try:
+        cap = request.app.state.dash.store.capture(rig, capture_id)
+    except StoreUnavailable as exc:
+        raise HTTPException(503, str(exc)) from None
+    if cap is None:
+        return render(request, "missing.html", caller, 404, what=f"no capture {capture_id} of {rig} at the site")
+    return render(request, "capture.html", caller, cap=cap)
+
+
+@router.get("/trace/{rig}/{capture_id}", response_class=HTMLResponse)
+def trace(request: Request, rig: RigName, capture_id: CaptureId, caller: Caller = Depends(page_reader)):
+    try:
+        found = request.app.state.dash.store.trace(rig, capture_id)
+    except StoreUnavailable as exc:
+        raise HTTPException(503, str(exc)) from None
+    if found is None:
+        return render(request, "missing.html", caller, 404, what=f"no events of capture {capture_id} of {rig}")
+    return render(request, "trace.html", caller, trace=found, rig=rig)
+
+
+@router.get("/coverage", response_class=HTMLResponse)
+def coverage(
+    request: Request,
+    rig: Annotated[str, Query(pattern=r"^[A-Za-z0-9_-]{0,32}$")] = "",
+    caller: Caller = Depends(page_reader),
+):
+    error, grids = None, []
+    try:
+        grids = mosaics(request.app.state.dash.store.coverage(rig or None))
+    except StoreUnavailable as exc:
+        error = str(exc)
+    return render(request, "coverage.html", caller, grids=grids, error=error, now_ms=unix_ms())
+
+
+@router.get("/login", response_class=HTMLResponse)
+def login_page(request: Request, next: Annotated[str, Query(max_length=256)] = "/"):
+    safe = next if next.startswith("/") and not next.startswith("//") else "/"
+    return render(request, "login.html", None, next=safe)
