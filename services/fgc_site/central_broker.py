@@ -19,6 +19,8 @@ import signal
 from pathlib import Path
 
 from fgc_common.provision import (
+    REMOTE_ACL,
+    REMOTE_PASSWD,
     MosquittoSettings,
     hash_password,
     new_password,
@@ -99,8 +101,12 @@ class CentralBroker:
         for person in (SITE_OPERATOR, SITE_VIEWER, *self.operators):
             self.ensure_user(person)
         users = self.users()
-        write_private(self.dir / "passwd", "".join(f"{u}:{hash_password(p)}\n" for u, p in users.items()))
-        write_private(self.dir / "acl", render_acl(self.rigs(), self.operators))
+        passwd = "".join(f"{u}:{hash_password(p)}\n" for u, p in users.items())
+        acl = render_acl(self.rigs(), self.operators)
+        # the TLS listener (render_conf: passwd-remote, acl-remote) is the one rigs and people use: the same
+        # users and rules as the loopback one
+        for name, text in (("passwd", passwd), (REMOTE_PASSWD, passwd), ("acl", acl), (REMOTE_ACL, acl)):
+            write_private(self.dir / name, text)
 
     def start(self, timeout: float = 20.0) -> CentralBroker:
         private_dir(self.dir)
