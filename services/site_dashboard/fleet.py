@@ -33,6 +33,7 @@ SORT_KEYS = (
     "open_errors",
     "last_capture_ms",
     "heard_s",
+    "events_at_site",
 )
 
 

@@ -110,7 +110,7 @@ def test_captures_of_both_rigs_with_their_images_from_s3(fleet_site):
 def test_an_operator_steers_its_rigs_only(fleet_site):
     rig1 = fleet_site.rigs["rig1"]
     alice, csrf = fleet_site.login("alice")
-    with alice, fleet_site.client() as anonymous:
+    with fleet_site.client() as anonymous:
         body = {"rigs": ["rig1", "rig2"], "action": "point", "heading": 5}
         assert anonymous.post("/api/control", json=body).status_code == 401
         assert alice.post("/api/control", json=body).status_code == 403  # no CSRF token
@@ -133,6 +133,7 @@ def test_an_operator_steers_its_rigs_only(fleet_site):
         assert back.json()["results"][0]["status"] == "accepted"
         recent = anonymous.get("/api/control/requests").json()["requests"]
         assert any(x["rig"] == "rig2" and x["status"] == "refused" for q in recent for x in q["results"])
+    alice.close()
 
 
 def test_the_central_broker_refuses_an_operator_another_rigs_control_topic(fleet_site):
@@ -181,21 +182,17 @@ def test_a_request_a_rig_cannot_take_in_time_says_so(fleet_site):
     ops, csrf = fleet_site.login("ops")
     rig2.mqtt_proxy.enable(False)
     try:
-        with ops:
-            r = ops.post("/api/control", json={"rigs": ["rig2"], "action": "pause"}, headers={"X-CSRF-Token": csrf})
-            x = r.json()["results"][0]
-            assert (
-                x["status"] == "no_answer" and "expires at" in x["reason"] and x["expires_ms"] == x["sent_ms"] + 60_000
-            )
+        # the interval rig2 already has: whether it arrives late (within its expiry) or never, nothing changes
+        body = {"rigs": ["rig2"], "action": "interval", "seconds": 0.3}
+        x = ops.post("/api/control", json=body, headers={"X-CSRF-Token": csrf}).json()["results"][0]
+        assert x["status"] == "no_answer" and "expires at" in x["reason"]
+        assert x["expires_ms"] == x["sent_ms"] + 60_000
     finally:
         rig2.mqtt_proxy.enable(True)
-    # back: the request may still arrive within its expiry and be answered; either way it is accounted for
+        ops.close()
     with fleet_site.client() as c:
         wait_until(
             lambda: {r["rig"]: r for r in c.get("/api/fleet").json()["rigs"]}["rig2"]["online"],
             120,
             "rig2 online again",
         )
-    resume, csrf = fleet_site.login("ops")
-    with resume:
-        resume.post("/api/control", json={"rigs": ["rig2"], "action": "resume"}, headers={"X-CSRF-Token": csrf})
