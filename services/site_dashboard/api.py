@@ -124,7 +124,7 @@ def history(
 
 
 # ---- captures across rigs ---------------------------------------------------------------------------
-def _urls(rig: str, capture_id: str, files: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def urls(rig: str, capture_id: str, files: list[dict[str, Any]]) -> list[dict[str, Any]]:
     base = f"/api/captures/{rig}/{capture_id}"
     out = []
     for f in files:
@@ -182,7 +182,7 @@ def captures(
     except StoreUnavailable as exc:
         raise _down(exc) from None
     for item in page["items"]:
-        item["files"] = _urls(item["rig"], item["capture_id"], item["files"])
+        item["files"] = urls(item["rig"], item["capture_id"], item["files"])
         item["trace_url"] = f"/api/trace/{item['rig']}/{item['capture_id']}"
     page["next_offset"] = offset + limit if offset + limit < page["total"] else None
     return page
@@ -197,7 +197,7 @@ def capture(request: Request, rig: RigName, capture_id: CaptureId, _: Caller = D
         raise _down(exc) from None
     if cap is None:
         raise HTTPException(404, f"no capture {capture_id!r} of {rig} at the site")
-    cap["files"] = _urls(rig, capture_id, cap["files"])
+    cap["files"] = urls(rig, capture_id, cap["files"])
     return cap
 
 

@@ -14,7 +14,7 @@ from recorder import query
 
 from . import plots
 from .access import Caller, page_reader
-from .api import BUCKETS, SPANS, dumps
+from .api import BUCKETS, SPANS, dumps, urls
 from .fleet import select
 from .mosaic import mosaics
 from .store import StoreUnavailable
@@ -190,6 +190,7 @@ def capture(request: Request, rig: RigName, capture_id: CaptureId, caller: Calle
         raise HTTPException(503, str(exc)) from None
     if cap is None:
         return render(request, "missing.html", caller, 404, what=f"no capture {capture_id} of {rig} at the site")
+    cap["files"] = urls(rig, capture_id, cap["files"])
     return render(request, "capture.html", caller, cap=cap)
 
 
