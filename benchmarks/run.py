@@ -35,6 +35,7 @@ SUITES = [
     ("telemetry", "telemetry_bench.py", 240),
     ("motor", "motor_bench.py", 180),
     ("fleet", "fleet_bench.py", 900),  # the site's servers: make site-setup (docs/fleet.md)
+    ("site_dashboard", "site_dashboard_bench.py", 900),  # the site dashboard with 200 rigs (docs/site-dashboard.md)
 ]
 
 
