@@ -55,7 +55,7 @@ class RigRequest:
             status = "expired"
         reason = self.reason
         if status == "expired":
-            reason = f"no answer from {self.rig} within the request's {EXPIRY_S} s expiry: it is not executed"
+            reason = f"no answer from {self.rig} within the request's {EXPIRY_S} s expiry: it is never executed later"
         elif status == "no_answer" and self.sent_ms is not None:
             reason = (
                 f"no answer yet from {self.rig}; the request expires at "

@@ -56,7 +56,7 @@ def row_text(page, rig: str) -> str:
 
 def test_every_rig_is_listed_live_and_a_cut_rig_goes_offline_and_comes_back(fleet_site, page, shots):
     page.goto(fleet_site.url + "/")
-    page.wait_for_selector("#live-dot.ok")  # the stream is up
+    page.wait_for_selector("#live-dot.on")  # the stream is up
     for rig in ("rig1", "rig2"):
         wait_until(
             lambda rig=rig: "online" in row_text(page, rig) and "offline" not in row_text(page, rig),
@@ -87,7 +87,7 @@ def test_every_rig_is_listed_live_and_a_cut_rig_goes_offline_and_comes_back(flee
     )
     phone = page.context.browser.new_context(viewport=PHONE).new_page()
     phone.goto(fleet_site.url + "/")
-    phone.wait_for_selector("#live-dot.ok")
+    phone.wait_for_selector("#live-dot.on")
     phone.screenshot(path=str(shots / "site-dashboard-phone.png"), full_page=True)
     phone.context.close()
 

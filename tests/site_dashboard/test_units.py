@@ -150,7 +150,7 @@ def test_a_control_request_goes_to_each_rig_the_account_may_steer_and_is_answere
     assert sent[0].envelope["data"] == {"correlation_id": answered[0], "control_code": 1, "target_hdg": 5}
     clock[0] += EXPIRY_S * 1000 + 1
     late = controls.recent()[0]["results"][2]
-    assert late["status"] == "expired" and "not executed" in late["reason"]
+    assert late["status"] == "expired" and "never executed later" in late["reason"]
 
 
 def test_config_refuses_unknown_keys_bad_rig_names_and_twice_the_same_account():

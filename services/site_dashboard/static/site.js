@@ -25,6 +25,7 @@ const gib = (b) => (typeof b === "number" ? `${(b / 1073741824).toFixed(1)} GiB`
 // ---- the fleet ------------------------------------------------------------------------------------------
 const chosen = new Set();
 let fleetRows = [];
+const thumbs = new Map(); // src -> its <img>: redrawing the table keeps a loaded thumbnail, no reload flicker
 
 function sortRows(rows) {
   const key = $("#sort").value || "rig", desc = $("#desc").value === "true";
@@ -41,6 +42,16 @@ function sortRows(rows) {
   return have.concat(none);
 }
 
+function thumbImg(src, alt) {
+  let img = thumbs.get(src);
+  if (!img) {
+    img = h("img", { src, alt });
+    thumbs.set(src, img);
+    if (thumbs.size > 500) thumbs.delete(thumbs.keys().next().value);
+  }
+  return img;
+}
+
 function fleetRow(r) {
   const online = r.online ? h("span", { class: "ok" }, "online")
     : h("span", { class: "bad" }, "offline", r.offline_for_s === null ? "" : ` ${secs(r.offline_for_s)}`);
@@ -49,7 +60,7 @@ function fleetRow(r) {
   let last = "–";
   if (r.last_capture_id) {
     const base = `/api/captures/${encodeURIComponent(r.rig)}/${encodeURIComponent(r.last_capture_id)}/${encodeURIComponent(r.last_label)}`;
-    last = h("span", {}, r.last_thumb ? h("img", { src: `${base}/thumbnail`, alt: `${r.rig} ${r.last_label}`, loading: "lazy" }) : null,
+    last = h("span", {}, r.last_thumb ? thumbImg(`${base}/thumbnail`, `${r.rig} ${r.last_label}`) : null,
       h("a", { href: `/captures/${encodeURIComponent(r.rig)}/${encodeURIComponent(r.last_capture_id)}` }, `${secs(r.last_capture_age_s)} ago`));
   }
   return h("tr", { "data-rig": r.rig, class: r.online ? "on" : "off" },
@@ -69,7 +80,6 @@ function fleetRow(r) {
 function drawFleet() {
   const body = $("#fleet tbody");
   if (!body) return;
-  // a thumbnail that did not change keeps its element (no reload flicker)
   body.replaceChildren(...sortRows(fleetRows).map(fleetRow));
   const c = $("#chosen");
   if (c) c.textContent = chosen.size ? `(${[...chosen].sort().join(", ")})` : "(tick the rigs first)";
@@ -98,10 +108,10 @@ function startFleet() {
   es.addEventListener("fleet", (e) => {
     fleetRows = JSON.parse(e.data).rigs;
     drawFleet();
-    $("#live-dot").className = "dot ok";
+    $("#live-dot").className = "dot on";
     $("#live-text").textContent = `live · ${new Date().toLocaleTimeString()}`;
   });
-  es.onerror = () => { $("#live-dot").className = "dot bad"; $("#live-text").textContent = "reconnecting…"; };
+  es.onerror = () => { $("#live-dot").className = "dot off"; $("#live-text").textContent = "reconnecting…"; };
 }
 
 // ---- controls -------------------------------------------------------------------------------------------
