@@ -171,6 +171,12 @@ def bridge_topics() -> tuple[BridgeTopic, ...]:
 BRIDGE_USER_PREFIX = "bridge_"
 SITE_OPERATOR = "site_operator"  # control requests to every rig, reads everything
 SITE_VIEWER = "site_viewer"  # reads everything
+OPERATOR_USER_PREFIX = "site_op_"  # + a site dashboard account: control requests to that account's rigs only
+
+
+def operator_user(account: str) -> str:
+    """The central broker user of one site dashboard operator account ([dashboard] operators)."""
+    return OPERATOR_USER_PREFIX + account
 
 
 def bridge_user(rig: str) -> str:

@@ -15,7 +15,9 @@ from pathlib import Path
 from pydantic import Field, ValidationError, field_validator
 
 from fgc_common.config import ConfigError, Section
-from fgc_common.site_registry import RIG_NAME
+from fgc_common.site_registry import RIG_NAME, operator_user
+
+__all__ = ["OperatorAccount", "SiteDashboardSettings", "load_dashboard", "operator_user"]
 
 ACCOUNT_NAME = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
 
@@ -69,11 +71,6 @@ class SiteDashboardSettings(Section):
 
     def account(self, name: str) -> OperatorAccount | None:
         return next((a for a in self.operators if a.name == name), None)
-
-
-def operator_user(name: str) -> str:
-    """The central broker user of one operator account."""
-    return f"site_op_{name}"
 
 
 def load_dashboard(path: str | os.PathLike[str]) -> SiteDashboardSettings:
