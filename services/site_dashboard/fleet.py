@@ -62,7 +62,8 @@ class RigStats:
     last_capture_id: str | None = None
     last_capture_ms: int | None = None
     last_label: str | None = None
-    last_thumb: bool = False
+    thumb_capture_id: str | None = None  # the newest image whose thumbnail the S3 store holds
+    thumb_label: str | None = None
     events: int = 0
 
 
@@ -115,9 +116,9 @@ class Fleet:
         lag = up.get("lag") or {}
         on = self.online(rig, now_ms)
         latest = _latest(live.state)
-        last_ms, last_id, last_label, thumb = st.last_capture_ms, st.last_capture_id, st.last_label, st.last_thumb
+        last_ms, last_id, last_label = st.last_capture_ms, st.last_capture_id, st.last_label
         if latest is not None and (last_ms is None or latest[1] > last_ms):
-            last_id, last_ms, last_label, thumb = latest[0], latest[1], latest[2], latest[3]
+            last_id, last_ms, last_label = latest[0], latest[1], latest[2]
         mode = None if not sched else ("scan" if sched.get("control_code") == 0 else "point")
         return {
             "rig": rig,
@@ -132,7 +133,8 @@ class Fleet:
             "last_capture_ms": last_ms,
             "last_capture_age_s": _age(now_ms, last_ms),
             "last_label": last_label,
-            "last_thumb": thumb,
+            "thumb_capture_id": st.thumb_capture_id,
+            "thumb_label": st.thumb_label,
             "captures_per_hour": st.captures_per_hour,
             "links": up.get("links"),
             "uplink_paused": up.get("paused"),
@@ -152,11 +154,11 @@ class Fleet:
         return [self.row(r, now_ms, stats.get(r)) for r in names]
 
 
-def _latest(state: RigState) -> tuple[str, int, str, bool] | None:
-    best: tuple[str, int, str, bool] | None = None
+def _latest(state: RigState) -> tuple[str, int, str] | None:
+    best: tuple[str, int, str] | None = None
     for label, img in state.camera_latest.items():
         if best is None or int(img["unix_ms"]) > best[1]:
-            best = (str(img.get("capture_id")), int(img["unix_ms"]), label, bool(img.get("thumbnail")))
+            best = (str(img.get("capture_id")), int(img["unix_ms"]), label)
     return best
 
 

@@ -71,10 +71,13 @@ SELECT r.rig,
   (SELECT count(*) FROM events e WHERE e.rig = r.rig AND e.type = %(error)s
      AND e.time > now() - interval '1 hour') AS open_errors,
   (SELECT coalesce(sum(p.events), 0) FROM uplink_progress p WHERE p.rig = r.rig) AS events,
-  l.capture_id, l.unix_ms, l.label, l.key_thumb
+  l.capture_id, l.unix_ms, l.label, th.capture_id AS thumb_capture_id, th.label AS thumb_label
 FROM rigs r
-LEFT JOIN LATERAL (SELECT i.capture_id, i.unix_ms, i.label, i.key_thumb FROM images i
+LEFT JOIN LATERAL (SELECT i.capture_id, i.unix_ms, i.label FROM images i
                    WHERE i.rig = r.rig ORDER BY i.unix_ms DESC LIMIT 1) l ON true
+-- the newest thumbnail the S3 store confirmed (a newer image's may still be on its way)
+LEFT JOIN LATERAL (SELECT i.capture_id, i.label FROM images i JOIN objects o ON o.rig = i.rig AND o.key = i.key_thumb
+                   WHERE i.rig = r.rig ORDER BY i.unix_ms DESC LIMIT 1) th ON true
 ORDER BY r.rig
 """
 
@@ -135,7 +138,8 @@ class SiteStore:
                 last_capture_id=r["capture_id"],
                 last_capture_ms=r["unix_ms"],
                 last_label=r["label"],
-                last_thumb=bool(r["key_thumb"]),
+                thumb_capture_id=r["thumb_capture_id"],
+                thumb_label=r["thumb_label"],
                 events=int(r["events"]),
             )
         return out

@@ -27,7 +27,10 @@ def test_every_rig_is_listed_live_with_its_figures(fleet_site):
         def complete() -> bool:
             rows = {r["rig"]: r for r in c.get("/api/fleet").json()["rigs"]}
             return all(
-                rows[n]["captures_per_hour"] > 0 and rows[n]["lag_events"] is not None and rows[n]["disk_free_bytes"]
+                rows[n]["captures_per_hour"] > 0
+                and rows[n]["lag_events"] is not None
+                and rows[n]["disk_free_bytes"]
+                and rows[n]["thumb_capture_id"]
                 for n in RIGS
             )
 
@@ -38,6 +41,8 @@ def test_every_rig_is_listed_live_with_its_figures(fleet_site):
             assert r["online"] and r["offline_for_s"] is None
             assert r["mode"] == "scan" and r["links"] == {"postgres": "up", "s3": "up"}
             assert r["open_errors"] >= 0 and r["events_at_site"] > 0
+            thumb = c.get(f"/api/captures/{n}/{r['thumb_capture_id']}/{r['thumb_label']}/thumbnail")
+            assert thumb.status_code == 200 and thumb.content[:2] == b"\xff\xd8"  # the S3 store's, a JPEG
         only = c.get("/api/fleet", params={"q": "rig2"}).json()["rigs"]
         assert [r["rig"] for r in only] == ["rig2"]
         by_events = [r["rig"] for r in c.get("/api/fleet", params={"sort": "events_at_site"}).json()["rigs"]]

@@ -66,10 +66,18 @@ def test_the_row_takes_the_newer_last_capture_of_the_bus_and_the_database():
         "thumbnail_path": "x",
     }
     f.apply("fgc/rigA/image/cam0/stored", env("rigA", "encoder_worker", T.IMAGE_STORED, stored), False, NOW)
-    older = RigStats(captures_per_hour=40, last_capture_id="c1", last_capture_ms=NOW - 5000, last_label="cam1")
+    older = RigStats(
+        captures_per_hour=40,
+        last_capture_id="c1",
+        last_capture_ms=NOW - 5000,
+        last_label="cam1",
+        thumb_capture_id="c1",
+        thumb_label="cam1",
+    )
     row = f.row("rigA", NOW, older)
-    assert (row["last_capture_id"], row["last_label"], row["last_thumb"]) == ("c9", "cam0", True)
+    assert (row["last_capture_id"], row["last_label"]) == ("c9", "cam0")
     assert row["captures_per_hour"] == 40
+    assert (row["thumb_capture_id"], row["thumb_label"]) == ("c1", "cam1")  # the S3 store's newest thumbnail
     newer = RigStats(last_capture_id="c10", last_capture_ms=NOW, last_label="cam1")
     assert f.row("rigA", NOW, newer)["last_capture_id"] == "c10"
 

@@ -57,12 +57,16 @@ function fleetRow(r) {
     : h("span", { class: "bad" }, "offline", r.offline_for_s === null ? "" : ` ${secs(r.offline_for_s)}`);
   const pick = r.may_steer ? h("input", { type: "checkbox", class: "choose", value: r.rig, "aria-label": `choose ${r.rig}` }) : null;
   if (pick) { pick.checked = chosen.has(r.rig); }
-  let last = "–";
-  if (r.last_capture_id) {
-    const base = `/api/captures/${encodeURIComponent(r.rig)}/${encodeURIComponent(r.last_capture_id)}/${encodeURIComponent(r.last_label)}`;
-    last = h("span", {}, r.last_thumb ? thumbImg(`${base}/thumbnail`, `${r.rig} ${r.last_label}`) : null,
-      h("a", { href: `/captures/${encodeURIComponent(r.rig)}/${encodeURIComponent(r.last_capture_id)}` }, `${secs(r.last_capture_age_s)} ago`));
-  }
+  const rig = encodeURIComponent(r.rig);
+  // the thumbnail is the newest the S3 store holds; the age is of the newest capture (maybe still uploading)
+  const thumb = r.thumb_capture_id
+    ? h("a", { href: `/captures/${rig}/${encodeURIComponent(r.thumb_capture_id)}` }, thumbImg(
+      `/api/captures/${rig}/${encodeURIComponent(r.thumb_capture_id)}/${encodeURIComponent(r.thumb_label)}/thumbnail`,
+      `${r.rig} ${r.thumb_label}`))
+    : null;
+  const age = r.last_capture_id
+    ? h("a", { href: `/captures/${rig}/${encodeURIComponent(r.last_capture_id)}` }, `${secs(r.last_capture_age_s)} ago`) : "–";
+  const last = h("span", {}, thumb, age);
   return h("tr", { "data-rig": r.rig, class: r.online ? "on" : "off" },
     h("td", { class: "pick" }, pick),
     h("td", {}, h("a", { href: `/rigs/${encodeURIComponent(r.rig)}` }, r.rig)),
