@@ -7,6 +7,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from pathlib import Path
 
 import imagecodecs
@@ -73,7 +74,8 @@ def render(jxl: bytes, pixel_format: str | None, fmt: str) -> bytes:
 
 
 class ImageCache:
-    """Rendered images by (path, mtime, size, format); bounded by count and bytes, least recently used out."""
+    """Rendered images by a key (a file's path, mtime, size, format; or an S3 object's key and checksum);
+    bounded by count and bytes, least recently used out."""
 
     def __init__(self, max_items: int, max_bytes: int, decode_slots: int = 2, max_pixels: int = 64_000_000):
         self.max_items = max_items
@@ -90,14 +92,25 @@ class ImageCache:
         self, path: Path, pixel_format: str | None, fmt: str, expected: tuple[object, object] | None = None
     ) -> bytes:
         st = path.stat()
-        key = (str(path), st.st_mtime_ns, st.st_size, fmt)
+        return self.get_keyed((str(path), st.st_mtime_ns, st.st_size, fmt), path.read_bytes, pixel_format, fmt, expected)
+
+    def get_keyed(
+        self,
+        key: tuple,
+        load: Callable[[], bytes],
+        pixel_format: str | None,
+        fmt: str,
+        expected: tuple[object, object] | None = None,
+    ) -> bytes:
+        """The rendered image under `key` (it must change when the source does), loading and decoding
+        the .jxl bytes from load() on a miss: a file here, an S3 object at the site dashboard."""
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
                 self.hits += 1
                 return self._items[key]
             self.misses += 1
-        jxl = path.read_bytes()
+        jxl = load()
         check_size(jxl, expected, self.max_pixels)
         if not self._slots.acquire(timeout=DECODE_WAIT_S):
             raise DecodeBusy(f"every decode slot stayed busy for {DECODE_WAIT_S:g} s")

@@ -77,6 +77,7 @@ class SiteRole:
 SITE_OWNER = "fgc_site"  # owns the schema (migrations run as it); the server's superuser is another role
 RIG_GROUP = "fgc_rig"
 READER = "fgc_reader"
+DASHBOARD_ROLE = "fgc_dashboard"  # the site dashboard's login: a member of READER, nothing else
 RIG_ROLE_PREFIX = "rig_"
 
 SITE_ROLES: tuple[SiteRole, ...] = (
@@ -86,6 +87,7 @@ SITE_ROLES: tuple[SiteRole, ...] = (
         f"{RIG_ROLE_PREFIX}<rig>", True, "one rig (`fgc-site add-rig <rig>`): its own rows only, its own progress"
     ),
     SiteRole(READER, False, "reads every table (the site dashboard, people); writes nothing"),
+    SiteRole(DASHBOARD_ROLE, True, "the site dashboard's login (`fgc-site up` makes it): a member of fgc_reader only"),
 )
 
 RIG_NAME = re.compile(registry.RIG_NAME_PATTERN)  # as [rig] name (fgc_common.config.RigSettings)
@@ -169,6 +171,12 @@ def bridge_topics() -> tuple[BridgeTopic, ...]:
 BRIDGE_USER_PREFIX = "bridge_"
 SITE_OPERATOR = "site_operator"  # control requests to every rig, reads everything
 SITE_VIEWER = "site_viewer"  # reads everything
+OPERATOR_USER_PREFIX = "site_op_"  # + a site dashboard account: control requests to that account's rigs only
+
+
+def operator_user(account: str) -> str:
+    """The central broker user of one site dashboard operator account ([dashboard] operators)."""
+    return OPERATOR_USER_PREFIX + account
 
 
 def bridge_user(rig: str) -> str:

@@ -29,11 +29,18 @@ def ensure_tls(site: SiteSettings) -> None:
 
 
 class Site:
-    def __init__(self, settings: SiteSettings, weed_ports: dict[str, int] | None = None):
+    def __init__(
+        self,
+        settings: SiteSettings,
+        weed_ports: dict[str, int] | None = None,
+        operators: dict[str, list[str]] | None = None,
+    ):
+        """operators: central broker user -> the rigs it may steer (the site dashboard's accounts)."""
         self.settings = settings
         self.pg = Postgres(settings)
         self.weed = Seaweed(settings, weed_ports)
-        self.broker = CentralBroker(settings)
+        self.broker = CentralBroker(settings, operators=operators)
+        self.extra: list[Proc] = []  # programs started with the site (the site dashboard)
 
     def start(self, parts: Iterable[str] = PARTS) -> Site:
         """Every server (or only `parts`, in PARTS' order: one compose container each runs one part)."""
@@ -44,6 +51,7 @@ class Site:
                 self.pg.start()
                 self.pg.bootstrap()
                 migrate(self.pg)
+                self.pg.ensure_dashboard_role()
             if "seaweedfs" in wanted:
                 self.weed.start()
             if "mosquitto" in wanted:
@@ -55,12 +63,14 @@ class Site:
         return self
 
     def stop(self) -> None:
+        for p in reversed(self.extra):
+            p.stop()
         self.broker.stop()
         self.weed.stop()
         self.pg.stop()
 
     def processes(self) -> list[Proc]:
-        procs = [self.pg.proc, self.broker.proc, *self.weed.procs.values()]
+        procs = [self.pg.proc, self.broker.proc, *self.weed.procs.values(), *self.extra]
         return [p for p in procs if p is not None]
 
     def add_rig(self, rig: str) -> RigBundle:
