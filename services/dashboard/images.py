@@ -92,7 +92,8 @@ class ImageCache:
         self, path: Path, pixel_format: str | None, fmt: str, expected: tuple[object, object] | None = None
     ) -> bytes:
         st = path.stat()
-        return self.get_keyed((str(path), st.st_mtime_ns, st.st_size, fmt), path.read_bytes, pixel_format, fmt, expected)
+        key = (str(path), st.st_mtime_ns, st.st_size, fmt)
+        return self.get_keyed(key, path.read_bytes, pixel_format, fmt, expected)
 
     def get_keyed(
         self,
