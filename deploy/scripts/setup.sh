@@ -32,6 +32,7 @@ DEV_PACKAGES=(
   clang libclang-rt-14-dev clang-format clang-tidy # camera-service: sanitizers, fuzzing, lint
   systemd-container                                # tests/supervision: the units booted under a real systemd (nspawn)
   chromium                                         # the dashboard's browser tests (Playwright drives it)
+  libnss3-tools                                    # certutil: the test CA in a Chromium profile's NSS database (HTTPS)
 )
 wanted=("${RIG_PACKAGES[@]}")
 if [[ $set_name == dev ]]; then wanted+=("${DEV_PACKAGES[@]}"); fi

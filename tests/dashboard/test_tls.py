@@ -143,3 +143,50 @@ def test_the_generated_password_is_never_logged_only_its_path(served):
     text = served.log.read_text()
     assert str(served.password_file) in text  # where the operator finds it
     assert password not in text and password[:16] not in text
+
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
+
+
+def chromium_home(where: Path, ca: Path | None) -> Path:
+    """A HOME whose NSS database (what Chromium on Linux trusts) holds the test CA, or nothing."""
+    nssdb = where / ".pki" / "nssdb"
+    nssdb.mkdir(parents=True)
+    subprocess.run(["certutil", "-d", f"sql:{nssdb}", "-N", "--empty-password"], check=True)
+    if ca is not None:
+        cmd = ["certutil", "-d", f"sql:{nssdb}", "-A", "-t", "C,,", "-n", "fgc-test-ca", "-i", str(ca / "ca.crt")]
+        subprocess.run(cmd, check=True)
+    return where
+
+
+def test_chromium_trusting_the_test_ca_logs_in_over_https_and_one_that_does_not_is_stopped(served, tmp_path):
+    for tool in (CHROMIUM, "/usr/bin/certutil"):
+        if not Path(tool).exists():
+            pytest.fail(f"{tool} is not installed (make setup installs chromium and libnss3-tools)")
+    from playwright.sync_api import Error as PlaywrightError
+    from playwright.sync_api import sync_playwright  # never `playwright install`: Debian's chromium
+
+    url = served.url.replace("127.0.0.1", "localhost")  # a name in the test server certificate
+    password = served.password_file.read_text().strip()
+    with sync_playwright() as p:
+        env = {**os.environ, "HOME": str(chromium_home(tmp_path / "trusting", served.ca))}
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS, env=env)
+        try:
+            page = browser.new_page()
+            page.goto(url + "/login?next=/controls")  # no certificate error: the CA is trusted
+            page.fill("#password", password)
+            page.click("#login-submit")
+            page.wait_for_url(url + "/controls")
+            cookies = page.context.cookies(url)
+            assert cookies and all(c["secure"] for c in cookies), cookies
+            assert page.evaluate("() => window.isSecureContext")
+        finally:
+            browser.close()
+        env = {**os.environ, "HOME": str(chromium_home(tmp_path / "untrusting", None))}
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS, env=env)
+        try:
+            with pytest.raises(PlaywrightError, match="ERR_CERT_AUTHORITY_INVALID"):
+                browser.new_page().goto(url + "/login")
+        finally:
+            browser.close()
