@@ -1,8 +1,9 @@
 """Benchmark (figures, not pass/fail): the site dashboard's fleet page with 200 rigs' worth of events in the
 site's PostgreSQL (a real site: PostgreSQL 15, SeaweedFS, the central Mosquitto).
 
-Each rig gets, over the last two hours: a capture every 10 s with two images, an uplink state every 10 s,
-some errors, and telemetry (the bulk of its events). The site dashboard runs in this process; the figure
+Each rig gets, over the last two hours: a capture every 10 s with two images (their thumbnails confirmed
+in `objects`, but for the newest two captures'), an uplink state every 10 s, some errors, and telemetry
+(the bulk of its events). The site dashboard runs in this process; the figure
 is the server time of GET / (the fleet page, its PostgreSQL query for every rig and the render) and of
 GET /api/fleet, p99 over repeated requests. Target: p99 <= 1 s.
 
@@ -52,7 +53,7 @@ def load(site, n_rigs: int, captures: int) -> dict:
         for r in range(n_rigs):
             rig = f"bench{r:03d}"
             conn.execute("INSERT INTO rigs (rig, role) VALUES (%s, %s) ON CONFLICT DO NOTHING", (rig, f"rig_{rig}"))
-            ev, caps, imgs, pos = [], [], [], 0
+            ev, caps, imgs, objs, pos = [], [], [], [], 0
             for i in range(captures):
                 t = now - timedelta(seconds=SPAN_S) + timedelta(seconds=i * SPAN_S / captures)
                 ms = int(t.timestamp() * 1000)
@@ -66,6 +67,10 @@ def load(site, n_rigs: int, captures: int) -> dict:
                                        "grid_index": grid})))  # fmt: skip
                 for lb in ("cam0", "cam1"):
                     key = f"{rig}/{lb}/{ms}"
+                    if i < captures - 2:  # the newest two captures' objects still on their way
+                        objs.append(
+                            (rig, f"{key}.thumb.jpg", f"{cid}-{lb}", "thumb", 2000, "0" * 64, f"{cid}-{lb}-up", t)
+                        )
                     imgs.append((rig, f"{cid}-{lb}", cid, lb, ms, 20000, "0" * 64, 320, 240, yaw, pitch,
                                  f"{key}.jxl", f"{key}.thumb.jpg", f"{key}.json", t))  # fmt: skip
                     pos += 1
@@ -100,6 +105,12 @@ def load(site, n_rigs: int, captures: int) -> dict:
             _copy(conn, "images", ("rig", "stored_event_id", "capture_id", "label", "unix_ms", "bytes", "sha256",
                                    "width", "height", "yaw_deg", "pitch_deg", "key_jxl", "key_thumb", "key_sidecar",
                                    "time"), imgs)  # fmt: skip
+            _copy(
+                conn,
+                "objects",
+                ("rig", "key", "stored_event_id", "part", "bytes", "sha256", "uploaded_event_id", "time"),
+                objs,
+            )
             conn.execute("INSERT INTO uplink_progress (rig, lane, last_pos, events) VALUES (%s, 'events', %s, %s)",
                          (rig, pos, len(ev)))  # fmt: skip
             conn.commit()
