@@ -172,3 +172,13 @@ def test_config_refuses_unknown_keys_bad_rig_names_and_twice_the_same_account():
     with pytest.raises(ValidationError):
         SiteDashboardSettings(prot=1)
     assert OperatorAccount(name="o", rigs=["*"]).may_steer("anything")
+
+
+def test_each_operator_account_is_a_central_broker_user_that_writes_only_its_rigs_control_topics():
+    from fgc_site.central_broker import render_acl
+
+    acl = render_acl(["rig1", "rig2"], {"site_op_alice": ["rig1"], "site_op_ops": ["+"]})
+    alice = acl.split("user site_op_alice\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    assert alice == ["topic write fgc/rig1/control/set", "topic read fgc/+/control/result"]
+    ops = acl.split("user site_op_ops\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    assert ops[0] == "topic write fgc/+/control/set"
