@@ -3,37 +3,25 @@
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
 
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
-from fastapi.templating import Jinja2Templates
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from fgc_common import __version__
 
 from .access import LoginRequired
+from .templating import HERE, templates
 from .web_safety import security_headers
 
 if TYPE_CHECKING:
     from .service import Dashboard
 
 log = logging.getLogger("fgc.dashboard.app")
-HERE = Path(__file__).parent
-templates = Jinja2Templates(directory=HERE / "templates")
-
-
-def _fmt_ms(ms: int | None) -> str:
-    from fgc_common.clock import rfc3339_ms
-
-    return "" if ms is None else rfc3339_ms(int(ms)).replace("T", " ").replace("Z", " UTC")
-
-
-templates.env.filters["ms"] = _fmt_ms
 
 
 class SecurityHeaders:

@@ -14,8 +14,8 @@ from recorder import query
 
 from .access import Caller, caller_of, page_reader
 from .api import parse_ms
-from .app import templates
 from .store import StoreUnavailable
+from .templating import templates
 from .web_safety import local_target, script_json
 
 router = APIRouter(include_in_schema=False)

@@ -3,27 +3,23 @@
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
-from fastapi.templating import Jinja2Templates
 
 from dashboard.access import LoginRequired
-from dashboard.app import HERE as RIG_DASHBOARD
-from dashboard.app import _fmt_ms
+from dashboard.templating import HERE as RIG_DASHBOARD
 from fgc_common import __version__
+
+from .templating import HERE
 
 if TYPE_CHECKING:
     from .service import SiteDashboard
 
 log = logging.getLogger("fgc.site_dashboard.app")
-HERE = Path(__file__).parent
-templates = Jinja2Templates(directory=HERE / "templates")
-templates.env.filters["ms"] = _fmt_ms
 
 # every response: no sniffing, no framing, scripts and styles from this origin only (the pages have no
 # inline script: the initial data is a JSON island, read by site.js), no referrer to other sites

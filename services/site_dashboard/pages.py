@@ -18,6 +18,7 @@ from .api import BUCKETS, SPANS, dumps, urls
 from .fleet import select
 from .mosaic import mosaics
 from .store import StoreUnavailable
+from .templating import templates
 
 router = APIRouter(include_in_schema=False)
 PAGE_SIZE = 20
@@ -26,8 +27,6 @@ CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
 
 
 def render(request: Request, name: str, caller: Caller | None, status: int = 200, **ctx: Any) -> HTMLResponse:
-    from .app import templates
-
     ctx.update(
         request=request,
         site=request.app.state.dash.site.name,
