@@ -86,7 +86,7 @@ class Dashboard:
         self.metrics = Metrics()
         self.reads_open = s.open_reads_on_loopback and is_loopback(s.host)
         self.tls = resolve_tls(cfg)  # ConfigError (exit 2): beyond loopback without a TLS pair
-        self.allowed_hosts = allowed_hosts(s, self.tls)
+        self.allowed_hosts = allowed_hosts(s.allowed_hosts, s.host, self.tls)
         self.streams = StreamSlots(s.max_streams)
         self.sessions: Sessions | None = None
         self.limiter = LoginLimiter(time.monotonic)

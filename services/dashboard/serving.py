@@ -62,6 +62,31 @@ def resolve_tls(cfg: ServiceConfig[DashboardSettings]) -> TlsPair | None:
     return TlsPair(cert.absolute(), key.absolute())
 
 
+def site_tls(host: str, cert: str, key: str, default_dir: Path, where: str) -> TlsPair | None:
+    """The pair a dashboard listening on `host` serves with: the configured one, else beyond loopback the
+    pair in default_dir (server.crt, server.key); None on loopback without one (plain HTTP). ConfigError
+    when it would listen beyond loopback without a usable pair."""
+    if key and not cert:
+        raise ConfigError(f"{where}: tls_key without tls_cert")
+    if cert:
+        pair = TlsPair(Path(cert), Path(key) if key else Path(cert).with_name("server.key"))
+    elif is_loopback(host):
+        return None
+    else:
+        pair = TlsPair(default_dir / "server.crt", default_dir / "server.key")
+    for p in (pair.cert, pair.key):
+        if not p.is_file():
+            raise ConfigError(
+                f"{where}: host {host!r} is reachable beyond loopback, so the dashboard serves only HTTPS, "
+                f"but {p} does not exist: set tls_cert and tls_key (or listen on 127.0.0.1)"
+            )
+    try:
+        ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(pair.cert, pair.key)
+    except (OSError, ssl.SSLError) as exc:
+        raise ConfigError(f"{where}: cannot use the TLS pair {pair.cert}, {pair.key}: {exc}") from None
+    return TlsPair(pair.cert.absolute(), pair.key.absolute())
+
+
 def cert_names(cert: Path) -> list[str]:
     """The DNS names and IP addresses a certificate is valid for (its subjectAltName), by openssl."""
     try:
@@ -82,21 +107,21 @@ def cert_names(cert: Path) -> list[str]:
     return names
 
 
-def allowed_hosts(s: DashboardSettings, tls: TlsPair | None) -> list[str]:
+def allowed_hosts(configured: list[str], host: str, tls: TlsPair | None) -> list[str]:
     """Host header values answered: configured, or loopback, the bind address, the names of the TLS
     certificate (those operators type) and, bound to every address, this machine's names. A page
     fetched through a rebound DNS name gets 400."""
-    if s.allowed_hosts:
-        return list(s.allowed_hosts)
+    if configured:
+        return list(configured)
     hosts = list(LOOPBACK_NAMES)
     if tls is not None:
         hosts += cert_names(tls.cert)
     try:
-        wildcard = ipaddress.ip_address(s.host).is_unspecified
+        wildcard = ipaddress.ip_address(host).is_unspecified
     except ValueError:
         wildcard = False
     if not wildcard:
-        hosts.append(s.host)
+        hosts.append(host)
     else:
         for name in (socket.gethostname(), socket.getfqdn(), os.environ.get("HOSTNAME", "")):
             if name:

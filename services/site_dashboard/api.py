@@ -340,7 +340,7 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
         max_age=dash.settings.session_max_age_s,
         httponly=True,
         samesite="strict",
-        secure=dash.settings.cookie_secure,
+        secure=dash.tls is not None,
         path="/",
     )
     return {"user": acc.name, "rigs": acc.rigs, "csrf": session.csrf}

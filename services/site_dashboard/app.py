@@ -9,8 +9,10 @@ from urllib.parse import quote
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from dashboard.access import LoginRequired
+from dashboard.app import SecurityHeaders
 from dashboard.templating import HERE as RIG_DASHBOARD
 from fgc_common import __version__
 
@@ -20,16 +22,6 @@ if TYPE_CHECKING:
     from .service import SiteDashboard
 
 log = logging.getLogger("fgc.site_dashboard.app")
-
-# every response: no sniffing, no framing, scripts and styles from this origin only (the pages have no
-# inline script: the initial data is a JSON island, read by site.js), no referrer to other sites
-HEADERS = {
-    "X-Content-Type-Options": "nosniff",
-    "X-Frame-Options": "DENY",
-    "Referrer-Policy": "same-origin",
-    "Content-Security-Policy": "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
-    "frame-ancestors 'none'; base-uri 'none'; form-action 'self'",
-}
 
 
 def create_app(dash: SiteDashboard) -> FastAPI:
@@ -47,12 +39,9 @@ def create_app(dash: SiteDashboard) -> FastAPI:
     app.include_router(api.router)
     app.include_router(pages.router)
 
-    @app.middleware("http")
-    async def _headers(request: Request, call_next):
-        response = await call_next(request)
-        for k, v in HEADERS.items():
-            response.headers.setdefault(k, v)
-        return response
+    # as on the rig dashboard: the Host check, then (outermost) the CSP and the other headers on every response
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=dash.allowed_hosts, www_redirect=False)
+    app.add_middleware(SecurityHeaders, tls=dash.tls is not None)
 
     @app.exception_handler(LoginRequired)
     async def _login_first(request: Request, exc: LoginRequired):

@@ -40,12 +40,25 @@ class OperatorAccount(Section):
 
 class SiteDashboardSettings(Section):
     host: str = Field(
-        "127.0.0.1", description="address to listen on; anything but loopback needs a login for every page"
+        "127.0.0.1", description="address to listen on; anything but loopback needs TLS and a login for every page"
     )
-    port: int = Field(26050, ge=0, le=65535, description="HTTP port (0 = any free port, logged at start)")
+    port: int = Field(26050, ge=0, le=65535, description="HTTP(S) port (0 = any free port, logged at start)")
+    tls_cert: str = Field(
+        "",
+        description="server certificate (PEM) to serve HTTPS with; '' = beyond loopback the site's own, "
+        "<dir>/tls/server.crt",
+    )
+    tls_key: str = Field("", description="its private key; '' = beside tls_cert, server.key")
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="Host header values served (DNS rebinding guard); [] = loopback names, the bind address, "
+        "the certificate's names",
+    )
+    max_connections: int = Field(
+        64, ge=4, le=10_000, description="concurrent connections and requests (uvicorn limit_concurrency)"
+    )
     open_reads_on_loopback: bool = Field(True, description="read-only pages need no login while listening on loopback")
     session_max_age_s: int = Field(12 * 3600, ge=60, le=30 * 86400, description="how long a login lasts")
-    cookie_secure: bool = Field(False, description="mark the session cookie Secure (behind a TLS proxy)")
     offline_after_s: float = Field(
         5.0, gt=0, le=3600, description="a rig nothing was heard from for this long is shown offline"
     )

@@ -3,12 +3,14 @@ filtering, login and the control forms. Plots are SVG made on the server (plots.
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import HTMLResponse
 
+from dashboard.web_safety import local_target, script_json
 from fgc_common.clock import unix_ms
 from recorder import query
 
@@ -59,7 +61,7 @@ def fleet(
         caller,
         rows=rows,
         form=form,
-        initial=dumps({"rigs": rows}),
+        initial=script_json(json.loads(dumps({"rigs": rows}))),  # no </script> in a rig's text
         store_ok=dash.store_ok,
         requests=dash.controls.recent(10),
     )
@@ -220,5 +222,4 @@ def coverage(
 
 @router.get("/login", response_class=HTMLResponse)
 def login_page(request: Request, next: Annotated[str, Query(max_length=256)] = "/"):
-    safe = next if next.startswith("/") and not next.startswith("//") else "/"
-    return render(request, "login.html", None, next=safe)
+    return render(request, "login.html", None, next=local_target(next))

@@ -17,6 +17,7 @@ from pydantic import SecretStr
 from dashboard.auth import LoginLimiter, Sessions, load_or_create_password
 from dashboard.config import is_loopback
 from dashboard.images import ImageCache
+from dashboard.serving import allowed_hosts, site_tls
 from fgc_common.bus import Bus, BusOptions, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import BrokerSettings
@@ -67,6 +68,9 @@ class SiteDashboard:
     ):
         self.site = site
         self.settings = s = settings
+        # beyond loopback HTTPS only (the site's own server certificate unless one is configured): ConfigError
+        self.tls = site_tls(s.host, s.tls_cert, s.tls_key, Path(site.path("tls")), "site config [dashboard]")
+        self.allowed_hosts = allowed_hosts(s.allowed_hosts, s.host, self.tls)
         broker = CentralBroker(site, tls_port=broker_tls_port)
         users = broker.users()
         self.schemas = schema_store()
@@ -143,6 +147,9 @@ class SiteDashboard:
         self._spawn("site-dashboard-tick", self._tick)
         config = uvicorn.Config(
             create_app(self),
+            limit_concurrency=self.settings.max_connections,  # beyond: 503
+            ssl_certfile=str(self.tls.cert) if self.tls else None,
+            ssl_keyfile=str(self.tls.key) if self.tls else None,
             log_config=None,
             access_log=False,
             timeout_graceful_shutdown=int(SHUTDOWN_S),
@@ -151,7 +158,8 @@ class SiteDashboard:
         self._server = uvicorn.Server(config)
         self._spawn("site-dashboard-http", lambda: self._server.run(sockets=[sock]))
         log.info(
-            "site dashboard on http://%s:%d/ (reads %s; %d operator accounts, passwords in %s)",
+            "site dashboard on %s://%s:%d/ (reads %s; %d operator accounts, passwords in %s)",
+            "https" if self.tls else "http",
             self.settings.host,
             self.port,
             "open on loopback" if self.reads_open else "need a login",

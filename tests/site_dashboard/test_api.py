@@ -201,3 +201,15 @@ def test_a_request_a_rig_cannot_take_in_time_says_so(fleet_site):
             120,
             "rig2 online again",
         )
+
+
+def test_headers_host_check_and_login_redirect_as_on_the_rig_dashboard(fleet_site):
+    with fleet_site.client() as c:
+        r = c.get("/")
+        assert r.status_code == 200
+        assert "script-src 'self'" in r.headers["content-security-policy"]
+        assert r.headers["x-frame-options"] == "DENY" and r.headers["x-content-type-options"] == "nosniff"
+        assert c.get("/", headers={"Host": "rebound.example.org"}).status_code == 400  # DNS rebinding
+        for target in ("/\\evil.example", "//evil.example", "https://evil.example"):
+            page = c.get("/login", params={"next": target}).text
+            assert 'data-next="/"' in page, (target, page[:500])

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from fgc_common.envelope import make_envelope
 from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import EventType
@@ -182,3 +184,18 @@ def test_each_operator_account_is_a_central_broker_user_that_writes_only_its_rig
     assert alice == ["topic write fgc/rig1/control/set", "topic read fgc/+/control/result"]
     ops = acl.split("user site_op_ops\n", 1)[1].split("\n\n", 1)[0].splitlines()
     assert ops[0] == "topic write fgc/+/control/set"
+
+
+def test_beyond_loopback_the_site_dashboard_serves_only_https(tmp_path):
+    import subprocess
+
+    from dashboard.serving import site_tls
+    from fgc_common.config import ConfigError
+    from fgc_common.provision import CERTS_SCRIPT
+
+    assert site_tls("127.0.0.1", "", "", tmp_path, "here") is None  # loopback: plain HTTP
+    with pytest.raises(ConfigError, match="serves only HTTPS"):
+        site_tls("0.0.0.0", "", "", tmp_path / "none", "here")
+    subprocess.run(["bash", str(CERTS_SCRIPT), "server", str(tmp_path), "localhost", "127.0.0.1"], check=True)
+    pair = site_tls("0.0.0.0", "", "", tmp_path, "here")
+    assert pair is not None and pair.cert == (tmp_path / "server.crt").absolute()
