@@ -163,6 +163,10 @@ def test_a_tmpfs_where_a_service_writes_beside_its_volumes(sim, rig, site):
         tmpfs = tmpfs_mounts(svc)
         if image == "fgc/site":  # weed's glog writes its files to /tmp; nothing else
             assert set(tmpfs) == {"/tmp"} and tmpfs["/tmp"].get("size"), (name, tmpfs)
+        elif image == "fgc/broker":  # its health check's private options file (the password off argv)
+            assert set(tmpfs) == {"/tmp"}, (name, tmpfs)
+            opts = tmpfs["/tmp"]
+            assert (opts.get("uid"), opts.get("mode"), bool(opts.get("size"))) == ("10002", "0700", True), opts
         elif image in ("fgc/python", "fgc/camera-service"):
             assert run_dir in tmpfs, f"{name}: no tmpfs at {run_dir} (its heartbeat)"
             opts = tmpfs[run_dir]
