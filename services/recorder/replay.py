@@ -17,10 +17,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import paho.mqtt.client as mqtt
-
 from fgc_common import registry
 from fgc_common.bus import Bus, BusOptions
+from fgc_common.bus_base import topic_matches
 from fgc_common.config import BrokerSettings
 
 from .query import iter_events
@@ -149,7 +148,7 @@ def outside_grant(
             continue
         seen.add(ev.topic)
         topic = rewrite_topic(ev.topic, from_rig, to_rig, prefix)
-        if not any(mqtt.topic_matches_sub(f, topic) for f in allowed_topics):
+        if not any(topic_matches(f, topic) for f in allowed_topics):
             return topic
     return None
 
