@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from fastapi import HTTPException, Request
 
-from dashboard.access import LoginRequired
+from dashboard.access import LoginRequired, client_of
 from dashboard.auth import COOKIE, CSRF_HEADER, Session, same_origin
 
 from .config import OperatorAccount
@@ -42,11 +42,17 @@ def caller_of(request: Request) -> Caller:
     if session is not None and account is None:
         session = None  # an account removed from the config since: its cookie is void
     auth = request.headers.get("authorization", "")
-    if account is None and auth.lower().startswith("bearer ") and ":" in auth[7:]:
+    if account is None and auth.lower().startswith("bearer "):
+        # a Bearer token counts like a login attempt: a wrong one is a failure of this client, and a client
+        # over its limit gets 429 whatever it sends (as on the rig dashboard)
+        client = client_of(request)
+        if dash.limiter.blocked(client):
+            raise HTTPException(429, "too many failed logins from this address; try again in a minute")
         name, _, token = auth[7:].strip().partition(":")  # Bearer <account>:<password>
         acc = dash.settings.account(name)
         if acc is not None and check_password(dash.passwords.get(acc.name, ""), token):
             return Caller(None, acc)
+        dash.limiter.failed(client)
     return Caller(session, account)
 
 

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Res
 from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from dashboard.access import client_of
 from dashboard.api import parse_ms
 from dashboard.auth import COOKIE, same_origin
 from dashboard.images import FORMATS
@@ -327,11 +328,12 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
     origin = request.headers.get("origin")
     if origin and not same_origin(origin, None, request.headers.get("host")):
         raise HTTPException(403, "cross-origin login refused")
-    if dash.limiter.blocked():
-        raise HTTPException(429, "too many failed logins; try again in a minute")
+    client = client_of(request)  # per source address: one client's failures never lock another out
+    if dash.limiter.blocked(client):
+        raise HTTPException(429, "too many failed logins from this address; try again in a minute")
     acc = dash.settings.account(body.account)
     if acc is None or not check_password(dash.passwords.get(acc.name, ""), body.password):
-        dash.limiter.failed()
+        dash.limiter.failed(client)
         raise HTTPException(401, "wrong account or password")
     cookie, session = dash.sessions.issue(acc.name)
     response.set_cookie(
@@ -347,7 +349,12 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
 
 
 @router.post("/api/logout", tags=["login"])
-def logout(response: Response) -> dict[str, Any]:
+def logout(request: Request, response: Response) -> dict[str, Any]:
+    """Ends the session on the server too: a copied cookie stops working."""
+    dash = request.app.state.dash
+    session = dash.sessions.read(request.cookies.get(COOKIE))
+    if session is not None:
+        dash.sessions.end(session)
     response.delete_cookie(COOKIE, path="/")
     return {"logged_in": False}
 
