@@ -164,7 +164,17 @@ std::vector<std::string> config_schema_problems(const nlohmann::json& document, 
 Config load_validated_config(const std::string& path, const Env& env) {
   // the overrides go into the document first: the schema checks what the service will run with
   const nlohmann::json document = with_env_overrides(toml_file_to_json(path), env);
-  const auto problems = config_schema_problems(document, config_schema_dir(document, env));
+  auto problems = config_schema_problems(document, config_schema_dir(document, env));
+  for (auto& p : problems) {  // a value an override wrote names the variable that set it
+    for (const auto& o : config_model::kEnvOverrides) {
+      const std::string at = "[" + std::string(o.table) + "] " + o.key;
+      const auto it = env.find(o.name);
+      if (it != env.end() && p.rfind(at, 0) == 0 &&
+          (p.size() == at.size() || p[at.size()] == ' ' || p[at.size()] == ':'))
+        p += std::string(" (from ") + o.name +
+             (std::string(o.key) == "password" ? std::string(")") : " = \"" + it->second + "\")");
+    }
+  }
   if (!problems.empty()) {
     std::string text = "config: " + std::to_string(problems.size()) + " problem(s) against schemas/config:";
     for (const auto& p : problems) text += "\n  " + p;
