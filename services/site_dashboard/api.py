@@ -15,6 +15,7 @@ from dashboard.access import client_of
 from dashboard.api import parse_ms
 from dashboard.auth import COOKIE, same_origin
 from dashboard.images import FORMATS
+from fgc_common import registry
 from recorder import query
 
 from .access import Caller, api_reader, caller_of, check_password, operator
@@ -25,9 +26,9 @@ from .store import StoreUnavailable
 
 router = APIRouter()
 Responses = dict[int | str, dict[str, Any]]
-RigName = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="a rig name")]
-CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="a capture id")]
-Label = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="a camera label")]
+RigName = Annotated[str, Path(pattern=registry.RIG_NAME_PATTERN, description="a rig name")]
+CaptureId = Annotated[str, Path(pattern=registry.CAPTURE_ID_PATTERN, description="a capture id")]
+Label = Annotated[str, Path(pattern=registry.LABEL_PATTERN, description="a camera label")]
 NOT_FOUND: Responses = {404: {"description": "no such rig, capture, camera or object"}}
 NEEDS_LOGIN: Responses = {401: {"description": "login required"}}
 STORE_DOWN: Responses = {503: {"description": "the site's PostgreSQL cannot be read"}}
@@ -155,8 +156,8 @@ def captures(
     request: Request,
     since: Annotated[str | None, Query(max_length=64, description="unix ms, ISO 8601, or -10m / -2h / -1d")] = None,
     until: Annotated[str | None, Query(max_length=64, description="end of the range (exclusive)")] = None,
-    rig: Annotated[str | None, Query(pattern=r"^[A-Za-z0-9_-]{1,32}$")] = None,
-    camera: Annotated[str | None, Query(pattern=r"^[A-Za-z0-9_-]{1,32}$")] = None,
+    rig: Annotated[str | None, Query(pattern=registry.RIG_NAME_PATTERN)] = None,
+    camera: Annotated[str | None, Query(pattern=registry.LABEL_PATTERN)] = None,
     grid_index: Annotated[int | None, Query(ge=0, le=1_000_000)] = None,
     yaw: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger yaw, degrees (modulo 360)")] = None,
     pitch: Annotated[float | None, Query(ge=-1e6, le=1e6)] = None,
@@ -302,7 +303,7 @@ def trace(request: Request, rig: RigName, capture_id: CaptureId, _: Caller = Dep
 @router.get("/api/coverage", tags=["captures"], responses={**NEEDS_LOGIN, **STORE_DOWN})
 def coverage(
     request: Request,
-    rig: Annotated[str | None, Query(pattern=r"^[A-Za-z0-9_-]{1,32}$")] = None,
+    rig: Annotated[str | None, Query(pattern=registry.RIG_NAME_PATTERN)] = None,
     _: Caller = Depends(api_reader),
 ) -> dict[str, Any]:
     """Each rig's scan grid as rows of pitch × columns of yaw, each cell its latest image of each camera."""
@@ -374,7 +375,7 @@ def session(request: Request) -> dict[str, Any]:
 
 class Control(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    rigs: list[Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")]] = Field(min_length=1, max_length=500)
+    rigs: list[Annotated[str, Field(pattern=registry.RIG_NAME_PATTERN)]] = Field(min_length=1, max_length=500)
     action: Literal["scan", "point", "pause", "resume", "interval"]
     heading: float | None = Field(None, ge=0, lt=360, description="point: heading in degrees, [0, 360)")
     seconds: float | None = Field(None, gt=0, le=86400, description="interval: seconds between captures")

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import HTMLResponse
 
 from dashboard.web_safety import local_target, script_json
+from fgc_common import registry
 from fgc_common.clock import unix_ms
 from recorder import query
 
@@ -24,8 +25,8 @@ from .templating import templates
 
 router = APIRouter(include_in_schema=False)
 PAGE_SIZE = 20
-RigName = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,32}$")]
-CaptureId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+RigName = Annotated[str, Path(pattern=registry.RIG_NAME_PATTERN)]
+CaptureId = Annotated[str, Path(pattern=registry.CAPTURE_ID_PATTERN)]
 
 
 def render(request: Request, name: str, caller: Caller | None, status: int = 200, **ctx: Any) -> HTMLResponse:
