@@ -63,8 +63,9 @@ def test_every_rig_is_listed_live_and_a_cut_rig_goes_offline_and_comes_back(flee
             60,
             f"{rig} online on the fleet page",
         )
+    # function form: an expression string would be eval'd in the page, which its CSP forbids
     page.wait_for_function(
-        "document.querySelectorAll('#fleet td.last img').length >= 2 && "
+        "() => document.querySelectorAll('#fleet td.last img').length >= 2 && "
         "[...document.querySelectorAll('#fleet td.last img')].every(i => i.complete && i.naturalWidth > 0)"
     )
     page.screenshot(path=str(shots / "site-dashboard.png"), full_page=True)
@@ -97,7 +98,7 @@ def test_captures_of_both_rigs_are_browsable_with_their_images(fleet_site, page,
     for rig in ("rig1", "rig2"):
         assert page.locator(f'#capture-list tr[data-rig="{rig}"]').count() > 0, rig
     page.wait_for_function(
-        "[...document.querySelectorAll('#capture-list img')].some(i => i.complete && i.naturalWidth > 0)"
+        "() => [...document.querySelectorAll('#capture-list img')].some(i => i.complete && i.naturalWidth > 0)"
     )
     page.select_option("#pick-rig", "rig2")
     page.click("form.filters button[type=submit]")
@@ -109,7 +110,7 @@ def test_captures_of_both_rigs_are_browsable_with_their_images(fleet_site, page,
     assert rigs == {"rig2"}
     page.locator("#capture-list tbody tr a[href^='/captures/rig2/']").first.click()
     page.wait_for_function(
-        "[...document.querySelectorAll('img.full')].length > 0 && "
+        "() => [...document.querySelectorAll('img.full')].length > 0 && "
         "[...document.querySelectorAll('img.full')].every(i => i.complete && i.naturalWidth > 0)",
         timeout=60_000,
     )
