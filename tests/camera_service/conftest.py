@@ -89,7 +89,7 @@ def reference_tables(tmp_path_factory) -> dict[str, Any]:
                 ],
                 capture_output=True,
                 text=True,
-                timeout=30,
+                timeout=90,  # a hang guard beyond the script's own bound (10 triggers x 3 s), which says more
             )
             assert r.returncode == 0, r.stderr
             info = json.loads(r.stdout)
