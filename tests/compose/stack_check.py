@@ -60,7 +60,8 @@ WATCH_USER, PROBE_USER = "compose_watch", "compose_probe"  # read-only users of 
 def camera_service_logs_in() -> bool:
     """The C++ service reads broker credentials ([broker] credentials_dir) in this checkout."""
     src = REPO / "services" / "camera_service" / "src"
-    return any("CREDENTIALS_DIR" in f.read_text(errors="replace") for f in src.glob("*.cpp"))
+    # the overrides it reads are generated (src/generated/config_model.hpp)
+    return any("CREDENTIALS_DIR" in f.read_text(errors="replace") for f in src.rglob("*.[ch]pp"))
 
 
 # ---- building ------------------------------------------------------------------------------------------
