@@ -230,10 +230,10 @@ site: build site-setup
 fleet-sim: build site-setup
 	$(PY) -m tests.fleet.sim --rigs $(RIGS) --site-config $(SITE_CONFIG)
 
-# tests/fleet and tests/site_dashboard run only here (make test needs no site), its fault scenarios in make fleet-faults; tests/uplink
+# tests/fleet (tests/fleet/site_dashboard with it) runs only here (make test needs no site), its fault scenarios in make fleet-faults; tests/uplink
 # is part of make test too
 test-fleet: build site-setup
-	FGC_FLEET=1 .venv/bin/pytest -q tests/uplink tests/fleet tests/site_dashboard --ignore=tests/fleet/test_fleet_faults.py
+	FGC_FLEET=1 .venv/bin/pytest -q tests/uplink tests/fleet --ignore=tests/fleet/test_fleet_faults.py
 
 fleet-faults: build site-setup
 	FGC_FLEET=1 FGC_FAULTS=full .venv/bin/pytest -q -s tests/fleet/test_fleet_faults.py

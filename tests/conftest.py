@@ -28,7 +28,7 @@ HEAVY_SUITES = {
 }
 
 # the fleet's and the site dashboard's tests need the site's servers (deploy/scripts/setup-site.sh): `make test-fleet`
-collect_ignore = [] if os.environ.get("FGC_FLEET") else ["fleet", "site_dashboard"]
+collect_ignore = [] if os.environ.get("FGC_FLEET") else ["fleet"]  # the site dashboard's tests are in tests/fleet too
 
 
 def _in_ci() -> bool:

@@ -1,4 +1,4 @@
-"""One site for the whole of tests/site_dashboard (tests/fleet's session site), two simulated rigs with
+"""One site for the whole of tests/fleet/site_dashboard (tests/fleet's session site), two simulated rigs with
 their uplink and their bridge through toxiproxy, and the site dashboard in this process on a free port.
 
 Accounts: `alice` may steer rig1 only, `ops` every rig; both have their own broker user on the
@@ -13,8 +13,7 @@ import httpx
 import pytest
 
 from site_dashboard.config import SiteDashboardSettings, operator_user
-from tests.fleet.conftest import fleet_cameras, site  # noqa: F401  (fixtures shared with tests/fleet)
-from tests.harness.broker import free_port
+from tests.harness.broker import REPO, free_port
 from tests.harness.wait import wait_until
 
 RIGS = ("rig1", "rig2")
@@ -86,4 +85,4 @@ def fleet_site(site, fleet_cameras, tmp_path_factory):
 
 
 def shots_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "docs"
+    return REPO / "docs"
