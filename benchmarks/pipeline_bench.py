@@ -266,6 +266,9 @@ def main() -> None:
         broker,
         camera_service={
             "spool_dir": str(spool_dir),
+            # the packet ring, as the figures in docs/performance.md were taken: the UDP default needs
+            # net.core.rmem_max of twice a 12 MiB frame (docs/deploy.md), more than this machine allows
+            "packet_socket": True,
             "cameras": camera_tables([c.host for c in cams], FORMATS, SIDE, SIDE),
         },
         encoder_worker={"spool_dir": str(spool_dir), "effort": 3, "lossless": True, "threads": 2},

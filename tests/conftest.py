@@ -80,12 +80,32 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.fast)
 
 
+LOG_TAIL_LINES = 40
+
+
+def attach_log_tails(item, report) -> None:
+    """A failed test's report carries the last lines of every log its processes wrote under
+    <tmp_path>/logs, so a failure on a CI machine says what the services and cameras said."""
+    tmp_path = getattr(item, "funcargs", {}).get("tmp_path")
+    if tmp_path is None:
+        return
+    for log in sorted((Path(tmp_path) / "logs").glob("*.log")):
+        try:
+            lines = log.read_text(errors="replace").splitlines()
+        except OSError:
+            continue
+        if lines:
+            report.sections.append((f"{report.when}: tail of {log.name}", "\n".join(lines[-LOG_TAIL_LINES:])))
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """Under CI=true a skip is a failure: CI runs as root with everything installed, so a test that
     would skip there (missing binary, package or privilege) points at a broken CI set-up."""
     outcome = yield
     report = outcome.get_result()
+    if report.failed:
+        attach_log_tails(item, report)
     if _in_ci() and report.skipped and not hasattr(report, "wasxfail"):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
         report.outcome = "failed"

@@ -119,7 +119,7 @@ def test_the_python_camera_service_model_rejects_what_the_cpp_rejects():
             load_config("camera_service", CameraServiceSettings, CAMERA_ASSETS / asset)
 
 
-def test_the_camera_service_stream_keys_default_to_four_buffers_and_the_packet_socket(tmp_path):
+def test_the_camera_service_stream_keys_default_to_four_buffers_and_a_udp_socket(tmp_path):
     """[camera_service] stream_buffers / packet_socket: the Python model and the C++ agree on defaults and range."""
     from fgc_common.config import ConfigError, load_config
 
@@ -127,8 +127,8 @@ def test_the_camera_service_stream_keys_default_to_four_buffers_and_the_packet_s
     path = tmp_path / "rig.toml"
     path.write_text(base)
     cfg = load_config("camera_service", CameraServiceSettings, path)
-    assert (cfg.service.stream_buffers, cfg.service.packet_socket) == (4, True)
-    for good in ("stream_buffers = 1", "stream_buffers = 64", "packet_socket = false"):
+    assert (cfg.service.stream_buffers, cfg.service.packet_socket) == (4, False)
+    for good in ("stream_buffers = 1", "stream_buffers = 64", "packet_socket = true"):
         path.write_text(base.replace("[camera_service]\n", f"[camera_service]\n{good}\n"))
         load_config("camera_service", CameraServiceSettings, path)
         assert check_config(path).returncode == 0, good

@@ -76,11 +76,14 @@ class CameraServiceSettings(Section):
         "(camera.timeout)",
     )
     packet_socket: bool = Field(
-        True,
+        False,
         strict=True,
-        description="let Aravis receive GigE Vision stream packets on an AF_PACKET socket with a mapped ring "
-        "(about 32 MiB of RSS per camera; only with CAP_NET_RAW, else it falls back to UDP); false = always a "
-        "plain UDP socket: no ring, a little more CPU per packet",
+        description="true = let Aravis receive GigE Vision stream packets on an AF_PACKET socket with a mapped "
+        "ring (a little less CPU per packet, about 32 MiB of RSS per camera, only with CAP_NET_RAW). Off by "
+        "default: Aravis 0.8 attaches the ring's packet filter only after the socket exists, so traffic already on "
+        "the interface (another camera's stream) can reach the ring first and set its frame counter, after which "
+        "the camera's own frames are discarded as late. false = a plain UDP socket on the stream's own port, "
+        "with a receive buffer of four frames (at least 4 MiB; the kernel caps it at net.core.rmem_max)",
     )
     cameras: list[CameraSettings] = Field(min_length=1, max_length=4, description="one to four cameras")
 

@@ -30,7 +30,12 @@ def main() -> int:
     cam.set_string("TriggerMode", "On")
     cam.set_string("TriggerSource", "Software")
     cam.set_string("AcquisitionMode", "Continuous")
+    # A plain UDP socket (not Aravis' packet ring, which takes in other traffic before its filter is
+    # attached: docs/performance.md) with room for several frames.
+    cam.gv_set_stream_options(Aravis.GvStreamOption.PACKET_SOCKET_DISABLED)
     stream = cam.create_stream(None, None)
+    stream.set_property("socket-buffer", Aravis.GvStreamSocketBuffer.FIXED)
+    stream.set_property("socket-buffer-size", 4 << 20)
     for _ in range(2):
         stream.push_buffer(Aravis.Buffer.new_allocate(cam.get_payload()))
     cam.start_acquisition()

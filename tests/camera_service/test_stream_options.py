@@ -5,6 +5,8 @@ What it saves in RSS is measured in benchmarks/pipeline_bench.py, not asserted h
 from __future__ import annotations
 
 import os
+import re
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -58,12 +60,39 @@ def test_two_buffers_without_packet_socket_deliver_every_frame_whole(camera_rig,
 
 
 @pytest.mark.timeout(60)
-def test_the_default_stream_uses_the_packet_socket_when_it_may(camera_rig):
+def test_packet_socket_true_uses_the_packet_ring_when_it_may(camera_rig):
     if not can_use_packet_sockets():
         pytest.skip("no CAP_NET_RAW: Aravis falls back to a UDP socket whatever packet_socket says")
-    rig = camera_rig(["Mono8", "Mono8"], width=320, height=240)
+    rig = camera_rig(["Mono8", "Mono8"], width=320, height=240, service={"packet_socket": True})
     pid = rig.stack.procs["camera_service"].pid
-    rig.trigger("default-0")
-    rig.wait_frames("default-0", 2)
+    rig.trigger("ring-0")
+    rig.wait_frames("ring-0", 2)
     assert len(packet_rings(pid)) == len(rig.labels), packet_rings(pid)
+    assert not rig.errors(), [e.data for e in rig.errors()]
+
+
+def udp_receive_buffers(pid: int) -> list[int]:
+    """SO_RCVBUF (as the kernel keeps it: twice what was asked) of every UDP socket of a process, from
+    `ss -m`, which prints each socket's line and then its skmem:(...,rb<bytes>,...) line."""
+    out = subprocess.run(["ss", "-u", "-a", "-m", "-n", "-p"], capture_output=True, text=True, check=True).stdout
+    lines = out.splitlines()
+    sizes = []
+    for line, after in zip(lines, lines[1:]):
+        if f"pid={pid}," in line and (m := re.search(r"\brb(\d+)", after)):
+            sizes.append(int(m.group(1)))
+    return sizes
+
+
+@pytest.mark.timeout(60)
+def test_the_default_stream_is_a_udp_socket_with_room_for_several_frames(camera_rig):
+    """No packet ring by default (docs/performance.md: Aravis' ring takes in the interface's traffic before
+    its filter is attached), and the stream socket's receive buffer is asked for four frames, at least
+    4 MiB: the kernel grants the lesser of that and net.core.rmem_max, and keeps twice it."""
+    rig = camera_rig(["Mono8"], width=64, height=48)
+    pid = rig.stack.procs["camera_service"].pid
+    rig.trigger("udp-0")
+    rig.wait_frames("udp-0", 1)
+    assert packet_rings(pid) == [], packet_rings(pid)
+    rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    assert 2 * min(4 << 20, rmem_max) in udp_receive_buffers(pid), (rmem_max, udp_receive_buffers(pid))
     assert not rig.errors(), [e.data for e in rig.errors()]

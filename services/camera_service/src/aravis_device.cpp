@@ -2,6 +2,7 @@
 #include <arpa/inet.h>
 #include <arv.h>
 
+#include <algorithm>
 #include <atomic>
 #include <mutex>
 #include <vector>
@@ -50,6 +51,13 @@ std::string str_or_empty(const char* s) { return s != nullptr ? s : ""; }
 bool is_ipv4(const std::string& s) {
   in_addr a{};
   return inet_pton(AF_INET, s.c_str(), &a) == 1;
+}
+
+// The stream socket's receive buffer: four frames, at least 4 MiB.
+gint socket_buffer_bytes(guint payload) {
+  constexpr guint64 kFloor = 4u << 20;
+  const guint64 want = std::max<guint64>(kFloor, 4ull * payload);
+  return static_cast<gint>(std::min<guint64>(want, G_MAXINT));
 }
 
 class AravisDevice final : public CameraDevice {
@@ -148,9 +156,12 @@ class AravisDevice final : public CameraDevice {
     if (!e.ok()) throw DeviceError("cannot read the payload size: " + e.message());
     stream_.reset(arv_camera_create_stream(camera_.get(), nullptr, nullptr, e.out()));
     if (!e.ok() || !stream_) throw DeviceError("cannot create the stream: " + e.message());
+    // Aravis' automatic socket buffer is one payload: a few KiB for a small frame, less than the kernel's
+    // per-packet overhead of one frame's datagrams, so a receiving thread that is late by one frame loses
+    // packets. Ask for room for several frames (the kernel caps it at net.core.rmem_max; docs/deploy.md).
     if (ARV_IS_GV_STREAM(stream_.get()))
       g_object_set(stream_.get(), "packet-resend", ARV_GV_STREAM_PACKET_RESEND_ALWAYS, "socket-buffer",
-                   ARV_GV_STREAM_SOCKET_BUFFER_AUTO, nullptr);
+                   ARV_GV_STREAM_SOCKET_BUFFER_FIXED, "socket-buffer-size", socket_buffer_bytes(payload), nullptr);
     for (int i = 0; i < options.buffers; ++i) arv_stream_push_buffer(stream_.get(), arv_buffer_new_allocate(payload));
     arv_camera_start_acquisition(camera_.get(), e.out());
     if (!e.ok()) {

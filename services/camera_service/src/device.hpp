@@ -36,8 +36,8 @@ struct FrameView {
 
 // How a stream is received (docs/performance.md, target 5: each buffer is one payload of RSS).
 struct StreamOptions {
-  int buffers = 4;            // frame buffers queued on the stream
-  bool packet_socket = true;  // GigE Vision: Aravis may use an AF_PACKET socket with a mapped ring
+  int buffers = 4;             // frame buffers queued on the stream
+  bool packet_socket = false;  // GigE Vision: true lets Aravis use an AF_PACKET socket with a mapped ring
 };
 
 // underruns: frames the stream dropped because no buffer was free (Aravis' n_underruns).

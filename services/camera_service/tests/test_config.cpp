@@ -35,7 +35,7 @@ TEST(Config, GoodFileParsesEveryKey) {
   EXPECT_EQ(cfg.spool_dir, (std::filesystem::current_path() / "run/spool-test").string());
   EXPECT_EQ(cfg.schema_dir, "/opt/fgc/schemas");
   EXPECT_EQ(cfg.stream_buffers, 2);
-  EXPECT_FALSE(cfg.packet_socket);
+  EXPECT_TRUE(cfg.packet_socket);
   ASSERT_EQ(cfg.cameras.size(), 2u);
   const auto& a = cfg.cameras[0];
   EXPECT_EQ(a.label, "left");
@@ -217,12 +217,12 @@ std::string service_error(const std::string& service_lines, const fgc::Env& env 
 }
 }  // namespace
 
-TEST(Config, StreamBuffersAndPacketSocketDefaultToTodaysReceive) {
+TEST(Config, StreamBuffersAndPacketSocketDefaultToFourBuffersOnAUdpSocket) {
   const auto cfg = fgc::load_config_text(minimal(""), {});
   EXPECT_EQ(cfg.stream_buffers, 4);
-  EXPECT_TRUE(cfg.packet_socket);
+  EXPECT_FALSE(cfg.packet_socket);
   EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["stream_buffers"], 4);
-  EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["packet_socket"], true);
+  EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["packet_socket"], false);
 }
 
 TEST(Config, StreamBuffersRangeIsOneTo64) {
@@ -239,8 +239,8 @@ TEST(Config, StreamBuffersRangeIsOneTo64) {
 
 TEST(Config, PacketSocketIsABoolean) {
   std::string text = minimal("");
-  text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\npacket_socket = false\n");
-  EXPECT_FALSE(fgc::load_config_text(text, {}).packet_socket);
+  text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\npacket_socket = true\n");
+  EXPECT_TRUE(fgc::load_config_text(text, {}).packet_socket);
   for (const char* bad : {"packet_socket = 0", "packet_socket = \"false\""})
     EXPECT_NE(service_error(bad).find("camera_service.packet_socket"), std::string::npos) << bad;
 }

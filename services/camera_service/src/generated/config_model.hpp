@@ -71,7 +71,7 @@ inline constexpr std::int64_t kTriggerMaxAgeMsDefault = 5000;
 inline constexpr Range<std::int64_t> kTriggerMaxAgeMs{100, 3600000};
 inline constexpr std::int64_t kStreamBuffersDefault = 4;
 inline constexpr Range<std::int64_t> kStreamBuffers{1, 64};
-inline constexpr bool kPacketSocketDefault = true;
+inline constexpr bool kPacketSocketDefault = false;
 }  // namespace camera_service
 
 namespace camera {  // fgc_common.camera_config.CameraSettings
