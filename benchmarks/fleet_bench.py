@@ -26,8 +26,8 @@ from _report import Report, scaled, suite_args
 from _stats import summary
 
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.site_registry import SITE_VIEWER, render_bridge
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from tests.fleet.conftest import start_site
 from tests.fleet.toxiproxy import Toxiproxy
 from tests.harness.broker import Broker

@@ -189,10 +189,10 @@ def stack(tmp_path: Path, service_env):
 
 @pytest.fixture
 def fake_broker():
-    """An in-memory broker for shell tests on the FakeBus (fgc_common.fakebus). At teardown every
+    """An in-memory broker for shell tests on the FakeBus (fgc_testing.fakebus). At teardown every
     message a client published must validate, sit on its registry topic and carry the registry's
     QoS and retain flag (tests/harness/contract_check.py); input a test injected is exempt."""
-    from fgc_common.fakebus import FakeBroker
+    from fgc_testing.fakebus import FakeBroker
     from tests.harness.fakes import check_everything_carried
 
     broker = FakeBroker()

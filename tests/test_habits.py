@@ -82,7 +82,7 @@ def test_no_hand_written_polling_loops():
 def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
     allowed = {
         HARNESS / "bus_probe.py",  # the probe
-        TESTS / "fgc_common" / "test_fakebus.py",  # compares the bus's topic matching with paho's
+        TESTS / "fgc_testing" / "test_fakebus.py",  # compares the bus's topic matching with paho's
         TESTS / "fgc_common" / "test_bus_properties.py",  # holds the bus's lean MQTT v5 properties to paho's
         REPO / "services" / "fgc_common" / "bus.py",
     }
@@ -96,7 +96,8 @@ def test_one_mqtt_client_in_the_tests_and_one_module_on_paho_in_the_services():
 
 
 SERVICES = REPO / "services"
-PACKAGE_LOG_NAME = {"fgc_common": "common", "fgc_cli": "cli"}  # the two packages that are no service
+# the packages that are no service
+PACKAGE_LOG_NAME = {"fgc_common": "common", "fgc_testing": "testing", "fgc_cli": "cli"}
 
 
 def test_every_module_logs_as_fgc_service_module():
@@ -137,3 +138,4 @@ def test_the_strict_mypy_list_is_fgc_common_and_every_module_marked_pure():
         f"marked pure, not strict: {sorted(set(want) - set(have))}; "
         f"strict, not marked: {sorted(set(have) - set(want))} (python -m tests.harness.purity --write)"
     )
+

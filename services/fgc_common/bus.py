@@ -3,7 +3,7 @@
 It owns: the stable client id, the retained online status and the offline last will, reconnect with
 backoff, re-subscription on every reconnect. Envelopes, sequence numbers, validation of everything
 received (rejected input becomes an fgc.error event) and of everything published live in
-`bus_base.BusBase`, shared with the in-memory `fakebus.FakeBus`.
+`bus_base.BusBase`, shared with the in-memory test double `fgc_testing.fakebus.FakeBus`.
 Handlers run on paho's network thread, one message at a time; a QoS 1 message is acknowledged only
 after its handler returns, so a crash mid-handler means redelivery, not loss.
 """

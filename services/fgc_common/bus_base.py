@@ -1,6 +1,6 @@
 """Everything a bus does apart from moving bytes: topics, envelopes, validation, subscriptions, dispatch.
 
-`fgc_common.bus.Bus` (paho-mqtt against a real broker) and `fgc_common.fakebus.FakeBus` (in memory, for
+`fgc_common.bus.Bus` (paho-mqtt against a real broker) and `fgc_testing.fakebus.FakeBus` (in memory, for
 shell tests) are this class plus a transport, so whichever carries a message, it is validated, rejected
 (an fgc.error event, then the subscription's on_invalid hook) and delivered by the same code.
 

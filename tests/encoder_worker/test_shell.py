@@ -19,8 +19,8 @@ from encoder_worker.config import EncoderWorkerSettings
 from encoder_worker.files import Claim
 from encoder_worker.service import BadFrameEvent, EncoderWorker, build, bus_options, service_name, spool_file_for
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from tests.harness.broker import REPO
 from tests.harness.fakes import client, service_config
 from tests.harness.wait import wait_until

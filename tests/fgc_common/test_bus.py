@@ -1,6 +1,6 @@
 """The bus client against a real Mosquitto, for what only a broker shows: the retained status and the
 last will, reconnect with re-subscription, a persistent session queueing while the client is away.
-Validation, error events and dispatch are BusBase's, tested once on the FakeBus (test_fakebus.py)."""
+Validation, error events and dispatch are BusBase's, tested once on the FakeBus (tests/fgc_testing/test_fakebus.py)."""
 
 from __future__ import annotations
 

@@ -9,8 +9,8 @@ import threading
 import pytest
 
 from fgc_common import codegen, control
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 
 
 def test_the_schema_holds_the_modules_codes_and_bounds():

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from fgc_common import registry
 from fgc_common.bus_base import BusBase
-from fgc_common.fakebus import FakePublishInfo, Message
 from fgc_common.schemas import MAX_PAYLOAD_BYTES, store
+from fgc_testing.fakebus import FakePublishInfo, Message
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "schemas" / "examples"
 RIG = "rig1"

@@ -1,7 +1,7 @@
 """Which modules are pure, said once: a module-level `__pure__ = True` in the module itself.
 
 The strict-mypy list of pyproject.toml ([[tool.mypy.overrides]] with disallow_untyped_defs) is derived
-from those markers: fgc_common as a whole, and every module marked pure. `make lint` runs the check;
+from those markers: fgc_common and fgc_testing as a whole, and every module marked pure. `make lint` runs the check;
 `python -m tests.harness.purity --write` rewrites the list after a module gains or loses its marker.
 """
 
@@ -17,7 +17,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 SERVICES = REPO / "services"
 PYPROJECT = REPO / "pyproject.toml"
-ALWAYS_STRICT = ("fgc_common", "fgc_common.*")  # the shared runtime: strict whether pure or not
+# the shared runtime and the packages beside it (the test double): strict whether pure or not
+ALWAYS_STRICT_PACKAGES = ("fgc_common", "fgc_testing")
+ALWAYS_STRICT = tuple(name for p in ALWAYS_STRICT_PACKAGES for name in (p, p + ".*"))
 BEGIN, END = "# BEGIN strict modules (python -m tests.harness.purity --write)", "# END strict modules"
 
 
@@ -43,8 +45,8 @@ def pure_modules() -> list[str]:
 
 
 def strict_modules() -> list[str]:
-    """What the strict override must list: fgc_common, then every pure module outside it."""
-    return [*ALWAYS_STRICT, *(m for m in pure_modules() if m.split(".")[0] != "fgc_common")]
+    """What the strict override must list: the always-strict packages, then every pure module outside them."""
+    return [*ALWAYS_STRICT, *(m for m in pure_modules() if m.split(".")[0] not in ALWAYS_STRICT_PACKAGES)]
 
 
 def configured_strict() -> list[str]:

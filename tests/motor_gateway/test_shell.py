@@ -15,8 +15,8 @@ import tty
 import pytest
 
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from motor_gateway.config import MotorGatewaySettings
 from motor_gateway.service import MotorGateway, build
 from tests.harness.broker import REPO

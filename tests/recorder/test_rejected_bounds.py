@@ -10,9 +10,9 @@ import sqlite3
 
 import pytest
 
-from fgc_common.fakebus import FakeBus
 from fgc_common.provision import MAX_PACKET_BYTES
 from fgc_common.schemas import MAX_PAYLOAD_BYTES
+from fgc_testing.fakebus import FakeBus
 from recorder import query
 from recorder.classify import Received
 from recorder.config import RecorderSettings

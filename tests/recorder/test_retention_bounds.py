@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from recorder.classify import Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder, bus_options

@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from recorder import query
 from recorder.config import RecorderSettings
 from recorder.service import Recorder, build, bus_options

@@ -13,7 +13,7 @@ import uuid
 from pathlib import Path
 
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBus
+from fgc_testing.fakebus import FakeBus
 from recorder.classify import Received
 from recorder.config import RecorderSettings
 from recorder.service import Recorder, bus_options

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from scheduler.config import SchedulerSettings
 from scheduler.service import SchedulerService, build
 from tests.harness.fakes import Clock, client, service_config

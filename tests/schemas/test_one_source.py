@@ -64,7 +64,7 @@ def test_the_error_schemas_bounds_are_the_truncation_of_both_languages():
 
 
 def test_a_long_error_is_truncated_to_what_the_schema_takes():
-    from fgc_common.fakebus import FakeBroker, FakeBus
+    from fgc_testing.fakebus import FakeBroker, FakeBus
 
     broker = FakeBroker()
     bus = FakeBus(broker, "rig1", "scheduler")

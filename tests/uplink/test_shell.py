@@ -8,8 +8,8 @@ import json
 import pytest
 
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBus
 from fgc_common.registry import ErrorCode, EventType
+from fgc_testing.fakebus import FakeBus
 from tests.harness.fakes import Clock, client, service_config
 from uplink.config import UplinkSettings
 from uplink.service import Uplink

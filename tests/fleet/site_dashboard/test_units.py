@@ -9,8 +9,8 @@ import json
 import pytest
 
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import EventType
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from site_dashboard import plots
 from site_dashboard.config import OperatorAccount, SiteDashboardSettings
 from site_dashboard.controls import EXPIRY_S, Controls, request_data

@@ -13,9 +13,9 @@ from fgc_common import registry
 from fgc_common.bus import Bus, Rejection, topic_matches
 from fgc_common.bus_base import BusOptions
 from fgc_common.envelope import make_envelope
-from fgc_common.fakebus import FakeBroker, FakeBus
 from fgc_common.registry import ErrorCode, EventType
 from fgc_common.schemas import store
+from fgc_testing.fakebus import FakeBroker, FakeBus
 
 CONTROL_TOPIC = "fgc/rig1/control/set"
 SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"

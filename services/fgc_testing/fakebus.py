@@ -29,12 +29,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from . import __version__
-from .bus_base import BusBase, BusOptions, RawMessage, Subscription, topic_matches
-from .registry import EventType
-from .schemas import SchemaStore
+from fgc_common import __version__
+from fgc_common.bus_base import BusBase, BusOptions, RawMessage, Subscription, topic_matches
+from fgc_common.registry import EventType
+from fgc_common.schemas import SchemaStore
 
-log = logging.getLogger("fgc.common.fakebus")
+log = logging.getLogger("fgc.testing.fakebus")
 
 T = TypeVar("T")
 
