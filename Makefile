@@ -106,7 +106,7 @@ captures: setup
 
 # every file derived from the code: asyncapi.yaml, the C++ header, the error schema's codes, the docs' tables
 generate: setup
-	$(PY) -m fgc_common.codegen
+	$(PY) -m fgc_contracts.codegen
 
 asyncapi: generate
 

@@ -3,6 +3,7 @@ synchronisation), one MQTT client (the probe), and only fgc_common.bus talks to 
 
 from __future__ import annotations
 
+import ast
 import io
 import re
 import tokenize
@@ -139,3 +140,72 @@ def test_the_strict_mypy_list_is_fgc_common_and_every_module_marked_pure():
         f"strict, not marked: {sorted(set(have) - set(want))} (python -m tests.harness.purity --write)"
     )
 
+
+# The layers of services/ (docs/contributing.md, "Where code lives"): the runtime at the bottom, the contract
+# tooling above every service (it renders from their models and tables), the test double beside the
+# runtime for tests and benchmarks only. A package missing from this table is a service.
+RUNTIME, TOOLING, TEST_DOUBLE = "fgc_common", "fgc_contracts", "fgc_testing"
+FIRST_PARTY = {p.name for p in SERVICES.iterdir() if (p / "__init__.py").is_file()}
+
+
+def imported_packages(source: str) -> set[str]:
+    """The top-level package of every absolute import in the source (those inside functions too), and of
+    every importlib.import_module("...") with a literal name: a climb written as a string is still one."""
+    out = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module.split(".")[0])
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", None)) in ("import_module", "__import__")
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
+            out.add(node.args[0].value.split(".")[0])
+    return out
+
+
+def layer_violations(package: str, imports: set[str], first_party: set[str]) -> list[str]:
+    """What a module of `package` may not import, by the layer it is in."""
+    ours = imports & first_party - {package}
+    if package == RUNTIME:  # the bottom: nothing of ours
+        return sorted(ours)
+    if package == TEST_DOUBLE:  # the runtime only
+        return sorted(ours - {RUNTIME})
+    if package == TOOLING:  # above the services, never on the test double
+        return sorted(ours & {TEST_DOUBLE})
+    return sorted(ours & {TOOLING, TEST_DOUBLE})  # a service: the runtime and other services
+
+
+def test_the_runtime_is_at_the_bottom_and_no_service_imports_the_tooling_or_the_test_double():
+    first_party = FIRST_PARTY | {TOOLING, TEST_DOUBLE}
+    bad = []
+    for path in sorted(SERVICES.rglob("*.py")):
+        package = path.relative_to(SERVICES).parts[0]
+        wrong = layer_violations(package, imported_packages(path.read_text()), first_party)
+        if wrong and "generated" not in path.parts:
+            bad.append(f"{path.relative_to(REPO)}: imports {', '.join(wrong)}")
+    assert not bad, "an import that climbs a layer (tests/test_habits.py, layer_violations):\n" + "\n".join(bad)
+
+
+def test_the_layer_rule_refuses_each_climb():
+    first_party = {RUNTIME, TOOLING, TEST_DOUBLE, "scheduler", "uplink"}
+    source = "\n".join(
+        [
+            "import fgc_common.bus",
+            "from fgc_testing.fakebus import FakeBus",
+            "def f():",
+            "    from fgc_contracts import codegen",
+            "    return importlib.import_module('scheduler.transitions')",
+        ]
+    )
+    imports = imported_packages(source)
+    assert imports == {"fgc_common", "fgc_testing", "fgc_contracts", "scheduler"}
+    assert layer_violations(RUNTIME, imports, first_party) == ["fgc_contracts", "fgc_testing", "scheduler"]
+    assert layer_violations(TEST_DOUBLE, imports, first_party) == ["fgc_contracts", "scheduler"]
+    assert layer_violations(TOOLING, imports, first_party) == ["fgc_testing"]
+    assert layer_violations("uplink", imports, first_party) == ["fgc_contracts", "fgc_testing"]
+    assert layer_violations("uplink", {"fgc_common", "scheduler", "paho"}, first_party) == []

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from encoder_worker.config import EncoderWorkerSettings
-from fgc_common.camera_config import CameraServiceSettings
 from fgc_common.config import load_config
+from fgc_contracts.camera_config import CameraServiceSettings
 from motor_gateway.config import MotorGatewaySettings
 from motor_sim.config import MotorSimSettings
 from recorder.config import RecorderSettings

@@ -77,6 +77,8 @@ install_tree() {
     rm -rf "${PREFIX:?}/$part"
     cp -a "$part" "$PREFIX/$part"
   done
+  # the contract tooling and the bus's test double stay in the checkout: nothing a unit starts imports them
+  rm -rf "$PREFIX/services/fgc_contracts" "$PREFIX/services/fgc_testing"
   cp -a pyproject.toml README.md "$PREFIX/"
   install -D -m 0755 build/camera_service/fgc-camera-service "$PREFIX/build/camera_service/fgc-camera-service"
   find "$PREFIX" -name __pycache__ -prune -exec rm -rf {} +

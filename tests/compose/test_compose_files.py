@@ -342,6 +342,13 @@ def test_no_credentials_or_config_in_the_build_context():
     assert "*" in (DOCKERFILE.parent / "Dockerfile.dockerignore").read_text().splitlines()
 
 
+def test_the_images_leave_out_the_contract_tooling_and_the_test_double():
+    """services/ goes into the python image whole but for the two packages no service imports (tests/test_habits.py)."""
+    lines = (DOCKERFILE.parent / "Dockerfile.dockerignore").read_text().splitlines()
+    assert lines.index("!services/") < lines.index("services/fgc_contracts/")
+    assert lines.index("!services/") < lines.index("services/fgc_testing/")
+
+
 def test_every_image_has_a_health_check_and_a_non_root_user():
     stages = re.split(r"^FROM ", DOCKERFILE.read_text(), flags=re.M)[1:]
     final = {s.split()[2]: s for s in stages if len(s.split()) > 2 and s.split()[1] == "AS"}

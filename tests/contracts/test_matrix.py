@@ -8,10 +8,11 @@ import json
 import pytest
 import yaml
 
-from fgc_common import asyncapi, registry
+from fgc_common import registry
 from fgc_common.envelope import make_envelope
 from fgc_common.registry import ErrorCode, EventType
 from fgc_common.schemas import InvalidMessage, store
+from fgc_contracts import asyncapi
 from tests.harness.contract_check import problems
 
 from .matrix import KNOWN_DEVIATIONS, READERS_OF_EVERYTHING, REPO, consume_rows, publications, subscriptions

@@ -8,8 +8,9 @@ import threading
 
 import pytest
 
-from fgc_common import codegen, control
+from fgc_common import control
 from fgc_common.registry import EventType
+from fgc_contracts import codegen
 from fgc_testing.fakebus import FakeBroker, FakeBus
 
 

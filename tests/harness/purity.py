@@ -1,8 +1,9 @@
 """Which modules are pure, said once: a module-level `__pure__ = True` in the module itself.
 
 The strict-mypy list of pyproject.toml ([[tool.mypy.overrides]] with disallow_untyped_defs) is derived
-from those markers: fgc_common and fgc_testing as a whole, and every module marked pure. `make lint` runs the check;
-`python -m tests.harness.purity --write` rewrites the list after a module gains or loses its marker.
+from those markers: fgc_common, fgc_contracts and fgc_testing as a whole, and every module marked pure.
+`make lint` runs the check; `python -m tests.harness.purity --write` rewrites the list after a module gains
+or loses its marker.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 SERVICES = REPO / "services"
 PYPROJECT = REPO / "pyproject.toml"
-# the shared runtime and the packages beside it (the test double): strict whether pure or not
-ALWAYS_STRICT_PACKAGES = ("fgc_common", "fgc_testing")
+# the shared runtime and the packages beside it (the contract tooling, the test double): strict whether pure or not
+ALWAYS_STRICT_PACKAGES = ("fgc_common", "fgc_contracts", "fgc_testing")
 ALWAYS_STRICT = tuple(name for p in ALWAYS_STRICT_PACKAGES for name in (p, p + ".*"))
 BEGIN, END = "# BEGIN strict modules (python -m tests.harness.purity --write)", "# END strict modules"
 

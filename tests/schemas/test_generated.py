@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import re
 
-from fgc_common import codegen, registry
+from fgc_common import registry
+from fgc_contracts import codegen
 
 
 def test_every_generated_file_is_current():

@@ -12,9 +12,10 @@ from typing import get_args
 import numpy as np
 import pytest
 
-from fgc_common import codegen, registry
-from fgc_common.camera_config import PixelFormat
+from fgc_common import registry
 from fgc_common.schemas import InvalidMessage, ecma_pattern, store
+from fgc_contracts import codegen
+from fgc_contracts.camera_config import PixelFormat
 
 REPO = Path(__file__).resolve().parents[2]
 SCHEMAS = REPO / "schemas"

@@ -10,8 +10,9 @@ import pytest
 import yaml
 from jsonschema import Draft7Validator, Draft202012Validator
 
-from fgc_common import asyncapi, registry
+from fgc_common import registry
 from fgc_common.schemas import InvalidMessage, SchemaStore
+from fgc_contracts import asyncapi
 
 SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
 EXAMPLES = sorted((SCHEMAS / "examples").glob("*/*.json"))
@@ -57,7 +58,7 @@ def test_example_passes_or_fails_as_labelled(path: Path):
 
 def test_asyncapi_is_current_with_the_registry():
     assert (SCHEMAS / "asyncapi.yaml").read_text() == asyncapi.render(), (
-        "schemas/asyncapi.yaml is stale: run `python -m fgc_common.asyncapi > schemas/asyncapi.yaml`"
+        "schemas/asyncapi.yaml is stale: run `python -m fgc_contracts.asyncapi > schemas/asyncapi.yaml`"
     )
 
 

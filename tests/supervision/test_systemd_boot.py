@@ -97,6 +97,12 @@ def test_the_optional_units_are_installed_but_not_started(running):
         assert st == ["loaded", "inactive"], (unit, st)
 
 
+def test_the_install_leaves_out_the_contract_tooling_and_the_test_double(running):
+    services = running.path(f"{PREFIX}/services")
+    assert (services / "fgc_common").is_dir() and (services / "scheduler").is_dir()
+    assert not (services / "fgc_contracts").exists() and not (services / "fgc_testing").exists()
+
+
 def test_every_program_runs_as_its_own_os_user(running):
     uids: dict[str, str] = {}
     for name, unit in UNITS.items():

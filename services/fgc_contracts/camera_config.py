@@ -12,8 +12,8 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from . import registry
-from .config import Section
+from fgc_common import registry
+from fgc_common.config import Section
 
 # commands expire (docs/events.md): the default max age of a trigger is its kind's expiry in the registry
 TRIGGER_EXPIRY_MS = (registry.kind(registry.EventType.CAMERA_TRIGGER).expiry_s or 0) * 1000
