@@ -5,13 +5,10 @@ programmatically on a socket bound in start() (a taken port fails the start; por
 from __future__ import annotations
 
 import logging
-import socket
 import threading
 import time
 from collections import OrderedDict
 from typing import Any
-
-import uvicorn
 
 from fgc_common.bus import Bus, BusOptions, Event, RawMessage
 from fgc_common.clock import unix_ms
@@ -26,21 +23,14 @@ from .disk import disk_report
 from .images import ImageCache
 from .metrics import Metrics
 from .readmodel import RigState
-from .serving import allowed_hosts, resolve_tls
+from .serving import HttpServer, allowed_hosts, resolve_tls
 from .store import StoreReader, StoreUnavailable
 
 log = logging.getLogger("fgc.dashboard.service")
 
 SEED_EVENTS = 5000  # past triggers and stored images that fill the mosaic after a restart
 RECENT_FILES = 1000  # (capture id, label) -> stored event, to find a new image before the store has it
-SHUTDOWN_S = 3.0
 T = EventType
-
-
-def _drop_color_message(record: logging.LogRecord) -> bool:
-    """uvicorn attaches an ANSI-coloured copy of each message, which the fgc log format would print as an extra."""
-    record.__dict__.pop("color_message", None)
-    return True
 
 
 def broker_as(broker: BrokerSettings, username: str) -> BrokerSettings:
@@ -93,7 +83,7 @@ class Dashboard:
         self.recent_files: OrderedDict[tuple[str, str], dict[str, Any]] = OrderedDict()
         self.stopping = threading.Event()
         self.port: int | None = None
-        self._server: uvicorn.Server | None = None
+        self.http: HttpServer | None = None
         self._threads: list[threading.Thread] = []
 
     # ---- life -----------------------------------------------------------------------------------
@@ -103,16 +93,8 @@ class Dashboard:
         self.sessions = Sessions(
             load_or_create_password(self.settings.login_password_file), self.settings.session_max_age_s
         )
-        sock = socket.socket(socket.AF_INET6 if ":" in self.settings.host else socket.AF_INET)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind((self.settings.host, self.settings.port))
-        except OSError as exc:
-            sock.close()
-            raise RuntimeError(f"cannot listen on {self.settings.host}:{self.settings.port}: {exc.strerror}") from None
-        sock.listen(128)
-        sock.set_inheritable(True)
-        self.port = sock.getsockname()[1]
+        self.http = HttpServer(self.settings.host, self.settings.port)
+        self.port = self.http.port
         self._seed()
         # raw: the bus would answer every invalid message with an fgc.error, repeating what the
         # message's consumer already reports (the recorder holds back for the same reason)
@@ -120,20 +102,9 @@ class Dashboard:
         self.bus.start(wait_s=None)
         self.control_bus.start(wait_s=None)
         self._spawn("dashboard-disk", self._poll_disk)
-        config = uvicorn.Config(
-            create_app(self),
-            log_config=None,
-            access_log=False,
-            timeout_graceful_shutdown=int(SHUTDOWN_S),
-            lifespan="off",
-            limit_concurrency=self.settings.max_connections,  # beyond: 503, not another thread and socket
-            ssl_certfile=str(self.tls.cert) if self.tls else None,
-            ssl_keyfile=str(self.tls.key) if self.tls else None,
-            server_header=False,
+        self.http.run(
+            create_app(self), name="dashboard-http", max_connections=self.settings.max_connections, tls=self.tls
         )
-        logging.getLogger("uvicorn.error").addFilter(_drop_color_message)
-        self._server = uvicorn.Server(config)
-        self._spawn("dashboard-http", lambda: self._server.run(sockets=[sock]))
         log.info(
             "dashboard on %s://%s:%d/ (reads %s; viewer %s, controls as %s; store %s; images %s)",
             "https" if self.tls else "http",
@@ -148,13 +119,10 @@ class Dashboard:
 
     def stop(self) -> None:
         self.stopping.set()
-        if self._server is not None:
-            self._server.should_exit = True
+        if self.http is not None:
+            self.http.stop()
         for t in self._threads:
-            t.join(SHUTDOWN_S + 2)
-            if t.is_alive() and self._server is not None:
-                self._server.force_exit = True
-                t.join(2)
+            t.join(2)
         self.control_bus.stop()
         self.bus.stop()
 

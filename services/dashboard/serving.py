@@ -1,16 +1,21 @@
-"""How the dashboard listens: TLS whenever it is reachable beyond loopback (the operator's password and
-session cookie never cross the field network in clear), and which Host names it answers to."""
+"""How the dashboards listen: TLS whenever they are reachable beyond loopback (the operator's password and
+session cookie never cross the field network in clear), which Host names they answer to, and the HTTP
+server itself (bound up front, stopped within a bound)."""
 
 from __future__ import annotations
 
 import ipaddress
+import logging
 import os
 import socket
 import ssl
 import subprocess
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import uvicorn
 
 from fgc_common.config import ConfigError, ServiceConfig
 
@@ -127,3 +132,60 @@ def allowed_hosts(configured: list[str], host: str, tls: TlsPair | None) -> list
             if name:
                 hosts.append(name)
     return sorted({h.lower() for h in hosts})
+
+
+SHUTDOWN_S = 3.0  # how long requests in flight get to finish on stop, before the server is forced down
+
+
+def _drop_color_message(record: logging.LogRecord) -> bool:
+    """uvicorn attaches an ANSI-coloured copy of each message, which the fgc log format would print as an extra."""
+    record.__dict__.pop("color_message", None)
+    return True
+
+
+class HttpServer:
+    """uvicorn in a thread of its own, on a socket bound in the constructor: a taken or invalid address fails
+    the service's start with a message, not a thread later. One for the rig's dashboard and the site's."""
+
+    def __init__(self, host: str, port: int) -> None:
+        sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            sock.close()
+            raise RuntimeError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+        sock.listen(128)
+        sock.set_inheritable(True)
+        self._sock = sock
+        self.port: int = sock.getsockname()[1]
+        self._server: uvicorn.Server | None = None
+        self._thread: threading.Thread | None = None
+
+    def run(self, app: Any, *, name: str, max_connections: int, tls: TlsPair | None) -> None:
+        config = uvicorn.Config(
+            app,
+            log_config=None,
+            access_log=False,
+            timeout_graceful_shutdown=int(SHUTDOWN_S),
+            lifespan="off",
+            limit_concurrency=max_connections,  # beyond: 503, not another thread and socket
+            ssl_certfile=str(tls.cert) if tls else None,
+            ssl_keyfile=str(tls.key) if tls else None,
+            server_header=False,
+        )
+        logging.getLogger("uvicorn.error").addFilter(_drop_color_message)
+        server = self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=lambda: server.run(sockets=[self._sock]), name=name, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Requests in flight get SHUTDOWN_S to finish, then the server is forced down."""
+        if self._server is None or self._thread is None:
+            self._sock.close()
+            return
+        self._server.should_exit = True
+        self._thread.join(SHUTDOWN_S + 2)
+        if self._thread.is_alive():
+            self._server.force_exit = True
+            self._thread.join(2)

@@ -5,19 +5,17 @@ for control requests, the PostgreSQL pool, the S3 client, and uvicorn on a socke
 from __future__ import annotations
 
 import logging
-import socket
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-import uvicorn
 from pydantic import SecretStr
 
 from dashboard.auth import LoginLimiter, Sessions, load_or_create_password
 from dashboard.config import is_loopback
 from dashboard.images import ImageCache
-from dashboard.serving import allowed_hosts, site_tls
+from dashboard.serving import HttpServer, allowed_hosts, site_tls
 from fgc_common.bus import Bus, BusOptions, RawMessage
 from fgc_common.clock import unix_ms
 from fgc_common.config import BrokerSettings
@@ -39,7 +37,6 @@ from .objects import Objects
 from .store import SiteStore, StoreUnavailable
 
 log = logging.getLogger("fgc.site_dashboard.service")
-SHUTDOWN_S = 3.0
 STATS_S = 2.0  # the fleet's PostgreSQL figures are refreshed at most this often for the live stream
 TICK_S = 0.5
 
@@ -116,7 +113,7 @@ class SiteDashboard:
         self._rigs: list[str] = []
         self.store_ok = False
         self.port: int | None = None
-        self._server: uvicorn.Server | None = None
+        self.http: HttpServer | None = None
         self._threads: list[threading.Thread] = []
 
     @property
@@ -130,33 +127,16 @@ class SiteDashboard:
         for acc in self.settings.operators:
             self.passwords[acc.name] = load_or_create_password(self.password_dir / f"{acc.name}.password")
         self.sessions = Sessions(secret(self.site, "dashboard-session"), self.settings.session_max_age_s)
-        sock = socket.socket(socket.AF_INET6 if ":" in self.settings.host else socket.AF_INET)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind((self.settings.host, self.settings.port))
-        except OSError as exc:
-            sock.close()
-            raise RuntimeError(f"cannot listen on {self.settings.host}:{self.settings.port}: {exc.strerror}") from None
-        sock.listen(128)
-        sock.set_inheritable(True)
-        self.port = sock.getsockname()[1]
+        self.http = HttpServer(self.settings.host, self.settings.port)
+        self.port = self.http.port
         self.store.start()
         self.bus.subscribe_raw("fgc/#", self._on_raw, qos=1)
         self.bus.start(wait_s=None)
         self.controls.start()
         self._spawn("site-dashboard-tick", self._tick)
-        config = uvicorn.Config(
-            create_app(self),
-            limit_concurrency=self.settings.max_connections,  # beyond: 503
-            ssl_certfile=str(self.tls.cert) if self.tls else None,
-            ssl_keyfile=str(self.tls.key) if self.tls else None,
-            log_config=None,
-            access_log=False,
-            timeout_graceful_shutdown=int(SHUTDOWN_S),
-            lifespan="off",
+        self.http.run(
+            create_app(self), name="site-dashboard-http", max_connections=self.settings.max_connections, tls=self.tls
         )
-        self._server = uvicorn.Server(config)
-        self._spawn("site-dashboard-http", lambda: self._server.run(sockets=[sock]))
         log.info(
             "site dashboard on %s://%s:%d/ (reads %s; %d operator accounts, passwords in %s)",
             "https" if self.tls else "http",
@@ -171,13 +151,10 @@ class SiteDashboard:
         self.stopping.set()
         with self.changed:
             self.changed.notify_all()
-        if self._server is not None:
-            self._server.should_exit = True
+        if self.http is not None:
+            self.http.stop()
         for t in self._threads:
-            t.join(SHUTDOWN_S + 2)
-            if t.is_alive() and self._server is not None:
-                self._server.force_exit = True
-                t.join(2)
+            t.join(2)
         self.controls.stop()
         self.bus.stop()
         self.store.stop()
