@@ -20,7 +20,7 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// one camera's settings: generated from fgc_common.camera_config.CameraSettings (fields and defaults)
+// one camera's settings: generated from fgc_contracts.camera_config.CameraSettings (fields and defaults)
 using CameraConfig = config_model::Camera;
 
 // The tables after the environment overrides, with the defaults of the generated model; the broker's
