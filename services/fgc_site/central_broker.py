@@ -138,9 +138,14 @@ class CentralBroker:
             return
         pid_file = self.dir / "mosquitto.pid"  # a broker another process (`fgc-site up`) started
         try:
-            os.kill(int(pid_file.read_text().strip()), signal.SIGHUP)
+            pid = int(pid_file.read_text().strip())
+            # in another container (compose profile site) the pid is of another namespace, where it may
+            # be any process: signal it only if it is a Mosquitto; else that broker's own
+            # `fgc_site up` rereads the files on its SIGHUP (docs/fleet.md)
+            if Path(f"/proc/{pid}/comm").read_text().strip() == "mosquitto":
+                os.kill(pid, signal.SIGHUP)
         except (OSError, ValueError):
-            pass  # not running: it reads the files when it starts
+            pass  # not running here: it reads the files when it starts, or on its `up`'s SIGHUP
 
     def stop(self) -> None:
         if self.proc is not None:

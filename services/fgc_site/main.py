@@ -60,6 +60,9 @@ def up(
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())
+    # SIGHUP: a rig was added elsewhere (another container's `add-rig`): the broker rereads its users
+    reload = threading.Event()
+    signal.signal(signal.SIGHUP, lambda *_: reload.set())
     site.start(part or PARTS)
     for name in rig:
         b = site.add_rig(name)
@@ -77,6 +80,9 @@ def up(
     )
     try:
         while not done.wait(1.0):
+            if reload.is_set():
+                reload.clear()
+                site.reload()
             dead = [p.name for p in site.processes() if not p.running]
             if dead:
                 typer.echo(f"fgc-site: {', '.join(dead)} exited; stopping the site", err=True)

@@ -73,5 +73,11 @@ class Site:
         procs = [self.pg.proc, self.broker.proc, *self.weed.procs.values(), *self.extra]
         return [p for p in procs if p is not None]
 
+    def reload(self) -> None:
+        """SIGHUP of `fgc_site up`: the broker it runs rereads the users and rules on the shared volume."""
+        if self.broker.proc is not None and self.broker.proc.running:
+            log.info("SIGHUP: the central broker rereads its users and rules")
+            self.broker.reload()
+
     def add_rig(self, rig: str) -> RigBundle:
         return add_rig(self.settings, rig, self.pg, self.weed, self.broker)
