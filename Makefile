@@ -15,7 +15,7 @@ SANITIZERS := address thread
 CAMERA_CXX := $(shell find $(CAMERA_SRC)/src $(CAMERA_SRC)/tests \( -name '*.cpp' -o -name '*.hpp' \) -not -path '*/generated/*' | sort)
 
 .PHONY: help setup lock build build-sanitizers run status install-systemd uninstall-systemd credentials certs client-cert trace control captures lint lint-py lint-sh lint-cpp test test-py test-fast test-cpp contracts bench generate asyncapi clean \
-        docker-engine base-image wheelhouse images compose-secrets compose-sim compose-rig test-compose \
+        docker-engine base-image wheelhouse images compose-secrets compose-sim compose-rig test-compose test-compose-site \
         fuzz faults soak site-setup site fleet-sim test-fleet fleet-faults
 
 help:
@@ -42,6 +42,7 @@ help:
 	@echo "make images [TAG=dev]   build every image offline (base-image + wheelhouse first)"
 	@echo "make compose-secrets    (root) stage the bus credentials for the containers (part of compose-sim/-rig)"
 	@echo "make test-compose  build every image cold and warm, run the sim profile and check it (docs/deploy.md)"
+	@echo "make test-compose-site  build and run the compose profile site, use it as a rig would (docs/fleet.md)"
 
 # What setup installs (deploy/scripts/setup.sh): `rig`, what the rig runs, for the rig's own goals alone
 # (make run, the systemd install, the operator's commands); `dev` (+ the test lock, clang, Chromium, ...)
@@ -212,6 +213,10 @@ compose-rig: images compose-secrets
 
 test-compose: setup docker-engine base-image wheelhouse
 	.venv/bin/python -m tests.compose.stack_check
+
+# the compose profile `site` built, run on config/site.toml's ports and used as a rig would (docs/fleet.md)
+test-compose-site: setup docker-engine base-image wheelhouse
+	.venv/bin/python -m tests.compose.site_check
 
 clean:
 	rm -rf build run .pytest_cache

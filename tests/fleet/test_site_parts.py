@@ -10,12 +10,12 @@ import ssl
 import subprocess
 import sys
 
-import paho.mqtt.client as mqtt
 import pytest
 
 from fgc_site.central_broker import CentralBroker
 from fgc_site.config import SiteSettings
 from tests.harness.broker import REPO, free_port, listening
+from tests.harness.bus_probe import RawClient
 from tests.harness.procs import stop_process
 from tests.harness.wait import wait_until
 
@@ -26,19 +26,12 @@ pytestmark = pytest.mark.integration
 
 def logs_in(port: int, ca: str, user: str, password: str) -> bool:
     """True when the central broker's TLS listener accepts user/password (CONNACK success)."""
-    result: list[bool] = []
-    c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"check-{user}")
-    c.username_pw_set(user, password)
-    c.tls_set(ca_certs=ca, cert_reqs=ssl.CERT_REQUIRED)
-    c.on_connect = lambda _c, _u, _f, rc, _p: result.append(not rc.is_failure)
+    tls = {"ca_certs": ca, "cert_reqs": ssl.CERT_REQUIRED}
+    c = RawClient("localhost", port, user, password, client_id=f"check-{user}", tls=tls).connect()
     try:
-        c.connect("localhost", port, keepalive=10)
-        c.loop_start()
-        wait_until(lambda: result, 10, f"CONNACK for {user}")
+        return c.accepted
     finally:
-        c.loop_stop()
-        c.disconnect()
-    return result[0]
+        c.close()
 
 
 @pytest.mark.timeout(120)
