@@ -23,21 +23,13 @@ from tests.camera_service.conftest import BINARY, camera_entry
 from tests.dashboard.conftest import write_config
 from tests.harness.broker import Broker, free_port
 from tests.harness.bus_probe import Probe
+from tests.harness.chromium import CHROMIUM, chromium
 from tests.harness.fake_cameras import FakeCameras, skip_reason, start_fake_cameras
 from tests.harness.stack import Stack
 from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 FIRST_ADDR = 91  # 127.0.<FGC_TEST_NET>.91..94: apart from the other tests' cameras (the faults keep .61.. all session)
 FORMATS = ("Mono8", "Mono8", "Mono16", "RGB8")
 LABELS = ["cam0", "cam1", "cam2", "cam3"]
@@ -111,12 +103,8 @@ def rig(tmp_path_factory) -> Iterator[Rig]:
 
 @pytest.fixture(scope="module")
 def browser(rig):
-    from playwright.sync_api import sync_playwright  # never `playwright install`: Debian's chromium
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture

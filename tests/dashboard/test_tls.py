@@ -20,6 +20,7 @@ import pytest
 from fgc_common.provision import CERTS_SCRIPT
 from tests.dashboard.conftest import write_config
 from tests.harness.broker import Broker, free_port
+from tests.harness.chromium import CHROMIUM, launch
 from tests.harness.stack import Stack
 from tests.harness.wait import wait_until
 
@@ -145,10 +146,6 @@ def test_the_generated_password_is_never_logged_only_its_path(served):
     assert password not in text and password[:16] not in text
 
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
-
-
 def chromium_home(where: Path, ca: Path | None) -> Path:
     """A HOME whose NSS database (what Chromium on Linux trusts) holds the test CA, or nothing."""
     nssdb = where / ".pki" / "nssdb"
@@ -171,7 +168,7 @@ def test_chromium_trusting_the_test_ca_logs_in_over_https_and_one_that_does_not_
     password = served.password_file.read_text().strip()
     with sync_playwright() as p:
         env = {**os.environ, "HOME": str(chromium_home(tmp_path / "trusting", served.ca))}
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS, env=env)
+        browser = launch(p, env)
         try:
             page = browser.new_page()
             page.goto(url + "/login?next=/controls")  # no certificate error: the CA is trusted
@@ -184,7 +181,7 @@ def test_chromium_trusting_the_test_ca_logs_in_over_https_and_one_that_does_not_
         finally:
             browser.close()
         env = {**os.environ, "HOME": str(chromium_home(tmp_path / "untrusting", None))}
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS, env=env)
+        browser = launch(p, env)
         try:
             with pytest.raises(PlaywrightError, match="ERR_CERT_AUTHORITY_INVALID"):
                 browser.new_page().goto(url + "/login")

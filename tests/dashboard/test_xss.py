@@ -23,13 +23,12 @@ from tests.dashboard.conftest import write_config
 from tests.dashboard.events import Sequence
 from tests.harness.broker import Broker, free_port
 from tests.harness.bus_probe import Probe
+from tests.harness.chromium import CHROMIUM, chromium
 from tests.harness.stack import Stack
 from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
 CAPTURE = "xss-cap"
 
 
@@ -173,12 +172,8 @@ def planted(tmp_path_factory) -> Iterator[Planted]:
 
 @pytest.fixture(scope="module")
 def browser(planted):
-    from playwright.sync_api import sync_playwright  # never `playwright install`: Debian's chromium
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 WATCH = """

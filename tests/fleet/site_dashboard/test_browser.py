@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.dashboard.test_browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, PHONE
+from tests.dashboard.test_browser import DESKTOP, PHONE
+from tests.harness.chromium import CHROMIUM, chromium
 from tests.harness.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
@@ -22,12 +23,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 def browser(fleet_site):
     if not Path(CHROMIUM).exists():
         pytest.skip("Debian's chromium is not installed (apt-get install chromium; make setup does it)")
-    from playwright.sync_api import sync_playwright  # never `playwright install`: Debian's chromium
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")
