@@ -68,6 +68,13 @@ def test_forged_commands_are_dropped_and_the_operator_steers_the_rig(broker, pro
     # a trace (make trace logs in as viewer) keeps running while the operator steers: two users, two sessions
     trace = login(broker, "viewer")
     trace.subscribe("fgc/#")
+    # the gimbal's telemetry for a while after the forged move: had it run, the yaw would leave 0 here
+    probe.wait_for(
+        lambda msgs: sum(m.type == "fgc.motor.telemetry.v1" for m in msgs[since_forged:]) >= 10,
+        15,
+        "ten telemetry samples after the forged commands",
+    )
+    before_operator = len(probe.messages)
 
     res = fgc_cli(cfg, "control", "point", "135")
     assert res.returncode == 0, res.stderr
@@ -85,10 +92,10 @@ def test_forged_commands_are_dropped_and_the_operator_steers_the_rig(broker, pro
     assert trace.disconnects == [] and "fgc/rig1/control/result" in trace.topics()
     trace.close()
     # and until the operator's request the gimbal stood at 0: the forged move to 90 never ran
-    between = [m for m in probe.messages[since_forged:] if m.type == "fgc.motor.telemetry.v1"]
-    first_turn = next(i for i, m in enumerate(between) if abs(yaw(m)) > 0.1)
-    assert all(abs(yaw(m)) < 0.1 for m in between[:first_turn])
-    assert all(0.0 <= yaw(m) <= 135.0 + 1.0 for m in between[first_turn:])  # straight to 135, never to 90 first
+    between = [m for m in probe.messages[since_forged:before_operator] if m.type == "fgc.motor.telemetry.v1"]
+    assert len(between) >= 10 and all(abs(yaw(m)) < 0.1 for m in between), [yaw(m) for m in between]
+    after = [m for m in probe.messages[before_operator:] if m.type == "fgc.motor.telemetry.v1"]
+    assert all(-0.1 < yaw(m) <= 135.0 + 1.0 for m in after)  # straight to 135, never to 90 first
 
     # every Python service logged in as its own user; nothing anonymous, nothing refused
     broker.assert_logged_in("motor_gateway", "scheduler", "recorder", "encoder_worker_0", "operator")
