@@ -34,7 +34,7 @@ class RigSettings(Section):
 class BrokerSettings(Section):
     """Where the broker is and who this client is on it (fgc_common.credentials resolves user and password)."""
 
-    host: str = Field("127.0.0.1", description="MQTT broker host")
+    host: str = Field("127.0.0.1", min_length=1, description="MQTT broker host")
     port: int = Field(1883, ge=1, le=65535, description="MQTT broker port")
     keepalive_s: int = Field(30, ge=5, le=3600, description="MQTT keepalive")
     username: str = Field("", description='broker user; "" = the service\'s own name (each service is its own user)')

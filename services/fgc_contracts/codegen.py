@@ -17,7 +17,7 @@ from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
 
-from pydantic import BaseModel
+from pydantic import BaseModel, SecretStr
 
 # the tooling sits above the services: it renders from their models and tables with plain imports
 from dashboard.config import DashboardSettings
@@ -149,21 +149,32 @@ def render_cpp_header() -> str:
 CPP_CONFIG_HEADER = "services/camera_service/src/generated/config_model.hpp"
 
 
-def _cpp_field(name: str, info: object) -> tuple[str, str, str | None]:
-    """(C++ type, default initialiser or "", range type) of one pydantic field."""
+# the tables the camera-service reads, each with the name of its generated C++ struct
+CONFIG_MODELS: dict[str, tuple[str, type[BaseModel]]] = {
+    "rig": ("Rig", config.RigSettings),
+    "broker": ("Broker", config.BrokerSettings),
+    "logging": ("Logging", config.LoggingSettings),
+    "camera_service": ("CameraService", camera_config.CameraServiceSettings),
+}
+
+
+def _cpp_field(info: object) -> tuple[str, str]:
+    """(C++ type, default initialiser or "") of one pydantic field."""
     from pydantic.fields import FieldInfo
     from pydantic_core import PydanticUndefined
 
     assert isinstance(info, FieldInfo)
     ann = info.annotation
     if ann is bool:
-        cpp, rng = "bool", None
+        cpp = "bool"
     elif ann is int:
-        cpp, rng = "std::int64_t", "std::int64_t"
+        cpp = "std::int64_t"
     elif ann is float:
-        cpp, rng = "double", "double"
+        cpp = "double"
+    elif ann == list[camera_config.CameraSettings]:
+        cpp = "std::vector<Camera>"
     else:  # str, SecretStr, a Literal of strings
-        cpp, rng = "std::string", None
+        cpp = "std::string"
     default = info.default
     if default is PydanticUndefined or default is None:
         init = ""
@@ -175,124 +186,73 @@ def _cpp_field(name: str, info: object) -> tuple[str, str, str | None]:
         init = repr(float(default))
     else:
         init = str(int(default))
-    return cpp, init, rng
+    return cpp, init
 
 
-def _bounds(info: object) -> tuple[float, float] | None:
-    lo = next((m.ge for m in getattr(info, "metadata", []) if hasattr(m, "ge")), None)
-    hi = next((m.le for m in getattr(info, "metadata", []) if hasattr(m, "le")), None)
-    return None if lo is None or hi is None else (lo, hi)
+def _cpp_struct(name: str, model: type[BaseModel]) -> list[str]:
+    """The struct of one model (defaults as initialisers) with its nlohmann from_json / to_json."""
+    members = []
+    for key, info in model.model_fields.items():
+        cpp, init = _cpp_field(info)
+        members.append(f"  {cpp} {key}{{{init}}};" + (f"  // {info.description}" if info.description else ""))
+    reads = [f"  read_key(j, {_cpp_str(k)}, t.{k});" for k in model.model_fields]
+    # a SecretStr (the broker password) is never written out, as pydantic never dumps one in clear
+    shown = [k for k, i in model.model_fields.items() if i.annotation is not SecretStr]
+    writes = [f"      {{{_cpp_str(k)}, t.{k}}}," for k in shown]
+    return [
+        f"// {model.__module__}.{model.__name__}",
+        f"struct {name} {{",
+        *members,
+        "};",
+        f"inline void from_json(const nlohmann::json& j, {name}& t) {{",
+        *reads,
+        "}",
+        f"inline void to_json(nlohmann::json& j, const {name}& t) {{",
+        "  j = nlohmann::json{",
+        *writes,
+        "  };",
+        "}",
+        "",
+    ]
 
 
 def render_cpp_config_header() -> str:
     """The camera-service's view of its config tables, from the pydantic models that generate their schemas:
-    the per-camera struct (fields, defaults), every key of each table, the FGC_* overrides and the bounds."""
-    tables: dict[str, type[BaseModel]] = {
-        "rig": config.RigSettings,
-        "broker": config.BrokerSettings,
-        "logging": config.LoggingSettings,
-        "camera_service": camera_config.CameraServiceSettings,
-    }
-    cam = camera_config.CameraSettings
-    members = []
-    for name, info in cam.model_fields.items():
-        cpp, init, _ = _cpp_field(name, info)
-        members.append(f"  {cpp} {name}{{{init}}};  // {info.description}")
-    visits, json_members = [], []
-    for name, info in cam.model_fields.items():
-        cpp, _, rng = _cpp_field(name, info)
-        required = "true" if info.is_required() else "false"
-        if cpp == "std::string":
-            max_len = next((m.max_length for m in info.metadata if hasattr(m, "max_length")), 4096)
-            visits.append(f"  visit({_cpp_str(name)}, c.{name}, {required}, std::size_t{{{max_len}}});")
-        else:
-            visits.append(f"  visit({_cpp_str(name)}, c.{name}, {required}, camera::{_camel(name)});")
-        json_members.append(f"          {{{_cpp_str(name)}, c.{name}}},")
+    a struct per table (members, defaults) with its JSON reader and writer, the FGC_* overrides, and the
+    schemas themselves (the text of schemas/config/<table>.json), so the service validates without files."""
+    overrides = [
+        f"    {{{_cpp_str(f'FGC_{t.upper()}__{k.upper()}')}, {_cpp_str(t)}, {_cpp_str(k)}, "
+        f"KeyType::{_KINDS[_cpp_field(i)[0]]}}},"
+        for t, (_, m) in CONFIG_MODELS.items()
+        for k, i in m.model_fields.items()
+        if k != "cameras"
+    ]
+    schemas = [f'    {{{_cpp_str(t)}, R"fgcschema({render_config_schema(t)()})fgcschema"}},' for t in CONFIG_MODELS]
     lines = [
         "// Generated by `make generate` from services/fgc_contracts/camera_config.py and fgc_common/config.py: do",
-        "// not edit by hand. A new camera setting is a field of CameraSettings there (this struct, its key, its",
+        "// not edit by hand. A new camera setting is a field of CameraSettings there (its member, its key, its",
         "// bounds and its schema follow) and one step in settings.cpp.",
         "#pragma once",
         "",
-        "#include <cstddef>",
         "#include <cstdint>",
-        "#include <set>",
         "#include <string>",
+        "#include <vector>",
         "",
         "#include <nlohmann/json.hpp>",
         "",
         "namespace fgc::config_model {",
         "",
+        "// a key of a table the schema has accepted, into its member; a key left out keeps the member's default",
         "template <typename T>",
-        "struct Range {",
-        "  T lo;",
-        "  T hi;",
-        "};",
-        "",
-        "// one [[camera_service.cameras]] entry (CameraSettings); required keys have no default",
-        "struct Camera {",
-        *members,
-        "};",
-        "",
-    ]
-    specs: list[tuple[str, type[BaseModel]]] = [*tables.items(), ("camera", cam)]
-    for table, model in specs:
-        consts = []
-        for name, info in model.model_fields.items():
-            cpp, init, rng = _cpp_field(name, info)
-            const = _camel(name)
-            if init and table != "camera" and cpp != "std::string":
-                consts.append(f"inline constexpr {cpp} {const}Default = {init};")
-            elif init and table != "camera":
-                consts.append(f"inline constexpr const char* {const}Default = {init};")
-            b = _bounds(info)
-            if b is not None and rng is not None:
-                lo, hi = (int(v) if rng == "std::int64_t" else float(v) for v in b)
-                consts.append(f"inline constexpr Range<{rng}> {const}{{{lo!r}, {hi!r}}};")
-        keys = ", ".join(_cpp_str(k) for k in model.model_fields)
-        lines += [
-            f"namespace {table} {{  // {model.__module__}.{model.__name__}",
-            f"inline const std::set<std::string> kKeys = {{{keys}}};",
-            *consts,
-            f"}}  // namespace {table}",
-            "",
-        ]
-    svc = camera_config.CameraServiceSettings.model_fields["cameras"]
-    lo = next(m.min_length for m in svc.metadata if hasattr(m, "min_length"))
-    hi = next(m.max_length for m in svc.metadata if hasattr(m, "max_length"))
-    envs = [
-        f"FGC_{t.upper()}__{k.upper()}" for t, m in tables.items() for k, i in m.model_fields.items() if k != "cameras"
-    ]
-    kinds = {"bool": "kBoolean", "std::int64_t": "kInteger", "double": "kNumber", "std::string": "kString"}
-    overrides = [
-        f"    {{{_cpp_str(f'FGC_{t.upper()}__{k.upper()}')}, {_cpp_str(t)}, {_cpp_str(k)}, "
-        f"KeyType::{kinds[_cpp_field(k, i)[0]]}}},"
-        for t, m in tables.items()
-        for k, i in m.model_fields.items()
-        if k != "cameras"
-    ]
-    lines += [
-        f"inline constexpr Range<std::size_t> kCameras{{{lo}, {hi}}};  // entries of camera_service.cameras",
-        "",
-        "// visit(key, member, required, bounds) for every camera key in the model's order: a string's bounds are",
-        "// its maximum length, a number's its Range",
-        "template <typename Visit>",
-        "void visit_camera(Camera& c, Visit&& visit) {",
-        *visits,
+        "void read_key(const nlohmann::json& j, const char* key, T& member) {",
+        "  const auto it = j.find(key);",
+        "  if (it != j.end()) it->get_to(member);",
         "}",
         "",
-        "inline nlohmann::json camera_to_json(const Camera& c) {",
-        "  return {",
-        *json_members,
-        "  };",
-        "}",
-        "",
-        "// the environment overrides: FGC_<TABLE>__<KEY> of every scalar key (fgc_common.config's rule)",
-        "inline const std::set<std::string> kEnvKeys = {",
-        *[f"    {_cpp_str(e)}," for e in envs],
-        "};",
-        "",
+        *_cpp_struct("Camera", camera_config.CameraSettings),
+        *[line for _, (name, model) in CONFIG_MODELS.items() for line in _cpp_struct(name, model)],
         "enum class KeyType { kString, kInteger, kNumber, kBoolean };",
+        "// the environment overrides: FGC_<TABLE>__<KEY> of every scalar key (fgc_common.config's rule)",
         "struct EnvOverride {",
         "  const char* name;",
         "  const char* table;",
@@ -303,10 +263,22 @@ def render_cpp_config_header() -> str:
         *overrides,
         "};",
         "",
+        "// each table's JSON Schema, the text of schemas/config/<table>.json",
+        "struct TableSchema {",
+        "  const char* table;",
+        "  const char* text;",
+        "};",
+        "inline constexpr TableSchema kSchemas[] = {",
+        *schemas,
+        "};",
+        "",
         "}  // namespace fgc::config_model",
         "",
     ]
     return "\n".join(lines)
+
+
+_KINDS = {"bool": "kBoolean", "std::int64_t": "kInteger", "double": "kNumber", "std::string": "kString"}
 
 
 def dump_json(value: object, indent: int = 0, width: int = 160, lead: int = 0) -> str:
@@ -578,13 +550,7 @@ def render_config_schema(table: str) -> Callable[[], str]:
     """The JSON Schema of one config table, from its pydantic model (extra keys forbidden)."""
 
     def render() -> str:
-        models: dict[str, type[BaseModel]] = {
-            "rig": config.RigSettings,
-            "broker": config.BrokerSettings,
-            "logging": config.LoggingSettings,
-            "camera_service": camera_config.CameraServiceSettings,
-        }
-        model = models[table]
+        model = CONFIG_MODELS[table][1]
         schema = {
             "$schema": "https://json-schema.org/draft/2020-12/schema",
             "$id": f"urn:fgc:config:{table}",

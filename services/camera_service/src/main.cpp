@@ -7,7 +7,6 @@
 #include <string>
 
 #include "config.hpp"
-#include "config_schema.hpp"
 #include "device.hpp"
 #include "liveness.hpp"
 #include "log.hpp"
@@ -73,19 +72,19 @@ int main(int argc, char** argv) {
 
   fgc::Config cfg;
   try {
-    cfg = fgc::load_validated_config(config_path, fgc::environment_overrides());
+    cfg = fgc::load_config(config_path, fgc::environment_overrides());
   } catch (const fgc::ConfigError& e) {
     std::fprintf(check_only ? stdout : stderr, "fgc-camera-service: %s (file %s)\n", e.what(), config_path.c_str());
     return kExitConfig;
   }
   if (check_only) {
     std::printf("%s: valid ([rig], [broker], [logging], [camera_service]: %zu camera(s))\n", config_path.c_str(),
-                cfg.cameras.size());
+                cfg.camera_service.cameras.size());
     return kExitStopped;
   }
   fgc::log::Level level = fgc::log::Level::info;
-  fgc::log::parse_level(cfg.log_level, level);
-  fgc::log::configure(level, cfg.log_format == "json");
+  fgc::log::parse_level(cfg.logging.level, level);
+  fgc::log::configure(level, cfg.logging.format == "json");
   fgc::Liveness liveness = fgc::Liveness::from_environment();
 
   // Block the stop signals in every thread; the main thread waits for them synchronously.

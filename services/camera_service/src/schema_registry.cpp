@@ -14,6 +14,22 @@
 namespace fgc {
 namespace {
 
+// valijson 1.0 knows draft 7 at most: drop the 2020-12 $schema URI, and the urn: $id so that local
+// "#/$defs/..." references resolve inside this document instead of fetching the URN.
+std::unique_ptr<valijson::Schema> compile(nlohmann::json doc, const std::string& name) {
+  doc.erase("$schema");
+  doc.erase("$id");
+  auto schema = std::make_unique<valijson::Schema>();
+  try {
+    valijson::SchemaParser parser(valijson::SchemaParser::kDraft7);
+    valijson::adapters::NlohmannJsonAdapter adapter(doc);
+    parser.populateSchema(adapter, *schema);
+  } catch (const std::exception& e) {
+    throw SchemaError("schema " + name + " cannot be parsed: " + e.what());
+  }
+  return schema;
+}
+
 std::unique_ptr<valijson::Schema> load(const std::filesystem::path& path) {
   std::ifstream in(path);
   if (!in) throw SchemaError("cannot read schema " + path.string());
@@ -23,19 +39,7 @@ std::unique_ptr<valijson::Schema> load(const std::filesystem::path& path) {
   } catch (const std::exception& e) {
     throw SchemaError("schema " + path.string() + " is not JSON: " + e.what());
   }
-  // valijson 1.0 knows draft 7 at most: drop the 2020-12 $schema URI, and the urn: $id so that
-  // local "#/$defs/..." references resolve inside this document instead of fetching the URN.
-  doc.erase("$schema");
-  doc.erase("$id");
-  auto schema = std::make_unique<valijson::Schema>();
-  try {
-    valijson::SchemaParser parser(valijson::SchemaParser::kDraft7);
-    valijson::adapters::NlohmannJsonAdapter adapter(doc);
-    parser.populateSchema(adapter, *schema);
-  } catch (const std::exception& e) {
-    throw SchemaError("schema " + path.string() + " cannot be parsed: " + e.what());
-  }
-  return schema;
+  return compile(std::move(doc), path.string());
 }
 
 std::string run(const valijson::Schema& schema, const nlohmann::json& value) {
@@ -66,7 +70,9 @@ std::string run(const valijson::Schema& schema, const nlohmann::json& value) {
 struct LoadedSchema::Impl {
   std::unique_ptr<valijson::Schema> schema;
 };
-LoadedSchema::LoadedSchema(const std::string& path) : impl_(std::make_unique<Impl>()) { impl_->schema = load(path); }
+LoadedSchema::LoadedSchema(const nlohmann::json& document, const std::string& name) : impl_(std::make_unique<Impl>()) {
+  impl_->schema = compile(document, name);
+}
 LoadedSchema::~LoadedSchema() = default;
 
 std::vector<SchemaProblem> LoadedSchema::problems(const nlohmann::json& value) const {

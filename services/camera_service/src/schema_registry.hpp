@@ -27,10 +27,10 @@ struct SchemaProblem {
   std::string description;
 };
 
-// One schema file (same loading rules as the registry's), validating any JSON value.
+// One schema document (same rules as the registry's files), validating any JSON value.
 class LoadedSchema {
  public:
-  explicit LoadedSchema(const std::string& path);  // throws SchemaError
+  LoadedSchema(const nlohmann::json& document, const std::string& name);  // throws SchemaError
   ~LoadedSchema();
   LoadedSchema(const LoadedSchema&) = delete;
   LoadedSchema& operator=(const LoadedSchema&) = delete;

@@ -23,18 +23,18 @@ std::string hostname() {
 
 Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
     : cfg_(std::move(cfg)),
-      trigger_topic_(topic_of(event::kCameraTrigger, cfg_.rig_name)),
-      schemas_(cfg_.schema_dir),
-      envelopes_(source_of(cfg_.rig_name)),
+      trigger_topic_(topic_of(event::kCameraTrigger, cfg_.rig.name)),
+      schemas_(cfg_.camera_service.schema_dir),
+      envelopes_(source_of(cfg_.rig.name)),
       factory_(std::move(factory)) {
   for (const auto* k :
        {&event::kServiceStatus, &event::kCameraStatus, &event::kCameraFrame, &event::kError, &event::kCameraTrigger})
     if (!schemas_.has_type(k->type))
-      throw SchemaError(std::string("no schema for ") + k->type + " in " + cfg_.schema_dir + "/events");
-  const int leftovers = prepare_spool_dir(cfg_.spool_dir);
+      throw SchemaError(std::string("no schema for ") + k->type + " in " + cfg_.camera_service.schema_dir + "/events");
+  const int leftovers = prepare_spool_dir(cfg_.camera_service.spool_dir);
   if (leftovers > 0)
     log::info(kLog, "removed " + std::to_string(leftovers) + " temporary spool file(s) a previous run left behind");
-  quota_ = std::make_unique<SpoolQuota>(cfg_.spool_dir, cfg_.spool_max_bytes);
+  quota_ = std::make_unique<SpoolQuota>(cfg_.camera_service.spool_dir, cfg_.camera_service.spool_max_bytes);
   const std::string canonical = config_to_json(cfg_).dump();
   gchar* sum = g_compute_checksum_for_string(G_CHECKSUM_SHA256, canonical.c_str(), -1);
   config_digest_ = std::string("sha256:") + sum;
@@ -42,27 +42,28 @@ Service::Service(Config cfg, std::unique_ptr<DeviceFactory> factory)
   started_at_ = format_time_ms(now_unix_ms());
 
   std::vector<CaptureTarget*> targets;
-  for (const auto& c : cfg_.cameras) {
-    workers_.push_back(std::make_unique<CameraWorker>(c, *factory_, cfg_.spool_dir, *this, Backoff{}, quota_.get(),
-                                                      StreamOptions{cfg_.stream_buffers, cfg_.packet_socket}));
+  for (const auto& c : cfg_.camera_service.cameras) {
+    workers_.push_back(std::make_unique<CameraWorker>(
+        c, *factory_, cfg_.camera_service.spool_dir, *this, Backoff{}, quota_.get(),
+        StreamOptions{static_cast<int>(cfg_.camera_service.stream_buffers), cfg_.camera_service.packet_socket}));
     targets.push_back(workers_.back().get());
   }
   // Capture ids taken survive a restart (a replayed trigger must not overwrite an image): a small file,
   // hidden so that spool readers skip it.
-  orchestrator_ =
-      std::make_unique<TriggerOrchestrator>(targets, *this, kRememberedCaptureIds, cfg_.spool_dir + "/.capture-ids");
+  orchestrator_ = std::make_unique<TriggerOrchestrator>(targets, *this, kRememberedCaptureIds,
+                                                        cfg_.camera_service.spool_dir + "/.capture-ids");
 
   BusOptions bo;
-  bo.host = cfg_.broker_host;
-  bo.port = cfg_.broker_port;
-  bo.keepalive_s = cfg_.keepalive_s;
-  bo.username = cfg_.broker_username;
-  bo.password = cfg_.broker_password;
-  bo.tls_ca = cfg_.broker_tls_ca;
-  bo.tls_cert = cfg_.broker_tls_cert;
-  bo.tls_key = cfg_.broker_tls_key;
-  bo.client_id = "fgc-" + cfg_.rig_name + "-" + kServiceName;
-  bo.will_topic = topic_of(event::kServiceStatus, cfg_.rig_name, {"", kServiceName});
+  bo.host = cfg_.broker.host;
+  bo.port = static_cast<int>(cfg_.broker.port);
+  bo.keepalive_s = static_cast<int>(cfg_.broker.keepalive_s);
+  bo.username = cfg_.broker.username;
+  bo.password = cfg_.broker.password;
+  bo.tls_ca = cfg_.broker.tls_ca;
+  bo.tls_cert = cfg_.broker.tls_cert;
+  bo.tls_key = cfg_.broker.tls_key;
+  bo.client_id = "fgc-" + cfg_.rig.name + "-" + kServiceName;
+  bo.will_topic = topic_of(event::kServiceStatus, cfg_.rig.name, {"", kServiceName});
   bo.will_kind = &event::kServiceStatus;
   bo.will_payload = envelopes_.make_last_will(event::kServiceStatus, service_status("offline", "last will")).dump();
   bus_ = std::make_unique<MqttBus>(bo);
@@ -96,11 +97,11 @@ void Service::start() {
   if (started_) return;
   started_ = true;
   log::info(kLog,
-            "starting: rig " + cfg_.rig_name + ", " + std::to_string(workers_.size()) + " camera(s), spool " +
-                cfg_.spool_dir + ", broker " + cfg_.broker_host + ":" + std::to_string(cfg_.broker_port),
-            {{"user", cfg_.broker_username},
+            "starting: rig " + cfg_.rig.name + ", " + std::to_string(workers_.size()) + " camera(s), spool " +
+                cfg_.camera_service.spool_dir + ", broker " + cfg_.broker.host + ":" + std::to_string(cfg_.broker.port),
+            {{"user", cfg_.broker.username},
              {"password_from", cfg_.broker_password_source.empty() ? "none" : cfg_.broker_password_source},
-             {"tls", cfg_.broker_tls_ca.empty() ? "off" : "ca " + cfg_.broker_tls_ca}});
+             {"tls", cfg_.broker.tls_ca.empty() ? "off" : "ca " + cfg_.broker.tls_ca}});
   bus_->start();
   for (auto& w : workers_) w->start();
   housekeeping_ = std::thread([this] { housekeeping(); });
@@ -175,7 +176,7 @@ void Service::on_connect() {
 void Service::on_message(const std::string& topic, const void* payload, std::size_t size, bool retained) {
   if (topic != trigger_topic_) return;
   const InboundResult r =
-      parse_trigger_message(payload, size, schemas_, {now_unix_ms(), cfg_.trigger_max_age_ms, retained});
+      parse_trigger_message(payload, size, schemas_, {now_unix_ms(), cfg_.camera_service.trigger_max_age_ms, retained});
   if (r.rejection) {
     const std::size_t shown = std::min(size, kMaxLoggedInput * 4);
     const std::string input(static_cast<const char*>(payload), payload != nullptr ? shown : 0);
@@ -188,7 +189,7 @@ void Service::on_message(const std::string& topic, const void* payload, std::siz
 
 void Service::publish(const registry::EventKind& kind, const TopicParams& params, nlohmann::ordered_json data,
                       int wait_ms) {
-  const std::string topic = topic_of(kind, cfg_.rig_name, params);
+  const std::string topic = topic_of(kind, cfg_.rig.name, params);
   // Offline, the message could not leave: do not spend a sequence number on it (the recorder would
   // report a gap). Statuses are re-sent on connect; a frame stays in the spool, where the
   // encoder-worker's rescan finds it.

@@ -26,18 +26,18 @@ std::string error_of(const std::string& file, const fgc::Env& env = {}) {
 
 TEST(Config, GoodFileParsesEveryKey) {
   const auto cfg = load_config(asset("good.toml"), {});
-  EXPECT_EQ(cfg.rig_name, "testrig");
-  EXPECT_EQ(cfg.broker_host, "10.0.0.5");
-  EXPECT_EQ(cfg.broker_port, 1884);
-  EXPECT_EQ(cfg.keepalive_s, 15);
-  EXPECT_EQ(cfg.log_level, "DEBUG");
-  EXPECT_EQ(cfg.log_format, "json");
-  EXPECT_EQ(cfg.spool_dir, (std::filesystem::current_path() / "run/spool-test").string());
-  EXPECT_EQ(cfg.schema_dir, "/opt/fgc/schemas");
-  EXPECT_EQ(cfg.stream_buffers, 2);
-  EXPECT_TRUE(cfg.packet_socket);
-  ASSERT_EQ(cfg.cameras.size(), 2u);
-  const auto& a = cfg.cameras[0];
+  EXPECT_EQ(cfg.rig.name, "testrig");
+  EXPECT_EQ(cfg.broker.host, "10.0.0.5");
+  EXPECT_EQ(cfg.broker.port, 1884);
+  EXPECT_EQ(cfg.broker.keepalive_s, 15);
+  EXPECT_EQ(cfg.logging.level, "DEBUG");
+  EXPECT_EQ(cfg.logging.format, "json");
+  EXPECT_EQ(cfg.camera_service.spool_dir, (std::filesystem::current_path() / "run/spool-test").string());
+  EXPECT_EQ(cfg.camera_service.schema_dir, "/opt/fgc/schemas");
+  EXPECT_EQ(cfg.camera_service.stream_buffers, 2);
+  EXPECT_TRUE(cfg.camera_service.packet_socket);
+  ASSERT_EQ(cfg.camera_service.cameras.size(), 2u);
+  const auto& a = cfg.camera_service.cameras[0];
   EXPECT_EQ(a.label, "left");
   EXPECT_EQ(a.device_id, "FGC-SIM-0");
   EXPECT_EQ(a.pixel_format, "Mono16");
@@ -50,7 +50,7 @@ TEST(Config, GoodFileParsesEveryKey) {
   EXPECT_EQ(a.packet_size, 8192);
   EXPECT_EQ(a.inter_packet_delay, 2000);
   EXPECT_EQ(a.frame_timeout_ms, 1500);
-  const auto& b = cfg.cameras[1];  // defaults
+  const auto& b = cfg.camera_service.cameras[1];  // defaults
   EXPECT_EQ(b.offset_x, 0);
   EXPECT_DOUBLE_EQ(b.exposure_us, 10000.0);
   EXPECT_EQ(b.packet_size, 1400);
@@ -59,16 +59,16 @@ TEST(Config, GoodFileParsesEveryKey) {
 
 TEST(Config, RepositorySimConfigLoads) {
   const auto cfg = load_config(std::string(FGC_SCHEMA_DIR) + "/../config/sim.toml", {});
-  EXPECT_EQ(cfg.rig_name, "rig1");
-  EXPECT_EQ(cfg.cameras.size(), 4u);
+  EXPECT_EQ(cfg.rig.name, "rig1");
+  EXPECT_EQ(cfg.camera_service.cameras.size(), 4u);
 }
 
 TEST(Config, RepositoryRealRigExampleLoads) {
   const std::string path = std::string(FGC_SCHEMA_DIR) + "/../config/rig.example.toml";
   if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not in this checkout";
   const auto cfg = load_config(path, {});
-  ASSERT_FALSE(cfg.cameras.empty());
-  EXPECT_EQ(cfg.cameras[0].width, 2448);
+  ASSERT_FALSE(cfg.camera_service.cameras.empty());
+  EXPECT_EQ(cfg.camera_service.cameras[0].width, 2448);
 }
 
 TEST(Config, EnvironmentOverrides) {
@@ -78,11 +78,11 @@ TEST(Config, EnvironmentOverrides) {
                         {"FGC_CAMERA_SERVICE__SPOOL_DIR", "/spool"},
                         {"FGC_CAMERA_SERVICE__SCHEMA_DIR", "rel/schemas"}};
   const auto cfg = load_config(asset("good.toml"), env);
-  EXPECT_EQ(cfg.rig_name, "rigX");
-  EXPECT_EQ(cfg.broker_host, "broker");
-  EXPECT_EQ(cfg.broker_port, 2883);
-  EXPECT_EQ(cfg.spool_dir, "/spool");
-  EXPECT_EQ(cfg.schema_dir, (std::filesystem::current_path() / "rel/schemas").string());
+  EXPECT_EQ(cfg.rig.name, "rigX");
+  EXPECT_EQ(cfg.broker.host, "broker");
+  EXPECT_EQ(cfg.broker.port, 2883);
+  EXPECT_EQ(cfg.camera_service.spool_dir, "/spool");
+  EXPECT_EQ(cfg.camera_service.schema_dir, (std::filesystem::current_path() / "rel/schemas").string());
 }
 
 TEST(Config, BadEnvironmentValueNamesVariableAndValue) {
@@ -111,19 +111,19 @@ TEST_P(BadConfig, IsRejectedWithKeyAndValue) {
 
 INSTANTIATE_TEST_SUITE_P(
     Assets, BadConfig,
-    ::testing::Values(BadCase{"bad_unknown_camera_key.toml", "camera_service.cameras[0].exposure", "unknown key"},
-                      BadCase{"bad_unknown_service_key.toml", "camera_service.spool_directory", "unknown key"},
+    ::testing::Values(BadCase{"bad_unknown_camera_key.toml", "[camera_service] cameras[0].exposure", "unknown key"},
+                      BadCase{"bad_unknown_service_key.toml", "[camera_service] spool_directory", "unknown key"},
                       BadCase{"bad_pixel_format.toml", "pixel_format", "Mono12"},
                       BadCase{"bad_label_cmd.toml", "label", "reserved"},
                       BadCase{"bad_label_chars.toml", "label", "cam/0"},
                       BadCase{"bad_duplicate_label.toml", "cameras[1].label", "duplicate"},
                       BadCase{"bad_width_type.toml", "width", "\"640\""},
                       BadCase{"bad_packet_size.toml", "packet_size", "65000"},
-                      BadCase{"bad_stream_buffers.toml", "camera_service.stream_buffers = 0", "[1, 64]"},
-                      BadCase{"bad_packet_socket.toml", "camera_service.packet_socket = \"no\"", "true or false"},
-                      BadCase{"bad_five_cameras.toml", "camera_service.cameras", "1 to 4"},
+                      BadCase{"bad_stream_buffers.toml", "[camera_service] stream_buffers = 0", "[1, 64]"},
+                      BadCase{"bad_packet_socket.toml", "[camera_service] packet_socket = \"no\"", "true or false"},
+                      BadCase{"bad_five_cameras.toml", "[camera_service] cameras = [5 entries]", "1 to 4"},
                       BadCase{"bad_syntax.toml", "syntax", "TOML"},
-                      BadCase{"bad_no_cameras.toml", "camera_service.cameras", "required"},
+                      BadCase{"bad_no_cameras.toml", "[camera_service] cameras", "required"},
                       BadCase{"does_not_exist.toml", "cannot read", "does_not_exist"}),
     [](const ::testing::TestParamInfo<BadCase>& info) {
       std::string n = info.param.file;
@@ -152,16 +152,16 @@ void write_file(const std::filesystem::path& p, const std::string& text) { std::
 TEST(Config, BrokerUserDefaultsToTheServiceNameWithoutPassword) {
   TempDir d;
   const auto cfg = fgc::load_config_text(minimal("credentials_dir = \"" + (d.path / "none").string() + "\""), {});
-  EXPECT_EQ(cfg.broker_username, "camera_service");
-  EXPECT_EQ(cfg.broker_password, "");
-  EXPECT_EQ(cfg.broker_tls_ca, "");
+  EXPECT_EQ(cfg.broker.username, "camera_service");
+  EXPECT_EQ(cfg.broker.password, "");
+  EXPECT_EQ(cfg.broker.tls_ca, "");
 }
 
 TEST(Config, PasswordFromCredentialsDirByUserName) {
   TempDir d;
   write_file(d.path / "camera_service.password", "from-dir\n");
   const auto cfg = fgc::load_config_text(minimal("credentials_dir = \"" + d.path.string() + "\""), {});
-  EXPECT_EQ(cfg.broker_password, "from-dir");
+  EXPECT_EQ(cfg.broker.password, "from-dir");
   EXPECT_EQ(cfg.broker_password_source, (d.path / "camera_service.password").string());
 }
 
@@ -171,10 +171,10 @@ TEST(Config, PasswordFileWinsOverCredentialsDirAndPasswordWinsOverBoth) {
   write_file(d.path / "other", "from-file\r\n");
   const std::string lines = "credentials_dir = \"" + d.path.string() + "\"\npassword_file = \"" +
                             (d.path / "other").string() + "\"\nusername = \"\"";
-  EXPECT_EQ(fgc::load_config_text(minimal(lines), {}).broker_password, "from-file");
-  EXPECT_EQ(fgc::load_config_text(minimal(lines), {{"FGC_BROKER__PASSWORD", "inline"}}).broker_password, "inline");
+  EXPECT_EQ(fgc::load_config_text(minimal(lines), {}).broker.password, "from-file");
+  EXPECT_EQ(fgc::load_config_text(minimal(lines), {{"FGC_BROKER__PASSWORD", "inline"}}).broker.password, "inline");
   const auto env = fgc::load_config_text(minimal(lines), {{"FGC_BROKER__USERNAME", "cam-b"}});
-  EXPECT_EQ(env.broker_username, "cam-b");
+  EXPECT_EQ(env.broker.username, "cam-b");
 }
 
 TEST(Config, MissingPasswordFileOrTlsFileNamesTheKey) {
@@ -201,7 +201,7 @@ TEST(Config, ClientCertificateNeedsItsKeyAndTls) {
                fgc::ConfigError);
   const std::string ok = "tls_ca = \"" + (d.path / "c.crt").string() + "\"\ntls_cert = \"" +
                          (d.path / "c.crt").string() + "\"\ntls_key = \"" + (d.path / "c.crt").string() + "\"";
-  EXPECT_EQ(fgc::load_config_text(minimal(ok), {}).broker_tls_key, (d.path / "c.crt").string());
+  EXPECT_EQ(fgc::load_config_text(minimal(ok), {}).broker.tls_key, (d.path / "c.crt").string());
 }
 
 namespace {
@@ -219,8 +219,8 @@ std::string service_error(const std::string& service_lines, const fgc::Env& env 
 
 TEST(Config, StreamBuffersAndPacketSocketDefaultToFourBuffersOnAUdpSocket) {
   const auto cfg = fgc::load_config_text(minimal(""), {});
-  EXPECT_EQ(cfg.stream_buffers, 4);
-  EXPECT_FALSE(cfg.packet_socket);
+  EXPECT_EQ(cfg.camera_service.stream_buffers, 4);
+  EXPECT_FALSE(cfg.camera_service.packet_socket);
   EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["stream_buffers"], 4);
   EXPECT_EQ(fgc::config_to_json(cfg)["camera_service"]["packet_socket"], false);
 }
@@ -228,11 +228,11 @@ TEST(Config, StreamBuffersAndPacketSocketDefaultToFourBuffersOnAUdpSocket) {
 TEST(Config, StreamBuffersRangeIsOneTo64) {
   std::string text = minimal("");
   text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\nstream_buffers = 64\n");
-  EXPECT_EQ(fgc::load_config_text(text, {}).stream_buffers, 64);
+  EXPECT_EQ(fgc::load_config_text(text, {}).camera_service.stream_buffers, 64);
   for (const char* bad : {"stream_buffers = 0", "stream_buffers = 65", "stream_buffers = -1", "stream_buffers = 2.0",
                           "stream_buffers = \"2\""}) {
     const std::string msg = service_error(bad);
-    EXPECT_NE(msg.find("camera_service.stream_buffers"), std::string::npos) << bad << ": " << msg;
+    EXPECT_NE(msg.find("[camera_service] stream_buffers"), std::string::npos) << bad << ": " << msg;
   }
   EXPECT_NE(service_error("stream_buffers = 65").find("[1, 64]"), std::string::npos);
 }
@@ -240,17 +240,18 @@ TEST(Config, StreamBuffersRangeIsOneTo64) {
 TEST(Config, PacketSocketIsABoolean) {
   std::string text = minimal("");
   text.replace(text.find("[camera_service]\n"), 17, "[camera_service]\npacket_socket = true\n");
-  EXPECT_TRUE(fgc::load_config_text(text, {}).packet_socket);
+  EXPECT_TRUE(fgc::load_config_text(text, {}).camera_service.packet_socket);
   for (const char* bad : {"packet_socket = 0", "packet_socket = \"false\""})
-    EXPECT_NE(service_error(bad).find("camera_service.packet_socket"), std::string::npos) << bad;
+    EXPECT_NE(service_error(bad).find("[camera_service] packet_socket"), std::string::npos) << bad;
 }
 
 TEST(Config, StreamKeysHaveEnvironmentOverrides) {
   const auto cfg = fgc::load_config_text(
       minimal(""), {{"FGC_CAMERA_SERVICE__STREAM_BUFFERS", "3"}, {"FGC_CAMERA_SERVICE__PACKET_SOCKET", "False"}});
-  EXPECT_EQ(cfg.stream_buffers, 3);
-  EXPECT_FALSE(cfg.packet_socket);
-  EXPECT_TRUE(fgc::load_config_text(minimal(""), {{"FGC_CAMERA_SERVICE__PACKET_SOCKET", "1"}}).packet_socket);
+  EXPECT_EQ(cfg.camera_service.stream_buffers, 3);
+  EXPECT_FALSE(cfg.camera_service.packet_socket);
+  EXPECT_TRUE(
+      fgc::load_config_text(minimal(""), {{"FGC_CAMERA_SERVICE__PACKET_SOCKET", "1"}}).camera_service.packet_socket);
   const std::string range = service_error("", {{"FGC_CAMERA_SERVICE__STREAM_BUFFERS", "100"}});
   EXPECT_NE(range.find("FGC_CAMERA_SERVICE__STREAM_BUFFERS"), std::string::npos) << range;
   const std::string word = service_error("", {{"FGC_CAMERA_SERVICE__PACKET_SOCKET", "maybe"}});
