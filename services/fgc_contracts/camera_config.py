@@ -1,9 +1,10 @@
 """The [camera_service] table as a typed model: what the C++ camera-service accepts, key by key.
 
-The C++ reads this table itself (toml11), but it validates its view of the TOML against the JSON Schema
-rendered from this model (`schemas/config/camera_service.json`, `make generate`), so both languages share
-one contract, and unknown keys are refused by both. Checks a schema cannot state (unique labels and
-device ids) are done here and in the C++ alike.
+The C++ service validates the TOML (as JSON, with its FGC_* overrides written in) once against the JSON
+Schema rendered from this model (`schemas/config/camera_service.json`, built into the service), and reads
+it into structs generated from it (`generated/config_model.hpp`), both by `make generate`: one contract
+for both languages, unknown keys refused by both. Checks a schema cannot state (unique labels and device
+ids) are done here and in the C++ alike.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class CameraSettings(Section):
 
 class CameraServiceSettings(Section):
     spool_dir: str = Field("run/spool", min_length=1, description="where whole frames wait for the encoder")
-    schema_dir: str = Field("schemas", min_length=1, description="envelope.json, events/ and config/ schemas")
+    schema_dir: str = Field("schemas", min_length=1, description="envelope.json and events/ (the config schemas are built in)")
     spool_max_bytes: int = Field(
         1 << 30, ge=1, le=1 << 50, strict=True, description="byte quota of the spool; a frame past it is refused"
     )

@@ -314,7 +314,7 @@ def test_broker_restart_reconnects_resubscribes_and_republishes(camera_rig, brok
 @pytest.mark.parametrize(
     "camera_extra, env, needle",
     [
-        ({"exposure": 2000.0}, {}, b"[camera_service] cameras[0]: Object contains a property"),
+        ({"exposure": 2000.0}, {}, b"[camera_service] cameras[0].exposure = 2000.0: unknown key"),
         ({"label": "cmd"}, {}, b'cameras[0].label = "cmd"'),
         ({"pixel_format": "Mono12"}, {}, b"Mono12"),
         ({}, {"FGC_BROKER__PORT": "70000"}, b'FGC_BROKER__PORT = "70000"'),

@@ -257,3 +257,16 @@ TEST(Config, StreamKeysHaveEnvironmentOverrides) {
   const std::string word = service_error("", {{"FGC_CAMERA_SERVICE__PACKET_SOCKET", "maybe"}});
   EXPECT_NE(word.find("FGC_CAMERA_SERVICE__PACKET_SOCKET = \"maybe\""), std::string::npos) << word;
 }
+
+TEST(Config, ConfigJsonNamesEveryTableButNoSecretOrLocalCredentialPath) {
+  const auto j = fgc::config_to_json(fgc::load_config_text(minimal("password = \"s3cret\""), {}));
+  std::vector<std::string> broker;
+  for (const auto& [k, v] : j.at("broker").items()) broker.push_back(k);
+  EXPECT_EQ(broker, (std::vector<std::string>{"host", "keepalive_s", "port", "tls_ca", "tls_cert", "username"}));
+  EXPECT_EQ(j.dump().find("s3cret"), std::string::npos);
+  EXPECT_EQ(j.at("rig"), (nlohmann::json{{"name", "rig1"}}));
+  EXPECT_EQ(j.at("logging"), (nlohmann::json{{"level", "INFO"}, {"format", "text"}}));
+  EXPECT_EQ(j.at("camera_service").size(), 7u);
+  EXPECT_EQ(j.at("camera_service").at("cameras").at(0).size(), 12u);
+  EXPECT_EQ(j.at("camera_service").at("cameras").at(0).at("exposure_us"), 10000.0);
+}

@@ -135,7 +135,7 @@ inline void to_json(nlohmann::json& j, const Logging& t) {
 // fgc_contracts.camera_config.CameraServiceSettings
 struct CameraService {
   std::string spool_dir{"run/spool"};  // where whole frames wait for the encoder
-  std::string schema_dir{"schemas"};  // envelope.json, events/ and config/ schemas
+  std::string schema_dir{"schemas"};  // envelope.json and events/ (the config schemas are built in)
   std::int64_t spool_max_bytes{1073741824};  // byte quota of the spool; a frame past it is refused
   std::int64_t trigger_max_age_ms{5000};  // a trigger whose envelope time is further from now (either way) is refused: input.expired
   std::int64_t stream_buffers{4};  // frame buffers of each camera's stream, each of the payload size; RSS grows by this x frame per camera. A capture holds one buffer at a time, so 2 leaves one spare for a late frame; when none is free the frame is dropped, counted as an underrun (status stats.underruns) and the capture reported (camera.timeout)
@@ -457,7 +457,7 @@ inline constexpr TableSchema kSchemas[] = {
     },
     "schema_dir": {
       "default": "schemas",
-      "description": "envelope.json, events/ and config/ schemas",
+      "description": "envelope.json and events/ (the config schemas are built in)",
       "minLength": 1,
       "title": "Schema Dir",
       "type": "string"
