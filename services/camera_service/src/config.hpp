@@ -2,7 +2,6 @@
 // [camera_service]) with environment overrides, validated at start with a message naming key and value.
 #pragma once
 
-#include <cstdint>
 #include <map>
 #include <stdexcept>
 #include <string>
