@@ -78,7 +78,7 @@ def test_the_camera_service_accepts_the_shipped_configs(name):
         ("bad_stream_buffers.toml", ["[camera_service] stream_buffers = 0: must be an integer in [1, 64]"]),
         ("bad_packet_socket.toml", ['[camera_service] packet_socket = "no"']),
         ("bad_label_cmd.toml", ['cameras[0].label = "cmd"', '"cmd" is reserved']),
-        ("bad_five_cameras.toml", ["[camera_service] cameras = [5 entries]: must hold 1 to 4 entries"]),
+        ("bad_five_cameras.toml", ["[camera_service] cameras = [5 entries]: must be an array of 1 to 4 entries"]),
         ("bad_no_cameras.toml", ["[camera_service] cameras: is required"]),
         ("bad_duplicate_label.toml", ['camera_service.cameras[1].label = "cam0"', "duplicate label"]),
         ("bad_syntax.toml", ["TOML"]),

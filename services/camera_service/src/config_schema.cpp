@@ -129,8 +129,8 @@ std::string must_be(const json& n) {
     return s;
   }
   if (type == "array")
-    return "must hold " + n.value("minItems", json(0)).dump() + " to " + n.value("maxItems", json("any")).dump() +
-           " entries";
+    return "must be an array of " + n.value("minItems", json(0)).dump() + " to " +
+           n.value("maxItems", json("any")).dump() + " entries";
   if (type == "object") return "must be a table";
   return "";
 }
