@@ -1,8 +1,9 @@
 """Benchmark (figures, not pass/fail): the fleet against a real site (PostgreSQL 15, SeaweedFS, Mosquitto).
 
-- drain after an outage against toxiproxy's bandwidth cap, for images (S3 PUTs) and events (COPY);
+- drain after an outage against toxiproxy's bandwidth cap, for images (S3 PUTs of a rig's sizes: 500 kB,
+  two minutes of one camera) and events (COPY);
 - central ingest: N rigs' uplinks shipping backlogs at once against PostgreSQL's own COPY of the same
-  rows from a local file, in the same run;
+  rows from a local file, in interleaved rounds of the same run, the best of each;
 - live: a CamEvent published on a rig's broker, seen on the central broker through the bridge, p99.
 
     .venv/bin/python benchmarks/fleet_bench.py [--scale 0.3]
@@ -10,6 +11,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -35,7 +37,7 @@ from tests.harness.bus_probe import Probe
 from tests.harness.fakes import service_config
 from tests.uplink.fakes import RigStore
 from uplink.config import PostgresLink, S3Link, UplinkSettings
-from uplink.core import StoreRow
+from uplink.core import StoreRow, staging_row
 from uplink.pg_link import PgLink
 from uplink.service import Uplink
 
@@ -57,9 +59,23 @@ def pg_link(site, bundle, port: int | None = None) -> PgLink:
     return PgLink(s, bundle.rig, str(bundle.file("ca.crt")))
 
 
-def ingest(site, n_rigs: int, per_rig: int, tmp: Path) -> dict:
-    """N uplinks at once (each its own role, one transaction a batch) vs one COPY of the same rows."""
-    batches = {f"bench{i}": rows(f"bench{i}", per_rig) for i in range(n_rigs)}
+def ingest(site, n_rigs: int, per_rig: int, tmp: Path, rounds: int = 3) -> dict:
+    """N uplinks at once (each its own role, one transaction a batch) vs one COPY of the same rows, in
+    interleaved rounds (new rig names each, so every key is new), the best of each side: a load change
+    on a shared machine then hits both alike."""
+    ours_s, copy_s = [], []
+    for r in range(rounds):
+        ours, copy = _ingest_round(site, [f"bench{r}x{i}" for i in range(n_rigs)], per_rig)
+        ours_s.append(round(ours, 3))
+        copy_s.append(round(copy, 3))
+    total = n_rigs * per_rig
+    ours, copy = min(ours_s), min(copy_s)
+    return {"events": total, "ours_s": ours, "copy_s": copy, "ours_eps": round(total / ours),
+            "copy_eps": round(total / copy), "rounds_ours_s": ours_s, "rounds_copy_s": copy_s}  # fmt: skip
+
+
+def _ingest_round(site, rigs: list[str], per_rig: int) -> tuple[float, float]:
+    batches = {rig: rows(rig, per_rig) for rig in rigs}
     links = {rig: pg_link(site, site.add_rig(rig)) for rig in batches}
     for link in links.values():
         link.connect()
@@ -87,8 +103,6 @@ def ingest(site, n_rigs: int, per_rig: int, tmp: Path) -> dict:
     for link in links.values():
         link.close()
     # PostgreSQL's own COPY of the same rows (another rig name, so the keys are new) from a local file
-    from uplink.core import staging_row
-
     path = site.settings.path("bench-copy.tsv")
     lines = []
     for rig, data in batches.items():
@@ -104,9 +118,7 @@ def ingest(site, n_rigs: int, per_rig: int, tmp: Path) -> dict:
         )  # server-side: the file the server reads itself
         conn.commit()
         copy = time.monotonic() - t0
-    total = n_rigs * per_rig
-    return {"events": total, "ours_s": round(ours, 3), "copy_s": round(copy, 3),
-            "ours_eps": round(total / ours), "copy_eps": round(total / copy)}  # fmt: skip
+    return ours, copy
 
 
 def drain(site, toxi: Toxiproxy, tmp: Path, cap_kbs: int, images: int, events: int) -> dict:
@@ -120,17 +132,20 @@ def drain(site, toxi: Toxiproxy, tmp: Path, cap_kbs: int, images: int, events: i
     workers = UplinkSettings().upload_concurrency
     pg.toxic("bandwidth", "bandwidth", stream="upstream", rate=cap_kbs)
     s3.toxic("bandwidth", "bandwidth", stream="upstream", rate=cap_kbs // workers)
+    # a site in service has its bucket's volumes: a fresh SeaweedFS grows them on the first write to the
+    # bucket (2-3 s of the first PUTs here), a start-up cost that is not the drain's
+    admin = site.weed.admin_client()
+    for i in range(workers):
+        admin.put_object(Bucket=site.settings.seaweedfs.bucket, Key=f"bench-warm/{i}", Body=bytes(1000))
     store = RigStore(tmp / "drain-rig", rig="benchdrain")
     rnd = random.Random(1)
-    size = 200_000
+    size = 500_000  # a lossy JPEG XL of the rig's 5 MP frame, about (lossless Mono8: 1-2 MB)
     for i in range(images):
         store.image(i, thumb=False, content=None)
         d = store.data / "cam0"
         body = rnd.randbytes(size)  # incompressible, like JPEG XL
         name = f"{1765593940000 + i}"
         (d / f"{name}.jxl").write_bytes(body)
-        import hashlib
-
         sha = hashlib.sha256(body).hexdigest()
         with store.store.transaction() as conn:
             conn.execute("UPDATE files SET sha256 = ?, bytes = ? WHERE path = ?", (sha, size, f"cam0/{name}.jxl"))
@@ -226,7 +241,14 @@ def main() -> None:
                 g["ours_eps"], "events/s", limit=f"COPY {g['copy_eps']} events/s", ratio=round(g["ours_eps"] /
                 g["copy_eps"], 3), goal=">= 0.8", met=g["ours_eps"] >= 0.8 * g["copy_eps"])  # fmt: skip
         d = drain(
-            site, toxi, root, cap_kbs=1024, images=scaled(30, args.scale, 8), events=scaled(20_000, args.scale, 3000)
+            # 60 images: 2 minutes of one camera at 2 s a capture, the backlog of a short outage (each connection
+            # ends on its last image alone: with 15 that tail was a tenth of the drain)
+            site,
+            toxi,
+            root,
+            cap_kbs=1024,
+            images=scaled(60, args.scale, 8),
+            events=scaled(20_000, args.scale, 3000),
         )
         print(f"drain: {d}", flush=True)
         for what in ("images", "events"):
