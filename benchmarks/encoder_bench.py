@@ -9,13 +9,15 @@ Same 2448x2048 frame (the rig's sensor), same settings and threads on both sides
           the mapping; then on the writer stage the outbox's durable writes (disk); then on the
           announcer stage the stored event published to a real Mosquitto, its PUBACK awaited, the spool
           file deleted. Each stage holds one frame, as in the worker, so one repetition is a batch of
-          frames (4 at effort-1 speeds, else 2) timed until the last one is deleted, per frame
+          frames (6 at effort-1 speeds, else 3); its rate is the interval between frames leaving it
+          (first deleted to last, as the service row takes the process's), its batch time per frame
+          holds the pipeline's fill and drain as well
   service the real encoder-worker process fed frames through the spool and frame events (a few modes)
   disk    this disk's durable write of the same bytes (one frame's .jxl, thumbnail and sidecar as one new
           file: write, fsync, directory fsync), the floor of any store that survives a power cut
 The target's bound is the slower of the two stages a pipelined worker cannot avoid: bound time =
-max(direct, disk) per frame, i.e. min(libjxl rate, durable-write rate); ratio = bound time / path time
-(1.0 = the path is at its bound), beside the ratio against libjxl alone. The sides run interleaved and
+max(direct, disk) per frame, i.e. min(libjxl rate, durable-write rate); ratio = bound time / the path's
+interval (1.0 = the path is at its bound), beside the batch's and the ratio against libjxl alone. The sides run interleaved and
 each keeps its best time, so a load change hits all alike. Lossless effort 1/3/7 and lossy distance 1
 effort 1/3/7 on Mono8; Mono16 and RGB8 at effort 1 and 3.
 
@@ -51,7 +53,7 @@ MODES = [("Mono8", ll, e) for ll, e in MONO8] + [(f, ll, e) for f in ("Mono16", 
 SERVICE_MODES = [("Mono8", True, 1), ("Mono8", True, 3)]
 STAGES = ("map", "parse", "lookup", "encode_frame", "store", "announce", "delete")
 SIDECAR_BYTES = 1_500  # a CamEvent sidecar, about
-FAST_DIRECT_S = 0.1  # below this libjxl time a batch is 4 frames, above it 2 (the writes are then ~1-5 %)
+FAST_DIRECT_S = 0.1  # below this libjxl time a batch is 6 frames, above it 3 (the writes are then ~1-5 %)
 
 
 def scene(fmt: str, seed: int = 0) -> np.ndarray:
@@ -90,6 +92,8 @@ class WorkerPath:
         self.pixels = spool.pixel_bytes(img if as_delivered else rotate_ccw(img), fmt)
         self.n = 0
         self.stages: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.done_at: list[float] = []  # when each frame of the running batch was announced and deleted
+        self.intervals: list[float] = []  # per batch: (last done - first done) / (frames - 1)
         self.writer: Stage[tuple] = Stage(self._write, name="bench-writer")
         self.announcer: Stage[tuple] = Stage(self._announce, name="bench-announcer")
         self.announcer.start()
@@ -112,10 +116,15 @@ class WorkerPath:
         return paths
 
     def __call__(self, paths: list[Path]) -> None:
+        self.done_at.clear()
         for path in paths:
             self._encode(path)
         self.writer.wait_idle()
         self.announcer.wait_idle()
+        # the pipeline's rate: one frame out every interval once it is full, as the real worker process's
+        # row takes it (first stored event to last); the per-batch time holds the fill and drain as well
+        if len(self.done_at) >= 2:
+            self.intervals.append((self.done_at[-1] - self.done_at[0]) / (len(self.done_at) - 1))
 
     def _encode(self, path: Path) -> None:
         t = [time.perf_counter()]
@@ -162,6 +171,7 @@ class WorkerPath:
         claim.delete()
         claim.release()
         t.append(time.perf_counter())
+        self.done_at.append(t[-1])
         for name, a, b in zip(STAGES[5:], t, t[1:]):
             self.stages[name].append(b - a)
         for path_ in (stored.slot.jxl, stored.slot.thumb, stored.slot.sidecar):
@@ -323,7 +333,7 @@ def main() -> None:
             params = settings.jxl_params(fmt)
             t0 = time.perf_counter()
             imagecodecs.jpegxl_encode(img, **params)
-            batch = 4 if time.perf_counter() - t0 < FAST_DIRECT_S else 2
+            batch = 6 if time.perf_counter() - t0 < FAST_DIRECT_S else 3
             path = WorkerPath(img, fmt, settings, spool_dir, work / "data", bus, batch, args.as_delivered)
 
             def direct_batch() -> None:
@@ -346,6 +356,7 @@ def main() -> None:
             direct, whole = min(t["direct"]["wall"]) / batch, min(t["path"]["wall"]) / batch
             disk_s = min(t["disk"]["wall"]) / batch
             bound = max(direct, disk_s)
+            steady = min(path.intervals)
             cpu_ratio = min(t["direct"]["cpu"]) / min(t["path"]["cpu"])
             rot = min(best_of({"r": lambda: rotate_ccw(img)}, 0.2, 5)["r"]["wall"])
             jpeg = lambda: imagecodecs.jpeg8_encode(thumbnail(rotated, fmt, 256), level=80)  # noqa: E731
@@ -359,7 +370,9 @@ def main() -> None:
                 "disk_ms": round(disk_s * 1000, 2),
                 "bound_ms": round(bound * 1000, 1),
                 "path_ms": round(whole * 1000, 1),
-                "bound_ratio": round(bound / whole, 3),
+                "interval_ms": round(steady * 1000, 1),
+                "bound_ratio": round(bound / steady, 3),
+                "batch_bound_ratio": round(bound / whole, 3),
                 "ratio": round(direct / whole, 3),
                 "encode_frame_ratio": round(direct / encode, 3),
                 "cpu_ratio": round(cpu_ratio, 3),
@@ -371,8 +384,9 @@ def main() -> None:
                 "frames_per_rep": batch,
             }
             print(
-                f"  {name:22} libjxl {direct * 1000:7.1f} ms  disk {disk_s * 1000:6.1f} ms  path {whole * 1000:7.1f} ms"
-                f"  path/bound {bound / whole:.2f}  path/libjxl {direct / whole:.2f}"
+                f"  {name:22} libjxl {direct * 1000:7.1f} ms  disk {disk_s * 1000:6.1f} ms  path every {steady * 1000:7.1f} ms"
+                f" ({whole * 1000:.1f} ms a frame of a batch of {batch})  path/bound {bound / steady:.2f}"
+                f" (batch {bound / whole:.2f})  path/libjxl {direct / steady:.2f}"
                 f"  (encode_frame only {direct / encode:.2f}, CPU time {cpu_ratio:.2f}; rotate {rot * 1000:.1f}, "
                 f"thumbnail {thumb * 1000:.1f}; best stages {stages})",
                 flush=True,
@@ -380,27 +394,27 @@ def main() -> None:
             which = "libjxl" if direct >= disk_s else "disk"
             rep.add(
                 f"{key}.bound_ratio",
-                f"encode {name}: path / min(libjxl, disk)",
+                f"encode {name}: path rate / min(libjxl, disk)",
+                bound / steady,
+                "",
+                1,
+                f"{which} {bound * 1000:.1f} ms",
+                bound / steady,
+                ">= 0.95",
+                bound / steady >= 0.95,
+                f"a frame every {steady * 1000:.1f} ms; libjxl {direct * 1000:.1f} ms, disk {disk_s * 1000:.1f} ms",
+            )
+            rep.add(
+                f"{key}.batch_ratio",
+                f"  one batch of {batch} frames, fill and drain in",
                 bound / whole,
                 "",
                 1,
                 f"{which} {bound * 1000:.1f} ms",
                 bound / whole,
-                ">= 0.95",
-                bound / whole >= 0.95,
-                f"path {whole * 1000:.1f} ms; libjxl {direct * 1000:.1f} ms, disk {disk_s * 1000:.1f} ms",
-            )
-            rep.add(
-                f"{key}.ratio",
-                "  path / libjxl alone",
-                direct / whole,
-                "",
-                1,
-                f"libjxl {direct * 1000:.0f} ms",
-                direct / whole,
                 "",
                 None,
-                f"path {whole * 1000:.0f} ms; CPU-time ratio {cpu_ratio:.2f}",
+                f"{whole * 1000:.1f} ms a frame; path / libjxl alone {direct / whole:.2f}, CPU time {cpu_ratio:.2f}",
             )
         for fmt in ("Mono8", "Mono16", "RGB8"):
             ab = encoder_stage_ab(fmt, args.threads, args.scale)
