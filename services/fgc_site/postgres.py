@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import signal
 from pathlib import Path
 
 import psycopg
@@ -137,7 +138,10 @@ log_line_prefix = '%m [%p] %u@%d '
 
     def stop(self) -> None:
         if self.proc is not None:
-            self.proc.stop(30.0)  # SIGTERM: smart shutdown waits for clients; fine at the end of a run
+            # SIGINT: the fast shutdown (pg_ctl's default): clients are disconnected, open transactions
+            # rolled back, a checkpoint written. SIGTERM's smart shutdown waits for every client to leave,
+            # and a dashboard's pool or a rig's uplink never does: 30 s, then a SIGKILL and crash recovery.
+            self.proc.stop(30.0, signal.SIGINT)
 
     def kill(self) -> None:
         if self.proc is not None:

@@ -93,12 +93,18 @@ class Proc:
             )
         return self
 
-    def stop(self, timeout: float = 10.0) -> None:
-        """SIGTERM, then SIGKILL after timeout."""
+    def send(self, sig: int) -> None:
+        """A signal to the process, if it still runs."""
+        if self.running:
+            assert self.popen is not None
+            self.popen.send_signal(sig)
+
+    def stop(self, timeout: float = 10.0, sig: int = signal.SIGTERM) -> None:
+        """sig (SIGTERM), then SIGKILL after timeout."""
         p = self.popen
         if p is None or p.poll() is not None:
             return
-        p.send_signal(signal.SIGTERM)
+        p.send_signal(sig)
         try:
             p.wait(timeout)
         except subprocess.TimeoutExpired:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -134,15 +135,29 @@ class Seaweed:
             "volume", "-ip", host, "-ip.bind", host, f"-port={self.ports[name]}", f"-port.grpc={self.grpc(name)}",
             f"-dir={self._dir(name)}", "-max=50", f"-mserver={self.master}",
             f"-dataCenter={DATA_CENTER}", f"-rack={RACK}",
+            # the heartbeats' stop before the server's: 10 s by default, for a volume server leaving a cluster
+            # that still writes; the site stops its gateway and filer first, so no write is left to move
+            "-preStopSeconds=2",
         ]).start()  # fmt: skip
         wait_for(lambda: listening(host, self.ports[name]), 60, f"weed {name}", self.procs[name])
         return self.procs[name]
 
     def stop(self) -> None:
-        for name in ["s3", "filer", *reversed(self.volumes), "master"]:
-            p = self.procs.get(name)
-            if p is not None:
-                p.stop(10.0)
+        # the gateway, then the filer, then the volume servers at once (each waits its -preStopSeconds), the
+        # master last. The filer's gRPC GracefulStop waits for every stream, its own metadata subscription to
+        # itself too, which never ends (10 s then SIGKILL, every time): 3 s are its due; its store is a
+        # journalled leveldb, which a SIGKILL leaves as a power cut would
+        if (p := self.procs.get("s3")) is not None:
+            p.stop(10.0)
+        if (p := self.procs.get("filer")) is not None:
+            p.stop(3.0)
+        volumes = [p for name in self.volumes if (p := self.procs.get(name)) is not None and p.running]
+        for p in volumes:
+            p.send(signal.SIGTERM)
+        for p in volumes:
+            p.stop(10.0)
+        if (p := self.procs.get("master")) is not None:
+            p.stop(10.0)
 
     def kill(self, name: str) -> None:
         self.procs[name].kill()
