@@ -166,6 +166,7 @@ class Uplink:
         if self._metrics_server is not None:
             server, _thread = self._metrics_server
             server.shutdown()
+            server.server_close()  # shutdown() only ends serve_forever: the listening socket stays open
 
     def _loop(self, step: Callable[[], bool]) -> None:
         while not self._stop.is_set():
