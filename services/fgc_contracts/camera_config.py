@@ -55,7 +55,9 @@ class CameraSettings(Section):
 
 class CameraServiceSettings(Section):
     spool_dir: str = Field("run/spool", min_length=1, description="where whole frames wait for the encoder")
-    schema_dir: str = Field("schemas", min_length=1, description="envelope.json and events/ (the config schemas are built in)")
+    schema_dir: str = Field(
+        "schemas", min_length=1, description="envelope.json and events/ (the config schemas are built in)"
+    )
     spool_max_bytes: int = Field(
         1 << 30, ge=1, le=1 << 50, strict=True, description="byte quota of the spool; a frame past it is refused"
     )
