@@ -1,17 +1,58 @@
-"""config/site.toml: one typed model a table, extra keys forbidden, every field described."""
+"""config/site.toml: one typed model a table, extra keys forbidden, every field described.
+
+The operator accounts of [dashboard] are modelled here, not in the site dashboard: the site's central
+broker gives each account its own user (fgc_site.central_broker), so the site reads them too, while the
+rest of [dashboard] is the site dashboard's alone (site_dashboard.config).
+"""
 
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from pathlib import Path
+from typing import Annotated, Any
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import AfterValidator, Field, ValidationError, field_validator, model_validator
 
 from fgc_common import registry
 from fgc_common.config import ConfigError, Section
+from fgc_common.site_registry import RIG_NAME
 
 DEFAULT_SITE_CONFIG = Path("config/site.toml")
+ACCOUNT_NAME = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+
+
+class OperatorAccount(Section):
+    name: str = Field(pattern=ACCOUNT_NAME.pattern, description="login name (also its broker user site_op_<name>)")
+    rigs: list[str] = Field(default_factory=list, description="rigs this account may steer; ['*'] = every rig")
+
+    @field_validator("rigs")
+    @classmethod
+    def _rig_names(cls, rigs: list[str]) -> list[str]:
+        bad = [r for r in rigs if r != "*" and not RIG_NAME.match(r)]
+        if bad:
+            raise ValueError(f"not rig names: {bad}")
+        return rigs
+
+    def may_steer(self, rig: str) -> bool:
+        return "*" in self.rigs or rig in self.rigs
+
+
+def _unique(accounts: list[OperatorAccount]) -> list[OperatorAccount]:
+    names = [a.name for a in accounts]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"operator names appear twice: {dup}")
+    return accounts
+
+
+# [dashboard] operators: SiteDashboardSettings' field and load_operators validate the same list
+OperatorAccounts = Annotated[list[OperatorAccount], AfterValidator(_unique)]
+
+
+class _Operators(Section):
+    operators: OperatorAccounts
 
 
 class PostgresSettings(Section):
@@ -67,6 +108,32 @@ def site_config_path(explicit: str | os.PathLike[str] | None = None) -> Path:
     if explicit:
         return Path(explicit)
     return Path(os.environ.get("FGC_SITE_CONFIG", DEFAULT_SITE_CONFIG))
+
+
+def read_site_toml(file: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(file.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{file}: cannot read the site config: {exc}") from None
+
+
+def table_error(file: Path, table: str, exc: ValidationError) -> ConfigError:
+    """The message of a bad [table]: each key with what is wrong with it."""
+    lines = [f"{file}: invalid [{table}] table"]
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"])
+        lines.append(f"  [{table}] {where}: {err['msg']}")
+    return ConfigError("\n".join(lines))
+
+
+def load_operators(path: str | os.PathLike[str]) -> list[OperatorAccount]:
+    """[dashboard] operators of the site TOML (none when absent); a bad account names its key."""
+    file = Path(path)
+    table = read_site_toml(file).get("dashboard", {})
+    try:
+        return _Operators.model_validate({"operators": table.get("operators", [])}).operators
+    except ValidationError as exc:
+        raise table_error(file, "dashboard", exc) from None
 
 
 def load_site(path: str | os.PathLike[str] | None = None) -> SiteSettings:

@@ -20,8 +20,9 @@ import typer
 
 from fgc_common.config import ConfigError
 from fgc_common.logs import setup_logging
+from fgc_common.site_registry import operator_user
 
-from .config import load_site, site_config_path
+from .config import load_operators, load_site, site_config_path
 from .migrate import migrate as run_migrations
 from .procs import Proc, listening
 from .site import PARTS, Site
@@ -31,12 +32,10 @@ CONFIG = typer.Option(None, "--config", help="site TOML (default $FGC_SITE_CONFI
 
 
 def _site(config: str | None) -> Site:
-    from site_dashboard.config import load_dashboard, operator_user
-
     try:
         settings = load_site(config)
-        dash = load_dashboard(site_config_path(config))
-        operators = {operator_user(a.name): a.rigs for a in dash.operators}
+        accounts = load_operators(site_config_path(config))  # the rest of [dashboard]: the dashboard's own
+        operators = {operator_user(a.name): a.rigs for a in accounts}
         return Site(settings, operators=operators)
     except ConfigError as exc:
         typer.echo(f"fgc-site: {exc}", err=True)

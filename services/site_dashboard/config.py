@@ -1,41 +1,23 @@
 """The [dashboard] table of the site TOML: one typed model, extra keys forbidden, every field described.
 
-Operator accounts live here: each names the rigs it may steer (a viewer of every other rig). The same
+Operator accounts are listed here: each names the rigs it may steer (a viewer of every other rig). The same
 list gives each account its own user on the central broker, whose ACL lets it write only those rigs'
-control topics (fgc_site.central_broker), so the dashboard's check is not the only one.
+control topics (fgc_site.central_broker), so the dashboard's check is not the only one: their model is
+the site's (fgc_site.config.OperatorAccount), which reads them too.
 """
 
 from __future__ import annotations
 
 import os
-import re
-import tomllib
 from pathlib import Path
 
-from pydantic import Field, ValidationError, field_validator
+from pydantic import Field, ValidationError
 
-from fgc_common.config import ConfigError, Section
-from fgc_common.site_registry import RIG_NAME, operator_user
+from fgc_common.config import Section
+from fgc_common.site_registry import operator_user
+from fgc_site.config import OperatorAccount, OperatorAccounts, read_site_toml, table_error
 
 __all__ = ["OperatorAccount", "SiteDashboardSettings", "load_dashboard", "operator_user"]
-
-ACCOUNT_NAME = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
-
-
-class OperatorAccount(Section):
-    name: str = Field(pattern=ACCOUNT_NAME.pattern, description="login name (also its broker user site_op_<name>)")
-    rigs: list[str] = Field(default_factory=list, description="rigs this account may steer; ['*'] = every rig")
-
-    @field_validator("rigs")
-    @classmethod
-    def _rig_names(cls, rigs: list[str]) -> list[str]:
-        bad = [r for r in rigs if r != "*" and not RIG_NAME.match(r)]
-        if bad:
-            raise ValueError(f"not rig names: {bad}")
-        return rigs
-
-    def may_steer(self, rig: str) -> bool:
-        return "*" in self.rigs or rig in self.rigs
 
 
 class SiteDashboardSettings(Section):
@@ -69,18 +51,9 @@ class SiteDashboardSettings(Section):
     pool_max: int = Field(8, ge=1, le=100, description="PostgreSQL connections of the dashboard's pool")
     image_cache_items: int = Field(64, ge=1, le=10_000, description="decoded images kept in memory (LRU)")
     image_cache_mb: int = Field(256, ge=1, le=65536, description="memory bound of that cache")
-    operators: list[OperatorAccount] = Field(
+    operators: OperatorAccounts = Field(
         default_factory=list, description="operator accounts; the password of each is generated on first start"
     )
-
-    @field_validator("operators")
-    @classmethod
-    def _unique(cls, accounts: list[OperatorAccount]) -> list[OperatorAccount]:
-        names = [a.name for a in accounts]
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if dup:
-            raise ValueError(f"operator names appear twice: {dup}")
-        return accounts
 
     def account(self, name: str) -> OperatorAccount | None:
         return next((a for a in self.operators if a.name == name), None)
@@ -89,15 +62,8 @@ class SiteDashboardSettings(Section):
 def load_dashboard(path: str | os.PathLike[str]) -> SiteDashboardSettings:
     """[dashboard] of the site TOML (defaults when absent); a bad key or value names the table and key."""
     file = Path(path)
-    try:
-        raw = tomllib.loads(file.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{file}: cannot read the site config: {exc}") from None
+    raw = read_site_toml(file)
     try:
         return SiteDashboardSettings.model_validate(raw.get("dashboard", {}))
     except ValidationError as exc:
-        lines = [f"{file}: invalid [dashboard] table"]
-        for err in exc.errors():
-            where = ".".join(str(p) for p in err["loc"])
-            lines.append(f"  [dashboard] {where}: {err['msg']}")
-        raise ConfigError("\n".join(lines)) from None
+        raise table_error(file, "dashboard", exc) from None

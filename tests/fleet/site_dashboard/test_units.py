@@ -176,6 +176,23 @@ def test_config_refuses_unknown_keys_bad_rig_names_and_twice_the_same_account():
     assert OperatorAccount(name="o", rigs=["*"]).may_steer("anything")
 
 
+def test_the_site_reads_the_same_operator_accounts_as_the_dashboard_and_names_a_bad_one(tmp_path):
+    from fgc_common.config import ConfigError
+    from fgc_site.config import load_operators
+    from site_dashboard.config import load_dashboard
+
+    toml = tmp_path / "site.toml"
+    toml.write_text('[dashboard]\nport = 0\noperators = [{name = "alice", rigs = ["rig1"]}, {name = "ops"}]\n')
+    assert load_operators(toml) == load_dashboard(toml).operators
+    assert [(a.name, a.rigs) for a in load_operators(toml)] == [("alice", ["rig1"]), ("ops", [])]
+    toml.write_text('[site]\nname = "s"\n')
+    assert load_operators(toml) == [] and load_dashboard(toml).operators == []
+    toml.write_text('[dashboard]\noperators = [{name = "a"}, {name = "a"}]\n')
+    for load in (load_operators, load_dashboard):
+        with pytest.raises(ConfigError, match=r"\[dashboard\] operators: .*operator names appear twice: \['a'\]"):
+            load(toml)
+
+
 def test_each_operator_account_is_a_central_broker_user_that_writes_only_its_rigs_control_topics():
     from fgc_site.central_broker import render_acl
 
