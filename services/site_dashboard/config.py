@@ -13,44 +13,26 @@ from pathlib import Path
 
 from pydantic import Field, ValidationError
 
-from fgc_common.config import Section
+from dashboard.config import ControlTimeout, HttpPort, ImageCacheItems, WebSettings
 from fgc_common.site_registry import operator_user
 from fgc_site.config import OperatorAccount, OperatorAccounts, read_site_toml, table_error
 
 __all__ = ["OperatorAccount", "SiteDashboardSettings", "load_dashboard", "operator_user"]
 
 
-class SiteDashboardSettings(Section):
-    host: str = Field(
-        "127.0.0.1", description="address to listen on; anything but loopback needs TLS and a login for every page"
-    )
-    port: int = Field(26050, ge=0, le=65535, description="HTTP(S) port (0 = any free port, logged at start)")
+class SiteDashboardSettings(WebSettings):
+    port: HttpPort = 26050
     tls_cert: str = Field(
         "",
-        description="server certificate (PEM) to serve HTTPS with; '' = beyond loopback the site's own, "
-        "<dir>/tls/server.crt",
+        description="server certificate (PEM, chain first) to serve HTTPS with; '' = beyond loopback the site's "
+        "own, <dir>/tls/server.crt; on loopback '' = plain HTTP",
     )
-    tls_key: str = Field("", description="its private key; '' = beside tls_cert, server.key")
-    allowed_hosts: list[str] = Field(
-        default_factory=list,
-        description="Host header values served (DNS rebinding guard); [] = loopback names, the bind address, "
-        "the certificate's names",
-    )
-    max_connections: int = Field(
-        64, ge=4, le=10_000, description="concurrent connections and requests (uvicorn limit_concurrency)"
-    )
-    open_reads_on_loopback: bool = Field(True, description="read-only pages need no login while listening on loopback")
-    session_max_age_s: int = Field(12 * 3600, ge=60, le=30 * 86400, description="how long a login lasts")
+    control_timeout_s: ControlTimeout = 8.0
+    image_cache_items: ImageCacheItems = 64
     offline_after_s: float = Field(
         5.0, gt=0, le=3600, description="a rig nothing was heard from for this long is shown offline"
     )
-    control_timeout_s: float = Field(
-        8.0, gt=0, le=60, description="wait this long for a rig's control/result before saying it did not answer"
-    )
-    stream_period_s: float = Field(1.0, gt=0, le=60, description="how often the fleet page's event stream sends")
     pool_max: int = Field(8, ge=1, le=100, description="PostgreSQL connections of the dashboard's pool")
-    image_cache_items: int = Field(64, ge=1, le=10_000, description="decoded images kept in memory (LRU)")
-    image_cache_mb: int = Field(256, ge=1, le=65536, description="memory bound of that cache")
     operators: OperatorAccounts = Field(
         default_factory=list, description="operator accounts; the password of each is generated on first start"
     )
