@@ -5,7 +5,7 @@ Every bench broker runs the rig's access control (tests/harness/broker.py: no an
 the logins are made here and nowhere else: `broker_config` points a config at a broker (each service
 then logs in as its own user), `bus_settings` does the same for a service's client run in-process, and
 `raw_client` / `cli_login` log a bench client or mosquitto_pub/mosquitto_sub in as the broker's
-test-only user for its client id."""
+test-only user for its client id. `site_running` is the fleet suites' site."""
 
 from __future__ import annotations
 
@@ -18,10 +18,11 @@ import tempfile
 import threading
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 REPO = Path(__file__).resolve().parents[1]
 for p in (REPO, REPO / "services", REPO / "benchmarks"):
@@ -36,6 +37,9 @@ from tests.harness.broker import Broker  # noqa: E402  (re-exported for the suit
 from tests.harness.fake_cameras import skip_reason, start_fake_cameras  # noqa: E402,F401
 from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml  # noqa: E402
 from tests.harness.stack import COMMANDS, Stack  # noqa: E402
+
+if TYPE_CHECKING:
+    from fgc_site.site import Site
 
 RIG = "rig1"
 CAMERA_BINARY = Path(COMMANDS["camera_service"][0])
@@ -52,6 +56,21 @@ def remove(work: Path) -> None:
     """Delete a suite's directory after a run (FGC_BENCH_KEEP=1 keeps it, with the services' logs)."""
     if not os.environ.get("FGC_BENCH_KEEP"):
         shutil.rmtree(work, ignore_errors=True)
+
+
+@contextmanager
+def site_running() -> Iterator[Site]:
+    """A whole site (PostgreSQL, SeaweedFS, the central broker: tests/fleet's) for one suite; stopped after it,
+    and its directory deleted (FGC_KEEP_SITE=1 keeps it, with the servers' logs)."""
+    from tests.fleet.conftest import start_site  # only the fleet's suites need a site
+
+    site = start_site()
+    try:
+        yield site
+    finally:
+        site.stop()
+        if not os.environ.get("FGC_KEEP_SITE"):
+            shutil.rmtree(site.settings.root, ignore_errors=True)
 
 
 def rig_config(work: Path, broker: Broker, **tables: Any) -> Path:

@@ -11,9 +11,7 @@
 from __future__ import annotations
 
 import json
-import os
 import random
-import shutil
 import ssl
 import threading
 import time
@@ -23,12 +21,12 @@ import _rig  # noqa: F401  (puts the repository on sys.path: tests.*)
 import paho.mqtt.client as mqtt
 import psycopg
 from _report import Report, scaled, suite_args
+from _rig import site_running
 from _stats import summary
 
 from fgc_common.envelope import make_envelope
 from fgc_common.site_registry import SITE_VIEWER, render_bridge
 from fgc_testing.fakebus import FakeBroker, FakeBus
-from tests.fleet.conftest import start_site
 from tests.fleet.toxiproxy import Toxiproxy
 from tests.harness.broker import Broker
 from tests.harness.bus_probe import Probe
@@ -216,35 +214,37 @@ def main() -> None:
     ap.add_argument("--rigs", type=int, default=4)
     args = ap.parse_args()
     rep = Report("fleet")
-    site = start_site()
-    root = site.settings.root
-    toxi = Toxiproxy(root / "toxiproxy")
-    try:
-        g = ingest(site, args.rigs, scaled(25_000, args.scale, 2000), root)
-        print(f"ingest: {g}", flush=True)
-        rep.add("fleet.ingest.ratio", f"central ingest, {args.rigs} rigs at once, vs PostgreSQL's COPY",
-                g["ours_eps"], "events/s", limit=f"COPY {g['copy_eps']} events/s", ratio=round(g["ours_eps"] /
-                g["copy_eps"], 3), goal=">= 0.8", met=g["ours_eps"] >= 0.8 * g["copy_eps"])  # fmt: skip
-        d = drain(
-            site, toxi, root, cap_kbs=1024, images=scaled(30, args.scale, 8), events=scaled(20_000, args.scale, 3000)
-        )
-        print(f"drain: {d}", flush=True)
-        for what in ("images", "events"):
-            ratio = d[f"{what}_ratio"]
-            rep.add(f"fleet.drain.{what}", f"drain of {what} after an outage vs the link's cap", round(ratio * d["cap_bytes_s"]),
-                    "B/s", limit=f"toxiproxy cap {d['cap_bytes_s']} B/s", ratio=ratio, goal=">= 0.9", met=ratio >= 0.9)  # fmt: skip
-        lv = live(site, root, scaled(200, args.scale, 50))
-        print(f"live: {lv}", flush=True)
-        rep.add("fleet.live.p99", "live CamEvent rig -> central broker (bridge, TLS) p99", lv["latency"]["p99"], "ms",
-                note=f"p50 {lv['latency']['p50']:.1f} ms, n={lv['latency']['n']}, lost {lv['lost']}")  # fmt: skip
-        rep.detail("ingest", g)
-        rep.detail("drain", d)
-        rep.detail("live", lv)
-    finally:
-        toxi.stop()
-        site.stop()
-        if not os.environ.get("FGC_KEEP_SITE"):
-            shutil.rmtree(root, ignore_errors=True)
+    with site_running() as site:
+        root = site.settings.root
+        toxi = Toxiproxy(root / "toxiproxy")
+        try:
+            g = ingest(site, args.rigs, scaled(25_000, args.scale, 2000), root)
+            print(f"ingest: {g}", flush=True)
+            rep.add("fleet.ingest.ratio", f"central ingest, {args.rigs} rigs at once, vs PostgreSQL's COPY",
+                    g["ours_eps"], "events/s", limit=f"COPY {g['copy_eps']} events/s", ratio=round(g["ours_eps"] /
+                    g["copy_eps"], 3), goal=">= 0.8", met=g["ours_eps"] >= 0.8 * g["copy_eps"])  # fmt: skip
+            d = drain(
+                site,
+                toxi,
+                root,
+                cap_kbs=1024,
+                images=scaled(30, args.scale, 8),
+                events=scaled(20_000, args.scale, 3000),
+            )
+            print(f"drain: {d}", flush=True)
+            for what in ("images", "events"):
+                ratio = d[f"{what}_ratio"]
+                rep.add(f"fleet.drain.{what}", f"drain of {what} after an outage vs the link's cap", round(ratio * d["cap_bytes_s"]),
+                        "B/s", limit=f"toxiproxy cap {d['cap_bytes_s']} B/s", ratio=ratio, goal=">= 0.9", met=ratio >= 0.9)  # fmt: skip
+            lv = live(site, root, scaled(200, args.scale, 50))
+            print(f"live: {lv}", flush=True)
+            rep.add("fleet.live.p99", "live CamEvent rig -> central broker (bridge, TLS) p99", lv["latency"]["p99"], "ms",
+                    note=f"p50 {lv['latency']['p50']:.1f} ms, n={lv['latency']['n']}, lost {lv['lost']}")  # fmt: skip
+            rep.detail("ingest", g)
+            rep.detail("drain", d)
+            rep.detail("live", lv)
+        finally:
+            toxi.stop()
     rep.write(args.json)
 
 

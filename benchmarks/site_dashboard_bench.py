@@ -13,8 +13,6 @@ GET /api/fleet, p99 over repeated requests. Target: p99 <= 1 s.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import time
 from datetime import UTC, datetime, timedelta
 
@@ -22,13 +20,13 @@ import _rig  # noqa: F401  (puts the repository on sys.path: tests.*)
 import httpx
 import psycopg
 from _report import Report, scaled, suite_args
+from _rig import site_running
 from _stats import summary
 
 from fgc_common.clock import unix_ms
 from fgc_common.envelope import make_envelope
 from site_dashboard.config import SiteDashboardSettings
 from site_dashboard.service import SiteDashboard
-from tests.fleet.conftest import start_site
 from tests.harness.broker import free_port
 
 SPAN_S = 2 * 3600
@@ -148,36 +146,32 @@ def main() -> None:
     ap.add_argument("--rigs", type=int, default=200)
     args = ap.parse_args()
     rep = Report("site_dashboard")
-    site = start_site()
-    root = site.settings.root
-    dash = None
-    try:
-        loaded = load(site, args.rigs, scaled(SPAN_S / CAPTURE_EVERY_S, args.scale, 60))
-        print(f"loaded: {loaded}", flush=True)
-        dash = SiteDashboard(site.settings, SiteDashboardSettings(port=free_port()))
-        dash.start()
-        live(dash, args.rigs)
-        n = scaled(60, args.scale, 20)
-        with httpx.Client(base_url=f"http://127.0.0.1:{dash.port}", timeout=60) as c:
-            body = c.get("/").text  # warm: the pool's connections, the templates
-            assert body.count('<tr data-rig="bench') == args.rigs, "every rig on the page"
-            page = timed(c, "/", n)
-            api = timed(c, "/api/fleet", n)
-        print(f"fleet page: {page}; /api/fleet: {api}", flush=True)
-        rep.add("site_dashboard.fleet.p99", f"fleet page, {args.rigs} rigs ({loaded['events']} events at the site), "
-                "p99 server time", page["p99"], "ms", limit="1000 ms", ratio=round(page["p99"] / 1000, 3),
-                goal="<= 1000 ms", met=page["p99"] <= 1000, note=f"p50 {page['p50']} ms, n={page['n']}")  # fmt: skip
-        rep.add("site_dashboard.api_fleet.p99", f"/api/fleet, {args.rigs} rigs, p99", api["p99"], "ms",
-                note=f"p50 {api['p50']} ms")  # fmt: skip
-        rep.detail("load", loaded)
-        rep.detail("page", page)
-        rep.detail("api", api)
-    finally:
-        if dash is not None:
-            dash.stop()
-        site.stop()
-        if not os.environ.get("FGC_KEEP_SITE"):
-            shutil.rmtree(root, ignore_errors=True)
+    with site_running() as site:
+        dash = None
+        try:
+            loaded = load(site, args.rigs, scaled(SPAN_S / CAPTURE_EVERY_S, args.scale, 60))
+            print(f"loaded: {loaded}", flush=True)
+            dash = SiteDashboard(site.settings, SiteDashboardSettings(port=free_port()))
+            dash.start()
+            live(dash, args.rigs)
+            n = scaled(60, args.scale, 20)
+            with httpx.Client(base_url=f"http://127.0.0.1:{dash.port}", timeout=60) as c:
+                body = c.get("/").text  # warm: the pool's connections, the templates
+                assert body.count('<tr data-rig="bench') == args.rigs, "every rig on the page"
+                page = timed(c, "/", n)
+                api = timed(c, "/api/fleet", n)
+            print(f"fleet page: {page}; /api/fleet: {api}", flush=True)
+            rep.add("site_dashboard.fleet.p99", f"fleet page, {args.rigs} rigs ({loaded['events']} events at the site), "
+                    "p99 server time", page["p99"], "ms", limit="1000 ms", ratio=round(page["p99"] / 1000, 3),
+                    goal="<= 1000 ms", met=page["p99"] <= 1000, note=f"p50 {page['p50']} ms, n={page['n']}")  # fmt: skip
+            rep.add("site_dashboard.api_fleet.p99", f"/api/fleet, {args.rigs} rigs, p99", api["p99"], "ms",
+                    note=f"p50 {api['p50']} ms")  # fmt: skip
+            rep.detail("load", loaded)
+            rep.detail("page", page)
+            rep.detail("api", api)
+        finally:
+            if dash is not None:
+                dash.stop()
     rep.write(args.json)
 
 
