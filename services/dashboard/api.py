@@ -11,10 +11,10 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from fgc_common import control, registry
-from recorder import query
 
 from .access import Caller, api_reader, client_of, operator
 from .auth import COOKIE
+from .captures import CaptureFilters, Paging, api_filters, api_paging
 from .controls import ControlUnavailable, RequestError
 from .images import FORMATS, DecodeBusy, contained
 from .store import StoreUnavailable
@@ -82,64 +82,23 @@ def _capture_json(cap) -> dict[str, Any]:
     return d
 
 
-MAX_MS = 2**53  # any time a browser or SQLite can hold
-
-
-def parse_ms(value: str | None) -> int | None:
-    """query.parse_time, plus a range check (an absurd '-1e20d' would overflow SQLite's integers)."""
-    try:
-        ms = query.parse_time(value)
-    except (OverflowError, ValueError) as exc:  # QueryError is a ValueError's sibling: caught below
-        raise query.QueryError(f"not a time: {value!r} ({exc})") from None
-    if ms is not None and not -MAX_MS <= ms <= MAX_MS:
-        raise query.QueryError(f"time {value!r} out of range")
-    return ms
-
-
-def _time(value: str | None, name: str) -> int | None:
-    try:
-        return parse_ms(value)
-    except query.QueryError as exc:
-        raise HTTPException(422, f"{name}: {exc}") from None
-
-
 @router.get("/api/captures", tags=["captures"], responses={**NEEDS_LOGIN, **STORE_DOWN, 422: {}})
 def captures(
     request: Request,
-    since: Annotated[str | None, Query(max_length=64, description="unix ms, ISO 8601, or -10m / -2h / -1d")] = None,
-    until: Annotated[str | None, Query(max_length=64, description="end of the range (exclusive), same forms")] = None,
-    camera: Annotated[str | None, Query(pattern=registry.LABEL_PATTERN, description="camera label")] = None,
-    grid_index: Annotated[int | None, Query(ge=0, le=1_000_000, description="scan-grid waypoint")] = None,
-    yaw: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger yaw, degrees (modulo 360)")] = None,
-    pitch: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger pitch, degrees")] = None,
-    tolerance: Annotated[float, Query(ge=0, le=180, description="for yaw and pitch, degrees")] = 0.5,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-    limit: Annotated[int, Query(ge=1, le=200)] = 20,
+    f: CaptureFilters = Depends(api_filters),
+    paging: Paging = Depends(api_paging),
     _: Caller = Depends(api_reader),
 ) -> dict[str, Any]:
     """One page of the recorder's capture catalog, newest first."""
-    since_ms, until_ms = _time(since, "since"), _time(until, "until")
     try:
-        page = request.app.state.dash.store.page(
-            since_ms=since_ms,
-            until_ms=until_ms,
-            label=camera,
-            grid_index=grid_index,
-            yaw_deg=yaw,
-            pitch_deg=pitch,
-            tolerance_deg=tolerance,
-            offset=offset,
-            limit=limit,
-        )
+        page = request.app.state.dash.store.page(f, paging.offset, paging.limit)
     except StoreUnavailable as exc:
         raise _store_down(exc) from None
-    nxt = offset + limit if offset + limit < page.total else None
     return {
         "total": page.total,
-        "offset": offset,
-        "limit": limit,
-        "next_offset": nxt,
-        "prev_offset": max(0, offset - limit) if offset > 0 else None,
+        "offset": paging.offset,
+        "limit": paging.limit,
+        **paging.links(page.total),
         "items": [_capture_json(c) for c in page.captures],
     }
 

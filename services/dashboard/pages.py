@@ -3,23 +3,21 @@
 from __future__ import annotations
 
 from typing import Annotated, Any
-from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import HTMLResponse
 from markupsafe import Markup
 
 from fgc_common import registry
-from recorder import query
+from recorder.catalog import Capture
 
 from .access import Caller, caller_of, page_reader
-from .api import parse_ms
+from .captures import FORM_ERRORS, PAGE_SIZE, CaptureForm, Row, Table, page_form
 from .store import StoreUnavailable
 from .templating import templates
 from .web_safety import local_target, script_json
 
 router = APIRouter(include_in_schema=False)
-PAGE_SIZE = 20
 CaptureId = Annotated[str, Path(pattern=registry.CAPTURE_ID_PATTERN)]
 
 
@@ -49,54 +47,30 @@ def coverage(request: Request, fragment: bool = False, caller: Caller = Depends(
     return render(request, "_coverage.html" if fragment else "coverage.html", caller, cov=cov)
 
 
-def _bounded(kind, text: str, lo: float, hi: float, name: str):
-    if not text:
-        return None
-    value = kind(text)  # ValueError names the bad text
-    if not lo <= value <= hi:  # also false for NaN
-        raise ValueError(f"{name} {text!r} outside [{lo:g}, {hi:g}]")
-    return value
+def _row(c: Capture) -> Row:
+    thumbs = [(label, bool(f.thumbnail_path)) for label, f in sorted(c.files.items())]
+    return Row(c.capture_id, c.capture_id, c.trigger_ms, c.yaw_deg, c.pitch_deg, c.grid_index, thumbs, None, c.complete)
 
 
 @router.get("/captures", response_class=HTMLResponse)
-def captures(
-    request: Request,
-    since: Annotated[str, Query(max_length=64)] = "",
-    until: Annotated[str, Query(max_length=64)] = "",
-    camera: Annotated[str, Query(max_length=32)] = "",
-    grid_index: Annotated[str, Query(max_length=12)] = "",
-    yaw: Annotated[str, Query(max_length=24)] = "",
-    pitch: Annotated[str, Query(max_length=24)] = "",
-    offset: Annotated[int, Query(ge=0)] = 0,
-    caller: Caller = Depends(page_reader),
-):
-    form = {"since": since, "until": until, "camera": camera, "grid_index": grid_index, "yaw": yaw, "pitch": pitch}
-    error, page = None, None
+def captures(request: Request, form: CaptureForm = Depends(page_form()), caller: Caller = Depends(page_reader)):
+    dash = request.app.state.dash
+    error, table = None, None
     try:
-        filters = {
-            "since_ms": parse_ms(since or None),
-            "until_ms": parse_ms(until or None),
-            "label": camera or None,
-            "grid_index": _bounded(int, grid_index, 0, 1_000_000, "grid index"),
-            "yaw_deg": _bounded(float, yaw, -1e6, 1e6, "yaw"),
-            "pitch_deg": _bounded(float, pitch, -1e6, 1e6, "pitch"),
-        }
-        page = request.app.state.dash.store.page(**filters, offset=offset, limit=PAGE_SIZE)
-    except (query.QueryError, ValueError, OverflowError) as exc:
+        page = dash.store.page(form.filters(), form.offset, PAGE_SIZE)
+        table = Table.of(map(_row, page.captures), page.total, form)
+    except FORM_ERRORS as exc:
         error = str(exc)
     except StoreUnavailable as exc:
         error = f"the event store cannot be read: {exc}"
-    qs = urlencode({k: v for k, v in form.items() if v})
     return render(
         request,
         "captures.html",
         caller,
-        form=form,
-        page=page,
+        form=form.fields,
+        page=table,
         error=error,
-        qs=qs,
-        size=PAGE_SIZE,
-        labels=[c["label"] for c in request.app.state.dash.snapshot()["cameras"]],
+        labels=[c["label"] for c in dash.snapshot()["cameras"]],
     )
 
 

@@ -13,6 +13,7 @@ from fgc_common.registry import EventType
 from recorder import query
 from recorder.catalog import Capture
 
+from .captures import CaptureFilters
 from .trace import build_trace
 
 T = EventType
@@ -49,9 +50,20 @@ class StoreReader:
         except StoreUnavailable as exc:
             return False, str(exc)
 
-    def page(self, **filters: Any) -> query.CapturePage:
+    def page(self, f: CaptureFilters, offset: int, limit: int) -> query.CapturePage:
         with self.conn() as c:
-            return query.capture_page(c, **filters)
+            return query.capture_page(
+                c,
+                since_ms=f.since_ms,
+                until_ms=f.until_ms,
+                label=f.camera,
+                grid_index=f.grid_index,
+                yaw_deg=f.yaw,
+                pitch_deg=f.pitch,
+                tolerance_deg=f.tolerance,
+                offset=offset,
+                limit=limit,
+            )
 
     def capture(self, capture_id: str) -> Capture | None:
         with self.conn() as c:

@@ -10,7 +10,8 @@ from fastapi.templating import Jinja2Templates
 from fgc_common.clock import rfc3339_ms
 
 HERE = Path(__file__).parent
-templates = Jinja2Templates(directory=HERE / "templates")
+PARTIALS = HERE / "partials"  # the pieces both dashboards' pages import (the site's loader searches here too)
+templates = Jinja2Templates(directory=[HERE / "templates", PARTIALS])
 
 
 def fmt_ms(ms: int | None) -> str:

@@ -12,11 +12,10 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from dashboard.access import client_of
-from dashboard.api import parse_ms
 from dashboard.auth import COOKIE, same_origin
+from dashboard.captures import CaptureFilters, Paging, api_filters, api_paging
 from dashboard.images import FORMATS
 from fgc_common import registry
-from recorder import query
 
 from .access import Caller, api_reader, caller_of, check_password, operator
 from .controls import ControlError, request_data
@@ -43,13 +42,6 @@ def dumps(obj: Any) -> str:
 
 def _down(exc: StoreUnavailable) -> HTTPException:
     return HTTPException(503, f"site database unavailable: {exc}")
-
-
-def _time(value: str | None, name: str) -> int | None:
-    try:
-        return parse_ms(value)
-    except query.QueryError as exc:
-        raise HTTPException(422, f"{name}: {exc}") from None
 
 
 # ---- the fleet ------------------------------------------------------------------------------------
@@ -147,47 +139,23 @@ def urls(rig: str, capture_id: str, files: list[dict[str, Any]]) -> list[dict[st
     return out
 
 
-def capture_filters(since: str | None, until: str | None) -> tuple[int | None, int | None]:
-    return _time(since, "since"), _time(until, "until")
-
-
 @router.get("/api/captures", tags=["captures"], responses={**NEEDS_LOGIN, **STORE_DOWN, 422: {}})
 def captures(
     request: Request,
-    since: Annotated[str | None, Query(max_length=64, description="unix ms, ISO 8601, or -10m / -2h / -1d")] = None,
-    until: Annotated[str | None, Query(max_length=64, description="end of the range (exclusive)")] = None,
-    rig: Annotated[str | None, Query(pattern=registry.RIG_NAME_PATTERN)] = None,
-    camera: Annotated[str | None, Query(pattern=registry.LABEL_PATTERN)] = None,
-    grid_index: Annotated[int | None, Query(ge=0, le=1_000_000)] = None,
-    yaw: Annotated[float | None, Query(ge=-1e6, le=1e6, description="trigger yaw, degrees (modulo 360)")] = None,
-    pitch: Annotated[float | None, Query(ge=-1e6, le=1e6)] = None,
-    tolerance: Annotated[float, Query(ge=0, le=180)] = 0.5,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-    limit: Annotated[int, Query(ge=1, le=200)] = 20,
+    rig: Annotated[str | None, Query(pattern=registry.RIG_NAME_PATTERN, description="one rig's only")] = None,
+    f: CaptureFilters = Depends(api_filters),
+    paging: Paging = Depends(api_paging),
     _: Caller = Depends(api_reader),
 ) -> dict[str, Any]:
     """One page of every rig's captures at the site, newest first."""
-    since_ms, until_ms = capture_filters(since, until)
     try:
-        page = request.app.state.dash.store.captures(
-            since_ms=since_ms,
-            until_ms=until_ms,
-            rig=rig,
-            camera=camera,
-            grid_index=grid_index,
-            yaw=yaw,
-            pitch=pitch,
-            tolerance=tolerance,
-            offset=offset,
-            limit=limit,
-        )
+        page = request.app.state.dash.store.captures(f, rig, paging.offset, paging.limit)
     except StoreUnavailable as exc:
         raise _down(exc) from None
     for item in page["items"]:
         item["files"] = urls(item["rig"], item["capture_id"], item["files"])
         item["trace_url"] = f"/api/trace/{item['rig']}/{item['capture_id']}"
-    page["next_offset"] = offset + limit if offset + limit < page["total"] else None
-    return page
+    return page | paging.links(page["total"])
 
 
 @router.get("/api/captures/{rig}/{capture_id}", tags=["captures"], responses={**NOT_FOUND, **STORE_DOWN})

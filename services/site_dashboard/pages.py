@@ -5,15 +5,15 @@ from __future__ import annotations
 
 import json
 from typing import Annotated, Any
-from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request
 from fastapi.responses import HTMLResponse
 
+from dashboard.captures import FORM_ERRORS, PAGE_SIZE, CaptureForm, Row, Table, page_form
 from dashboard.web_safety import local_target, script_json
 from fgc_common import registry
 from fgc_common.clock import unix_ms
-from recorder import query
+from fgc_common.site_registry import RIG_NAME
 
 from . import plots
 from .access import Caller, page_reader
@@ -24,7 +24,6 @@ from .store import StoreUnavailable
 from .templating import templates
 
 router = APIRouter(include_in_schema=False)
-PAGE_SIZE = 20
 RigName = Annotated[str, Path(pattern=registry.RIG_NAME_PATTERN)]
 CaptureId = Annotated[str, Path(pattern=registry.CAPTURE_ID_PATTERN)]
 
@@ -115,71 +114,39 @@ def rig(
     )
 
 
-def _bounded(kind, text: str, lo: float, hi: float, name: str):
-    if not text:
-        return None
-    value = kind(text)
-    if not lo <= value <= hi:  # also false for NaN
-        raise ValueError(f"{name} {text!r} outside [{lo:g}, {hi:g}]")
-    return value
+def _row(c: dict[str, Any]) -> Row:
+    thumbs = [(f["label"], bool(f["thumb"])) for f in c["files"]]
+    path = f"{c['rig']}/{c['capture_id']}"
+    return Row(path, c["capture_id"], c["trigger_ms"], c["yaw_deg"], c["pitch_deg"], c["grid_index"], thumbs, c["rig"])
 
 
 @router.get("/captures", response_class=HTMLResponse)
 def captures(
     request: Request,
-    since: Annotated[str, Query(max_length=64)] = "-24h",
-    until: Annotated[str, Query(max_length=64)] = "",
     rig: Annotated[str, Query(max_length=32)] = "",
-    camera: Annotated[str, Query(max_length=32)] = "",
-    grid_index: Annotated[str, Query(max_length=12)] = "",
-    yaw: Annotated[str, Query(max_length=24)] = "",
-    pitch: Annotated[str, Query(max_length=24)] = "",
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    form: CaptureForm = Depends(page_form(since_default="-24h")),  # across rigs: a day unless asked
     caller: Caller = Depends(page_reader),
 ):
     dash = request.app.state.dash
-    form = {
-        "since": since,
-        "until": until,
-        "rig": rig,
-        "camera": camera,
-        "grid_index": grid_index,
-        "yaw": yaw,
-        "pitch": pitch,
-    }
-    page, error = None, None
+    form = CaptureForm({**form.fields, "rig": rig}, form.offset)
+    error, table = None, None
     try:
-        from dashboard.api import parse_ms
-
-        for name, value in (("rig", rig), ("camera", camera)):
-            if value and not value.replace("_", "").replace("-", "").isalnum():
-                raise ValueError(f"{name} {value!r} is not a name")
-        page = dash.store.captures(
-            since_ms=parse_ms(since or None),
-            until_ms=parse_ms(until or None),
-            rig=rig or None,
-            camera=camera or None,
-            grid_index=_bounded(int, grid_index, 0, 1_000_000, "grid index"),
-            yaw=_bounded(float, yaw, -1e6, 1e6, "yaw"),
-            pitch=_bounded(float, pitch, -1e6, 1e6, "pitch"),
-            offset=offset,
-            limit=PAGE_SIZE,
-        )
-    except (query.QueryError, ValueError) as exc:
+        if rig and not RIG_NAME.match(rig):
+            raise ValueError(f"rig {rig!r} is not a rig name")
+        page = dash.store.captures(form.filters(), rig or None, form.offset, PAGE_SIZE)
+        table = Table.of(map(_row, page["items"]), page["total"], form)
+    except FORM_ERRORS as exc:
         error = str(exc)
     except StoreUnavailable as exc:
         error = f"site database unavailable: {exc}"
-    qs = urlencode({k: v for k, v in form.items() if v})
     return render(
         request,
         "captures.html",
         caller,
-        status=422 if error and page is None and "unavailable" not in error else 200,
-        page=page,
-        form=form,
+        status=422 if error and table is None and "unavailable" not in error else 200,
+        page=table,
+        form=form.fields,
         error=error,
-        qs=qs,
-        size=PAGE_SIZE,
         rigs=dash.stats(),
     )
 

@@ -13,6 +13,7 @@ import psycopg
 from psycopg.rows import dict_row
 from psycopg_pool import ConnectionPool, PoolTimeout
 
+from dashboard.captures import CaptureFilters
 from dashboard.store import AROUND_TYPES
 from dashboard.trace import build_trace
 from fgc_common.registry import EventType
@@ -186,46 +187,34 @@ class SiteStore:
         return int((b - since).total_seconds() // bucket_s)
 
     # ---- captures across rigs ---------------------------------------------------------------------
-    def captures(
-        self,
-        *,
-        since_ms: int | None = None,
-        until_ms: int | None = None,
-        rig: str | None = None,
-        camera: str | None = None,
-        grid_index: int | None = None,
-        yaw: float | None = None,
-        pitch: float | None = None,
-        tolerance: float = 0.5,
-        offset: int = 0,
-        limit: int = 20,
-    ) -> dict[str, Any]:
+    def captures(self, f: CaptureFilters, rig: str | None, offset: int, limit: int) -> dict[str, Any]:
+        """One page of captures, newest first, of every rig (or of `rig`) at the site."""
         where: list[str] = ["true"]
-        args: dict[str, Any] = {"tol": tolerance, "offset": offset, "limit": limit}
-        if since_ms is not None:
+        args: dict[str, Any] = {"tol": f.tolerance, "offset": offset, "limit": limit}
+        if f.since_ms is not None:
             where.append("c.time >= %(since)s")
-            args["since"] = _dt(since_ms)
-        if until_ms is not None:
+            args["since"] = _dt(f.since_ms)
+        if f.until_ms is not None:
             where.append("c.time < %(until)s")
-            args["until"] = _dt(until_ms)
+            args["until"] = _dt(f.until_ms)
         if rig:
             where.append("c.rig = %(rig)s")
             args["rig"] = rig
-        if camera:
+        if f.camera:
             where.append(
                 "EXISTS (SELECT 1 FROM images i WHERE i.rig = c.rig AND i.capture_id = c.capture_id "
                 "AND i.label = %(camera)s)"
             )
-            args["camera"] = camera
-        if grid_index is not None:
+            args["camera"] = f.camera
+        if f.grid_index is not None:
             where.append("c.grid_index = %(grid)s")
-            args["grid"] = grid_index
-        if yaw is not None:
+            args["grid"] = f.grid_index
+        if f.yaw is not None:
             where.append(YAW_CLOSE)
-            args["yaw"] = yaw
-        if pitch is not None:
+            args["yaw"] = f.yaw
+        if f.pitch is not None:
             where.append("abs(c.pitch_deg - %(pitch)s) <= %(tol)s")
-            args["pitch"] = pitch
+            args["pitch"] = f.pitch
         sql = (
             "SELECT c.rig, c.capture_id, c.unix_ms, c.time, c.yaw_deg, c.pitch_deg, c.grid_index, "
             "count(*) OVER () AS total, "

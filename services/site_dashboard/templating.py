@@ -1,5 +1,5 @@
-"""The site dashboard's Jinja2 templates, with the rig dashboard's filters, apart from the app so that the
-routers and the app both import them without importing each other."""
+"""The site dashboard's Jinja2 templates, with the rig dashboard's filters and shared partials, apart from
+the app so that the routers and the app both import them without importing each other."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 from fastapi.templating import Jinja2Templates
 
-from dashboard.templating import fmt_ms
+from dashboard.templating import PARTIALS, fmt_ms
 
 HERE = Path(__file__).parent
-templates = Jinja2Templates(directory=HERE / "templates")
+templates = Jinja2Templates(directory=[HERE / "templates", PARTIALS])
 templates.env.filters["ms"] = fmt_ms

@@ -470,3 +470,29 @@ def test_events_seeded_from_the_store_pass_the_same_checks_as_the_bus(tmp_path):
     dash = _dashboard(tmp_path, db_path=str(tmp_path / "events.sqlite"), login_password_file=str(tmp_path / "pw"))
     dash._seed()
     assert [e["message"] for e in dash.snapshot()["errors"]] == ["a live error"]
+
+
+def test_the_captures_form_and_paging_are_checked_once_for_both_dashboards():
+    from dashboard.captures import FORM_ERRORS, CaptureForm, Paging
+
+    def form(**fields: str) -> CaptureForm:
+        blank = dict.fromkeys(("since", "until", "camera", "grid_index", "yaw", "pitch"), "")
+        return CaptureForm(blank | fields, 40)
+
+    f = form(since="0", camera="cam1", grid_index="3", yaw="-12.5").filters()
+    assert (f.since_ms, f.until_ms, f.camera, f.grid_index, f.yaw, f.pitch) == (0, None, "cam1", 3, -12.5, None)
+    assert form(camera="cam1", yaw="2", rig="rig1").qs == "camera=cam1&yaw=2&rig=rig1"  # what the pager keeps
+    for bad, said in (
+        ({"since": "soon"}, "not a time"),
+        ({"until": "-1e20d"}, "not a time: '-1e20d'"),
+        ({"until": str(2**60)}, "out of range"),
+        ({"grid_index": "123456789012"}, "grid index"),
+        ({"yaw": "nan"}, "yaw"),
+        ({"pitch": "1e400"}, "pitch"),
+        ({"camera": "cam 1"}, "not a camera label"),
+    ):
+        with pytest.raises(FORM_ERRORS, match=said):
+            form(**bad).filters()
+    assert Paging(0, 20).links(45) == {"next_offset": 20, "prev_offset": None}
+    assert Paging(40, 20).links(45) == {"next_offset": None, "prev_offset": 20}
+    assert Paging(10, 20).links(45) == {"next_offset": 30, "prev_offset": 0}
