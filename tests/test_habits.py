@@ -209,3 +209,101 @@ def test_the_layer_rule_refuses_each_climb():
     assert layer_violations(TOOLING, imports, first_party) == ["fgc_testing"]
     assert layer_violations("uplink", imports, first_party) == ["fgc_contracts", "fgc_testing"]
     assert layer_violations("uplink", {"fgc_common", "scheduler", "paho"}, first_party) == []
+
+
+def module_imports(path: Path) -> set[str]:
+    """The first-party modules a file of services/ imports (relative ones resolved; those inside functions
+    and under TYPE_CHECKING too: a circle for an annotation is still a circle)."""
+    package = path.relative_to(SERVICES).with_suffix("").parts[:-1]  # of an __init__.py: its own package
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                mod = ".".join([*base, *([node.module] if node.module else [])])
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)  # `from pkg import module`
+    return {m for m in out if m.split(".")[0] in FIRST_PARTY}
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every strongly connected set of two or more nodes (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                out.append(sorted(group))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_package_and_no_module_imports_back():
+    modules: dict[str, set[str]] = {}
+    for path in sorted(SERVICES.rglob("*.py")):
+        if "generated" in path.parts:
+            continue
+        name = ".".join(path.relative_to(SERVICES).with_suffix("").parts).removesuffix(".__init__")
+        modules[name] = module_imports(path)
+    graph = {
+        m: {i for i in imps if i in modules and i != m and not m.startswith(i + ".")} for m, imps in modules.items()
+    }
+    packages: dict[str, set[str]] = {}
+    for m, imps in graph.items():
+        packages.setdefault(m.split(".")[0], set()).update(i.split(".")[0] for i in imps)
+    packages = {p: imps - {p} for p, imps in packages.items()}
+    assert not _cycles(packages), f"packages that import each other: {_cycles(packages)}"
+    assert not _cycles(graph), f"modules that import each other (docs/contributing.md): {_cycles(graph)}"
+
+
+def test_the_circle_finder_finds_a_circle_of_an_annotation_and_a_climb_back():
+    assert _cycles({"a.app": {"a.service"}, "a.service": {"a.app"}, "b": {"a.app"}}) == [["a.app", "a.service"]]
+    assert _cycles({"site": {"dash"}, "dash": {"base"}, "base": {"site"}}) == [["base", "dash", "site"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+RUN_MODULE = re.compile(r"(?i:python)\"?\s+-m\s+([A-Za-z_][\w.]*)")
+
+
+def test_what_deploy_runs_with_python_m_is_a_runtime_or_service_module_that_exists():
+    """deploy/ (its scripts, units, supervisord.conf, images) runs in installed trees and images, which leave
+    the tooling and the test double out: a `python -m` there names a module that is there."""
+    seen, bad = set(), []
+    for path in sorted((REPO / "deploy").rglob("*")):
+        if not path.is_file() or path.suffix in (".png", ".md"):
+            continue
+        for mod in RUN_MODULE.findall(path.read_text(errors="replace")):
+            seen.add(mod)
+            where = SERVICES.joinpath(*mod.split("."))
+            exists = where.with_suffix(".py").is_file() or (where / "__main__.py").is_file()
+            if mod.split(".")[0] in FIRST_PARTY and (not exists or mod.split(".")[0] in (TOOLING, TEST_DOUBLE)):
+                bad.append(f"{path.relative_to(REPO)}: python -m {mod}")
+    assert {"fgc_common.confinement", "fgc_common.provision"} <= seen  # what run.sh and the broker unit run
+    assert not bad, "deploy/ runs a module an installed tree or an image lacks:\n" + "\n".join(bad)

@@ -17,7 +17,7 @@ fi
 # passwords readable, when those users can run this checkout (docs/security.md, "OS users")
 rm -f "$USERS_ENV"
 if [[ $(id -u) -eq 0 && -z ${FGC_RUN_AS_ONE_USER:-} ]]; then
-  "$FGC_PYTHON" -m fgc_common.deploy_units make-run-env "$FGC_ROOT" "$FGC_RUN_DIR" "$FGC_CONFIG" "$FGC_PYTHON" >"$USERS_ENV.tmp"
+  "$FGC_PYTHON" -m fgc_common.confinement make-run-env "$FGC_ROOT" "$FGC_RUN_DIR" "$FGC_CONFIG" "$FGC_PYTHON" >"$USERS_ENV.tmp"
   mv "$USERS_ENV.tmp" "$USERS_ENV"
   # shellcheck source=/dev/null
   source "$USERS_ENV"

@@ -453,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
                 certs(s)
             print(with_bridge(write_conf(s, b, owner=args.owner), cfg.path, cfg.rig.name, s, args.owner))
         elif args.command == "make-run":
-            from .deploy_units import program_users
+            from .confinement import program_users
 
             write_auth_files(s, b)
             stage_identities(s, b, Path(args.dest), program_users() if args.own else None)

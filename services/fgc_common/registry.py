@@ -338,7 +338,7 @@ def kind(event_type: str) -> EventKind:
 # Every program of a rig, once. Its name is its folder, config table, broker user, log name, status topic
 # segment, supervisord program and systemd unit (`fgc-<name>.service`) and OS user (`fgc-<name>`); the
 # ACL's service roles (fgc_common.access), `make run`'s supervisord.conf, the systemd units
-# (fgc_common.deploy_units), the C++ list of config tables and the tests' lists all derive from it.
+# (fgc_contracts.deploy_units, from fgc_common.confinement), the C++ list of config tables and the tests' lists all derive from it.
 COMMON_TABLES = ("rig", "broker", "logging")  # read by every service besides its own table
 
 

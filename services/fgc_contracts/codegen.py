@@ -22,13 +22,13 @@ from pydantic import BaseModel
 # the tooling sits above the services: it renders from their models and tables with plain imports
 from dashboard.config import DashboardSettings
 from encoder_worker.config import EncoderWorkerSettings
-from fgc_common import access, config, control, deploy_units, registry, site_registry
+from fgc_common import access, config, control, registry, site_registry
 from motor_gateway.config import MotorGatewaySettings
 from motor_sim.config import MotorSimSettings
 from scheduler import transitions as scheduler_transitions
 from uplink import transitions as uplink_transitions
 
-from . import asyncapi, camera_config
+from . import asyncapi, camera_config, deploy_units
 
 REPO = Path(__file__).resolve().parents[2]
 CPP_HEADER = "services/camera_service/src/generated/registry.hpp"

@@ -16,7 +16,8 @@ import tomllib
 
 import pytest
 
-from fgc_common import access, deploy_units, registry
+from fgc_common import access, confinement, registry
+from fgc_contracts import deploy_units
 from tests.harness.broker import REPO
 from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
 from tests.harness.wait import wait_until
@@ -43,8 +44,8 @@ def rig_config() -> dict:
             "motor_sim": {"pty_link": pty},
             "motor_gateway": {"port": pty},
             "scheduler": {"interval_s": 1.0},
-            "camera_service": {"spool_dir": deploy_units.SPOOL},
-            "encoder_worker": {"spool_dir": deploy_units.SPOOL, "output_dir": f"{DATA_ROOT}/data"},
+            "camera_service": {"spool_dir": confinement.SPOOL},
+            "encoder_worker": {"spool_dir": confinement.SPOOL, "output_dir": f"{DATA_ROOT}/data"},
             "recorder": {"db_path": "/var/lib/fgc/recorder/events.sqlite", "output_dir": f"{DATA_ROOT}/data"},
         },
     )
@@ -108,7 +109,7 @@ def test_every_program_runs_as_its_own_os_user(running):
     for name, unit in UNITS.items():
         pid = main_pid(running, unit)
         uid = running.run(["stat", "-c", "%U", f"/proc/{pid}"]).stdout.strip()
-        expected = deploy_units.program_users()[name]
+        expected = confinement.program_users()[name]
         assert uid == expected, f"{unit} runs as {uid}, not {expected}"
         uids[name] = uid
     # one user a program, but the simulator, which stands in for the firmware at the gateway's end
@@ -128,7 +129,7 @@ def test_a_frame_goes_through_every_unit_to_a_stored_image(running):
         raise AssertionError("\n".join(f"== {u}\n{running.journal(u, 20)}" for u in UNITS.values())) from None
     jxl = next(data.rglob("*.jxl"))
     owner = running.run(["stat", "-c", "%U:%G %a", "/" + jxl.relative_to(running.root).as_posix()])
-    assert owner.stdout.split()[0] == f"{deploy_units.os_user('encoder_worker')}:{deploy_units.GROUP_DATA}"
+    assert owner.stdout.split()[0] == f"{confinement.os_user('encoder_worker')}:{confinement.GROUP_DATA}"
 
 
 def credential_files(box: SystemdBox) -> list[str]:
@@ -137,7 +138,7 @@ def credential_files(box: SystemdBox) -> list[str]:
         [
             "sh",
             "-c",
-            f"ls -d {deploy_units.CREDENTIALS_STORE}/* /run/credentials/fgc-*/* {deploy_units.TLS_STORE}/*.key "
+            f"ls -d {confinement.CREDENTIALS_STORE}/* /run/credentials/fgc-*/* {confinement.TLS_STORE}/*.key "
             "/var/lib/fgc/dashboard/login.password /var/lib/fgc/broker/passwd*",
         ]
     )
@@ -173,13 +174,13 @@ def test_each_unit_gets_only_its_own_passwords(running):
 
 def test_as_each_os_user_every_other_credential_is_unreadable(running):
     files = credential_files(running)
-    store = [f for f in files if f.startswith(deploy_units.CREDENTIALS_STORE)]
-    people = [f"{deploy_units.CREDENTIALS_STORE}/{u}.password" for u in ("replay", "operator", "viewer")]
+    store = [f for f in files if f.startswith(confinement.CREDENTIALS_STORE)]
+    people = [f"{confinement.CREDENTIALS_STORE}/{u}.password" for u in ("replay", "operator", "viewer")]
     assert set(people) <= set(store), store
-    assert f"{deploy_units.TLS_STORE}/ca.key" in files
-    users = sorted(set(deploy_units.program_users().values()))
+    assert f"{confinement.TLS_STORE}/ca.key" in files
+    users = sorted(set(confinement.program_users().values()))
     for user in users:
-        names = [n for n, u in deploy_units.program_users().items() if u == user]
+        names = [n for n, u in confinement.program_users().items() if u == user]
         own = set().union(*(own_credentials(n) for n in names))
         probe = "; ".join(f"cat {shlex.quote(f)} >/dev/null 2>&1 && echo {shlex.quote(f)}" for f in files)
         readable = set(running.run(["sh", "-c", probe + "; true"], user=user).stdout.split())
@@ -189,13 +190,13 @@ def test_as_each_os_user_every_other_credential_is_unreadable(running):
 def test_the_dashboard_unit_writes_its_login_file(running):
     st = running.run(["stat", "-c", "%U %a", "/var/lib/fgc/dashboard/login.password"])
     assert st.returncode == 0, running.journal(UNITS["dashboard"])
-    assert st.stdout.split() == [deploy_units.os_user("dashboard"), "600"]
+    assert st.stdout.split() == [confinement.os_user("dashboard"), "600"]
 
 
 def in_unit(box: SystemdBox, name: str, script: str):
     """`script` inside the unit's own mount namespace (its sandbox), as its user with its groups."""
     pid = main_pid(box, UNITS[name])
-    user = deploy_units.program_users()[name]
+    user = confinement.program_users()[name]
     return box.run(
         [
             "nsenter",
@@ -218,7 +219,7 @@ def test_only_the_recorder_may_delete_images(running):
     probe = f"{DATA_ROOT}/data/probe"
     made = running.run(
         ["sh", "-c", f"umask 0007; mkdir -p {probe} && echo x > {probe}/img.jxl"],
-        user=deploy_units.os_user("encoder_worker"),
+        user=confinement.os_user("encoder_worker"),
     )
     assert made.returncode == 0, made.stderr
     for name in ("scheduler", "dashboard", "camera_service"):
@@ -289,16 +290,16 @@ def test_make_run_as_root_runs_each_program_as_its_own_user(running):
         for name, row in ((n, r) for n, r in rows.items() if n in UNITS):  # not the log listener
             pid = row.split("pid ")[1].split(",")[0]
             owner = b.run(["stat", "-c", "%U", f"/proc/{pid}"]).stdout.strip()
-            assert owner == deploy_units.program_users()[name], (name, owner)
+            assert owner == confinement.program_users()[name], (name, owner)
         identity = f"{PREFIX}/run/identity"
         for name in access.SERVICES:
-            mine = b.run(["ls", f"{identity}/{name}"], user=deploy_units.os_user(name))
+            mine = b.run(["ls", f"{identity}/{name}"], user=confinement.os_user(name))
             assert mine.returncode == 0 and mine.stdout.split(), (name, mine.stderr)
             for other in access.SERVICES:
                 if other != name:
-                    peek = b.run(["ls", f"{identity}/{other}"], user=deploy_units.os_user(name))
+                    peek = b.run(["ls", f"{identity}/{other}"], user=confinement.os_user(name))
                     assert peek.returncode != 0, f"{name} can list {other}'s passwords"
-            store = b.run(["ls", f"{PREFIX}/run/credentials"], user=deploy_units.os_user(name))
+            store = b.run(["ls", f"{PREFIX}/run/credentials"], user=confinement.os_user(name))
             assert store.returncode != 0, f"{name} can list the credential store"
         try:
             wait_until(

@@ -26,8 +26,9 @@ from pathlib import Path
 
 import pytest
 
-from fgc_common import deploy_units, registry
+from fgc_common import confinement, registry
 from fgc_common.provision import MosquittoSettings, certs
+from fgc_contracts import deploy_units
 from tests.harness.broker import REPO, free_port, wait_port
 from tests.harness.fake_cameras import camera_address
 from tests.harness.rigconfig import SIM_CONFIG, deep_merge, dump_toml
@@ -189,7 +190,7 @@ def test_restart_policy_hardening_and_grouping(deployed):
         s = u["Service"]
         assert one(u, "Service", "Restart") == "always" and int(s["RestartSec"][0]) > 0, name
         assert int(one(u, "Unit", "StartLimitBurst")) > 1 and int(one(u, "Unit", "StartLimitIntervalSec")) > 0
-        assert one(u, "Service", "User") == deploy_units.program_users()[name], name
+        assert one(u, "Service", "User") == confinement.program_users()[name], name
         assert one(u, "Service", "WorkingDirectory") == str(REPO)
         users.add(one(u, "Service", "User"))
         assert f"FGC_CONFIG={deployed['config']}" in s["Environment"], name
@@ -233,7 +234,7 @@ def test_restart_policy_hardening_and_grouping(deployed):
     assert sorted(sim) == sorted(["fgc.target", *(f"fgc-{n}.service" for n in SIM_UNITS)])
     sysusers = (units / "fgc.sysusers").read_text()
     assert "m fgc-motor_gateway dialout" in sysusers
-    for user in set(deploy_units.program_users().values()):
+    for user in set(confinement.program_users().values()):
         assert f"u {user} " in sysusers, user
 
 
@@ -453,11 +454,11 @@ def test_the_example_rig_file_uses_the_paths_the_units_make():
     make and may write (the spool on /run, not the world-writable /dev/shm; each state directory)."""
     with open(REPO / "config" / "rig.example.toml", "rb") as f:
         cfg = tomllib.load(f)
-    assert cfg["camera_service"]["spool_dir"] == cfg["encoder_worker"]["spool_dir"] == deploy_units.SPOOL
+    assert cfg["camera_service"]["spool_dir"] == cfg["encoder_worker"]["spool_dir"] == confinement.SPOOL
     assert cfg["recorder"]["db_path"].startswith("/var/lib/fgc/recorder/")  # fgc-recorder's StateDirectory
     assert cfg["mosquitto"]["dir"] == "/var/lib/fgc/broker"
-    assert cfg["mosquitto"]["tls_dir"] == deploy_units.TLS_STORE
-    assert cfg["broker"]["credentials_dir"] == deploy_units.CREDENTIALS_STORE
+    assert cfg["mosquitto"]["tls_dir"] == confinement.TLS_STORE
+    assert cfg["broker"]["credentials_dir"] == confinement.CREDENTIALS_STORE
     assert cfg["encoder_worker"]["output_dir"] == cfg["recorder"]["output_dir"] == "/srv/fgc/data"  # DATA_ROOT
     tmpfiles = deploy_units.render_tmpfiles()
-    assert f"d {deploy_units.SPOOL} 2770 fgc-camera_service fgc-spool" in tmpfiles
+    assert f"d {confinement.SPOOL} 2770 fgc-camera_service fgc-spool" in tmpfiles
