@@ -1,13 +1,15 @@
 """Who may do what: FastAPI dependencies for reading (open on loopback by default) and for controls
-(a logged-in operator whose request passes the Origin and CSRF-token checks, or a bearer token)."""
+(a logged-in operator whose request passes the Origin and CSRF-token checks, or a bearer token); and
+the login's own steps, which the site dashboard's accounts share: the gate before a password is
+checked, the session cookie set and ended."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fastapi import HTTPException, Request
+from fastapi import HTTPException, Request, Response
 
-from .auth import COOKIE, CSRF_HEADER, Session, same_origin
+from .auth import COOKIE, CSRF_HEADER, LoginLimiter, Session, Sessions, same_origin
 
 
 class LoginRequired(Exception):
@@ -33,6 +35,31 @@ class Caller:
 def client_of(request: Request) -> str:
     """The failed-login limits' key: the peer's address (the dashboard serves directly, no proxy)."""
     return request.client.host if request.client else "?"
+
+
+def login_client(request: Request, limiter: LoginLimiter) -> str:
+    """The client a login comes from, once it may try: a cross-origin login is refused (403), a client
+    over its failure limit waits (429). Its failures are its own: one client never locks another out."""
+    origin = request.headers.get("origin")
+    if origin and not same_origin(origin, None, request.headers.get("host")):
+        raise HTTPException(403, "cross-origin login refused")
+    client = client_of(request)
+    if limiter.blocked(client):
+        raise HTTPException(429, "too many failed logins from this address; try again in a minute")
+    return client
+
+
+def set_session_cookie(response: Response, cookie: str, max_age_s: int, tls: bool) -> None:
+    # HttpOnly, SameSite=Strict; over TLS Secure: the cookie never goes out in clear
+    response.set_cookie(COOKIE, cookie, max_age=max_age_s, httponly=True, samesite="strict", secure=tls, path="/")
+
+
+def end_session(request: Request, response: Response, sessions: Sessions, tls: bool) -> None:
+    """End this browser's session on the server (the cookie, kept or copied, no longer logs in); drop it."""
+    session = sessions.read(request.cookies.get(COOKIE))
+    if session is not None:
+        sessions.end(session)
+    response.delete_cookie(COOKIE, path="/", secure=tls, httponly=True, samesite="strict")
 
 
 def caller_of(request: Request) -> Caller:

@@ -12,8 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from fgc_common import control, registry
 
-from .access import Caller, api_reader, client_of, operator
-from .auth import COOKIE
+from .access import Caller, api_reader, end_session, login_client, operator, set_session_cookie
 from .captures import CaptureFilters, Paging, api_filters, api_paging
 from .controls import ControlUnavailable, RequestError
 from .images import FORMATS, DecodeBusy, contained
@@ -211,29 +210,13 @@ class Login(BaseModel):
 @router.post("/api/login", tags=["login"], responses={401: {}, 403: {}, 429: {}})
 def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
     """Log in as the operator; sets the session cookie (HttpOnly, SameSite=Strict) and returns the CSRF token."""
-    from .auth import same_origin
-
     dash = request.app.state.dash
-    if request.headers.get("origin") and not same_origin(
-        request.headers.get("origin"), None, request.headers.get("host")
-    ):
-        raise HTTPException(403, "cross-origin login refused")
-    client = client_of(request)
-    if dash.limiter.blocked(client):
-        raise HTTPException(429, "too many failed logins from this address; try again in a minute")
+    client = login_client(request, dash.limiter)
     if not dash.sessions.check_password(body.password):
         dash.limiter.failed(client)
         raise HTTPException(401, "wrong password")
     cookie, session = dash.sessions.issue()
-    response.set_cookie(
-        COOKIE,
-        cookie,
-        max_age=dash.settings.session_max_age_s,
-        httponly=True,
-        samesite="strict",
-        secure=dash.tls is not None,  # over TLS the cookie never goes out in clear
-        path="/",
-    )
+    set_session_cookie(response, cookie, dash.settings.session_max_age_s, dash.tls is not None)
     return {"user": session.user, "csrf": session.csrf}
 
 
@@ -241,10 +224,7 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
 def logout(request: Request, response: Response) -> dict[str, Any]:
     """End this session on the server (the cookie, kept or copied, no longer logs in) and drop the cookie."""
     dash = request.app.state.dash
-    session = dash.sessions.read(request.cookies.get(COOKIE))
-    if session is not None:
-        dash.sessions.end(session)
-    response.delete_cookie(COOKIE, path="/", secure=dash.tls is not None, httponly=True, samesite="strict")
+    end_session(request, response, dash.sessions, dash.tls is not None)
     return {"logged_in": False}
 
 

@@ -11,8 +11,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Res
 from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from dashboard.access import client_of
-from dashboard.auth import COOKIE, same_origin
+from dashboard.access import end_session, login_client, set_session_cookie
 from dashboard.captures import CaptureFilters, Paging, api_filters, api_paging
 from dashboard.images import FORMATS
 from fgc_common import registry
@@ -294,26 +293,13 @@ class Login(BaseModel):
 def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
     """Log in as an operator account; sets the session cookie (HttpOnly, SameSite=Strict), returns the CSRF token."""
     dash = request.app.state.dash
-    origin = request.headers.get("origin")
-    if origin and not same_origin(origin, None, request.headers.get("host")):
-        raise HTTPException(403, "cross-origin login refused")
-    client = client_of(request)  # per source address: one client's failures never lock another out
-    if dash.limiter.blocked(client):
-        raise HTTPException(429, "too many failed logins from this address; try again in a minute")
+    client = login_client(request, dash.limiter)
     acc = dash.settings.account(body.account)
     if acc is None or not check_password(dash.passwords.get(acc.name, ""), body.password):
         dash.limiter.failed(client)
         raise HTTPException(401, "wrong account or password")
     cookie, session = dash.sessions.issue(acc.name)
-    response.set_cookie(
-        COOKIE,
-        cookie,
-        max_age=dash.settings.session_max_age_s,
-        httponly=True,
-        samesite="strict",
-        secure=dash.tls is not None,
-        path="/",
-    )
+    set_session_cookie(response, cookie, dash.settings.session_max_age_s, dash.tls is not None)
     return {"user": acc.name, "rigs": acc.rigs, "csrf": session.csrf}
 
 
@@ -321,10 +307,7 @@ def login(request: Request, body: Login, response: Response) -> dict[str, Any]:
 def logout(request: Request, response: Response) -> dict[str, Any]:
     """Ends the session on the server too: a copied cookie stops working."""
     dash = request.app.state.dash
-    session = dash.sessions.read(request.cookies.get(COOKIE))
-    if session is not None:
-        dash.sessions.end(session)
-    response.delete_cookie(COOKIE, path="/")
+    end_session(request, response, dash.sessions, dash.tls is not None)
     return {"logged_in": False}
 
 
