@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -93,7 +94,7 @@ def test_one_capture_its_images_downloads_and_metadata(running):
         assert c.get(f["urls"]["png"]).content == png.content  # the cache gives the same bytes
         jxl = c.get(f["urls"]["jxl"])
         assert jxl.status_code == 200 and "attachment" in jxl.headers["content-disposition"]
-        assert jxl.content == open(f["path"], "rb").read()
+        assert jxl.content == Path(f["path"]).read_bytes()
         meta = c.get(f["urls"]["metadata"]).json()
         assert meta["capture_id"] == cid and meta["label"] == "cam0" and meta["path"] == f["path"]
         thumb = c.get(f["urls"]["thumbnail"])
