@@ -145,8 +145,8 @@ def secure_broker(tmp_path: Path):
         f"listener {port} 127.0.0.1\n"
         f"listener {tls_port} 127.0.0.1\ncafile {d}/ca.crt\ncertfile {d}/server.crt\nkeyfile {d}/server.key\n"
     )
-    log = open(d / "mosquitto.log", "ab")
-    proc = subprocess.Popen([MOSQUITTO, "-c", str(d / "mosquitto.conf")], stdout=log, stderr=subprocess.STDOUT)
+    with open(d / "mosquitto.log", "ab") as log:  # the broker has its own copy of the descriptor
+        proc = subprocess.Popen([MOSQUITTO, "-c", str(d / "mosquitto.conf")], stdout=log, stderr=subprocess.STDOUT)
     wait_port("127.0.0.1", port)
     wait_port("127.0.0.1", tls_port)
     yield SecureBroker(d, port, tls_port, proc)

@@ -144,8 +144,8 @@ def camera_service(broker: Broker, tmp_path: Path, probe: Probe, cameras: list[s
             }
         },
     )
-    log = open(tmp_path / "camera_service.log", "ab")
-    proc = subprocess.Popen([str(BINARY), "--config", str(cfg)], stdout=log, stderr=subprocess.STDOUT)
+    with open(tmp_path / "camera_service.log", "ab") as log:  # the service has its own copy of the descriptor
+        proc = subprocess.Popen([str(BINARY), "--config", str(cfg)], stdout=log, stderr=subprocess.STDOUT)
     try:
         probe.wait_type(
             T.SERVICE_STATUS,
@@ -155,7 +155,6 @@ def camera_service(broker: Broker, tmp_path: Path, probe: Probe, cameras: list[s
         yield Running("camera_service", {"proc": proc})
     finally:
         stop_process(proc)
-        log.close()
 
 
 def operator_cli(broker: Broker, tmp_path: Path, *args: str) -> subprocess.Popen[str]:

@@ -108,11 +108,12 @@ class SupervisedRig:
             FGC_RUN_DIR=str(self.run_dir),
             FGC_FAKE_CAMERA_FIRST=self.cameras[0],
         )
-        out = open(self.terminal, "ab")
-        # its own session: a signal the test sends goes to the supervisor alone, as Ctrl-C would
-        self.proc = subprocess.Popen(
-            [str(RUN_SH)], cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
-        )
+        # its own session: a signal the test sends goes to the supervisor alone, as Ctrl-C would; the child
+        # holds its own copy of the log's descriptor
+        with open(self.terminal, "ab") as out:
+            self.proc = subprocess.Popen(
+                [str(RUN_SH)], cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+            )
         wait_until(lambda: (self.run_dir / "supervisor.sock").exists() or self.proc.poll() is not None, 30, "socket")
         assert self.proc.poll() is None, self.terminal.read_text()
         wait_port("127.0.0.1", self.port, timeout=30)
