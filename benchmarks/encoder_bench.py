@@ -356,7 +356,7 @@ def main() -> None:
             direct, whole = min(t["direct"]["wall"]) / batch, min(t["path"]["wall"]) / batch
             disk_s = min(t["disk"]["wall"]) / batch
             bound = max(direct, disk_s)
-            steady = min(path.intervals)
+            steady = min(path.intervals[1:])  # [0] is best_of's untimed warm-up
             cpu_ratio = min(t["direct"]["cpu"]) / min(t["path"]["cpu"])
             rot = min(best_of({"r": lambda: rotate_ccw(img)}, 0.2, 5)["r"]["wall"])
             jpeg = lambda: imagecodecs.jpeg8_encode(thumbnail(rotated, fmt, 256), level=80)  # noqa: E731
