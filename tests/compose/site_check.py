@@ -25,7 +25,7 @@ from botocore.config import Config
 from botocore.exceptions import ClientError
 
 from fgc_site.config import SiteSettings, load_site
-from tests.compose.stack import COMPOSE_FILE, REPO, CheckFailed, Project, docker, wait_for
+from tests.compose.stack import COMPOSE_FILE, REPO, CheckFailed, Project, docker, report, wait_for
 from tests.harness.bus_probe import RawClient
 
 RIG = "rigA"
@@ -156,12 +156,7 @@ def main() -> int:
             log(f"teardown: {exc}")
             ok = False
         docker("image", "rm", "fgc/site:site-check", check=False)
-    figures["test-compose-site total"] = f"{time.monotonic() - started:.0f} s"
-    print("\ntest-compose-site figures")
-    for key, value in figures.items():
-        print(f"  {key:28} {value}")
-    print("test-compose-site:", "PASSED" if ok else "FAILED")
-    return 0 if ok else 1
+    return report("test-compose-site", figures, started, ok)
 
 
 def _try(fn):

@@ -202,3 +202,14 @@ def broker_answers(port: int, auth: list[str]) -> bool:
 
 def image_size(ref: str) -> int:
     return int(docker("image", "inspect", "-f", "{{.Size}}", ref).strip())
+
+
+def report(name: str, figures: dict[str, str], started: float, ok: bool) -> int:
+    """A check's last lines: its figures (the total added), PASSED or FAILED; the exit code."""
+    figures[f"{name} total"] = f"{time.monotonic() - started:.0f} s"
+    width = max(len(key) for key in figures)
+    print(f"\n{name} figures")
+    for key, value in figures.items():
+        print(f"  {key:{width}} {value}")
+    print(f"{name}:", "PASSED" if ok else "FAILED")
+    return 0 if ok else 1

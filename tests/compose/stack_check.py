@@ -41,6 +41,7 @@ from tests.compose.stack import (
     free_port,
     image_size,
     login,
+    report,
     retained,
     wait_for,
 )
@@ -480,12 +481,7 @@ def main() -> int:
         for name in IMAGES:
             docker("image", "rm", ref(project, name), check=False)
         shutil.rmtree(workdir, ignore_errors=True)
-    figures["test-compose total"] = f"{time.monotonic() - started:.0f} s"
-    print("\ntest-compose figures")
-    for key, value in figures.items():
-        print(f"  {key:36} {value}")
-    print("test-compose:", "PASSED" if ok else "FAILED")
-    return 0 if ok else 1
+    return report("test-compose", figures, started, ok)
 
 
 if __name__ == "__main__":
