@@ -5,6 +5,7 @@ The worker thread is the real one, so the test waits on the fake broker (a condi
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -194,6 +195,25 @@ def test_every_pixel_format_becomes_one_stored_event_and_a_pixel_exact_file(work
         wait_until(lambda: not path.exists(), 5, f"{path.name} deleted after its PUBACK")
     bayer = out[3].data
     assert (bayer["pixel_format"], bayer["source_pixel_format"]) == ("BayerGB8", "BayerRG8")  # even width
+
+
+@needs_djxl
+def test_source_sha256_is_the_hash_of_the_spool_payload_as_the_file_holds_it(worker, tmp_path):
+    """A file written rotated (as the camera-service does) and one as delivered (version 1): each CamEvent's
+    source_sha256 is the sha256 of that file's pixel bytes, and both store the same image."""
+    w = worker()
+    w.w.start()
+    img = asymmetric(30, 44, seed=7)
+    header, payload = spool.rotated_file("cap-r", "cam0", img, "Mono8", unix_ms=1_797_140_000_000)
+    rotated = spool.write(w.spool_dir, header, payload)
+    w.announce(rotated, header)
+    delivered, header_v1 = write_frame(w.spool_dir, "cap-d", "cam1", img, "Mono8", unix_ms=1_797_140_000_001)
+    w.announce(delivered, header_v1)
+    by_capture = {m.data["capture_id"]: m for m in w.wait_out(2, "2 stored events")}
+    assert by_capture["cap-r"].data["source_sha256"] == hashlib.sha256(payload).hexdigest()
+    assert by_capture["cap-d"].data["source_sha256"] == hashlib.sha256(spool.pixel_bytes(img, "Mono8")).hexdigest()
+    decoded = [djxl_decode(Path(by_capture[c].data["path"]), tmp_path) for c in ("cap-r", "cap-d")]
+    assert np.array_equal(decoded[0], np.rot90(img, 1)) and np.array_equal(decoded[1], np.rot90(img, 1))
 
 
 @needs_djxl
