@@ -51,6 +51,10 @@ class NetProxy:
                 client.close()
                 continue
             with self._lock:
+                if self._stop.is_set():  # accepted while close() ran: its cut() has swapped the list already
+                    client.close()
+                    server.close()
+                    return
                 self._socks += [client, server]
             for a, b in ((client, server), (server, client)):
                 threading.Thread(target=self._pump, args=(a, b), daemon=True, name="netproxy-pump").start()
