@@ -11,7 +11,10 @@ catalog and trace queries at 1 million stored events; replay speed.
   ceiling  mosquitto_sub -C N and mosquitto_pub -l (QoS 1, 1000 in flight) flooding the same N payloads
            through the same broker: what the bus itself carries to one subscriber; and a bare paho
            subscriber (MQTT v5, manual ack, as the recorder) that only acks, then also validates each
-           message with SchemaStore.parse: where the Python side's own ceiling is
+           message with SchemaStore.parse: where the Python side's own ceiling is; and the recorder's
+           writer fed the same N messages from memory in batches of 100 (Recorder.flush: classify,
+           validate, insert, gaps, commit; synchronous FULL, no MQTT): the rate a receiver that cost
+           nothing would leave, i.e. what a receiver outside Python could reach at best
   queries  a 1,000,000-event database built with the recorder's own store code (EventStore.insert_events)
            in big transactions, a rig's mix (telemetry at 20 Hz, a capture of 4 cameras every 2 s); then
            the catalog (newest page, a 10-minute range, one capture) and traces (one capture's events,
@@ -39,10 +42,14 @@ from _report import Report, scaled, suite_args
 from _rig import REPO, Broker, broker_config, bus_settings, cli_login, dump_toml, raw_client, remove, workdir
 from _stats import percentile
 
+from fgc_common.config import BrokerSettings, LoggingSettings, RigSettings, ServiceConfig
 from fgc_common.envelope import make_envelope
+from fgc_testing.fakebus import FakeBroker, FakeBus
 from recorder import query
-from recorder.classify import EventRow
+from recorder.classify import EventRow, Received
+from recorder.config import RecorderSettings
 from recorder.replay import replay
+from recorder.service import Recorder
 from recorder.store import EventStore
 
 TOPIC = "fgc/rig1/motor/telemetry"
@@ -195,6 +202,35 @@ def paho_ceiling(broker: Broker, msgs: list[bytes], parse: bool) -> float:
     c.loop_stop()
     c.disconnect()
     return round(rate, 1)
+
+
+def writer_ceiling(work: Path, msgs: list[bytes], batch: int = 100) -> float:
+    """Events/s through the recorder's own writer (Recorder.flush) fed from memory, no MQTT: every message
+    classified, validated, inserted and gap-tracked, a commit (synchronous FULL) a batch, as in ingest."""
+    db = Path(tempfile.mkdtemp(prefix="writer-", dir=work)) / "writer.sqlite"
+    cfg = ServiceConfig(
+        path=db.with_suffix(".toml"),
+        rig=RigSettings(name="rig1"),
+        broker=BrokerSettings(),
+        logging=LoggingSettings(level="WARNING"),
+        service=RecorderSettings(db_path=str(db)),
+        table="recorder",
+    )
+    rec = Recorder(cfg, bus=FakeBus(FakeBroker(), "rig1", "recorder"))
+    rec.store.open()
+    try:
+        now = int(time.time() * 1000)
+        items = [(None, Received(TOPIC, m, False, now)) for m in msgs]
+        t0 = time.perf_counter()
+        for i in range(0, len(items), batch):
+            rec.flush(items[i : i + batch])
+        elapsed = time.perf_counter() - t0
+    finally:
+        rec.store.close()
+    stored = count(db, "fgc/rig1/bench")
+    if stored != len(msgs):
+        raise RuntimeError(f"the writer stored {stored} of {len(msgs)}")
+    return round(len(msgs) / elapsed, 1)
 
 
 def mosquitto_ceiling(broker: Broker, msgs: list[bytes]) -> dict:
@@ -472,7 +508,17 @@ def ingest_rows(rep: Report, ing_rig: dict, ing: dict, ceil: dict) -> None:
         ceil["paho_validate"],
         "/s",
         4,
-        note="jsonschema, as the recorder validates",
+        note="jsonschema-rs decides, as in the recorder",
+    )
+    rep.add(
+        "store.writer_only.rate",
+        "  the recorder's writer fed from memory (no MQTT), events/s",
+        ceil["writer_only"],
+        "/s",
+        4,
+        "a free receiver's best",
+        rate / ceil["writer_only"],
+        note="ratio: recorder / it; batches of 100, synchronous FULL",
     )
 
 
@@ -496,6 +542,7 @@ def main() -> None:
         ceil = mosquitto_ceiling(broker, payloads(n, "fgc/rig1/flood"))
         ceil["paho_ack_only"] = paho_ceiling(broker, msgs, parse=False)
         ceil["paho_validate"] = paho_ceiling(broker, msgs, parse=True)
+        ceil["writer_only"] = writer_ceiling(work, payloads(n))
         timed.stop()
         if args.ingest_only:
             info, queries, rp = {}, {}, {}
@@ -520,6 +567,7 @@ def main() -> None:
         f"a bare paho subscriber: {ceil['paho_ack_only']:.0f} msg/s acking only, {ceil['paho_validate']:.0f} msg/s "
         f"with SchemaStore.parse per message"
     )
+    print(f"the recorder's writer fed from memory (no MQTT): {ceil['writer_only']:.0f} events/s")
     if args.ingest_only:
         rep.detail("ingest", ing)
         rep.detail("ingest_rig_broker", ing_rig)
