@@ -12,7 +12,7 @@ catalog and trace queries at 1 million stored events; replay speed.
            through the same broker: what the bus itself carries to one subscriber; and a bare paho
            subscriber (MQTT v5, manual ack, as the recorder) that only acks, then also validates each
            message with SchemaStore.parse: where the Python side's own ceiling is; and the recorder's
-           writer fed the same N messages from memory in batches of 100 (Recorder.flush: classify,
+           writer fed the same N messages from memory in full batches (Recorder.flush: classify,
            validate, insert, gaps, commit; synchronous FULL, no MQTT): the rate a receiver that cost
            nothing would leave, i.e. what a receiver outside Python could reach at best
   queries  a 1,000,000-event database built with the recorder's own store code (EventStore.insert_events)
@@ -204,9 +204,10 @@ def paho_ceiling(broker: Broker, msgs: list[bytes], parse: bool) -> float:
     return round(rate, 1)
 
 
-def writer_ceiling(work: Path, msgs: list[bytes], batch: int = 100) -> float:
+def writer_ceiling(work: Path, msgs: list[bytes]) -> float:
     """Events/s through the recorder's own writer (Recorder.flush) fed from memory, no MQTT: every message
-    classified, validated, inserted and gap-tracked, a commit (synchronous FULL) a batch, as in ingest."""
+    classified, validated, inserted and gap-tracked, a commit (synchronous FULL) a batch of batch_max (500):
+    the batches the writer takes when a receiver keeps its inbox full."""
     db = Path(tempfile.mkdtemp(prefix="writer-", dir=work)) / "writer.sqlite"
     cfg = ServiceConfig(
         path=db.with_suffix(".toml"),
@@ -217,6 +218,7 @@ def writer_ceiling(work: Path, msgs: list[bytes], batch: int = 100) -> float:
         table="recorder",
     )
     rec = Recorder(cfg, bus=FakeBus(FakeBroker(), "rig1", "recorder"))
+    batch = cfg.service.batch_max
     rec.store.open()
     try:
         now = int(time.time() * 1000)
@@ -518,7 +520,7 @@ def ingest_rows(rep: Report, ing_rig: dict, ing: dict, ceil: dict) -> None:
         4,
         "a free receiver's best",
         rate / ceil["writer_only"],
-        note="ratio: recorder / it; batches of 100, synchronous FULL",
+        note="ratio: recorder / it; full batches (batch_max), synchronous FULL",
     )
 
 
