@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import ssl
 from typing import Any
 
 import paho.mqtt._packet as paho_packet
@@ -50,12 +51,50 @@ __all__ = [
     "RawMessage",
     "Rejection",
     "acknowledged",
+    "tls_context",
     "topic_matches",
 ]
 
 log = logging.getLogger("fgc.common.bus")
 
 SESSION_TAKEN_OVER = 142  # MQTT v5 DISCONNECT reason code
+
+
+class _ClosingSSLSocket(ssl.SSLSocket):
+    """A TLS socket that closes itself when its handshake fails. paho 2.2 drops the socket of a refused
+    handshake unclosed (its _ssl_wrap_socket has no clean-up): every refused connection attempt left
+    one to the garbage collector, with a ResourceWarning."""
+
+    def do_handshake(self, block: bool = False) -> None:
+        try:
+            super().do_handshake(block)
+        except (ssl.SSLWantReadError, ssl.SSLWantWriteError):
+            raise  # a non-blocking handshake still under way
+        except BaseException:
+            self.close()
+            raise
+
+
+def tls_context(
+    ca_certs: str | None,
+    certfile: str | None = None,
+    keyfile: str | None = None,
+    cert_reqs: ssl.VerifyMode = ssl.CERT_REQUIRED,
+) -> ssl.SSLContext:
+    """The client context paho's tls_set() would build (the CA file, or the system's CAs for None; the
+    host name checked unless cert_reqs is CERT_NONE), whose sockets close on a failed handshake."""
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    if certfile is not None:
+        context.load_cert_chain(certfile, keyfile)
+    if cert_reqs == ssl.CERT_NONE:
+        context.check_hostname = False
+    context.verify_mode = cert_reqs
+    if ca_certs is not None:
+        context.load_verify_locations(ca_certs)
+    else:
+        context.load_default_certs()
+    context.sslsocket_class = _ClosingSSLSocket
+    return context
 
 
 class LeanProperties(Properties):
@@ -160,7 +199,7 @@ class Bus(BusBase):
         b = self.broker
         if b.tls_ca:
             try:
-                client.tls_set(ca_certs=b.tls_ca, certfile=b.tls_cert or None, keyfile=b.tls_key or None)
+                client.tls_set_context(tls_context(b.tls_ca, b.tls_cert or None, b.tls_key or None))
             except (OSError, ValueError) as exc:  # ssl.SSLError is an OSError
                 raise ConfigError(f"[broker] TLS files (tls_ca {b.tls_ca!r}, tls_cert {b.tls_cert!r}): {exc}") from None
         tls = f", TLS with CA {b.tls_ca}" if b.tls_ca else ""

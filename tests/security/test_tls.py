@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import socket
 import ssl
 import subprocess
 import sys
@@ -16,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from fgc_common import provision
-from fgc_common.bus import Bus, BusOptions
+from fgc_common.bus import Bus, BusOptions, tls_context
 from fgc_common.config import BrokerSettings
 from fgc_common.provision import CERTS_SCRIPT
 from tests.harness.broker import REPO, Broker, free_port, wait_port
@@ -91,6 +92,16 @@ def test_no_ca_or_another_ca_is_refused(tls_broker, tmp_path, caplog):
         plain.connect(timeout=3)
         assert plain.accepted
     assert ("viewer", "viewer") not in b.logins()
+
+
+def test_a_refused_handshake_closes_its_socket(tls_broker):
+    """paho 2.2 drops the socket of a refused TLS handshake unclosed; the bus's and the probes' contexts
+    (fgc_common.bus.tls_context) close it themselves, so a client retrying with the wrong CA leaks none."""
+    raw = socket.create_connection(("localhost", tls_broker.tls_port), timeout=10)
+    tls = tls_context(None).wrap_socket(raw, server_hostname="localhost", do_handshake_on_connect=False)
+    with pytest.raises(ssl.SSLCertVerificationError):  # the system's CAs never signed the test CA
+        tls.do_handshake()
+    assert tls.fileno() == -1, "the refused socket is still open"
 
 
 def test_required_client_certificates_name_the_user(tmp_path):
