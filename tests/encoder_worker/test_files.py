@@ -25,7 +25,8 @@ def test_list_spool_oldest_first_and_skips_others(tmp_path):
 def test_claim_is_exclusive_across_processes_and_freed_by_death(tmp_path):
     f = tmp_path / "a.cam0.frame"
     f.write_bytes(b"data")
-    holder = subprocess.Popen(
+    # the with block closes the holder's stdout pipe and waits for it
+    with subprocess.Popen(
         [
             sys.executable,
             "-c",
@@ -35,13 +36,12 @@ def test_claim_is_exclusive_across_processes_and_freed_by_death(tmp_path):
         ],
         stdout=subprocess.PIPE,
         text=True,
-    )
-    try:
-        assert holder.stdout.readline().strip() == "locked"
-        assert Claim.take(f) is None
-    finally:
-        holder.kill()
-        holder.wait()
+    ) as holder:
+        try:
+            assert holder.stdout.readline().strip() == "locked"
+            assert Claim.take(f) is None
+        finally:
+            holder.kill()
     claim = Claim.take(f)
     assert claim is not None
     with claim.mapped() as data:
