@@ -124,13 +124,16 @@ class SupervisedRig:
         password = (self.run_dir / "credentials" / "viewer.password").read_text().strip()
         return Probe("127.0.0.1", self.port, client_id="viewer", username="viewer", password=password)
 
-    def rpc(self):
+    def rpc(self) -> xmlrpc.client.ServerProxy:
+        """A proxy of supervisord's XML-RPC interface, to use in a `with` block: its transport keeps its
+        connection to the socket open between calls, and the block's end closes it."""
         secret = (self.run_dir / "supervisor.secret").read_text()
         transport = SupervisorTransport("fgc", secret, f"unix://{self.run_dir / 'supervisor.sock'}")
-        return xmlrpc.client.ServerProxy("http://127.0.0.1", transport=transport).supervisor
+        return xmlrpc.client.ServerProxy("http://127.0.0.1", transport=transport)
 
     def infos(self) -> dict[str, dict]:
-        infos = {i["name"]: i for i in self.rpc().getAllProcessInfo()}
+        with self.rpc() as proxy:
+            infos = {i["name"]: i for i in proxy.supervisor.getAllProcessInfo()}
         self.note_tree()
         return infos
 
