@@ -34,7 +34,9 @@ class NetProxy:
         self._stop = threading.Event()
         self.chunks = self.retransmitted = 0
         self.refuse = False  # True: the link is down, new connections are dropped at once
-        threading.Thread(target=self._accept, daemon=True, name="netproxy-accept").start()
+        # the accepting thread (a test waits for it to block in accept())
+        self.acceptor = threading.Thread(target=self._accept, daemon=True, name="netproxy-accept")
+        self.acceptor.start()
 
     def _accept(self) -> None:
         while not self._stop.is_set():
@@ -51,7 +53,13 @@ class NetProxy:
                 client.close()
                 continue
             with self._lock:
-                self._socks += [client, server]
+                stopped = self._stop.is_set()
+                if not stopped:
+                    self._socks += [client, server]
+            if stopped:  # accepted while close() ran: cut() has already taken the list
+                client.close()
+                server.close()
+                return
             for a, b in ((client, server), (server, client)):
                 threading.Thread(target=self._pump, args=(a, b), daemon=True, name="netproxy-pump").start()
 
@@ -118,6 +126,14 @@ class NetProxy:
             s.close()
 
     def close(self) -> None:
-        self._stop.set()
+        with self._lock:
+            self._stop.set()
+        # shutdown wakes the accept() blocked in its thread; close() alone does not (Linux), and that
+        # accept() would still take one more connection (a pair no one closed)
+        try:
+            self._listener.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
         self._listener.close()
+        self.acceptor.join(10)
         self.cut()
