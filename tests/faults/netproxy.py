@@ -53,13 +53,11 @@ class NetProxy:
                 client.close()
                 continue
             with self._lock:
-                stopped = self._stop.is_set()
-                if not stopped:
-                    self._socks += [client, server]
-            if stopped:  # accepted while close() ran: cut() has already taken the list
-                client.close()
-                server.close()
-                return
+                if self._stop.is_set():  # accepted while close() ran: its cut() has swapped the list already
+                    client.close()
+                    server.close()
+                    return
+                self._socks += [client, server]
             for a, b in ((client, server), (server, client)):
                 threading.Thread(target=self._pump, args=(a, b), daemon=True, name="netproxy-pump").start()
 
@@ -128,8 +126,8 @@ class NetProxy:
     def close(self) -> None:
         with self._lock:
             self._stop.set()
-        # shutdown wakes the accept() blocked in its thread; close() alone does not (Linux), and that
-        # accept() would still take one more connection (a pair no one closed)
+        # shutdown wakes the accept() blocked in its thread; close() alone does not (Linux): that accept()
+        # would still take one more connection instead of the closed port refusing it
         try:
             self._listener.shutdown(socket.SHUT_RDWR)
         except OSError:
